@@ -1,0 +1,312 @@
+//! The robot description: every parameter the MJCF is generated from, read from TOML.
+//!
+//! `mjcf/pengrui.toml` is the checked-in description of the default face and is embedded in the
+//! binary ([`Description::embedded`]). Anchors are given for the robot's left side and the
+//! midline; each `_l` anchor is mirrored (`y → -y`) to make its `_r` partner, so the face stays
+//! symmetric by construction.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::actuators::{ACTUATORS, FACIAL_COUNT, actuator_by_name};
+use crate::error::MjcfError;
+
+/// The embedded default description (the text of `mjcf/pengrui.toml`).
+pub const EMBEDDED_TOML: &str = include_str!("../pengrui.toml");
+
+/// Shape of the skin surface (metres, head frame: x forward, y left, z up).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaceShape {
+    pub half_width_m: f64,
+    pub top_m: f64,
+    pub chin_m: f64,
+    /// How much narrower the face gets toward the chin (0 = none).
+    pub chin_narrowing: f64,
+    /// Depth of the face at its centre.
+    pub front_m: f64,
+    /// Centre `(|y|, z)` of the left/right eye opening.
+    pub eye_centre_m: [f64; 2],
+    /// Half axes `(y, z)` of an eye opening.
+    pub eye_half_axes_m: [f64; 2],
+    pub eye_socket_m: f64,
+    pub brow_ridge_m: f64,
+    pub nose_height_m: f64,
+    pub nose_tip_v_m: f64,
+    pub cheek_m: f64,
+    pub lip_m: f64,
+    pub chin_m_height: f64,
+    /// Height (z) of the mouth slit.
+    pub mouth_v_m: f64,
+    /// Half width of the mouth slit (corner to midline).
+    pub mouth_half_width_m: f64,
+    /// Gap between the lips at rest.
+    pub mouth_gap_m: f64,
+    /// Grid spacing of the physics mesh (sets the number of skin DOFs).
+    pub physics_spacing_m: f64,
+    /// Render mesh = physics grid subdivided this many times per cell edge.
+    pub render_subdivision: u32,
+}
+
+/// The silicone skin material.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Silicone {
+    pub young_pa: f64,
+    pub poisson: f64,
+    pub thickness_m: f64,
+    pub density_kg_m3: f64,
+    /// Edge damping of the flex (N s/m).
+    pub damping: f64,
+}
+
+/// Simulation settings baked into the MJCF.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimSettings {
+    pub timestep_secs: f64,
+    /// Position gain of a linear linkage (N/m): the stiffness of a held stepper through its linkage.
+    pub linear_kp: f64,
+    /// Position gain of the eye, lid and jaw joints (N m/rad; the jaw gets four times this).
+    pub rotary_kp: f64,
+    /// Position gain of the neck joints (N m/rad), which carry the head against gravity.
+    pub neck_kp: f64,
+    /// Mass scaling of the skin flex. The twin settles quasi-statically, so the mass only shapes
+    /// the path to equilibrium; a heavier skin conditions the effective-metric solve better.
+    pub skin_mass_scale: f64,
+}
+
+/// The camera that watches the face.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    /// Camera position in the world frame (the head centre is the origin at the neutral pose).
+    pub pos_m: [f64; 3],
+    /// Point the camera looks at.
+    pub target_m: [f64; 3],
+    pub fovy_deg: f64,
+    pub width_px: u32,
+    pub height_px: u32,
+}
+
+/// What a linkage is mounted on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mount {
+    Skull,
+    Jaw,
+}
+
+/// Which lip an anchor on the mouth slit belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Lip {
+    #[default]
+    None,
+    Upper,
+    Lower,
+}
+
+/// Where a facial linkage grips the skin and which way it pulls.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Anchor {
+    pub actuator: String,
+    /// Parameter point `(y, z)` of the anchor pad on the skin.
+    pub uv_m: [f64; 2],
+    /// Pull direction in the head frame (normalised by the generator).
+    pub pull: [f64; 3],
+    pub mount: Mount,
+    #[serde(default)]
+    pub lip: Lip,
+}
+
+/// Eyes, jaw and neck geometry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mechanics {
+    pub eyeball_radius_m: f64,
+    /// Depth of the eyeball centre below the skin at the eye centre.
+    pub eyeball_inset_m: f64,
+    /// Jaw hinge position `(x, z)` in the head frame (axis along y).
+    pub jaw_hinge_m: [f64; 2],
+    /// Skin points `(y, z)` keyed to the jaw (they ride with it).
+    pub jaw_keys_uv_m: Vec<[f64; 2]>,
+    /// Skin points `(y, z)` keyed to the skull besides the border (nose bridge).
+    pub skull_keys_uv_m: Vec<[f64; 2]>,
+    /// Neck base position in the world frame.
+    pub neck_base_m: [f64; 3],
+}
+
+/// The whole robot description.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Description {
+    pub robot_id: String,
+    pub face: FaceShape,
+    pub silicone: Silicone,
+    pub sim: SimSettings,
+    pub camera: CameraSpec,
+    pub mechanics: Mechanics,
+    /// Anchors of the facial linkages (left side and midline; `_r` ones are mirrored).
+    #[serde(rename = "anchor")]
+    pub anchors: Vec<Anchor>,
+}
+
+impl Default for Description {
+    fn default() -> Self {
+        // The embedded file is parsed and validated by a unit test, so this cannot fail in a
+        // released build; fall back to a panic message that names the file if it ever does.
+        match Self::from_toml_str(EMBEDDED_TOML, Path::new("mjcf/pengrui.toml")) {
+            Ok(d) => d,
+            Err(e) => panic!("embedded description is invalid: {e}"),
+        }
+    }
+}
+
+impl Description {
+    /// The embedded default face.
+    pub fn embedded() -> Self {
+        Self::default()
+    }
+
+    /// Reads and validates a description file.
+    pub fn from_file(path: &Path) -> Result<Self, MjcfError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| MjcfError::Io { path: path.to_path_buf(), source })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates TOML text; `path` is only used in error messages.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, MjcfError> {
+        let d: Description = toml::from_str(text)
+            .map_err(|e| MjcfError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+        d.validate()?;
+        Ok(d)
+    }
+
+    /// Serialises to TOML.
+    pub fn to_toml(&self) -> Result<String, MjcfError> {
+        toml::to_string_pretty(self).map_err(|e| MjcfError::Invalid { field: "description".into(), message: e.to_string() })
+    }
+
+    /// Checks ranges and that every facial actuator has exactly one anchor.
+    pub fn validate(&self) -> Result<(), MjcfError> {
+        let positive = |field: &str, x: f64| {
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(MjcfError::Invalid { field: field.into(), message: format!("must be a positive number, got {x}") })
+            }
+        };
+        positive("silicone.young_pa", self.silicone.young_pa)?;
+        positive("silicone.thickness_m", self.silicone.thickness_m)?;
+        positive("silicone.density_kg_m3", self.silicone.density_kg_m3)?;
+        positive("sim.timestep_secs", self.sim.timestep_secs)?;
+        positive("face.physics_spacing_m", self.face.physics_spacing_m)?;
+        positive("face.half_width_m", self.face.half_width_m)?;
+        positive("camera.fovy_deg", self.camera.fovy_deg)?;
+        if !(0.0..0.5).contains(&self.silicone.poisson) {
+            return Err(MjcfError::Invalid {
+                field: "silicone.poisson".into(),
+                message: format!("must be in [0, 0.5), got {}", self.silicone.poisson),
+            });
+        }
+        if self.face.top_m <= self.face.chin_m {
+            return Err(MjcfError::Invalid { field: "face.top_m".into(), message: "must be above face.chin_m".into() });
+        }
+        if self.face.render_subdivision == 0 || self.face.render_subdivision > 8 {
+            return Err(MjcfError::Invalid {
+                field: "face.render_subdivision".into(),
+                message: format!("must be 1..=8, got {}", self.face.render_subdivision),
+            });
+        }
+        if self.camera.width_px == 0 || self.camera.height_px == 0 {
+            return Err(MjcfError::Invalid { field: "camera".into(), message: "image size must be non-zero".into() });
+        }
+        let mut seen = vec![false; FACIAL_COUNT];
+        for a in &self.anchors {
+            let spec = actuator_by_name(&a.actuator).ok_or_else(|| MjcfError::UnknownActuator { name: a.actuator.clone() })?;
+            if !spec.is_facial() || a.actuator.ends_with("_r") || spec.name == "jaw_open" {
+                return Err(MjcfError::Invalid {
+                    field: format!("anchor {}", a.actuator),
+                    message: "anchors are given for facial linkages on the left side or midline (the _r side is mirrored; jaw_open is a hinge)".into(),
+                });
+            }
+            if seen[spec.index] {
+                return Err(MjcfError::Invalid { field: format!("anchor {}", a.actuator), message: "given twice".into() });
+            }
+            seen[spec.index] = true;
+            if a.pull.iter().map(|x| x * x).sum::<f64>() < 1e-12 {
+                return Err(MjcfError::Invalid { field: format!("anchor {}", a.actuator), message: "pull direction is zero".into() });
+            }
+        }
+        for spec in ACTUATORS.iter().take(FACIAL_COUNT) {
+            let needed = !spec.name.ends_with("_r") && spec.name != "jaw_open";
+            if needed && !seen[spec.index] {
+                return Err(MjcfError::Invalid { field: "anchor".into(), message: format!("missing anchor for {}", spec.name) });
+            }
+        }
+        Ok(())
+    }
+
+    /// All 22 linkage anchors (left, midline and the mirrored right ones), in actuator order.
+    pub fn all_anchors(&self) -> Vec<Anchor> {
+        let mut out: Vec<Anchor> = Vec::new();
+        for spec in ACTUATORS.iter().take(FACIAL_COUNT) {
+            if spec.name == "jaw_open" {
+                continue;
+            }
+            if let Some(a) = self.anchors.iter().find(|a| a.actuator == spec.name) {
+                out.push(a.clone());
+            } else if let Some(stem) = spec.name.strip_suffix("_r") {
+                let left = format!("{stem}_l");
+                if let Some(a) = self.anchors.iter().find(|a| a.actuator == left) {
+                    out.push(Anchor {
+                        actuator: spec.name.to_string(),
+                        uv_m: [-a.uv_m[0], a.uv_m[1]],
+                        pull: [a.pull[0], -a.pull[1], a.pull[2]],
+                        mount: a.mount,
+                        lip: a.lip,
+                    });
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_description_is_valid_and_round_trips() {
+        let d = Description::embedded();
+        assert_eq!(d.all_anchors().len(), 22);
+        let text = d.to_toml().unwrap();
+        let back = Description::from_toml_str(&text, Path::new("x.toml")).unwrap();
+        assert_eq!(back, d);
+    }
+
+    #[test]
+    fn unknown_actuator_in_anchor_is_a_named_error() {
+        let text = EMBEDDED_TOML.replace("\"brow_inner_raise_l\"", "\"brow_wiggle_l\"");
+        let err = Description::from_toml_str(&text, Path::new("bad.toml")).unwrap_err();
+        assert!(err.to_string().contains("brow_wiggle_l"), "{err}");
+    }
+
+    #[test]
+    fn malformed_toml_names_the_file() {
+        let err = Description::from_toml_str("robot_id = ", Path::new("broken.toml")).unwrap_err();
+        assert!(err.to_string().contains("broken.toml"), "{err}");
+    }
+
+    #[test]
+    fn negative_stiffness_is_rejected() {
+        let mut d = Description::embedded();
+        d.silicone.young_pa = -1.0;
+        assert!(d.validate().unwrap_err().to_string().contains("young_pa"));
+    }
+}

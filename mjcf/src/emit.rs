@@ -1,0 +1,577 @@
+//! Emission of the description as MJCF XML plus assets (skin texture, landmark file).
+//!
+//! The output is a pure function of the [`Description`]: numbers are printed with a fixed
+//! precision, nothing depends on hash-map order or the clock, so the checked-in files under
+//! `mjcf/generated/` can be compared byte for byte with a fresh build.
+//!
+//! Model layout (body tree): `torso` → `neck` (yaw, pitch, roll) → `head` (nod) → `skull`
+//! (the head-centre frame, equal to the world frame at the neutral pose). The skull carries the
+//! skin flex, the eyes and lids, the linkage bodies of the upper face and the `jaw` (hinge), which
+//! carries the linkages of the lower lip and chin. Every facial linkage is a slide joint driven by a
+//! position actuator (a held stepper) whose pad is tied to one skin vertex by a `connect` equality.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use sha2::{Digest, Sha256};
+
+use crate::actuators::{ACTUATORS, Motion};
+use crate::description::{Description, Lip, Mount};
+use crate::error::MjcfError;
+use crate::face::{FaceMeshes, SlitSide, build_meshes};
+use crate::landmarks::{LandmarkSet, landmark_set};
+
+/// Base name of the generated files.
+pub const MODEL_NAME: &str = "pengrui";
+/// Name of the MuJoCo skin that renders the face.
+pub const SKIN_NAME: &str = "face_skin";
+/// Name of the flex that simulates the face.
+pub const FLEX_NAME: &str = "skin";
+/// Name of the robot camera.
+pub const CAMERA_NAME: &str = "face_cam";
+/// The body that carries the face (fixed in the world; the neck moves the room around it).
+pub const SKULL_BODY: &str = "skull";
+
+/// One generated file.
+#[derive(Clone, Debug)]
+pub struct GeneratedFile {
+    pub name: String,
+    pub bytes: Vec<u8>,
+}
+
+/// The generated model: MJCF text, its assets, and facts about it.
+#[derive(Clone, Debug)]
+pub struct GeneratedModel {
+    pub files: Vec<GeneratedFile>,
+    pub landmarks: LandmarkSet,
+    pub physics_vertices: usize,
+    pub render_vertices: usize,
+    /// SHA-256 of all generated files, hex.
+    pub model_hash: String,
+}
+
+impl GeneratedModel {
+    /// Writes every file into `dir` (created if missing).
+    pub fn write_to(&self, dir: &Path) -> Result<(), MjcfError> {
+        std::fs::create_dir_all(dir).map_err(|source| MjcfError::Io { path: dir.to_path_buf(), source })?;
+        for f in &self.files {
+            let path = dir.join(&f.name);
+            std::fs::write(&path, &f.bytes).map_err(|source| MjcfError::Io { path, source })?;
+        }
+        Ok(())
+    }
+
+    /// The MJCF XML text.
+    pub fn xml(&self) -> &str {
+        self.files
+            .iter()
+            .find(|f| f.name.ends_with(".xml"))
+            .and_then(|f| std::str::from_utf8(&f.bytes).ok())
+            .unwrap_or("")
+    }
+}
+
+/// Formats a number with fixed precision, without trailing zeros or negative zero.
+fn num(x: f64) -> String {
+    let mut s = format!("{x:.6}");
+    if s.contains('.') {
+        while s.ends_with('0') {
+            s.pop();
+        }
+        if s.ends_with('.') {
+            s.pop();
+        }
+    }
+    if s == "-0" {
+        s = "0".into();
+    }
+    s
+}
+
+fn v3(p: [f64; 3]) -> String {
+    format!("{} {} {}", num(p[0]), num(p[1]), num(p[2]))
+}
+
+fn normalise(p: [f64; 3]) -> [f64; 3] {
+    let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+    [p[0] / n, p[1] / n, p[2] / n]
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+/// A closed thin shell over a band of a sphere (for eyelids): azimuth ±`az` about z, elevation
+/// `el0..el1`, radii `r0 < r1`. Returns (vertices, faces).
+fn lid_mesh(az: f64, el0: f64, el1: f64, r0: f64, r1: f64) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
+    let (na, ne) = (14usize, 8usize);
+    let mut verts = Vec::new();
+    for layer in 0..2 {
+        let r = if layer == 0 { r1 } else { r0 };
+        for j in 0..=ne {
+            let el = el0 + (el1 - el0) * j as f64 / ne as f64;
+            for i in 0..=na {
+                let a = -az + 2.0 * az * i as f64 / na as f64;
+                verts.push([r * el.cos() * a.cos(), r * el.cos() * a.sin(), r * el.sin()]);
+            }
+        }
+    }
+    let id = |layer: usize, i: usize, j: usize| layer * (na + 1) * (ne + 1) + j * (na + 1) + i;
+    let mut faces = Vec::new();
+    for j in 0..ne {
+        for i in 0..na {
+            let (a, b, c, d) = (id(0, i, j), id(0, i + 1, j), id(0, i + 1, j + 1), id(0, i, j + 1));
+            faces.push([a, b, c]);
+            faces.push([a, c, d]);
+            let (a, b, c, d) = (id(1, i, j), id(1, i + 1, j), id(1, i + 1, j + 1), id(1, i, j + 1));
+            faces.push([a, c, b]);
+            faces.push([a, d, c]);
+        }
+    }
+    // Stitch the four rims.
+    for i in 0..na {
+        for &j in &[0, ne] {
+            let (a, b, c, d) = (id(0, i, j), id(0, i + 1, j), id(1, i + 1, j), id(1, i, j));
+            if j == 0 {
+                faces.push([a, c, b]);
+                faces.push([a, d, c]);
+            } else {
+                faces.push([a, b, c]);
+                faces.push([a, c, d]);
+            }
+        }
+    }
+    for j in 0..ne {
+        for &i in &[0, na] {
+            let (a, b, c, d) = (id(0, i, j), id(0, i, j + 1), id(1, i, j + 1), id(1, i, j));
+            if i == 0 {
+                faces.push([a, b, c]);
+                faces.push([a, c, d]);
+            } else {
+                faces.push([a, c, b]);
+                faces.push([a, d, c]);
+            }
+        }
+    }
+    (verts, faces)
+}
+
+/// The skin albedo texture: skin tone with lips, brows and a little colour on the cheeks.
+fn skin_texture(desc: &Description) -> Result<Vec<u8>, MjcfError> {
+    let s = &desc.face;
+    let size = 256usize;
+    let mut rgb = vec![0u8; size * size * 3];
+    let [ecu, ecv] = s.eye_centre_m;
+    let [eau, eav] = s.eye_half_axes_m;
+    for row in 0..size {
+        for col in 0..size {
+            // Texture (col, row) -> parameter point; row 0 is the top of the face.
+            let u = -s.half_width_m + 2.0 * s.half_width_m * (col as f64 + 0.5) / size as f64;
+            let v = s.top_m - (s.top_m - s.chin_m) * (row as f64 + 0.5) / size as f64;
+            let mut c = [0.87, 0.70, 0.60];
+            let mix = |c: &mut [f64; 3], to: [f64; 3], t: f64| {
+                for k in 0..3 {
+                    c[k] += (to[k] - c[k]) * t.clamp(0.0, 1.0);
+                }
+            };
+            // Cheek colour.
+            let cheek = (-((u.abs() - 0.042) / 0.016).powi(2) - ((v - (ecv - 0.037)) / 0.014).powi(2)).exp();
+            mix(&mut c, [0.88, 0.58, 0.52], 0.5 * cheek);
+            // Lips.
+            let w = s.mouth_half_width_m;
+            let mv = s.mouth_v_m;
+            let up = (u / (w * 0.98)).powi(2) + ((v - (mv + 0.0035)) / 0.0050).powi(2);
+            let lo = (u / (w * 0.9)).powi(2) + ((v - (mv - 0.0045)) / 0.0062).powi(2);
+            let lip = (1.0 - up.min(lo)).clamp(0.0, 0.15) / 0.15;
+            mix(&mut c, [0.70, 0.36, 0.36], lip);
+            // Brows: a band along an arch above each eye.
+            let t = (u.abs() - (ecu - eau * 1.3)) / (2.55 * eau);
+            if (0.0..=1.0).contains(&t) {
+                let arch = 0.004 * (1.0 - (2.0 * (1.0 - t) - 1.2).powi(2)).max(0.0);
+                let centre = ecv + eav + 0.011 + arch;
+                let half = 0.0028 * (1.0 - 0.5 * t);
+                let d = ((v - centre) / half).abs();
+                let edge = (1.0 - (t - 0.5).abs() * 2.0).clamp(0.0, 0.2) / 0.2;
+                mix(&mut c, [0.30, 0.21, 0.16], (1.0 - d).clamp(0.0, 0.5) * 2.0 * edge);
+            }
+            let i = (row * size + col) * 3;
+            for k in 0..3 {
+                rgb[i + k] = (c[k] * 255.0).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, size as u32, size as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let err = |e: png::EncodingError| MjcfError::Invalid { field: "texture".into(), message: e.to_string() };
+        let mut w = enc.write_header().map_err(err)?;
+        w.write_image_data(&rgb).map_err(err)?;
+    }
+    Ok(out)
+}
+
+/// Nearest physics vertex to a parameter point on the given slit side, not pinned.
+fn nearest_vertex(meshes: &FaceMeshes, uv: [f64; 2], side: SlitSide, pinned: &[bool]) -> Option<usize> {
+    let m = &meshes.physics;
+    (0..m.uv.len())
+        .filter(|&i| !pinned[i] && (side == SlitSide::None || m.slit[i] == side))
+        .min_by(|&a, &b| {
+            let da = (m.uv[a][0] - uv[0]).powi(2) + (m.uv[a][1] - uv[1]).powi(2);
+            let db = (m.uv[b][0] - uv[0]).powi(2) + (m.uv[b][1] - uv[1]).powi(2);
+            da.total_cmp(&db)
+        })
+}
+
+/// Generates the MJCF model and its assets from a description.
+pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
+    desc.validate()?;
+    let meshes = build_meshes(&desc.face);
+    let phys = &meshes.physics;
+    let nphys = phys.uv.len();
+    let s = &desc.face;
+    let mech = &desc.mechanics;
+
+    // Pins: the border and the nose keys.
+    let mut pinned = phys.border.clone();
+    for &k in &mech.skull_keys_uv_m {
+        if let Some(i) = nearest_vertex(&meshes, k, SlitSide::None, &vec![false; nphys]) {
+            pinned[i] = true;
+        }
+    }
+    // Anchors and jaw keys grip distinct free vertices.
+    let mut gripped: Vec<Option<String>> = vec![None; nphys];
+    let mut grip = |i: usize, who: &str| -> Result<(), MjcfError> {
+        if let Some(first) = &gripped[i] {
+            return Err(MjcfError::AnchorClash { first: first.clone(), second: who.to_string(), vertex: i });
+        }
+        gripped[i] = Some(who.to_string());
+        Ok(())
+    };
+    let anchors = desc.all_anchors();
+    let mut anchor_vertex = Vec::new();
+    for a in &anchors {
+        let side = match a.lip {
+            Lip::None => SlitSide::None,
+            Lip::Upper => SlitSide::Upper,
+            Lip::Lower => SlitSide::Lower,
+        };
+        let i = nearest_vertex(&meshes, a.uv_m, side, &pinned).ok_or_else(|| MjcfError::Invalid {
+            field: format!("anchor {}", a.actuator),
+            message: "no free skin vertex near the anchor".into(),
+        })?;
+        grip(i, &a.actuator)?;
+        anchor_vertex.push(i);
+    }
+    let mut jaw_vertex = Vec::new();
+    for (k, &uv) in mech.jaw_keys_uv_m.iter().enumerate() {
+        let i = nearest_vertex(&meshes, uv, SlitSide::None, &pinned).ok_or_else(|| MjcfError::Invalid {
+            field: format!("mechanics.jaw_keys_uv_m[{k}]"),
+            message: "no free skin vertex".into(),
+        })?;
+        grip(i, &format!("jaw key {k}"))?;
+        jaw_vertex.push(i);
+    }
+
+    let mut x = String::new();
+    let w = &mut x;
+    let sim = &desc.sim;
+    let sil = &desc.silicone;
+    let damp_time = 0.002;
+    let _ = writeln!(w, "<!-- Generated by `facetwin model build` from the description {}; do not edit. -->", desc.robot_id);
+    let _ = writeln!(w, "<mujoco model=\"{MODEL_NAME}\">");
+    let _ = writeln!(w, "  <compiler angle=\"radian\" inertiafromgeom=\"false\" autolimits=\"true\"/>");
+    let _ = writeln!(
+        w,
+        "  <option integrator=\"discrete\" solver=\"CG\" timestep=\"{}\" gravity=\"0 0 -9.81\">\n    <flag contact=\"disable\"/>\n  </option>",
+        num(sim.timestep_secs)
+    );
+    let _ = writeln!(
+        w,
+        "  <visual>\n    <global offwidth=\"1024\" offheight=\"1024\"/>\n    <quality shadowsize=\"2048\"/>\n    <headlight ambient=\"0.32 0.32 0.32\" diffuse=\"0.45 0.45 0.45\" specular=\"0.05 0.05 0.05\"/>\n  </visual>"
+    );
+    // Assets.
+    let tex_name = format!("{MODEL_NAME}_skin.png");
+    let _ = writeln!(w, "  <asset>");
+    let _ = writeln!(w, "    <texture name=\"skin\" type=\"2d\" file=\"{tex_name}\"/>");
+    let _ = writeln!(w, "    <material name=\"skin\" texture=\"skin\" specular=\"0.12\" shininess=\"0.25\"/>");
+    let _ = writeln!(w, "    <material name=\"head\" rgba=\"0.86 0.69 0.59 1\" specular=\"0.1\" shininess=\"0.2\"/>");
+    let _ = writeln!(w, "    <material name=\"sclera\" rgba=\"0.96 0.95 0.93 1\" specular=\"0.5\" shininess=\"0.8\"/>");
+    let _ = writeln!(w, "    <material name=\"iris\" rgba=\"0.33 0.22 0.13 1\" specular=\"0.4\" shininess=\"0.8\"/>");
+    let _ = writeln!(w, "    <material name=\"pupil\" rgba=\"0.03 0.03 0.03 1\" specular=\"0.6\" shininess=\"0.9\"/>");
+    let _ = writeln!(w, "    <material name=\"cavity\" rgba=\"0.25 0.07 0.07 1\"/>");
+    let _ = writeln!(w, "    <material name=\"socket\" rgba=\"0.12 0.08 0.07 1\"/>");
+    let _ = writeln!(w, "    <material name=\"teeth\" rgba=\"0.93 0.91 0.85 1\"/>");
+    let _ = writeln!(w, "    <material name=\"cloth\" rgba=\"0.18 0.2 0.24 1\"/>");
+    let _ = writeln!(w, "    <material name=\"backdrop\" rgba=\"0.55 0.58 0.62 1\"/>");
+    let r_eye = mech.eyeball_radius_m;
+    for (name, el0, el1) in [("lid_upper", 0.50f64, 1.75f64), ("lid_lower", -1.75, -0.50)] {
+        let (verts, faces) = lid_mesh(1.25, el0, el1, r_eye + 0.0003, r_eye + 0.0011);
+        let vs: Vec<String> = verts.iter().map(|&p| v3(p)).collect();
+        let fs: Vec<String> = faces.iter().map(|f| format!("{} {} {}", f[0], f[1], f[2])).collect();
+        let _ = writeln!(w, "    <mesh name=\"{name}\" vertex=\"{}\" face=\"{}\"/>", vs.join(" "), fs.join(" "));
+    }
+    let _ = writeln!(w, "  </asset>");
+
+    // World.
+    let cam = &desc.camera;
+    let fwd = normalise(sub(cam.target_m, cam.pos_m));
+    // Image right = forward x world-up; image up = right x forward.
+    let up_w = [0.0, 0.0, 1.0];
+    let right = normalise([fwd[1] * up_w[2] - fwd[2] * up_w[1], fwd[2] * up_w[0] - fwd[0] * up_w[2], fwd[0] * up_w[1] - fwd[1] * up_w[0]]);
+    let up = [right[1] * fwd[2] - right[2] * fwd[1], right[2] * fwd[0] - right[0] * fwd[2], right[0] * fwd[1] - right[1] * fwd[0]];
+    let _ = writeln!(w, "  <worldbody>");
+    // The neck is modelled inverted: the skull is fixed in the world and the neck chain carries
+    // the torso and the room (camera, lights, backdrop) around it. Relative motion is the same, so
+    // the camera sees a turning head; but the skin's DOFs stay in a kinematic tree of their own.
+    // (Under the neck, every skin vertex couples with the neck joints in the mass matrix and the
+    // discrete integrator's effective-metric solve stops converging; see mjcf/README.md.)
+    let _ = writeln!(w, "    <body name=\"skull\" pos=\"0 0 0\">");
+    let nb = mech.neck_base_m;
+    let nkp = sim.neck_kp;
+    let neck_damping = |kp: f64| num(kp * damp_time);
+    let skull_base = [0.0, 0.0, -0.09];
+    let _ = writeln!(w, "      <geom name=\"cranium\" type=\"ellipsoid\" pos=\"-0.035 0 0\" size=\"0.092 0.074 0.112\" material=\"head\"/>");
+    let _ = writeln!(w, "      <body name=\"neck\" pos=\"{}\" gravcomp=\"1\">", v3(skull_base));
+    let _ = writeln!(w, "        <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>");
+    let _ = writeln!(w, "        <joint name=\"head_nod\" type=\"hinge\" axis=\"0 -1 0\" damping=\"{}\"/>", neck_damping(nkp));
+    let _ = writeln!(w, "        <geom name=\"neck\" type=\"capsule\" fromto=\"0 0 0 {}\" size=\"0.042\" material=\"head\"/>", v3(sub(nb, skull_base)));
+    let _ = writeln!(w, "        <body name=\"torso\" pos=\"{}\" gravcomp=\"1\">", v3(sub(nb, skull_base)));
+    let _ = writeln!(w, "          <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>");
+    let _ = writeln!(w, "          <joint name=\"neck_roll\" type=\"hinge\" axis=\"-1 0 0\" damping=\"{}\"/>", neck_damping(nkp));
+    let _ = writeln!(w, "          <joint name=\"neck_pitch\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>", neck_damping(nkp));
+    let _ = writeln!(w, "          <joint name=\"neck_yaw\" type=\"hinge\" axis=\"0 0 -1\" damping=\"{}\"/>", neck_damping(nkp));
+    let _ = writeln!(w, "          <geom name=\"shoulders\" type=\"box\" pos=\"-0.01 0 -0.13\" size=\"0.09 0.2 0.06\" material=\"cloth\"/>");
+    // The room hangs off the torso; its frame equals the world frame at the neutral pose.
+    let _ = writeln!(w, "          <body name=\"room\" pos=\"{}\" gravcomp=\"1\">", v3([-nb[0], -nb[1], -nb[2]]));
+    let _ = writeln!(w, "            <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>");
+    let _ = writeln!(w, "            <light name=\"key\" pos=\"0.6 0.35 0.45\" dir=\"-0.75 -0.4 -0.5\" directional=\"true\" diffuse=\"0.5 0.48 0.45\" specular=\"0.1 0.1 0.1\" castshadow=\"false\"/>");
+    let _ = writeln!(w, "            <light name=\"fill\" pos=\"0.6 -0.4 0.1\" dir=\"-0.8 0.5 -0.1\" directional=\"true\" diffuse=\"0.2 0.2 0.22\" specular=\"0 0 0\" castshadow=\"false\"/>");
+    let _ = writeln!(
+        w,
+        "            <camera name=\"{CAMERA_NAME}\" pos=\"{}\" xyaxes=\"{} {}\" fovy=\"{}\" resolution=\"{} {}\"/>",
+        v3(cam.pos_m),
+        v3(right),
+        v3(up),
+        num(cam.fovy_deg),
+        cam.width_px,
+        cam.height_px
+    );
+    let _ = writeln!(w, "            <geom name=\"backdrop\" type=\"box\" pos=\"-0.35 0 0\" size=\"0.005 1 1\" material=\"backdrop\"/>");
+    let _ = writeln!(w, "          </body>\n        </body>\n      </body>");
+    // Back of the head, sockets, mouth cavity, upper teeth.
+    let [ecu, ecv] = s.eye_centre_m;
+    let eye_x = s.depth(ecu, ecv) - mech.eyeball_inset_m;
+    for (side, sign) in [("l", 1.0), ("r", -1.0)] {
+        let _ = writeln!(
+            w,
+            "            <geom name=\"socket_{side}\" type=\"ellipsoid\" pos=\"{}\" size=\"0.006 0.017 0.01\" material=\"socket\"/>",
+            v3([eye_x - 0.003, sign * ecu, ecv])
+        );
+    }
+    let mv = s.mouth_v_m;
+    let mouth_x = s.depth(0.0, mv);
+    let _ = writeln!(w, "            <geom name=\"mouth_cavity\" type=\"ellipsoid\" pos=\"{}\" size=\"0.012 {} 0.02\" material=\"cavity\"/>", v3([mouth_x - 0.02, 0.0, mv - 0.004]), num(s.mouth_half_width_m * 1.05));
+    let _ = writeln!(w, "            <geom name=\"teeth_upper\" type=\"box\" pos=\"{}\" size=\"0.003 {} 0.0035\" material=\"teeth\"/>", v3([mouth_x - 0.0085, 0.0, mv + 0.0045]), num(s.mouth_half_width_m * 0.62));
+
+    // Eyes and lids.
+    for (side, sign) in [("l", 1.0), ("r", -1.0)] {
+        let c = [eye_x, sign * ecu, ecv];
+        let _ = writeln!(w, "            <body name=\"eye_{side}\" pos=\"{}\">", v3(c));
+        let _ = writeln!(w, "              <inertial pos=\"0 0 0\" mass=\"0.005\" diaginertia=\"3e-7 3e-7 3e-7\"/>");
+        let rkp = sim.rotary_kp;
+        let _ = writeln!(w, "              <joint name=\"eye_{side}_yaw\" type=\"hinge\" axis=\"0 0 1\" damping=\"{}\"/>", num(rkp * damp_time));
+        let _ = writeln!(w, "              <joint name=\"eye_{side}_pitch\" type=\"hinge\" axis=\"0 -1 0\" damping=\"{}\"/>", num(rkp * damp_time));
+        let _ = writeln!(w, "              <geom name=\"sclera_{side}\" type=\"sphere\" size=\"{}\" material=\"sclera\"/>", num(r_eye));
+        let _ = writeln!(w, "              <geom name=\"iris_{side}\" type=\"cylinder\" pos=\"{}\" zaxis=\"1 0 0\" size=\"{} 0.0004\" material=\"iris\"/>", v3([r_eye * 0.93, 0.0, 0.0]), num(r_eye * 0.42));
+        let _ = writeln!(w, "              <geom name=\"pupil_{side}\" type=\"cylinder\" pos=\"{}\" zaxis=\"1 0 0\" size=\"{} 0.0004\" material=\"pupil\"/>", v3([r_eye * 0.955, 0.0, 0.0]), num(r_eye * 0.18));
+        let _ = writeln!(w, "            </body>");
+        for (lid, axis) in [("upper", "0 1 0"), ("lower", "0 -1 0")] {
+            let _ = writeln!(w, "            <body name=\"lid_{lid}_{side}\" pos=\"{}\">", v3(c));
+            let _ = writeln!(w, "              <inertial pos=\"0 0 0\" mass=\"0.002\" diaginertia=\"1e-7 1e-7 1e-7\"/>");
+            let _ = writeln!(w, "              <joint name=\"lid_{lid}_{side}\" type=\"hinge\" axis=\"{axis}\" damping=\"{}\"/>", num(sim.rotary_kp * damp_time));
+            let _ = writeln!(w, "              <geom name=\"lid_{lid}_{side}\" type=\"mesh\" mesh=\"lid_{lid}\" material=\"head\"/>");
+            let _ = writeln!(w, "            </body>");
+        }
+    }
+
+    // Linkages: a slide joint per facial actuator, on the skull or the jaw.
+    let hinge = [mech.jaw_hinge_m[0], 0.0, mech.jaw_hinge_m[1]];
+    let linkage = |w: &mut String, indent: &str, ai: usize, origin: [f64; 3]| {
+        let a = &anchors[ai];
+        let p = sub(phys.pos[anchor_vertex[ai]], origin);
+        let dir = normalise(a.pull);
+        let _ = writeln!(w, "{indent}<body name=\"link_{}\" pos=\"{}\">", a.actuator, v3(p));
+        let _ = writeln!(w, "{indent}  <inertial pos=\"0 0 0\" mass=\"0.004\" diaginertia=\"1e-7 1e-7 1e-7\"/>");
+        let _ = writeln!(w, "{indent}  <joint name=\"{}\" type=\"slide\" axis=\"{}\" damping=\"{}\"/>", a.actuator, v3(dir), num(sim.linear_kp * damp_time));
+        let _ = writeln!(w, "{indent}  <geom name=\"pad_{}\" type=\"sphere\" size=\"0.002\" rgba=\"0.9 0.2 0.2 1\" group=\"4\"/>", a.actuator);
+        let _ = writeln!(w, "{indent}</body>");
+    };
+    for (ai, a) in anchors.iter().enumerate() {
+        if a.mount == Mount::Skull {
+            linkage(w, "            ", ai, [0.0; 3]);
+        }
+    }
+    let _ = writeln!(w, "            <body name=\"jaw\" pos=\"{}\">", v3(hinge));
+    let _ = writeln!(w, "              <inertial pos=\"0.06 0 -0.05\" mass=\"0.08\" diaginertia=\"1e-4 1e-4 1e-4\"/>");
+    let _ = writeln!(w, "              <joint name=\"jaw\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>", num(sim.rotary_kp * damp_time));
+    let _ = writeln!(w, "              <geom name=\"teeth_lower\" type=\"box\" pos=\"{}\" size=\"0.003 {} 0.003\" material=\"teeth\"/>", v3(sub([mouth_x - 0.0095, 0.0, mv - 0.005], hinge)), num(s.mouth_half_width_m * 0.55));
+    for (ai, a) in anchors.iter().enumerate() {
+        if a.mount == Mount::Jaw {
+            linkage(w, "              ", ai, hinge);
+        }
+    }
+    let _ = writeln!(w, "            </body>");
+
+    // The skin flex.
+    let area: f64 = phys
+        .tris
+        .iter()
+        .map(|t| {
+            let (a, b, c) = (phys.pos[t[0]], phys.pos[t[1]], phys.pos[t[2]]);
+            let e1 = sub(b, a);
+            let e2 = sub(c, a);
+            let cr = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt()
+        })
+        .sum();
+    let mass = area * sil.thickness_m * sil.density_kg_m3 * sim.skin_mass_scale;
+    let points: Vec<String> = phys.pos.iter().map(|&p| v3(p)).collect();
+    let elems: Vec<String> = phys.tris.iter().map(|t| format!("{} {} {}", t[0], t[1], t[2])).collect();
+    let _ = writeln!(
+        w,
+        "            <flexcomp name=\"{FLEX_NAME}\" type=\"direct\" dim=\"2\" dof=\"full\" radius=\"0.0008\" mass=\"{}\" group=\"3\" rgba=\"0.9 0.7 0.6 1\"\n              point=\"{}\"\n              element=\"{}\">",
+        num(mass),
+        points.join(" "),
+        elems.join(" ")
+    );
+    let _ = writeln!(w, "              <edge damping=\"{}\"/>", num(sil.damping));
+    let _ = writeln!(
+        w,
+        "              <elasticity young=\"{}\" poisson=\"{}\" thickness=\"{}\" elastic2d=\"stretch\"/>",
+        num(sil.young_pa),
+        num(sil.poisson),
+        num(sil.thickness_m)
+    );
+    let _ = writeln!(w, "              <contact contype=\"0\" conaffinity=\"0\" selfcollide=\"none\"/>");
+    let pins: Vec<String> = (0..nphys).filter(|&i| pinned[i]).map(|i| i.to_string()).collect();
+    let _ = writeln!(w, "              <pin id=\"{}\"/>", pins.join(" "));
+    let _ = writeln!(w, "            </flexcomp>");
+    let _ = writeln!(w, "    </body>\n  </worldbody>");
+
+    // The render skin, bound to the flex vertex bodies (pinned vertices ride the skull).
+    let render = &meshes.render;
+    let verts: Vec<String> = render.pos.iter().map(|&p| v3(p)).collect();
+    let texcoord: Vec<String> = render
+        .uv
+        .iter()
+        .map(|p| {
+            let sx = (p[0] + s.half_width_m) / (2.0 * s.half_width_m);
+            let ty = (s.top_m - p[1]) / (s.top_m - s.chin_m);
+            format!("{} {}", num(sx), num(ty))
+        })
+        .collect();
+    let faces: Vec<String> = render.tris.iter().map(|t| format!("{} {} {}", t[0], t[1], t[2])).collect();
+    let _ = writeln!(w, "  <deformable>");
+    let _ = writeln!(
+        w,
+        "    <skin name=\"{SKIN_NAME}\" material=\"skin\" group=\"0\"\n      vertex=\"{}\"\n      texcoord=\"{}\"\n      face=\"{}\">",
+        verts.join(" "),
+        texcoord.join(" "),
+        faces.join(" ")
+    );
+    // Bones: one per free physics vertex, one for the skull.
+    let mut per_bone: Vec<Vec<(usize, f64)>> = vec![Vec::new(); nphys + 1];
+    for (rv, b) in meshes.binding.iter().enumerate() {
+        for &(pv, wgt) in b {
+            let bone = if pinned[pv] { nphys } else { pv };
+            per_bone[bone].push((rv, wgt));
+        }
+    }
+    for (bone, list) in per_bone.iter_mut().enumerate() {
+        // Merge duplicate render vertices on the skull bone (several pinned corners).
+        list.sort_by_key(|&(rv, _)| rv);
+        let mut merged: Vec<(usize, f64)> = Vec::new();
+        for &(rv, wgt) in list.iter() {
+            match merged.last_mut() {
+                Some(last) if last.0 == rv => last.1 += wgt,
+                _ => merged.push((rv, wgt)),
+            }
+        }
+        if merged.is_empty() {
+            continue;
+        }
+        let (body, bind) = if bone == nphys { ("skull".to_string(), [0.0; 3]) } else { (format!("{FLEX_NAME}_{bone}"), phys.pos[bone]) };
+        let ids: Vec<String> = merged.iter().map(|p| p.0.to_string()).collect();
+        let ws: Vec<String> = merged.iter().map(|p| num(p.1)).collect();
+        let _ = writeln!(
+            w,
+            "      <bone body=\"{body}\" bindpos=\"{}\" bindquat=\"1 0 0 0\" vertid=\"{}\" vertweight=\"{}\"/>",
+            v3(bind),
+            ids.join(" "),
+            ws.join(" ")
+        );
+    }
+    let _ = writeln!(w, "    </skin>\n  </deformable>");
+
+    // Equalities: anchor pads, jaw keys, yoked joints.
+    let _ = writeln!(w, "  <equality>");
+    for (ai, a) in anchors.iter().enumerate() {
+        let _ = writeln!(w, "    <connect name=\"grip_{}\" body1=\"{FLEX_NAME}_{}\" body2=\"link_{}\" anchor=\"0 0 0\"/>", a.actuator, anchor_vertex[ai], a.actuator);
+    }
+    for (k, &vi) in jaw_vertex.iter().enumerate() {
+        let _ = writeln!(w, "    <connect name=\"jaw_key_{k}\" body1=\"{FLEX_NAME}_{vi}\" body2=\"jaw\" anchor=\"0 0 0\"/>");
+    }
+    let _ = writeln!(w, "    <joint name=\"yoke_tilt\" joint1=\"eye_r_pitch\" joint2=\"eye_l_pitch\" polycoef=\"0 1 0 0 0\"/>");
+    let _ = writeln!(w, "    <joint name=\"lids_upper\" joint1=\"lid_upper_r\" joint2=\"lid_upper_l\" polycoef=\"0 1 0 0 0\"/>");
+    let _ = writeln!(w, "    <joint name=\"lids_lower\" joint1=\"lid_lower_r\" joint2=\"lid_lower_l\" polycoef=\"0 1 0 0 0\"/>");
+    let _ = writeln!(w, "  </equality>");
+    let _ = writeln!(w, "  <tendon>");
+    let _ = writeln!(w, "    <fixed name=\"eyes_pan\">\n      <joint joint=\"eye_l_yaw\" coef=\"0.5\"/>\n      <joint joint=\"eye_r_yaw\" coef=\"0.5\"/>\n    </fixed>");
+    let _ = writeln!(w, "    <fixed name=\"eyes_vergence\">\n      <joint joint=\"eye_r_yaw\" coef=\"0.5\"/>\n      <joint joint=\"eye_l_yaw\" coef=\"-0.5\"/>\n    </fixed>");
+    let _ = writeln!(w, "  </tendon>");
+
+    // Actuators, in the order of the actuator map.
+    let _ = writeln!(w, "  <actuator>");
+    for spec in ACTUATORS.iter() {
+        let (target, kind, kp) = match spec.name {
+            "jaw_open" => ("joint=\"jaw\"".to_string(), "joint", sim.rotary_kp * 4.0),
+            "eyes_pan" => ("tendon=\"eyes_pan\"".to_string(), "tendon", sim.rotary_kp),
+            "eyes_vergence" => ("tendon=\"eyes_vergence\"".to_string(), "tendon", sim.rotary_kp),
+            "eyes_tilt" => ("joint=\"eye_l_pitch\"".to_string(), "joint", sim.rotary_kp),
+            "upper_lids" => ("joint=\"lid_upper_l\"".to_string(), "joint", sim.rotary_kp),
+            "lower_lids" => ("joint=\"lid_lower_l\"".to_string(), "joint", sim.rotary_kp),
+            n if n.starts_with("neck_") || n == "head_nod" => (format!("joint=\"{n}\""), "joint", sim.neck_kp),
+            n => (format!("joint=\"{n}\""), "joint", if spec.motion == Motion::Linear { sim.linear_kp } else { sim.rotary_kp }),
+        };
+        let _ = kind;
+        let _ = writeln!(
+            w,
+            "    <position name=\"{}\" {target} kp=\"{}\" ctrlrange=\"{} {}\"/>",
+            spec.name,
+            num(kp),
+            num(spec.min_si),
+            num(spec.max_si)
+        );
+    }
+    let _ = writeln!(w, "  </actuator>");
+    let _ = writeln!(w, "</mujoco>");
+
+    let landmarks = landmark_set(s, render, SKIN_NAME, [r_eye * 0.96, 0.0, 0.0]);
+    let landmark_json = serde_json::to_string_pretty(&landmarks)
+        .map_err(|e| MjcfError::Invalid { field: "landmarks".into(), message: e.to_string() })?;
+    let files = vec![
+        GeneratedFile { name: format!("{MODEL_NAME}.xml"), bytes: x.into_bytes() },
+        GeneratedFile { name: format!("{MODEL_NAME}.landmarks.json"), bytes: (landmark_json + "\n").into_bytes() },
+        GeneratedFile { name: tex_name, bytes: skin_texture(desc)? },
+    ];
+    let mut h = Sha256::new();
+    for f in &files {
+        h.update(f.name.as_bytes());
+        h.update((f.bytes.len() as u64).to_le_bytes());
+        h.update(&f.bytes);
+    }
+    let model_hash = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    Ok(GeneratedModel { files, landmarks, physics_vertices: nphys, render_vertices: render.uv.len(), model_hash })
+}

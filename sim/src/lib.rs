@@ -1,0 +1,542 @@
+//! MuJoCo simulation of the Pengrui face twin.
+//!
+//! What this crate is for: it is the only crate that links MuJoCo (through `mujoco-rs`). It loads
+//! a generated face model, applies normalised actuator commands, steps until the pose has settled
+//! (or reports divergence as an error naming the step), reads the skin's render vertices and the
+//! 68+2 landmarks in 3D and projected to the robot camera with visibility, and renders RGB and
+//! depth offscreen through EGL.
+//!
+//! What it is not for: it does not generate models (that is `facetwin-mjcf`), does not shape
+//! command trajectories or enforce safety limits (that is `facetwin-twin`), and writes no files
+//! except the model cache of [`materialise`].
+//!
+//! ## Settling
+//! The twin is quasi-static: a command sets the position actuators (held steppers) and the
+//! skin relaxes to equilibrium. The discrete integrator treats stiffness and damping implicitly,
+//! so large time steps are stable. A pose has *settled* when every DOF speed is below
+//! [`SettleOptions::speed_tol`] (1 mm/s for skin vertices and linkages, 1 mrad/s for joints).
+//! The step budget bounds the work; a pose that does not settle within it is reported as such.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
+use facetwin_mjcf::emit::{CAMERA_NAME, MODEL_NAME, SKIN_NAME};
+use facetwin_mjcf::landmarks::{LandmarkAnchor, LandmarkSet};
+use mujoco_rs::prelude::*;
+use mujoco_rs::renderer::MjRenderer;
+
+/// Everything that can go wrong in the simulator.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("{path}: cannot load model: {message}")]
+    Load { path: PathBuf, message: String },
+    #[error("{path}: landmark file: {message}")]
+    Landmarks { path: PathBuf, message: String },
+    #[error("model does not match the actuator map: {message}")]
+    ModelMismatch { message: String },
+    #[error("command for `{actuator}` is {value}: normalised commands must be finite and in [0, 1]")]
+    BadCommand { actuator: String, value: f64 },
+    #[error("simulation diverged at step {step} (t = {time_secs:.3} s): {reason}")]
+    Diverged { step: usize, time_secs: f64, reason: String },
+    #[error("rendering failed: {message}")]
+    Render { message: String },
+    #[error("no {kind} named `{name}` in the model")]
+    UnknownName { kind: &'static str, name: String },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Mjcf(#[from] facetwin_mjcf::MjcfError),
+}
+
+/// Settling parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SettleOptions {
+    /// Largest number of steps before giving up.
+    pub max_steps: usize,
+    /// Largest DOF speed (m/s or rad/s) of a settled pose.
+    pub speed_tol: f64,
+}
+
+impl Default for SettleOptions {
+    fn default() -> Self {
+        SettleOptions { max_steps: 200, speed_tol: 1e-3 }
+    }
+}
+
+/// What a settle did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SettleReport {
+    pub settled: bool,
+    pub steps: usize,
+    /// Largest DOF speed at the end.
+    pub max_speed: f64,
+}
+
+/// Landmarks of the current pose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Landmarks {
+    /// World-frame positions (m).
+    pub world_m: Vec<[f64; 3]>,
+    /// Pixel coordinates in the robot camera (x right, y down, origin top-left).
+    pub pixels: Vec<[f64; 2]>,
+    /// True where the point faces the camera and lies inside the image.
+    pub visible: Vec<bool>,
+}
+
+/// Pinhole intrinsics and pose of the robot camera.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraModel {
+    pub width_px: u32,
+    pub height_px: u32,
+    /// Focal length in pixels (square pixels).
+    pub focal_px: f64,
+    /// Camera centre in the world frame.
+    pub world_from_camera_pos: [f64; 3],
+    /// Rotation world ← camera, row-major; camera looks along its −z, x right, y up (OpenGL).
+    pub world_from_camera_rot: [f64; 9],
+}
+
+impl CameraModel {
+    /// Projects a world point to pixels; returns the pixel and the depth along the view axis.
+    pub fn project(&self, p: [f64; 3]) -> ([f64; 2], f64) {
+        let d = [p[0] - self.world_from_camera_pos[0], p[1] - self.world_from_camera_pos[1], p[2] - self.world_from_camera_pos[2]];
+        let r = &self.world_from_camera_rot;
+        // camera coords = R^T d
+        let xc = r[0] * d[0] + r[3] * d[1] + r[6] * d[2];
+        let yc = r[1] * d[0] + r[4] * d[1] + r[7] * d[2];
+        let zc = r[2] * d[0] + r[5] * d[1] + r[8] * d[2];
+        let depth = -zc;
+        let cx = f64::from(self.width_px) / 2.0;
+        let cy = f64::from(self.height_px) / 2.0;
+        ([cx + self.focal_px * xc / depth, cy - self.focal_px * yc / depth], depth)
+    }
+}
+
+/// An RGB image, rows top to bottom.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RgbImage {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<u8>,
+}
+
+struct Bone {
+    body: usize,
+    bind_pos: [f64; 3],
+    bind_quat: [f64; 4],
+    verts: Vec<(usize, f64)>,
+}
+
+enum LandmarkSource {
+    Skin { face: [usize; 3], weights: [f64; 3] },
+    Body { body: usize, pos: [f64; 3] },
+}
+
+/// A loaded face twin.
+pub struct FaceSim {
+    model: Arc<MjModel>,
+    data: MjData<Arc<MjModel>>,
+    skin_rest: Vec<[f64; 3]>,
+    skin_faces: Vec<[usize; 3]>,
+    bones: Vec<Bone>,
+    landmarks: Vec<LandmarkSource>,
+    camera_id: usize,
+    renderer: Option<(u32, u32, MjRenderer)>,
+    steps_total: usize,
+    warnings_seen: [i32; 8],
+    command: [f64; ACTUATOR_COUNT],
+}
+
+fn quat_to_mat(q: [f64; 4]) -> [f64; 9] {
+    let [w, x, y, z] = q;
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
+}
+
+fn mat_vec(m: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
+    [m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2], m[6] * v[0] + m[7] * v[1] + m[8] * v[2]]
+}
+
+fn mat_t_vec(m: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
+    [m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2], m[2] * v[0] + m[5] * v[1] + m[8] * v[2]]
+}
+
+/// Writes the model generated from `desc` into `cache_dir/<hash>/` (if not there yet) and returns
+/// the path of its XML. The folder name is the model hash, so a changed description never reuses
+/// a stale model.
+pub fn materialise(desc: &facetwin_mjcf::Description, cache_dir: &Path) -> Result<PathBuf, SimError> {
+    let generated = facetwin_mjcf::generate(desc)?;
+    let dir = cache_dir.join(&generated.model_hash[..16]);
+    let xml = dir.join(format!("{MODEL_NAME}.xml"));
+    if !xml.exists() {
+        let tmp = cache_dir.join(format!(".{}.tmp{}", &generated.model_hash[..16], std::process::id()));
+        generated.write_to(&tmp)?;
+        match std::fs::rename(&tmp, &dir) {
+            Ok(()) => {}
+            // Another process won the race: its copy is identical.
+            Err(_) if xml.exists() => {
+                let _ = std::fs::remove_dir_all(&tmp);
+            }
+            Err(source) => return Err(SimError::Io { path: dir, source }),
+        }
+    }
+    Ok(xml)
+}
+
+impl FaceSim {
+    /// Loads a generated model and the landmark file beside it (`<stem>.landmarks.json`).
+    pub fn load(xml: &Path) -> Result<Self, SimError> {
+        if !xml.is_file() {
+            return Err(SimError::Load { path: xml.to_path_buf(), message: "no such file".into() });
+        }
+        let model = MjModel::from_xml(xml).map_err(|e| SimError::Load { path: xml.to_path_buf(), message: e.to_string() })?;
+        let stem = xml.file_stem().and_then(|s| s.to_str()).unwrap_or(MODEL_NAME);
+        let lm_path = xml.with_file_name(format!("{stem}.landmarks.json"));
+        let text = std::fs::read_to_string(&lm_path).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
+        let set: LandmarkSet = serde_json::from_str(&text).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
+        Self::from_model(Arc::new(model), &set, &lm_path)
+    }
+
+    fn from_model(model: Arc<MjModel>, set: &LandmarkSet, lm_path: &Path) -> Result<Self, SimError> {
+        let m = model.ffi();
+        if m.nu as usize != ACTUATOR_COUNT {
+            return Err(SimError::ModelMismatch { message: format!("expected {ACTUATOR_COUNT} actuators, got {}", m.nu) });
+        }
+        for spec in ACTUATORS.iter() {
+            let id = model.name_to_id(MjtObjBase::mjOBJ_ACTUATOR, spec.name);
+            if id != Some(spec.index) {
+                return Err(SimError::ModelMismatch { message: format!("actuator `{}` should be number {} (got {:?})", spec.name, spec.index, id) });
+            }
+        }
+        let camera_id = model
+            .name_to_id(MjtObjBase::mjOBJ_CAMERA, CAMERA_NAME)
+            .ok_or(SimError::UnknownName { kind: "camera", name: CAMERA_NAME.into() })?;
+        let skin_id = model
+            .name_to_id(MjtObjBase::mjOBJ_SKIN, &set.skin)
+            .ok_or(SimError::UnknownName { kind: "skin", name: set.skin.clone() })?;
+        let _ = SKIN_NAME;
+        let vadr = model.skin_vertadr()[skin_id] as usize;
+        let vnum = model.skin_vertnum()[skin_id] as usize;
+        let fadr = model.skin_faceadr()[skin_id] as usize;
+        let fnum = model.skin_facenum()[skin_id] as usize;
+        let badr = model.skin_boneadr()[skin_id] as usize;
+        let bnum = model.skin_bonenum()[skin_id] as usize;
+        let skin_rest: Vec<[f64; 3]> = model.skin_vert()[vadr..vadr + vnum].iter().map(|v| v.map(f64::from)).collect();
+        let skin_faces: Vec<[usize; 3]> = model.skin_face()[fadr..fadr + fnum].iter().map(|f| f.map(|i| i as usize)).collect();
+        let mut bones = Vec::with_capacity(bnum);
+        for b in badr..badr + bnum {
+            let adr = model.skin_bonevertadr()[b] as usize;
+            let num = model.skin_bonevertnum()[b] as usize;
+            let verts = (adr..adr + num)
+                .map(|k| (model.skin_bonevertid()[k] as usize, f64::from(model.skin_bonevertweight()[k])))
+                .collect();
+            bones.push(Bone {
+                body: model.skin_bonebodyid()[b] as usize,
+                bind_pos: model.skin_bonebindpos()[b].map(f64::from),
+                bind_quat: model.skin_bonebindquat()[b].map(f64::from),
+                verts,
+            });
+        }
+        let mut landmarks = Vec::with_capacity(set.landmarks.len());
+        for l in &set.landmarks {
+            landmarks.push(match &l.anchor {
+                LandmarkAnchor::Skin { face, weights } => {
+                    let f = skin_faces.get(*face).ok_or_else(|| SimError::Landmarks {
+                        path: lm_path.to_path_buf(),
+                        message: format!("landmark {} refers to face {face}, the skin has {}", l.index, skin_faces.len()),
+                    })?;
+                    LandmarkSource::Skin { face: *f, weights: *weights }
+                }
+                LandmarkAnchor::Body { body, pos_m } => LandmarkSource::Body {
+                    body: model.name_to_id(MjtObjBase::mjOBJ_BODY, body).ok_or(SimError::UnknownName { kind: "body", name: body.clone() })?,
+                    pos: *pos_m,
+                },
+            });
+        }
+        let data = MjData::new(model.clone());
+        let mut sim = FaceSim {
+            model,
+            data,
+            skin_rest,
+            skin_faces,
+            bones,
+            landmarks,
+            camera_id,
+            renderer: None,
+            steps_total: 0,
+            warnings_seen: [0; 8],
+            command: facetwin_mjcf::actuators::neutral_command(),
+        };
+        sim.reset();
+        Ok(sim)
+    }
+
+    /// Back to the initial state with the neutral command applied (not yet settled).
+    pub fn reset(&mut self) {
+        self.data.reset();
+        self.steps_total = 0;
+        self.warnings_seen = [0; 8];
+        let neutral = facetwin_mjcf::actuators::neutral_command();
+        // The neutral command is valid by construction of the table.
+        let _ = self.set_command(&neutral);
+        self.data.forward();
+    }
+
+    /// The MuJoCo model.
+    pub fn model(&self) -> &MjModel {
+        &self.model
+    }
+
+    /// Simulation time (s).
+    pub fn time_secs(&self) -> f64 {
+        self.data.ffi().time
+    }
+
+    /// Number of DOFs of the model.
+    pub fn dof_count(&self) -> usize {
+        self.model.ffi().nv as usize
+    }
+
+    /// Number of render skin vertices.
+    pub fn skin_vertex_count(&self) -> usize {
+        self.skin_rest.len()
+    }
+
+    /// Skin triangles (render mesh).
+    pub fn skin_faces(&self) -> &[[usize; 3]] {
+        &self.skin_faces
+    }
+
+    /// Sets the normalised command (32 values in [0, 1]).
+    pub fn set_command(&mut self, normalised: &[f64; ACTUATOR_COUNT]) -> Result<(), SimError> {
+        for (spec, &a) in ACTUATORS.iter().zip(normalised) {
+            if !a.is_finite() || !(0.0..=1.0).contains(&a) {
+                return Err(SimError::BadCommand { actuator: spec.name.into(), value: a });
+            }
+        }
+        let ctrl = self.data.ctrl_mut();
+        for (spec, &a) in ACTUATORS.iter().zip(normalised) {
+            ctrl[spec.index] = spec.to_si(a);
+        }
+        self.command = *normalised;
+        Ok(())
+    }
+
+    /// The last command set.
+    pub fn command(&self) -> &[f64; ACTUATOR_COUNT] {
+        &self.command
+    }
+
+    /// Sets the command of SI actuator targets directly (used by stepper profiles).
+    pub fn set_targets_si(&mut self, si: &[f64; ACTUATOR_COUNT]) -> Result<(), SimError> {
+        let mut a = [0.0; ACTUATOR_COUNT];
+        for (slot, (spec, &x)) in a.iter_mut().zip(ACTUATORS.iter().zip(si)) {
+            *slot = spec.to_normalised(x);
+        }
+        self.set_command(&a)
+    }
+
+    fn check_health(&mut self) -> Result<(), SimError> {
+        let step = self.steps_total;
+        let time_secs = self.time_secs();
+        let d = self.data.ffi();
+        for (i, w) in d.warning.iter().enumerate().take(8) {
+            if w.number > self.warnings_seen[i] {
+                self.warnings_seen[i] = w.number;
+                let reason = match i {
+                    0 => "inertia matrix too close to singular (effective-metric solve failed)",
+                    4 => "bad qpos (NaN or huge); MuJoCo reset the state",
+                    5 => "bad qvel (NaN or huge); MuJoCo reset the state",
+                    6 => "bad qacc (NaN or huge); MuJoCo reset the state",
+                    7 => "bad ctrl",
+                    _ => continue,
+                };
+                return Err(SimError::Diverged { step, time_secs, reason: reason.into() });
+            }
+        }
+        if let Some((i, v)) = self.data.qvel().iter().enumerate().find(|(_, v)| !v.is_finite() || v.abs() > 100.0) {
+            return Err(SimError::Diverged { step, time_secs, reason: format!("DOF {i} speed {v}") });
+        }
+        Ok(())
+    }
+
+    /// Advances one time step.
+    pub fn step(&mut self) -> Result<(), SimError> {
+        self.data.step();
+        self.steps_total += 1;
+        self.check_health()
+    }
+
+    /// Largest DOF speed.
+    pub fn max_speed(&self) -> f64 {
+        self.data.qvel().iter().fold(0.0f64, |m, v| m.max(v.abs()))
+    }
+
+    /// Steps until settled or out of budget.
+    pub fn settle(&mut self, opts: &SettleOptions) -> Result<SettleReport, SimError> {
+        for k in 1..=opts.max_steps {
+            self.step()?;
+            let v = self.max_speed();
+            if v < opts.speed_tol {
+                return Ok(SettleReport { settled: true, steps: k, max_speed: v });
+            }
+        }
+        Ok(SettleReport { settled: false, steps: opts.max_steps, max_speed: self.max_speed() })
+    }
+
+    /// Actuator positions reached, in SI (m or rad): MuJoCo's actuator lengths.
+    pub fn actuator_positions_si(&self) -> [f64; ACTUATOR_COUNT] {
+        let mut out = [0.0; ACTUATOR_COUNT];
+        let len = self.data.actuator_length();
+        out.copy_from_slice(&len[..ACTUATOR_COUNT]);
+        out
+    }
+
+    /// Position (qpos) of a one-DOF joint by name.
+    pub fn joint_position(&self, name: &str) -> Result<f64, SimError> {
+        let id = self.model.name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::UnknownName { kind: "joint", name: name.into() })?;
+        let adr = self.model.jnt_qposadr()[id] as usize;
+        Ok(self.data.qpos()[adr])
+    }
+
+    /// World position of a body by name.
+    pub fn body_position(&self, name: &str) -> Result<[f64; 3], SimError> {
+        let id = self.model.name_to_id(MjtObjBase::mjOBJ_BODY, name).ok_or(SimError::UnknownName { kind: "body", name: name.into() })?;
+        Ok(self.data.xpos()[id])
+    }
+
+    /// Render-skin vertex positions (world frame, m): linear blend skinning of the flex bodies.
+    pub fn skin_vertices(&self) -> Vec<[f64; 3]> {
+        let mut out = vec![[0.0; 3]; self.skin_rest.len()];
+        let xpos = self.data.xpos();
+        let xquat = self.data.xquat();
+        for b in &self.bones {
+            let r = quat_to_mat(xquat[b.body]);
+            let rb = quat_to_mat(b.bind_quat);
+            let t = xpos[b.body];
+            for &(vi, w) in &b.verts {
+                let local = mat_t_vec(&rb, [self.skin_rest[vi][0] - b.bind_pos[0], self.skin_rest[vi][1] - b.bind_pos[1], self.skin_rest[vi][2] - b.bind_pos[2]]);
+                let p = mat_vec(&r, local);
+                for d in 0..3 {
+                    out[vi][d] += w * (t[d] + p[d]);
+                }
+            }
+        }
+        out
+    }
+
+    /// The robot camera's current intrinsics and pose.
+    pub fn camera(&self, width_px: u32, height_px: u32) -> CameraModel {
+        let fovy = self.model.cam_fovy()[self.camera_id].to_radians();
+        let focal_px = f64::from(height_px) / 2.0 / (fovy / 2.0).tan();
+        CameraModel {
+            width_px,
+            height_px,
+            focal_px,
+            world_from_camera_pos: self.data.cam_xpos()[self.camera_id],
+            world_from_camera_rot: self.data.cam_xmat()[self.camera_id],
+        }
+    }
+
+    /// Landmarks of the current pose, projected into a `width × height` image of the robot camera.
+    pub fn landmarks(&self, width_px: u32, height_px: u32) -> Landmarks {
+        let verts = self.skin_vertices();
+        let cam = self.camera(width_px, height_px);
+        let xpos = self.data.xpos();
+        let xquat = self.data.xquat();
+        let mut world_m = Vec::with_capacity(self.landmarks.len());
+        let mut pixels = Vec::with_capacity(self.landmarks.len());
+        let mut visible = Vec::with_capacity(self.landmarks.len());
+        for l in &self.landmarks {
+            let (p, normal) = match l {
+                LandmarkSource::Skin { face, weights } => {
+                    let [a, b, c] = face.map(|i| verts[i]);
+                    let p = [0, 1, 2].map(|d| weights[0] * a[d] + weights[1] * b[d] + weights[2] * c[d]);
+                    let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+                    let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+                    (p, [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]])
+                }
+                LandmarkSource::Body { body, pos } => {
+                    let r = quat_to_mat(xquat[*body]);
+                    let o = mat_vec(&r, *pos);
+                    let t = xpos[*body];
+                    ([t[0] + o[0], t[1] + o[1], t[2] + o[2]], o)
+                }
+            };
+            let (px, depth) = cam.project(p);
+            let to_cam = [cam.world_from_camera_pos[0] - p[0], cam.world_from_camera_pos[1] - p[1], cam.world_from_camera_pos[2] - p[2]];
+            let facing = normal[0] * to_cam[0] + normal[1] * to_cam[1] + normal[2] * to_cam[2] > 0.0;
+            let inside = depth > 0.0 && px[0] >= 0.0 && px[1] >= 0.0 && px[0] < f64::from(width_px) && px[1] < f64::from(height_px);
+            world_m.push(p);
+            pixels.push(px);
+            visible.push(facing && inside);
+        }
+        Landmarks { world_m, pixels, visible }
+    }
+
+    fn renderer(&mut self, width: u32, height: u32) -> Result<&mut MjRenderer, SimError> {
+        let rebuild = !matches!(&self.renderer, Some((w, h, _)) if *w == width && *h == height);
+        if rebuild {
+            self.renderer = None;
+            let r = MjRenderer::builder()
+                .width(width)
+                .height(height)
+                .rgb(true)
+                .depth(true)
+                .camera(MjvCamera::new_fixed(self.camera_id))
+                .build(&self.model)
+                .map_err(|e| SimError::Render { message: format!("{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)") })?;
+            self.renderer = Some((width, height, r));
+        }
+        match &mut self.renderer {
+            Some((_, _, r)) => Ok(r),
+            None => Err(SimError::Render { message: "renderer unavailable".into() }),
+        }
+    }
+
+    /// Renders the robot camera's view; returns RGB (and depth in metres, rows top to bottom).
+    pub fn render(&mut self, width: u32, height: u32) -> Result<(RgbImage, Vec<f32>), SimError> {
+        // Borrow juggling: the renderer needs `&mut data` while living in `self`.
+        let mut slot = self.renderer.take();
+        if slot.is_none() || !matches!(&slot, Some((w, h, _)) if *w == width && *h == height) {
+            self.renderer(width, height)?;
+            slot = self.renderer.take();
+        }
+        let Some((w, h, mut r)) = slot else {
+            return Err(SimError::Render { message: "renderer unavailable".into() });
+        };
+        let result = (|| {
+            r.sync_data(&mut self.data).map_err(|e| SimError::Render { message: e.to_string() })?;
+            r.render().map_err(|e| SimError::Render { message: e.to_string() })?;
+            let rgb = r.rgb_flat().ok_or(SimError::Render { message: "no RGB buffer".into() })?.to_vec();
+            let depth = r.depth_flat().map(|d| d.to_vec()).unwrap_or_default();
+            Ok((RgbImage { width, height, data: rgb }, depth))
+        })();
+        self.renderer = Some((w, h, r));
+        result
+    }
+}
+
+/// Encodes an RGB image as PNG bytes.
+pub fn encode_png(img: &RgbImage) -> Result<Vec<u8>, SimError> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, img.width, img.height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let err = |e: png::EncodingError| SimError::Render { message: e.to_string() };
+        let mut w = enc.write_header().map_err(err)?;
+        w.write_image_data(&img.data).map_err(err)?;
+    }
+    Ok(out)
+}

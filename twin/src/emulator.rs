@@ -1,0 +1,589 @@
+//! The device side of the protocol: [`Emulator`] reads instruction packets from a [`Port`] and
+//! answers as 32 Pengrui actuator nodes (ids 1..=32, one per actuator), each with its own control
+//! table ([`crate::dxl::control_table`]). What the actuators do is behind [`VirtualActuators`]:
+//! [`KinematicActuators`] is a plain kinematic stepper model (the trapezoidal profile of
+//! [`crate::profile`], optional hard stops); a MuJoCo-backed implementation plugs in the same way.
+//!
+//! Clock: [`EmulatorClock::Lockstep`] advances only when the host writes the vendor register
+//! `SIM_ADVANCE_US` (deterministic; what tests and the twin use), [`EmulatorClock::Wall`] follows
+//! real time (a stand-in for a real robot).
+//!
+//! [`FaultPlan`] injects the faults a real bus has (corrupted CRC, silent nodes, garbage on the
+//! line, hardware errors, the device dying or hanging mid-cycle) for tests of the host side.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
+
+use crate::bus::rated_limits;
+use crate::calibration::Calibration;
+use crate::dxl::control_table::{self as ct, Field};
+use crate::dxl::framing::{BROADCAST_ID, Decoder, Packet};
+use crate::dxl::instructions::{self as ins, ERROR_ALERT, Instruction, ResultFault};
+use crate::error::Result;
+use crate::port::Port;
+use crate::profile::{ProfileLimits, StepperBank, StepperSample};
+
+/// The actuators behind the emulated nodes. Index `i` is node id `i + 1`. Units: steps, seconds.
+pub trait VirtualActuators: Send {
+    /// Number of actuators (ids 1..=len).
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    fn set_goal(&mut self, index: usize, goal_steps: i32);
+    fn set_limits(&mut self, index: usize, limits: ProfileLimits);
+    fn set_torque(&mut self, index: usize, on: bool);
+    /// Advances the actuators' time by `dt_secs`.
+    fn advance(&mut self, dt_secs: f64);
+    fn sample(&self, index: usize) -> StepperSample;
+    /// Hardware error bits the actuator raises by itself (0 = none).
+    fn hardware_error(&self, _index: usize) -> u8 {
+        0
+    }
+    /// The node was rebooted.
+    fn reboot(&mut self, _index: usize) {}
+}
+
+/// Kinematic stepper model: each actuator follows its trapezoidal profile exactly; optional hard
+/// stops where it stalls.
+#[derive(Clone, Debug)]
+pub struct KinematicActuators {
+    bank: StepperBank,
+}
+
+impl Default for KinematicActuators {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl KinematicActuators {
+    /// At rest at the nominal neutral pose, rated limits, no hard stops.
+    pub fn new() -> Self {
+        let cal = Calibration::nominal();
+        let start: Vec<i32> = (0..ACTUATOR_COUNT).map(|i| cal.neutral_steps(i)).collect();
+        Self { bank: StepperBank::new(&start, &rated_limits()) }
+    }
+
+    /// Hard stops at every actuator's rated range, like the real face.
+    pub fn with_rated_hard_stops(mut self) -> Self {
+        for s in ACTUATORS.iter() {
+            self.set_hard_stops_si(s.index, Some((s.min_si, s.max_si)));
+        }
+        self
+    }
+
+    /// Sets (or removes) the hard stops of one actuator, in SI.
+    pub fn set_hard_stops_si(&mut self, index: usize, stops_si: Option<(f64, f64)>) {
+        if let Some(spec) = ACTUATORS.get(index) {
+            let s = spec.si_per_step();
+            let st = |x: f64| crate::bus::steps_from_f64(x / s);
+            self.bank.set_hard_stops(index, stops_si.map(|(a, b)| (st(a), st(b))));
+        }
+    }
+
+    pub fn bank(&self) -> &StepperBank {
+        &self.bank
+    }
+    pub fn bank_mut(&mut self) -> &mut StepperBank {
+        &mut self.bank
+    }
+}
+
+impl VirtualActuators for KinematicActuators {
+    fn len(&self) -> usize {
+        self.bank.len()
+    }
+    fn set_goal(&mut self, index: usize, goal_steps: i32) {
+        self.bank.set_goal(index, goal_steps);
+    }
+    fn set_limits(&mut self, index: usize, limits: ProfileLimits) {
+        self.bank.set_limits(index, limits);
+    }
+    fn set_torque(&mut self, index: usize, on: bool) {
+        self.bank.set_torque(index, on);
+    }
+    fn advance(&mut self, dt_secs: f64) {
+        self.bank.advance(dt_secs);
+    }
+    fn sample(&self, index: usize) -> StepperSample {
+        self.bank.sample(index)
+    }
+}
+
+/// How the emulator's time passes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EmulatorClock {
+    /// Only when the host writes `SIM_ADVANCE_US` (deterministic).
+    Lockstep,
+    /// Real time (the one place in this crate that follows the wall clock, as a real device does).
+    Wall,
+}
+
+/// Faults to inject (shared with the test through [`EmulatorHandle::faults`]).
+#[derive(Clone, Debug, Default)]
+pub struct FaultPlan {
+    /// `(id, n)`: corrupt the CRC of the next `n` replies of node `id`.
+    pub corrupt_crc: Vec<(u8, u32)>,
+    /// Nodes that never answer.
+    pub silent: Vec<u8>,
+    /// Put line garbage (including a partial header) before every reply.
+    pub garbage_before_replies: bool,
+    /// `(id, bits)`: raise these hardware error bits on node `id` (cleared by a reboot).
+    pub hardware_error: Vec<(u8, u8)>,
+    /// Close the port (the device is gone) after this many more replies.
+    pub die_after_replies: Option<u64>,
+    /// Stop answering anything (port stays open) after this many more replies.
+    pub hang_after_replies: Option<u64>,
+}
+
+/// Counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EmulatorStats {
+    pub packets: u64,
+    pub replies: u64,
+    pub bad_frames: u64,
+    pub advances: u64,
+}
+
+struct Node {
+    table: Vec<u8>,
+    hw_error: u8,
+}
+
+fn put(table: &mut [u8], f: Field, bytes: &[u8]) {
+    let a = usize::from(f.addr);
+    if let Some(dst) = table.get_mut(a..a + bytes.len()) {
+        dst.copy_from_slice(bytes);
+    }
+}
+
+fn get_u32(table: &[u8], f: Field) -> u32 {
+    ct::le_i32(table, usize::from(f.addr)) as u32
+}
+
+fn overlaps(addr: u16, len: usize, f: Field) -> bool {
+    usize::from(addr) < usize::from(f.end()) && usize::from(addr) + len > usize::from(f.addr)
+}
+
+impl Node {
+    fn new(id: u8, rated: ProfileLimits) -> Self {
+        let mut table = vec![0u8; ct::TABLE_LEN];
+        let (v, a) = rated.to_wire();
+        put(&mut table, ct::MODEL_NUMBER, &ct::PENGRUI_MODEL_NUMBER.to_le_bytes());
+        put(&mut table, ct::FIRMWARE_VERSION, &[ct::PENGRUI_FIRMWARE]);
+        put(&mut table, ct::ID, &[id]);
+        put(&mut table, ct::BAUD_RATE, &[3]);
+        put(&mut table, ct::OPERATING_MODE, &[4]);
+        put(&mut table, ct::ACCELERATION_LIMIT, &a.to_le_bytes());
+        put(&mut table, ct::VELOCITY_LIMIT, &v.to_le_bytes());
+        put(&mut table, ct::MAX_POSITION_LIMIT, &i32::MAX.to_le_bytes());
+        put(&mut table, ct::MIN_POSITION_LIMIT, &i32::MIN.to_le_bytes());
+        put(&mut table, ct::STATUS_RETURN_LEVEL, &[2]);
+        put(&mut table, ct::PRESENT_INPUT_VOLTAGE, &120u16.to_le_bytes());
+        put(&mut table, ct::PRESENT_TEMPERATURE, &[30]);
+        Self { table, hw_error: 0 }
+    }
+
+    fn torque(&self) -> bool {
+        self.table[usize::from(ct::TORQUE_ENABLE.addr)] != 0
+    }
+
+    fn limits(&self, fallback: ProfileLimits) -> ProfileLimits {
+        let cap = ProfileLimits::from_wire(get_u32(&self.table, ct::VELOCITY_LIMIT), get_u32(&self.table, ct::ACCELERATION_LIMIT), fallback);
+        ProfileLimits::from_wire(get_u32(&self.table, ct::PROFILE_VELOCITY), get_u32(&self.table, ct::PROFILE_ACCELERATION), cap).min(cap)
+    }
+}
+
+/// The emulated chain of 32 nodes on one port.
+pub struct Emulator<P: Port, A: VirtualActuators> {
+    port: Option<P>,
+    act: A,
+    nodes: Vec<Node>,
+    rated: Vec<ProfileLimits>,
+    decoder: Decoder,
+    rx: Vec<u8>,
+    tx: Vec<u8>,
+    clock: EmulatorClock,
+    time_us: u64,
+    wall_last: Option<Instant>,
+    faults: Arc<Mutex<FaultPlan>>,
+    hung: bool,
+    stats: EmulatorStats,
+}
+
+fn lock(f: &Mutex<FaultPlan>) -> MutexGuard<'_, FaultPlan> {
+    f.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl<P: Port, A: VirtualActuators> Emulator<P, A> {
+    pub fn new(port: P, mut act: A, clock: EmulatorClock) -> Self {
+        let rated = rated_limits();
+        let n = act.len();
+        let nodes = (0..n).map(|i| Node::new((i + 1) as u8, rated.get(i).copied().unwrap_or(rated[0]))).collect();
+        for i in 0..n {
+            act.set_torque(i, false);
+        }
+        Self {
+            port: Some(port),
+            act,
+            nodes,
+            rated,
+            decoder: Decoder::new(),
+            rx: vec![0; 4096],
+            tx: Vec::with_capacity(2048),
+            clock,
+            time_us: 0,
+            wall_last: None,
+            faults: Arc::new(Mutex::new(FaultPlan::default())),
+            hung: false,
+            stats: EmulatorStats::default(),
+        }
+    }
+
+    /// The fault plan, to change while running.
+    pub fn faults(&self) -> Arc<Mutex<FaultPlan>> {
+        self.faults.clone()
+    }
+    pub fn actuators(&self) -> &A {
+        &self.act
+    }
+    pub fn actuators_mut(&mut self) -> &mut A {
+        &mut self.act
+    }
+    pub fn stats(&self) -> EmulatorStats {
+        self.stats
+    }
+    /// Emulated time (s).
+    pub fn time_secs(&self) -> f64 {
+        self.time_us as f64 * 1e-6
+    }
+    /// False once the emulated device died (fault plan) or its port went away.
+    pub fn alive(&self) -> bool {
+        self.port.is_some()
+    }
+
+    fn advance(&mut self, dt_us: u64) {
+        if dt_us > 0 {
+            self.act.advance(dt_us as f64 * 1e-6);
+            self.time_us += dt_us;
+            self.stats.advances += 1;
+        }
+    }
+
+    /// Waits up to `timeout` for bytes, then handles every complete packet. Returns `Ok(false)`
+    /// when the device is gone (port closed by the peer, or a `die` fault).
+    pub fn serve(&mut self, timeout: Duration) -> Result<bool> {
+        let Some(port) = self.port.as_mut() else { return Ok(false) };
+        let n = match port.read(&mut self.rx, timeout) {
+            Ok(n) => n,
+            Err(crate::TwinError::PortGone { .. }) => {
+                self.port = None;
+                return Ok(false);
+            }
+            Err(e) => return Err(e),
+        };
+        if self.clock == EmulatorClock::Wall {
+            let now = Instant::now();
+            let last = *self.wall_last.get_or_insert(now);
+            self.wall_last = Some(now);
+            self.advance((now - last).as_micros() as u64);
+        }
+        if n == 0 || self.hung {
+            return Ok(true);
+        }
+        self.decoder.push(&self.rx[..n]);
+        while let Some(r) = self.decoder.next_packet() {
+            match r {
+                Ok(Packet::Instruction { id, instruction, params }) => {
+                    self.stats.packets += 1;
+                    self.tx.clear();
+                    let stop = self.handle(id, instruction, &params);
+                    if !self.tx.is_empty() {
+                        let out = std::mem::take(&mut self.tx);
+                        let res = match self.port.as_mut() {
+                            Some(p) => p.write_all(&out, Duration::from_millis(200)),
+                            None => Ok(()),
+                        };
+                        self.tx = out;
+                        if let Err(crate::TwinError::PortGone { .. }) = res {
+                            self.port = None;
+                            return Ok(false);
+                        }
+                        res?;
+                    }
+                    match stop {
+                        Stop::No => {}
+                        Stop::Die => {
+                            self.port = None;
+                            return Ok(false);
+                        }
+                        Stop::Hang => {
+                            self.hung = true;
+                            return Ok(true);
+                        }
+                    }
+                }
+                Ok(Packet::Status { .. }) => {} // another device's reply on a shared line
+                Err(_) => self.stats.bad_frames += 1, // never act on a bad frame
+            }
+        }
+        Ok(true)
+    }
+
+    /// Serves until `stop` is set or the device is gone.
+    pub fn run_until(&mut self, stop: &AtomicBool) -> Result<EmulatorStats> {
+        while !stop.load(Ordering::Relaxed) {
+            if !self.serve(Duration::from_millis(10))? {
+                break;
+            }
+        }
+        Ok(self.stats)
+    }
+
+    fn index_of(&self, id: u8) -> Option<usize> {
+        let i = usize::from(id).checked_sub(1)?;
+        (i < self.nodes.len()).then_some(i)
+    }
+
+    fn refresh(&mut self, i: usize) {
+        let s = self.act.sample(i);
+        let tick = ((self.time_us / 1000) % 32768) as u16;
+        let hw = self.nodes[i].hw_error | self.act.hardware_error(i);
+        let t = &mut self.nodes[i].table;
+        put(t, ct::REALTIME_TICK, &tick.to_le_bytes());
+        put(t, ct::MOVING, &[u8::from(s.moving)]);
+        put(t, ct::MOVING_STATUS, &[u8::from(s.moving) << 1 | u8::from(!s.moving)]);
+        let v = crate::bus::steps_from_f64(s.velocity_steps_per_s);
+        put(t, ct::PRESENT_VELOCITY, &v.to_le_bytes());
+        put(t, ct::PRESENT_POSITION, &s.position_steps.to_le_bytes());
+        put(t, ct::HARDWARE_ERROR_STATUS, &[hw]);
+    }
+
+    /// Appends a reply from node `id`, applying the fault plan. Returns what to do afterwards.
+    fn reply(&mut self, id: u8, fault: Option<ResultFault>, data: &[u8]) -> Stop {
+        let mut f = lock(&self.faults);
+        if f.silent.contains(&id) {
+            return Stop::No;
+        }
+        let hw = self.index_of(id).map_or(0, |i| self.nodes[i].hw_error | self.act.hardware_error(i));
+        let error = fault.map_or(0, ResultFault::code) | if hw != 0 { ERROR_ALERT } else { 0 };
+        if f.garbage_before_replies {
+            self.tx.extend_from_slice(&[0x00, 0x13, 0xFF, 0xFF, 0xFD, 0x00, 0xFF, 0xFF]);
+        }
+        let start = self.tx.len();
+        if ins::status(&mut self.tx, id, error, data).is_err() {
+            self.tx.truncate(start);
+            return Stop::No;
+        }
+        if let Some(entry) = f.corrupt_crc.iter_mut().find(|(i, n)| *i == id && *n > 0) {
+            entry.1 -= 1;
+            if let Some(last) = self.tx.last_mut() {
+                *last ^= 0x5A;
+            }
+        }
+        self.stats.replies += 1;
+        let plan = &mut *f;
+        for (counter, action) in [(&mut plan.die_after_replies, Stop::Die), (&mut plan.hang_after_replies, Stop::Hang)] {
+            if let Some(n) = counter {
+                *n = n.saturating_sub(1);
+                if *n == 0 {
+                    *counter = None;
+                    return action;
+                }
+            }
+        }
+        Stop::No
+    }
+
+    fn targets(&self, id: u8) -> Vec<usize> {
+        if id == BROADCAST_ID { (0..self.nodes.len()).collect() } else { self.index_of(id).into_iter().collect() }
+    }
+
+    fn handle(&mut self, id: u8, instruction: u8, params: &[u8]) -> Stop {
+        {
+            let mut f = lock(&self.faults);
+            for (hid, bits) in std::mem::take(&mut f.hardware_error) {
+                if let Some(i) = self.index_of(hid) {
+                    self.nodes[i].hw_error |= bits;
+                }
+            }
+        }
+        let unicast = id != BROADCAST_ID;
+        match Instruction::parse(instruction, params) {
+            Instruction::Ping => {
+                for i in self.targets(id) {
+                    let t = &self.nodes[i].table;
+                    let data = [t[0], t[1], t[usize::from(ct::FIRMWARE_VERSION.addr)]];
+                    let s = self.reply((i + 1) as u8, None, &data);
+                    if s != Stop::No {
+                        return s;
+                    }
+                }
+                Stop::No
+            }
+            Instruction::Read { addr, len } => match self.index_of(id) {
+                Some(i) => self.read_reply(i, addr, len),
+                None => Stop::No,
+            },
+            Instruction::Write { addr, data } => {
+                if addr == ct::SIM_ADVANCE_US.addr && data.len() == 4 {
+                    if self.clock == EmulatorClock::Lockstep {
+                        self.advance(u64::from(u32::from_le_bytes([data[0], data[1], data[2], data[3]])));
+                    }
+                    return if unicast && self.index_of(id).is_some() { self.reply(id, None, &[]) } else { Stop::No };
+                }
+                let targets = self.targets(id);
+                let mut fault = None;
+                for &i in &targets {
+                    fault = self.write(i, addr, data);
+                }
+                if unicast && !targets.is_empty() { self.reply(id, fault, &[]) } else { Stop::No }
+            }
+            Instruction::Reboot => match self.index_of(id) {
+                Some(i) => {
+                    let rated = self.rated[i];
+                    self.nodes[i] = Node::new(id, rated);
+                    self.act.set_torque(i, false);
+                    self.act.reboot(i);
+                    self.reply(id, None, &[])
+                }
+                None => Stop::No,
+            },
+            Instruction::SyncRead { addr, len, ids } => {
+                for &nid in ids {
+                    if let Some(i) = self.index_of(nid) {
+                        let s = self.read_reply(i, addr, len);
+                        if s != Stop::No {
+                            return s;
+                        }
+                    }
+                }
+                Stop::No
+            }
+            Instruction::SyncWrite { addr, len, data } => {
+                // All or nothing: a record set that does not fit the table is ignored whole.
+                if !ct::writable(addr, len) {
+                    return Stop::No;
+                }
+                for (nid, d) in ins::sync_write_records(data, len) {
+                    if let Some(i) = self.index_of(nid) {
+                        self.write(i, addr, d);
+                    }
+                }
+                Stop::No
+            }
+            Instruction::Unknown { .. } => {
+                if unicast && self.index_of(id).is_some() { self.reply(id, Some(ResultFault::InstructionError), &[]) } else { Stop::No }
+            }
+            Instruction::Malformed { .. } => {
+                if unicast && self.index_of(id).is_some() { self.reply(id, Some(ResultFault::DataLengthError), &[]) } else { Stop::No }
+            }
+        }
+    }
+
+    fn read_reply(&mut self, i: usize, addr: u16, len: u16) -> Stop {
+        let id = (i + 1) as u8;
+        if !ct::in_table(addr, len) {
+            return self.reply(id, Some(ResultFault::AccessError), &[]);
+        }
+        self.refresh(i);
+        let a = usize::from(addr);
+        let data = self.nodes[i].table[a..a + usize::from(len)].to_vec();
+        self.reply(id, None, &data)
+    }
+
+    /// Applies a write to node `i`; returns the fault to report, if any.
+    fn write(&mut self, i: usize, addr: u16, data: &[u8]) -> Option<ResultFault> {
+        let len = u16::try_from(data.len()).unwrap_or(u16::MAX);
+        if !ct::writable(addr, len) {
+            return Some(ResultFault::AccessError);
+        }
+        if addr < ct::RAM_START && self.nodes[i].torque() {
+            return Some(ResultFault::AccessError); // EEPROM is locked while torque is on (X-series rule)
+        }
+        let a = usize::from(addr);
+        self.nodes[i].table[a..a + data.len()].copy_from_slice(data);
+        if overlaps(addr, data.len(), ct::TORQUE_ENABLE) {
+            let on = self.nodes[i].torque();
+            self.act.set_torque(i, on);
+        }
+        let limit_fields = [ct::PROFILE_ACCELERATION, ct::PROFILE_VELOCITY, ct::ACCELERATION_LIMIT, ct::VELOCITY_LIMIT];
+        if limit_fields.iter().any(|f| overlaps(addr, data.len(), *f)) {
+            let l = self.nodes[i].limits(self.rated[i]);
+            self.act.set_limits(i, l);
+        }
+        if overlaps(addr, data.len(), ct::GOAL_POSITION) {
+            let t = &self.nodes[i].table;
+            let lo = ct::le_i32(t, usize::from(ct::MIN_POSITION_LIMIT.addr));
+            let hi = ct::le_i32(t, usize::from(ct::MAX_POSITION_LIMIT.addr));
+            let goal = ct::le_i32(t, usize::from(ct::GOAL_POSITION.addr));
+            let goal = if lo <= hi { goal.clamp(lo, hi) } else { goal };
+            if self.nodes[i].torque() {
+                self.act.set_goal(i, goal);
+            }
+        }
+        None
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stop {
+    No,
+    Die,
+    Hang,
+}
+
+/// An emulator running on its own thread.
+pub struct EmulatorHandle {
+    stop: Arc<AtomicBool>,
+    faults: Arc<Mutex<FaultPlan>>,
+    thread: Option<JoinHandle<Result<EmulatorStats>>>,
+}
+
+/// Starts `Emulator::new(port, actuators, clock)` on a thread.
+pub fn spawn_emulator<P, A>(port: P, actuators: A, clock: EmulatorClock) -> EmulatorHandle
+where
+    P: Port + 'static,
+    A: VirtualActuators + 'static,
+{
+    let mut emu = Emulator::new(port, actuators, clock);
+    let stop = Arc::new(AtomicBool::new(false));
+    let faults = emu.faults();
+    let s = stop.clone();
+    let thread = std::thread::Builder::new().name("facetwin-emulator".into()).spawn(move || emu.run_until(&s)).ok();
+    EmulatorHandle { stop, faults, thread }
+}
+
+impl EmulatorHandle {
+    /// The fault plan of the running emulator.
+    pub fn faults(&self) -> MutexGuard<'_, FaultPlan> {
+        lock(&self.faults)
+    }
+    /// True while the thread runs.
+    pub fn running(&self) -> bool {
+        self.thread.as_ref().is_some_and(|t| !t.is_finished())
+    }
+    /// Stops the thread (closing its port) and returns its counters.
+    pub fn stop(mut self) -> Result<EmulatorStats> {
+        self.join()
+    }
+    fn join(&mut self) -> Result<EmulatorStats> {
+        self.stop.store(true, Ordering::Relaxed);
+        match self.thread.take().map(|t| t.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(crate::TwinError::Unsupported { what: "a panicking emulator thread", by: "emulator".into() }),
+            None => Ok(EmulatorStats::default()),
+        }
+    }
+}
+
+impl Drop for EmulatorHandle {
+    fn drop(&mut self) {
+        let _ = self.join();
+    }
+}

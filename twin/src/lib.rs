@@ -1,0 +1,51 @@
+//! # facetwin-twin: one control interface for the face twin and the real robot
+//!
+//! **For:** driving the 32 stepper actuators of the Pengrui face through one trait, [`FaceBus`],
+//! whatever is behind it: the MuJoCo twin (`TwinBus`, wired over the `sim` crate), the real robot
+//! over a DYNAMIXEL Protocol 2.0 serial bus ([`SerialBus`]), or a [`MockBus`] for tests. Around that
+//! trait: the [`Safe`] wrapper (NaN rejection, range clamping, speed/acceleration limits, watchdog,
+//! emergency stop), [`calibration`] (sweep, versioned file, normalisation), the trapezoidal stepper
+//! [`profile`] every backend follows, and the device side of the protocol ([`emulator`]) so the
+//! real-bus code path runs end to end against a virtual robot on a pseudo-terminal.
+//!
+//! **Not for:** physics, rendering or skin simulation (that is `sim`), the robot description
+//! (`mjcf`), learning (`models`) or the command line (the root crate). Nothing here reads the wall
+//! clock except bounded I/O timeouts and the emulator's optional real-time clock.
+//!
+//! ## Layering
+//!
+//! ```text
+//! callers (generate, imitate, calibrate, CLI)
+//!    │ normalised commands, BusState
+//! safety::Safe<B: FaceBus>          NaN, clamp, limits, watchdog, e-stop
+//!    │ FaceBus
+//! MockBus │ TwinBus (sim) │ serial_bus::SerialBus<P: Port>     normalised <-> steps, one cycle per step
+//!                               │ dxl::instructions   ping/read/write/sync read/sync write/reboot
+//!                               │ dxl::framing        header, length, stuffing, CRC, decoder
+//!                               │ port::Port          mem pipe │ pty │ serial device
+//!                               ╎ (the wire)
+//!                          emulator::Emulator<P, A: VirtualActuators>   32 nodes, kinematic stepper model
+//! ```
+//!
+//! Units: everything public above the bus is normalised or SI (`position_si`, `dt_secs`); motor
+//! steps appear only in bus code and on the wire ([`dxl::control_table`]).
+
+pub mod bus;
+pub mod calibration;
+pub mod dxl;
+pub mod emulator;
+pub mod error;
+pub mod port;
+pub mod profile;
+pub mod safety;
+pub mod serial_bus;
+
+pub use bus::{ActuatorFault, ActuatorState, BusDescription, BusState, Clamped, Command, CommandReport, FaceBus, MockBus, StopMode};
+pub use calibration::{Calibration, CalibrationConfig, calibrate};
+pub use error::{Result, TwinError};
+pub use port::{MemPort, Port, mem_pipe};
+pub use profile::{ProfileLimits, StepperBank, StepperProfile};
+pub use safety::{Safe, SafetyConfig, SafetyEvent};
+pub use serial_bus::{SerialBus, SerialBusConfig, SerialClock};
+pub use emulator::{EmulatorClock, KinematicActuators, VirtualActuators, spawn_emulator};
+

@@ -106,12 +106,12 @@
               <joint name="brow_outer_raise_r" type="slide" axis="0 0 1" damping="40"/>
               <geom name="pad_brow_outer_raise_r" type="sphere" size="0.002" rgba="0.9 0.2 0.2 1" group="4"/>
             </body>
-            <body name="link_brow_lower_l" pos="0.079604 0.019 0.03475">
+            <body name="link_brow_lower_l" pos="0.076022 0.0285 0.042825">
               <inertial pos="0 0 0" mass="0.004" diaginertia="1e-7 1e-7 1e-7"/>
               <joint name="brow_lower_l" type="slide" axis="0 -0.6 -0.8" damping="40"/>
               <geom name="pad_brow_lower_l" type="sphere" size="0.002" rgba="0.9 0.2 0.2 1" group="4"/>
             </body>
-            <body name="link_brow_lower_r" pos="0.079604 -0.019 0.03475">
+            <body name="link_brow_lower_r" pos="0.076022 -0.0285 0.042825">
               <inertial pos="0 0 0" mass="0.004" diaginertia="1e-7 1e-7 1e-7"/>
               <joint name="brow_lower_r" type="slide" axis="0 0.6 -0.8" damping="40"/>
               <geom name="pad_brow_lower_r" type="sphere" size="0.002" rgba="0.9 0.2 0.2 1" group="4"/>
@@ -126,14 +126,14 @@
               <joint name="nasolabial_r" type="slide" axis="0 -0.301131 0.953583" damping="40"/>
               <geom name="pad_nasolabial_r" type="sphere" size="0.002" rgba="0.9 0.2 0.2 1" group="4"/>
             </body>
-            <body name="link_cheek_raise_l" pos="0.076953 0.0475 -0.005625">
+            <body name="link_cheek_raise_l" pos="0.079634 0.038 0.00245">
               <inertial pos="0 0 0" mass="0.004" diaginertia="1e-7 1e-7 1e-7"/>
-              <joint name="cheek_raise_l" type="slide" axis="-0.406138 0 0.913812" damping="40"/>
+              <joint name="cheek_raise_l" type="slide" axis="-0.287348 0 0.957826" damping="40"/>
               <geom name="pad_cheek_raise_l" type="sphere" size="0.002" rgba="0.9 0.2 0.2 1" group="4"/>
             </body>
-            <body name="link_cheek_raise_r" pos="0.076953 -0.0475 -0.005625">
+            <body name="link_cheek_raise_r" pos="0.079634 -0.038 0.00245">
               <inertial pos="0 0 0" mass="0.004" diaginertia="1e-7 1e-7 1e-7"/>
-              <joint name="cheek_raise_r" type="slide" axis="-0.406138 0 0.913812" damping="40"/>
+              <joint name="cheek_raise_r" type="slide" axis="-0.287348 0 0.957826" damping="40"/>
               <geom name="pad_cheek_raise_r" type="sphere" size="0.002" rgba="0.9 0.2 0.2 1" group="4"/>
             </body>
             <body name="link_lip_corner_pull_l" pos="0.07834 0.0285 -0.046">
@@ -173,7 +173,7 @@
             </body>
             <body name="jaw" pos="-0.01 0 -0.012">
               <inertial pos="0.06 0 -0.05" mass="0.08" diaginertia="1e-4 1e-4 1e-4"/>
-              <joint name="jaw" type="hinge" axis="0 1 0" damping="0.01"/>
+              <joint name="jaw" type="hinge" axis="0 1 0" damping="6"/>
               <geom name="teeth_lower" type="box" pos="0.086245 0 -0.039" size="0.003 0.015675 0.003" material="teeth"/>
               <body name="link_lip_corner_depress_l" pos="0.086039 0.0285 -0.042075">
                 <inertial pos="0 0 0" mass="0.004" diaginertia="1e-7 1e-7 1e-7"/>
@@ -435,12 +435,12 @@
     <connect name="grip_brow_inner_raise_r" body1="skin_214" body2="link_brow_inner_raise_r" anchor="0 0 0"/>
     <connect name="grip_brow_outer_raise_l" body1="skin_220" body2="link_brow_outer_raise_l" anchor="0 0 0"/>
     <connect name="grip_brow_outer_raise_r" body1="skin_210" body2="link_brow_outer_raise_r" anchor="0 0 0"/>
-    <connect name="grip_brow_lower_l" body1="skin_204" body2="link_brow_lower_l" anchor="0 0 0"/>
-    <connect name="grip_brow_lower_r" body1="skin_199" body2="link_brow_lower_r" anchor="0 0 0"/>
+    <connect name="grip_brow_lower_l" body1="skin_218" body2="link_brow_lower_l" anchor="0 0 0"/>
+    <connect name="grip_brow_lower_r" body1="skin_212" body2="link_brow_lower_r" anchor="0 0 0"/>
     <connect name="grip_nasolabial_l" body1="skin_113" body2="link_nasolabial_l" anchor="0 0 0"/>
     <connect name="grip_nasolabial_r" body1="skin_107" body2="link_nasolabial_r" anchor="0 0 0"/>
-    <connect name="grip_cheek_raise_l" body1="skin_145" body2="link_cheek_raise_l" anchor="0 0 0"/>
-    <connect name="grip_cheek_raise_r" body1="skin_135" body2="link_cheek_raise_r" anchor="0 0 0"/>
+    <connect name="grip_cheek_raise_l" body1="skin_159" body2="link_cheek_raise_l" anchor="0 0 0"/>
+    <connect name="grip_cheek_raise_r" body1="skin_151" body2="link_cheek_raise_r" anchor="0 0 0"/>
     <connect name="grip_lip_corner_pull_l" body1="skin_68" body2="link_lip_corner_pull_l" anchor="0 0 0"/>
     <connect name="grip_lip_corner_pull_r" body1="skin_62" body2="link_lip_corner_pull_r" anchor="0 0 0"/>
     <connect name="grip_lip_corner_depress_l" body1="skin_55" body2="link_lip_corner_depress_l" anchor="0 0 0"/>
@@ -481,20 +481,20 @@
     <position name="brow_lower_r" joint="brow_lower_r" kp="20000" ctrlrange="0 0.006"/>
     <position name="nasolabial_l" joint="nasolabial_l" kp="20000" ctrlrange="0 0.005"/>
     <position name="nasolabial_r" joint="nasolabial_r" kp="20000" ctrlrange="0 0.005"/>
-    <position name="cheek_raise_l" joint="cheek_raise_l" kp="20000" ctrlrange="0 0.006"/>
-    <position name="cheek_raise_r" joint="cheek_raise_r" kp="20000" ctrlrange="0 0.006"/>
+    <position name="cheek_raise_l" joint="cheek_raise_l" kp="20000" ctrlrange="0 0.008"/>
+    <position name="cheek_raise_r" joint="cheek_raise_r" kp="20000" ctrlrange="0 0.008"/>
     <position name="lip_corner_pull_l" joint="lip_corner_pull_l" kp="20000" ctrlrange="0 0.01"/>
     <position name="lip_corner_pull_r" joint="lip_corner_pull_r" kp="20000" ctrlrange="0 0.01"/>
-    <position name="lip_corner_depress_l" joint="lip_corner_depress_l" kp="20000" ctrlrange="0 0.006"/>
-    <position name="lip_corner_depress_r" joint="lip_corner_depress_r" kp="20000" ctrlrange="0 0.006"/>
-    <position name="lip_stretch_l" joint="lip_stretch_l" kp="20000" ctrlrange="0 0.007"/>
-    <position name="lip_stretch_r" joint="lip_stretch_r" kp="20000" ctrlrange="0 0.007"/>
+    <position name="lip_corner_depress_l" joint="lip_corner_depress_l" kp="20000" ctrlrange="0 0.01"/>
+    <position name="lip_corner_depress_r" joint="lip_corner_depress_r" kp="20000" ctrlrange="0 0.01"/>
+    <position name="lip_stretch_l" joint="lip_stretch_l" kp="20000" ctrlrange="0 0.012"/>
+    <position name="lip_stretch_r" joint="lip_stretch_r" kp="20000" ctrlrange="0 0.012"/>
     <position name="lip_pucker_l" joint="lip_pucker_l" kp="20000" ctrlrange="0 0.006"/>
     <position name="lip_pucker_r" joint="lip_pucker_r" kp="20000" ctrlrange="0 0.006"/>
     <position name="upper_lip_raise" joint="upper_lip_raise" kp="20000" ctrlrange="0 0.005"/>
     <position name="lower_lip_depress" joint="lower_lip_depress" kp="20000" ctrlrange="0 0.006"/>
     <position name="chin_raise" joint="chin_raise" kp="20000" ctrlrange="0 0.005"/>
-    <position name="jaw_open" joint="jaw" kp="20" ctrlrange="0 0.25"/>
+    <position name="jaw_open" joint="jaw" kp="3000" ctrlrange="0 0.25"/>
     <position name="lip_press" joint="lip_press" kp="20000" ctrlrange="0 0.004"/>
     <position name="eyes_pan" tendon="eyes_pan" kp="5" ctrlrange="-0.5 0.5"/>
     <position name="eyes_tilt" joint="eye_l_pitch" kp="5" ctrlrange="-0.35 0.35"/>

@@ -68,10 +68,12 @@ pub struct SimSettings {
     pub timestep_secs: f64,
     /// Position gain of a linear linkage (N/m): the stiffness of a held stepper through its linkage.
     pub linear_kp: f64,
-    /// Position gain of the eye, lid and jaw joints (N m/rad; the jaw gets four times this).
+    /// Position gain of the eye and lid joints (N m/rad).
     pub rotary_kp: f64,
-    /// Position gain of the neck joints (N m/rad), which carry the head against gravity.
+    /// Position gain of the neck joints (N m/rad).
     pub neck_kp: f64,
+    /// Position gain of the jaw hinge (N m/rad); it holds the lower face against the skin.
+    pub jaw_kp: f64,
     /// Mass scaling of the skin flex. The twin settles quasi-statically, so the mass only shapes
     /// the path to equilibrium; a heavier skin conditions the effective-metric solve better.
     pub skin_mass_scale: f64,

@@ -415,7 +415,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     }
     let _ = writeln!(w, "            <body name=\"jaw\" pos=\"{}\">", v3(hinge));
     let _ = writeln!(w, "              <inertial pos=\"0.06 0 -0.05\" mass=\"0.08\" diaginertia=\"1e-4 1e-4 1e-4\"/>");
-    let _ = writeln!(w, "              <joint name=\"jaw\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>", num(sim.rotary_kp * damp_time));
+    let _ = writeln!(w, "              <joint name=\"jaw\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>", num(sim.jaw_kp * damp_time));
     let _ = writeln!(w, "              <geom name=\"teeth_lower\" type=\"box\" pos=\"{}\" size=\"0.003 {} 0.003\" material=\"teeth\"/>", v3(sub([mouth_x - 0.0095, 0.0, mv - 0.005], hinge)), num(s.mouth_half_width_m * 0.55));
     for (ai, a) in anchors.iter().enumerate() {
         if a.mount == Mount::Jaw {
@@ -536,7 +536,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let _ = writeln!(w, "  <actuator>");
     for spec in ACTUATORS.iter() {
         let (target, kind, kp) = match spec.name {
-            "jaw_open" => ("joint=\"jaw\"".to_string(), "joint", sim.rotary_kp * 4.0),
+            "jaw_open" => ("joint=\"jaw\"".to_string(), "joint", sim.jaw_kp),
             "eyes_pan" => ("tendon=\"eyes_pan\"".to_string(), "tendon", sim.rotary_kp),
             "eyes_vergence" => ("tendon=\"eyes_vergence\"".to_string(), "tendon", sim.rotary_kp),
             "eyes_tilt" => ("joint=\"eye_l_pitch\"".to_string(), "joint", sim.rotary_kp),

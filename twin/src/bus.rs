@@ -30,15 +30,23 @@ pub struct Command {
 impl Command {
     /// All 32 actuators.
     pub fn all(values: &[f64; ACTUATOR_COUNT]) -> Self {
-        Self { targets: values.iter().copied().enumerate().collect() }
+        Self {
+            targets: values.iter().copied().enumerate().collect(),
+        }
     }
 
     /// All 32 actuators from a slice (must have exactly 32 values).
     pub fn from_slice(values: &[f64]) -> Result<Self> {
         if values.len() != ACTUATOR_COUNT {
-            return Err(TwinError::WrongCount { what: "command", expected: ACTUATOR_COUNT, got: values.len() });
+            return Err(TwinError::WrongCount {
+                what: "command",
+                expected: ACTUATOR_COUNT,
+                got: values.len(),
+            });
         }
-        Ok(Self { targets: values.iter().copied().enumerate().collect() })
+        Ok(Self {
+            targets: values.iter().copied().enumerate().collect(),
+        })
     }
 
     /// A named subset, e.g. `[("jaw_open", 0.8), ("eyes_pan", 0.5)]`.
@@ -46,7 +54,11 @@ impl Command {
         let targets = pairs
             .iter()
             .map(|(name, v)| {
-                actuator_by_name(name).map(|a| (a.index, *v)).ok_or_else(|| TwinError::UnknownActuator { name: (*name).to_owned() })
+                actuator_by_name(name)
+                    .map(|a| (a.index, *v))
+                    .ok_or_else(|| TwinError::UnknownActuator {
+                        name: (*name).to_owned(),
+                    })
             })
             .collect::<Result<_>>()?;
         Ok(Self { targets })
@@ -57,7 +69,9 @@ impl Command {
         if let Some(&(index, _)) = pairs.iter().find(|(i, _)| *i >= ACTUATOR_COUNT) {
             return Err(TwinError::BadIndex { index });
         }
-        Ok(Self { targets: pairs.to_vec() })
+        Ok(Self {
+            targets: pairs.to_vec(),
+        })
     }
 
     /// One actuator.
@@ -76,7 +90,9 @@ impl Command {
 
     /// The same command with every value replaced by `f(index, value)`.
     pub fn map(&self, mut f: impl FnMut(usize, f64) -> f64) -> Self {
-        Self { targets: self.targets.iter().map(|&(i, v)| (i, f(i, v))).collect() }
+        Self {
+            targets: self.targets.iter().map(|&(i, v)| (i, f(i, v))).collect(),
+        }
     }
 }
 
@@ -186,7 +202,9 @@ impl BusState {
     }
     /// First actuator with a fault.
     pub fn first_fault(&self) -> Option<(usize, ActuatorFault)> {
-        self.actuators.iter().find_map(|a| a.fault.map(|f| (a.index, f)))
+        self.actuators
+            .iter()
+            .find_map(|a| a.fault.map(|f| (a.index, f)))
     }
 }
 
@@ -273,7 +291,11 @@ forward_face_bus!(impl<B: FaceBus + ?Sized> FaceBus for &mut B);
 
 /// Steps `bus` by `dt_secs` until no actuator moves, or `timeout_secs` of bus time have passed.
 /// Returns whether it settled.
-pub fn run_until_settled<B: FaceBus + ?Sized>(bus: &mut B, dt_secs: f64, timeout_secs: f64) -> Result<bool> {
+pub fn run_until_settled<B: FaceBus + ?Sized>(
+    bus: &mut B,
+    dt_secs: f64,
+    timeout_secs: f64,
+) -> Result<bool> {
     let t0 = bus.time_secs();
     loop {
         bus.step(dt_secs)?;
@@ -288,13 +310,21 @@ pub fn run_until_settled<B: FaceBus + ?Sized>(bus: &mut B, dt_secs: f64, timeout
 
 /// Checks a time step.
 pub fn check_dt(dt_secs: f64) -> Result<()> {
-    if dt_secs.is_finite() && dt_secs > 0.0 { Ok(()) } else { Err(TwinError::BadTimeStep { dt_secs }) }
+    if dt_secs.is_finite() && dt_secs > 0.0 {
+        Ok(())
+    } else {
+        Err(TwinError::BadTimeStep { dt_secs })
+    }
 }
 
 /// Checks a slice of 32 profile limits.
 pub fn check_limits(limits: &[ProfileLimits]) -> Result<()> {
     if limits.len() != ACTUATOR_COUNT {
-        return Err(TwinError::WrongCount { what: "profile limits", expected: ACTUATOR_COUNT, got: limits.len() });
+        return Err(TwinError::WrongCount {
+            what: "profile limits",
+            expected: ACTUATOR_COUNT,
+            got: limits.len(),
+        });
     }
     Ok(())
 }
@@ -306,15 +336,24 @@ pub fn rated_limits() -> Vec<ProfileLimits> {
 
 /// Goal (steps) for a hold: where an actuator at `position_steps` moving at `velocity_steps_per_s`
 /// comes to rest braking at the profile's full deceleration.
-pub fn hold_goal_steps(position_steps: f64, velocity_steps_per_s: f64, limits: ProfileLimits) -> i32 {
+pub fn hold_goal_steps(
+    position_steps: f64,
+    velocity_steps_per_s: f64,
+    limits: ProfileLimits,
+) -> i32 {
     let l = limits.sanitized();
-    let p = position_steps + velocity_steps_per_s * velocity_steps_per_s.abs() / (2.0 * l.max_accel_steps_per_s2);
+    let p = position_steps
+        + velocity_steps_per_s * velocity_steps_per_s.abs() / (2.0 * l.max_accel_steps_per_s2);
     steps_from_f64(p)
 }
 
 /// Rounds to the nearest step, saturating at the i32 range.
 pub fn steps_from_f64(x: f64) -> i32 {
-    if x.is_nan() { 0 } else { x.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32 }
+    if x.is_nan() {
+        0
+    } else {
+        x.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+    }
 }
 
 /// A backend for tests of the layers above: an ideal stepper per actuator, following the
@@ -341,7 +380,9 @@ impl MockBus {
     pub fn new() -> Self {
         let calibration = Calibration::nominal();
         let limits = rated_limits();
-        let start: Vec<i32> = (0..ACTUATOR_COUNT).map(|i| calibration.neutral_steps(i)).collect();
+        let start: Vec<i32> = (0..ACTUATOR_COUNT)
+            .map(|i| calibration.neutral_steps(i))
+            .collect();
         let bank = StepperBank::new(&start, &limits);
         let mut m = Self {
             calibration,
@@ -349,7 +390,10 @@ impl MockBus {
             bank,
             time_secs: 0.0,
             faults: vec![None; ACTUATOR_COUNT],
-            state: BusState { time_secs: 0.0, actuators: vec![] },
+            state: BusState {
+                time_secs: 0.0,
+                actuators: vec![],
+            },
             commands: 0,
         };
         m.refresh();
@@ -368,7 +412,10 @@ impl MockBus {
     pub fn set_hard_stops_si(&mut self, index: usize, stops_si: Option<(f64, f64)>) {
         if let Some(spec) = ACTUATORS.get(index) {
             let s = spec.si_per_step();
-            self.bank.set_hard_stops(index, stops_si.map(|(a, b)| (steps_from_f64(a / s), steps_from_f64(b / s))));
+            self.bank.set_hard_stops(
+                index,
+                stops_si.map(|(a, b)| (steps_from_f64(a / s), steps_from_f64(b / s))),
+            );
             self.refresh();
         }
     }
@@ -390,13 +437,26 @@ impl MockBus {
         let actuators = (0..ACTUATOR_COUNT)
             .map(|i| {
                 let s = self.bank.sample(i);
-                let goal = self.bank.profile(i).map_or(s.position_steps, |p| p.goal_steps());
-                let mut a = ActuatorState::from_steps(i, s.position_steps, s.velocity_steps_per_s, goal, s.moving, &self.calibration);
+                let goal = self
+                    .bank
+                    .profile(i)
+                    .map_or(s.position_steps, |p| p.goal_steps());
+                let mut a = ActuatorState::from_steps(
+                    i,
+                    s.position_steps,
+                    s.velocity_steps_per_s,
+                    goal,
+                    s.moving,
+                    &self.calibration,
+                );
                 a.fault = self.faults[i].map(|bits| ActuatorFault::Hardware { bits });
                 a
             })
             .collect();
-        self.state = BusState { time_secs: self.time_secs, actuators };
+        self.state = BusState {
+            time_secs: self.time_secs,
+            actuators,
+        };
     }
 }
 
@@ -432,7 +492,8 @@ impl FaceBus for MockBus {
     fn command(&mut self, cmd: &Command) -> Result<CommandReport> {
         self.commands += 1;
         for &(i, v) in cmd.targets() {
-            self.bank.set_goal(i, self.calibration.normalised_to_steps(i, v));
+            self.bank
+                .set_goal(i, self.calibration.normalised_to_steps(i, v));
         }
         Ok(CommandReport::default())
     }
@@ -445,7 +506,11 @@ impl FaceBus for MockBus {
         self.time_secs += dt_secs;
         self.refresh();
         if let Some((i, ActuatorFault::Hardware { bits })) = self.state.first_fault() {
-            return Err(TwinError::Hardware { id: ACTUATORS[i].node_id(), name: ACTUATORS[i].name, bits });
+            return Err(TwinError::Hardware {
+                id: ACTUATORS[i].node_id(),
+                name: ACTUATORS[i].name,
+                bits,
+            });
         }
         Ok(())
     }

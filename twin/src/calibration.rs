@@ -62,7 +62,13 @@ pub struct Calibration {
     pub actuators: Vec<ActuatorCalibration>,
 }
 
-fn entry(i: usize, min_steps: i32, max_steps: i32, neutral_steps: i32, sources: (LimitSource, LimitSource)) -> ActuatorCalibration {
+fn entry(
+    i: usize,
+    min_steps: i32,
+    max_steps: i32,
+    neutral_steps: i32,
+    sources: (LimitSource, LimitSource),
+) -> ActuatorCalibration {
     let spec = &ACTUATORS[i];
     let s = spec.si_per_step();
     ActuatorCalibration {
@@ -82,7 +88,12 @@ fn entry(i: usize, min_steps: i32, max_steps: i32, neutral_steps: i32, sources: 
 impl Calibration {
     /// The actuator table's ranges (`min_si..max_si`, neutral), rounded to whole steps.
     pub fn nominal() -> Self {
-        Self::from_si_ranges("nominal", "", |spec| (spec.min_si, spec.max_si), LimitSource::Nominal)
+        Self::from_si_ranges(
+            "nominal",
+            "",
+            |spec| (spec.min_si, spec.max_si),
+            LimitSource::Nominal,
+        )
     }
 
     fn from_si_ranges(
@@ -96,7 +107,13 @@ impl Calibration {
             .map(|spec| {
                 let s = spec.si_per_step();
                 let (lo, hi) = range(spec);
-                entry(spec.index, steps_from_f64(lo / s), steps_from_f64(hi / s), steps_from_f64(spec.neutral_si() / s), (source, source))
+                entry(
+                    spec.index,
+                    steps_from_f64(lo / s),
+                    steps_from_f64(hi / s),
+                    steps_from_f64(spec.neutral_si() / s),
+                    (source, source),
+                )
             })
             .collect();
         Self {
@@ -141,7 +158,11 @@ impl Calibration {
     pub fn steps_to_normalised(&self, i: usize, steps: i32) -> f64 {
         self.get(i).map_or(0.0, |c| {
             let span = f64::from(c.max_steps) - f64::from(c.min_steps);
-            if span > 0.0 { (f64::from(steps) - f64::from(c.min_steps)) / span } else { 0.0 }
+            if span > 0.0 {
+                (f64::from(steps) - f64::from(c.min_steps)) / span
+            } else {
+                0.0
+            }
         })
     }
     /// Neutral pose of actuator `i` in steps.
@@ -160,24 +181,50 @@ impl Calibration {
     /// Checks version, that there is one entry per actuator in table order with matching names and
     /// ids, `max > min`, and that SI values agree with the steps.
     pub fn validate(&self, path: &str) -> Result<()> {
-        let bad = |reason: String| TwinError::CalibrationFile { path: path.to_owned(), reason };
+        let bad = |reason: String| TwinError::CalibrationFile {
+            path: path.to_owned(),
+            reason,
+        };
         if self.format_version != CALIBRATION_FORMAT_VERSION {
-            return Err(bad(format!("format version {} (this build reads {CALIBRATION_FORMAT_VERSION})", self.format_version)));
+            return Err(bad(format!(
+                "format version {} (this build reads {CALIBRATION_FORMAT_VERSION})",
+                self.format_version
+            )));
         }
         if self.actuators.len() != ACTUATOR_COUNT {
-            return Err(bad(format!("{} actuators, expected {ACTUATOR_COUNT}", self.actuators.len())));
+            return Err(bad(format!(
+                "{} actuators, expected {ACTUATOR_COUNT}",
+                self.actuators.len()
+            )));
         }
         for (c, spec) in self.actuators.iter().zip(ACTUATORS.iter()) {
             if c.name != spec.name || c.node_id != spec.node_id() {
-                return Err(bad(format!("entry {} is {:?} (id {}), expected {:?} (id {})", spec.index, c.name, c.node_id, spec.name, spec.node_id())));
+                return Err(bad(format!(
+                    "entry {} is {:?} (id {}), expected {:?} (id {})",
+                    spec.index,
+                    c.name,
+                    c.node_id,
+                    spec.name,
+                    spec.node_id()
+                )));
             }
             if c.max_steps <= c.min_steps {
-                return Err(bad(format!("{}: max {} <= min {} steps", c.name, c.max_steps, c.min_steps)));
+                return Err(bad(format!(
+                    "{}: max {} <= min {} steps",
+                    c.name, c.max_steps, c.min_steps
+                )));
             }
             let s = spec.si_per_step();
-            for (label, si, steps) in [("min", c.min_si, c.min_steps), ("max", c.max_si, c.max_steps), ("neutral", c.neutral_si, c.neutral_steps)] {
+            for (label, si, steps) in [
+                ("min", c.min_si, c.min_steps),
+                ("max", c.max_si, c.max_steps),
+                ("neutral", c.neutral_si, c.neutral_steps),
+            ] {
                 if !si.is_finite() || (si / s - f64::from(steps)).abs() > 0.5 {
-                    return Err(bad(format!("{}: {label}_si {si} does not match {label}_steps {steps}", c.name)));
+                    return Err(bad(format!(
+                        "{}: {label}_si {si} does not match {label}_steps {steps}",
+                        c.name
+                    )));
                 }
             }
         }
@@ -186,14 +233,18 @@ impl Calibration {
 
     /// JSON text (pretty).
     pub fn to_json(&self) -> Result<String> {
-        serde_json::to_string_pretty(self)
-            .map_err(|e| TwinError::CalibrationFile { path: "<memory>".into(), reason: e.to_string() })
+        serde_json::to_string_pretty(self).map_err(|e| TwinError::CalibrationFile {
+            path: "<memory>".into(),
+            reason: e.to_string(),
+        })
     }
 
     /// Parses and validates JSON text.
     pub fn from_json(text: &str, path: &str) -> Result<Self> {
-        let cal: Self =
-            serde_json::from_str(text).map_err(|e| TwinError::CalibrationFile { path: path.to_owned(), reason: e.to_string() })?;
+        let cal: Self = serde_json::from_str(text).map_err(|e| TwinError::CalibrationFile {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        })?;
         cal.validate(path)?;
         Ok(cal)
     }
@@ -204,7 +255,10 @@ impl Calibration {
         self.validate(&p)?;
         let text = self.to_json()?;
         let tmp = path.with_extension("json.tmp");
-        let io = |source| TwinError::Io { path: p.clone(), source };
+        let io = |source| TwinError::Io {
+            path: p.clone(),
+            source,
+        };
         std::fs::write(&tmp, text + "\n").map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)
     }
@@ -212,7 +266,10 @@ impl Calibration {
     /// Reads and validates a file.
     pub fn load(path: &Path) -> Result<Self> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TwinError::Io { path: p.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| TwinError::Io {
+            path: p.clone(),
+            source,
+        })?;
         Self::from_json(&text, &p)
     }
 }
@@ -255,7 +312,12 @@ impl Default for CalibrationConfig {
 /// Runs the calibration on `bus` and installs the result (`bus.set_calibration`). The bus's previous
 /// profile limits are restored and it is left homed at neutral. `robot_id` and `date` go into the
 /// file as given.
-pub fn calibrate<B: FaceBus + ?Sized>(bus: &mut B, cfg: &CalibrationConfig, robot_id: &str, date: &str) -> Result<Calibration> {
+pub fn calibrate<B: FaceBus + ?Sized>(
+    bus: &mut B,
+    cfg: &CalibrationConfig,
+    robot_id: &str,
+    date: &str,
+) -> Result<Calibration> {
     crate::bus::check_dt(cfg.dt_secs)?;
     let prev_cal = bus.calibration().clone();
     let prev_limits = bus.profile_limits().to_vec();
@@ -287,20 +349,41 @@ fn sweep_all<B: FaceBus + ?Sized>(
 ) -> Result<Calibration> {
     let dt = cfg.dt_secs;
     // The sweep calibration: normalised 0..1 spans the configured stops.
-    let mut sweep = Calibration::from_si_ranges(robot_id, date, |spec| {
-        let m = cfg.margin_fraction.max(0.0) * (spec.max_si - spec.min_si);
-        cfg.stops_si.get(spec.index).copied().flatten().unwrap_or((spec.min_si - m, spec.max_si + m))
-    }, LimitSource::ConfiguredStop);
+    let mut sweep = Calibration::from_si_ranges(
+        robot_id,
+        date,
+        |spec| {
+            let m = cfg.margin_fraction.max(0.0) * (spec.max_si - spec.min_si);
+            cfg.stops_si
+                .get(spec.index)
+                .copied()
+                .flatten()
+                .unwrap_or((spec.min_si - m, spec.max_si + m))
+        },
+        LimitSource::ConfiguredStop,
+    );
     sweep.backend = bus.describe().backend;
     bus.set_calibration(sweep.clone())?;
 
     // 1. Home to neutral.
     bus.home()?;
     let home_time = (0..ACTUATOR_COUNT)
-        .map(|i| move_time_secs(bus.state().actuators[i].position_steps, sweep.neutral_steps(i), prev_limits[i]))
+        .map(|i| {
+            move_time_secs(
+                bus.state().actuators[i].position_steps,
+                sweep.neutral_steps(i),
+                prev_limits[i],
+            )
+        })
         .fold(0.0, f64::max);
     if !run_until_settled(bus, dt, home_time * 2.0 + 1.0)? {
-        let (i, a) = bus.state().actuators.iter().enumerate().find(|(_, a)| a.moving).map_or((0, None), |(i, a)| (i, Some(*a)));
+        let (i, a) = bus
+            .state()
+            .actuators
+            .iter()
+            .enumerate()
+            .find(|(_, a)| a.moving)
+            .map_or((0, None), |(i, a)| (i, Some(*a)));
         return Err(TwinError::NotSettled {
             name: ACTUATORS[i].name,
             id: ACTUATORS[i].node_id(),
@@ -309,23 +392,41 @@ fn sweep_all<B: FaceBus + ?Sized>(
             within_secs: home_time * 2.0 + 1.0,
         });
     }
-    let neutral: Vec<i32> = bus.state().actuators.iter().map(|a| a.position_steps).collect();
+    let neutral: Vec<i32> = bus
+        .state()
+        .actuators
+        .iter()
+        .map(|a| a.position_steps)
+        .collect();
 
     // 2. Sweep each actuator to each side at reduced speed.
-    let sweep_limits: Vec<ProfileLimits> = prev_limits.iter().map(|l| l.scaled(cfg.sweep_speed_fraction)).collect();
+    let sweep_limits: Vec<ProfileLimits> = prev_limits
+        .iter()
+        .map(|l| l.scaled(cfg.sweep_speed_fraction))
+        .collect();
     bus.set_profile_limits(&sweep_limits)?;
     let mut out: Vec<ActuatorCalibration> = prev_cal.actuators.clone();
-    let selected: Vec<usize> = cfg.only.clone().unwrap_or_else(|| (0..ACTUATOR_COUNT).collect());
+    let selected: Vec<usize> = cfg
+        .only
+        .clone()
+        .unwrap_or_else(|| (0..ACTUATOR_COUNT).collect());
     for &i in &selected {
         let spec = ACTUATORS.get(i).ok_or(TwinError::BadIndex { index: i })?;
         let mut found = [(0i32, LimitSource::Nominal); 2];
         for (side, target) in [0.0, 1.0].into_iter().enumerate() {
             found[side] = sweep_one(bus, cfg, &sweep, i, neutral[i], target, sweep_limits[i])?;
             // Back to neutral before the other side.
-            bus.command(&Command::single(i, sweep.steps_to_normalised(i, neutral[i]))?)?;
+            bus.command(&Command::single(
+                i,
+                sweep.steps_to_normalised(i, neutral[i]),
+            )?)?;
             let back = move_time_secs(found[side].0, neutral[i], sweep_limits[i]) * 2.0 + 1.0;
             if !run_until_settled(bus, dt, back)? {
-                return Err(TwinError::Calibration { name: spec.name, id: spec.node_id(), reason: "did not return to neutral".into() });
+                return Err(TwinError::Calibration {
+                    name: spec.name,
+                    id: spec.node_id(),
+                    reason: "did not return to neutral".into(),
+                });
             }
         }
         let (mut lo, mut hi) = (found[0].0, found[1].0);
@@ -389,10 +490,14 @@ fn sweep_one<B: FaceBus + ?Sized>(
         model.advance(now - before);
         let a = bus.state().actuators[i];
         let expected = model.position_steps();
-        let tol = cfg.follow_tolerance_steps + 2.0 * model.velocity_steps_per_s().abs() * cfg.dt_secs;
+        let tol =
+            cfg.follow_tolerance_steps + 2.0 * model.velocity_steps_per_s().abs() * cfg.dt_secs;
         if (f64::from(a.position_steps) - expected).abs() > tol {
             // Stop pushing: hold where it is.
-            bus.command(&Command::single(i, sweep.steps_to_normalised(i, a.position_steps))?)?;
+            bus.command(&Command::single(
+                i,
+                sweep.steps_to_normalised(i, a.position_steps),
+            )?)?;
             return Ok((a.position_steps, LimitSource::Feedback));
         }
         if !model.moving() && !a.moving {
@@ -420,9 +525,9 @@ mod tests {
         c.validate("nominal").unwrap();
         let back = Calibration::from_json(&c.to_json().unwrap(), "mem").unwrap();
         assert_eq!(back, c);
-        for i in 0..ACTUATOR_COUNT {
+        for (i, spec) in ACTUATORS.iter().enumerate() {
             let n = c.neutral_command()[i];
-            assert!((n - ACTUATORS[i].neutral).abs() < 1e-3, "{}", ACTUATORS[i].name);
+            assert!((n - spec.neutral).abs() < 1e-3, "{}", spec.name);
             assert!((c.to_normalised(i, c.to_si(i, 0.3)) - 0.3).abs() < 1e-12);
             assert_eq!(c.normalised_to_steps(i, 0.0), c.actuators[i].min_steps);
             assert_eq!(c.normalised_to_steps(i, 1.0), c.actuators[i].max_steps);
@@ -433,7 +538,10 @@ mod tests {
     fn validation_catches_errors() {
         let mut c = Calibration::nominal();
         c.format_version = 99;
-        assert!(matches!(c.validate("x"), Err(TwinError::CalibrationFile { .. })));
+        assert!(matches!(
+            c.validate("x"),
+            Err(TwinError::CalibrationFile { .. })
+        ));
         let mut c = Calibration::nominal();
         c.actuators[3].max_steps = c.actuators[3].min_steps;
         assert!(c.validate("x").is_err());

@@ -66,7 +66,9 @@ impl KinematicActuators {
     pub fn new() -> Self {
         let cal = Calibration::nominal();
         let start: Vec<i32> = (0..ACTUATOR_COUNT).map(|i| cal.neutral_steps(i)).collect();
-        Self { bank: StepperBank::new(&start, &rated_limits()) }
+        Self {
+            bank: StepperBank::new(&start, &rated_limits()),
+        }
     }
 
     /// Hard stops at every actuator's rated range, like the real face.
@@ -82,7 +84,8 @@ impl KinematicActuators {
         if let Some(spec) = ACTUATORS.get(index) {
             let s = spec.si_per_step();
             let st = |x: f64| crate::bus::steps_from_f64(x / s);
-            self.bank.set_hard_stops(index, stops_si.map(|(a, b)| (st(a), st(b))));
+            self.bank
+                .set_hard_stops(index, stops_si.map(|(a, b)| (st(a), st(b))));
         }
     }
 
@@ -174,7 +177,11 @@ impl Node {
     fn new(id: u8, rated: ProfileLimits) -> Self {
         let mut table = vec![0u8; ct::TABLE_LEN];
         let (v, a) = rated.to_wire();
-        put(&mut table, ct::MODEL_NUMBER, &ct::PENGRUI_MODEL_NUMBER.to_le_bytes());
+        put(
+            &mut table,
+            ct::MODEL_NUMBER,
+            &ct::PENGRUI_MODEL_NUMBER.to_le_bytes(),
+        );
         put(&mut table, ct::FIRMWARE_VERSION, &[ct::PENGRUI_FIRMWARE]);
         put(&mut table, ct::ID, &[id]);
         put(&mut table, ct::BAUD_RATE, &[3]);
@@ -194,8 +201,17 @@ impl Node {
     }
 
     fn limits(&self, fallback: ProfileLimits) -> ProfileLimits {
-        let cap = ProfileLimits::from_wire(get_u32(&self.table, ct::VELOCITY_LIMIT), get_u32(&self.table, ct::ACCELERATION_LIMIT), fallback);
-        ProfileLimits::from_wire(get_u32(&self.table, ct::PROFILE_VELOCITY), get_u32(&self.table, ct::PROFILE_ACCELERATION), cap).min(cap)
+        let cap = ProfileLimits::from_wire(
+            get_u32(&self.table, ct::VELOCITY_LIMIT),
+            get_u32(&self.table, ct::ACCELERATION_LIMIT),
+            fallback,
+        );
+        ProfileLimits::from_wire(
+            get_u32(&self.table, ct::PROFILE_VELOCITY),
+            get_u32(&self.table, ct::PROFILE_ACCELERATION),
+            cap,
+        )
+        .min(cap)
     }
 }
 
@@ -224,7 +240,9 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
     pub fn new(port: P, mut act: A, clock: EmulatorClock) -> Self {
         let rated = rated_limits();
         let n = act.len();
-        let nodes = (0..n).map(|i| Node::new((i + 1) as u8, rated.get(i).copied().unwrap_or(rated[0]))).collect();
+        let nodes = (0..n)
+            .map(|i| Node::new((i + 1) as u8, rated.get(i).copied().unwrap_or(rated[0])))
+            .collect();
         for i in 0..n {
             act.set_torque(i, false);
         }
@@ -278,7 +296,9 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
     /// Waits up to `timeout` for bytes, then handles every complete packet. Returns `Ok(false)`
     /// when the device is gone (port closed by the peer, or a `die` fault).
     pub fn serve(&mut self, timeout: Duration) -> Result<bool> {
-        let Some(port) = self.port.as_mut() else { return Ok(false) };
+        let Some(port) = self.port.as_mut() else {
+            return Ok(false);
+        };
         let n = match port.read(&mut self.rx, timeout) {
             Ok(n) => n,
             Err(crate::TwinError::PortGone { .. }) => {
@@ -299,7 +319,11 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
         self.decoder.push(&self.rx[..n]);
         while let Some(r) = self.decoder.next_packet() {
             match r {
-                Ok(Packet::Instruction { id, instruction, params }) => {
+                Ok(Packet::Instruction {
+                    id,
+                    instruction,
+                    params,
+                }) => {
                     self.stats.packets += 1;
                     self.tx.clear();
                     let stop = self.handle(id, instruction, &params);
@@ -357,7 +381,11 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
         let t = &mut self.nodes[i].table;
         put(t, ct::REALTIME_TICK, &tick.to_le_bytes());
         put(t, ct::MOVING, &[u8::from(s.moving)]);
-        put(t, ct::MOVING_STATUS, &[u8::from(s.moving) << 1 | u8::from(!s.moving)]);
+        put(
+            t,
+            ct::MOVING_STATUS,
+            &[u8::from(s.moving) << 1 | u8::from(!s.moving)],
+        );
         let v = crate::bus::steps_from_f64(s.velocity_steps_per_s);
         put(t, ct::PRESENT_VELOCITY, &v.to_le_bytes());
         put(t, ct::PRESENT_POSITION, &s.position_steps.to_le_bytes());
@@ -370,10 +398,13 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
         if f.silent.contains(&id) {
             return Stop::No;
         }
-        let hw = self.index_of(id).map_or(0, |i| self.nodes[i].hw_error | self.act.hardware_error(i));
+        let hw = self
+            .index_of(id)
+            .map_or(0, |i| self.nodes[i].hw_error | self.act.hardware_error(i));
         let error = fault.map_or(0, ResultFault::code) | if hw != 0 { ERROR_ALERT } else { 0 };
         if f.garbage_before_replies {
-            self.tx.extend_from_slice(&[0x00, 0x13, 0xFF, 0xFF, 0xFD, 0x00, 0xFF, 0xFF]);
+            self.tx
+                .extend_from_slice(&[0x00, 0x13, 0xFF, 0xFF, 0xFD, 0x00, 0xFF, 0xFF]);
         }
         let start = self.tx.len();
         if ins::status(&mut self.tx, id, error, data).is_err() {
@@ -388,7 +419,10 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
         }
         self.stats.replies += 1;
         let plan = &mut *f;
-        for (counter, action) in [(&mut plan.die_after_replies, Stop::Die), (&mut plan.hang_after_replies, Stop::Hang)] {
+        for (counter, action) in [
+            (&mut plan.die_after_replies, Stop::Die),
+            (&mut plan.hang_after_replies, Stop::Hang),
+        ] {
             if let Some(n) = counter {
                 *n = n.saturating_sub(1);
                 if *n == 0 {
@@ -401,7 +435,11 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
     }
 
     fn targets(&self, id: u8) -> Vec<usize> {
-        if id == BROADCAST_ID { (0..self.nodes.len()).collect() } else { self.index_of(id).into_iter().collect() }
+        if id == BROADCAST_ID {
+            (0..self.nodes.len()).collect()
+        } else {
+            self.index_of(id).into_iter().collect()
+        }
     }
 
     fn handle(&mut self, id: u8, instruction: u8, params: &[u8]) -> Stop {
@@ -433,16 +471,26 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             Instruction::Write { addr, data } => {
                 if addr == ct::SIM_ADVANCE_US.addr && data.len() == 4 {
                     if self.clock == EmulatorClock::Lockstep {
-                        self.advance(u64::from(u32::from_le_bytes([data[0], data[1], data[2], data[3]])));
+                        self.advance(u64::from(u32::from_le_bytes([
+                            data[0], data[1], data[2], data[3],
+                        ])));
                     }
-                    return if unicast && self.index_of(id).is_some() { self.reply(id, None, &[]) } else { Stop::No };
+                    return if unicast && self.index_of(id).is_some() {
+                        self.reply(id, None, &[])
+                    } else {
+                        Stop::No
+                    };
                 }
                 let targets = self.targets(id);
                 let mut fault = None;
                 for &i in &targets {
                     fault = self.write(i, addr, data);
                 }
-                if unicast && !targets.is_empty() { self.reply(id, fault, &[]) } else { Stop::No }
+                if unicast && !targets.is_empty() {
+                    self.reply(id, fault, &[])
+                } else {
+                    Stop::No
+                }
             }
             Instruction::Reboot => match self.index_of(id) {
                 Some(i) => {
@@ -478,10 +526,18 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
                 Stop::No
             }
             Instruction::Unknown { .. } => {
-                if unicast && self.index_of(id).is_some() { self.reply(id, Some(ResultFault::InstructionError), &[]) } else { Stop::No }
+                if unicast && self.index_of(id).is_some() {
+                    self.reply(id, Some(ResultFault::InstructionError), &[])
+                } else {
+                    Stop::No
+                }
             }
             Instruction::Malformed { .. } => {
-                if unicast && self.index_of(id).is_some() { self.reply(id, Some(ResultFault::DataLengthError), &[]) } else { Stop::No }
+                if unicast && self.index_of(id).is_some() {
+                    self.reply(id, Some(ResultFault::DataLengthError), &[])
+                } else {
+                    Stop::No
+                }
             }
         }
     }
@@ -512,7 +568,12 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             let on = self.nodes[i].torque();
             self.act.set_torque(i, on);
         }
-        let limit_fields = [ct::PROFILE_ACCELERATION, ct::PROFILE_VELOCITY, ct::ACCELERATION_LIMIT, ct::VELOCITY_LIMIT];
+        let limit_fields = [
+            ct::PROFILE_ACCELERATION,
+            ct::PROFILE_VELOCITY,
+            ct::ACCELERATION_LIMIT,
+            ct::VELOCITY_LIMIT,
+        ];
         if limit_fields.iter().any(|f| overlaps(addr, data.len(), *f)) {
             let l = self.nodes[i].limits(self.rated[i]);
             self.act.set_limits(i, l);
@@ -555,8 +616,15 @@ where
     let stop = Arc::new(AtomicBool::new(false));
     let faults = emu.faults();
     let s = stop.clone();
-    let thread = std::thread::Builder::new().name("facetwin-emulator".into()).spawn(move || emu.run_until(&s)).ok();
-    EmulatorHandle { stop, faults, thread }
+    let thread = std::thread::Builder::new()
+        .name("facetwin-emulator".into())
+        .spawn(move || emu.run_until(&s))
+        .ok();
+    EmulatorHandle {
+        stop,
+        faults,
+        thread,
+    }
 }
 
 impl EmulatorHandle {
@@ -576,7 +644,10 @@ impl EmulatorHandle {
         self.stop.store(true, Ordering::Relaxed);
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(r)) => r,
-            Some(Err(_)) => Err(crate::TwinError::Unsupported { what: "a panicking emulator thread", by: "emulator".into() }),
+            Some(Err(_)) => Err(crate::TwinError::Unsupported {
+                what: "a panicking emulator thread",
+                by: "emulator".into(),
+            }),
             None => Ok(EmulatorStats::default()),
         }
     }

@@ -40,12 +40,14 @@ pub mod profile;
 pub mod safety;
 pub mod serial_bus;
 
-pub use bus::{ActuatorFault, ActuatorState, BusDescription, BusState, Clamped, Command, CommandReport, FaceBus, MockBus, StopMode};
+pub use bus::{
+    ActuatorFault, ActuatorState, BusDescription, BusState, Clamped, Command, CommandReport,
+    FaceBus, MockBus, StopMode,
+};
 pub use calibration::{Calibration, CalibrationConfig, calibrate};
+pub use emulator::{EmulatorClock, KinematicActuators, VirtualActuators, spawn_emulator};
 pub use error::{Result, TwinError};
 pub use port::{MemPort, Port, mem_pipe};
 pub use profile::{ProfileLimits, StepperBank, StepperProfile};
 pub use safety::{Safe, SafetyConfig, SafetyEvent};
 pub use serial_bus::{SerialBus, SerialBusConfig, SerialClock};
-pub use emulator::{EmulatorClock, KinematicActuators, VirtualActuators, spawn_emulator};
-

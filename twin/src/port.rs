@@ -30,7 +30,10 @@ pub trait Port: Send {
     }
     /// Closes and opens the port again (after it was gone). Not every port can.
     fn reopen(&mut self) -> Result<()> {
-        Err(TwinError::Unsupported { what: "reopen", by: self.name().to_owned() })
+        Err(TwinError::Unsupported {
+            what: "reopen",
+            by: self.name().to_owned(),
+        })
     }
 }
 
@@ -91,14 +94,25 @@ pub fn mem_pipe() -> (MemPort, MemPort) {
     let a = Arc::new(Chan::default());
     let b = Arc::new(Chan::default());
     (
-        MemPort { name: "mem:host".into(), rx: a.clone(), tx: b.clone() },
-        MemPort { name: "mem:device".into(), rx: b, tx: a },
+        MemPort {
+            name: "mem:host".into(),
+            rx: a.clone(),
+            tx: b.clone(),
+        },
+        MemPort {
+            name: "mem:device".into(),
+            rx: b,
+            tx: a,
+        },
     )
 }
 
 impl MemPort {
     fn gone(&self, reason: &str) -> TwinError {
-        TwinError::PortGone { port: self.name.clone(), reason: reason.into() }
+        TwinError::PortGone {
+            port: self.name.clone(),
+            reason: reason.into(),
+        }
     }
 }
 
@@ -115,7 +129,11 @@ impl Port for MemPort {
     }
     fn read(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize> {
         let deadline = Instant::now() + timeout;
-        let mut s = self.rx.state.lock().map_err(|_| self.gone("lock poisoned"))?;
+        let mut s = self
+            .rx
+            .state
+            .lock()
+            .map_err(|_| self.gone("lock poisoned"))?;
         loop {
             if !s.data.is_empty() {
                 let n = buf.len().min(s.data.len());
@@ -131,11 +149,20 @@ impl Port for MemPort {
             if now >= deadline || buf.is_empty() {
                 return Ok(0);
             }
-            s = self.rx.cv.wait_timeout(s, deadline - now).map_err(|_| self.gone("lock poisoned"))?.0;
+            s = self
+                .rx
+                .cv
+                .wait_timeout(s, deadline - now)
+                .map_err(|_| self.gone("lock poisoned"))?
+                .0;
         }
     }
     fn write_all(&mut self, bytes: &[u8], _timeout: Duration) -> Result<()> {
-        let mut s = self.tx.state.lock().map_err(|_| self.gone("lock poisoned"))?;
+        let mut s = self
+            .tx
+            .state
+            .lock()
+            .map_err(|_| self.gone("lock poisoned"))?;
         if s.closed {
             return Err(self.gone("peer closed the pipe"));
         }
@@ -145,7 +172,11 @@ impl Port for MemPort {
         Ok(())
     }
     fn clear_input(&mut self) -> Result<()> {
-        let mut s = self.rx.state.lock().map_err(|_| self.gone("lock poisoned"))?;
+        let mut s = self
+            .rx
+            .state
+            .lock()
+            .map_err(|_| self.gone("lock poisoned"))?;
         s.data.clear();
         Ok(())
     }
@@ -239,7 +270,11 @@ mod fd {
 
     /// Waits for `events` on `fd` at most `timeout`; returns revents (0 on timeout).
     fn wait(fd: RawFd, events: libc::c_short, timeout: Duration) -> std::io::Result<libc::c_short> {
-        let mut p = libc::pollfd { fd, events, revents: 0 };
+        let mut p = libc::pollfd {
+            fd,
+            events,
+            revents: 0,
+        };
         let ts = libc::timespec {
             tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
             tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
@@ -262,21 +297,45 @@ mod fd {
         pub fn open_serial(path: impl AsRef<Path>, baud: u32) -> Result<Self> {
             let path = path.as_ref();
             let name = path.display().to_string();
-            let speed = baud_constant(baud).ok_or_else(|| TwinError::Unsupported { what: "this baud rate", by: name.clone() })?;
+            let speed = baud_constant(baud).ok_or_else(|| TwinError::Unsupported {
+                what: "this baud rate",
+                by: name.clone(),
+            })?;
             let fd = Self::open_fd(path, &name, speed)?;
-            Ok(Self { fd: Some(fd), name, path: Some(path.to_owned()), baud, _slave_hold: None })
+            Ok(Self {
+                fd: Some(fd),
+                name,
+                path: Some(path.to_owned()),
+                baud,
+                _slave_hold: None,
+            })
         }
 
         fn open_fd(path: &Path, name: &str, speed: libc::speed_t) -> Result<OwnedFd> {
-            let io = |source| TwinError::Io { path: name.to_owned(), source };
-            let c = CString::new(path.as_os_str().as_encoded_bytes())
-                .map_err(|_| io(std::io::Error::new(std::io::ErrorKind::InvalidInput, "path contains NUL")))?;
+            let io = |source| TwinError::Io {
+                path: name.to_owned(),
+                source,
+            };
+            let c = CString::new(path.as_os_str().as_encoded_bytes()).map_err(|_| {
+                io(std::io::Error::new(
+                    std::io::ErrorKind::InvalidInput,
+                    "path contains NUL",
+                ))
+            })?;
             // SAFETY: valid C string; flags are plain ints.
-            let raw = unsafe { libc::open(c.as_ptr(), libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK | libc::O_CLOEXEC) };
+            let raw = unsafe {
+                libc::open(
+                    c.as_ptr(),
+                    libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK | libc::O_CLOEXEC,
+                )
+            };
             if raw < 0 {
                 let e = errno();
                 return Err(if e.kind() == std::io::ErrorKind::NotFound {
-                    TwinError::PortGone { port: name.to_owned(), reason: "no such device".into() }
+                    TwinError::PortGone {
+                        port: name.to_owned(),
+                        reason: "no such device".into(),
+                    }
                 } else {
                     io(e)
                 });
@@ -292,10 +351,21 @@ mod fd {
         /// Creates a pseudo-terminal in raw mode: returns the master side as a port, and the slave's
         /// path (e.g. `/dev/pts/7`) for the other side to open with [`FdPort::open_serial`].
         pub fn open_pty() -> Result<(Self, PathBuf)> {
-            let io = |source| TwinError::Io { path: "openpty".into(), source };
+            let io = |source| TwinError::Io {
+                path: "openpty".into(),
+                source,
+            };
             let (mut m, mut s): (libc::c_int, libc::c_int) = (-1, -1);
             // SAFETY: out-pointers valid; null name/termios/winsize are allowed.
-            let r = unsafe { libc::openpty(&mut m, &mut s, std::ptr::null_mut(), std::ptr::null(), std::ptr::null()) };
+            let r = unsafe {
+                libc::openpty(
+                    &mut m,
+                    &mut s,
+                    std::ptr::null_mut(),
+                    std::ptr::null(),
+                    std::ptr::null(),
+                )
+            };
             if r != 0 {
                 return Err(io(errno()));
             }
@@ -307,7 +377,11 @@ mod fd {
                 return Err(io(errno()));
             }
             // SAFETY: ttyname_r wrote a NUL-terminated string.
-            let path = PathBuf::from(unsafe { CStr::from_ptr(buf.as_ptr()) }.to_string_lossy().into_owned());
+            let path = PathBuf::from(
+                unsafe { CStr::from_ptr(buf.as_ptr()) }
+                    .to_string_lossy()
+                    .into_owned(),
+            );
             make_raw(slave.as_raw_fd(), None).map_err(io)?;
             set_nonblocking(master.as_raw_fd()).map_err(io)?;
             for fd in [master.as_raw_fd(), slave.as_raw_fd()] {
@@ -315,21 +389,41 @@ mod fd {
                 unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) };
             }
             let name = format!("pty-master:{}", path.display());
-            Ok((Self { fd: Some(master), name, path: None, baud: 0, _slave_hold: Some(slave) }, path))
+            Ok((
+                Self {
+                    fd: Some(master),
+                    name,
+                    path: None,
+                    baud: 0,
+                    _slave_hold: Some(slave),
+                },
+                path,
+            ))
         }
 
         fn raw(&self) -> Result<RawFd> {
-            self.fd.as_ref().map(|f| f.as_raw_fd()).ok_or_else(|| self.gone("closed"))
+            self.fd
+                .as_ref()
+                .map(|f| f.as_raw_fd())
+                .ok_or_else(|| self.gone("closed"))
         }
 
         fn gone(&self, reason: &str) -> TwinError {
-            TwinError::PortGone { port: self.name.clone(), reason: reason.to_owned() }
+            TwinError::PortGone {
+                port: self.name.clone(),
+                reason: reason.to_owned(),
+            }
         }
 
         fn classify(&self, e: std::io::Error) -> TwinError {
             match e.raw_os_error() {
-                Some(libc::EIO | libc::ENXIO | libc::ENODEV | libc::EPIPE | libc::EBADF) => self.gone(&e.to_string()),
-                _ => TwinError::Io { path: self.name.clone(), source: e },
+                Some(libc::EIO | libc::ENXIO | libc::ENODEV | libc::EPIPE | libc::EBADF) => {
+                    self.gone(&e.to_string())
+                }
+                _ => TwinError::Io {
+                    path: self.name.clone(),
+                    source: e,
+                },
             }
         }
     }
@@ -344,11 +438,14 @@ mod fd {
             let deadline = Instant::now() + timeout;
             loop {
                 let now = Instant::now();
-                let rev = wait(fd, libc::POLLIN, deadline.saturating_duration_since(now)).map_err(|e| self.classify(e))?;
+                let rev = wait(fd, libc::POLLIN, deadline.saturating_duration_since(now))
+                    .map_err(|e| self.classify(e))?;
                 if rev == 0 {
                     return Ok(0);
                 }
-                if rev & libc::POLLIN == 0 && rev & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
+                if rev & libc::POLLIN == 0
+                    && rev & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0
+                {
                     return Err(self.gone("hang-up"));
                 }
                 // SAFETY: buf valid for buf.len() bytes.
@@ -361,7 +458,9 @@ mod fd {
                     return Err(self.gone("end of file (hang-up)"));
                 }
                 let e = errno();
-                if e.kind() != std::io::ErrorKind::WouldBlock && e.kind() != std::io::ErrorKind::Interrupted {
+                if e.kind() != std::io::ErrorKind::WouldBlock
+                    && e.kind() != std::io::ErrorKind::Interrupted
+                {
                     return Err(self.classify(e));
                 }
                 if Instant::now() >= deadline {
@@ -381,18 +480,26 @@ mod fd {
                     continue;
                 }
                 let e = errno();
-                if n < 0 && e.kind() != std::io::ErrorKind::WouldBlock && e.kind() != std::io::ErrorKind::Interrupted {
+                if n < 0
+                    && e.kind() != std::io::ErrorKind::WouldBlock
+                    && e.kind() != std::io::ErrorKind::Interrupted
+                {
                     return Err(self.classify(e));
                 }
                 let now = Instant::now();
                 if now >= deadline {
                     return Err(TwinError::Io {
                         path: self.name.clone(),
-                        source: std::io::Error::new(std::io::ErrorKind::TimedOut, "write timed out (output buffer full)"),
+                        source: std::io::Error::new(
+                            std::io::ErrorKind::TimedOut,
+                            "write timed out (output buffer full)",
+                        ),
                     });
                 }
                 let rev = wait(fd, libc::POLLOUT, deadline - now).map_err(|e| self.classify(e))?;
-                if rev & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 && rev & libc::POLLOUT == 0 {
+                if rev & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0
+                    && rev & libc::POLLOUT == 0
+                {
                     return Err(self.gone("hang-up"));
                 }
             }
@@ -427,10 +534,16 @@ mod fd {
 
         fn reopen(&mut self) -> Result<()> {
             let Some(path) = self.path.clone() else {
-                return Err(TwinError::Unsupported { what: "reopen", by: self.name.clone() });
+                return Err(TwinError::Unsupported {
+                    what: "reopen",
+                    by: self.name.clone(),
+                });
             };
             self.fd = None;
-            let speed = baud_constant(self.baud).ok_or_else(|| TwinError::Unsupported { what: "this baud rate", by: self.name.clone() })?;
+            let speed = baud_constant(self.baud).ok_or_else(|| TwinError::Unsupported {
+                what: "this baud rate",
+                by: self.name.clone(),
+            })?;
             self.fd = Some(Self::open_fd(&path, &self.name, speed)?);
             Ok(())
         }
@@ -454,8 +567,14 @@ mod tests {
         a.write_all(b"x", Duration::ZERO).unwrap();
         drop(a);
         assert_eq!(b.read(&mut buf, Duration::from_millis(10)).unwrap(), 1);
-        assert!(matches!(b.read(&mut buf, Duration::from_millis(10)), Err(TwinError::PortGone { .. })));
-        assert!(matches!(b.write_all(b"y", Duration::ZERO), Err(TwinError::PortGone { .. })));
+        assert!(matches!(
+            b.read(&mut buf, Duration::from_millis(10)),
+            Err(TwinError::PortGone { .. })
+        ));
+        assert!(matches!(
+            b.write_all(b"y", Duration::ZERO),
+            Err(TwinError::PortGone { .. })
+        ));
     }
 
     #[cfg(unix)]
@@ -473,7 +592,9 @@ mod tests {
             got.extend_from_slice(&buf[..n]);
         }
         assert_eq!(got, bytes);
-        master.write_all(&bytes, Duration::from_millis(100)).unwrap();
+        master
+            .write_all(&bytes, Duration::from_millis(100))
+            .unwrap();
         let mut got = vec![];
         while got.len() < bytes.len() {
             let n = slave.read(&mut buf, Duration::from_millis(200)).unwrap();
@@ -484,7 +605,10 @@ mod tests {
         assert_eq!(slave.read(&mut buf, Duration::from_millis(5)).unwrap(), 0);
         drop(master);
         let t = Instant::now();
-        assert!(matches!(slave.read(&mut buf, Duration::from_millis(500)), Err(TwinError::PortGone { .. })));
+        assert!(matches!(
+            slave.read(&mut buf, Duration::from_millis(500)),
+            Err(TwinError::PortGone { .. })
+        ));
         assert!(t.elapsed() < Duration::from_millis(400));
     }
 }

@@ -33,41 +33,64 @@ impl ProfileLimits {
     /// Limits given in SI (m/s or rad/s, and per s²) for `spec`, converted to steps.
     pub fn from_si(spec: &ActuatorSpec, max_speed_si: f64, max_accel_si: f64) -> Self {
         let s = spec.si_per_step();
-        Self { max_speed_steps_per_s: max_speed_si / s, max_accel_steps_per_s2: max_accel_si / s }.sanitized()
+        Self {
+            max_speed_steps_per_s: max_speed_si / s,
+            max_accel_steps_per_s2: max_accel_si / s,
+        }
+        .sanitized()
     }
 
     /// Component-wise minimum (the stricter of two limits).
     pub fn min(self, other: Self) -> Self {
         Self {
             max_speed_steps_per_s: self.max_speed_steps_per_s.min(other.max_speed_steps_per_s),
-            max_accel_steps_per_s2: self.max_accel_steps_per_s2.min(other.max_accel_steps_per_s2),
+            max_accel_steps_per_s2: self
+                .max_accel_steps_per_s2
+                .min(other.max_accel_steps_per_s2),
         }
         .sanitized()
     }
 
     /// Scales both limits by `factor` (0 < factor).
     pub fn scaled(self, factor: f64) -> Self {
-        Self { max_speed_steps_per_s: self.max_speed_steps_per_s * factor, max_accel_steps_per_s2: self.max_accel_steps_per_s2 * factor }
-            .sanitized()
+        Self {
+            max_speed_steps_per_s: self.max_speed_steps_per_s * factor,
+            max_accel_steps_per_s2: self.max_accel_steps_per_s2 * factor,
+        }
+        .sanitized()
     }
 
     /// Replaces non-finite or non-positive values with 1 step/s (resp. 1 step/s²), so a plan always ends.
     pub fn sanitized(self) -> Self {
         let fix = |x: f64| if x.is_finite() && x > 0.0 { x } else { 1.0 };
-        Self { max_speed_steps_per_s: fix(self.max_speed_steps_per_s), max_accel_steps_per_s2: fix(self.max_accel_steps_per_s2) }
+        Self {
+            max_speed_steps_per_s: fix(self.max_speed_steps_per_s),
+            max_accel_steps_per_s2: fix(self.max_accel_steps_per_s2),
+        }
     }
 
     /// Limits as whole steps/s and steps/s² for the wire (rounded up, at least 1).
     pub fn to_wire(self) -> (u32, u32) {
         let w = |x: f64| x.ceil().clamp(1.0, f64::from(u32::MAX)) as u32;
-        (w(self.max_speed_steps_per_s), w(self.max_accel_steps_per_s2))
+        (
+            w(self.max_speed_steps_per_s),
+            w(self.max_accel_steps_per_s2),
+        )
     }
 
     /// Limits from wire values (0 means "no limit given": `fallback` is used).
     pub fn from_wire(speed: u32, accel: u32, fallback: Self) -> Self {
         Self {
-            max_speed_steps_per_s: if speed == 0 { fallback.max_speed_steps_per_s } else { f64::from(speed) },
-            max_accel_steps_per_s2: if accel == 0 { fallback.max_accel_steps_per_s2 } else { f64::from(accel) },
+            max_speed_steps_per_s: if speed == 0 {
+                fallback.max_speed_steps_per_s
+            } else {
+                f64::from(speed)
+            },
+            max_accel_steps_per_s2: if accel == 0 {
+                fallback.max_accel_steps_per_s2
+            } else {
+                f64::from(accel)
+            },
         }
     }
 }
@@ -93,7 +116,13 @@ impl Trapezoid {
     pub fn plan(p0: f64, v0: f64, goal: f64, limits: ProfileLimits) -> Self {
         let l = limits.sanitized();
         let (vmax, a) = (l.max_speed_steps_per_s, l.max_accel_steps_per_s2);
-        let mut t = Trapezoid { p0, v0, goal, segs: [Segment::default(); 4], n: 0 };
+        let mut t = Trapezoid {
+            p0,
+            v0,
+            goal,
+            segs: [Segment::default(); 4],
+            n: 0,
+        };
         let (mut p, mut v) = (p0, v0);
         let push = |t: &mut Trapezoid, duration: f64, accel: f64, p: &mut f64, v: &mut f64| {
             if duration > 0.0 && t.n < 4 {
@@ -147,7 +176,10 @@ impl Trapezoid {
         let mut rest = t.max(0.0);
         for s in &self.segs[..self.n] {
             if rest < s.duration {
-                return (p + v * rest + 0.5 * s.accel * rest * rest, v + s.accel * rest);
+                return (
+                    p + v * rest + 0.5 * s.accel * rest * rest,
+                    v + s.accel * rest,
+                );
             }
             p += v * s.duration + 0.5 * s.accel * s.duration * s.duration;
             v += s.accel * s.duration;
@@ -170,7 +202,12 @@ impl StepperProfile {
     /// At rest at `position_steps`, goal = that position.
     pub fn new(position_steps: i32, limits: ProfileLimits) -> Self {
         let p = f64::from(position_steps);
-        Self { limits: limits.sanitized(), goal: position_steps, plan: Trapezoid::plan(p, 0.0, p, limits), t: 0.0 }
+        Self {
+            limits: limits.sanitized(),
+            goal: position_steps,
+            plan: Trapezoid::plan(p, 0.0, p, limits),
+            t: 0.0,
+        }
     }
 
     fn replan(&mut self) {
@@ -266,9 +303,17 @@ pub struct StepperSample {
 impl StepperBank {
     /// One stepper per limit, at rest at `positions_steps`.
     pub fn new(positions_steps: &[i32], limits: &[ProfileLimits]) -> Self {
-        let profiles = positions_steps.iter().zip(limits).map(|(&p, &l)| StepperProfile::new(p, l)).collect::<Vec<_>>();
+        let profiles = positions_steps
+            .iter()
+            .zip(limits)
+            .map(|(&p, &l)| StepperProfile::new(p, l))
+            .collect::<Vec<_>>();
         let n = profiles.len();
-        Self { profiles, hard_stops: vec![None; n], torque: vec![true; n] }
+        Self {
+            profiles,
+            hard_stops: vec![None; n],
+            torque: vec![true; n],
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -334,7 +379,12 @@ impl StepperBank {
     /// What actuator `i` shows now.
     pub fn sample(&self, i: usize) -> StepperSample {
         let Some(p) = self.profiles.get(i) else {
-            return StepperSample { position_steps: 0, velocity_steps_per_s: 0.0, moving: false, stalled: false };
+            return StepperSample {
+                position_steps: 0,
+                velocity_steps_per_s: 0.0,
+                moving: false,
+                stalled: false,
+            };
         };
         let mut x = p.position_steps();
         let mut v = p.velocity_steps_per_s();
@@ -342,14 +392,20 @@ impl StepperBank {
         if let Some(Some((lo, hi))) = self.hard_stops.get(i) {
             let c = x.clamp(f64::from(*lo), f64::from(*hi));
             let goal = p.goal_steps();
-            stalled = (goal < *lo || goal > *hi) && (c - f64::from(goal.clamp(*lo, *hi))).abs() < 1.0;
+            stalled =
+                (goal < *lo || goal > *hi) && (c - f64::from(goal.clamp(*lo, *hi))).abs() < 1.0;
             if c != x || stalled {
                 v = 0.0;
             }
             x = c;
         }
         let position_steps = x.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
-        StepperSample { position_steps, velocity_steps_per_s: v, moving: p.moving() || stalled, stalled }
+        StepperSample {
+            position_steps,
+            velocity_steps_per_s: v,
+            moving: p.moving() || stalled,
+            stalled,
+        }
     }
 }
 
@@ -357,7 +413,10 @@ impl StepperBank {
 mod tests {
     use super::*;
 
-    const L: ProfileLimits = ProfileLimits { max_speed_steps_per_s: 1000.0, max_accel_steps_per_s2: 10000.0 };
+    const L: ProfileLimits = ProfileLimits {
+        max_speed_steps_per_s: 1000.0,
+        max_accel_steps_per_s2: 10000.0,
+    };
 
     #[test]
     fn trapezoid_and_triangle_durations() {

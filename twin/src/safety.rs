@@ -14,7 +14,10 @@
 
 use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
 
-use crate::bus::{BusDescription, BusState, Clamped, Command, CommandReport, FaceBus, StopMode, check_dt, check_limits, rated_limits};
+use crate::bus::{
+    BusDescription, BusState, Clamped, Command, CommandReport, FaceBus, StopMode, check_dt,
+    check_limits, rated_limits,
+};
 use crate::calibration::Calibration;
 use crate::error::{Result, TwinError};
 use crate::profile::{ProfileLimits, Trapezoid};
@@ -30,7 +33,10 @@ pub struct SafetyConfig {
 
 impl Default for SafetyConfig {
     fn default() -> Self {
-        Self { watchdog_timeout_secs: Some(0.5), max_limits: rated_limits() }
+        Self {
+            watchdog_timeout_secs: Some(0.5),
+            max_limits: rated_limits(),
+        }
     }
 }
 
@@ -60,10 +66,22 @@ impl<B: FaceBus> Safe<B> {
     /// Wraps `inner`, lowering its profile limits to `cfg.max_limits` where they are higher.
     pub fn new(mut inner: B, cfg: SafetyConfig) -> Result<Self> {
         check_limits(&cfg.max_limits)?;
-        let limits: Vec<ProfileLimits> = inner.profile_limits().iter().zip(&cfg.max_limits).map(|(a, b)| a.min(*b)).collect();
+        let limits: Vec<ProfileLimits> = inner
+            .profile_limits()
+            .iter()
+            .zip(&cfg.max_limits)
+            .map(|(a, b)| a.min(*b))
+            .collect();
         inner.set_profile_limits(&limits)?;
         let last_command_secs = inner.time_secs();
-        Ok(Self { inner, cfg, last_command_secs, watchdog_tripped: false, estop: None, events: vec![] })
+        Ok(Self {
+            inner,
+            cfg,
+            last_command_secs,
+            watchdog_tripped: false,
+            estop: None,
+            events: vec![],
+        })
     }
 
     pub fn inner(&self) -> &B {
@@ -100,7 +118,10 @@ impl<B: FaceBus> Safe<B> {
     pub fn emergency_stop(&mut self, reason: &str) -> Result<()> {
         if self.estop.is_none() {
             self.estop = Some(reason.to_owned());
-            self.events.push(SafetyEvent::EmergencyStop { at_secs: self.inner.time_secs(), reason: reason.to_owned() });
+            self.events.push(SafetyEvent::EmergencyStop {
+                at_secs: self.inner.time_secs(),
+                reason: reason.to_owned(),
+            });
         }
         self.inner.stop(StopMode::Hold)
     }
@@ -109,7 +130,9 @@ impl<B: FaceBus> Safe<B> {
     /// the watchdog restarts from now.
     pub fn reset_emergency_stop(&mut self) {
         if self.estop.take().is_some() {
-            self.events.push(SafetyEvent::EmergencyStopReset { at_secs: self.inner.time_secs() });
+            self.events.push(SafetyEvent::EmergencyStopReset {
+                at_secs: self.inner.time_secs(),
+            });
         }
         self.last_command_secs = self.inner.time_secs();
         self.watchdog_tripped = false;
@@ -117,7 +140,9 @@ impl<B: FaceBus> Safe<B> {
 
     fn refuse_if_stopped(&self) -> Result<()> {
         match &self.estop {
-            Some(reason) => Err(TwinError::EmergencyStop { reason: reason.clone() }),
+            Some(reason) => Err(TwinError::EmergencyStop {
+                reason: reason.clone(),
+            }),
             None => Ok(()),
         }
     }
@@ -126,13 +151,22 @@ impl<B: FaceBus> Safe<B> {
     pub fn check(&self, cmd: &Command) -> Result<(Command, Vec<Clamped>)> {
         if let Some(&(i, value)) = cmd.targets().iter().find(|(_, v)| !v.is_finite()) {
             let spec = &ACTUATORS[i.min(ACTUATOR_COUNT - 1)];
-            return Err(TwinError::NotFinite { name: spec.name, id: spec.node_id(), value });
+            return Err(TwinError::NotFinite {
+                name: spec.name,
+                id: spec.node_id(),
+                value,
+            });
         }
         let mut clamped = vec![];
         let safe = cmd.map(|i, v| {
             let c = v.clamp(0.0, 1.0);
             if c != v {
-                clamped.push(Clamped { index: i, name: ACTUATORS[i.min(ACTUATOR_COUNT - 1)].name.to_owned(), requested: v, applied: c });
+                clamped.push(Clamped {
+                    index: i,
+                    name: ACTUATORS[i.min(ACTUATOR_COUNT - 1)].name.to_owned(),
+                    requested: v,
+                    applied: c,
+                });
             }
             c
         });
@@ -149,7 +183,15 @@ impl<B: FaceBus> Safe<B> {
                 let a = state.actuators.get(i)?;
                 let s = a.spec().si_per_step();
                 let goal = f64::from(cal.normalised_to_steps(i, v));
-                Some(Trapezoid::plan(f64::from(a.position_steps), a.velocity_si_per_s / s, goal, *limits.get(i)?).duration())
+                Some(
+                    Trapezoid::plan(
+                        f64::from(a.position_steps),
+                        a.velocity_si_per_s / s,
+                        goal,
+                        *limits.get(i)?,
+                    )
+                    .duration(),
+                )
             })
             .fold(0.0, f64::max)
     }
@@ -173,7 +215,11 @@ impl<B: FaceBus> FaceBus for Safe<B> {
     /// Requested limits above the configured maxima are lowered to them.
     fn set_profile_limits(&mut self, limits: &[ProfileLimits]) -> Result<()> {
         check_limits(limits)?;
-        let l: Vec<ProfileLimits> = limits.iter().zip(&self.cfg.max_limits).map(|(a, b)| a.min(*b)).collect();
+        let l: Vec<ProfileLimits> = limits
+            .iter()
+            .zip(&self.cfg.max_limits)
+            .map(|(a, b)| a.min(*b))
+            .collect();
         self.inner.set_profile_limits(&l)
     }
     fn command(&mut self, cmd: &Command) -> Result<CommandReport> {
@@ -183,7 +229,10 @@ impl<B: FaceBus> FaceBus for Safe<B> {
         self.inner.command(&safe)?;
         self.last_command_secs = self.inner.time_secs();
         self.watchdog_tripped = false;
-        Ok(CommandReport { clamped, arrival_secs: Some(arrival) })
+        Ok(CommandReport {
+            clamped,
+            arrival_secs: Some(arrival),
+        })
     }
     fn state(&self) -> &BusState {
         self.inner.state()
@@ -205,7 +254,10 @@ impl<B: FaceBus> FaceBus for Safe<B> {
         {
             self.inner.home()?;
             self.watchdog_tripped = true;
-            self.events.push(SafetyEvent::WatchdogNeutral { at_secs: now, silent_for_secs: now - self.last_command_secs });
+            self.events.push(SafetyEvent::WatchdogNeutral {
+                at_secs: now,
+                silent_for_secs: now - self.last_command_secs,
+            });
         }
         Ok(())
     }

@@ -19,8 +19,8 @@ use std::time::{Duration, Instant};
 use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
 
 use crate::bus::{
-    ActuatorFault, ActuatorState, BusDescription, BusState, Command, CommandReport, FaceBus, StopMode, check_dt, check_limits,
-    hold_goal_steps, rated_limits,
+    ActuatorFault, ActuatorState, BusDescription, BusState, Command, CommandReport, FaceBus,
+    StopMode, check_dt, check_limits, hold_goal_steps, rated_limits,
 };
 use crate::calibration::Calibration;
 use crate::dxl::control_table::{self as ct, Field};
@@ -72,7 +72,10 @@ impl Default for SerialBusConfig {
 impl SerialBusConfig {
     /// Lock-step with an emulator.
     pub fn lockstep() -> Self {
-        Self { clock: SerialClock::Lockstep, ..Self::default() }
+        Self {
+            clock: SerialClock::Lockstep,
+            ..Self::default()
+        }
     }
 }
 
@@ -115,7 +118,11 @@ fn retryable(e: &TwinError) -> bool {
             | TwinError::Timeout { .. }
             | TwinError::ShortFrame { .. }
             | TwinError::UnexpectedReply { .. }
-            | TwinError::Status { fault: ResultFault::CrcError, .. }
+            | TwinError::NoReply { .. }
+            | TwinError::Status {
+                fault: ResultFault::CrcError,
+                ..
+            }
     )
 }
 
@@ -141,7 +148,10 @@ impl<P: Port> SerialBus<P> {
             goals: [0; ACTUATOR_COUNT],
             block: vec![[0; ct::CYCLE_READ_LEN as usize]; ACTUATOR_COUNT],
             hw_bits: [0; ACTUATOR_COUNT],
-            state: BusState { time_secs: 0.0, actuators: vec![] },
+            state: BusState {
+                time_secs: 0.0,
+                actuators: vec![],
+            },
             connected: true,
             lockstep_us: 0,
             tick_ms: 0,
@@ -162,7 +172,12 @@ impl<P: Port> SerialBus<P> {
             if let Some(m) = self.cfg.expected_model
                 && p.model_number != m
             {
-                return Err(TwinError::WrongModel { id, name: name_of_id(id), expected: m, got: p.model_number });
+                return Err(TwinError::WrongModel {
+                    id,
+                    name: name_of_id(id),
+                    expected: m,
+                    got: p.model_number,
+                });
             }
         }
         let limits = self.limits.clone();
@@ -219,7 +234,10 @@ impl<P: Port> SerialBus<P> {
 
     fn send(&mut self) -> Result<()> {
         if !self.connected {
-            return Err(TwinError::PortGone { port: self.port_name(), reason: "not connected".into() });
+            return Err(TwinError::PortGone {
+                port: self.port_name(),
+                reason: "not connected".into(),
+            });
         }
         let r = self.port.write_all(&self.tx, self.cfg.write_timeout);
         if let Err(TwinError::PortGone { .. }) = r {
@@ -234,22 +252,49 @@ impl<P: Port> SerialBus<P> {
     fn recv_status(&mut self, id: u8, expected: &str) -> Result<(u8, u8, Vec<u8>)> {
         let deadline = Instant::now() + self.cfg.status_timeout;
         let mut received = 0usize;
+        let mut noise = None;
         loop {
             while let Some(r) = self.decoder.next_packet() {
                 match r {
                     Ok(Packet::Status { id, error, params }) => return Ok((id, error, params)),
                     Ok(Packet::Instruction { .. }) => {} // our own echo on a half-duplex adapter
-                    Err(source) => {
+                    Err(source @ crate::dxl::FrameError::BadCrc { .. }) => {
+                        // A frame was there but damaged: fail fast so the caller can retry.
                         self.stats.line_errors += 1;
-                        return Err(TwinError::Frame { port: self.port_name(), expected: format!("{expected} from id {id}"), source });
+                        return Err(TwinError::Frame {
+                            port: self.port_name(),
+                            expected: format!("{expected} from id {id}"),
+                            source,
+                        });
+                    }
+                    Err(source) => {
+                        // A false header in line noise: skip it, remember it for the timeout message.
+                        self.stats.line_errors += 1;
+                        noise = Some(source);
                     }
                 }
             }
             let now = Instant::now();
             if now >= deadline {
                 self.stats.line_errors += 1;
-                if let Some(crate::dxl::FrameError::Truncated { needed, got }) = self.decoder.partial_frame() {
-                    return Err(TwinError::ShortFrame { port: self.port_name(), id, name: name_of_id(id), expected: expected.into(), needed, got });
+                if let Some(source) = noise {
+                    return Err(TwinError::Frame {
+                        port: self.port_name(),
+                        expected: format!("{expected} from id {id}"),
+                        source,
+                    });
+                }
+                if let Some(crate::dxl::FrameError::Truncated { needed, got }) =
+                    self.decoder.partial_frame()
+                {
+                    return Err(TwinError::ShortFrame {
+                        port: self.port_name(),
+                        id,
+                        name: name_of_id(id),
+                        expected: expected.into(),
+                        needed,
+                        got,
+                    });
                 }
                 return Err(TwinError::Timeout {
                     port: self.port_name(),
@@ -279,6 +324,19 @@ impl<P: Port> SerialBus<P> {
     /// Receives the status of `id` and checks id and result fault; returns (error byte, params).
     fn expect_status(&mut self, id: u8, expected: &str) -> Result<(u8, Vec<u8>)> {
         let (got, error, params) = self.recv_status(id, expected)?;
+        if got != id
+            && self.ids.iter().position(|&x| x == got) > self.ids.iter().position(|&x| x == id)
+        {
+            // A node later in the chain answered: `id` is missing.
+            self.stats.line_errors += 1;
+            return Err(TwinError::NoReply {
+                port: self.port_name(),
+                id,
+                name: name_of_id(id),
+                expected: expected.into(),
+                answered: got,
+            });
+        }
         if got != id {
             self.stats.line_errors += 1;
             return Err(TwinError::UnexpectedReply {
@@ -288,7 +346,12 @@ impl<P: Port> SerialBus<P> {
             });
         }
         if let Some(fault) = ResultFault::from_error_byte(error) {
-            return Err(TwinError::Status { id, name: name_of_id(id), expected: expected.into(), fault });
+            return Err(TwinError::Status {
+                id,
+                name: name_of_id(id),
+                expected: expected.into(),
+                fault,
+            });
         }
         Ok((error, params))
     }
@@ -313,11 +376,20 @@ impl<P: Port> SerialBus<P> {
     }
 
     /// One request/reply exchange with retries: `build` writes the request into `tx`.
-    fn transact(&mut self, id: u8, expected: &str, build: &dyn Fn(&mut Vec<u8>) -> std::result::Result<(), crate::dxl::FrameError>) -> Result<(u8, Vec<u8>)> {
+    fn transact(
+        &mut self,
+        id: u8,
+        expected: &str,
+        build: &dyn Fn(&mut Vec<u8>) -> std::result::Result<(), crate::dxl::FrameError>,
+    ) -> Result<(u8, Vec<u8>)> {
         let mut attempt = 0;
         loop {
             self.tx.clear();
-            build(&mut self.tx).map_err(|source| TwinError::Frame { port: self.port_name(), expected: expected.into(), source })?;
+            build(&mut self.tx).map_err(|source| TwinError::Frame {
+                port: self.port_name(),
+                expected: expected.into(),
+                source,
+            })?;
             self.send()?;
             match self.expect_status(id, expected) {
                 Ok(r) => return Ok(r),
@@ -344,8 +416,12 @@ impl<P: Port> SerialBus<P> {
 
     /// Reads a register of one node.
     pub fn read_field(&mut self, id: u8, field: Field) -> Result<Vec<u8>> {
-        let expected = format!("read of {} ({} bytes at {})", field.name, field.size, field.addr);
-        let (_, params) = self.transact(id, &expected, &|b| ins::read(b, id, field.addr, field.size))?;
+        let expected = format!(
+            "read of {} ({} bytes at {})",
+            field.name, field.size, field.addr
+        );
+        let (_, params) =
+            self.transact(id, &expected, &|b| ins::read(b, id, field.addr, field.size))?;
         if params.len() != usize::from(field.size) {
             return Err(TwinError::UnexpectedReply {
                 port: self.port_name(),
@@ -359,13 +435,18 @@ impl<P: Port> SerialBus<P> {
     /// Writes a register of one node (absolute value: retried on line errors).
     pub fn write_field(&mut self, id: u8, field: Field, data: &[u8]) -> Result<()> {
         let expected = format!("write of {} at {}", field.name, field.addr);
-        self.transact(id, &expected, &|b| ins::write(b, id, field.addr, data)).map(|_| ())
+        self.transact(id, &expected, &|b| ins::write(b, id, field.addr, data))
+            .map(|_| ())
     }
 
     /// Reboots one node (clears its hardware error), then enables its torque again.
     pub fn reboot(&mut self, id: u8) -> Result<()> {
         self.tx.clear();
-        ins::reboot(&mut self.tx, id).map_err(|source| TwinError::Frame { port: self.port_name(), expected: "reboot".into(), source })?;
+        ins::reboot(&mut self.tx, id).map_err(|source| TwinError::Frame {
+            port: self.port_name(),
+            expected: "reboot".into(),
+            source,
+        })?;
         self.send()?;
         self.expect_status(id, "reboot status")?;
         if let Some(k) = self.ids.iter().position(|&x| x == id) {
@@ -383,8 +464,18 @@ impl<P: Port> SerialBus<P> {
         self.tx.clear();
         let data = [value];
         let ids = self.ids;
-        ins::sync_write(&mut self.tx, field.addr, 1, ids.iter().map(|&id| (id, &data[..])), &mut self.scratch)
-            .map_err(|source| TwinError::Frame { port: self.port_name(), expected: field.name.into(), source })?;
+        ins::sync_write(
+            &mut self.tx,
+            field.addr,
+            1,
+            ids.iter().map(|&id| (id, &data[..])),
+            &mut self.scratch,
+        )
+        .map_err(|source| TwinError::Frame {
+            port: self.port_name(),
+            expected: field.name.into(),
+            source,
+        })?;
         self.send()
     }
 
@@ -402,22 +493,47 @@ impl<P: Port> SerialBus<P> {
             .collect();
         self.tx.clear();
         let ids = self.ids;
-        ins::sync_write(&mut self.tx, ct::PROFILE_ACCELERATION.addr, 8, ids.iter().zip(&records).map(|(&id, r)| (id, &r[..])), &mut self.scratch)
-            .map_err(|source| TwinError::Frame { port: self.port_name(), expected: "profile limits".into(), source })?;
+        ins::sync_write(
+            &mut self.tx,
+            ct::PROFILE_ACCELERATION.addr,
+            8,
+            ids.iter().zip(&records).map(|(&id, r)| (id, &r[..])),
+            &mut self.scratch,
+        )
+        .map_err(|source| TwinError::Frame {
+            port: self.port_name(),
+            expected: "profile limits".into(),
+            source,
+        })?;
         self.send()
     }
 
     fn encode_goals(&mut self) -> Result<()> {
         let recs: [[u8; 4]; ACTUATOR_COUNT] = std::array::from_fn(|k| self.goals[k].to_le_bytes());
         let ids = self.ids;
-        ins::sync_write(&mut self.tx, ct::GOAL_POSITION.addr, 4, ids.iter().zip(&recs).map(|(&id, r)| (id, &r[..])), &mut self.scratch)
-            .map_err(|source| TwinError::Frame { port: self.port_name(), expected: "goal positions".into(), source })
+        ins::sync_write(
+            &mut self.tx,
+            ct::GOAL_POSITION.addr,
+            4,
+            ids.iter().zip(&recs).map(|(&id, r)| (id, &r[..])),
+            &mut self.scratch,
+        )
+        .map_err(|source| TwinError::Frame {
+            port: self.port_name(),
+            expected: "goal positions".into(),
+            source,
+        })
     }
 
     fn encode_block_read(&mut self) -> Result<()> {
         let ids = self.ids;
-        ins::sync_read(&mut self.tx, ct::CYCLE_READ_ADDR, ct::CYCLE_READ_LEN, &ids)
-            .map_err(|source| TwinError::Frame { port: self.port_name(), expected: "cycle read".into(), source })
+        ins::sync_read(&mut self.tx, ct::CYCLE_READ_ADDR, ct::CYCLE_READ_LEN, &ids).map_err(
+            |source| TwinError::Frame {
+                port: self.port_name(),
+                expected: "cycle read".into(),
+                source,
+            },
+        )
     }
 
     /// Receives the 32 statuses of a cycle read into `block`.
@@ -471,15 +587,25 @@ impl<P: Port> SerialBus<P> {
         for k in 0..ACTUATOR_COUNT {
             if self.hw_bits[k] == 0xFF {
                 let id = self.ids[k];
-                let bits = self.read_field(id, ct::HARDWARE_ERROR_STATUS)?.first().copied().unwrap_or(0);
+                let bits = self
+                    .read_field(id, ct::HARDWARE_ERROR_STATUS)?
+                    .first()
+                    .copied()
+                    .unwrap_or(0);
                 self.hw_bits[k] = if bits == 0 { 0xFF } else { bits };
             }
         }
         for (k, a) in self.state.actuators.iter_mut().enumerate() {
-            a.fault = (self.hw_bits[k] != 0).then_some(ActuatorFault::Hardware { bits: self.hw_bits[k] });
+            a.fault = (self.hw_bits[k] != 0).then_some(ActuatorFault::Hardware {
+                bits: self.hw_bits[k],
+            });
         }
         match self.hw_bits.iter().position(|&b| b != 0) {
-            Some(k) => Err(TwinError::Hardware { id: self.ids[k], name: ACTUATORS[k].name, bits: self.hw_bits[k] }),
+            Some(k) => Err(TwinError::Hardware {
+                id: self.ids[k],
+                name: ACTUATORS[k].name,
+                bits: self.hw_bits[k],
+            }),
             None => Ok(()),
         }
     }
@@ -502,12 +628,24 @@ impl<P: Port> SerialBus<P> {
                 let pos = ct::le_i32(b, ct::cycle_offset(ct::PRESENT_POSITION));
                 let vel = ct::le_i32(b, ct::cycle_offset(ct::PRESENT_VELOCITY));
                 let moving = b[ct::cycle_offset(ct::MOVING)] != 0;
-                let mut a = ActuatorState::from_steps(k, pos, f64::from(vel), self.goals[k], moving, &self.calibration);
-                a.fault = (self.hw_bits[k] != 0).then_some(ActuatorFault::Hardware { bits: self.hw_bits[k] });
+                let mut a = ActuatorState::from_steps(
+                    k,
+                    pos,
+                    f64::from(vel),
+                    self.goals[k],
+                    moving,
+                    &self.calibration,
+                );
+                a.fault = (self.hw_bits[k] != 0).then_some(ActuatorFault::Hardware {
+                    bits: self.hw_bits[k],
+                });
                 a
             })
             .collect();
-        self.state = BusState { time_secs, actuators };
+        self.state = BusState {
+            time_secs,
+            actuators,
+        };
     }
 
     /// One control cycle: sync write of goals (+ clock advance in lock-step) + sync read, in one
@@ -517,8 +655,17 @@ impl<P: Port> SerialBus<P> {
         self.encode_goals()?;
         if self.cfg.clock == SerialClock::Lockstep {
             let dt_us = (dt_secs * 1e6).round().clamp(1.0, f64::from(u32::MAX)) as u32;
-            ins::write(&mut self.tx, BROADCAST_ID, ct::SIM_ADVANCE_US.addr, &dt_us.to_le_bytes())
-                .map_err(|source| TwinError::Frame { port: self.port_name(), expected: "advance".into(), source })?;
+            ins::write(
+                &mut self.tx,
+                BROADCAST_ID,
+                ct::SIM_ADVANCE_US.addr,
+                &dt_us.to_le_bytes(),
+            )
+            .map_err(|source| TwinError::Frame {
+                port: self.port_name(),
+                expected: "advance".into(),
+                source,
+            })?;
             self.send_cycle_head()?;
             self.lockstep_us += u64::from(dt_us);
         } else {
@@ -596,7 +743,11 @@ impl<P: Port> FaceBus for SerialBus<P> {
             StopMode::Hold => {
                 for (k, a) in self.state.actuators.iter().enumerate() {
                     let s = ACTUATORS[k].si_per_step();
-                    self.goals[k] = hold_goal_steps(f64::from(a.position_steps), a.velocity_si_per_s / s, self.limits[k]);
+                    self.goals[k] = hold_goal_steps(
+                        f64::from(a.position_steps),
+                        a.velocity_si_per_s / s,
+                        self.limits[k],
+                    );
                 }
             }
             StopMode::Neutral => {

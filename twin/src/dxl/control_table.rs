@@ -34,7 +34,12 @@ impl Field {
 }
 
 const fn f(name: &'static str, addr: u16, size: u16, access: Access) -> Field {
-    Field { name, addr, size, access }
+    Field {
+        name,
+        addr,
+        size,
+        access,
+    }
 }
 
 use Access::*;
@@ -163,12 +168,14 @@ pub fn writable(addr: u16, len: u16) -> bool {
 
 /// Reads a little-endian i32 at `off` of a byte slice (0 if short).
 pub fn le_i32(b: &[u8], off: usize) -> i32 {
-    b.get(off..off + 4).map_or(0, |s| i32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+    b.get(off..off + 4)
+        .map_or(0, |s| i32::from_le_bytes([s[0], s[1], s[2], s[3]]))
 }
 
 /// Reads a little-endian u16 at `off` of a byte slice (0 if short).
 pub fn le_u16(b: &[u8], off: usize) -> u16 {
-    b.get(off..off + 2).map_or(0, |s| u16::from_le_bytes([s[0], s[1]]))
+    b.get(off..off + 2)
+        .map_or(0, |s| u16::from_le_bytes([s[0], s[1]]))
 }
 
 #[cfg(test)]
@@ -180,8 +187,18 @@ mod tests {
         assert_eq!((MODEL_NUMBER.addr, MODEL_NUMBER.size), (0, 2));
         assert_eq!((FIRMWARE_VERSION.addr, ID.addr, BAUD_RATE.addr), (6, 7, 8));
         assert_eq!((TORQUE_ENABLE.addr, HARDWARE_ERROR_STATUS.addr), (64, 70));
-        assert_eq!((PROFILE_ACCELERATION.addr, PROFILE_VELOCITY.addr, GOAL_POSITION.addr), (108, 112, 116));
-        assert_eq!((MOVING.addr, PRESENT_VELOCITY.addr, PRESENT_POSITION.addr), (122, 128, 132));
+        assert_eq!(
+            (
+                PROFILE_ACCELERATION.addr,
+                PROFILE_VELOCITY.addr,
+                GOAL_POSITION.addr
+            ),
+            (108, 112, 116)
+        );
+        assert_eq!(
+            (MOVING.addr, PRESENT_VELOCITY.addr, PRESENT_POSITION.addr),
+            (122, 128, 132)
+        );
         assert_eq!(CYCLE_READ_LEN, 16);
         assert_eq!(PROFILE_VELOCITY.addr, PROFILE_ACCELERATION.end());
     }
@@ -189,7 +206,12 @@ mod tests {
     #[test]
     fn fields_sorted_and_disjoint_and_in_table() {
         for w in FIELDS.windows(2) {
-            assert!(w[0].end() <= w[1].addr, "{} overlaps {}", w[0].name, w[1].name);
+            assert!(
+                w[0].end() <= w[1].addr,
+                "{} overlaps {}",
+                w[0].name,
+                w[1].name
+            );
         }
         assert!(FIELDS.iter().all(|f| in_table(f.addr, f.size)));
         assert!(!writable(PRESENT_POSITION.addr, 4));

@@ -11,7 +11,11 @@ const fn make_table() -> [u16; 256] {
         let mut crc = (i as u16) << 8;
         let mut bit = 0;
         while bit < 8 {
-            crc = if crc & 0x8000 != 0 { (crc << 1) ^ 0x8005 } else { crc << 1 };
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x8005
+            } else {
+                crc << 1
+            };
             bit += 1;
         }
         table[i] = crc;
@@ -48,7 +52,10 @@ mod tests {
     #[test]
     fn ping_vector() {
         // Ping to id 1: FF FF FD 00 01 03 00 01 | 19 4E
-        assert_eq!(crc16(&[0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01]), 0x4E19);
+        assert_eq!(
+            crc16(&[0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01]),
+            0x4E19
+        );
     }
 
     #[test]

@@ -31,7 +31,9 @@ const PREFIX: usize = 7;
 /// What can be wrong with a frame. The decoder reports these and resynchronises; it never panics.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
-    #[error("frame from id {id}: bad CRC, expected {expected:#06x} (computed), got {got:#06x} (received)")]
+    #[error(
+        "frame from id {id}: bad CRC, expected {expected:#06x} (computed), got {got:#06x} (received)"
+    )]
     BadCrc { id: u8, expected: u16, got: u16 },
     #[error("frame from id {id}: length field {length} outside 3..={max}", max = MAX_LENGTH_FIELD)]
     BadLength { id: u8, length: usize },
@@ -49,7 +51,11 @@ pub enum FrameError {
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Packet {
     /// Host -> node.
-    Instruction { id: u8, instruction: u8, params: Vec<u8> },
+    Instruction {
+        id: u8,
+        instruction: u8,
+        params: Vec<u8>,
+    },
     /// Node -> host: `error` is the status error byte (bit 7 = hardware alert, low 7 bits = result fault).
     Status { id: u8, error: u8, params: Vec<u8> },
 }
@@ -66,8 +72,14 @@ impl Packet {
     pub fn encode(&self) -> Result<Vec<u8>, FrameError> {
         let mut out = Vec::new();
         match self {
-            Packet::Instruction { id, instruction, params } => encode_into(&mut out, *id, *instruction, &[], params)?,
-            Packet::Status { id, error, params } => encode_into(&mut out, *id, STATUS, &[*error], params)?,
+            Packet::Instruction {
+                id,
+                instruction,
+                params,
+            } => encode_into(&mut out, *id, *instruction, &[], params)?,
+            Packet::Status { id, error, params } => {
+                encode_into(&mut out, *id, STATUS, &[*error], params)?
+            }
         }
         Ok(out)
     }
@@ -75,7 +87,13 @@ impl Packet {
 
 /// Appends one complete frame to `out`: header, id, length, `instruction`, then `head` and `params`
 /// (concatenated, stuffed), CRC. `head` lets status packets put their error byte first without copying.
-pub fn encode_into(out: &mut Vec<u8>, id: u8, instruction: u8, head: &[u8], params: &[u8]) -> Result<(), FrameError> {
+pub fn encode_into(
+    out: &mut Vec<u8>,
+    id: u8,
+    instruction: u8,
+    head: &[u8],
+    params: &[u8],
+) -> Result<(), FrameError> {
     let start = out.len();
     out.extend_from_slice(&HEADER);
     out.push(id);
@@ -86,7 +104,10 @@ pub fn encode_into(out: &mut Vec<u8>, id: u8, instruction: u8, head: &[u8], para
     // A stuffing FD never completes another FF FF FD, so looking at the output is equivalent.
     for &b in head.iter().chain(params.iter()) {
         out.push(b);
-        if b == 0xFD && out.len() - region_start >= 3 && out[out.len() - 3..out.len() - 1] == [0xFF, 0xFF] {
+        if b == 0xFD
+            && out.len() - region_start >= 3
+            && out[out.len() - 3..out.len() - 1] == [0xFF, 0xFF]
+        {
             out.push(0xFD);
         }
     }
@@ -94,7 +115,9 @@ pub fn encode_into(out: &mut Vec<u8>, id: u8, instruction: u8, head: &[u8], para
     let length = body + 2;
     if length > MAX_LENGTH_FIELD {
         out.truncate(start);
-        return Err(FrameError::TooLong { params: head.len() + params.len() });
+        return Err(FrameError::TooLong {
+            params: head.len() + params.len(),
+        });
     }
     let len = (length as u16).to_le_bytes();
     out[start + 5] = len[0];
@@ -187,8 +210,15 @@ impl Decoder {
         let p = self.pending();
         let h = find_header(p)?;
         let p = &p[h..];
-        let needed = if p.len() >= PREFIX { PREFIX + u16::from_le_bytes([p[5], p[6]]) as usize } else { PREFIX };
-        (p.len() < needed).then_some(FrameError::Truncated { needed, got: p.len() })
+        let needed = if p.len() >= PREFIX {
+            PREFIX + u16::from_le_bytes([p[5], p[6]]) as usize
+        } else {
+            PREFIX
+        };
+        (p.len() < needed).then_some(FrameError::Truncated {
+            needed,
+            got: p.len(),
+        })
     }
 
     /// Next packet, if a complete one is buffered. `Some(Err(_))` reports a bad frame that was
@@ -242,9 +272,17 @@ impl Decoder {
                 let Some((&error, params)) = rest.split_first() else {
                     return Some(Err(FrameError::MissingErrorByte { id }));
                 };
-                return Some(Ok(Packet::Status { id, error, params: params.to_vec() }));
+                return Some(Ok(Packet::Status {
+                    id,
+                    error,
+                    params: params.to_vec(),
+                }));
             }
-            return Some(Ok(Packet::Instruction { id, instruction, params: rest.to_vec() }));
+            return Some(Ok(Packet::Instruction {
+                id,
+                instruction,
+                params: rest.to_vec(),
+            }));
         }
     }
 
@@ -261,7 +299,10 @@ fn find_header(p: &[u8]) -> Option<usize> {
 
 /// Length of the longest suffix of `p` that is a proper prefix of the header.
 fn trailing_header_prefix(p: &[u8]) -> usize {
-    (1..HEADER.len()).rev().find(|&k| p.len() >= k && p[p.len() - k..] == HEADER[..k]).unwrap_or(0)
+    (1..HEADER.len())
+        .rev()
+        .find(|&k| p.len() >= k && p[p.len() - k..] == HEADER[..k])
+        .unwrap_or(0)
 }
 
 #[cfg(test)]
@@ -276,17 +317,37 @@ mod tests {
 
     #[test]
     fn ping_id1_vector() {
-        let p = Packet::Instruction { id: 1, instruction: 0x01, params: vec![] };
-        assert_eq!(p.encode().unwrap(), [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01, 0x19, 0x4E]);
+        let p = Packet::Instruction {
+            id: 1,
+            instruction: 0x01,
+            params: vec![],
+        };
+        assert_eq!(
+            p.encode().unwrap(),
+            [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01, 0x19, 0x4E]
+        );
     }
 
     #[test]
     fn stuffing_matches_reference() {
         assert_eq!(stuff(&[0xFF, 0xFF, 0xFD]), [0xFF, 0xFF, 0xFD, 0xFD]);
-        assert_eq!(stuff(&[0xFF, 0xFF, 0xFF, 0xFD]), [0xFF, 0xFF, 0xFF, 0xFD, 0xFD]);
-        assert_eq!(stuff(&[0xFF, 0xFD, 0xFF, 0xFF, 0xFD, 0x01]), [0xFF, 0xFD, 0xFF, 0xFF, 0xFD, 0xFD, 0x01]);
-        assert_eq!(stuff(&[0xFF, 0xFF, 0xFD, 0xFD]), [0xFF, 0xFF, 0xFD, 0xFD, 0xFD]);
-        for case in [&[0xFF, 0xFF, 0xFD][..], &[0xFF, 0xFF, 0xFD, 0xFD], &[1, 0xFF, 0xFF, 0xFD, 0xFF, 0xFF, 0xFD]] {
+        assert_eq!(
+            stuff(&[0xFF, 0xFF, 0xFF, 0xFD]),
+            [0xFF, 0xFF, 0xFF, 0xFD, 0xFD]
+        );
+        assert_eq!(
+            stuff(&[0xFF, 0xFD, 0xFF, 0xFF, 0xFD, 0x01]),
+            [0xFF, 0xFD, 0xFF, 0xFF, 0xFD, 0xFD, 0x01]
+        );
+        assert_eq!(
+            stuff(&[0xFF, 0xFF, 0xFD, 0xFD]),
+            [0xFF, 0xFF, 0xFD, 0xFD, 0xFD]
+        );
+        for case in [
+            &[0xFF, 0xFF, 0xFD][..],
+            &[0xFF, 0xFF, 0xFD, 0xFD],
+            &[1, 0xFF, 0xFF, 0xFD, 0xFF, 0xFF, 0xFD],
+        ] {
             assert_eq!(unstuff(&stuff(case)), case);
         }
     }
@@ -295,18 +356,29 @@ mod tests {
     fn encoder_stuffs_like_reference() {
         // Write 0xFFFFFDxx style data: instruction + params FF FF FD must get a stuffing FD.
         let params = [0x74, 0x00, 0xFF, 0xFF, 0xFD, 0x00];
-        let p = Packet::Instruction { id: 1, instruction: 0x03, params: params.to_vec() };
+        let p = Packet::Instruction {
+            id: 1,
+            instruction: 0x03,
+            params: params.to_vec(),
+        };
         let bytes = p.encode().unwrap();
         let mut region = vec![0x03];
         region.extend_from_slice(&params);
         assert_eq!(&bytes[7..bytes.len() - 2], stuff(&region).as_slice());
-        assert_eq!(u16::from_le_bytes([bytes[5], bytes[6]]) as usize, stuff(&region).len() + 2);
+        assert_eq!(
+            u16::from_le_bytes([bytes[5], bytes[6]]) as usize,
+            stuff(&region).len() + 2
+        );
         assert_eq!(decode_all(&bytes), vec![Ok(p)]);
     }
 
     #[test]
     fn instruction_ff_starts_a_run() {
-        let p = Packet::Instruction { id: 3, instruction: 0xFF, params: vec![0xFF, 0xFD, 7] };
+        let p = Packet::Instruction {
+            id: 3,
+            instruction: 0xFF,
+            params: vec![0xFF, 0xFD, 7],
+        };
         let bytes = p.encode().unwrap();
         assert_eq!(&bytes[7..11], &[0xFF, 0xFF, 0xFD, 0xFD]);
         assert_eq!(decode_all(&bytes), vec![Ok(p)]);
@@ -314,7 +386,11 @@ mod tests {
 
     #[test]
     fn garbage_split_and_bad_crc() {
-        let good = Packet::Status { id: 7, error: 0, params: vec![1, 2, 3] };
+        let good = Packet::Status {
+            id: 7,
+            error: 0,
+            params: vec![1, 2, 3],
+        };
         let mut bytes = vec![0x00, 0xFF, 0x12, 0xFF, 0xFF];
         bytes.extend(good.encode().unwrap());
         let mut bad = good.encode().unwrap();
@@ -338,20 +414,41 @@ mod tests {
 
     #[test]
     fn partial_frame_reported() {
-        let bytes = Packet::Status { id: 2, error: 0, params: vec![9; 10] }.encode().unwrap();
+        let bytes = Packet::Status {
+            id: 2,
+            error: 0,
+            params: vec![9; 10],
+        }
+        .encode()
+        .unwrap();
         let mut d = Decoder::new();
         d.push(&bytes[..12]);
         assert!(d.next_packet().is_none());
-        assert_eq!(d.partial_frame(), Some(FrameError::Truncated { needed: bytes.len(), got: 12 }));
+        assert_eq!(
+            d.partial_frame(),
+            Some(FrameError::Truncated {
+                needed: bytes.len(),
+                got: 12
+            })
+        );
     }
 
     #[test]
     fn bad_length_resyncs() {
-        let good = Packet::Instruction { id: 1, instruction: 1, params: vec![] }.encode().unwrap();
+        let good = Packet::Instruction {
+            id: 1,
+            instruction: 1,
+            params: vec![],
+        }
+        .encode()
+        .unwrap();
         let mut bytes = vec![0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x01, 0x00];
         bytes.extend(&good);
         let out = decode_all(&bytes);
-        assert!(matches!(out[0], Err(FrameError::BadLength { id: 1, length: 1 })));
+        assert!(matches!(
+            out[0],
+            Err(FrameError::BadLength { id: 1, length: 1 })
+        ));
         assert!(out[1].is_ok());
     }
 }

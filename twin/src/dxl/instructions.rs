@@ -122,7 +122,10 @@ pub fn sync_write<'a>(
     scratch.extend_from_slice(&[a[0], a[1], l[0], l[1]]);
     for (id, data) in entries {
         if data.len() != usize::from(len) {
-            return Err(FrameError::Truncated { needed: usize::from(len), got: data.len() });
+            return Err(FrameError::Truncated {
+                needed: usize::from(len),
+                got: data.len(),
+            });
         }
         scratch.push(id);
         scratch.extend_from_slice(data);
@@ -148,8 +151,17 @@ pub struct PingStatus {
 pub fn parse_ping_status(p: &Packet) -> Result<PingStatus, ParseError> {
     let (id, error, params) = status_parts(p)?;
     match params {
-        [m0, m1, fw] => Ok(PingStatus { id, model_number: u16::from_le_bytes([*m0, *m1]), firmware: *fw, error }),
-        _ => Err(ParseError::Length { id, expected: 3, got: params.len() }),
+        [m0, m1, fw] => Ok(PingStatus {
+            id,
+            model_number: u16::from_le_bytes([*m0, *m1]),
+            firmware: *fw,
+            error,
+        }),
+        _ => Err(ParseError::Length {
+            id,
+            expected: 3,
+            got: params.len(),
+        }),
     }
 }
 
@@ -157,7 +169,11 @@ pub fn parse_ping_status(p: &Packet) -> Result<PingStatus, ParseError> {
 pub fn parse_read_status(p: &Packet, len: usize) -> Result<(u8, u8, &[u8]), ParseError> {
     let (id, error, params) = status_parts(p)?;
     if params.len() != len && ResultFault::from_error_byte(error).is_none() {
-        return Err(ParseError::Length { id, expected: len, got: params.len() });
+        return Err(ParseError::Length {
+            id,
+            expected: len,
+            got: params.len(),
+        });
     }
     Ok((id, error, params))
 }
@@ -165,7 +181,12 @@ pub fn parse_read_status(p: &Packet, len: usize) -> Result<(u8, u8, &[u8]), Pars
 fn status_parts(p: &Packet) -> Result<(u8, u8, &[u8]), ParseError> {
     match p {
         Packet::Status { id, error, params } => Ok((*id, *error, params)),
-        Packet::Instruction { id, instruction, .. } => Err(ParseError::NotStatus { id: *id, instruction: *instruction }),
+        Packet::Instruction {
+            id, instruction, ..
+        } => Err(ParseError::NotStatus {
+            id: *id,
+            instruction: *instruction,
+        }),
     }
 }
 
@@ -182,15 +203,33 @@ pub enum ParseError {
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Instruction<'a> {
     Ping,
-    Read { addr: u16, len: u16 },
-    Write { addr: u16, data: &'a [u8] },
+    Read {
+        addr: u16,
+        len: u16,
+    },
+    Write {
+        addr: u16,
+        data: &'a [u8],
+    },
     Reboot,
-    SyncRead { addr: u16, len: u16, ids: &'a [u8] },
+    SyncRead {
+        addr: u16,
+        len: u16,
+        ids: &'a [u8],
+    },
     /// `data` holds `(id, len bytes)` records back to back.
-    SyncWrite { addr: u16, len: u16, data: &'a [u8] },
-    Unknown { instruction: u8 },
+    SyncWrite {
+        addr: u16,
+        len: u16,
+        data: &'a [u8],
+    },
+    Unknown {
+        instruction: u8,
+    },
     /// The parameter count does not fit the instruction.
-    Malformed { instruction: u8 },
+    Malformed {
+        instruction: u8,
+    },
 }
 
 impl<'a> Instruction<'a> {
@@ -199,20 +238,36 @@ impl<'a> Instruction<'a> {
         let u16_at = |i: usize| u16::from_le_bytes([params[i], params[i + 1]]);
         match instruction {
             PING if params.is_empty() => Self::Ping,
-            READ if params.len() == 4 => Self::Read { addr: u16_at(0), len: u16_at(2) },
-            WRITE if params.len() >= 2 => Self::Write { addr: u16_at(0), data: &params[2..] },
+            READ if params.len() == 4 => Self::Read {
+                addr: u16_at(0),
+                len: u16_at(2),
+            },
+            WRITE if params.len() >= 2 => Self::Write {
+                addr: u16_at(0),
+                data: &params[2..],
+            },
             REBOOT if params.is_empty() => Self::Reboot,
-            SYNC_READ if params.len() >= 4 => Self::SyncRead { addr: u16_at(0), len: u16_at(2), ids: &params[4..] },
+            SYNC_READ if params.len() >= 4 => Self::SyncRead {
+                addr: u16_at(0),
+                len: u16_at(2),
+                ids: &params[4..],
+            },
             SYNC_WRITE if params.len() >= 4 => {
                 let len = u16_at(2);
                 let data = &params[4..];
-                if data.len() % (usize::from(len) + 1) == 0 {
-                    Self::SyncWrite { addr: u16_at(0), len, data }
+                if data.len().is_multiple_of(usize::from(len) + 1) {
+                    Self::SyncWrite {
+                        addr: u16_at(0),
+                        len,
+                        data,
+                    }
                 } else {
                     Self::Malformed { instruction }
                 }
             }
-            PING | READ | WRITE | REBOOT | SYNC_READ | SYNC_WRITE => Self::Malformed { instruction },
+            PING | READ | WRITE | REBOOT | SYNC_READ | SYNC_WRITE => {
+                Self::Malformed { instruction }
+            }
             other => Self::Unknown { instruction: other },
         }
     }
@@ -220,7 +275,8 @@ impl<'a> Instruction<'a> {
 
 /// Iterates the `(id, data)` records of a sync write's data block.
 pub fn sync_write_records(data: &[u8], len: u16) -> impl Iterator<Item = (u8, &[u8])> {
-    data.chunks_exact(usize::from(len) + 1).filter_map(|c| c.split_first().map(|(id, d)| (*id, d)))
+    data.chunks_exact(usize::from(len) + 1)
+        .filter_map(|c| c.split_first().map(|(id, d)| (*id, d)))
 }
 
 #[cfg(test)]
@@ -238,23 +294,48 @@ mod tests {
     fn sdk_vectors() {
         let mut b = vec![];
         ping(&mut b, 1).unwrap();
-        assert_eq!(b, [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01, 0x19, 0x4E]);
+        assert_eq!(
+            b,
+            [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01, 0x19, 0x4E]
+        );
         // e-Manual: read present position (132, 4 bytes) of id 1.
         b.clear();
         read(&mut b, 1, 132, 4).unwrap();
-        assert_eq!(b, [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x07, 0x00, 0x02, 0x84, 0x00, 0x04, 0x00, 0x1D, 0x15]);
+        assert_eq!(
+            b,
+            [
+                0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x07, 0x00, 0x02, 0x84, 0x00, 0x04, 0x00, 0x1D, 0x15
+            ]
+        );
         // e-Manual: write 512 to goal position (116) of id 1.
         b.clear();
         write(&mut b, 1, 116, &512u32.to_le_bytes()).unwrap();
-        assert_eq!(b, [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x09, 0x00, 0x03, 0x74, 0x00, 0x00, 0x02, 0x00, 0x00, 0xCA, 0x89]);
+        assert_eq!(
+            b,
+            [
+                0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x09, 0x00, 0x03, 0x74, 0x00, 0x00, 0x02, 0x00, 0x00,
+                0xCA, 0x89
+            ]
+        );
         // e-Manual: ping status of an XM430 (model 1030 = 0x0406, firmware 0x26) from id 1.
         b.clear();
         status(&mut b, 1, 0, &[0x06, 0x04, 0x26]).unwrap();
-        assert_eq!(b, [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x07, 0x00, 0x55, 0x00, 0x06, 0x04, 0x26, 0x65, 0x5D]);
+        assert_eq!(
+            b,
+            [
+                0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x07, 0x00, 0x55, 0x00, 0x06, 0x04, 0x26, 0x65, 0x5D
+            ]
+        );
         // e-Manual: sync read of present position (132, 4) from ids 1 and 2.
         b.clear();
         sync_read(&mut b, 132, 4, &[1, 2]).unwrap();
-        assert_eq!(b, [0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x09, 0x00, 0x82, 0x84, 0x00, 0x04, 0x00, 0x01, 0x02, 0xCE, 0xFA]);
+        assert_eq!(
+            b,
+            [
+                0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x09, 0x00, 0x82, 0x84, 0x00, 0x04, 0x00, 0x01, 0x02,
+                0xCE, 0xFA
+            ]
+        );
         // e-Manual: sync write goal position 150 to id 1 and 170 to id 2.
         b.clear();
         let d1 = 150u32.to_le_bytes();
@@ -263,14 +344,17 @@ mod tests {
         assert_eq!(
             b,
             [
-                0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x11, 0x00, 0x83, 0x74, 0x00, 0x04, 0x00, 0x01, 0x96, 0x00, 0x00, 0x00, 0x02,
-                0xAA, 0x00, 0x00, 0x00, 0x82, 0x87
+                0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0x11, 0x00, 0x83, 0x74, 0x00, 0x04, 0x00, 0x01, 0x96,
+                0x00, 0x00, 0x00, 0x02, 0xAA, 0x00, 0x00, 0x00, 0x82, 0x87
             ]
         );
         // e-Manual: reboot id 1.
         b.clear();
         reboot(&mut b, 1).unwrap();
-        assert_eq!(b, [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x08, 0x2F, 0x4E]);
+        assert_eq!(
+            b,
+            [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x08, 0x2F, 0x4E]
+        );
     }
 
     #[test]
@@ -278,13 +362,43 @@ mod tests {
         let mut b = vec![];
         status(&mut b, 5, ERROR_ALERT, &[0x47, 0x50, 3]).unwrap();
         let s = parse_ping_status(&one(&b)).unwrap();
-        assert_eq!(s, PingStatus { id: 5, model_number: 0x5047, firmware: 3, error: 0x80 });
+        assert_eq!(
+            s,
+            PingStatus {
+                id: 5,
+                model_number: 0x5047,
+                firmware: 3,
+                error: 0x80
+            }
+        );
         assert_eq!(ResultFault::from_error_byte(0x80), None);
-        assert_eq!(ResultFault::from_error_byte(0x87), Some(ResultFault::AccessError));
+        assert_eq!(
+            ResultFault::from_error_byte(0x87),
+            Some(ResultFault::AccessError)
+        );
         b.clear();
         sync_read(&mut b, 120, 16, &[1, 2, 3]).unwrap();
-        let Packet::Instruction { instruction, params, .. } = one(&b) else { panic!() };
-        assert_eq!(Instruction::parse(instruction, &params), Instruction::SyncRead { addr: 120, len: 16, ids: &[1, 2, 3] });
-        assert_eq!(Instruction::parse(SYNC_WRITE, &[116, 0, 4, 0, 1, 2]), Instruction::Malformed { instruction: SYNC_WRITE });
+        let Packet::Instruction {
+            instruction,
+            params,
+            ..
+        } = one(&b)
+        else {
+            panic!()
+        };
+        assert_eq!(
+            Instruction::parse(instruction, &params),
+            Instruction::SyncRead {
+                addr: 120,
+                len: 16,
+                ids: &[1, 2, 3]
+            }
+        );
+        assert_eq!(
+            Instruction::parse(SYNC_WRITE, &[116, 0, 4, 0, 1, 2]),
+            Instruction::Malformed {
+                instruction: SYNC_WRITE
+            }
+        );
     }
 }

@@ -1,0 +1,231 @@
+//! Behaviour of the face twin that users rely on: each actuator moves what it should, mirror
+//! symmetry, determinism, settling from random poses, stiffness, and clear errors.
+
+use std::path::PathBuf;
+
+use facetwin_mjcf::actuators::{ACTUATORS, FACIAL_COUNT, Side, actuator_by_name, mirror_of, neutral_command};
+use facetwin_mjcf::landmarks::mirror_index;
+use facetwin_sim::{FaceSim, SettleOptions, SimError};
+use rand::{Rng, SeedableRng};
+
+fn model_path() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../mjcf/generated/pengrui.xml")
+}
+
+fn settled(sim: &mut FaceSim) {
+    let r = sim.settle(&SettleOptions { max_steps: 400, ..SettleOptions::default() }).expect("no divergence");
+    assert!(r.settled, "did not settle: {r:?}");
+}
+
+fn pose(sim: &mut FaceSim, a: &[f64; 32]) -> Vec<[f64; 3]> {
+    sim.set_command(a).unwrap();
+    settled(sim);
+    sim.landmarks(224, 224).world_m
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Landmarks of the region an actuator acts on (iBUG indices), for the robot's left side.
+fn region_left(name: &str) -> Vec<usize> {
+    let stem = name.trim_end_matches("_l").trim_end_matches("_r");
+    match stem {
+        "brow_inner_raise" | "brow_outer_raise" | "brow_lower" => (22..=26).collect(),
+        "nasolabial" => vec![35, 52, 53, 54, 12, 13],
+        "cheek_raise" => vec![12, 13, 14, 46, 47, 54, 35],
+        "chin_raise" => vec![6, 7, 8, 9, 10, 56, 57, 58],
+        "lip_corner_pull" | "lip_corner_depress" | "lip_stretch" | "lip_pucker" => vec![52, 53, 54, 55, 56, 63, 64, 65],
+        _ => (48..68).collect(),
+    }
+}
+
+fn mirror_region(v: &[usize]) -> Vec<usize> {
+    // Right-side regions are the mirror images of the left ones.
+    v.iter().map(|&i| mirror_index(i)).collect()
+}
+
+#[test]
+fn every_facial_actuator_moves_its_region_and_not_the_far_side() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let neutral = neutral_command();
+    let rest = pose(&mut sim, &neutral);
+    for spec in ACTUATORS.iter().take(FACIAL_COUNT) {
+        let mut a = neutral;
+        a[spec.index] = 1.0;
+        sim.reset();
+        pose(&mut sim, &neutral);
+        let moved = pose(&mut sim, &a);
+        let region = match spec.side {
+            Side::Right => mirror_region(&region_left(spec.name)),
+            _ => region_left(spec.name),
+        };
+        let near = region.iter().map(|&i| dist(moved[i], rest[i])).fold(0.0, f64::max);
+        assert!(near >= 0.002, "{}: region moved only {:.2} mm", spec.name, near * 1e3);
+        if spec.side != Side::Midline {
+            // The far side: landmarks at least 20 mm across the midline from the actuator's side.
+            let sign = if spec.side == Side::Left { 1.0 } else { -1.0 };
+            let far = (0..68).filter(|&i| rest[i][1] * sign < -0.02).map(|i| dist(moved[i], rest[i])).fold(0.0, f64::max);
+            assert!(far < 0.35 * near, "{}: far side moved {:.2} mm vs {:.2} mm near", spec.name, far * 1e3, near * 1e3);
+        }
+        pose(&mut sim, &neutral);
+    }
+}
+
+#[test]
+fn left_right_pairs_give_mirror_image_displacements() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let neutral = neutral_command();
+    let rest = pose(&mut sim, &neutral);
+    for spec in ACTUATORS.iter().filter(|a| a.side == Side::Left) {
+        let partner = mirror_of(spec).unwrap();
+        // Each side from the same symmetric start: a membrane pose may depend on its history.
+        let mut a = neutral;
+        a[spec.index] = 1.0;
+        sim.reset();
+        pose(&mut sim, &neutral);
+        let left = pose(&mut sim, &a);
+        let mut b = neutral;
+        b[partner.index] = 1.0;
+        sim.reset();
+        pose(&mut sim, &neutral);
+        let right = pose(&mut sim, &b);
+        for i in 0..68 {
+            let j = mirror_index(i);
+            let dl = [left[i][0] - rest[i][0], left[i][1] - rest[i][1], left[i][2] - rest[i][2]];
+            let dr = [right[j][0] - rest[j][0], -(right[j][1] - rest[j][1]), right[j][2] - rest[j][2]];
+            let err = dist(dl, dr);
+            assert!(err < 0.0005, "{} vs {}: landmark {i} differs by {:.3} mm", spec.name, partner.name, err * 1e3);
+        }
+    }
+}
+
+#[test]
+fn eye_and_neck_actuators_turn_their_joints_through_their_range() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let checks: &[(&str, &[(&str, f64)])] = &[
+        ("eyes_pan", &[("eye_l_yaw", 1.0), ("eye_r_yaw", 1.0)]),
+        ("eyes_tilt", &[("eye_l_pitch", 1.0), ("eye_r_pitch", 1.0)]),
+        ("upper_lids", &[("lid_upper_l", 1.0), ("lid_upper_r", 1.0)]),
+        ("lower_lids", &[("lid_lower_l", 1.0), ("lid_lower_r", 1.0)]),
+        ("jaw_open", &[("jaw", 1.0)]),
+        ("neck_yaw", &[("neck_yaw", 1.0)]),
+        ("neck_pitch", &[("neck_pitch", 1.0)]),
+        ("neck_roll", &[("neck_roll", 1.0)]),
+        ("head_nod", &[("head_nod", 1.0)]),
+    ];
+    for (act, joints) in checks {
+        let spec = actuator_by_name(act).unwrap();
+        for end in [0.0, 1.0] {
+            let mut a = neutral_command();
+            a[spec.index] = end;
+            sim.set_command(&a).unwrap();
+            settled(&mut sim);
+            let target = spec.to_si(end);
+            for (j, coef) in *joints {
+                let q = sim.joint_position(j).unwrap();
+                assert!((q - coef * target).abs() < 0.03 * (spec.max_si - spec.min_si) + 0.005, "{act}={end}: joint {j} at {q:.3}, expected {target:.3}");
+            }
+        }
+    }
+    // Vergence turns the eyes in opposite directions.
+    let spec = actuator_by_name("eyes_vergence").unwrap();
+    let mut a = neutral_command();
+    a[spec.index] = 1.0;
+    sim.set_command(&a).unwrap();
+    settled(&mut sim);
+    let (l, r) = (sim.joint_position("eye_l_yaw").unwrap(), sim.joint_position("eye_r_yaw").unwrap());
+    assert!((r - l - 2.0 * spec.max_si).abs() < 0.02 && l < 0.0 && r > 0.0, "vergence: l {l:.3} r {r:.3}");
+}
+
+#[test]
+fn same_command_sequence_gives_bit_identical_skin() {
+    let run = || {
+        let mut sim = FaceSim::load(&model_path()).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut out = Vec::new();
+        for _ in 0..5 {
+            let mut a = neutral_command();
+            for x in a.iter_mut().take(FACIAL_COUNT) {
+                *x = rng.random();
+            }
+            sim.set_command(&a).unwrap();
+            sim.settle(&SettleOptions::default()).unwrap();
+            out.extend(sim.skin_vertices().into_iter().flat_map(|p| p.map(f64::to_bits)));
+        }
+        out
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn two_hundred_random_commands_settle_without_warning_or_divergence() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for k in 0..200 {
+        let mut a = neutral_command();
+        for x in a.iter_mut() {
+            *x = rng.random();
+        }
+        sim.set_command(&a).unwrap();
+        let r = sim.settle(&SettleOptions::default()).unwrap_or_else(|e| panic!("command {k}: {e}"));
+        assert!(r.settled, "command {k} did not settle in {} steps (speed {:.2e})", r.steps, r.max_speed);
+    }
+}
+
+#[test]
+fn stiffer_silicone_gives_smaller_displacements() {
+    let dir = std::env::temp_dir().join(format!("facetwin-stiff-{}", std::process::id()));
+    let displacement = |young: f64| {
+        let mut d = facetwin_mjcf::Description::embedded();
+        // The effective-metric solve needs the skin's mass to grow with its stiffness (see
+        // mjcf/README.md); equilibria do not depend on it.
+        d.sim.skin_mass_scale *= young / d.silicone.young_pa;
+        d.silicone.young_pa = young;
+        // A compliant linkage, so that the skin's stiffness shows in how far the anchors get.
+        d.sim.linear_kp = 1500.0;
+        let xml = facetwin_sim::materialise(&d, &dir).unwrap();
+        let mut sim = FaceSim::load(&xml).unwrap();
+        let rest = pose(&mut sim, &neutral_command());
+        let mut a = neutral_command();
+        a[actuator_by_name("lip_corner_pull_l").unwrap().index] = 1.0;
+        a[actuator_by_name("brow_inner_raise_l").unwrap().index] = 1.0;
+        let moved = pose(&mut sim, &a);
+        (0..68).map(|i| dist(moved[i], rest[i])).sum::<f64>()
+    };
+    let soft = displacement(2.0e5);
+    let stiff = displacement(6.0e5);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(stiff < soft * 0.95, "stiff {stiff:.5} vs soft {soft:.5}");
+}
+
+#[test]
+fn bad_commands_and_missing_files_are_clear_errors() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let mut a = neutral_command();
+    a[10] = f64::NAN;
+    let e = sim.set_command(&a).unwrap_err();
+    assert!(matches!(e, SimError::BadCommand { .. }) && e.to_string().contains("lip_corner_pull_l"), "{e}");
+    a[10] = 1.5;
+    assert!(sim.set_command(&a).is_err());
+    let e = FaceSim::load(std::path::Path::new("/nonexistent/face.xml")).err().unwrap();
+    assert!(e.to_string().contains("/nonexistent/face.xml"), "{e}");
+}
+
+#[test]
+fn landmarks_project_into_the_image_and_the_face_renders() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    settled(&mut sim);
+    let lm = sim.landmarks(224, 224);
+    assert_eq!(lm.pixels.len(), 70);
+    let visible = lm.visible.iter().filter(|&&v| v).count();
+    assert!(visible >= 60, "only {visible} of 70 landmarks visible in the frontal view");
+    // Subject's right (point 0) appears on the image's left; the chin (8) below the nose tip (30).
+    assert!(lm.pixels[0][0] < lm.pixels[16][0] && lm.pixels[8][1] > lm.pixels[30][1]);
+    let (img, depth) = sim.render(96, 96).unwrap();
+    assert_eq!(img.data.len(), 96 * 96 * 3);
+    // The centre pixel is skin (reddish), not the grey backdrop, and nearer than the backdrop.
+    let c = (48 * 96 + 48) * 3;
+    assert!(img.data[c] > img.data[c + 2] + 20, "centre pixel {:?}", &img.data[c..c + 3]);
+    assert!(depth[48 * 96 + 48] < 0.6);
+}

@@ -1,0 +1,77 @@
+//! Backends for the contract suite, all with the same hard stops.
+#![allow(dead_code)]
+
+use facetwin_mjcf::actuators::{ACTUATORS, actuator_by_name};
+use facetwin_twin::emulator::{EmulatorClock, EmulatorHandle, KinematicActuators, spawn_emulator};
+use facetwin_twin::port::{FdPort, MemPort, mem_pipe};
+use facetwin_twin::{FaceBus, MockBus, SerialBus, SerialBusConfig};
+
+/// The actuator whose mechanical stops lie inside its rated range, so calibration must find them by feedback.
+pub const NARROW: &str = "neck_yaw";
+/// Its stops (rad); neutral (0 rad) is inside.
+pub const NARROW_STOPS_RAD: (f64, f64) = (-0.45, 0.4);
+
+pub fn hard_stops() -> Vec<(usize, (f64, f64))> {
+    let n = actuator_by_name(NARROW).unwrap().index;
+    ACTUATORS
+        .iter()
+        .map(|s| {
+            (
+                s.index,
+                if s.index == n {
+                    NARROW_STOPS_RAD
+                } else {
+                    (s.min_si, s.max_si)
+                },
+            )
+        })
+        .collect()
+}
+
+pub fn mock() -> MockBus {
+    let mut m = MockBus::new();
+    for (i, st) in hard_stops() {
+        m.set_hard_stops_si(i, Some(st));
+    }
+    m
+}
+
+pub fn actuators() -> KinematicActuators {
+    let mut a = KinematicActuators::new();
+    for (i, st) in hard_stops() {
+        a.set_hard_stops_si(i, Some(st));
+    }
+    a
+}
+
+/// A bus with the emulator that serves it (dropped together).
+pub struct Rig<B: FaceBus> {
+    pub bus: B,
+    pub emu: Option<EmulatorHandle>,
+}
+
+pub fn serial_mem() -> Rig<SerialBus<MemPort>> {
+    let (host, dev) = mem_pipe();
+    let emu = spawn_emulator(dev, actuators(), EmulatorClock::Lockstep);
+    let bus =
+        SerialBus::open(host, SerialBusConfig::lockstep()).expect("open serial bus over mem pipe");
+    Rig {
+        bus,
+        emu: Some(emu),
+    }
+}
+
+pub fn serial_pty() -> Rig<SerialBus<FdPort>> {
+    let (master, path) = FdPort::open_pty().expect("openpty");
+    let emu = spawn_emulator(master, actuators(), EmulatorClock::Lockstep);
+    let port = FdPort::open_serial(&path, 1_000_000).expect("open pty slave");
+    let bus = SerialBus::open(port, SerialBusConfig::lockstep()).expect("open serial bus over pty");
+    Rig {
+        bus,
+        emu: Some(emu),
+    }
+}
+
+pub fn temp_path(tag: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("facetwin-twin-{}-{tag}.json", std::process::id()))
+}

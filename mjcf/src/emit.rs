@@ -535,17 +535,16 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     // Actuators, in the order of the actuator map.
     let _ = writeln!(w, "  <actuator>");
     for spec in ACTUATORS.iter() {
-        let (target, kind, kp) = match spec.name {
-            "jaw_open" => ("joint=\"jaw\"".to_string(), "joint", sim.jaw_kp),
-            "eyes_pan" => ("tendon=\"eyes_pan\"".to_string(), "tendon", sim.rotary_kp),
-            "eyes_vergence" => ("tendon=\"eyes_vergence\"".to_string(), "tendon", sim.rotary_kp),
-            "eyes_tilt" => ("joint=\"eye_l_pitch\"".to_string(), "joint", sim.rotary_kp),
-            "upper_lids" => ("joint=\"lid_upper_l\"".to_string(), "joint", sim.rotary_kp),
-            "lower_lids" => ("joint=\"lid_lower_l\"".to_string(), "joint", sim.rotary_kp),
-            n if n.starts_with("neck_") || n == "head_nod" => (format!("joint=\"{n}\""), "joint", sim.neck_kp),
-            n => (format!("joint=\"{n}\""), "joint", if spec.motion == Motion::Linear { sim.linear_kp } else { sim.rotary_kp }),
+        let (target, kp) = match spec.name {
+            "jaw_open" => ("joint=\"jaw\"".to_string(), sim.jaw_kp),
+            "eyes_pan" => ("tendon=\"eyes_pan\"".to_string(), sim.rotary_kp),
+            "eyes_vergence" => ("tendon=\"eyes_vergence\"".to_string(), sim.rotary_kp),
+            "eyes_tilt" => ("joint=\"eye_l_pitch\"".to_string(), sim.rotary_kp),
+            "upper_lids" => ("joint=\"lid_upper_l\"".to_string(), sim.rotary_kp),
+            "lower_lids" => ("joint=\"lid_lower_l\"".to_string(), sim.rotary_kp),
+            n if n.starts_with("neck_") || n == "head_nod" => (format!("joint=\"{n}\""), sim.neck_kp),
+            n => (format!("joint=\"{n}\""), if spec.motion == Motion::Linear { sim.linear_kp } else { sim.rotary_kp }),
         };
-        let _ = kind;
         let _ = writeln!(
             w,
             "    <position name=\"{}\" {target} kp=\"{}\" ctrlrange=\"{} {}\"/>",

@@ -93,9 +93,8 @@ impl FaceShape {
         let du = u.abs() - cu;
         let dv = v - cv;
         // Almond shape: a little narrower toward the outer corner.
-        let au_eff = au;
         let av_eff = av * (1.0 - 0.25 * (du / au).clamp(-1.0, 1.0).max(0.0));
-        (du / au_eff).powi(2) + (dv / av_eff).powi(2)
+        (du / au).powi(2) + (dv / av_eff).powi(2)
     }
 
     /// Depth (x, metres, head frame) of the skin surface at `(u, v)`.

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
-use facetwin_mjcf::emit::{CAMERA_NAME, MODEL_NAME, SKIN_NAME};
+use facetwin_mjcf::emit::{CAMERA_NAME, MODEL_NAME};
 use facetwin_mjcf::landmarks::{LandmarkAnchor, LandmarkSet};
 use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
@@ -224,7 +224,6 @@ impl FaceSim {
         let skin_id = model
             .name_to_id(MjtObjBase::mjOBJ_SKIN, &set.skin)
             .ok_or(SimError::UnknownName { kind: "skin", name: set.skin.clone() })?;
-        let _ = SKIN_NAME;
         let vadr = model.skin_vertadr()[skin_id] as usize;
         let vnum = model.skin_vertnum()[skin_id] as usize;
         let fadr = model.skin_faceadr()[skin_id] as usize;
@@ -346,7 +345,8 @@ impl FaceSim {
         self.set_command(&a)
     }
 
-    fn check_health(&mut self) -> Result<(), SimError> {
+    /// Checks MuJoCo's warning counters and the DOF speeds; returns the largest speed.
+    fn check_health(&mut self) -> Result<f64, SimError> {
         let step = self.steps_total;
         let time_secs = self.time_secs();
         let d = self.data.ffi();
@@ -364,14 +364,18 @@ impl FaceSim {
                 return Err(SimError::Diverged { step, time_secs, reason: reason.into() });
             }
         }
-        if let Some((i, v)) = self.data.qvel().iter().enumerate().find(|(_, v)| !v.is_finite() || v.abs() > 100.0) {
-            return Err(SimError::Diverged { step, time_secs, reason: format!("DOF {i} speed {v}") });
+        let mut max_speed = 0.0f64;
+        for (i, &v) in self.data.qvel().iter().enumerate() {
+            if !v.is_finite() || v.abs() > 100.0 {
+                return Err(SimError::Diverged { step, time_secs, reason: format!("DOF {i} speed {v}") });
+            }
+            max_speed = max_speed.max(v.abs());
         }
-        Ok(())
+        Ok(max_speed)
     }
 
-    /// Advances one time step.
-    pub fn step(&mut self) -> Result<(), SimError> {
+    /// Advances one time step; returns the largest DOF speed after it.
+    pub fn step(&mut self) -> Result<f64, SimError> {
         self.data.step();
         self.steps_total += 1;
         self.check_health()
@@ -385,8 +389,7 @@ impl FaceSim {
     /// Steps until settled or out of budget.
     pub fn settle(&mut self, opts: &SettleOptions) -> Result<SettleReport, SimError> {
         for k in 1..=opts.max_steps {
-            self.step()?;
-            let v = self.max_speed();
+            let v = self.step()?;
             if v < opts.speed_tol {
                 return Ok(SettleReport { settled: true, steps: k, max_speed: v });
             }
@@ -484,45 +487,28 @@ impl FaceSim {
         Landmarks { world_m, pixels, visible }
     }
 
-    fn renderer(&mut self, width: u32, height: u32) -> Result<&mut MjRenderer, SimError> {
-        let rebuild = !matches!(&self.renderer, Some((w, h, _)) if *w == width && *h == height);
-        if rebuild {
-            self.renderer = None;
-            let r = MjRenderer::builder()
+    /// Renders the robot camera's view; returns RGB (and depth in metres, rows top to bottom).
+    /// The EGL renderer is made on first use and remade only when the size changes.
+    pub fn render(&mut self, width: u32, height: u32) -> Result<(RgbImage, Vec<f32>), SimError> {
+        let render_err = |e: mujoco_rs::renderer::RendererError| SimError::Render { message: e.to_string() };
+        let mut r = match self.renderer.take() {
+            Some((w, h, r)) if w == width && h == height => r,
+            _ => MjRenderer::builder()
                 .width(width)
                 .height(height)
                 .rgb(true)
                 .depth(true)
                 .camera(MjvCamera::new_fixed(self.camera_id))
                 .build(&self.model)
-                .map_err(|e| SimError::Render { message: format!("{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)") })?;
-            self.renderer = Some((width, height, r));
-        }
-        match &mut self.renderer {
-            Some((_, _, r)) => Ok(r),
-            None => Err(SimError::Render { message: "renderer unavailable".into() }),
-        }
-    }
-
-    /// Renders the robot camera's view; returns RGB (and depth in metres, rows top to bottom).
-    pub fn render(&mut self, width: u32, height: u32) -> Result<(RgbImage, Vec<f32>), SimError> {
-        // Borrow juggling: the renderer needs `&mut data` while living in `self`.
-        let mut slot = self.renderer.take();
-        if slot.is_none() || !matches!(&slot, Some((w, h, _)) if *w == width && *h == height) {
-            self.renderer(width, height)?;
-            slot = self.renderer.take();
-        }
-        let Some((w, h, mut r)) = slot else {
-            return Err(SimError::Render { message: "renderer unavailable".into() });
+                .map_err(|e| SimError::Render { message: format!("{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)") })?,
         };
-        let result = (|| {
-            r.sync_data(&mut self.data).map_err(|e| SimError::Render { message: e.to_string() })?;
-            r.render().map_err(|e| SimError::Render { message: e.to_string() })?;
+        // The renderer needs `&mut data` while it lives in `self`: it is taken out and put back.
+        let result = r.sync_data(&mut self.data).map_err(render_err).and_then(|()| r.render().map_err(render_err)).and_then(|()| {
             let rgb = r.rgb_flat().ok_or(SimError::Render { message: "no RGB buffer".into() })?.to_vec();
             let depth = r.depth_flat().map(|d| d.to_vec()).unwrap_or_default();
             Ok((RgbImage { width, height, data: rgb }, depth))
-        })();
-        self.renderer = Some((w, h, r));
+        });
+        self.renderer = Some((width, height, r));
         result
     }
 }

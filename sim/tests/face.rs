@@ -71,7 +71,6 @@ fn every_facial_actuator_moves_its_region_and_not_the_far_side() {
             let far = (0..68).filter(|&i| rest[i][1] * sign < -0.02).map(|i| dist(moved[i], rest[i])).fold(0.0, f64::max);
             assert!(far < 0.35 * near, "{}: far side moved {:.2} mm vs {:.2} mm near", spec.name, far * 1e3, near * 1e3);
         }
-        pose(&mut sim, &neutral);
     }
 }
 

@@ -464,18 +464,7 @@ impl<P: Port> SerialBus<P> {
         self.tx.clear();
         let data = [value];
         let ids = self.ids;
-        ins::sync_write(
-            &mut self.tx,
-            field.addr,
-            1,
-            ids.iter().map(|&id| (id, &data[..])),
-            &mut self.scratch,
-        )
-        .map_err(|source| TwinError::Frame {
-            port: self.port_name(),
-            expected: field.name.into(),
-            source,
-        })?;
+        self.encode_sync_write(field.addr, 1, ids.iter().map(|&id| (id, &data[..])), field.name)?;
         self.send()
     }
 
@@ -493,36 +482,37 @@ impl<P: Port> SerialBus<P> {
             .collect();
         self.tx.clear();
         let ids = self.ids;
-        ins::sync_write(
-            &mut self.tx,
+        self.encode_sync_write(
             ct::PROFILE_ACCELERATION.addr,
             8,
             ids.iter().zip(&records).map(|(&id, r)| (id, &r[..])),
-            &mut self.scratch,
-        )
-        .map_err(|source| TwinError::Frame {
-            port: self.port_name(),
-            expected: "profile limits".into(),
-            source,
-        })?;
+            "profile limits",
+        )?;
         self.send()
+    }
+
+    /// Appends one sync write to `tx`; a framing error names the port and what was being sent.
+    fn encode_sync_write<'a>(
+        &mut self,
+        addr: u16,
+        len: u16,
+        records: impl IntoIterator<Item = (u8, &'a [u8])>,
+        what: &str,
+    ) -> Result<()> {
+        ins::sync_write(&mut self.tx, addr, len, records, &mut self.scratch).map_err(|source| {
+            TwinError::Frame { port: self.port_name(), expected: what.into(), source }
+        })
     }
 
     fn encode_goals(&mut self) -> Result<()> {
         let recs: [[u8; 4]; ACTUATOR_COUNT] = std::array::from_fn(|k| self.goals[k].to_le_bytes());
         let ids = self.ids;
-        ins::sync_write(
-            &mut self.tx,
+        self.encode_sync_write(
             ct::GOAL_POSITION.addr,
             4,
             ids.iter().zip(&recs).map(|(&id, r)| (id, &r[..])),
-            &mut self.scratch,
+            "goal positions",
         )
-        .map_err(|source| TwinError::Frame {
-            port: self.port_name(),
-            expected: "goal positions".into(),
-            source,
-        })
     }
 
     fn encode_block_read(&mut self) -> Result<()> {

@@ -12,6 +12,16 @@ use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, SerialBus, SerialBusCo
 
 const DT: f64 = 0.005;
 
+/// Commands one actuator, runs 100 control cycles, and checks it arrived (within 2e-3).
+fn drive_to<B: FaceBus>(bus: &mut B, name: &str, value: f64) {
+    bus.command(&Command::named(&[(name, value)]).unwrap()).unwrap();
+    for _ in 0..100 {
+        bus.step(DT).unwrap();
+    }
+    let got = bus.state().by_name(name).unwrap().normalised;
+    assert!((got - value).abs() < 2e-3, "{name}: {got} vs {value}");
+}
+
 #[test]
 fn single_crc_error_is_retried() {
     let mut r = common::serial_mem();
@@ -73,13 +83,7 @@ fn silent_node_times_out_with_its_id_in_bounded_time() {
 fn garbage_on_the_line_is_skipped() {
     let mut r = common::serial_mem();
     r.emu.as_ref().unwrap().faults().garbage_before_replies = true;
-    r.bus
-        .command(&Command::named(&[("jaw_open", 0.7)]).unwrap())
-        .unwrap();
-    for _ in 0..100 {
-        r.bus.step(DT).unwrap();
-    }
-    assert!((r.bus.state().by_name("jaw_open").unwrap().normalised - 0.7).abs() < 2e-3);
+    drive_to(&mut r.bus, "jaw_open", 0.7);
     assert_eq!(r.bus.stats().retries, 0);
 }
 
@@ -134,13 +138,7 @@ fn emulator_killed_mid_cycle_gives_port_gone_then_reconnect_works() {
     let (host, dev) = mem_pipe();
     let emu2 = spawn_emulator(dev, common::actuators(), EmulatorClock::Lockstep);
     r.bus.reconnect_with(host).unwrap();
-    r.bus
-        .command(&Command::named(&[("eyes_pan", 0.2)]).unwrap())
-        .unwrap();
-    for _ in 0..100 {
-        r.bus.step(DT).unwrap();
-    }
-    assert!((r.bus.state().by_name("eyes_pan").unwrap().normalised - 0.2).abs() < 2e-3);
+    drive_to(&mut r.bus, "eyes_pan", 0.2);
     drop(emu2);
 }
 

@@ -9,6 +9,8 @@
 //! **Not for:** simulation, rendering or sampling commands (those are `sim` and the CLI), and
 //! nothing here talks to a bus. Depends on `mjcf` only (actuator names).
 
+pub mod error;
 pub mod sample;
 
+pub use error::{RecordingsError, Result};
 pub use sample::{CameraIntrinsics, Sample, SampleStatus};

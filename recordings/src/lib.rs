@@ -11,6 +11,8 @@
 
 pub mod error;
 pub mod sample;
+#[cfg(feature = "rerun")]
+pub mod rerun_log;
 
 pub use error::{RecordingsError, Result};
 pub use sample::{CameraIntrinsics, Sample, SampleStatus};

@@ -87,3 +87,58 @@ pub struct Sample {
     /// SHA-256 (hex) of the MJCF model instance that produced the sample.
     pub model_hash: String,
 }
+
+impl SampleStatus {
+    /// One-byte code used in exports: 0 ok, 1 diverged, 2 not settled.
+    pub fn code(self) -> u8 {
+        match self {
+            SampleStatus::Ok => 0,
+            SampleStatus::Diverged => 1,
+            SampleStatus::NotSettled => 2,
+        }
+    }
+}
+
+impl Sample {
+    /// Checks the shapes the recording format relies on: 32 commands and positions (actuator
+    /// table order), 70 landmarks in 2D, 3D and visibility, a known image format, a depth image
+    /// of `width_px × height_px`, a non-empty model hash.
+    pub fn validate(&self) -> crate::Result<()> {
+        use facetwin_mjcf::actuators::ACTUATOR_COUNT;
+        use facetwin_mjcf::landmarks::LANDMARK_COUNT;
+        let bad = |what: &'static str, expected: String, got: String| {
+            Err(crate::RecordingsError::BadSample { index: self.index, what, expected, got })
+        };
+        for (what, n) in [
+            ("command length", self.command.len()),
+            ("positions_si length", self.positions_si.len()),
+            ("positions_steps length", self.positions_steps.len()),
+        ] {
+            if n != ACTUATOR_COUNT {
+                return bad(what, ACTUATOR_COUNT.to_string(), n.to_string());
+            }
+        }
+        for (what, n) in [
+            ("landmarks_px length", self.landmarks_px.len()),
+            ("landmarks_world_m length", self.landmarks_world_m.len()),
+            ("landmarks_visible length", self.landmarks_visible.len()),
+        ] {
+            if n != LANDMARK_COUNT {
+                return bad(what, LANDMARK_COUNT.to_string(), n.to_string());
+            }
+        }
+        if !self.image.is_empty() && !matches!(self.image_format.as_str(), "png" | "jpeg") {
+            return bad("image_format", "\"png\" or \"jpeg\"".into(), format!("{:?}", self.image_format));
+        }
+        if let Some(depth) = &self.depth_m {
+            let n = self.camera.width_px as usize * self.camera.height_px as usize;
+            if depth.len() != n {
+                return bad("depth_m length (width_px × height_px)", n.to_string(), depth.len().to_string());
+            }
+        }
+        if self.model_hash.is_empty() {
+            return bad("model_hash", "SHA-256 hex".into(), "empty".into());
+        }
+        Ok(())
+    }
+}

@@ -428,6 +428,12 @@ impl MockBus {
         self.refresh();
     }
 
+    /// Puts every actuator at rest on its goal at once (see [`StepperBank::jump_to_goals`]).
+    pub fn jump_to_goals(&mut self) {
+        self.bank.jump_to_goals();
+        self.refresh();
+    }
+
     /// Number of `command` calls received.
     pub fn commands_received(&self) -> usize {
         self.commands

@@ -146,6 +146,10 @@ pub enum TwinError {
         at_steps: i32,
         within_secs: f64,
     },
+    /// The twin's simulation failed (diverged, bad command, render error).
+    #[cfg(feature = "sim")]
+    #[error("twin simulation: {0}")]
+    Sim(#[from] facetwin_sim::SimError),
 }
 
 /// Human-readable list of the hardware error bits (X-series meanings).
@@ -176,3 +180,4 @@ pub fn name_of_id(id: u8) -> &'static str {
         .and_then(|i| facetwin_mjcf::actuators::ACTUATORS.get(i))
         .map_or("?", |a| a.name)
 }
+

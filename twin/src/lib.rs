@@ -1,7 +1,7 @@
 //! # facetwin-twin: one control interface for the face twin and the real robot
 //!
 //! **For:** driving the 32 stepper actuators of the Pengrui face through one trait, [`FaceBus`],
-//! whatever is behind it: the MuJoCo twin (`TwinBus`, wired over the `sim` crate), the real robot
+//! whatever is behind it: the MuJoCo twin (`TwinBus`, feature `sim`, over the `sim` crate), the real robot
 //! over a DYNAMIXEL Protocol 2.0 serial bus ([`SerialBus`]), or a [`MockBus`] for tests. Around that
 //! trait: the [`Safe`] wrapper (NaN rejection, range clamping, speed/acceleration limits, watchdog,
 //! emergency stop), [`calibration`] (sweep, versioned file, normalisation), the trapezoidal stepper
@@ -39,6 +39,8 @@ pub mod port;
 pub mod profile;
 pub mod safety;
 pub mod serial_bus;
+#[cfg(feature = "sim")]
+pub mod twin_bus;
 
 pub use bus::{
     ActuatorFault, ActuatorState, BusDescription, BusState, Clamped, Command, CommandReport,
@@ -51,3 +53,5 @@ pub use port::{MemPort, Port, mem_pipe};
 pub use profile::{ProfileLimits, StepperBank, StepperProfile};
 pub use safety::{Safe, SafetyConfig, SafetyEvent};
 pub use serial_bus::{SerialBus, SerialBusConfig, SerialClock};
+#[cfg(feature = "sim")]
+pub use twin_bus::TwinBus;

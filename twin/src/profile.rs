@@ -362,6 +362,18 @@ impl StepperBank {
         self.torque.get(i).copied().unwrap_or(false)
     }
 
+    /// Puts every actuator at rest on its goal at once (clamped to its hard stops): for the twin
+    /// when only the end pose matters, not the trajectory.
+    pub fn jump_to_goals(&mut self) {
+        for (p, stops) in self.profiles.iter_mut().zip(&self.hard_stops) {
+            let mut g = f64::from(p.goal_steps());
+            if let Some((lo, hi)) = *stops {
+                g = g.clamp(f64::from(lo), f64::from(hi));
+            }
+            p.reset_to(g);
+        }
+    }
+
     /// Advances every actuator by `dt_secs`; an actuator that runs into a hard stop stalls there.
     pub fn advance(&mut self, dt_secs: f64) {
         for (p, stops) in self.profiles.iter_mut().zip(&self.hard_stops) {

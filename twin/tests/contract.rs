@@ -1,6 +1,6 @@
 //! One contract suite, generic over `FaceBus`, run unchanged against the mock, the serial bus over
 //! an in-memory pipe to the emulator, and the serial bus over a pseudo-terminal to the emulator.
-//! (`TwinBus` joins by adding one line to the `backends!` list when it exists.)
+//! The MuJoCo twin (`TwinBus`, feature `sim`) runs the same suite.
 
 mod common;
 
@@ -414,6 +414,14 @@ contract!(
 );
 contract!(serial_mem_pipe, common::serial_mem());
 contract!(serial_pty, common::serial_pty());
+#[cfg(feature = "sim")]
+contract!(
+    twin,
+    common::Rig {
+        bus: common::twin(),
+        emu: None
+    }
+);
 
 #[test]
 fn full_calibration_on_mock_finds_every_stop() {

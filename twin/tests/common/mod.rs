@@ -75,3 +75,15 @@ pub fn serial_pty() -> Rig<SerialBus<FdPort>> {
 pub fn temp_path(tag: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("facetwin-twin-{}-{tag}.json", std::process::id()))
 }
+
+/// The MuJoCo twin, with the same hard stops as the other backends.
+#[cfg(feature = "sim")]
+pub fn twin() -> facetwin_twin::TwinBus {
+    let xml = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../mjcf/generated/pengrui.xml");
+    let sim = facetwin_sim::FaceSim::load(&xml).expect("load the generated face model");
+    let mut bus = facetwin_twin::TwinBus::new(sim).expect("twin bus");
+    for (i, st) in hard_stops() {
+        bus.set_hard_stops_si(i, Some(st));
+    }
+    bus
+}

@@ -1,0 +1,137 @@
+//! [`TwinBus`]: the MuJoCo face twin behind the [`FaceBus`] trait (feature `sim`).
+//!
+//! The twin is built the way the real robot is: 32 open-loop steppers, each following the
+//! trapezoidal profile of [`crate::profile`] (the same [`MockBus`] stepper model the other
+//! backends are tested against), whose positions drive the position actuators of the MuJoCo
+//! model through their linkages. So a twin trajectory and a real one follow the same timing, and
+//! position feedback means the same thing on both: where the stepper is (steps), not where the
+//! silicone ended up. What the skin did is read from [`TwinBus::sim`].
+//!
+//! Time: the bus clock is simulation time. [`FaceBus::step`] advances the steppers by `dt_secs`
+//! and then the simulation by as many of its own (larger) time steps as fit, so the simulation
+//! never runs ahead of the bus clock and lags it by less than one simulation step.
+//!
+//! For dataset generation, where only the end pose matters, [`TwinBus::settle_at_goals`] puts the
+//! steppers on their goals at once and lets the skin settle, skipping the travel time.
+
+use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
+use facetwin_sim::{FaceSim, SettleOptions, SettleReport};
+
+use crate::bus::{BusDescription, BusState, Command, CommandReport, FaceBus, MockBus, StopMode};
+use crate::calibration::Calibration;
+use crate::error::Result;
+use crate::profile::ProfileLimits;
+
+/// The face twin as a bus.
+pub struct TwinBus {
+    steppers: MockBus,
+    sim: FaceSim,
+    sim_dt_secs: f64,
+    hard_stops: Vec<Option<(f64, f64)>>,
+}
+
+impl TwinBus {
+    /// Wraps a loaded simulation; steppers at rest on neutral, nominal calibration, rated limits.
+    pub fn new(sim: FaceSim) -> Result<Self> {
+        let sim_dt_secs = sim.model().ffi().opt.timestep;
+        let mut bus = Self { steppers: MockBus::new(), sim, sim_dt_secs, hard_stops: vec![None; ACTUATOR_COUNT] };
+        bus.reset()?;
+        Ok(bus)
+    }
+
+    /// The simulation behind the bus (skin vertices, landmarks, rendering).
+    pub fn sim(&self) -> &FaceSim {
+        &self.sim
+    }
+    /// Mutable access (rendering needs it). Commands sent here bypass the steppers and are
+    /// overwritten at the next [`FaceBus::step`].
+    pub fn sim_mut(&mut self) -> &mut FaceSim {
+        &mut self.sim
+    }
+
+    /// Mechanical end stops of actuator `index` (SI), where its stepper stalls, as on the real face.
+    pub fn set_hard_stops_si(&mut self, index: usize, stops_si: Option<(f64, f64)>) {
+        if let Some(slot) = self.hard_stops.get_mut(index) {
+            *slot = stops_si;
+        }
+        self.steppers.set_hard_stops_si(index, stops_si);
+    }
+
+    /// Simulation and steppers back to the neutral rest pose at time 0 (calibration and limits kept).
+    pub fn reset(&mut self) -> Result<()> {
+        self.sim.reset();
+        let cal = self.steppers.calibration().clone();
+        let limits = self.steppers.profile_limits().to_vec();
+        let mut steppers = MockBus::new();
+        steppers.set_calibration(cal)?;
+        steppers.set_profile_limits(&limits)?;
+        for (i, stops) in self.hard_stops.iter().enumerate() {
+            steppers.set_hard_stops_si(i, *stops);
+        }
+        self.steppers = steppers;
+        self.steppers.home()?;
+        self.drive_sim()?;
+        Ok(())
+    }
+
+    /// Puts every stepper on its goal at once and steps the simulation until the skin is at rest
+    /// (or out of budget). For dataset generation, where the trajectory does not matter.
+    pub fn settle_at_goals(&mut self, opts: &SettleOptions) -> Result<SettleReport> {
+        self.steppers.jump_to_goals();
+        self.drive_sim()?;
+        let report = self.sim.settle(opts)?;
+        // The bus clock catches up with the simulation (the steppers are at rest meanwhile).
+        let lag_secs = self.sim.time_secs() - self.steppers.state().time_secs;
+        if lag_secs > 0.0 {
+            self.steppers.step(lag_secs)?;
+        }
+        Ok(report)
+    }
+
+    /// Copies the stepper positions to the simulation's actuator targets.
+    fn drive_sim(&mut self) -> Result<()> {
+        let mut targets = [0.0; ACTUATOR_COUNT];
+        for (t, (a, spec)) in targets.iter_mut().zip(self.steppers.state().actuators.iter().zip(ACTUATORS.iter())) {
+            // Steps round to within half a step of the range ends; the model's range is the rated one.
+            *t = a.position_si.clamp(spec.min_si.min(spec.max_si), spec.min_si.max(spec.max_si));
+        }
+        self.sim.set_targets_si(&targets)?;
+        Ok(())
+    }
+}
+
+impl FaceBus for TwinBus {
+    fn describe(&self) -> BusDescription {
+        BusDescription { backend: "twin".into(), ..self.steppers.describe() }
+    }
+    fn calibration(&self) -> &Calibration {
+        self.steppers.calibration()
+    }
+    fn set_calibration(&mut self, cal: Calibration) -> Result<()> {
+        self.steppers.set_calibration(cal)
+    }
+    fn profile_limits(&self) -> &[ProfileLimits] {
+        self.steppers.profile_limits()
+    }
+    fn set_profile_limits(&mut self, limits: &[ProfileLimits]) -> Result<()> {
+        self.steppers.set_profile_limits(limits)
+    }
+    fn command(&mut self, cmd: &Command) -> Result<CommandReport> {
+        self.steppers.command(cmd)
+    }
+    fn state(&self) -> &BusState {
+        self.steppers.state()
+    }
+    fn step(&mut self, dt_secs: f64) -> Result<()> {
+        self.steppers.step(dt_secs)?;
+        self.drive_sim()?;
+        let bus_time = self.steppers.state().time_secs;
+        while self.sim.time_secs() + 0.5 * self.sim_dt_secs <= bus_time {
+            self.sim.step()?;
+        }
+        Ok(())
+    }
+    fn stop(&mut self, mode: StopMode) -> Result<()> {
+        self.steppers.stop(mode)
+    }
+}

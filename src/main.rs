@@ -1,5 +1,7 @@
 //! `facetwin`: the command-line front end of the Pengrui face twin.
 
+mod bus;
+
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -61,6 +63,39 @@ enum Cmd {
         #[arg(long, default_value_t = 256)]
         size: u32,
     },
+    /// Find each actuator's usable range (home, sweep until feedback stops following or a configured stop) and write a calibration file.
+    Calibrate {
+        #[command(flatten)]
+        model: ModelArg,
+        #[command(flatten)]
+        bus: BusArg,
+        /// Calibration file to write (JSON, versioned).
+        #[arg(long, default_value = "calibration.json")]
+        out: PathBuf,
+        /// Robot id written into the file.
+        #[arg(long, default_value = "pengrui")]
+        robot_id: String,
+        /// Date written into the file (default: today, UTC).
+        #[arg(long)]
+        date: Option<String>,
+        /// Sweep only these actuators (comma-separated names); the others keep the nominal calibration.
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<String>,
+    },
+    /// Serve the device side of the DYNAMIXEL 2.0 bus on a pseudo-terminal: a virtual Pengrui face (prints its path).
+    Emulate {
+        #[command(flatten)]
+        model: ModelArg,
+        /// Plain kinematic steppers instead of the MuJoCo twin.
+        #[arg(long)]
+        kinematic: bool,
+        /// `wall`: real time, like the robot; `lockstep`: time advances only when the host says (deterministic; use `--bus-clock lockstep` on the host).
+        #[arg(long, value_enum, default_value_t = EmuClock::Wall)]
+        clock: EmuClock,
+        /// Stop after this many seconds (default: until Ctrl-C).
+        #[arg(long)]
+        for_secs: Option<f64>,
+    },
     /// Measure settle and render times (prints figures).
     Bench {
         #[command(flatten)]
@@ -71,6 +106,25 @@ enum Cmd {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+}
+
+#[derive(clap::Args, Clone)]
+struct BusArg {
+    /// Which face: `twin` (the MuJoCo twin), `mock` (ideal steppers) or `serial:PATH` (DYNAMIXEL 2.0 bus: the real robot, or the path `facetwin emulate` prints).
+    #[arg(long, default_value = "twin")]
+    bus: String,
+    /// Clock of a serial bus: the device's (real robot, `emulate --clock wall`) or lock-step with `emulate --clock lockstep`.
+    #[arg(long, value_enum, default_value_t = bus::BusClock::Device)]
+    bus_clock: bus::BusClock,
+    /// Baud rate of a serial bus.
+    #[arg(long, default_value_t = 1_000_000)]
+    baud: u32,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum EmuClock {
+    Wall,
+    Lockstep,
 }
 
 #[derive(Subcommand)]
@@ -199,6 +253,20 @@ fn run() -> Result<()> {
             }
             write_png(&out, &sheet)?;
             println!("wrote {} ({})", out.display(), PRESET_NAMES.join(", "));
+        }
+        Cmd::Calibrate { model, bus: b, out, robot_id, date, only } => {
+            let spec = bus::BusSpec::parse(&b.bus)?;
+            let date = date.unwrap_or_else(bus::today_utc);
+            let face = bus::open_bus(&spec, b.bus_clock, b.baud, || load(&model))?;
+            bus::run_calibrate(face, &only, &robot_id, &date, &out)?;
+        }
+        Cmd::Emulate { model, kinematic, clock, for_secs } => {
+            let sim = if kinematic { None } else { Some(load(&model)?) };
+            let clock = match clock {
+                EmuClock::Wall => facetwin_twin::EmulatorClock::Wall,
+                EmuClock::Lockstep => facetwin_twin::EmulatorClock::Lockstep,
+            };
+            bus::run_emulate(sim, clock, for_secs)?;
         }
         Cmd::Bench { model, commands, seed } => {
             let mut sim = load(&model)?;

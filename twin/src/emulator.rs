@@ -28,7 +28,9 @@ use crate::port::Port;
 use crate::profile::{ProfileLimits, StepperBank, StepperSample};
 
 /// The actuators behind the emulated nodes. Index `i` is node id `i + 1`. Units: steps, seconds.
-pub trait VirtualActuators: Send {
+/// Not `Send` by requirement: the MuJoCo-backed [`crate::TwinActuators`] holds a render context and
+/// runs its emulator on the thread that made it ([`Emulator::run_until`]); [`spawn_emulator`] needs `Send`.
+pub trait VirtualActuators {
     /// Number of actuators (ids 1..=len).
     fn len(&self) -> usize;
     fn is_empty(&self) -> bool {
@@ -610,7 +612,7 @@ pub struct EmulatorHandle {
 pub fn spawn_emulator<P, A>(port: P, actuators: A, clock: EmulatorClock) -> EmulatorHandle
 where
     P: Port + 'static,
-    A: VirtualActuators + 'static,
+    A: VirtualActuators + Send + 'static,
 {
     let mut emu = Emulator::new(port, actuators, clock);
     let stop = Arc::new(AtomicBool::new(false));

@@ -20,7 +20,8 @@ use facetwin_sim::{FaceSim, SettleOptions, SettleReport};
 use crate::bus::{BusDescription, BusState, Command, CommandReport, FaceBus, MockBus, StopMode};
 use crate::calibration::Calibration;
 use crate::error::Result;
-use crate::profile::ProfileLimits;
+use crate::emulator::{KinematicActuators, VirtualActuators};
+use crate::profile::{ProfileLimits, StepperSample};
 
 /// The face twin as a bus.
 pub struct TwinBus {
@@ -31,10 +32,13 @@ pub struct TwinBus {
 }
 
 impl TwinBus {
-    /// Wraps a loaded simulation; steppers at rest on neutral, nominal calibration, rated limits.
+    /// Wraps a loaded simulation; steppers at rest on neutral, nominal calibration, rated limits,
+    /// mechanical stops at the rated ranges (the MJCF's joint and control ranges), so `calibrate`
+    /// finds them by feedback as on the real face.
     pub fn new(sim: FaceSim) -> Result<Self> {
         let sim_dt_secs = sim.model().ffi().opt.timestep;
-        let mut bus = Self { steppers: MockBus::new(), sim, sim_dt_secs, hard_stops: vec![None; ACTUATOR_COUNT] };
+        let hard_stops = ACTUATORS.iter().map(|s| Some((s.min_si, s.max_si))).collect();
+        let mut bus = Self { steppers: MockBus::new(), sim, sim_dt_secs, hard_stops };
         bus.reset()?;
         Ok(bus)
     }
@@ -90,13 +94,83 @@ impl TwinBus {
 
     /// Copies the stepper positions to the simulation's actuator targets.
     fn drive_sim(&mut self) -> Result<()> {
-        let mut targets = [0.0; ACTUATOR_COUNT];
-        for (t, (a, spec)) in targets.iter_mut().zip(self.steppers.state().actuators.iter().zip(ACTUATORS.iter())) {
-            // Steps round to within half a step of the range ends; the model's range is the rated one.
-            *t = a.position_si.clamp(spec.min_si.min(spec.max_si), spec.min_si.max(spec.max_si));
+        let positions: Vec<f64> = self.steppers.state().actuators.iter().map(|a| a.position_si).collect();
+        drive(&mut self.sim, &positions)
+    }
+}
+
+/// Sets the simulation's actuator targets to stepper positions (SI, table order).
+fn drive(sim: &mut FaceSim, positions_si: &[f64]) -> Result<()> {
+    let mut targets = [0.0; ACTUATOR_COUNT];
+    for ((t, &x), spec) in targets.iter_mut().zip(positions_si).zip(ACTUATORS.iter()) {
+        // Steps round to within half a step of the range ends; the model's range is the rated one.
+        *t = x.clamp(spec.min_si.min(spec.max_si), spec.min_si.max(spec.max_si));
+    }
+    sim.set_targets_si(&targets)?;
+    Ok(())
+}
+
+/// The MuJoCo twin as the actuators of the device-side [`crate::emulator`]: the kinematic stepper
+/// model moves the simulated linkages, so `facetwin emulate` serves a virtual robot whose skin
+/// really moves. Feedback is the steppers' (as on the real robot); a simulation that diverges is
+/// reset to neutral and reported as a hardware error (overload bit) until the node is rebooted.
+pub struct TwinActuators {
+    steppers: KinematicActuators,
+    sim: FaceSim,
+    sim_dt_secs: f64,
+    time_secs: f64,
+    diverged: bool,
+}
+
+impl TwinActuators {
+    /// Steppers at neutral with stops at the rated ranges, driving `sim`.
+    pub fn new(mut sim: FaceSim) -> Result<Self> {
+        sim.reset();
+        let sim_dt_secs = sim.model().ffi().opt.timestep;
+        Ok(Self { steppers: KinematicActuators::new().with_rated_hard_stops(), sim, sim_dt_secs, time_secs: 0.0, diverged: false })
+    }
+
+    /// The simulation (e.g. to render what the virtual robot looks like).
+    pub fn sim(&self) -> &FaceSim {
+        &self.sim
+    }
+}
+
+impl VirtualActuators for TwinActuators {
+    fn len(&self) -> usize {
+        self.steppers.len()
+    }
+    fn set_goal(&mut self, index: usize, goal_steps: i32) {
+        self.steppers.set_goal(index, goal_steps);
+    }
+    fn set_limits(&mut self, index: usize, limits: ProfileLimits) {
+        self.steppers.set_limits(index, limits);
+    }
+    fn set_torque(&mut self, index: usize, on: bool) {
+        self.steppers.set_torque(index, on);
+    }
+    fn advance(&mut self, dt_secs: f64) {
+        self.steppers.advance(dt_secs);
+        self.time_secs += dt_secs;
+        let positions: Vec<f64> = (0..ACTUATOR_COUNT).map(|i| f64::from(self.steppers.sample(i).position_steps) * ACTUATORS[i].si_per_step()).collect();
+        let mut ok = drive(&mut self.sim, &positions).is_ok();
+        while ok && self.sim.time_secs() + 0.5 * self.sim_dt_secs <= self.time_secs {
+            ok = self.sim.step().is_ok();
         }
-        self.sim.set_targets_si(&targets)?;
-        Ok(())
+        if !ok {
+            self.diverged = true;
+            self.sim.reset();
+            self.time_secs = 0.0;
+        }
+    }
+    fn sample(&self, index: usize) -> StepperSample {
+        self.steppers.sample(index)
+    }
+    fn hardware_error(&self, _index: usize) -> u8 {
+        if self.diverged { 0x20 } else { 0 }
+    }
+    fn reboot(&mut self, _index: usize) {
+        self.diverged = false;
     }
 }
 

@@ -1,0 +1,82 @@
+//! The real-bus code path end to end: `facetwin emulate` serves a virtual face on a
+//! pseudo-terminal, `facetwin calibrate --bus serial:PATH` calibrates it through SerialBus.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+
+struct Killed(Child, #[allow(dead_code)] BufReader<std::process::ChildStdout>);
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn start_emulator(args: &[&str]) -> (Killed, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .arg("emulate")
+        .args(args)
+        .args(["--for-secs", "120"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("spawn emulator");
+    let stdout = child.stdout.take().expect("piped stdout");
+    let mut line = String::new();
+    let mut reader = BufReader::new(stdout);
+    reader.read_line(&mut line).expect("emulator prints its path");
+    let path = line.split_whitespace().last().expect("path on the first line").to_string();
+    assert!(path.starts_with("/dev/"), "first line: {line}");
+    (Killed(child, reader), path)
+}
+
+fn calibration(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("calibration written")).expect("json")
+}
+
+#[test]
+fn calibrate_over_the_serial_bus_against_the_kinematic_emulator() {
+    let (_emu, pty) = start_emulator(&["--kinematic", "--clock", "lockstep"]);
+    let out = std::env::temp_dir().join(format!("facetwin-cal-kin-{}.json", std::process::id()));
+    let st = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .args(["calibrate", "--bus", &format!("serial:{pty}"), "--bus-clock", "lockstep", "--robot-id", "virtual-1", "--date", "2026-12-12"])
+        .args(["--only", "jaw_open,neck_yaw", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let cal = calibration(&out);
+    let _ = std::fs::remove_file(&out);
+    assert_eq!(cal["robot_id"], "virtual-1");
+    assert!(cal["backend"].as_str().unwrap().contains("serial:"), "{}", cal["backend"]);
+    let acts = cal["actuators"].as_array().unwrap();
+    let jaw = acts.iter().find(|a| a["name"] == "jaw_open").unwrap();
+    assert_eq!((jaw["min_source"].as_str(), jaw["max_source"].as_str()), (Some("feedback"), Some("feedback")));
+    assert!((jaw["max_si"].as_f64().unwrap() - 0.25).abs() < 1e-3, "{jaw}");
+    let brow = acts.iter().find(|a| a["name"] == "brow_inner_raise_l").unwrap();
+    assert_eq!(brow["min_source"], "nominal", "not swept");
+}
+
+#[test]
+fn calibrate_over_the_serial_bus_against_the_mujoco_twin_in_real_time() {
+    let (_emu, pty) = start_emulator(&[]);
+    let out = std::env::temp_dir().join(format!("facetwin-cal-twin-{}.json", std::process::id()));
+    let st = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .args(["calibrate", "--bus", &format!("serial:{pty}"), "--only", "brow_inner_raise_l", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let cal = calibration(&out);
+    let _ = std::fs::remove_file(&out);
+    let brow = cal["actuators"].as_array().unwrap().iter().find(|a| a["name"] == "brow_inner_raise_l").unwrap().clone();
+    assert_eq!(brow["max_source"], "feedback");
+    assert!((brow["max_si"].as_f64().unwrap() - 0.006).abs() < 1e-4, "{brow}");
+}
+
+#[test]
+fn a_bus_nobody_answers_on_is_a_clear_error() {
+    let st = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["calibrate", "--bus", "serial:/dev/nonexistent-tty", "--out", "/tmp/never.json"]).output().unwrap();
+    let text = String::from_utf8_lossy(&st.stderr);
+    assert!(!st.status.success() && text.contains("/dev/nonexistent-tty"), "{text}");
+    let st = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["calibrate", "--bus", "usb", "--out", "/tmp/never.json"]).output().unwrap();
+    let text = String::from_utf8_lossy(&st.stderr);
+    assert!(!st.status.success() && text.contains("serial:PATH"), "{text}");
+}

@@ -53,16 +53,8 @@ pub enum RecordingsError {
     #[error("cannot merge: {field} differs: {a_path} has {a}, {b_path} has {b}")]
     MergeMismatch { field: String, a_path: PathBuf, a: String, b_path: PathBuf, b: String },
     /// The same shard in two merge inputs with different contents.
-    #[error("cannot merge: shard {file} (samples {first_index}..{end_index}) differs: {a_path} has sha256 {a_sha256}, {b_path} has {b_sha256}")]
-    MergeConflict {
-        file: String,
-        first_index: u64,
-        end_index: u64,
-        a_path: PathBuf,
-        a_sha256: String,
-        b_path: PathBuf,
-        b_sha256: String,
-    },
+    #[error("cannot merge: samples {}..{} differ: {a_path} has sha256 {a_sha256}, {b_path} has {b_sha256}", indices.start, indices.end)]
+    MergeConflict { indices: std::ops::Range<u64>, a_path: PathBuf, a_sha256: String, b_path: PathBuf, b_sha256: String },
     /// A bad argument to a dataset operation (empty merge input list, zero shard size, …).
     #[error("{what}")]
     Invalid { what: String },

@@ -11,15 +11,15 @@
 //!
 //! | name | dtype | shape | content |
 //! |---|---|---|---|
-//! | `index` | U64 | [N] | sample index |
-//! | `status` | U8 | [N] | 0 ok, 1 diverged, 2 not settled |
-//! | `command` | F32 | [N, 32] | normalised command, actuator table order |
-//! | `positions_si` | F32 | [N, 32] | actuator positions reached, m or rad |
-//! | `landmarks_px` | F32 | [N, 70, 2] | landmarks in image pixels (x right, y down) |
-//! | `landmarks_world_m` | F32 | [N, 70, 3] | landmarks in the world frame, metres |
-//! | `landmarks_visible` | U8 | [N, 70] | 1 visible, 0 hidden |
-//! | `image_offsets` | U64 | [N + 1] | only with [`ImageExport::Blob`]: image `i` is `image_bytes[off[i]..off[i+1]]` (empty: no image) |
-//! | `image_bytes` | U8 | [total] | only with [`ImageExport::Blob`]: the encoded PNG/JPEG files, concatenated |
+//! | `index` | U64 | \[N\] | sample index |
+//! | `status` | U8 | \[N\] | 0 ok, 1 diverged, 2 not settled |
+//! | `command` | F32 | \[N, 32\] | normalised command, actuator table order |
+//! | `positions_si` | F32 | \[N, 32\] | actuator positions reached, m or rad |
+//! | `landmarks_px` | F32 | \[N, 70, 2\] | landmarks in image pixels (x right, y down) |
+//! | `landmarks_world_m` | F32 | \[N, 70, 3\] | landmarks in the world frame, metres |
+//! | `landmarks_visible` | U8 | \[N, 70\] | 1 visible, 0 hidden |
+//! | `image_offsets` | U64 | \[N + 1\] | only with [`ImageExport::Blob`]: image `i` is `image_bytes[off[i]..off[i+1]]` (empty: no image) |
+//! | `image_bytes` | U8 | \[total\] | only with [`ImageExport::Blob`]: the encoded PNG/JPEG files, concatenated |
 //!
 //! With [`ImageExport::PngFolder`] the images are files `<out stem>_images/<index, 10 digits>.png`
 //! (`.jpg` for JPEG) beside the output. `__metadata__` holds `manifest_sha256` (of the dataset's
@@ -231,7 +231,7 @@ pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) 
     }
     header.insert("__metadata__".into(), metadata);
     let mut header_text = sorted_json(&Value::Object(header)).to_string();
-    while header_text.len() % 8 != 0 {
+    while !header_text.len().is_multiple_of(8) {
         header_text.push(' ');
     }
 

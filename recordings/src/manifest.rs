@@ -18,6 +18,10 @@
 //! finished shards (at worst a finished shard is not listed yet and is made again, identically,
 //! on resume).
 //!
+//! **One writer per folder:** parallel jobs (`--shard K/N`) each write their own folder (with
+//! its own manifest listing the shards it made), and [`crate::merge()`] joins them; two processes
+//! must never record shards into one folder at the same time.
+//!
 //! **Determinism:** JSON objects are written with sorted keys (independent of serde_json's
 //! `preserve_order` feature) and the config hash is the SHA-256 of the config's compact JSON with
 //! sorted keys, so equal inputs give equal bytes.
@@ -344,7 +348,7 @@ impl Manifest {
 
     /// The shard number whose range starts at `first_index`, if it is a shard start.
     pub fn shard_of(&self, first_index: u64) -> Option<u64> {
-        (first_index % self.shard_size == 0 && first_index < self.total_samples).then(|| first_index / self.shard_size)
+        (first_index.is_multiple_of(self.shard_size) && first_index < self.total_samples).then(|| first_index / self.shard_size)
     }
 
     /// File name of shard `k`.
@@ -418,16 +422,16 @@ impl Manifest {
             if s.counts.total() != s.count {
                 out.push(format!("{}: status counts add up to {}, count is {}", s.file, s.counts.total(), s.count));
             }
-            if let Some(p) = prev {
-                if s.first_index < p.end_index() {
-                    out.push(format!(
-                        "{} and {}: sample indices {}..{} are in both (or the list is not sorted)",
-                        p.file,
-                        s.file,
-                        s.first_index,
-                        p.end_index().min(s.end_index())
-                    ));
-                }
+            if let Some(p) = prev
+                && s.first_index < p.end_index()
+            {
+                out.push(format!(
+                    "{} and {}: sample indices {}..{} are in both (or the list is not sorted)",
+                    p.file,
+                    s.file,
+                    s.first_index,
+                    p.end_index().min(s.end_index())
+                ));
             }
             sum.merge(&s.counts);
             prev = Some(s);

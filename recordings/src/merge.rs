@@ -129,9 +129,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeReport> {
                 Some((have, have_dir, all)) => {
                     if have != s {
                         return Err(RecordingsError::MergeConflict {
-                            file: s.file.clone(),
-                            first_index: s.first_index,
-                            end_index: s.end_index(),
+                            indices: s.indices(),
                             a_path: have_dir.join(&have.file),
                             a_sha256: have.sha256.clone(),
                             b_path: dir.join(&s.file),

@@ -11,7 +11,7 @@
 //! section CRCs checked). Each shard's samples must be exactly its manifest range, in order;
 //! anything else is an error naming the file. Only shards listed in the manifest are read, so a
 //! `.tmp` (unfinished) file is never seen. Integrity against the recorded SHA-256 is
-//! [`crate::verify`]'s job, not the reader's.
+//! [`crate::verify()`]'s job, not the reader's.
 
 use std::collections::VecDeque;
 use std::fs::File;

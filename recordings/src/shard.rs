@@ -157,7 +157,7 @@ impl ShardWriter {
         if sample.seed != self.meta.seed {
             return bad("seed", self.meta.seed.to_string(), sample.seed.to_string());
         }
-        if !self.meta.model_hashes.iter().any(|h| *h == sample.model_hash) {
+        if !self.meta.model_hashes.contains(&sample.model_hash) {
             return bad("model_hash", self.meta.model_hashes.join(" or "), sample.model_hash.clone());
         }
         sample.validate()?;

@@ -50,7 +50,7 @@ pub fn sample(index: u64, with_depth: bool, with_skin: bool) -> Sample {
         v
     };
     let mut randomisation = BTreeMap::new();
-    if index % 2 == 0 {
+    if index.is_multiple_of(2) {
         randomisation.insert("light_intensity".to_string(), r.range(0.5, 1.5));
         randomisation.insert("camera_yaw_rad".to_string(), r.range(-0.1, 0.1));
     }
@@ -71,7 +71,7 @@ pub fn sample(index: u64, with_depth: bool, with_skin: bool) -> Sample {
         world_from_camera_rotation_xyzw: [0.0, 1.0, 0.0, 0.0],
         landmarks_px: (0..70).map(|_| [r.range(0.0, w as f64), r.range(0.0, h as f64)]).collect(),
         landmarks_world_m: (0..70).map(|_| [r.range(-0.1, 0.1), r.range(-0.1, 0.1), r.range(0.0, 0.1)]).collect(),
-        landmarks_visible: (0..70).map(|_| r.u64() % 5 != 0).collect(),
+        landmarks_visible: (0..70).map(|_| !r.u64().is_multiple_of(5)).collect(),
         skin_vertices_m: with_skin.then(|| (0..50).map(|_| [r.f64() as f32, r.f64() as f32, r.f64() as f32]).collect()),
         depth_m: with_depth.then(|| (0..w * h).map(|_| r.range(0.3, 0.6) as f32).collect()),
         randomisation,

@@ -18,7 +18,6 @@
 //! The step budget bounds the work; a pose that does not settle within it is reported as such.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
 use facetwin_mjcf::emit::{CAMERA_NAME, MODEL_NAME};
@@ -39,6 +38,8 @@ pub enum SimError {
     BadCommand { actuator: String, value: f64 },
     #[error("simulation diverged at step {step} (t = {time_secs:.3} s): {reason}")]
     Diverged { step: usize, time_secs: f64, reason: String },
+    #[error("appearance has a non-finite or out-of-range value (intensity >= 0, fovy scale 0.2..5): {message}")]
+    BadAppearance { message: String },
     #[error("rendering failed: {message}")]
     Render { message: String },
     #[error("no {kind} named `{name}` in the model")]
@@ -135,8 +136,8 @@ enum LandmarkSource {
 
 /// A loaded face twin.
 pub struct FaceSim {
-    model: Arc<MjModel>,
-    data: MjData<Arc<MjModel>>,
+    data: MjData<Box<MjModel>>,
+    nominal: NominalLook,
     skin_rest: Vec<[f64; 3]>,
     skin_faces: Vec<[usize; 3]>,
     bones: Vec<Bone>,
@@ -204,10 +205,10 @@ impl FaceSim {
         let lm_path = xml.with_file_name(format!("{stem}.landmarks.json"));
         let text = std::fs::read_to_string(&lm_path).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
         let set: LandmarkSet = serde_json::from_str(&text).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
-        Self::from_model(Arc::new(model), &set, &lm_path)
+        Self::from_model(Box::new(model), &set, &lm_path)
     }
 
-    fn from_model(model: Arc<MjModel>, set: &LandmarkSet, lm_path: &Path) -> Result<Self, SimError> {
+    fn from_model(model: Box<MjModel>, set: &LandmarkSet, lm_path: &Path) -> Result<Self, SimError> {
         let m = model.ffi();
         if m.nu as usize != ACTUATOR_COUNT {
             return Err(SimError::ModelMismatch { message: format!("expected {ACTUATOR_COUNT} actuators, got {}", m.nu) });
@@ -262,10 +263,11 @@ impl FaceSim {
                 },
             });
         }
-        let data = MjData::new(model.clone());
+        let nominal = NominalLook::read(&model, camera_id);
+        let data = MjData::new(model);
         let mut sim = FaceSim {
-            model,
             data,
+            nominal,
             skin_rest,
             skin_faces,
             bones,
@@ -293,7 +295,37 @@ impl FaceSim {
 
     /// The MuJoCo model.
     pub fn model(&self) -> &MjModel {
-        &self.model
+        self.data.model()
+    }
+
+    /// Applies a look (lights, skin tint, backdrop, camera pose and field of view) relative to the
+    /// model's nominal one; [`Appearance::default`] restores it. Takes effect at the next render,
+    /// [`FaceSim::camera`] and [`FaceSim::landmarks`] (the kinematics are recomputed here).
+    pub fn set_appearance(&mut self, look: &Appearance) -> Result<(), SimError> {
+        look.validate()?;
+        let n = &self.nominal;
+        let cam = self.camera_id;
+        // SAFETY: only rendering-side parameters (lights, materials, camera placement) change, with
+        // the same array sizes; MuJoCo reads them afresh in every mj_kinematics / mjv_updateScene.
+        let m = unsafe { self.data.model_mut() };
+        for (i, (dir, diffuse)) in n.light_dir.iter().zip(&n.light_diffuse).enumerate() {
+            let d = rotate_yaw_pitch(*dir, look.light_yaw_rad, look.light_pitch_rad);
+            m.light_dir_mut()[i] = d;
+            m.light_diffuse_mut()[i] = [0, 1, 2].map(|k| (diffuse[k] * look.light_intensity * look.light_rgb[k]) as f32);
+        }
+        if let Some(skin) = n.skin_mat {
+            m.mat_rgba_mut()[skin] = [look.skin_rgb[0] as f32, look.skin_rgb[1] as f32, look.skin_rgb[2] as f32, 1.0];
+        }
+        if let (Some(bd), Some(rgb)) = (n.backdrop_mat, look.backdrop_rgb) {
+            m.mat_rgba_mut()[bd] = [rgb[0] as f32, rgb[1] as f32, rgb[2] as f32, 1.0];
+        } else if let Some(bd) = n.backdrop_mat {
+            m.mat_rgba_mut()[bd] = n.backdrop_rgba;
+        }
+        m.cam_pos_mut()[cam] = [0, 1, 2].map(|k| n.cam_pos[k] + look.camera_offset_m[k]);
+        m.cam_quat_mut()[cam] = quat_mul(n.cam_quat, quat_from_rpy(look.camera_rpy_rad));
+        m.cam_fovy_mut()[cam] = n.cam_fovy_deg * look.fovy_scale;
+        self.data.forward();
+        Ok(())
     }
 
     /// Simulation time (s).
@@ -303,7 +335,7 @@ impl FaceSim {
 
     /// Number of DOFs of the model.
     pub fn dof_count(&self) -> usize {
-        self.model.ffi().nv as usize
+        self.model().ffi().nv as usize
     }
 
     /// Number of render skin vertices.
@@ -407,14 +439,14 @@ impl FaceSim {
 
     /// Position (qpos) of a one-DOF joint by name.
     pub fn joint_position(&self, name: &str) -> Result<f64, SimError> {
-        let id = self.model.name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::UnknownName { kind: "joint", name: name.into() })?;
-        let adr = self.model.jnt_qposadr()[id] as usize;
+        let id = self.model().name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::UnknownName { kind: "joint", name: name.into() })?;
+        let adr = self.model().jnt_qposadr()[id] as usize;
         Ok(self.data.qpos()[adr])
     }
 
     /// World position of a body by name.
     pub fn body_position(&self, name: &str) -> Result<[f64; 3], SimError> {
-        let id = self.model.name_to_id(MjtObjBase::mjOBJ_BODY, name).ok_or(SimError::UnknownName { kind: "body", name: name.into() })?;
+        let id = self.model().name_to_id(MjtObjBase::mjOBJ_BODY, name).ok_or(SimError::UnknownName { kind: "body", name: name.into() })?;
         Ok(self.data.xpos()[id])
     }
 
@@ -440,7 +472,7 @@ impl FaceSim {
 
     /// The robot camera's current intrinsics and pose.
     pub fn camera(&self, width_px: u32, height_px: u32) -> CameraModel {
-        let fovy = self.model.cam_fovy()[self.camera_id].to_radians();
+        let fovy = self.model().cam_fovy()[self.camera_id].to_radians();
         let focal_px = f64::from(height_px) / 2.0 / (fovy / 2.0).tan();
         CameraModel {
             width_px,
@@ -499,7 +531,7 @@ impl FaceSim {
                 .rgb(true)
                 .depth(true)
                 .camera(MjvCamera::new_fixed(self.camera_id))
-                .build(&self.model)
+                .build(self.data.model())
                 .map_err(|e| SimError::Render { message: format!("{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)") })?,
         };
         // The renderer needs `&mut data` while it lives in `self`: it is taken out and put back.
@@ -511,6 +543,114 @@ impl FaceSim {
         self.renderer = Some((width, height, r));
         result
     }
+}
+
+/// How the scene looks, relative to the model's nominal look: what domain randomisation varies.
+/// The default is the nominal look.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Appearance {
+    /// Rotation of every light's direction about the world z axis (yaw) and the camera-right axis (pitch).
+    pub light_yaw_rad: f64,
+    pub light_pitch_rad: f64,
+    /// Scale of the lights' diffuse intensity, and their colour (per channel, 1 = nominal).
+    pub light_intensity: f64,
+    pub light_rgb: [f64; 3],
+    /// Skin albedo multiplier on the skin texture (per channel, 1 = nominal).
+    pub skin_rgb: [f64; 3],
+    /// Backdrop colour (`None` = nominal).
+    pub backdrop_rgb: Option<[f64; 3]>,
+    /// Camera pose jitter in its mounting frame: offset (m) and roll/pitch/yaw (rad).
+    pub camera_offset_m: [f64; 3],
+    pub camera_rpy_rad: [f64; 3],
+    /// Scale of the vertical field of view (intrinsics jitter).
+    pub fovy_scale: f64,
+}
+
+impl Default for Appearance {
+    fn default() -> Self {
+        Self {
+            light_yaw_rad: 0.0,
+            light_pitch_rad: 0.0,
+            light_intensity: 1.0,
+            light_rgb: [1.0; 3],
+            skin_rgb: [1.0; 3],
+            backdrop_rgb: None,
+            camera_offset_m: [0.0; 3],
+            camera_rpy_rad: [0.0; 3],
+            fovy_scale: 1.0,
+        }
+    }
+}
+
+impl Appearance {
+    fn validate(&self) -> Result<(), SimError> {
+        let mut all = vec![self.light_yaw_rad, self.light_pitch_rad, self.light_intensity, self.fovy_scale];
+        all.extend(self.light_rgb);
+        all.extend(self.skin_rgb);
+        all.extend(self.backdrop_rgb.unwrap_or([0.0; 3]));
+        all.extend(self.camera_offset_m);
+        all.extend(self.camera_rpy_rad);
+        if all.iter().any(|x| !x.is_finite()) || self.light_intensity < 0.0 || !(0.2..=5.0).contains(&self.fovy_scale) {
+            return Err(SimError::BadAppearance { message: format!("{self:?}") });
+        }
+        Ok(())
+    }
+}
+
+/// The model's look as loaded, that [`Appearance`] is relative to.
+#[derive(Clone, Debug)]
+struct NominalLook {
+    light_dir: Vec<[f64; 3]>,
+    light_diffuse: Vec<[f64; 3]>,
+    skin_mat: Option<usize>,
+    backdrop_mat: Option<usize>,
+    backdrop_rgba: [f32; 4],
+    cam_pos: [f64; 3],
+    cam_quat: [f64; 4],
+    cam_fovy_deg: f64,
+}
+
+impl NominalLook {
+    fn read(model: &MjModel, cam: usize) -> Self {
+        let skin_mat = model.name_to_id(MjtObjBase::mjOBJ_MATERIAL, "skin");
+        let backdrop_mat = model.name_to_id(MjtObjBase::mjOBJ_MATERIAL, "backdrop");
+        Self {
+            light_dir: model.light_dir().to_vec(),
+            light_diffuse: model.light_diffuse().iter().map(|d| d.map(f64::from)).collect(),
+            skin_mat,
+            backdrop_mat,
+            backdrop_rgba: backdrop_mat.map_or([0.0; 4], |b| model.mat_rgba()[b]),
+            cam_pos: model.cam_pos()[cam],
+            cam_quat: model.cam_quat()[cam],
+            cam_fovy_deg: model.cam_fovy()[cam],
+        }
+    }
+}
+
+fn rotate_yaw_pitch(d: [f64; 3], yaw: f64, pitch: f64) -> [f64; 3] {
+    let (sy, cy) = yaw.sin_cos();
+    let v = [cy * d[0] - sy * d[1], sy * d[0] + cy * d[1], d[2]];
+    // Pitch about the world y axis (the camera looks along -x at the face).
+    let (sp, cp) = pitch.sin_cos();
+    [cp * v[0] + sp * v[2], v[1], -sp * v[0] + cp * v[2]]
+}
+
+/// Quaternion (w, x, y, z) from roll (x), pitch (y), yaw (z), applied in that order.
+fn quat_from_rpy(rpy: [f64; 3]) -> [f64; 4] {
+    let [r, p, y] = rpy.map(|a| a * 0.5);
+    let (sr, cr) = r.sin_cos();
+    let (sp, cp) = p.sin_cos();
+    let (sy, cy) = y.sin_cos();
+    [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+}
+
+fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
 }
 
 /// Encodes an RGB image as PNG bytes.

@@ -231,3 +231,30 @@ fn landmarks_project_into_the_image_and_the_face_renders() {
     assert!(img.data[c] > img.data[c + 2] + 20, "centre pixel {:?}", &img.data[c..c + 3]);
     assert!(depth[48 * 96 + 48] < 0.6);
 }
+
+#[test]
+fn appearance_changes_the_picture_and_the_default_restores_it_exactly() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    settled(&mut sim);
+    // set_appearance recomputes the kinematics of the current state; start from there.
+    sim.set_appearance(&facetwin_sim::Appearance::default()).unwrap();
+    let (nominal, _) = sim.render(96, 96).unwrap();
+    let px_nominal = sim.landmarks(96, 96).pixels;
+    let look = facetwin_sim::Appearance { light_intensity: 0.5, backdrop_rgb: Some([0.1, 0.6, 0.1]), ..Default::default() };
+    sim.set_appearance(&look).unwrap();
+    let (dim, _) = sim.render(96, 96).unwrap();
+    let mean = |img: &facetwin_sim::RgbImage| img.data.iter().map(|&b| f64::from(b)).sum::<f64>() / img.data.len() as f64;
+    assert!(mean(&dim) < mean(&nominal) - 5.0, "dimmer: {} vs {}", mean(&dim), mean(&nominal));
+    assert_eq!(sim.landmarks(96, 96).pixels, px_nominal, "lighting does not move landmarks");
+    // The camera moves 1 cm to its side: the landmarks shift in the image, consistently with the picture.
+    sim.set_appearance(&facetwin_sim::Appearance { camera_offset_m: [0.0, 0.01, 0.0], ..Default::default() }).unwrap();
+    let shifted = sim.landmarks(96, 96).pixels;
+    let dx = shifted[30][0] - px_nominal[30][0];
+    assert!(dx.abs() > 0.5, "nose tip moved {dx} px");
+    sim.set_appearance(&facetwin_sim::Appearance::default()).unwrap();
+    let (back, _) = sim.render(96, 96).unwrap();
+    assert!(back.data == nominal.data, "default look restores the nominal picture");
+    assert_eq!(sim.landmarks(96, 96).pixels, px_nominal);
+    let bad = facetwin_sim::Appearance { light_intensity: f64::NAN, ..Default::default() };
+    assert!(matches!(sim.set_appearance(&bad), Err(SimError::BadAppearance { .. })));
+}

@@ -1,6 +1,8 @@
 //! `facetwin`: the command-line front end of the Pengrui face twin.
 
 mod bus;
+mod dataset;
+mod generate;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -96,6 +98,23 @@ enum Cmd {
         #[arg(long)]
         for_secs: Option<f64>,
     },
+    /// The main job: sample commands, drive the twin, settle, observe, write a dataset of MCAP shards (+ Rerun).
+    Generate(Box<GenerateArgs>),
+    /// Check, join and export datasets.
+    Dataset {
+        #[command(subcommand)]
+        cmd: DatasetCmd,
+    },
+    /// Turn a dataset into a Rerun recording (.rrd), or stream it to a viewer.
+    View {
+        /// Dataset folder.
+        dataset: PathBuf,
+        #[command(flatten)]
+        rerun: RerunArg,
+        /// Only samples with these statuses (comma-separated: ok, diverged, not_settled).
+        #[arg(long)]
+        status: Option<String>,
+    },
     /// Measure settle and render times (prints figures).
     Bench {
         #[command(flatten)]
@@ -119,6 +138,128 @@ struct BusArg {
     /// Baud rate of a serial bus.
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
+}
+
+#[derive(clap::Args, Clone, Default)]
+struct RerunArg {
+    /// Write a Rerun recording to this .rrd file.
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
+    /// Spawn a Rerun viewer and stream to it.
+    #[arg(long, conflicts_with = "rerun")]
+    spawn: bool,
+    /// Stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy.
+    #[arg(long, value_name = "URL", conflicts_with_all = ["rerun", "spawn"])]
+    connect: Option<String>,
+}
+
+impl RerunArg {
+    fn sink(&self) -> Option<facetwin_recordings::rerun_log::RerunSink> {
+        use facetwin_recordings::rerun_log::RerunSink;
+        match (&self.rerun, self.spawn, &self.connect) {
+            (Some(p), _, _) => Some(RerunSink::File(p.clone())),
+            (_, true, _) => Some(RerunSink::Spawn),
+            (_, _, Some(u)) => Some(RerunSink::Connect(u.clone())),
+            _ => None,
+        }
+    }
+}
+
+#[derive(clap::Args)]
+struct GenerateArgs {
+    #[command(flatten)]
+    model: ModelArg,
+    /// Number of samples.
+    #[arg(long, default_value_t = 300)]
+    samples: u64,
+    /// Output dataset folder.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads, one simulation each (default: the number of cores). Does not change the output.
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Complete an interrupted dataset in --out (same config required).
+    #[arg(long)]
+    resume: bool,
+    /// Delete the dataset in --out and start over.
+    #[arg(long, conflicts_with = "resume")]
+    force: bool,
+    /// How commands are drawn.
+    #[arg(long, value_enum, default_value_t = generate::sampler::Strategy::Uniform)]
+    strategy: generate::sampler::Strategy,
+    /// Actuators that vary (comma-separated names; default: the 23 facial ones, eyes and neck at neutral).
+    #[arg(long, value_delimiter = ',')]
+    vary: Vec<String>,
+    /// Sparse strategy: most actuators active at once.
+    #[arg(long, default_value_t = 3)]
+    sparse_max_active: usize,
+    /// Mixture strategy: noise (standard deviation) on the preset mixture.
+    #[arg(long, default_value_t = 0.08)]
+    mixture_noise: f64,
+    /// Trajectory strategy: a new waypoint every this many samples.
+    #[arg(long, default_value_t = 8)]
+    waypoint_every: u64,
+    /// Trajectory strategy: observation period (s of simulated time).
+    #[arg(long, default_value_t = 0.08)]
+    trajectory_dt_secs: f64,
+    /// Image size (square, pixels).
+    #[arg(long, default_value_t = 224)]
+    size: u32,
+    /// Multisample anti-aliasing samples (0 = off: about 2x faster rendering on a CPU; the model's default is 4).
+    #[arg(long, default_value_t = 0)]
+    antialias: u32,
+    /// Also record depth images.
+    #[arg(long)]
+    depth: bool,
+    /// Also record the skin's vertices.
+    #[arg(long)]
+    skin: bool,
+    /// Domain randomisation (comma-separated): all, lighting, camera, albedo, background, noise, blur, jpeg, stiffness, anchors.
+    #[arg(long, value_delimiter = ',')]
+    randomise: Vec<String>,
+    /// Samples per shard (the unit of work, resume and merge).
+    #[arg(long, default_value_t = 100)]
+    shard_size: u64,
+    /// Do only part K of N of the shards (`K/N`), or `N` with K from SLURM_ARRAY_TASK_ID / JOB_COMPLETION_INDEX.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<String>,
+    /// Settle budget per sample (simulation steps).
+    #[arg(long, default_value_t = 200)]
+    settle_max_steps: usize,
+    /// Which face: only `twin` collects images here (the real robot needs a camera source, not built yet).
+    #[arg(long, default_value = "twin")]
+    bus: String,
+    #[command(flatten)]
+    rerun: RerunArg,
+}
+
+#[derive(Subcommand)]
+enum DatasetCmd {
+    /// Read every shard back; check counts, checksums and indices against the manifest.
+    Verify { dir: PathBuf },
+    /// Join the folders of several `--shard K/N` runs into one dataset.
+    Merge {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Input dataset folders.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+    },
+    /// Export commands, landmarks, status (and images) to a safetensors file for Python.
+    Export {
+        dir: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Images: none, png-folder (beside the file), blob (inside the file).
+        #[arg(long, default_value = "png-folder")]
+        images: String,
+        /// Only samples with these statuses (comma-separated).
+        #[arg(long, default_value = "ok")]
+        status: String,
+    },
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -163,6 +304,62 @@ fn load(arg: &ModelArg) -> Result<FaceSim> {
         (None, None) => facetwin_sim::materialise(&Description::embedded(), &cache_dir())?,
     };
     Ok(FaceSim::load(&xml)?)
+}
+
+fn run_generate(g: GenerateArgs) -> Result<()> {
+    if g.bus != "twin" {
+        bus::BusSpec::parse(&g.bus)?;
+        bail!("--bus {}: collecting images from a real robot needs a camera source, which facetwin does not have yet; only `--bus twin` generates datasets", g.bus);
+    }
+    let src = match (&g.model.model, &g.model.description) {
+        (Some(m), _) => generate::ModelSource::Xml(m.clone()),
+        (None, Some(d)) => generate::ModelSource::Description(Description::from_file(d)?),
+        (None, None) => generate::ModelSource::Description(Description::embedded()),
+    };
+    let model_hash = match &src {
+        generate::ModelSource::Xml(p) => {
+            use sha2::Digest;
+            let bytes = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
+            sha2::Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
+        }
+        generate::ModelSource::Description(d) => facetwin_mjcf::generate(d)?.model_hash,
+    };
+    let cfg = generate::GenConfig {
+        sampler: generate::sampler::SamplerConfig {
+            strategy: g.strategy,
+            vary: if g.vary.is_empty() { generate::sampler::SamplerConfig::default_vary() } else { g.vary.clone() },
+            sparse_max_active: g.sparse_max_active,
+            mixture_noise: g.mixture_noise,
+            trajectory_waypoint_every: g.waypoint_every,
+            trajectory_dt_secs: g.trajectory_dt_secs,
+        },
+        image_size_px: g.size,
+        antialias_samples: g.antialias,
+        depth: g.depth,
+        skin: g.skin,
+        settle_max_steps: g.settle_max_steps,
+        settle_speed_tol: SettleOptions::default().speed_tol,
+        randomise: generate::randomise::RandomiseConfig::parse(&g.randomise)?,
+        model: model_hash,
+    };
+    let workers = g.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if workers == 0 {
+        bail!("--workers must be at least 1");
+    }
+    let opts = generate::RunOptions {
+        out: g.out.clone(),
+        workers,
+        resume: g.resume,
+        force: g.force,
+        partition: generate::parse_partition(g.shard.as_deref())?,
+        rerun: g.rerun.sink(),
+        cache_dir: cache_dir(),
+    };
+    generate::run(cfg, g.seed, g.samples, g.shard_size, &src, &opts)?;
+    if let Some(p) = &g.rerun.rerun {
+        println!("Rerun recording: {} (open it with `rerun {}`)", p.display(), p.display());
+    }
+    Ok(())
 }
 
 fn parse_sets(base: &mut [f64; 32], sets: &[String]) -> Result<()> {
@@ -267,6 +464,12 @@ fn run() -> Result<()> {
                 EmuClock::Lockstep => facetwin_twin::EmulatorClock::Lockstep,
             };
             bus::run_emulate(sim, clock, for_secs)?;
+        }
+        Cmd::Generate(g) => run_generate(*g)?,
+        Cmd::Dataset { cmd } => dataset::run(cmd)?,
+        Cmd::View { dataset, rerun, status } => {
+            let sink = rerun.sink().unwrap_or(facetwin_recordings::rerun_log::RerunSink::File(dataset.with_extension("rrd")));
+            dataset::view(&dataset, &sink, status.as_deref())?;
         }
         Cmd::Bench { model, commands, seed } => {
             let mut sim = load(&model)?;

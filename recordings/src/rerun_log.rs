@@ -329,7 +329,8 @@ impl RerunLogger {
     }
 
     /// Blocks until everything logged so far has reached the sink (file written, or sent to
-    /// the viewer). Fails if the gRPC connection is down.
+    /// the viewer). With a gRPC sink that cannot reach its viewer it fails after the SDK's
+    /// connect timeout (about 5 s) rather than blocking.
     pub fn flush(&self) -> Result<()> {
         self.rec.flush_blocking().map_err(|e| rerun_err("flush", e))
     }

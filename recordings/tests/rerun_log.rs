@@ -276,3 +276,13 @@ fn bad_sink_arguments_are_errors() {
     let not_a_url = RerunSink::Connect("not a url".into());
     assert!(matches!(RerunLogger::new("facetwin_test", "x", &not_a_url), Err(RecordingsError::Rerun(_))));
 }
+
+/// A gRPC sink connects lazily: `new` succeeds, the flush reports the missing viewer (after the
+/// SDK's connect timeout, about 5 s) instead of blocking forever.
+#[test]
+fn connect_to_no_viewer_fails_on_flush() {
+    let sink = RerunSink::Connect("rerun+http://127.0.0.1:1/proxy".into());
+    let logger = RerunLogger::new("facetwin_test", "nobody", &sink).unwrap();
+    logger.log_sample(&sample(3, SampleStatus::Diverged)).unwrap();
+    assert!(matches!(logger.flush(), Err(RecordingsError::Rerun(_))));
+}

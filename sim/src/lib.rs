@@ -143,7 +143,7 @@ pub struct FaceSim {
     bones: Vec<Bone>,
     landmarks: Vec<LandmarkSource>,
     camera_id: usize,
-    renderer: Option<(u32, u32, MjRenderer)>,
+    renderer: Option<(u32, u32, bool, MjRenderer)>,
     steps_total: usize,
     warnings_seen: [i32; 8],
     command: [f64; ACTUATOR_COUNT],
@@ -413,6 +413,11 @@ impl FaceSim {
         self.check_health()
     }
 
+    /// Simulation steps taken since the last reset.
+    pub fn steps_total(&self) -> usize {
+        self.steps_total
+    }
+
     /// Largest DOF speed.
     pub fn max_speed(&self) -> f64 {
         self.data.qvel().iter().fold(0.0f64, |m, v| m.max(v.abs()))
@@ -519,17 +524,38 @@ impl FaceSim {
         Landmarks { world_m, pixels, visible }
     }
 
-    /// Renders the robot camera's view; returns RGB (and depth in metres, rows top to bottom).
-    /// The EGL renderer is made on first use and remade only when the size changes.
+    /// Renders the robot camera's view; returns RGB and depth in metres (rows top to bottom).
+    /// The EGL renderer is made on first use and remade only when the size or depth flag changes.
     pub fn render(&mut self, width: u32, height: u32) -> Result<(RgbImage, Vec<f32>), SimError> {
+        self.render_with(width, height, true)
+    }
+
+    /// Multisample anti-aliasing of the offscreen buffer (MuJoCo's `offsamples`; 0 = off). On
+    /// llvmpipe the multisample resolve dominates the cost of a small frame: at 224×224 a frame
+    /// takes about 13-17 ms with the model's 4 samples and about 7 ms with none (`facetwin
+    /// generate --antialias`). The renderer is rebuilt on the next render.
+    pub fn set_antialias_samples(&mut self, samples: u32) {
+        let samples = samples.min(16) as i32;
+        if self.data.model_vis().quality.offsamples != samples {
+            self.data.model_vis_mut().quality.offsamples = samples;
+            self.renderer = None;
+        }
+    }
+
+    /// Renders RGB only (no depth read back from the GPU: faster).
+    pub fn render_rgb(&mut self, width: u32, height: u32) -> Result<RgbImage, SimError> {
+        self.render_with(width, height, false).map(|(img, _)| img)
+    }
+
+    fn render_with(&mut self, width: u32, height: u32, depth: bool) -> Result<(RgbImage, Vec<f32>), SimError> {
         let render_err = |e: mujoco_rs::renderer::RendererError| SimError::Render { message: e.to_string() };
         let mut r = match self.renderer.take() {
-            Some((w, h, r)) if w == width && h == height => r,
+            Some((w, h, d, r)) if w == width && h == height && d == depth => r,
             _ => MjRenderer::builder()
                 .width(width)
                 .height(height)
                 .rgb(true)
-                .depth(true)
+                .depth(depth)
                 .camera(MjvCamera::new_fixed(self.camera_id))
                 .build(self.data.model())
                 .map_err(|e| SimError::Render { message: format!("{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)") })?,
@@ -537,10 +563,10 @@ impl FaceSim {
         // The renderer needs `&mut data` while it lives in `self`: it is taken out and put back.
         let result = r.sync_data(&mut self.data).map_err(render_err).and_then(|()| r.render().map_err(render_err)).and_then(|()| {
             let rgb = r.rgb_flat().ok_or(SimError::Render { message: "no RGB buffer".into() })?.to_vec();
-            let depth = r.depth_flat().map(|d| d.to_vec()).unwrap_or_default();
+            let depth = if depth { r.depth_flat().map(|d| d.to_vec()).unwrap_or_default() } else { Vec::new() };
             Ok((RgbImage { width, height, data: rgb }, depth))
         });
-        self.renderer = Some((width, height, r));
+        self.renderer = Some((width, height, depth, r));
         result
     }
 }

@@ -1,0 +1,100 @@
+//! `facetwin dataset verify|merge|export` and `facetwin view`: thin wrappers over
+//! `facetwin-recordings` that print what a user needs and fail with a non-zero exit when
+//! something is wrong.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use facetwin_recordings::rerun_log::{RerunLogger, RerunSink};
+use facetwin_recordings::{Dataset, ExportOptions, ImageExport, StatusFilter};
+
+use crate::DatasetCmd;
+
+fn filter(s: Option<&str>) -> Result<StatusFilter> {
+    match s {
+        None => Ok(StatusFilter::All),
+        Some(s) => StatusFilter::parse(s).with_context(|| format!("status filter `{s}`: expected all, or a comma-separated list of ok, diverged, not_settled")),
+    }
+}
+
+pub fn run(cmd: DatasetCmd) -> Result<()> {
+    match cmd {
+        DatasetCmd::Verify { dir } => {
+            let report = facetwin_recordings::verify::verify(&dir)?;
+            print!("{report}");
+            if !report.is_ok() {
+                bail!("{}: the dataset has problems (listed above)", dir.display());
+            }
+            if !report.is_complete() {
+                println!("valid but incomplete: {} shard(s) not generated yet (`facetwin generate --resume` completes it)", report.missing_shards.len());
+            }
+        }
+        DatasetCmd::Merge { out, inputs } => {
+            let r = facetwin_recordings::merge(&inputs, &out)?;
+            println!("merged {} input(s) into {}: {} shards, {} samples", inputs.len(), out.display(), r.shards, r.samples);
+            for d in &r.duplicates {
+                println!("duplicate (identical, taken once): {d:?}");
+            }
+            if !r.missing.is_empty() {
+                println!("missing sample indices: {:?}", r.missing);
+            }
+            print!("{}", r.verify);
+            if !r.verify.is_ok() {
+                bail!("the merged dataset does not verify");
+            }
+        }
+        DatasetCmd::Export { dir, out, images, status } => {
+            let images = match images.as_str() {
+                "none" => ImageExport::None,
+                "png-folder" => ImageExport::PngFolder,
+                "blob" => ImageExport::Blob,
+                other => bail!("--images {other}: expected none, png-folder or blob"),
+            };
+            let r = facetwin_recordings::export_safetensors(&dir, &out, &ExportOptions { filter: filter(Some(&status))?, images })?;
+            println!("wrote {} ({} samples, {:.1} MiB){}", r.path.display(), r.samples, r.bytes as f64 / 1048576.0, r.images_dir.map(|d| format!(", images in {}", d.display())).unwrap_or_default());
+            println!("python: from safetensors.numpy import load_file; t = load_file({:?})", r.path.display().to_string());
+        }
+    }
+    Ok(())
+}
+
+/// Logs every sample of a dataset to Rerun.
+pub fn view(dir: &Path, sink: &RerunSink, status: Option<&str>) -> Result<()> {
+    let ds = Dataset::open(dir)?;
+    let m = ds.manifest();
+    let logger = RerunLogger::new("facetwin", &format!("{}-seed{}", m.dataset_id, m.seed), sink)?;
+    let mut faces_logged = false;
+    let bar = indicatif::ProgressBar::new(ds.len());
+    let mut n = 0u64;
+    for s in ds.samples(filter(status)?) {
+        let s = s?;
+        if !faces_logged {
+            // The skin topology is the model's; without recorded skin vertices there is no mesh to show.
+            if s.skin_vertices_m.is_some() {
+                let faces = skin_faces(dir)?;
+                logger.log_static(&faces)?;
+            } else {
+                logger.log_static(&[])?;
+            }
+            faces_logged = true;
+        }
+        logger.log_sample(&s)?;
+        bar.inc(1);
+        n += 1;
+    }
+    bar.finish_and_clear();
+    logger.flush()?;
+    match sink {
+        RerunSink::File(p) => println!("wrote {} ({n} samples); open it with `rerun {}`", p.display(), p.display()),
+        _ => println!("streamed {n} samples"),
+    }
+    Ok(())
+}
+
+/// Skin triangles of the embedded face (the datasets' topology).
+fn skin_faces(dir: &Path) -> Result<Vec<[u32; 3]>> {
+    let xml = facetwin_sim::materialise(&facetwin_mjcf::Description::embedded(), &crate::cache_dir())
+        .with_context(|| format!("model for the skin mesh of {}", dir.display()))?;
+    let sim = facetwin_sim::FaceSim::load(&xml)?;
+    Ok(sim.skin_faces().iter().map(|f| f.map(|i| i as u32)).collect())
+}

@@ -1,0 +1,603 @@
+//! `facetwin generate`: the main job. Commands → the twin (through `TwinBus`) → settle → observe
+//! → MCAP shards + manifest (and optionally a Rerun recording).
+//!
+//! ## Determinism and scale-out
+//! The unit of work is a shard of `--shard-size` consecutive samples. A shard starts from the
+//! reset, settled neutral face and its samples follow one another (each settles from the pose of
+//! the one before, as on the real robot), so a shard's bytes depend only on `(seed, shard,
+//! config)`: not on the number of workers, not on which process made it, not on wall time.
+//! Workers (threads, one simulation and one EGL context each) take shards from a queue; the main
+//! thread records each finished shard in the manifest (atomically) and draws the progress bar.
+//! `--shard K/N` (or `N` with the index from `SLURM_ARRAY_TASK_ID` / `JOB_COMPLETION_INDEX`)
+//! makes this process do the shards `k ≡ K (mod N)` only; `facetwin dataset merge` joins them.
+//!
+//! ## Nothing lost
+//! Shards are written to `.tmp`, fsynced and renamed; the manifest lists only finished ones, so
+//! after a SIGKILL `--resume` redoes exactly the unfinished shards. A diverged sample is recorded
+//! with status `diverged` (no image), the twin is reset, and the shard goes on.
+
+pub mod randomise;
+pub mod sampler;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use facetwin_mjcf::actuators::ACTUATOR_COUNT;
+use facetwin_mjcf::landmarks::LANDMARK_COUNT;
+use facetwin_recordings::{CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus, ShardInfo, StatusCounts};
+use facetwin_sim::{FaceSim, SettleOptions, SimError};
+use facetwin_twin::{Command, FaceBus, TwinBus, TwinError};
+use serde::{Deserialize, Serialize};
+use sha2::Digest;
+
+use randomise::{RandomiseConfig, SampleLook};
+use sampler::{PURPOSE_COMMAND, PURPOSE_LOOK, PURPOSE_VARIANT, PURPOSE_WAYPOINT, SamplerConfig, Strategy, sample_rng};
+
+/// Everything that determines the samples' bytes (stored verbatim in the manifest; `--resume`
+/// and `dataset merge` refuse a mismatch).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GenConfig {
+    pub sampler: SamplerConfig,
+    pub image_size_px: u32,
+    /// Multisample anti-aliasing of the renderer (0 = off; the model's own default is 4).
+    pub antialias_samples: u32,
+    pub depth: bool,
+    pub skin: bool,
+    pub settle_max_steps: usize,
+    pub settle_speed_tol: f64,
+    pub randomise: RandomiseConfig,
+    /// Hash of the nominal model (or of the given MJCF file).
+    pub model: String,
+}
+
+/// One MJCF model instance (the nominal face, or a shard's randomised variant).
+#[derive(Clone, Debug)]
+pub struct ModelInstance {
+    pub xml: PathBuf,
+    pub hash: String,
+    pub params: BTreeMap<String, f64>,
+}
+
+/// Where the model comes from.
+pub enum ModelSource {
+    Description(facetwin_mjcf::Description),
+    Xml(PathBuf),
+}
+
+/// The options of one run that do not change the data.
+pub struct RunOptions {
+    pub out: PathBuf,
+    pub workers: usize,
+    pub resume: bool,
+    pub force: bool,
+    /// This process does shards `k % n == part` of `n`.
+    pub partition: (u64, u64),
+    pub rerun: Option<facetwin_recordings::rerun_log::RerunSink>,
+    pub cache_dir: PathBuf,
+}
+
+/// Time spent per stage, summed over workers (wall clock, for the summary only).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Timings {
+    pub settle: Duration,
+    pub render: Duration,
+    pub observe: Duration,
+    pub encode: Duration,
+    pub write: Duration,
+}
+
+impl Timings {
+    fn add(&mut self, o: &Timings) {
+        self.settle += o.settle;
+        self.render += o.render;
+        self.observe += o.observe;
+        self.encode += o.encode;
+        self.write += o.write;
+    }
+}
+
+enum Msg {
+    Sample(Box<Sample>, Timings),
+    ShardDone(ShardInfo),
+    Failed(anyhow::Error),
+}
+
+/// Parses `--shard K/N` or `--shard N` (index from the cluster's environment).
+pub fn parse_partition(s: Option<&str>) -> Result<(u64, u64)> {
+    let Some(s) = s else { return Ok((0, 1)) };
+    let (k, n) = match s.split_once('/') {
+        Some((k, n)) => (k.trim().parse::<u64>().with_context(|| format!("--shard {s}: K in K/N is not a number"))?, n.trim().parse::<u64>().with_context(|| format!("--shard {s}: N in K/N is not a number"))?),
+        None => {
+            let n = s.trim().parse::<u64>().with_context(|| format!("--shard {s}: expected K/N or N"))?;
+            let from_env = ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"].iter().find_map(|v| std::env::var(v).ok().map(|x| (*v, x)));
+            let Some((var, val)) = from_env else {
+                bail!("--shard {s}: no shard index: give K/N, or run under SLURM (SLURM_ARRAY_TASK_ID) or a Kubernetes Indexed Job (JOB_COMPLETION_INDEX)");
+            };
+            (val.trim().parse::<u64>().with_context(|| format!("{var}={val} is not a number"))?, n)
+        }
+    };
+    if n == 0 || k >= n {
+        bail!("--shard {s}: need 0 <= K < N, got K={k}, N={n}");
+    }
+    Ok((k, n))
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Materialises the model instances up front (main thread; workers only load them).
+fn model_instances(src: &ModelSource, cfg: &RandomiseConfig, seed: u64, shards: u64, cache: &Path) -> Result<(String, Vec<ModelInstance>)> {
+    match src {
+        ModelSource::Xml(xml) => {
+            if cfg.per_shard_model() {
+                bail!("--randomise stiffness/anchors needs a robot description (--description or the embedded one), not a fixed MJCF file (--model)");
+            }
+            let bytes = std::fs::read(xml).with_context(|| format!("cannot read {}", xml.display()))?;
+            let hash = sha256_hex(&bytes);
+            Ok((hash.clone(), vec![ModelInstance { xml: xml.clone(), hash, params: BTreeMap::new() }]))
+        }
+        ModelSource::Description(desc) => {
+            let nominal = facetwin_mjcf::generate(desc)?.model_hash;
+            if !cfg.per_shard_model() {
+                let xml = facetwin_sim::materialise(desc, cache)?;
+                return Ok((nominal.clone(), vec![ModelInstance { xml, hash: nominal, params: BTreeMap::new() }]));
+            }
+            let mut out = Vec::new();
+            for k in 0..shards {
+                let (d, params) = randomise::draw_variant(cfg, desc, &mut sample_rng(seed, PURPOSE_VARIANT, k));
+                d.validate().with_context(|| format!("randomised model of shard {k}"))?;
+                let hash = facetwin_mjcf::generate(&d)?.model_hash;
+                let xml = facetwin_sim::materialise(&d, cache)?;
+                out.push(ModelInstance { xml, hash, params });
+            }
+            Ok((nominal, out))
+        }
+    }
+}
+
+fn prepare_out_dir(opts: &RunOptions) -> Result<()> {
+    let dir = &opts.out;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
+    let probe = dir.join(".facetwin-write-probe");
+    std::fs::write(&probe, b"").with_context(|| format!("output folder {} is not writable", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    let manifest = facetwin_recordings::manifest::manifest_path(dir);
+    if manifest.exists() && opts.force {
+        for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+            let p = e?.path();
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if name == "manifest.json" || (name.starts_with("shard-") && (name.ends_with(".mcap") || name.ends_with(".tmp"))) {
+                std::fs::remove_file(&p).with_context(|| format!("--force: cannot remove {}", p.display()))?;
+            }
+        }
+    } else if manifest.exists() && !opts.resume {
+        let m = Manifest::open(dir)?;
+        bail!(
+            "{} already holds a dataset ({} of {} shards finished): use --resume to complete it, or --force to delete it and start over",
+            dir.display(),
+            m.shards.len(),
+            m.shard_count()
+        );
+    }
+    Ok(())
+}
+
+/// Runs the job. Returns the manifest after the run.
+pub fn run(cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &ModelSource, opts: &RunOptions) -> Result<Manifest> {
+    // Every check before any work.
+    if samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    if shard_size == 0 {
+        bail!("--shard-size must be at least 1");
+    }
+    if !(16..=4096).contains(&cfg.image_size_px) {
+        bail!("--size {} px: expected 16..4096", cfg.image_size_px);
+    }
+    if cfg.settle_max_steps == 0 || !(cfg.settle_speed_tol.is_finite() && cfg.settle_speed_tol > 0.0) {
+        bail!("settle budget must be >= 1 step and the speed tolerance > 0");
+    }
+    let vary = cfg.sampler.vary_indices()?;
+    prepare_out_dir(opts)?;
+    let shards = samples.div_ceil(shard_size);
+    let (nominal, models) = model_instances(src, &cfg.randomise, seed, shards, &opts.cache_dir)?;
+    if nominal != cfg.model {
+        bail!("internal: model hash mismatch");
+    }
+    let mut hashes: Vec<String> = models.iter().map(|m| m.hash.clone()).collect();
+    hashes.sort();
+    hashes.dedup();
+    let spec = DatasetSpec { config: serde_json::to_value(&cfg)?, seed, model_hashes: hashes, total_samples: samples, shard_size };
+    let mut manifest = if facetwin_recordings::manifest::manifest_path(&opts.out).exists() {
+        Manifest::resume(&opts.out, &spec)?
+    } else {
+        Manifest::create(&opts.out, spec)?
+    };
+    let (part, parts) = opts.partition;
+    let todo: Vec<u64> = manifest.missing_shards().into_iter().filter(|k| k % parts == part).collect();
+    let todo_samples: u64 = todo.iter().map(|&k| manifest.shard_range(k).end - manifest.shard_range(k).start).sum();
+    let already = manifest.finished_samples();
+    if todo.is_empty() {
+        eprintln!("nothing to do: every shard of this part is finished ({} samples in {})", already, opts.out.display());
+        return Ok(manifest);
+    }
+    if already > 0 {
+        eprintln!("resuming: {} samples already finished, {} to go", already, todo_samples);
+    }
+    let workers = opts.workers.clamp(1, todo.len().max(1));
+    let rerun = match &opts.rerun {
+        Some(sink) => {
+            let rec_id = format!("{}-seed{seed}", manifest.dataset_id);
+            let logger = facetwin_recordings::rerun_log::RerunLogger::new("facetwin", &rec_id, sink)?;
+            let sim = FaceSim::load(&models[0].xml)?;
+            let faces: Vec<[u32; 3]> = sim.skin_faces().iter().map(|f| f.map(|i| i as u32)).collect();
+            logger.log_static(&faces)?;
+            Some(logger)
+        }
+        None => None,
+    };
+
+    let bar = indicatif::ProgressBar::new(todo_samples);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} samples  {per_sec}  ETA {eta}  {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let started = Instant::now();
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let (tx, rx) = mpsc::sync_channel::<Msg>(256);
+    let mut counts = StatusCounts::default();
+    let mut timings = Timings::default();
+    let mut failure: Option<anyhow::Error> = None;
+    let want_skin_for_rerun = rerun.is_some();
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            let tx = tx.clone();
+            let (todo, next, stop, models, cfg, vary, manifest_ro) = (&todo, &next, &stop, &models, &cfg, &vary, manifest.clone());
+            let out = opts.out.clone();
+            scope.spawn(move || {
+                let mut worker = Worker { cfg, vary, seed, models, loaded: None, want_skin: want_skin_for_rerun };
+                loop {
+                    if stop.load(Ordering::SeqCst) {
+                        break;
+                    }
+                    let j = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(&k) = todo.get(j) else { break };
+                    match worker.shard(&manifest_ro, &out, k, &tx, stop) {
+                        Ok(Some(info)) => {
+                            if tx.send(Msg::ShardDone(info)).is_err() {
+                                break;
+                            }
+                        }
+                        Ok(None) => break,
+                        Err(e) => {
+                            let _ = tx.send(Msg::Failed(e.context(format!("shard {k}"))));
+                            break;
+                        }
+                    }
+                }
+            });
+        }
+        drop(tx);
+        for msg in rx {
+            match msg {
+                Msg::Sample(s, t) => {
+                    counts.add(s.status);
+                    timings.add(&t);
+                    bar.inc(1);
+                    if counts.diverged + counts.not_settled > 0 {
+                        bar.set_message(format!("{} diverged, {} not settled", counts.diverged, counts.not_settled));
+                    }
+                    if let Some(r) = &rerun {
+                        if let Err(e) = r.log_sample(&s) {
+                            failure.get_or_insert(anyhow::Error::from(e).context("rerun logging"));
+                            stop.store(true, Ordering::SeqCst);
+                        }
+                    }
+                }
+                Msg::ShardDone(info) => {
+                    if let Err(e) = manifest.record_shard(&opts.out, info) {
+                        failure.get_or_insert(anyhow::Error::from(e).context("recording a finished shard"));
+                        stop.store(true, Ordering::SeqCst);
+                    }
+                }
+                Msg::Failed(e) => {
+                    failure.get_or_insert(e);
+                    stop.store(true, Ordering::SeqCst);
+                }
+            }
+        }
+    });
+    bar.finish_and_clear();
+    if let Some(r) = &rerun {
+        r.flush()?;
+    }
+    if let Some(e) = failure {
+        return Err(e.context(format!("generation stopped; finished shards are kept in {} (run again with --resume)", opts.out.display())));
+    }
+    let secs = started.elapsed().as_secs_f64();
+    let done = counts.total();
+    let bytes: u64 = manifest.shards.iter().map(|s| s.bytes).sum();
+    println!(
+        "{done} samples in {secs:.1} s ({:.1} samples/s, {workers} worker(s)): {} ok, {} diverged, {} not settled",
+        done as f64 / secs.max(1e-9),
+        counts.ok,
+        counts.diverged,
+        counts.not_settled
+    );
+    let per = |d: Duration| d.as_secs_f64() * 1e3 / done.max(1) as f64;
+    println!(
+        "time per sample (summed over workers): settle {:.1} ms, render {:.1} ms, landmarks+state {:.1} ms, encode {:.1} ms, write {:.1} ms",
+        per(timings.settle),
+        per(timings.render),
+        per(timings.observe),
+        per(timings.encode),
+        per(timings.write)
+    );
+    println!(
+        "dataset {}: {} of {} shards, {} of {} samples, {:.1} MiB ({})",
+        opts.out.display(),
+        manifest.shards.len(),
+        manifest.shard_count(),
+        manifest.finished_samples(),
+        manifest.total_samples,
+        bytes as f64 / (1024.0 * 1024.0),
+        if parts > 1 { format!("part {part} of {parts}; join the parts with `facetwin dataset merge`") } else { "check it with `facetwin dataset verify`".into() }
+    );
+    Ok(manifest)
+}
+
+struct Worker<'a> {
+    cfg: &'a GenConfig,
+    vary: &'a [usize],
+    seed: u64,
+    models: &'a [ModelInstance],
+    loaded: Option<(String, TwinBus)>,
+    want_skin: bool,
+}
+
+fn is_divergence(e: &TwinError) -> bool {
+    matches!(e, TwinError::Sim(SimError::Diverged { .. }))
+}
+
+impl Worker<'_> {
+    fn model_of(&self, k: u64) -> &ModelInstance {
+        if self.models.len() == 1 { &self.models[0] } else { &self.models[(k as usize) % self.models.len()] }
+    }
+
+    fn settle_opts(&self) -> SettleOptions {
+        SettleOptions { max_steps: self.cfg.settle_max_steps, speed_tol: self.cfg.settle_speed_tol }
+    }
+
+    /// Resets the twin to the settled neutral face (the start of every shard, and the recovery
+    /// after a divergence).
+    fn reset(bus: &mut TwinBus, opts: &SettleOptions) -> Result<()> {
+        bus.reset()?;
+        bus.sim_mut().set_appearance(&facetwin_sim::Appearance::default())?;
+        bus.home()?;
+        let r = bus.settle_at_goals(&SettleOptions { max_steps: opts.max_steps.max(400), ..*opts })?;
+        if !r.settled {
+            bail!("the neutral face does not settle within {} steps (max speed {:.2e})", r.steps, r.max_speed);
+        }
+        Ok(())
+    }
+
+    /// Generates shard `k`; `None` when asked to stop.
+    fn shard(&mut self, manifest: &Manifest, dir: &Path, k: u64, tx: &mpsc::SyncSender<Msg>, stop: &AtomicBool) -> Result<Option<ShardInfo>> {
+        let inst = self.model_of(k).clone();
+        if self.loaded.as_ref().is_none_or(|(h, _)| *h != inst.hash) {
+            let mut sim = FaceSim::load(&inst.xml)?;
+            sim.set_antialias_samples(self.cfg.antialias_samples);
+            self.loaded = Some((inst.hash.clone(), TwinBus::new(sim)?));
+        }
+        let opts = self.settle_opts();
+        let Some((_, bus)) = self.loaded.as_mut() else { bail!("internal: no model loaded") };
+        Self::reset(bus, &opts)?;
+        let mut writer = manifest.shard_writer(dir, k)?;
+        let range = manifest.shard_range(k);
+        for i in range {
+            if stop.load(Ordering::SeqCst) {
+                return Ok(None);
+            }
+            let Some((_, bus)) = self.loaded.as_mut() else { bail!("internal: no model loaded") };
+            let (mut sample, mut t) = make_sample(self.cfg, self.vary, self.seed, i, &inst, bus, &opts, self.want_skin)?;
+            let skin_for_rerun = if self.want_skin && !self.cfg.skin { sample.skin_vertices_m.take() } else { None };
+            let w0 = Instant::now();
+            writer.write(&sample)?;
+            t.write = w0.elapsed();
+            if skin_for_rerun.is_some() {
+                sample.skin_vertices_m = skin_for_rerun;
+            }
+            if tx.send(Msg::Sample(Box::new(sample), t)).is_err() {
+                return Ok(None);
+            }
+        }
+        let w0 = Instant::now();
+        let info = writer.finish()?;
+        let _ = w0.elapsed();
+        Ok(Some(info))
+    }
+}
+
+/// Nanoseconds of simulation time reserved per sample on the log timeline: sample `i` is logged
+/// at `i × SAMPLE_SLOT_NS + (simulation time it took to settle)`, so log times are simulation
+/// time, monotone in the index, and independent of which worker made the sample.
+pub const SAMPLE_SLOT_NS: u64 = 10_000_000_000;
+
+#[allow(clippy::too_many_arguments)]
+fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelInstance, bus: &mut TwinBus, opts: &SettleOptions, want_skin: bool) -> Result<(Sample, Timings)> {
+    let mut t = Timings::default();
+    let look: SampleLook = randomise::draw_look(&cfg.randomise, &mut sample_rng(seed, PURPOSE_LOOK, i));
+    bus.sim_mut().set_appearance(&look.appearance)?;
+    let t0 = Instant::now();
+    let sim_t0 = bus.sim().time_secs();
+    let steps0 = bus.sim().steps_total();
+    let (command, outcome) = match cfg.sampler.strategy {
+        Strategy::Trajectory => {
+            let w = i / cfg.sampler.trajectory_waypoint_every;
+            let target = sampler::draw_command(&cfg.sampler, vary, &mut sample_rng(seed, PURPOSE_WAYPOINT, w));
+            let r = bus.command(&Command::all(&target)).and_then(|_| bus.step(cfg.sampler.trajectory_dt_secs));
+            (target, r.map(|()| SampleStatus::Ok))
+        }
+        _ => {
+            let a = sampler::draw_command(&cfg.sampler, vary, &mut sample_rng(seed, PURPOSE_COMMAND, i));
+            let r = bus.command(&Command::all(&a)).and_then(|_| bus.settle_at_goals(opts));
+            (a, r.map(|rep| if rep.settled { SampleStatus::Ok } else { SampleStatus::NotSettled }))
+        }
+    };
+    t.settle = t0.elapsed();
+    let settle_steps = (bus.sim().steps_total() - steps0) as u32;
+    let settle_ns = ((bus.sim().time_secs() - sim_t0).max(0.0) * 1e9) as u64;
+    let time_ns = i * SAMPLE_SLOT_NS + settle_ns.min(SAMPLE_SLOT_NS - 1);
+    let mut randomisation = look.params.clone();
+    randomisation.extend(inst.params.iter().map(|(k, v)| (k.clone(), *v)));
+    let size = cfg.image_size_px;
+    let status = match outcome {
+        Ok(s) => s,
+        Err(e) if is_divergence(&e) => {
+            let sample = empty_sample(seed, i, time_ns, settle_steps, command, size, randomisation, &inst.hash, bus);
+            Worker::reset(bus, opts)?;
+            return Ok((sample, t));
+        }
+        Err(e) => return Err(e.into()),
+    };
+    let max_speed = bus.sim().max_speed();
+    let t1 = Instant::now();
+    let (mut img, depth) = if cfg.depth { bus.sim_mut().render(size, size)? } else { (bus.sim_mut().render_rgb(size, size)?, Vec::new()) };
+    t.render = t1.elapsed();
+    let t2 = Instant::now();
+    let lm = bus.sim().landmarks(size, size);
+    let cam = bus.sim().camera(size, size);
+    let state = bus.state();
+    let positions_si: Vec<f64> = state.actuators.iter().map(|a| a.position_si).collect();
+    let positions_steps: Vec<i32> = state.actuators.iter().map(|a| a.position_steps).collect();
+    let skin = (cfg.skin || want_skin).then(|| bus.sim().skin_vertices().iter().map(|v| v.map(|x| x as f32)).collect());
+    t.observe = t2.elapsed();
+    let t3 = Instant::now();
+    let mut noise_rng = sample_rng(seed, PURPOSE_LOOK ^ 0xff, i);
+    randomise::degrade(&mut img, look.blur_sigma_px, look.noise_sigma, &mut noise_rng);
+    let (image, image_format) = match look.jpeg_quality {
+        Some(q) => (randomise::encode_jpeg(&img, q)?, "jpeg"),
+        None => (facetwin_sim::encode_png(&img)?, "png"),
+    };
+    t.encode = t3.elapsed();
+    let (translation, rotation) = camera_pose_cv(&cam);
+    let sample = Sample {
+        seed,
+        index: i,
+        time_ns,
+        status,
+        settle_steps,
+        max_speed,
+        command: command.to_vec(),
+        positions_si,
+        positions_steps,
+        image,
+        image_format: image_format.into(),
+        camera: intrinsics(&cam),
+        world_from_camera_translation_m: translation,
+        world_from_camera_rotation_xyzw: rotation,
+        landmarks_px: lm.pixels,
+        landmarks_world_m: lm.world_m,
+        landmarks_visible: lm.visible,
+        skin_vertices_m: skin,
+        depth_m: cfg.depth.then_some(depth),
+        randomisation,
+        model_hash: inst.hash.clone(),
+    };
+    Ok((sample, t))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn empty_sample(seed: u64, i: u64, time_ns: u64, settle_steps: u32, command: [f64; ACTUATOR_COUNT], size: u32, randomisation: BTreeMap<String, f64>, hash: &str, bus: &TwinBus) -> Sample {
+    let cam = bus.sim().camera(size, size);
+    let (translation, rotation) = camera_pose_cv(&cam);
+    Sample {
+        seed,
+        index: i,
+        time_ns,
+        status: SampleStatus::Diverged,
+        settle_steps,
+        max_speed: f64::NAN,
+        command: command.to_vec(),
+        positions_si: bus.state().actuators.iter().map(|a| a.position_si).collect(),
+        positions_steps: bus.state().actuators.iter().map(|a| a.position_steps).collect(),
+        image: Vec::new(),
+        image_format: "png".into(),
+        camera: intrinsics(&cam),
+        world_from_camera_translation_m: translation,
+        world_from_camera_rotation_xyzw: rotation,
+        landmarks_px: vec![[0.0; 2]; LANDMARK_COUNT],
+        landmarks_world_m: vec![[0.0; 3]; LANDMARK_COUNT],
+        landmarks_visible: vec![false; LANDMARK_COUNT],
+        skin_vertices_m: None,
+        depth_m: None,
+        randomisation,
+        model_hash: hash.to_string(),
+    }
+}
+
+fn intrinsics(cam: &facetwin_sim::CameraModel) -> CameraIntrinsics {
+    CameraIntrinsics {
+        width_px: cam.width_px,
+        height_px: cam.height_px,
+        fx_px: cam.focal_px,
+        fy_px: cam.focal_px,
+        cx_px: f64::from(cam.width_px) / 2.0,
+        cy_px: f64::from(cam.height_px) / 2.0,
+    }
+}
+
+/// The camera pose in the OpenCV/Foxglove convention (x right, y down, z forward) from MuJoCo's
+/// (x right, y up, looking along -z): `R_cv = R_mj · diag(1, -1, -1)`.
+fn camera_pose_cv(cam: &facetwin_sim::CameraModel) -> ([f64; 3], [f64; 4]) {
+    let r = cam.world_from_camera_rot;
+    let m = [r[0], -r[1], -r[2], r[3], -r[4], -r[5], r[6], -r[7], -r[8]];
+    (cam.world_from_camera_pos, quat_xyzw_from_mat(&m))
+}
+
+fn quat_xyzw_from_mat(m: &[f64; 9]) -> [f64; 4] {
+    let (m00, m01, m02, m10, m11, m12, m20, m21, m22) = (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]);
+    let tr = m00 + m11 + m22;
+    let q = if tr > 0.0 {
+        let s = (tr + 1.0).sqrt() * 2.0;
+        [(m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s]
+    } else if m00 > m11 && m00 > m22 {
+        let s = (1.0 + m00 - m11 - m22).sqrt() * 2.0;
+        [0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s]
+    } else if m11 > m22 {
+        let s = (1.0 + m11 - m00 - m22).sqrt() * 2.0;
+        [(m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s]
+    } else {
+        let s = (1.0 + m22 - m00 - m11).sqrt() * 2.0;
+        [(m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s]
+    };
+    let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+    q.map(|x| x / n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partition_parsing() {
+        assert_eq!(parse_partition(None).unwrap(), (0, 1));
+        assert_eq!(parse_partition(Some("2/5")).unwrap(), (2, 5));
+        assert!(parse_partition(Some("5/5")).unwrap_err().to_string().contains("0 <= K < N"));
+        assert!(parse_partition(Some("a/5")).is_err());
+    }
+
+    #[test]
+    fn rotation_quaternion_round_trip() {
+        // 90 degrees about z.
+        let q = quat_xyzw_from_mat(&[0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        assert!((q[2] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12, "{q:?}");
+    }
+}

@@ -1,0 +1,217 @@
+//! `facetwin generate` end to end: determinism across worker counts and processes, SIGKILL +
+//! `--resume`, `--shard K/N` + `dataset merge`, randomisation records, bad input, `view`.
+//! Small images (64 px) keep every run to a second or two.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use facetwin_recordings::{Dataset, SampleStatus, StatusFilter};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_facetwin"))
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("facetwin-gen-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+const SMALL: &[&str] = &["--samples", "12", "--shard-size", "4", "--size", "64", "--seed", "5"];
+
+fn generate(out: &Path, extra: &[&str]) -> Output {
+    let o = bin().arg("generate").args(SMALL).arg("--out").arg(out).args(extra).output().expect("runs");
+    assert!(o.status.success(), "generate {extra:?} failed: {}", String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+/// Shard file names and bytes, sorted.
+fn shards(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.unwrap().path();
+            let name = p.file_name()?.to_str()?.to_string();
+            name.ends_with(".mcap").then(|| (name, std::fs::read(&p).unwrap()))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn same_seed_gives_byte_identical_shards_with_one_or_two_workers() {
+    let (a, b) = (tmp("w1"), tmp("w2"));
+    generate(&a, &["--workers", "1"]);
+    generate(&b, &["--workers", "2"]);
+    let (sa, sb) = (shards(&a), shards(&b));
+    assert_eq!(sa.len(), 3);
+    assert!(sa == sb, "shards differ between 1 and 2 workers");
+    assert_eq!(std::fs::read(a.join("manifest.json")).unwrap(), std::fs::read(b.join("manifest.json")).unwrap());
+    // A different seed gives different data.
+    let c = tmp("seed6");
+    let o = bin().arg("generate").args(["--samples", "12", "--shard-size", "4", "--size", "64", "--seed", "6", "--out"]).arg(&c).output().unwrap();
+    assert!(o.status.success());
+    assert!(shards(&c)[0].1 != sa[0].1);
+    // Reading back: 12 samples in index order, all ok, landmarks and images present.
+    let ds = Dataset::open(&a).unwrap();
+    let samples: Vec<_> = ds.samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    assert_eq!(samples.iter().map(|s| s.index).collect::<Vec<_>>(), (0..12).collect::<Vec<_>>());
+    for s in &samples {
+        assert_eq!(s.status, SampleStatus::Ok, "sample {}", s.index);
+        assert!(s.image.starts_with(b"\x89PNG"));
+        assert!(s.landmarks_visible.iter().filter(|v| **v).count() > 50);
+        // Eyes and neck stay neutral by default.
+        assert_eq!(s.command[23..], facetwin_mjcf::actuators::neutral_command()[23..]);
+    }
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn sigkill_then_resume_loses_and_duplicates_nothing() {
+    let reference = tmp("ref");
+    let cut = tmp("cut");
+    let args = ["--samples", "40", "--shard-size", "4", "--size", "64", "--seed", "9", "--workers", "1"];
+    let o = bin().arg("generate").args(args).arg("--out").arg(&reference).output().unwrap();
+    assert!(o.status.success());
+    let mut child = bin().arg("generate").args(args).arg("--out").arg(&cut).spawn().unwrap();
+    // Kill it once at least one shard is finished (or after a while, wherever it is).
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(30) {
+        if let Ok(m) = std::fs::read_to_string(cut.join("manifest.json")) {
+            if m.contains("shard-000001.mcap") {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let listed_before = facetwin_recordings::Manifest::open(&cut).unwrap().shards.len();
+    assert!(listed_before < 10, "killed too late to test anything ({listed_before} shards done)");
+    // What is there is valid, and a plain rerun refuses to overwrite it.
+    let v = bin().args(["dataset", "verify"]).arg(&cut).output().unwrap();
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stdout));
+    let again = bin().arg("generate").args(args).arg("--out").arg(&cut).output().unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+    let o = bin().arg("generate").args(args).arg("--out").arg(&cut).arg("--resume").output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(shards(&cut) == shards(&reference), "resumed dataset differs from an uninterrupted one");
+    assert_eq!(std::fs::read(cut.join("manifest.json")).unwrap(), std::fs::read(reference.join("manifest.json")).unwrap());
+    assert!(!std::fs::read_dir(&cut).unwrap().any(|e| e.unwrap().path().to_string_lossy().ends_with(".tmp")), "no leftover .tmp after resume");
+    let _ = std::fs::remove_dir_all(&reference);
+    let _ = std::fs::remove_dir_all(&cut);
+}
+
+#[test]
+fn resume_with_another_config_is_refused_naming_the_field() {
+    let d = tmp("cfg");
+    generate(&d, &["--workers", "1"]);
+    let o = bin().arg("generate").args(SMALL).arg("--out").arg(&d).args(["--resume", "--strategy", "sparse"]).output().unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("strategy"), "{e}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn shard_parts_in_separate_processes_merge_into_the_single_run() {
+    let (p0, p1, merged, whole) = (tmp("p0"), tmp("p1"), tmp("merged"), tmp("whole"));
+    let spawn = |out: &Path, shard: &str| bin().arg("generate").args(SMALL).arg("--out").arg(out).args(["--workers", "1", "--shard", shard]).spawn().unwrap();
+    let (mut c0, mut c1) = (spawn(&p0, "0/2"), spawn(&p1, "1/2"));
+    assert!(c0.wait().unwrap().success() && c1.wait().unwrap().success());
+    assert_eq!(shards(&p0).len(), 2, "part 0 of 2 does shards 0 and 2");
+    assert_eq!(shards(&p1).len(), 1);
+    // The index also comes from SLURM's environment.
+    let o = bin().arg("generate").args(SMALL).arg("--out").arg(&whole).args(["--shard", "2"]).env("SLURM_ARRAY_TASK_ID", "1").output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(shards(&whole) == shards(&p1));
+    let _ = std::fs::remove_dir_all(&whole);
+    generate(&whole, &[]);
+    let o = bin().args(["dataset", "merge", "--out"]).arg(&merged).arg(&p0).arg(&p1).output().unwrap();
+    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(shards(&merged) == shards(&whole), "merged parts differ from one run");
+    // Mismatched configs are refused.
+    let other = tmp("other");
+    generate(&other, &["--strategy", "mixture"]);
+    let o = bin().args(["dataset", "merge", "--out"]).arg(tmp("bad-merge")).arg(&p0).arg(&other).output().unwrap();
+    assert!(!o.status.success());
+    for d in [p0, p1, merged, whole, other] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn randomisation_is_recorded_per_sample_and_models_vary_per_shard() {
+    let d = tmp("dr");
+    generate(&d, &["--randomise", "lighting,camera,background,noise,jpeg,stiffness", "--strategy", "sparse"]);
+    let samples: Vec<_> = Dataset::open(&d).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    for s in &samples {
+        for k in ["light_yaw_rad", "camera_dx_m", "backdrop_r", "noise_sigma", "jpeg_quality", "silicone_young_scale"] {
+            assert!(s.randomisation.contains_key(k), "sample {} lacks {k}", s.index);
+        }
+        assert_eq!(s.image_format, "jpeg");
+        assert!(s.image.starts_with(&[0xFF, 0xD8]), "JPEG bytes");
+    }
+    assert_ne!(samples[0].randomisation["light_yaw_rad"], samples[1].randomisation["light_yaw_rad"]);
+    assert_ne!(samples[0].model_hash, samples[4].model_hash, "shards 0 and 1 use different model instances");
+    assert_eq!(samples[0].model_hash, samples[3].model_hash, "one model per shard");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn bad_input_is_one_clear_error_before_any_work() {
+    let d = tmp("bad");
+    for (args, want) in [
+        (vec!["--vary", "jaw_open,nose_wiggle"], "nose_wiggle"),
+        (vec!["--randomise", "fog"], "fog"),
+        (vec!["--samples", "0"], "--samples"),
+        (vec!["--bus", "serial:/dev/ttyUSB0"], "camera source"),
+    ] {
+        let o = bin().arg("generate").arg("--out").arg(&d).args(&args).output().unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(want), "{args:?}: {e}");
+        assert!(!d.join("manifest.json").exists(), "{args:?} started work");
+    }
+    let o = bin().arg("generate").args(["--out", "/proc/facetwin-cannot-write-here"]).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("/proc/facetwin-cannot-write-here"), "{e}");
+}
+
+#[test]
+fn verify_names_a_corrupted_shard_and_view_writes_a_recording() {
+    let d = tmp("corrupt");
+    generate(&d, &["--skin"]);
+    let rrd = d.join("view.rrd");
+    let o = bin().arg("view").arg(&d).arg("--rerun").arg(&rrd).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
+    let shard = d.join("shard-000001.mcap");
+    let mut bytes = std::fs::read(&shard).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xFF;
+    std::fs::write(&shard, bytes).unwrap();
+    let o = bin().args(["dataset", "verify"]).arg(&d).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && text.contains("shard-000001.mcap"), "{text}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn trajectory_samples_follow_the_stepper_profile_smoothly() {
+    let d = tmp("traj");
+    generate(&d, &["--strategy", "trajectory"]);
+    let samples: Vec<_> = Dataset::open(&d).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    // Within a shard, consecutive positions move by at most what the profile allows in one period.
+    let jaw = facetwin_mjcf::actuators::actuator_by_name("jaw_open").unwrap();
+    let max_step = jaw.max_speed_si * 0.08 + 1e-9;
+    for w in samples.windows(2).filter(|w| w[0].index / 4 == w[1].index / 4) {
+        let dj = (w[1].positions_si[jaw.index] - w[0].positions_si[jaw.index]).abs();
+        assert!(dj <= max_step * 1.01, "jaw jumped {dj} rad in one period (max {max_step})");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -215,3 +215,57 @@ fn trajectory_samples_follow_the_stepper_profile_smoothly() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn the_shipped_slurm_script_runs_as_an_array_and_its_parts_merge() {
+    let data = tmp("slurm");
+    std::fs::create_dir_all(&data).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm/generate.sbatch");
+    for task in ["0", "1"] {
+        let o = Command::new("bash")
+            .arg(&script)
+            .env("FACETWIN", env!("CARGO_BIN_EXE_facetwin"))
+            .env("DATA", &data)
+            .env("NAME", "tiny")
+            .env("SAMPLES", "12")
+            .env("SEED", "5")
+            .env("SLURM_ARRAY_TASK_ID", task)
+            .env("SLURM_ARRAY_TASK_COUNT", "2")
+            .env("SLURM_CPUS_PER_TASK", "1")
+            .env("EXTRA_ARGS", "--shard-size 4 --size 64")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "task {task}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let merged = data.join("tiny");
+    let o = bin().args(["dataset", "merge", "--out"]).arg(&merged).arg(data.join("tiny.part-000")).arg(data.join("tiny.part-001")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let whole = tmp("slurm-whole");
+    generate(&whole, &[]);
+    assert!(shards(&merged) == shards(&whole));
+    let _ = std::fs::remove_dir_all(&data);
+    let _ = std::fs::remove_dir_all(&whole);
+}
+
+/// `rerun file.mcap` opens a shard as it is: Rerun's MCAP importer turns our Foxglove messages into
+/// its own image, camera and point archetypes. Needs the Rerun CLI (`scripts/test` installs it
+/// and sets `FACETWIN_RERUN_CLI`); without it the test says so and passes.
+#[test]
+fn shards_open_in_rerun_as_images_cameras_and_points() {
+    let Some(cli) = std::env::var_os("FACETWIN_RERUN_CLI") else {
+        eprintln!("SKIPPED: FACETWIN_RERUN_CLI not set (scripts/test installs the Rerun CLI)");
+        return;
+    };
+    let d = tmp("rerun-mcap");
+    generate(&d, &[]);
+    let rrd = d.join("shard0.rrd");
+    let o = Command::new(&cli).args(["mcap", "convert"]).arg(d.join("shard-000000.mcap")).arg("-o").arg(&rrd).env("RERUN_ANALYTICS", "off").output().unwrap();
+    assert!(o.status.success(), "rerun mcap convert: {}", String::from_utf8_lossy(&o.stderr));
+    let o = Command::new(&cli).args(["rrd", "print", "-v"]).arg(&rrd).env("RERUN_ANALYTICS", "off").output().unwrap();
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    for want in ["/camera/image@EncodedImage:blob", "Pinhole:image_from_camera", "/face/landmarks3d@Points3D:positions", "/facetwin/sample"] {
+        assert!(text.contains(want), "Rerun's view of the shard lacks {want}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

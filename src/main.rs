@@ -506,7 +506,16 @@ fn run() -> Result<()> {
             let m = sim.model().ffi();
             println!("model: {} DOFs, {} flex (physics) vertices, {} render skin vertices", m.nv, m.nflexvert, sim.skin_vertex_count());
             println!("settle random facial command from previous pose: median {:.2} ms, p90 {:.2} ms, median steps {:.0} ({} commands, {} not settled)", med(&mut settle_ms.clone()), { let mut s = settle_ms.clone(); s.sort_by(f64::total_cmp); s[s.len() * 9 / 10] }, med(&mut steps), commands, unsettled);
-            println!("render 224x224 RGB+depth: median {:.2} ms (50 frames)", med(&mut render_ms));
+            let mut rgb_ms = Vec::new();
+            sim.set_antialias_samples(0);
+            sim.render_rgb(224, 224)?;
+            for _ in 0..50 {
+                let t = Instant::now();
+                sim.render_rgb(224, 224)?;
+                rgb_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            println!("render 224x224 RGB+depth, 4x multisampling (the model's default): median {:.2} ms (50 frames)", med(&mut render_ms));
+            println!("render 224x224 RGB only, no multisampling (generate's default): median {:.2} ms (50 frames)", med(&mut rgb_ms));
         }
     }
     Ok(())

@@ -269,3 +269,18 @@ fn shards_open_in_rerun_as_images_cameras_and_points() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn unsettled_samples_are_recorded_with_their_status_not_dropped() {
+    let d = tmp("unsettled");
+    let o = generate(&d, &["--settle-max-steps", "1"]);
+    let summary = String::from_utf8_lossy(&o.stdout);
+    assert!(summary.contains("not settled"), "{summary}");
+    let all: Vec<_> = Dataset::open(&d).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    assert_eq!(all.len(), 12, "every sample is in the dataset");
+    let unsettled = all.iter().filter(|s| s.status == SampleStatus::NotSettled).count();
+    assert!(unsettled >= 10, "{unsettled} of 12 not settled with a 1-step budget");
+    let ok_only = Dataset::open(&d).unwrap().samples(StatusFilter::Only(SampleStatus::Ok)).count();
+    assert_eq!(ok_only, 12 - unsettled, "the reader's filter leaves them out");
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -1,0 +1,23 @@
+//! # facetwin-models: the learning side of the face pipeline
+//!
+//! **For:** the morphable head model with FLAME's interface ([`head`]): an embedded synthetic
+//! default built from the twin's own face ([`embedded`]) and a loader for real FLAME files
+//! converted to `.npz` ([`flame`]); landmark fitting of `(e, p, m)` by Levenberg-Marquardt
+//! ([`fit`]). The EDM, ETM-INV and ETM networks (burn) come next in this crate.
+//!
+//! **Not for:** simulation, rendering or datasets (those are `sim` and `recordings`); nothing here
+//! talks to a bus. Depends on `mjcf` only (the face description and the landmark scheme).
+//!
+//! Units: metres and radians; the twin's head frame (x out of the face, y to its left, z up).
+
+pub mod embedded;
+pub mod error;
+pub mod fit;
+pub mod flame;
+pub mod head;
+pub mod npy;
+
+pub use embedded::{ACTION_UNITS, au_index, embedded};
+pub use error::{ModelsError, Result};
+pub use fit::{FitOptions, FitResult, Fitter};
+pub use head::{HeadModel, HeadParams, LandmarkEmbedding, Pose};

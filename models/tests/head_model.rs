@@ -1,0 +1,134 @@
+//! The embedded head model and the landmark fit: what users of the model rely on.
+
+use facetwin_mjcf::Description;
+use facetwin_mjcf::face::build_meshes;
+use facetwin_models::fit::project;
+use facetwin_models::head::{JOINT_GLOBAL, JOINT_JAW};
+use facetwin_models::{FitOptions, Fitter, HeadParams, au_index, embedded};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+#[test]
+fn the_robots_neutral_face_is_the_models_zero() {
+    let m = embedded();
+    let twin = build_meshes(&Description::embedded().face).render;
+    let v = m.vertices(&m.zero_params()).unwrap();
+    assert_eq!(v.len(), twin.pos.len());
+    assert_eq!(m.faces.len(), twin.tris.len());
+    let worst = v.iter().zip(&twin.pos).map(|(a, b)| dist(*a, *b)).fold(0.0, f64::max);
+    assert!(worst < 1e-12, "{worst}");
+    let (l, has) = m.landmarks_3d(&m.zero_params()).unwrap();
+    assert_eq!(l.len(), 70);
+    assert!(has.iter().all(|h| *h), "the embedded model has all 70 landmarks");
+    // Pupils sit in front of the eye openings, left one on +y.
+    assert!(l[69][1] > 0.02 && l[68][1] < -0.02);
+}
+
+#[test]
+fn shape_basis_is_orthonormal_at_two_millimetres_rms() {
+    let m = embedded();
+    let n = m.vertex_count() as f64;
+    let s = &m.shape_dirs;
+    for i in 0..s.ncols() {
+        let rms = (s.column(i).norm_squared() / n).sqrt();
+        assert!((rms - 0.002).abs() < 1e-9, "component {i}: {rms}");
+        for j in 0..i {
+            let c = s.column(i).dot(&s.column(j)) / (s.column(i).norm() * s.column(j).norm());
+            assert!(c.abs() < 1e-9, "components {i} and {j}: cos {c}");
+        }
+    }
+    assert_eq!(m.shape_names[0], "face_width");
+}
+
+#[test]
+fn action_units_move_the_landmarks_they_name() {
+    let m = embedded();
+    let zero = m.landmarks_3d(&m.zero_params()).unwrap().0;
+    let with = |au: &str, v: f64| {
+        let mut p = m.zero_params();
+        p.expression[au_index(au).unwrap()] = v;
+        m.landmarks_3d(&p).unwrap().0
+    };
+    // iBUG: 48/54 mouth corners, 19/24 brow middles, 21/22 inner brows, 57 lower lip.
+    let au12 = with("AU12", 1.0);
+    assert!(au12[48][2] - zero[48][2] > 0.002 && au12[54][2] - zero[54][2] > 0.002, "AU12 raises the corners");
+    assert!((au12[48][2] - zero[48][2] - (au12[54][2] - zero[54][2])).abs() < 1e-6, "symmetric");
+    let au1 = with("AU1", 1.0);
+    assert!(au1[21][2] - zero[21][2] > 0.003, "AU1 raises the inner brow");
+    let au4 = with("AU4", 1.0);
+    assert!(au4[21][2] < zero[21][2] && au4[21][1].abs() < zero[21][1].abs(), "AU4 lowers and gathers the brows");
+    // The jaw joint opens the mouth: the lower lip goes down, the upper one stays.
+    let mut p = m.zero_params();
+    p.pose.joints_aa_rad[JOINT_JAW] = [0.0, 0.2, 0.0];
+    let open = m.landmarks_3d(&p).unwrap().0;
+    assert!(zero[57][2] - open[57][2] > 0.005, "lower lip drops {}", zero[57][2] - open[57][2]);
+    assert!((open[51][2] - zero[51][2]).abs() < 1e-4, "upper lip stays");
+}
+
+#[test]
+fn bad_parameters_are_clear_errors() {
+    let m = embedded();
+    let mut p = m.zero_params();
+    p.shape.pop();
+    assert!(m.vertices(&p).unwrap_err().to_string().contains("shape"));
+    let mut p = m.zero_params();
+    p.expression[0] = f64::NAN;
+    assert!(m.vertices(&p).is_err());
+}
+
+fn random_params(rng: &mut ChaCha8Rng, m: &facetwin_models::HeadModel) -> HeadParams {
+    let mut p = m.zero_params();
+    for x in p.shape.iter_mut() {
+        *x = rng.random_range(-1.0..1.0);
+    }
+    for x in p.expression.iter_mut() {
+        *x = if rng.random_bool(0.4) { rng.random_range(0.0..0.8) } else { 0.0 };
+    }
+    p.pose.joints_aa_rad[JOINT_GLOBAL] = [rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(-0.15..0.15)];
+    p.pose.joints_aa_rad[JOINT_JAW] = [0.0, rng.random_range(0.0..0.2), 0.0];
+    p
+}
+
+#[test]
+fn fit_reproduces_noise_free_landmarks_exactly() {
+    let m = embedded();
+    let fitter = Fitter::new(&m);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let opts = FitOptions { lambda_shape: 1e-8, lambda_expression: 1e-8, lambda_pose: 1e-8, ..FitOptions::default() };
+    for trial in 0..5 {
+        let truth = random_params(&mut rng, &m);
+        let (l3, _) = m.landmarks_3d(&truth).unwrap();
+        let px: Vec<[f64; 2]> = l3.iter().map(|p| project(*p, 1800.0, [112.0, 118.0])).collect();
+        let vis = vec![true; 70];
+        let r = fitter.fit(&px, &vis, None, &opts).unwrap();
+        assert!(r.rms_px < 0.01, "trial {trial}: rms {} px after {} iterations", r.rms_px, r.iterations);
+        // With 3D landmarks too, the parameters themselves come back.
+        let r3 = fitter.fit(&px, &vis, Some(&l3), &opts).unwrap();
+        let (worst, e_err) = r3.params.expression.iter().zip(&truth.expression).map(|(a, b)| (a - b).abs()).enumerate().fold((0, 0.0), |acc, (k, x)| if x > acc.1 { (k, x) } else { acc });
+        let jaw_err = (r3.params.pose.joints_aa_rad[JOINT_JAW][1] - truth.pose.joints_aa_rad[JOINT_JAW][1]).abs();
+        assert!(r3.rms_px < 0.01 && jaw_err < 1e-3, "trial {trial}: rms {} jaw err {jaw_err}", r3.rms_px);
+        assert!(e_err < 0.02, "trial {trial}: worst AU error {e_err} ({})", m.expr_names[worst]);
+        assert!((r.scale_px_per_m - 1800.0).abs() / 1800.0 < 0.02, "scale {}", r.scale_px_per_m);
+    }
+}
+
+#[test]
+fn fit_ignores_hidden_landmarks_and_refuses_too_few() {
+    let m = embedded();
+    let fitter = Fitter::new(&m);
+    let (l3, _) = m.landmarks_3d(&m.zero_params()).unwrap();
+    let mut px: Vec<[f64; 2]> = l3.iter().map(|p| project(*p, 1500.0, [100.0, 100.0])).collect();
+    let mut vis = vec![true; 70];
+    for i in 0..17 {
+        px[i] = [1e6, -1e6]; // garbage on the jaw line, flagged hidden
+        vis[i] = false;
+    }
+    let r = fitter.fit(&px, &vis, None, &FitOptions::default()).unwrap();
+    assert!(r.rms_px < 0.05, "{}", r.rms_px);
+    let few = vec![false; 70];
+    assert!(fitter.fit(&px, &few, None, &FitOptions::default()).unwrap_err().to_string().contains("usable landmarks"));
+}

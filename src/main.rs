@@ -2,6 +2,7 @@
 
 mod bus;
 mod dataset;
+mod fit_cmd;
 mod generate;
 
 use std::path::{Path, PathBuf};
@@ -114,6 +115,24 @@ enum Cmd {
         /// Only samples with these statuses (comma-separated: ok, diverged, not_settled).
         #[arg(long)]
         status: Option<String>,
+    },
+    /// Fit the embedded head model to every ok sample's landmarks: (e, p, m) per sample as JSON lines.
+    Fit {
+        #[command(flatten)]
+        model: ModelArg,
+        /// Dataset folder.
+        dataset: PathBuf,
+        #[arg(long, default_value = "fits.jsonl")]
+        out: PathBuf,
+        /// Use only the 2D landmarks (default: 2D and the twin's exact 3D ones).
+        #[arg(long)]
+        only_2d: bool,
+        /// Prior weight on the shape components (px² per unit²; one unit = one standard deviation).
+        #[arg(long, default_value_t = 0.1)]
+        lambda_shape: f64,
+        /// Prior weight on the action units (px² per unit²; one unit = a full AU).
+        #[arg(long, default_value_t = 1.0)]
+        lambda_expression: f64,
     },
     /// Measure settle and render times (prints figures).
     Bench {
@@ -470,6 +489,10 @@ fn run() -> Result<()> {
         Cmd::View { dataset, rerun, status } => {
             let sink = rerun.sink().unwrap_or(facetwin_recordings::rerun_log::RerunSink::File(dataset.with_extension("rrd")));
             dataset::view(&dataset, &sink, status.as_deref())?;
+        }
+        Cmd::Fit { model, dataset, out, only_2d, lambda_shape, lambda_expression } => {
+            let mut twin = load(&model)?;
+            fit_cmd::run(&dataset, &out, !only_2d, lambda_shape, lambda_expression, &mut twin)?
         }
         Cmd::Bench { model, commands, seed } => {
             let mut sim = load(&model)?;

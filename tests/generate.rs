@@ -284,3 +284,30 @@ fn unsettled_samples_are_recorded_with_their_status_not_dropped() {
     assert_eq!(ok_only, 12 - unsettled, "the reader's filter leaves them out");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn landmark_fit_of_a_twin_dataset_tracks_the_jaw_command() {
+    let d = tmp("fit");
+    let o = bin().arg("generate").args(["--samples", "16", "--shard-size", "16", "--size", "128", "--vary", "jaw_open", "--out"]).arg(&d).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = d.join("fits.jsonl");
+    let o = bin().arg("fit").arg(&d).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 17, "the neutral calibration and one line per sample");
+    assert_eq!(lines[0]["neutral"], true);
+    let samples: Vec<_> = Dataset::open(&d).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    let jaw_cmd: Vec<f64> = samples.iter().map(|s| s.command[21]).collect();
+    let jaw_fit: Vec<f64> = lines[1..].iter().map(|l| l["jaw_rad"].as_f64().unwrap()).collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (mc, mf) = (mean(&jaw_cmd), mean(&jaw_fit));
+    let cov: f64 = jaw_cmd.iter().zip(&jaw_fit).map(|(a, b)| (a - mc) * (b - mf)).sum();
+    let sc: f64 = jaw_cmd.iter().map(|a| (a - mc).powi(2)).sum::<f64>().sqrt();
+    let sf: f64 = jaw_fit.iter().map(|b| (b - mf).powi(2)).sum::<f64>().sqrt();
+    let corr = cov / (sc * sf);
+    assert!(corr > 0.95, "fitted jaw angle follows the jaw_open command: correlation {corr}");
+    for l in &lines[1..] {
+        assert!(l["rms_px"].as_f64().unwrap() < 3.0, "{l}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

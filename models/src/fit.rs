@@ -29,11 +29,14 @@ pub struct FitOptions {
     pub max_iterations: usize,
     /// Stop when the relative cost decrease falls below this.
     pub tolerance: f64,
+    /// Hold the shape at these values (e.g. the robot's own morphology `m_robot`) and fit only
+    /// expression, pose and camera.
+    pub fixed_shape: Option<Vec<f64>>,
 }
 
 impl Default for FitOptions {
     fn default() -> Self {
-        Self { lambda_shape: 1e-4, lambda_expression: 1e-4, lambda_pose: 1e-4, weight_3d_px_per_m: 1000.0, max_iterations: 60, tolerance: 1e-12 }
+        Self { lambda_shape: 1e-4, lambda_expression: 1e-4, lambda_pose: 1e-4, weight_3d_px_per_m: 1000.0, max_iterations: 60, tolerance: 1e-12, fixed_shape: None }
     }
 }
 
@@ -193,6 +196,12 @@ impl<'a> Fitter<'a> {
         let (s, e) = self.dims();
         let np = s + e + POSE_PARAMS + 3;
         let mut theta = vec![0.0; np];
+        if let Some(fs) = &opts.fixed_shape {
+            if fs.len() != s {
+                return Err(ModelsError::Fit(format!("fixed shape: expected {s} values, got {}", fs.len())));
+            }
+            theta[..s].copy_from_slice(fs);
+        }
         // Initial camera: least squares of the neutral face's landmarks onto the targets.
         let (l0, _) = self.landmarks(&theta, false);
         let (mut sy, mut sz, mut su, mut sv, mut syy, mut szz, mut syu, mut szv) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
@@ -303,6 +312,7 @@ impl<'a> Fitter<'a> {
             }
         }
         let (lm, le, lp) = (opts.lambda_shape.sqrt(), opts.lambda_expression.sqrt(), opts.lambda_pose.sqrt());
+        let lm = if opts.fixed_shape.is_some() { 0.0 } else { lm };
         r.extend(theta[..s].iter().map(|x| lm * x));
         r.extend(theta[s..s + e].iter().map(|x| le * x));
         r.extend(theta[s + e + 3..s + e + POSE_PARAMS].iter().map(|x| lp * x));
@@ -360,8 +370,17 @@ impl<'a> Fitter<'a> {
             row += per;
         }
         let (lm, le, lp) = (opts.lambda_shape.sqrt(), opts.lambda_expression.sqrt(), opts.lambda_pose.sqrt());
-        for c in 0..s {
-            j[(row + c, c)] = lm;
+        if opts.fixed_shape.is_some() {
+            // Held: no column, no prior (the step leaves them where they are).
+            for r in 0..rows_lm {
+                for c in 0..s {
+                    j[(r, c)] = 0.0;
+                }
+            }
+        } else {
+            for c in 0..s {
+                j[(row + c, c)] = lm;
+            }
         }
         for c in 0..e {
             j[(row + s + c, s + c)] = le;

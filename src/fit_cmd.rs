@@ -1,0 +1,78 @@
+//! `facetwin fit DATASET`: the landmark fit of the embedded head model on every sample of a twin
+//! dataset: the fast way to get `(e, p, m)` from the twin's exact landmarks (the baseline the
+//! EDM is compared with, and the `--target fit` of ETM training).
+//!
+//! The robot's morphology is fixed: the twin's settled neutral face is fitted first (shape free),
+//! giving `m_robot` and the expression of the robot's rest pose `e_neutral` (silicone sagging
+//! under gravity reads as a little negative AU6/AU10); every sample is then fitted with the shape
+//! held at `m_robot`, and its expression is reported relative to the neutral one
+//! (`expression = e - e_neutral`, so the neutral face reads as zero), the raw fit beside it.
+//!
+//! Output: one JSON object per line, in index order: `index`, `status`, `rms_px`, `iterations`,
+//! `expression` (AU name → value, relative), `expression_raw`, `jaw_rad`, `global_aa_rad`; the
+//! first line is the neutral calibration (`"neutral": true`, with `shape` = `m_robot`).
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use facetwin_models::head::{JOINT_GLOBAL, JOINT_JAW};
+use facetwin_models::{FitOptions, Fitter, embedded};
+use facetwin_recordings::{Dataset, SampleStatus, StatusFilter};
+
+pub fn run(dir: &Path, out: &Path, use_3d: bool, lambda_shape: f64, lambda_expression: f64, twin: &mut facetwin_sim::FaceSim) -> Result<()> {
+    let ds = Dataset::open(dir)?;
+    let model = embedded();
+    let fitter = Fitter::new(&model);
+    let mut opts = FitOptions { lambda_shape, lambda_expression, lambda_pose: 1e-2, ..FitOptions::default() };
+    // The robot's neutral face, at the dataset's image size.
+    let size = ds.metadata(StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px);
+    twin.reset();
+    let r = twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
+    anyhow::ensure!(r.settled, "the twin's neutral face did not settle");
+    let lm = twin.landmarks(size, size);
+    let neutral = fitter.fit(&lm.pixels, &lm.visible, use_3d.then_some(lm.world_m.as_slice()), &opts).context("fitting the robot's neutral face")?;
+    let e_neutral = neutral.params.expression.clone();
+    opts.fixed_shape = Some(neutral.params.shape.clone());
+    let tmp = out.with_extension("jsonl.tmp");
+    let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?);
+    let names = |e: &[f64]| -> serde_json::Map<String, serde_json::Value> { model.expr_names.iter().zip(e).map(|(k, v)| (k.clone(), serde_json::json!(v))).collect() };
+    writeln!(w, "{}", serde_json::json!({"neutral": true, "rms_px": neutral.rms_px, "expression_raw": names(&e_neutral), "shape": neutral.params.shape}))?;
+    let bar = indicatif::ProgressBar::new(ds.len());
+    let (mut n, mut rms_sum, mut secs) = (0u64, 0.0, 0.0);
+    for meta in ds.metadata(StatusFilter::Only(SampleStatus::Ok)) {
+        let s = meta?.sample;
+        let t = Instant::now();
+        let r = fitter.fit(&s.landmarks_px, &s.landmarks_visible, use_3d.then_some(s.landmarks_world_m.as_slice()), &opts).with_context(|| format!("sample {}", s.index))?;
+        secs += t.elapsed().as_secs_f64();
+        let relative: Vec<f64> = r.params.expression.iter().zip(&e_neutral).map(|(a, b)| a - b).collect();
+        let line = serde_json::json!({
+            "index": s.index,
+            "status": s.status.as_str(),
+            "rms_px": r.rms_px,
+            "iterations": r.iterations,
+            "expression": names(&relative),
+            "expression_raw": names(&r.params.expression),
+            "jaw_rad": r.params.pose.joints_aa_rad[JOINT_JAW][1],
+            "global_aa_rad": r.params.pose.joints_aa_rad[JOINT_GLOBAL],
+        });
+        writeln!(w, "{line}").with_context(|| format!("cannot write {}", tmp.display()))?;
+        n += 1;
+        rms_sum += r.rms_px;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    w.flush()?;
+    drop(w);
+    std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
+    println!(
+        "fitted {n} ok samples of {} ({}): mean reprojection rms {:.3} px, {:.2} ms per fit; wrote {}",
+        dir.display(),
+        if use_3d { "2D + 3D landmarks" } else { "2D landmarks" },
+        rms_sum / n.max(1) as f64,
+        secs * 1e3 / n.max(1) as f64,
+        out.display()
+    );
+    Ok(())
+}

@@ -2,6 +2,7 @@
 
 mod bus;
 mod dataset;
+mod faces;
 mod fit_cmd;
 mod generate;
 
@@ -115,6 +116,11 @@ enum Cmd {
         /// Only samples with these statuses (comma-separated: ok, diverged, not_settled).
         #[arg(long)]
         status: Option<String>,
+    },
+    /// Synthetic human faces of the head model, rendered in the twin's scene.
+    Faces {
+        #[command(subcommand)]
+        cmd: FacesCmd,
     },
     /// Fit the embedded head model to every ok sample's landmarks: (e, p, m) per sample as JSON lines.
     Fit {
@@ -255,6 +261,29 @@ struct GenerateArgs {
 }
 
 #[derive(Subcommand)]
+enum FacesCmd {
+    /// Sample (e, p, m), render, record image, landmarks and the true parameters (safetensors + preview.png).
+    Generate {
+        #[command(flatten)]
+        model: ModelArg,
+        #[arg(long, default_value_t = 1000)]
+        samples: usize,
+        /// Instead of random faces: the seven prototypical expressions on this many morphologies.
+        #[arg(long)]
+        prototypes: Option<usize>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 224)]
+        size: u32,
+        /// Domain randomisation as in `generate` (lighting, camera, albedo, background, noise, blur, jpeg).
+        #[arg(long, value_delimiter = ',')]
+        randomise: Vec<String>,
+    },
+}
+
+#[derive(Subcommand)]
 enum DatasetCmd {
     /// Read every shard back; check counts, checksums and indices against the manifest.
     Verify { dir: PathBuf },
@@ -311,6 +340,14 @@ fn cache_dir() -> PathBuf {
     }
     let home = std::env::var_os("HOME").map(PathBuf::from).unwrap_or_else(std::env::temp_dir);
     home.join(".cache").join("facetwin").join("models")
+}
+
+fn model_xml(arg: &ModelArg) -> Result<PathBuf> {
+    Ok(match (&arg.model, &arg.description) {
+        (Some(m), _) => m.clone(),
+        (None, Some(d)) => facetwin_sim::materialise(&Description::from_file(d)?, &cache_dir())?,
+        (None, None) => facetwin_sim::materialise(&Description::embedded(), &cache_dir())?,
+    })
 }
 
 fn load(arg: &ModelArg) -> Result<FaceSim> {
@@ -486,6 +523,11 @@ fn run() -> Result<()> {
         }
         Cmd::Generate(g) => run_generate(*g)?,
         Cmd::Dataset { cmd } => dataset::run(cmd)?,
+        Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {
+            let xml = model_xml(&model)?;
+            let randomise = generate::randomise::RandomiseConfig::parse(&randomise)?;
+            faces::generate(&xml, &out, &faces::FacesOptions { samples, prototypes, seed, size, randomise: &randomise })?;
+        }
         Cmd::View { dataset, rerun, status } => {
             let sink = rerun.sink().unwrap_or(facetwin_recordings::rerun_log::RerunSink::File(dataset.with_extension("rrd")));
             dataset::view(&dataset, &sink, status.as_deref())?;

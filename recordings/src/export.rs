@@ -273,3 +273,44 @@ pub fn read_safetensors_header(path: &Path) -> Result<(Value, u64)> {
     let v = serde_json::from_slice(&buf).map_err(|e| RecordingsError::Json { path: path.to_path_buf(), source: e })?;
     Ok((v, 8 + n))
 }
+
+/// One tensor for [`write_safetensors`]: name, safetensors dtype (`F32`, `U8`, `U64`, ...),
+/// shape, little-endian bytes.
+pub struct TensorData {
+    pub name: String,
+    pub dtype: &'static str,
+    pub shape: Vec<u64>,
+    pub data: Vec<u8>,
+}
+
+/// Writes a safetensors file (through `.tmp`, fsync, rename) with string `metadata`. Returns its size.
+pub fn write_safetensors(out: &Path, tensors: &[TensorData], metadata: &serde_json::Map<String, Value>) -> Result<u64> {
+    let mut header = serde_json::Map::new();
+    let mut offset = 0u64;
+    for t in tensors {
+        let len = t.data.len() as u64;
+        header.insert(t.name.clone(), json!({ "dtype": t.dtype, "shape": t.shape, "data_offsets": [offset, offset + len] }));
+        offset += len;
+    }
+    let meta: serde_json::Map<String, Value> = metadata.iter().map(|(k, v)| (k.clone(), match v { Value::String(_) => v.clone(), other => Value::String(other.to_string()) })).collect();
+    header.insert("__metadata__".into(), Value::Object(meta));
+    let mut header_text = sorted_json(&Value::Object(header)).to_string();
+    while !header_text.len().is_multiple_of(8) {
+        header_text.push(' ');
+    }
+    let tmp = fsutil::tmp_path(out);
+    let write_all = || -> io::Result<u64> {
+        let mut w = BufWriter::new(File::create(&tmp)?);
+        w.write_all(&(header_text.len() as u64).to_le_bytes())?;
+        w.write_all(header_text.as_bytes())?;
+        for t in tensors {
+            w.write_all(&t.data)?;
+        }
+        let f = w.into_inner().map_err(|e| e.into_error())?;
+        f.sync_all()?;
+        Ok(f.metadata()?.len())
+    };
+    let bytes = write_all().map_err(|e| RecordingsError::io(&tmp, e))?;
+    fsutil::commit_tmp(&tmp, out)?;
+    Ok(bytes)
+}

@@ -34,7 +34,7 @@ pub use error::{RecordingsError, Result};
 pub use sample::{CameraIntrinsics, Sample, SampleStatus};
 
 pub use codec::{SampleMeta, Topic};
-pub use export::{ExportOptions, ExportReport, ImageExport, export_safetensors};
+pub use export::{ExportOptions, ExportReport, ImageExport, TensorData, export_safetensors, write_safetensors};
 pub use manifest::{DatasetSpec, Manifest, ShardInfo, StatusCounts};
 pub use merge::{MergeReport, merge};
 pub use reader::{Dataset, StatusFilter};

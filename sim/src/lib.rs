@@ -144,6 +144,8 @@ pub struct FaceSim {
     landmarks: Vec<LandmarkSource>,
     camera_id: usize,
     renderer: Option<(u32, u32, bool, MjRenderer)>,
+    /// Set when this simulation is a human-face scene ([`FaceSim::load_human_scene`]).
+    human: Option<HumanMesh>,
     steps_total: usize,
     warnings_seen: [i32; 8],
     command: [f64; ACTUATOR_COUNT],
@@ -274,6 +276,7 @@ impl FaceSim {
             landmarks,
             camera_id,
             renderer: None,
+            human: None,
             steps_total: 0,
             warnings_seen: [0; 8],
             command: facetwin_mjcf::actuators::neutral_command(),
@@ -296,6 +299,128 @@ impl FaceSim {
     /// The MuJoCo model.
     pub fn model(&self) -> &MjModel {
         self.data.model()
+    }
+
+    /// Loads a human-face scene next to the twin model `xml` (written as `<stem>.human.xml`, same
+    /// folder, so the texture and landmark files are shared): the twin's room, camera, lights,
+    /// eyes and teeth with a reshapeable mesh of the skin's topology instead of the skin.
+    pub fn load_human_scene(xml: &Path) -> Result<Self, SimError> {
+        let text = std::fs::read_to_string(xml).map_err(|e| SimError::Load { path: xml.to_path_buf(), message: e.to_string() })?;
+        let human = human_scene_xml(&text)?;
+        let stem = xml.file_stem().and_then(|s| s.to_str()).unwrap_or(MODEL_NAME);
+        let out = xml.with_file_name(format!("{stem}.human.xml"));
+        if std::fs::read_to_string(&out).ok().as_deref() != Some(human.as_str()) {
+            let tmp = xml.with_file_name(format!(".{stem}.human.xml.{}", std::process::id()));
+            std::fs::write(&tmp, &human).map_err(|e| SimError::Io { path: tmp.clone(), source: e })?;
+            std::fs::rename(&tmp, &out).map_err(|e| SimError::Io { path: out.clone(), source: e })?;
+        }
+        let model = MjModel::from_xml(&out).map_err(|e| SimError::Load { path: out.clone(), message: e.to_string() })?;
+        let lm_path = xml.with_file_name(format!("{stem}.landmarks.json"));
+        let lm_text = std::fs::read_to_string(&lm_path).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
+        let set: LandmarkSet = serde_json::from_str(&lm_text).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
+        let mut sim = Self::from_model(Box::new(model), &set, &lm_path)?;
+        let m = sim.model();
+        let mesh_id = m.name_to_id(MjtObjBase::mjOBJ_MESH, HUMAN_MESH).ok_or(SimError::UnknownName { kind: "mesh", name: HUMAN_MESH.into() })?;
+        let vert_adr = m.mesh_vertadr()[mesh_id] as usize;
+        let vert_num = m.mesh_vertnum()[mesh_id] as usize;
+        let face_adr = m.mesh_faceadr()[mesh_id] as usize;
+        let face_num = m.mesh_facenum()[mesh_id] as usize;
+        if vert_num != sim.skin_rest.len() || face_num != sim.skin_faces.len() {
+            return Err(SimError::ModelMismatch { message: format!("human mesh has {vert_num} vertices / {face_num} faces, the skin {} / {}", sim.skin_rest.len(), sim.skin_faces.len()) });
+        }
+        let faces: Vec<[usize; 3]> = m.mesh_face()[face_adr..face_adr + face_num].iter().map(|f| f.map(|i| i as usize)).collect();
+        let q = m.mesh_quat()[mesh_id];
+        let mouth_geoms = ["mouth_cavity", "teeth_upper", "teeth_lower"]
+            .iter()
+            .filter_map(|g| m.name_to_id(MjtObjBase::mjOBJ_GEOM, g))
+            .map(|id| (id, m.geom_pos()[id]))
+            .collect();
+        let human = HumanMesh {
+            mouth_geoms,
+            mesh_id,
+            vert_adr,
+            vert_num,
+            face_adr,
+            faces,
+            normal_adr: m.mesh_normaladr()[mesh_id] as usize,
+            pos: m.mesh_pos()[mesh_id],
+            rot: quat_to_mat(q),
+            dirty: true,
+        };
+        sim.human = Some(human);
+        Ok(sim)
+    }
+
+    /// Reshapes the human face: `vertices_m` in the head (= skull = world) frame, one per skin
+    /// vertex; poses the jaw, eyes and neck joints (no physics is stepped).
+    pub fn set_human_face(&mut self, vertices_m: &[[f64; 3]], pose: &HumanPose) -> Result<(), SimError> {
+        let Some(h) = self.human.clone() else {
+            return Err(SimError::ModelMismatch { message: "not a human-face scene (use FaceSim::load_human_scene)".into() });
+        };
+        if vertices_m.len() != h.vert_num || vertices_m.iter().flatten().any(|x| !x.is_finite()) {
+            return Err(SimError::ModelMismatch { message: format!("human face: expected {} finite vertices, got {}", h.vert_num, vertices_m.len()) });
+        }
+        // Vertex normals (area weighted) in the head frame.
+        let mut normals = vec![[0.0f64; 3]; h.vert_num];
+        for f in &h.faces {
+            let [a, b, c] = f.map(|i| vertices_m[i]);
+            let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+            let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+            let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            for &i in f {
+                for d in 0..3 {
+                    normals[i][d] += n[d];
+                }
+            }
+        }
+        // SAFETY: only mesh vertex and normal values change (same counts); the renderer re-uploads
+        // the mesh before the next frame.
+        let m = unsafe { self.data.model_mut() };
+        {
+            let verts = m.mesh_vert_mut();
+            for (i, v) in vertices_m.iter().enumerate() {
+                let d = [v[0] - h.pos[0], v[1] - h.pos[1], v[2] - h.pos[2]];
+                verts[h.vert_adr + i] = mat_t_vec(&h.rot, d).map(|x| x as f32);
+            }
+        }
+        for (id, nominal) in &h.mouth_geoms {
+            m.geom_pos_mut()[*id] = [0, 1, 2].map(|d| nominal[d] + pose.mouth_offset_m[d]);
+        }
+        let face_normals: Vec<[i32; 3]> = m.mesh_facenormal()[h.face_adr..h.face_adr + h.faces.len()].to_vec();
+        {
+            let nrm = m.mesh_normal_mut();
+            for (f, fnrm) in h.faces.iter().zip(&face_normals) {
+                for c in 0..3 {
+                    let n = normals[f[c]];
+                    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
+                    let local = mat_t_vec(&h.rot, [n[0] / len, n[1] / len, n[2] / len]);
+                    let k = h.normal_adr + fnrm[c] as usize;
+                    if let Some(slot) = nrm.get_mut(k) {
+                        *slot = local.map(|x| x as f32);
+                    }
+                }
+            }
+        }
+        let set = |sim: &mut Self, name: &str, v: f64| -> Result<(), SimError> {
+            let id = sim.model().name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::UnknownName { kind: "joint", name: name.into() })?;
+            let adr = sim.model().jnt_qposadr()[id] as usize;
+            sim.data.qpos_mut()[adr] = v;
+            Ok(())
+        };
+        set(self, "jaw", pose.jaw_rad)?;
+        for side in ["l", "r"] {
+            set(self, &format!("eye_{side}_yaw"), pose.eye_yaw_rad)?;
+            // The twin's pitch axis is -y; the head model's is +y.
+            set(self, &format!("eye_{side}_pitch"), -pose.eye_pitch_rad)?;
+        }
+        set(self, "neck_yaw", pose.neck_ypr_rad[0])?;
+        set(self, "neck_pitch", pose.neck_ypr_rad[1])?;
+        set(self, "neck_roll", pose.neck_ypr_rad[2])?;
+        if let Some(hm) = self.human.as_mut() {
+            hm.dirty = true;
+        }
+        self.data.forward();
+        Ok(())
     }
 
     /// Applies a look (lights, skin tint, backdrop, camera pose and field of view) relative to the
@@ -560,6 +685,18 @@ impl FaceSim {
                 .build(self.data.model())
                 .map_err(|e| SimError::Render { message: format!("{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)") })?,
         };
+        if self.human.is_some() {
+            // The head-model mesh replaces the robot's skin.
+            r.opts_mut().flags[mujoco_rs::mujoco_c::mjtVisFlag::mjVIS_SKIN as usize] = 0;
+            if let Some(h) = &self.human {
+                if h.dirty {
+                    r.update_mesh_from(self.data.model(), h.mesh_id).map_err(render_err)?;
+                }
+            }
+            if let Some(h) = self.human.as_mut() {
+                h.dirty = false;
+            }
+        }
         // The renderer needs `&mut data` while it lives in `self`: it is taken out and put back.
         let result = r.sync_data(&mut self.data).map_err(render_err).and_then(|()| r.render().map_err(render_err)).and_then(|()| {
             let rgb = r.rgb_flat().ok_or(SimError::Render { message: "no RGB buffer".into() })?.to_vec();
@@ -569,6 +706,70 @@ impl FaceSim {
         self.renderer = Some((width, height, depth, r));
         result
     }
+}
+
+/// The head-model mesh of a human-face scene: where its vertices live in the MuJoCo model.
+#[derive(Clone, Debug)]
+struct HumanMesh {
+    mesh_id: usize,
+    vert_adr: usize,
+    vert_num: usize,
+    face_adr: usize,
+    faces: Vec<[usize; 3]>,
+    normal_adr: usize,
+    /// MuJoCo re-centres mesh assets: `stored = Rᵀ (v - p)`.
+    pos: [f64; 3],
+    rot: [f64; 9],
+    dirty: bool,
+    /// Mouth geoms (cavity, teeth) and their nominal positions in their bodies.
+    mouth_geoms: Vec<(usize, [f64; 3])>,
+}
+
+/// The MJCF of a human-face scene: the twin's scene (room, camera, lights, eyes, teeth) with a
+/// mesh of the skin's topology in the skull, which [`FaceSim::set_human_face`] reshapes.
+pub fn human_scene_xml(twin_xml: &str) -> Result<String, SimError> {
+    let bad = |m: &str| SimError::ModelMismatch { message: format!("human scene: {m}") };
+    let skin_start = twin_xml.find("<skin name=").ok_or_else(|| bad("no <skin> in the twin model"))?;
+    let attr = |name: &str| -> Result<&str, SimError> {
+        let key = format!("{name}=\"");
+        let a = twin_xml[skin_start..].find(&key).ok_or_else(|| bad(&format!("skin has no {name}")))? + skin_start + key.len();
+        let b = twin_xml[a..].find('"').ok_or_else(|| bad("unterminated attribute"))? + a;
+        Ok(&twin_xml[a..b])
+    };
+    let mesh = format!(
+        "    <mesh name=\"{HUMAN_MESH}\" inertia=\"shell\" vertex=\"{}\" texcoord=\"{}\" face=\"{}\"/>\n",
+        attr("vertex")?,
+        attr("texcoord")?,
+        attr("face")?
+    );
+    let asset_end = twin_xml.find("  </asset>").ok_or_else(|| bad("no </asset>"))?;
+    let skull = "<body name=\"skull\" pos=\"0 0 0\">";
+    let skull_at = twin_xml.find(skull).ok_or_else(|| bad("no skull body"))? + skull.len();
+    let geom = format!("\n      <geom name=\"{HUMAN_MESH}\" type=\"mesh\" mesh=\"{HUMAN_MESH}\" material=\"skin\" contype=\"0\" conaffinity=\"0\" mass=\"0.001\"/>");
+    let mut out = String::with_capacity(twin_xml.len() + mesh.len() + geom.len());
+    out.push_str(&twin_xml[..asset_end]);
+    out.push_str(&mesh);
+    out.push_str(&twin_xml[asset_end..skull_at]);
+    out.push_str(&geom);
+    out.push_str(&twin_xml[skull_at..]);
+    Ok(out)
+}
+
+/// Name of the head-model mesh in a human-face scene.
+pub const HUMAN_MESH: &str = "human_face";
+
+/// Pose of a human face in its scene (radians). The head turns through the twin's neck joints
+/// (which carry the camera room: the skull is fixed in the world), so the eyes and teeth follow.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HumanPose {
+    pub jaw_rad: f64,
+    pub eye_yaw_rad: f64,
+    pub eye_pitch_rad: f64,
+    /// Neck yaw, pitch, roll of the twin (the head relative to the camera).
+    pub neck_ypr_rad: [f64; 3],
+    /// Where the morphology moved the mouth (m, head frame): the twin's rigid mouth cavity and
+    /// teeth are moved by this much so they stay behind the lips of another face shape.
+    pub mouth_offset_m: [f64; 3],
 }
 
 /// How the scene looks, relative to the model's nominal look: what domain randomisation varies.

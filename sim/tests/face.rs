@@ -258,3 +258,24 @@ fn appearance_changes_the_picture_and_the_default_restores_it_exactly() {
     let bad = facetwin_sim::Appearance { light_intensity: f64::NAN, ..Default::default() };
     assert!(matches!(sim.set_appearance(&bad), Err(SimError::BadAppearance { .. })));
 }
+
+#[test]
+fn human_scene_with_the_skins_rest_vertices_looks_like_the_twin_at_rest() {
+    let mut twin = FaceSim::load(&model_path()).unwrap();
+    let mut human = FaceSim::load_human_scene(&model_path()).unwrap();
+    twin.set_antialias_samples(0);
+    human.set_antialias_samples(0);
+    let rest = twin.skin_vertices();
+    human.set_human_face(&rest, &facetwin_sim::HumanPose::default()).unwrap();
+    let a = twin.render_rgb(96, 96).unwrap();
+    let b = human.render_rgb(96, 96).unwrap();
+    let mad = a.data.iter().zip(&b.data).map(|(x, y)| (i32::from(*x) - i32::from(*y)).abs() as f64).sum::<f64>() / a.data.len() as f64;
+    assert!(mad < 4.0, "mean absolute difference {mad} levels");
+    // Reshaping moves the picture: push the face 1 cm forward.
+    let moved: Vec<[f64; 3]> = rest.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
+    human.set_human_face(&moved, &facetwin_sim::HumanPose::default()).unwrap();
+    let c = human.render_rgb(96, 96).unwrap();
+    assert!(c.data != b.data);
+    assert!(human.set_human_face(&rest[..10], &facetwin_sim::HumanPose::default()).is_err(), "wrong vertex count is an error");
+    assert!(twin.set_human_face(&rest, &facetwin_sim::HumanPose::default()).is_err(), "the twin itself is not a human scene");
+}

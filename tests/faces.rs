@@ -1,0 +1,73 @@
+//! `facetwin faces generate`: the synthetic human-face set in the twin's scene.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use facetwin_recordings::export::read_safetensors_header;
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("facetwin-faces-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn faces(out: &Path, args: &[&str]) {
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["faces", "generate", "--size", "64", "--out"]).arg(out).args(args).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn tensor(path: &Path, name: &str) -> (Vec<u64>, Vec<u8>) {
+    let (h, start) = read_safetensors_header(path).unwrap();
+    let t = &h[name];
+    let shape = t["shape"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
+    let off = t["data_offsets"].as_array().unwrap();
+    let bytes = std::fs::read(path).unwrap();
+    (shape, bytes[(start + off[0].as_u64().unwrap()) as usize..(start + off[1].as_u64().unwrap()) as usize].to_vec())
+}
+
+#[test]
+fn random_faces_carry_their_true_parameters_images_and_landmarks() {
+    let (a, b) = (tmp("a"), tmp("b"));
+    faces(&a, &["--samples", "6", "--seed", "4"]);
+    faces(&b, &["--samples", "6", "--seed", "4"]);
+    let file = a.join("faces.safetensors");
+    assert_eq!(std::fs::read(&file).unwrap(), std::fs::read(b.join("faces.safetensors")).unwrap(), "same seed, same bytes");
+    assert_eq!(tensor(&file, "shape").0, vec![6, 20]);
+    assert_eq!(tensor(&file, "expression").0, vec![6, 20]);
+    assert_eq!(tensor(&file, "pose").0, vec![6, 6]);
+    assert_eq!(tensor(&file, "landmarks_px").0, vec![6, 70, 2]);
+    let (_, vis) = tensor(&file, "landmarks_visible");
+    for k in 0..6 {
+        let n = vis[k * 70..(k + 1) * 70].iter().filter(|v| **v == 1).count();
+        assert!(n > 40, "face {k}: only {n} landmarks visible");
+    }
+    let (_, off) = tensor(&file, "image_offsets");
+    let off: Vec<u64> = off.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect();
+    let (_, blob) = tensor(&file, "image_bytes");
+    assert_eq!(off.len(), 7);
+    for k in 0..6 {
+        assert!(blob[off[k] as usize..].starts_with(b"\x89PNG"), "image {k} is a PNG");
+    }
+    assert!(a.join("preview.png").exists());
+    for d in [a, b] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn prototypes_are_seven_classes_on_each_morphology() {
+    let d = tmp("proto");
+    faces(&d, &["--prototypes", "3"]);
+    let file = d.join("faces.safetensors");
+    let (shape, class) = tensor(&file, "class");
+    assert_eq!(shape, vec![21]);
+    assert_eq!(class, (0..3).flat_map(|_| 0..7u8).collect::<Vec<_>>());
+    let (h, _) = read_safetensors_header(&file).unwrap();
+    assert_eq!(h["__metadata__"]["classes"], "neutral,happy,sad,surprise,fear,anger,disgust");
+    // One morphology per group of seven: the shape is the same within it, different across.
+    let (_, s) = tensor(&file, "shape");
+    let row = |i: usize| &s[i * 80..(i + 1) * 80];
+    assert_eq!(row(0), row(6));
+    assert_ne!(row(0), row(7));
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -2,6 +2,7 @@
 
 mod bus;
 mod dataset;
+mod eval;
 mod faces;
 mod fit_cmd;
 mod generate;
@@ -121,6 +122,11 @@ enum Cmd {
     Faces {
         #[command(subcommand)]
         cmd: FacesCmd,
+    },
+    /// The paper's evaluation tables.
+    Eval {
+        #[command(subcommand)]
+        cmd: EvalCmd,
     },
     /// Fit the embedded head model to every ok sample's landmarks: (e, p, m) per sample as JSON lines.
     Fit {
@@ -258,6 +264,17 @@ struct GenerateArgs {
     bus: String,
     #[command(flatten)]
     rerun: RerunArg,
+}
+
+#[derive(Subcommand)]
+enum EvalCmd {
+    /// Tables I and II (CV per class, MSE/MAE vs truth, RG baseline) and t-SNE on a prototype face set.
+    Representations {
+        /// Folder of `facetwin faces generate --prototypes M`.
+        faces: PathBuf,
+        #[arg(long, default_value = "eval")]
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -523,6 +540,7 @@ fn run() -> Result<()> {
         }
         Cmd::Generate(g) => run_generate(*g)?,
         Cmd::Dataset { cmd } => dataset::run(cmd)?,
+        Cmd::Eval { cmd: EvalCmd::Representations { faces, out } } => eval::representations(&faces, &out)?,
         Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {
             let xml = model_xml(&model)?;
             let randomise = generate::randomise::RandomiseConfig::parse(&randomise)?;

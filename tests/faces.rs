@@ -71,3 +71,23 @@ fn prototypes_are_seven_classes_on_each_morphology() {
     assert_ne!(row(0), row(7));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn the_fitted_representation_is_tighter_per_class_than_landmarks_and_beats_random() {
+    let d = tmp("eval");
+    faces(&d, &["--prototypes", "8"]);
+    let out = d.join("eval");
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["eval", "representations"]).arg(&d).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let lm: Vec<f64> = r["table_i"]["landmark_based"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let fit: Vec<f64> = r["table_i"]["landmark_fit"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    for (c, (a, b)) in lm.iter().zip(&fit).enumerate() {
+        assert!(b < a, "class {c}: fit CV {b} not below landmark CV {a}");
+    }
+    let t2 = &r["table_ii"];
+    assert!(t2["landmark_fit"]["e_mse"].as_f64().unwrap() < t2["rg"]["e_mse"].as_f64().unwrap());
+    assert!(t2["landmark_fit"]["m_mse"].as_f64().unwrap() < t2["rg"]["m_mse"].as_f64().unwrap());
+    assert!(out.join("tsne.png").exists() && out.join("report.md").exists());
+    let _ = std::fs::remove_dir_all(&d);
+}

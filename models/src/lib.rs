@@ -3,7 +3,7 @@
 //! **For:** the morphable head model with FLAME's interface ([`head`]): an embedded synthetic
 //! default built from the twin's own face ([`embedded`]) and a loader for real FLAME files
 //! converted to `.npz` ([`flame`]); landmark fitting of `(e, p, m)` by Levenberg-Marquardt
-//! ([`fit`]). The EDM, ETM-INV and ETM networks (burn) come next in this crate.
+//! ([`fit`]); the metrics of the paper's tables ([`metrics`]: CV, MSE/MAE, t-SNE). The EDM, ETM-INV and ETM networks (burn) come next in this crate.
 //!
 //! **Not for:** simulation, rendering or datasets (those are `sim` and `recordings`); nothing here
 //! talks to a bus. Depends on `mjcf` only (the face description and the landmark scheme).
@@ -15,6 +15,7 @@ pub mod error;
 pub mod fit;
 pub mod flame;
 pub mod head;
+pub mod metrics;
 pub mod npy;
 
 pub use embedded::{ACTION_UNITS, au_index, embedded};

@@ -5,6 +5,7 @@ mod dataset;
 mod eval;
 mod faces;
 mod fit_cmd;
+mod import;
 mod generate;
 
 use std::path::{Path, PathBuf};
@@ -279,6 +280,16 @@ enum EvalCmd {
 
 #[derive(Subcommand)]
 enum FacesCmd {
+    /// Real images: a folder of PNG/JPEG files with iBUG `.pts` 68-point landmark files beside them, into the faces format.
+    Import {
+        /// Folder (searched recursively, e.g. a VGGFace2-style tree).
+        dir: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Square crop size (pixels).
+        #[arg(long, default_value_t = 224)]
+        size: u32,
+    },
     /// Sample (e, p, m), render, record image, landmarks and the true parameters (safetensors + preview.png).
     Generate {
         #[command(flatten)]
@@ -541,6 +552,7 @@ fn run() -> Result<()> {
         Cmd::Generate(g) => run_generate(*g)?,
         Cmd::Dataset { cmd } => dataset::run(cmd)?,
         Cmd::Eval { cmd: EvalCmd::Representations { faces, out } } => eval::representations(&faces, &out)?,
+        Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,
         Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {
             let xml = model_xml(&model)?;
             let randomise = generate::randomise::RandomiseConfig::parse(&randomise)?;

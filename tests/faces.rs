@@ -91,3 +91,49 @@ fn the_fitted_representation_is_tighter_per_class_than_landmarks_and_beats_rando
     assert!(out.join("tsne.png").exists() && out.join("report.md").exists());
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_folder_of_real_images_with_pts_files_imports_into_the_faces_format() {
+    let src = tmp("src");
+    let sub = src.join("id0001");
+    std::fs::create_dir_all(&sub).unwrap();
+    // Two "photographs": a PNG and a JPEG with iBUG .pts files; a third image without landmarks.
+    let (w, h) = (120u32, 100u32);
+    let img: Vec<u8> = (0..w * h).flat_map(|i| [(i % w) as u8, (i / w) as u8, 128]).collect();
+    let mut png_bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut png_bytes, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.write_header().unwrap().write_image_data(&img).unwrap();
+    }
+    std::fs::write(sub.join("a.png"), &png_bytes).unwrap();
+    let mut jpg = Vec::new();
+    jpeg_encoder::Encoder::new(&mut jpg, 90).encode(&img, w as u16, h as u16, jpeg_encoder::ColorType::Rgb).unwrap();
+    std::fs::write(sub.join("b.jpg"), &jpg).unwrap();
+    std::fs::write(sub.join("c.png"), &png_bytes).unwrap();
+    let pts: Vec<[f64; 2]> = (0..68).map(|i| [40.0 + (i % 10) as f64 * 4.0, 30.0 + (i / 10) as f64 * 5.0]).collect();
+    let text = format!("version: 1\nn_points: 68\n{{\n{}\n}}\n", pts.iter().map(|p| format!("{} {}", p[0], p[1])).collect::<Vec<_>>().join("\n"));
+    std::fs::write(sub.join("a.pts"), &text).unwrap();
+    std::fs::write(sub.join("b.pts"), &text).unwrap();
+    let out = tmp("imported");
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["faces", "import"]).arg(&src).arg("--out").arg(&out).args(["--size", "64"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("1 without a .pts skipped"));
+    let file = out.join("faces.safetensors");
+    let (shape, lm) = tensor(&file, "landmarks_px");
+    assert_eq!(shape, vec![2, 70, 2]);
+    let lm: Vec<f32> = lm.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
+    // The crop is centred on the landmarks: their box centre lands in the middle of the 64 px image.
+    let xs: Vec<f32> = (0..68).map(|i| lm[2 * i]).collect();
+    let ys: Vec<f32> = (0..68).map(|i| lm[2 * i + 1]).collect();
+    let cx = (xs.iter().cloned().fold(f32::INFINITY, f32::min) + xs.iter().cloned().fold(f32::NEG_INFINITY, f32::max)) / 2.0;
+    let cy = (ys.iter().cloned().fold(f32::INFINITY, f32::min) + ys.iter().cloned().fold(f32::NEG_INFINITY, f32::max)) / 2.0;
+    assert!((cx - 32.0).abs() < 0.5 && (cy - 32.0).abs() < 0.5, "centre {cx},{cy}");
+    // A malformed .pts is a clear error naming the file.
+    std::fs::write(sub.join("a.pts"), "version: 1\nn_points: 68\n{\n1 2\n}\n").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["faces", "import"]).arg(&src).arg("--out").arg(&out).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("a.pts"), "{e}");
+    let _ = std::fs::remove_dir_all(&src);
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -53,7 +53,7 @@ fn landmark_representation(px: &[f64]) -> Vec<f64> {
     p.iter().flat_map(|q| [(q[0] - c[0]) / iod, (q[1] - c[1]) / iod]).collect()
 }
 
-pub fn representations(dir: &Path, out: &Path) -> Result<()> {
+pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()> {
     let path = dir.join("faces.safetensors");
     let (header, start) = read_safetensors_header(&path)?;
     let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -86,6 +86,16 @@ pub fn representations(dir: &Path, out: &Path) -> Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
+    // The EDM, when given: e and m straight from the images.
+    let edm_pred = match edm {
+        Some(model_dir) => {
+            let (model, saved) = facetwin_models::edm_train::load(model_dir)?;
+            let (data, _) = crate::edm_cmd::load_faces(dir, saved.edm.image_size)?;
+            let p = facetwin_models::edm_train::infer(&model, &saved.edm, &embedded(), &data.images, data.n)?;
+            Some((p.iter().map(|x| x.expression.clone()).collect::<Vec<_>>(), p.iter().map(|x| x.shape.clone()).collect::<Vec<_>>()))
+        }
+        None => None,
+    };
     let e_truth: Vec<Vec<f64>> = e_true.chunks_exact(e_dim).map(<[f64]>::to_vec).collect();
     let m_truth: Vec<Vec<f64>> = m_true.chunks_exact(s_dim).map(<[f64]>::to_vec).collect();
     // RG: random representations from the generator's priors.
@@ -102,6 +112,12 @@ pub fn representations(dir: &Path, out: &Path) -> Result<()> {
     let (all_mse_fit, all_mae_fit) = mse_mae(&all(&rep_fit, &m_fit), &all(&e_truth, &m_truth));
     let (all_mse_rg, all_mae_rg) = mse_mae(&all(&e_rg, &m_rg), &all(&e_truth, &m_truth));
 
+    let edm_rows = edm_pred.as_ref().map(|(e, m)| {
+        let (em, ea) = mse_mae(e, &e_truth);
+        let (mm, ma) = mse_mae(m, &m_truth);
+        let (am, aa) = mse_mae(&all(e, m), &all(&e_truth, &m_truth));
+        (class_cv(e, &class, PROTOTYPES.len()), [em, ea, mm, ma, am, aa])
+    });
     let names: Vec<&str> = PROTOTYPES.iter().map(|p| p.0).collect();
     let mut md = String::new();
     md.push_str(&format!("# Representations on {} ({n} faces, {} morphologies)\n\n", path.display(), n / PROTOTYPES.len()));
@@ -110,9 +126,16 @@ pub fn representations(dir: &Path, out: &Path) -> Result<()> {
     md.push_str(&format!("| representation | {} |\n|---|{}\n", names.join(" | "), "---|".repeat(names.len())));
     let row = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" | ");
     md.push_str(&format!("| landmark-based (68 × 2D, inter-ocular normalised) | {} |\n", row(&cv_lm)));
-    md.push_str(&format!("| head-model landmark fit (e, {e_dim} AUs) | {} |\n\n", row(&cv_fit)));
+    md.push_str(&format!("| head-model landmark fit (e, {e_dim} AUs) | {} |\n", row(&cv_fit)));
+    if let Some((cv, _)) = &edm_rows {
+        md.push_str(&format!("| EDM (e, {e_dim} AUs, from the image) | {} |\n", row(cv)));
+    }
+    md.push('\n');
     md.push_str("## Table II: error against the true parameters\n\n| method | e MSE | e MAE | m MSE | m MAE | all MSE | all MAE |\n|---|---|---|---|---|---|---|\n");
     md.push_str(&format!("| landmark fit | {e_mse_fit:.4} | {e_mae_fit:.4} | {m_mse_fit:.4} | {m_mae_fit:.4} | {all_mse_fit:.4} | {all_mae_fit:.4} |\n"));
+    if let Some((_, t)) = &edm_rows {
+        md.push_str(&format!("| EDM | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |\n", t[0], t[1], t[2], t[3], t[4], t[5]));
+    }
     md.push_str(&format!("| RG (random generation) | {e_mse_rg:.4} | {e_mae_rg:.4} | {m_mse_rg:.4} | {m_mae_rg:.4} | {all_mse_rg:.4} | {all_mae_rg:.4} |\n\n"));
     md.push_str("`tsne.png`: t-SNE (perplexity 30, 500 iterations) of the landmark-based representation (left) and the fit (right); colours: ");
     md.push_str(&names.iter().zip(COLOURS.iter()).map(|(n, (_, c))| format!("{n} = {c}")).collect::<Vec<_>>().join(", "));
@@ -124,7 +147,8 @@ pub fn representations(dir: &Path, out: &Path) -> Result<()> {
         "n": n,
         "classes": names,
         "cv_definition": "100 * RMS within-class std / RMS spread of class means",
-        "table_i": {"landmark_based": cv_lm, "landmark_fit": cv_fit},
+        "table_i": {"landmark_based": cv_lm, "landmark_fit": cv_fit, "edm": edm_rows.as_ref().map(|r| r.0.clone())},
+        "edm_table_ii": edm_rows.as_ref().map(|r| serde_json::json!({"e_mse": r.1[0], "e_mae": r.1[1], "m_mse": r.1[2], "m_mae": r.1[3], "all_mse": r.1[4], "all_mae": r.1[5]})),
         "table_ii": {
             "landmark_fit": {"e_mse": e_mse_fit, "e_mae": e_mae_fit, "m_mse": m_mse_fit, "m_mae": m_mae_fit, "all_mse": all_mse_fit, "all_mae": all_mae_fit},
             "rg": {"e_mse": e_mse_rg, "e_mae": e_mae_rg, "m_mse": m_mse_rg, "m_mae": m_mae_rg, "all_mse": all_mse_rg, "all_mae": all_mae_rg},

@@ -2,6 +2,7 @@
 
 mod bus;
 mod dataset;
+mod edm_cmd;
 mod eval;
 mod faces;
 mod fit_cmd;
@@ -123,6 +124,16 @@ enum Cmd {
     Faces {
         #[command(subcommand)]
         cmd: FacesCmd,
+    },
+    /// Train the learned modules.
+    Train {
+        #[command(subcommand)]
+        cmd: TrainCmd,
+    },
+    /// Run the EDM.
+    Edm {
+        #[command(subcommand)]
+        cmd: EdmCmd,
     },
     /// The paper's evaluation tables.
     Eval {
@@ -268,6 +279,46 @@ struct GenerateArgs {
 }
 
 #[derive(Subcommand)]
+enum TrainCmd {
+    /// The EDM (image → e, p, m), self-supervised by the landmark loss through the head model.
+    Edm {
+        /// Faces folder (`faces generate` or `faces import`).
+        faces: PathBuf,
+        #[arg(long, default_value = "edm")]
+        out: PathBuf,
+        /// ResNet depth: 18, 34 or 50 (the paper's).
+        #[arg(long, default_value_t = 18)]
+        depth: usize,
+        /// Channels of the first stage (64 in the paper; 16 trains in minutes on a CPU).
+        #[arg(long, default_value_t = 16)]
+        width: usize,
+        /// Input size (pixels).
+        #[arg(long, default_value_t = 64)]
+        size: usize,
+        #[arg(long, default_value_t = 10)]
+        epochs: usize,
+        #[arg(long, default_value_t = 32)]
+        batch: usize,
+        #[arg(long, default_value_t = 1e-3)]
+        lr: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+#[derive(Subcommand)]
+enum EdmCmd {
+    /// Print e, p, m for a PNG image and draw the reconstructed landmarks over it.
+    Infer {
+        image: PathBuf,
+        #[arg(long, default_value = "edm")]
+        model: PathBuf,
+        #[arg(long, default_value = "edm_overlay.png")]
+        out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
 enum EvalCmd {
     /// Tables I and II (CV per class, MSE/MAE vs truth, RG baseline) and t-SNE on a prototype face set.
     Representations {
@@ -275,6 +326,9 @@ enum EvalCmd {
         faces: PathBuf,
         #[arg(long, default_value = "eval")]
         out: PathBuf,
+        /// Also evaluate this EDM (a folder written by `facetwin train edm`).
+        #[arg(long)]
+        edm: Option<PathBuf>,
     },
 }
 
@@ -551,7 +605,11 @@ fn run() -> Result<()> {
         }
         Cmd::Generate(g) => run_generate(*g)?,
         Cmd::Dataset { cmd } => dataset::run(cmd)?,
-        Cmd::Eval { cmd: EvalCmd::Representations { faces, out } } => eval::representations(&faces, &out)?,
+        Cmd::Train { cmd: TrainCmd::Edm { faces, out, depth, width, size, epochs, batch, lr, seed } } => {
+            edm_cmd::train(&faces, &out, &edm_cmd::TrainArgs { depth, width, size, epochs, batch, lr, seed })?
+        }
+        Cmd::Edm { cmd: EdmCmd::Infer { image, model, out } } => edm_cmd::infer(&image, &model, &out)?,
+        Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,
         Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,
         Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {
             let xml = model_xml(&model)?;

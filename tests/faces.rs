@@ -137,3 +137,32 @@ fn a_folder_of_real_images_with_pts_files_imports_into_the_faces_format() {
     let _ = std::fs::remove_dir_all(&src);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn train_edm_then_infer_and_evaluate_it() {
+    let d = tmp("edm");
+    faces(&d, &["--samples", "40"]);
+    let model = d.join("model");
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["train", "edm"]).arg(&d).arg("--out").arg(&model).args(["--epochs", "2", "--width", "8", "--size", "32"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(model.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["history"].as_array().unwrap().len(), 2);
+    assert_eq!(cfg["train"]["seed"], 0);
+    assert_eq!(cfg["data_sha256"].as_str().unwrap().len(), 64, "the data hash is saved beside the weights");
+    // One image out of the set, through `edm infer`.
+    let preview = d.join("preview.png");
+    let overlay = d.join("overlay.png");
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["edm", "infer"]).arg(&preview).arg("--model").arg(&model).arg("--out").arg(&overlay).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("e (AU1,") && text.contains("p (global") && text.contains("m: "), "{text}");
+    assert!(overlay.exists());
+    let protos = d.join("protos");
+    faces(&protos, &["--prototypes", "2"]);
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["eval", "representations"]).arg(&protos).arg("--out").arg(d.join("eval")).arg("--edm").arg(&model).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("eval/report.json")).unwrap()).unwrap();
+    assert_eq!(r["table_i"]["edm"].as_array().unwrap().len(), 7);
+    assert!(r["edm_table_ii"]["e_mse"].as_f64().unwrap().is_finite());
+    let _ = std::fs::remove_dir_all(&d);
+}

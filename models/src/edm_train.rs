@@ -1,0 +1,229 @@
+//! Training, saving, loading and inference of the [`crate::edm`] network (burn, `flex` CPU
+//! backend by default). Data arrive as plain arrays (decoded by the caller), so this crate needs
+//! no image or dataset code.
+//!
+//! Saved model folder: `edm.safetensors` (burn's safetensors store; tensor names are the module
+//! paths, e.g. `basic.0.conv1.weight`, `head.weight`, loadable from PyTorch with
+//! `safetensors.torch.load_file`) and `config.json` (architecture, loss weights, seed, data hash,
+//! epochs, final losses).
+
+use std::path::Path;
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use serde::{Deserialize, Serialize};
+
+use crate::edm::{DiffLandmarks, EDM_LANDMARKS, Edm, EdmConfig, EdmOutput, landmark_loss};
+use crate::error::{ModelsError, Result};
+use crate::head::HeadModel;
+
+/// Images and landmarks for training: `images` is `N × 3 × H × W` in `[0, 1]`, `landmarks`
+/// `N × 68 × 2` in image units (pixels / size), `visible` `N × 68` (0 or 1).
+pub struct TrainData {
+    pub n: usize,
+    pub size: usize,
+    pub images: Vec<f32>,
+    pub landmarks: Vec<f32>,
+    pub visible: Vec<f32>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainOptions {
+    pub epochs: usize,
+    pub batch: usize,
+    pub learning_rate: f64,
+    pub seed: u64,
+    /// Fraction held out for validation (every epoch).
+    pub val_fraction: f64,
+}
+
+/// One epoch's figures.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EpochReport {
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub train_ldk: f64,
+    /// `None` without a validation split.
+    pub val_ldk: Option<f64>,
+    pub images_per_sec: f64,
+}
+
+/// What is written beside the weights.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SavedConfig {
+    pub edm: EdmConfig,
+    pub train: TrainOptions,
+    pub data_sha256: String,
+    pub head_model: String,
+    pub history: Vec<EpochReport>,
+}
+
+fn shuffle(n: usize, seed: u64) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..n).collect();
+    let mut s = seed ^ 0xA076_1D64_78BD_642F;
+    for i in (1..n).rev() {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let j = ((s >> 33) as usize) % (i + 1);
+        idx.swap(i, j);
+    }
+    idx
+}
+
+fn batch(data: &TrainData, idx: &[usize], device: &Device) -> (Tensor<4>, Tensor<3>, Tensor<2>) {
+    let px = 3 * data.size * data.size;
+    let mut img = Vec::with_capacity(idx.len() * px);
+    let mut lm = Vec::with_capacity(idx.len() * EDM_LANDMARKS * 2);
+    let mut vis = Vec::with_capacity(idx.len() * EDM_LANDMARKS);
+    for &i in idx {
+        img.extend_from_slice(&data.images[i * px..(i + 1) * px]);
+        lm.extend_from_slice(&data.landmarks[i * EDM_LANDMARKS * 2..(i + 1) * EDM_LANDMARKS * 2]);
+        vis.extend_from_slice(&data.visible[i * EDM_LANDMARKS..(i + 1) * EDM_LANDMARKS]);
+    }
+    let b = idx.len();
+    (
+        Tensor::from_data(TensorData::new(img, [b, 3, data.size, data.size]), device),
+        Tensor::from_data(TensorData::new(lm, [b, EDM_LANDMARKS, 2]), device),
+        Tensor::from_data(TensorData::new(vis, [b, EDM_LANDMARKS]), device),
+    )
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).map_or(f64::NAN, f64::from)
+}
+
+fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
+    let px = 3 * data.size * data.size;
+    if data.n == 0 || data.images.len() != data.n * px || data.landmarks.len() != data.n * EDM_LANDMARKS * 2 || data.visible.len() != data.n * EDM_LANDMARKS {
+        return Err(ModelsError::BadParams { what: "training data", expected: format!("N × (3·{0}·{0}) image values, N × 68 × 2 landmarks, N × 68 flags", data.size), got: format!("N = {}, {} / {} / {}", data.n, data.images.len(), data.landmarks.len(), data.visible.len()) });
+    }
+    if data.size != cfg.image_size {
+        return Err(ModelsError::BadParams { what: "image size", expected: cfg.image_size.to_string(), got: data.size.to_string() });
+    }
+    if ![18, 34, 50].contains(&cfg.depth) {
+        return Err(ModelsError::BadParams { what: "ResNet depth", expected: "18, 34 or 50".into(), got: cfg.depth.to_string() });
+    }
+    Ok(())
+}
+
+/// Trains an EDM; calls `on_epoch` after every epoch (and `on_batch` with the images done so far).
+pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport)) -> Result<(Edm, Vec<EpochReport>)> {
+    check(data, cfg)?;
+    let device = Device::flex();
+    device.seed(opts.seed);
+    let ad = device.clone().autodiff();
+    let mut model = Edm::new(cfg, &ad);
+    let lm = DiffLandmarks::new(head, &ad);
+    let lm_valid = DiffLandmarks::new(head, &device);
+    let mut optim = AdamConfig::new().init();
+    let order = shuffle(data.n, opts.seed);
+    let n_val = ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
+    let (val, tr) = order.split_at(n_val);
+    let mut history = Vec::new();
+    let mut done = 0;
+    for epoch in 0..opts.epochs {
+        let t0 = Instant::now();
+        let ep_order: Vec<usize> = shuffle(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1)).into_iter().map(|k| tr[k]).collect();
+        let (mut sum_loss, mut sum_ldk, mut batches) = (0.0, 0.0, 0usize);
+        for chunk in ep_order.chunks(opts.batch.max(1)) {
+            let (x, t, v) = batch(data, chunk, &ad);
+            let out = model.forward(x, cfg);
+            let (loss, ldk) = landmark_loss(&out, &lm, t, v, cfg);
+            let grads = loss.backward();
+            let grads = GradientsParams::from_grads(grads, &model);
+            model = optim.step(opts.learning_rate, model, grads);
+            sum_loss += scalar(loss.detach());
+            sum_ldk += scalar(ldk.detach());
+            batches += 1;
+            done += chunk.len();
+            on_batch(done);
+        }
+        let secs = t0.elapsed().as_secs_f64();
+        let valid = model.valid();
+        let val_ldk = if val.is_empty() { None } else {
+            let mut s = 0.0;
+            let mut k = 0;
+            for chunk in val.chunks(64) {
+                let (x, t, v) = batch(data, chunk, &device);
+                let out = valid.forward(x, cfg);
+                s += scalar(landmark_loss(&out, &lm_valid, t, v, cfg).1) * chunk.len() as f64;
+                k += chunk.len();
+            }
+            Some(s / k as f64)
+        };
+        let r = EpochReport { epoch, train_loss: sum_loss / batches.max(1) as f64, train_ldk: sum_ldk / batches.max(1) as f64, val_ldk, images_per_sec: tr.len() as f64 / secs.max(1e-9) };
+        on_epoch(&r);
+        history.push(r);
+    }
+    Ok((model.valid(), history))
+}
+
+/// Saves weights and config into `dir`.
+pub fn save(model: &Edm, saved: &SavedConfig, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| ModelsError::io(dir, e))?;
+    let weights = dir.join("edm.safetensors");
+    let mut store = SafetensorsStore::from_file(&weights);
+    model.save_into(&mut store).map_err(|e| ModelsError::Npy { path: weights.display().to_string(), what: format!("cannot save weights: {e}") })?;
+    let cfg = dir.join("config.json");
+    let text = serde_json::to_string_pretty(saved).map_err(|e| ModelsError::Npy { path: cfg.display().to_string(), what: e.to_string() })?;
+    std::fs::write(&cfg, text).map_err(|e| ModelsError::io(&cfg, e))?;
+    Ok(())
+}
+
+/// Loads a model folder written by [`save`] (on the CPU backend).
+pub fn load(dir: &Path) -> Result<(Edm, SavedConfig)> {
+    let cfg_path = dir.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| ModelsError::io(&cfg_path, e))?;
+    let saved: SavedConfig = serde_json::from_str(&text).map_err(|e| ModelsError::Npy { path: cfg_path.display().to_string(), what: format!("not an EDM config: {e}") })?;
+    let device = Device::flex();
+    let mut model = Edm::new(&saved.edm, &device);
+    let weights = dir.join("edm.safetensors");
+    let mut store = SafetensorsStore::from_file(&weights);
+    model.load_from(&mut store).map_err(|e| ModelsError::Npy { path: weights.display().to_string(), what: format!("cannot load weights: {e}") })?;
+    Ok((model, saved))
+}
+
+/// Predictions for one image: `e`, `p` (axis-angle 3 + jaw), `m`, and the 68 reconstructed
+/// landmarks in image units.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Prediction {
+    pub expression: Vec<f64>,
+    pub pose: Vec<f64>,
+    pub shape: Vec<f64>,
+    pub landmarks: Vec<[f64; 2]>,
+}
+
+fn rows(t: Tensor<2>) -> Vec<Vec<f64>> {
+    let [b, d] = t.dims();
+    let v: Vec<f32> = t.into_data().try_to_vec().unwrap_or_default();
+    (0..b).map(|i| v[i * d..(i + 1) * d].iter().map(|x| f64::from(*x)).collect()).collect()
+}
+
+/// Runs the EDM on `images` (`N × 3 × H × W` in `[0, 1]`).
+pub fn infer(model: &Edm, cfg: &EdmConfig, head: &HeadModel, images: &[f32], n: usize) -> Result<Vec<Prediction>> {
+    let device = Device::flex();
+    let px = 3 * cfg.image_size * cfg.image_size;
+    if images.len() != n * px {
+        return Err(ModelsError::BadParams { what: "images", expected: format!("{n} × {px} values"), got: images.len().to_string() });
+    }
+    let lm = DiffLandmarks::new(head, &device);
+    let mut out = Vec::with_capacity(n);
+    for start in (0..n).step_by(32) {
+        let b = (n - start).min(32);
+        let x = Tensor::<4>::from_data(TensorData::new(images[start * px..(start + b) * px].to_vec(), [b, 3, cfg.image_size, cfg.image_size]), &device);
+        let o: EdmOutput = model.forward(x, cfg);
+        let p = lm.project(o.expression.clone(), o.pose.clone(), o.shape.clone());
+        let pts: Vec<f32> = p.into_data().try_to_vec().unwrap_or_default();
+        let (e, ps, s, cam) = (rows(o.expression), rows(o.pose), rows(o.shape), rows(o.camera));
+        for i in 0..b {
+            let q: Vec<[f64; 2]> = (0..EDM_LANDMARKS).map(|k| [f64::from(pts[(i * EDM_LANDMARKS + k) * 2]), f64::from(pts[(i * EDM_LANDMARKS + k) * 2 + 1])]).collect();
+            let c = q.iter().fold([0.0, 0.0], |a, v| [a[0] + v[0] / EDM_LANDMARKS as f64, a[1] + v[1] / EDM_LANDMARKS as f64]);
+            let scale = cam[i][0].exp();
+            let landmarks = q.iter().map(|v| [scale * (v[0] - c[0]) + cam[i][1], scale * (v[1] - c[1]) + cam[i][2]]).collect();
+            out.push(Prediction { expression: e[i].clone(), pose: ps[i].clone(), shape: s[i].clone(), landmarks });
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,82 @@
+//! The EDM: its differentiable head model agrees with the reference one, training lowers the
+//! landmark loss, and a saved model loads back to the same predictions.
+
+use burn::prelude::*;
+use facetwin_models::edm::{DiffLandmarks, EdmConfig};
+use facetwin_models::edm_train::{self, SavedConfig, TrainData, TrainOptions};
+use facetwin_models::embedded;
+use facetwin_models::head::{JOINT_GLOBAL, JOINT_JAW};
+
+#[test]
+fn differentiable_landmarks_match_the_reference_head_model() {
+    let m = embedded();
+    let device = Device::flex();
+    let lm = DiffLandmarks::new(&m, &device);
+    let mut p = m.zero_params();
+    p.shape[2] = 0.8;
+    p.shape[11] = -1.1;
+    p.expression[8] = 0.7;
+    p.expression[0] = 0.4;
+    p.pose.joints_aa_rad[JOINT_JAW] = [0.0, 0.15, 0.0];
+    p.pose.joints_aa_rad[JOINT_GLOBAL] = [0.1, -0.2, 0.15];
+    let (truth, _) = m.landmarks_3d(&p).unwrap();
+    let t = |v: Vec<f64>, d: usize| Tensor::<2>::from_data(TensorData::new(v.iter().map(|x| *x as f32).collect::<Vec<_>>(), [1, d]), &device);
+    let pose = vec![0.1, -0.2, 0.15, 0.15];
+    let out = lm.project(t(p.expression.clone(), 20), t(pose, 4), t(p.shape.clone(), 20));
+    let v: Vec<f32> = out.into_data().try_to_vec().unwrap();
+    for k in 0..68 {
+        let (u, w) = (f64::from(v[2 * k]), f64::from(v[2 * k + 1]));
+        // The tensor version skins each landmark with its barycentric jaw weight instead of
+        // skinning its three corners: identical off the jaw's blend zone, within 20 µm in it.
+        assert!((u - truth[k][1]).abs() < 2e-5 && (w + truth[k][2]).abs() < 2e-5, "landmark {k}: ({u}, {w}) vs ({}, {})", truth[k][1], -truth[k][2]);
+    }
+}
+
+fn tiny_data(n: usize, size: usize) -> TrainData {
+    let m = embedded();
+    let mut images = Vec::new();
+    let mut landmarks = Vec::new();
+    for i in 0..n {
+        let mut p = m.zero_params();
+        p.expression[8] = (i % 4) as f64 * 0.3; // AU12 in four steps
+        let (l, _) = m.landmarks_3d(&p).unwrap();
+        for c in 0..3 {
+            for y in 0..size {
+                for x in 0..size {
+                    images.push(((x * (c + 1) + y + i * 7) % 17) as f32 / 17.0 * (1.0 + (i % 4) as f32) / 4.0);
+                }
+            }
+        }
+        for q in l.iter().take(68) {
+            landmarks.push((0.5 + 3.0 * q[1]) as f32);
+            landmarks.push((0.55 - 3.0 * q[2]) as f32);
+        }
+    }
+    TrainData { n, size, images, landmarks, visible: vec![1.0; n * 68] }
+}
+
+#[test]
+fn training_lowers_the_landmark_loss_and_the_model_round_trips() {
+    let head = embedded();
+    let cfg = EdmConfig { depth: 18, width: 8, image_size: 32, expr_dims: 20, shape_dims: 20, lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
+    let data = tiny_data(24, 32);
+    let opts = TrainOptions { epochs: 6, batch: 8, learning_rate: 3e-3, seed: 1, val_fraction: 0.0 };
+    let (model, history) = edm_train::train(&cfg, &head, &data, &opts, |_| {}, |_| {}).unwrap();
+    let first = history.first().unwrap().train_ldk;
+    let last = history.last().unwrap().train_ldk;
+    assert!(last < first * 0.8, "L_ldk {first} -> {last}");
+    let dir = std::env::temp_dir().join(format!("facetwin-edm-{}", std::process::id()));
+    let saved = SavedConfig { edm: cfg.clone(), train: opts, data_sha256: "test".into(), head_model: head.name.clone(), history };
+    edm_train::save(&model, &saved, &dir).unwrap();
+    let (loaded, back) = edm_train::load(&dir).unwrap();
+    assert_eq!(back.edm, cfg);
+    let a = edm_train::infer(&model, &cfg, &head, &data.images[..2 * 3 * 32 * 32], 2).unwrap();
+    let b = edm_train::infer(&loaded, &cfg, &head, &data.images[..2 * 3 * 32 * 32], 2).unwrap();
+    assert_eq!(a[0].expression, b[0].expression, "saved weights give the same predictions");
+    assert_eq!(a[1].landmarks, b[1].landmarks);
+    let _ = std::fs::remove_dir_all(&dir);
+    // Bad data is a clear error.
+    let mut bad = tiny_data(2, 32);
+    bad.landmarks.pop();
+    assert!(edm_train::train(&cfg, &head, &bad, &TrainOptions { epochs: 1, batch: 2, learning_rate: 1e-3, seed: 0, val_fraction: 0.0 }, |_| {}, |_| {}).is_err());
+}

@@ -1,0 +1,131 @@
+//! `facetwin train edm`, `facetwin edm infer`: the CLI side of the EDM (data loading from the
+//! faces format, progress, the saved run, overlays).
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use facetwin_models::edm::{EDM_LANDMARKS, EdmConfig};
+use facetwin_models::edm_train::{self, SavedConfig, TrainData, TrainOptions};
+use facetwin_models::embedded;
+use facetwin_recordings::export::read_safetensors_header;
+use facetwin_sim::RgbImage;
+use sha2::Digest;
+
+/// Decodes a PNG (RGB/RGBA/grey) into RGB.
+pub fn decode_png(bytes: &[u8]) -> Result<RgbImage> {
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
+    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+    let mut r = dec.read_info().context("bad PNG")?;
+    let mut buf = vec![0; r.output_buffer_size()];
+    let info = r.next_frame(&mut buf).context("bad PNG")?;
+    let ch = info.color_type.samples();
+    let data = buf[..(info.width * info.height) as usize * ch].chunks_exact(ch).flat_map(|p| if ch >= 3 { [p[0], p[1], p[2]] } else { [p[0]; 3] }).collect();
+    Ok(RgbImage { width: info.width, height: info.height, data })
+}
+
+/// Bilinear resize into CHW floats in [0, 1].
+pub fn to_chw(img: &RgbImage, size: usize, out: &mut Vec<f32>) {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let mut planes = vec![0f32; 3 * size * size];
+    for y in 0..size {
+        for x in 0..size {
+            let sx = ((x as f64 + 0.5) * w as f64 / size as f64 - 0.5).clamp(0.0, (w - 1) as f64);
+            let sy = ((y as f64 + 0.5) * h as f64 / size as f64 - 0.5).clamp(0.0, (h - 1) as f64);
+            let (ix, iy) = (sx.floor() as usize, sy.floor() as usize);
+            let (fx, fy) = (sx - ix as f64, sy - iy as f64);
+            let (ix1, iy1) = ((ix + 1).min(w - 1), (iy + 1).min(h - 1));
+            for c in 0..3 {
+                let at = |xx: usize, yy: usize| f64::from(img.data[(yy * w + xx) * 3 + c]);
+                let v = at(ix, iy) * (1.0 - fx) * (1.0 - fy) + at(ix1, iy) * fx * (1.0 - fy) + at(ix, iy1) * (1.0 - fx) * fy + at(ix1, iy1) * fx * fy;
+                planes[c * size * size + y * size + x] = (v / 255.0) as f32;
+            }
+        }
+    }
+    out.extend(planes);
+}
+
+fn tensor_bytes<'a>(bytes: &'a [u8], header: &serde_json::Value, start: u64, name: &str) -> Result<&'a [u8]> {
+    let t = header.get(name).with_context(|| format!("faces file has no tensor `{name}`"))?;
+    let off = t["data_offsets"].as_array().context("offsets")?;
+    let (a, b) = (start + off[0].as_u64().context("offset")?, start + off[1].as_u64().context("offset")?);
+    bytes.get(a as usize..b as usize).context("tensor outside the file")
+}
+
+/// Loads a faces folder (`faces generate` / `faces import`) as EDM training data at `size`.
+pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
+    let path = dir.join("faces.safetensors");
+    let (header, start) = read_safetensors_header(&path)?;
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let hash: String = sha2::Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+    let lm: Vec<f32> = tensor_bytes(&bytes, &header, start, "landmarks_px")?.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    let vis = tensor_bytes(&bytes, &header, start, "landmarks_visible")?;
+    let off: Vec<u64> = tensor_bytes(&bytes, &header, start, "image_offsets")?.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
+    let blob = tensor_bytes(&bytes, &header, start, "image_bytes")?;
+    let n = off.len().saturating_sub(1);
+    if n == 0 || lm.len() != n * 140 {
+        bail!("{}: inconsistent faces file ({n} images, {} landmark values)", path.display(), lm.len());
+    }
+    let mut images = Vec::with_capacity(n * 3 * size * size);
+    let mut landmarks = Vec::with_capacity(n * EDM_LANDMARKS * 2);
+    let mut visible = Vec::with_capacity(n * EDM_LANDMARKS);
+    for i in 0..n {
+        let img = decode_png(&blob[off[i] as usize..off[i + 1] as usize]).with_context(|| format!("{}: image {i}", path.display()))?;
+        to_chw(&img, size, &mut images);
+        for k in 0..EDM_LANDMARKS {
+            landmarks.push(lm[i * 140 + 2 * k] / img.width as f32);
+            landmarks.push(lm[i * 140 + 2 * k + 1] / img.height as f32);
+            visible.push(f32::from(vis[i * 70 + k]));
+        }
+    }
+    Ok((TrainData { n, size, images, landmarks, visible }, hash))
+}
+
+pub struct TrainArgs {
+    pub depth: usize,
+    pub width: usize,
+    pub size: usize,
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f64,
+    pub seed: u64,
+}
+
+pub fn train(faces: &Path, out: &Path, a: &TrainArgs) -> Result<()> {
+    let head = embedded();
+    let (data, hash) = load_faces(faces, a.size)?;
+    let cfg = EdmConfig { depth: a.depth, width: a.width, image_size: a.size, expr_dims: head.expr_count(), shape_dims: head.shape_count(), lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
+    let opts = TrainOptions { epochs: a.epochs, batch: a.batch, learning_rate: a.lr, seed: a.seed, val_fraction: 0.1 };
+    let n_train = data.n - ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
+    let bar = indicatif::ProgressBar::new((n_train * a.epochs) as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} images  {per_sec}  ETA {eta}  {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+    let (model, history) = edm_train::train(&cfg, &head, &data, &opts, |done| bar.set_position(done as u64), |r| {
+        bar.set_message(format!("epoch {} loss {:.4} L_ldk {:.4} val {:.4}", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN)));
+        bar.suspend(|| eprintln!("epoch {:>3}: loss {:.5}  L_ldk train {:.5}  val {:.5}  ({:.1} images/s)", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN), r.images_per_sec));
+    })?;
+    bar.finish_and_clear();
+    let saved = SavedConfig { edm: cfg, train: opts, data_sha256: hash, head_model: head.name.clone(), history };
+    edm_train::save(&model, &saved, out)?;
+    println!("wrote {} (edm.safetensors, config.json)", out.display());
+    Ok(())
+}
+
+/// `facetwin edm infer IMAGE`: prints e, p, m; writes the reconstruction's landmarks over the image.
+pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
+    let (model, saved) = edm_train::load(model_dir)?;
+    let head = embedded();
+    let bytes = std::fs::read(image).with_context(|| format!("cannot read {}", image.display()))?;
+    let img = decode_png(&bytes).with_context(|| format!("{}: only PNG images are read here", image.display()))?;
+    let mut x = Vec::new();
+    to_chw(&img, saved.edm.image_size, &mut x);
+    let p = edm_train::infer(&model, &saved.edm, &head, &x, 1)?;
+    let Some(p) = p.first() else { bail!("no prediction") };
+    let fmt = |v: &[f64]| v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(" ");
+    println!("e ({}): {}", head.expr_names.join(","), fmt(&p.expression));
+    println!("p (global axis-angle x y z, jaw; rad): {}", fmt(&p.pose));
+    println!("m: {}", fmt(&p.shape));
+    let px: Vec<[f64; 2]> = p.landmarks.iter().map(|q| [q[0] * f64::from(img.width), q[1] * f64::from(img.height)]).collect();
+    let sheet = crate::faces::contact_sheet(&[(img, px, vec![true; EDM_LANDMARKS])], 1);
+    std::fs::write(overlay, facetwin_sim::encode_png(&sheet)?).with_context(|| format!("cannot write {}", overlay.display()))?;
+    println!("wrote {} (reconstructed landmarks over the image)", overlay.display());
+    Ok(())
+}

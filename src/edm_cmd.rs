@@ -11,32 +11,16 @@ use facetwin_recordings::export::read_safetensors_header;
 use facetwin_sim::RgbImage;
 use sha2::Digest;
 
-/// Decodes a PNG (RGB/RGBA/grey) into RGB.
-pub fn decode_png(bytes: &[u8]) -> Result<RgbImage> {
-    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
-    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-    let mut r = dec.read_info().context("bad PNG")?;
-    let mut buf = vec![0; r.output_buffer_size()];
-    let info = r.next_frame(&mut buf).context("bad PNG")?;
-    let ch = info.color_type.samples();
-    let data = buf[..(info.width * info.height) as usize * ch].chunks_exact(ch).flat_map(|p| if ch >= 3 { [p[0], p[1], p[2]] } else { [p[0]; 3] }).collect();
-    Ok(RgbImage { width: info.width, height: info.height, data })
-}
-
 /// Bilinear resize into CHW floats in [0, 1].
 pub fn to_chw(img: &RgbImage, size: usize, out: &mut Vec<f32>) {
     let (w, h) = (img.width as usize, img.height as usize);
     let mut planes = vec![0f32; 3 * size * size];
     for y in 0..size {
         for x in 0..size {
-            let sx = ((x as f64 + 0.5) * w as f64 / size as f64 - 0.5).clamp(0.0, (w - 1) as f64);
-            let sy = ((y as f64 + 0.5) * h as f64 / size as f64 - 0.5).clamp(0.0, (h - 1) as f64);
-            let (ix, iy) = (sx.floor() as usize, sy.floor() as usize);
-            let (fx, fy) = (sx - ix as f64, sy - iy as f64);
-            let (ix1, iy1) = ((ix + 1).min(w - 1), (iy + 1).min(h - 1));
+            let sx = (x as f64 + 0.5) * w as f64 / size as f64 - 0.5;
+            let sy = (y as f64 + 0.5) * h as f64 / size as f64 - 0.5;
             for c in 0..3 {
-                let at = |xx: usize, yy: usize| f64::from(img.data[(yy * w + xx) * 3 + c]);
-                let v = at(ix, iy) * (1.0 - fx) * (1.0 - fy) + at(ix1, iy) * fx * (1.0 - fy) + at(ix, iy1) * (1.0 - fx) * fy + at(ix1, iy1) * fx * fy;
+                let v = crate::image::bilinear(img, sx, sy, c);
                 planes[c * size * size + y * size + x] = (v / 255.0) as f32;
             }
         }
@@ -69,7 +53,7 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
     let mut landmarks = Vec::with_capacity(n * EDM_LANDMARKS * 2);
     let mut visible = Vec::with_capacity(n * EDM_LANDMARKS);
     for i in 0..n {
-        let img = decode_png(&blob[off[i] as usize..off[i + 1] as usize]).with_context(|| format!("{}: image {i}", path.display()))?;
+        let img = crate::image::decode_png(&blob[off[i] as usize..off[i + 1] as usize]).with_context(|| format!("{}: image {i}", path.display()))?;
         to_chw(&img, size, &mut images);
         for k in 0..EDM_LANDMARKS {
             landmarks.push(lm[i * 140 + 2 * k] / img.width as f32);
@@ -114,7 +98,7 @@ pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
     let (model, saved) = edm_train::load(model_dir)?;
     let head = embedded();
     let bytes = std::fs::read(image).with_context(|| format!("cannot read {}", image.display()))?;
-    let img = decode_png(&bytes).with_context(|| format!("{}: only PNG images are read here", image.display()))?;
+    let img = crate::image::decode_png(&bytes).with_context(|| format!("{}: only PNG images are read here", image.display()))?;
     let mut x = Vec::new();
     to_chw(&img, saved.edm.image_size, &mut x);
     let p = edm_train::infer(&model, &saved.edm, &head, &x, 1)?;

@@ -51,21 +51,7 @@ pub fn parse_pts(text: &str, path: &Path) -> Result<Vec<[f64; 2]>> {
 fn decode(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     if bytes.starts_with(b"\x89PNG") {
-        let mut dec = png::Decoder::new(std::io::Cursor::new(&bytes));
-        dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-        let mut reader = dec.read_info().with_context(|| format!("{}: bad PNG", path.display()))?;
-        let mut buf = vec![0; reader.output_buffer_size()];
-        let info = reader.next_frame(&mut buf).with_context(|| format!("{}: bad PNG", path.display()))?;
-        let (w, h) = (info.width, info.height);
-        let ch = match info.color_type {
-            png::ColorType::Rgb => 3,
-            png::ColorType::Rgba => 4,
-            png::ColorType::Grayscale => 1,
-            png::ColorType::GrayscaleAlpha => 2,
-            png::ColorType::Indexed => bail!("{}: indexed PNG not expanded", path.display()),
-        };
-        let data = buf[..(w * h) as usize * ch].chunks_exact(ch).flat_map(|p| if ch >= 3 { [p[0], p[1], p[2]] } else { [p[0]; 3] }).collect();
-        Ok(RgbImage { width: w, height: h, data })
+        crate::image::decode_png(&bytes).with_context(|| format!("{}: bad PNG", path.display()))
     } else {
         let opts = zune_core::options::DecoderOptions::default().jpeg_set_out_colorspace(zune_core::colorspace::ColorSpace::RGB);
         let mut dec = zune_jpeg::JpegDecoder::new_with_options(zune_core::bytestream::ZCursor::new(&bytes), opts);
@@ -89,18 +75,13 @@ fn crop(img: &RgbImage, pts: &[[f64; 2]], size: u32) -> (RgbImage, Vec<[f64; 2]>
     let x0 = c[0] - side / 2.0;
     let y0 = c[1] - side / 2.0;
     let s = side / f64::from(size);
-    let (w, h) = (img.width as usize, img.height as usize);
     let mut out = RgbImage { width: size, height: size, data: vec![0; (size * size * 3) as usize] };
     for y in 0..size as usize {
         for x in 0..size as usize {
-            let sx = (x0 + (x as f64 + 0.5) * s - 0.5).clamp(0.0, (w - 1) as f64);
-            let sy = (y0 + (y as f64 + 0.5) * s - 0.5).clamp(0.0, (h - 1) as f64);
-            let (ix, iy) = (sx.floor() as usize, sy.floor() as usize);
-            let (fx, fy) = (sx - ix as f64, sy - iy as f64);
-            let (ix1, iy1) = ((ix + 1).min(w - 1), (iy + 1).min(h - 1));
+            let sx = x0 + (x as f64 + 0.5) * s - 0.5;
+            let sy = y0 + (y as f64 + 0.5) * s - 0.5;
             for ch in 0..3 {
-                let at = |xx: usize, yy: usize| f64::from(img.data[(yy * w + xx) * 3 + ch]);
-                let v = at(ix, iy) * (1.0 - fx) * (1.0 - fy) + at(ix1, iy) * fx * (1.0 - fy) + at(ix, iy1) * (1.0 - fx) * fy + at(ix1, iy1) * fx * fy;
+                let v = crate::image::bilinear(img, sx, sy, ch);
                 out.data[(y * size as usize + x) * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
             }
         }

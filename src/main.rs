@@ -6,6 +6,7 @@ mod edm_cmd;
 mod eval;
 mod faces;
 mod fit_cmd;
+mod image;
 mod import;
 mod generate;
 

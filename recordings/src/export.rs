@@ -230,31 +230,18 @@ pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) 
         entry("image_bytes", "U8", &[cols.image_total], cols.image_total);
     }
     header.insert("__metadata__".into(), metadata);
-    let mut header_text = sorted_json(&Value::Object(header)).to_string();
-    while !header_text.len().is_multiple_of(8) {
-        header_text.push(' ');
-    }
-
-    let tmp = fsutil::tmp_path(out);
-    let write_all = || -> io::Result<u64> {
-        let mut w = BufWriter::new(File::create(&tmp)?);
-        w.write_all(&(header_text.len() as u64).to_le_bytes())?;
-        w.write_all(header_text.as_bytes())?;
+    let bytes = write_with_header(out, header, |w| {
         for t in &tensors {
             w.write_all(&t.data)?;
         }
         if opts.images == ImageExport::Blob {
-            io::copy(&mut File::open(&blob_tmp)?, &mut w)?;
+            io::copy(&mut File::open(&blob_tmp)?, w)?;
         }
-        let f = w.into_inner().map_err(|e| e.into_error())?;
-        f.sync_all()?;
-        Ok(f.metadata()?.len())
-    };
-    let bytes = write_all().map_err(|e| RecordingsError::io(&tmp, e))?;
+        Ok(())
+    })?;
     if opts.images == ImageExport::Blob {
         fs::remove_file(&blob_tmp).map_err(|e| RecordingsError::io(&blob_tmp, e))?;
     }
-    fsutil::commit_tmp(&tmp, out)?;
     Ok(ExportReport { path: out.to_path_buf(), samples: n, bytes, images_dir })
 }
 
@@ -294,6 +281,17 @@ pub fn write_safetensors(out: &Path, tensors: &[TensorData], metadata: &serde_js
     }
     let meta: serde_json::Map<String, Value> = metadata.iter().map(|(k, v)| (k.clone(), match v { Value::String(_) => v.clone(), other => Value::String(other.to_string()) })).collect();
     header.insert("__metadata__".into(), Value::Object(meta));
+    write_with_header(out, header, |w| {
+        for t in tensors {
+            w.write_all(&t.data)?;
+        }
+        Ok(())
+    })
+}
+
+/// Writes `header` (padded to 8 bytes, as safetensors requires) and the data `body` writes,
+/// through `.tmp` + fsync + rename. Returns the file size.
+fn write_with_header(out: &Path, header: serde_json::Map<String, Value>, body: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>) -> Result<u64> {
     let mut header_text = sorted_json(&Value::Object(header)).to_string();
     while !header_text.len().is_multiple_of(8) {
         header_text.push(' ');
@@ -303,9 +301,7 @@ pub fn write_safetensors(out: &Path, tensors: &[TensorData], metadata: &serde_js
         let mut w = BufWriter::new(File::create(&tmp)?);
         w.write_all(&(header_text.len() as u64).to_le_bytes())?;
         w.write_all(header_text.as_bytes())?;
-        for t in tensors {
-            w.write_all(&t.data)?;
-        }
+        body(&mut w)?;
         let f = w.into_inner().map_err(|e| e.into_error())?;
         f.sync_all()?;
         Ok(f.metadata()?.len())

@@ -61,6 +61,13 @@ pub struct SavedConfig {
     pub history: Vec<EpochReport>,
 }
 
+/// The device training and inference run on: the first enabled backend in burn's priority order
+/// (GPUs before CPUs; `BURN_DEVICE` overrides), i.e. the flex CPU backend unless facetwin was
+/// built with `--features cuda` or `--features wgpu`.
+pub fn compute_device() -> Device {
+    Device::default()
+}
+
 fn shuffle(n: usize, seed: u64) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..n).collect();
     let mut s = seed ^ 0xA076_1D64_78BD_642F;
@@ -111,7 +118,7 @@ fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
 /// Trains an EDM; calls `on_epoch` after every epoch (and `on_batch` with the images done so far).
 pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport)) -> Result<(Edm, Vec<EpochReport>)> {
     check(data, cfg)?;
-    let device = Device::flex();
+    let device = compute_device();
     device.seed(opts.seed);
     let ad = device.clone().autodiff();
     let mut model = Edm::new(cfg, &ad);
@@ -177,7 +184,7 @@ pub fn load(dir: &Path) -> Result<(Edm, SavedConfig)> {
     let cfg_path = dir.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| ModelsError::io(&cfg_path, e))?;
     let saved: SavedConfig = serde_json::from_str(&text).map_err(|e| ModelsError::Npy { path: cfg_path.display().to_string(), what: format!("not an EDM config: {e}") })?;
-    let device = Device::flex();
+    let device = compute_device();
     let mut model = Edm::new(&saved.edm, &device);
     let weights = dir.join("edm.safetensors");
     let mut store = SafetensorsStore::from_file(&weights);
@@ -203,7 +210,7 @@ fn rows(t: Tensor<2>) -> Vec<Vec<f64>> {
 
 /// Runs the EDM on `images` (`N × 3 × H × W` in `[0, 1]`).
 pub fn infer(model: &Edm, cfg: &EdmConfig, head: &HeadModel, images: &[f32], n: usize) -> Result<Vec<Prediction>> {
-    let device = Device::flex();
+    let device = compute_device();
     let px = 3 * cfg.image_size * cfg.image_size;
     if images.len() != n * px {
         return Err(ModelsError::BadParams { what: "images", expected: format!("{n} × {px} values"), got: images.len().to_string() });

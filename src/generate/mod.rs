@@ -16,6 +16,7 @@
 //! after a SIGKILL `--resume` redoes exactly the unfinished shards. A diverged sample is recorded
 //! with status `diverged` (no image), the twin is reset, and the shard goes on.
 
+pub mod collect;
 pub mod randomise;
 pub mod sampler;
 
@@ -160,7 +161,7 @@ fn model_instances(src: &ModelSource, cfg: &RandomiseConfig, seed: u64, shards: 
     }
 }
 
-fn prepare_out_dir(opts: &RunOptions) -> Result<()> {
+pub(crate) fn prepare_out_dir(opts: &RunOptions) -> Result<()> {
     let dir = &opts.out;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
     let probe = dir.join(".facetwin-write-probe");

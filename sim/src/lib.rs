@@ -16,6 +16,14 @@
 //! so large time steps are stable. A pose has *settled* when every DOF speed is below
 //! [`SettleOptions::speed_tol`] (1 mm/s for skin vertices and linkages, 1 mrad/s for joints).
 //! The step budget bounds the work; a pose that does not settle within it is reported as such.
+//!
+//! ## Looks and human faces
+//! [`FaceSim::set_appearance`] varies lights, skin tint, backdrop and the camera's pose and field of
+//! view relative to the model's nominal look (domain randomisation). [`FaceSim::load_human_scene`]
+//! loads the same scene with a mesh of the skin's topology in place of the skin, which
+//! [`FaceSim::set_human_face`] reshapes to any vertices (the head model's faces), so human and robot
+//! images come from one renderer and one camera model. Anti-aliasing is optional
+//! ([`FaceSim::set_antialias_samples`]): on llvmpipe the multisample resolve is most of a small frame.
 
 use std::path::{Path, PathBuf};
 

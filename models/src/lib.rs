@@ -13,6 +13,7 @@
 pub mod edm;
 pub mod edm_train;
 pub mod embedded;
+pub mod etm;
 pub mod error;
 pub mod fit;
 pub mod flame;

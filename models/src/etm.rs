@@ -1,0 +1,247 @@
+//! The expression transfer module (the paper's Section III-C): ETM-INV (`a → e`, MLP) and ETM
+//! (`[e, m_robot] → a`, MLP with a sigmoid so commands stay in `[0, 1]`).
+//!
+//! Training, as the paper: ETM-INV by `L_dec = ‖e − ẽ‖²`; ETM by `L_enc = L_com + λ·L_rec` with
+//! `L_com = ‖a − ã‖²`, `L_rec = ‖e − ETM-INV(ã)‖²` through the frozen ETM-INV, `λ = 1`. Adam,
+//! learning rate 1e-3, batch 32, 80/20 split (the 20 % is the test set of Table III; 10 % of the
+//! 80 % validates each epoch for early stopping). Losses are means over components.
+//!
+//! Saved folder: `model.safetensors` (tensor names `layers.<k>.weight` `[in, out]` and
+//! `layers.<k>.bias`, burn's Linear layout: transpose the weights for `torch.nn.Linear`) and
+//! `config.json`.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig, Relu};
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use serde::{Deserialize, Serialize};
+
+use crate::edm_train::compute_device;
+use crate::error::{ModelsError, Result};
+
+/// A multilayer perceptron with ReLU between layers; `sigmoid_out` squashes the output to (0, 1).
+#[derive(Module, Debug)]
+pub struct Mlp {
+    layers: Vec<Linear>,
+    relu: Relu,
+}
+
+impl Mlp {
+    pub fn new(dims: &[usize], device: &Device) -> Self {
+        Self { layers: dims.windows(2).map(|w| LinearConfig::new(w[0], w[1]).init(device)).collect(), relu: Relu::new() }
+    }
+    pub fn forward(&self, x: Tensor<2>, sigmoid_out: bool) -> Tensor<2> {
+        let mut x = x;
+        let n = self.layers.len();
+        for (i, l) in self.layers.iter().enumerate() {
+            x = l.forward(x);
+            if i + 1 < n {
+                x = self.relu.forward(x);
+            }
+        }
+        if sigmoid_out { burn::tensor::activation::sigmoid(x) } else { x }
+    }
+}
+
+/// Sizes and weights (saved in `config.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EtmConfig {
+    pub a_dims: usize,
+    pub e_dims: usize,
+    /// Dimensions of the robot's morphology the ETM is conditioned on (0 = none).
+    pub m_dims: usize,
+    pub hidden: Vec<usize>,
+    pub lambda_rec: f64,
+}
+
+impl EtmConfig {
+    pub fn inv_dims(&self) -> Vec<usize> {
+        let mut d = vec![self.a_dims];
+        d.extend(&self.hidden);
+        d.push(self.e_dims);
+        d
+    }
+    pub fn etm_dims(&self) -> Vec<usize> {
+        let mut d = vec![self.e_dims + self.m_dims];
+        d.extend(&self.hidden);
+        d.push(self.a_dims);
+        d
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FitOptions {
+    /// Maximum epochs (one epoch = one pass over the training split = one "cycle").
+    pub epochs: usize,
+    pub batch: usize,
+    pub learning_rate: f64,
+    pub seed: u64,
+    /// Stop when validation loss has not improved for this many epochs (0 = never).
+    pub patience: usize,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Epoch {
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub val_loss: f64,
+}
+
+fn tensor(rows: &[&[f32]], device: &Device) -> Tensor<2> {
+    let d = rows.first().map_or(0, |r| r.len());
+    let flat: Vec<f32> = rows.iter().flat_map(|r| r.iter().copied()).collect();
+    Tensor::from_data(TensorData::new(flat, [rows.len(), d]), device)
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).map_or(f64::NAN, f64::from)
+}
+
+fn order(n: usize, seed: u64) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..n).collect();
+    let mut s = seed ^ 0xD1B5_4A32_D192_ED03;
+    for i in (1..n).rev() {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        idx.swap(i, ((s >> 33) as usize) % (i + 1));
+    }
+    idx
+}
+
+/// Which loss a training run minimises.
+enum Objective<'a> {
+    /// ETM-INV: inputs `a`, targets `e`.
+    Dec,
+    /// ETM: inputs `[e, m]`, targets `a`, plus `λ·L_rec` through the frozen ETM-INV (on the
+    /// autodiff device, its parameters not updated).
+    Enc { inv: &'a Mlp, e_dims: usize, lambda: f64 },
+}
+
+fn loss(model: &Mlp, x: Tensor<2>, y: Tensor<2>, obj: &Objective, sigmoid: bool) -> Tensor<1> {
+    let pred = model.forward(x.clone(), sigmoid);
+    let com: Tensor<1> = (pred.clone() - y).powi_scalar(2).mean().reshape([1]);
+    match obj {
+        Objective::Dec => com,
+        Objective::Enc { inv, e_dims, lambda } => {
+            let e = x.narrow(1, 0, *e_dims);
+            let rec: Tensor<1> = (inv.forward(pred, false) - e).powi_scalar(2).mean().reshape([1]);
+            com + rec * *lambda
+        }
+    }
+}
+
+fn fit_mlp(mut model: Mlp, x: &[Vec<f32>], y: &[Vec<f32>], obj: &Objective, sigmoid: bool, opts: &FitOptions, device: &Device, mut on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
+    if x.len() != y.len() || x.len() < 2 {
+        return Err(ModelsError::BadParams { what: "training pairs", expected: "at least 2 inputs with one target each".into(), got: format!("{} inputs, {} targets", x.len(), y.len()) });
+    }
+    let idx = order(x.len(), opts.seed);
+    let n_val = (x.len() / 10).max(1);
+    let (val, tr) = idx.split_at(n_val);
+    let mut optim = AdamConfig::new().init();
+    let mut best: Option<(f64, Mlp)> = None;
+    let mut since_best = 0;
+    let mut history = Vec::new();
+    let val_x: Vec<&[f32]> = val.iter().map(|&i| x[i].as_slice()).collect();
+    let val_y: Vec<&[f32]> = val.iter().map(|&i| y[i].as_slice()).collect();
+    for epoch in 0..opts.epochs {
+        let ep = order(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1));
+        let (mut sum, mut k) = (0.0, 0);
+        for chunk in ep.chunks(opts.batch.max(1)) {
+            let bx: Vec<&[f32]> = chunk.iter().map(|&j| x[tr[j]].as_slice()).collect();
+            let by: Vec<&[f32]> = chunk.iter().map(|&j| y[tr[j]].as_slice()).collect();
+            let l = loss(&model, tensor(&bx, device), tensor(&by, device), obj, sigmoid);
+            let g = GradientsParams::from_grads(l.backward(), &model);
+            model = optim.step(opts.learning_rate, model, g);
+            sum += scalar(l.detach());
+            k += 1;
+        }
+        let val_loss = scalar(loss(&model, tensor(&val_x, device), tensor(&val_y, device), obj, sigmoid).detach());
+        let e = Epoch { epoch, train_loss: sum / k.max(1) as f64, val_loss };
+        on_epoch(&e);
+        history.push(e);
+        if best.as_ref().is_none_or(|(b, _)| val_loss < *b) {
+            best = Some((val_loss, model.clone()));
+            since_best = 0;
+        } else {
+            since_best += 1;
+            if opts.patience > 0 && since_best >= opts.patience {
+                break;
+            }
+        }
+    }
+    Ok((best.map_or(model, |(_, m)| m), history))
+}
+
+/// Trains ETM-INV (`a → e`), from `init` (fine-tuning) or from scratch.
+pub fn train_inv(cfg: &EtmConfig, a: &[Vec<f32>], e: &[Vec<f32>], init: Option<&Mlp>, opts: &FitOptions, on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
+    let device = compute_device();
+    device.seed(opts.seed);
+    let ad = device.autodiff();
+    let model = match init {
+        Some(m) => m.clone().to_device(&ad).train(),
+        None => Mlp::new(&cfg.inv_dims(), &ad),
+    };
+    let (m, h) = fit_mlp(model, a, e, &Objective::Dec, false, opts, &ad, on_epoch)?;
+    Ok((m.valid(), h))
+}
+
+/// Trains the ETM (`[e, m_robot] → a`) through the frozen ETM-INV. `epochs = 0` gives the
+/// randomly initialised baseline (RI).
+pub fn train_etm(cfg: &EtmConfig, em: &[Vec<f32>], a: &[Vec<f32>], inv: &Mlp, opts: &FitOptions, on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
+    let device = compute_device();
+    device.seed(opts.seed);
+    let ad = device.autodiff();
+    // Frozen: on the autodiff device so gradients flow through it to the ETM, never stepped.
+    let inv_ad = inv.clone().to_device(&ad).no_grad();
+    let model = Mlp::new(&cfg.etm_dims(), &ad);
+    let obj = Objective::Enc { inv: &inv_ad, e_dims: cfg.e_dims, lambda: cfg.lambda_rec };
+    let (m, h) = fit_mlp(model, em, a, &obj, true, opts, &ad, on_epoch)?;
+    Ok((m.valid(), h))
+}
+
+/// Runs an MLP on rows (CPU, no gradients).
+pub fn predict(model: &Mlp, x: &[Vec<f32>], sigmoid: bool) -> Vec<Vec<f32>> {
+    if x.is_empty() {
+        return Vec::new();
+    }
+    let device = compute_device();
+    let rows: Vec<&[f32]> = x.iter().map(Vec::as_slice).collect();
+    let out = model.forward(tensor(&rows, &device), sigmoid);
+    let [n, d] = out.dims();
+    let v: Vec<f32> = out.into_data().try_to_vec().unwrap_or_default();
+    (0..n).map(|i| v[i * d..(i + 1) * d].to_vec()).collect()
+}
+
+/// Saves `model` and its JSON `config` into `dir`.
+pub fn save(model: &Mlp, config: &serde_json::Value, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| ModelsError::io(dir, e))?;
+    let w = dir.join("model.safetensors");
+    model.save_into(&mut SafetensorsStore::from_file(&w)).map_err(|e| ModelsError::Npy { path: w.display().to_string(), what: format!("cannot save: {e}") })?;
+    let c = dir.join("config.json");
+    std::fs::write(&c, serde_json::to_string_pretty(config).unwrap_or_default()).map_err(|e| ModelsError::io(&c, e))
+}
+
+/// Loads an MLP of layer sizes `dims` from a folder written by [`save`].
+pub fn load(dir: &Path, dims: &[usize]) -> Result<Mlp> {
+    let mut m = Mlp::new(dims, &compute_device());
+    let w = dir.join("model.safetensors");
+    m.load_from(&mut SafetensorsStore::from_file(&w)).map_err(|e| ModelsError::Npy { path: w.display().to_string(), what: format!("cannot load: {e}") })?;
+    Ok(m)
+}
+
+/// The NN baseline: the command of the training sample nearest in `e`.
+pub fn nearest_neighbour(train_e: &[Vec<f32>], train_a: &[Vec<f32>], query_e: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    query_e
+        .iter()
+        .map(|q| {
+            let best = train_e
+                .iter()
+                .enumerate()
+                .map(|(i, t)| (i, t.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum::<f32>()))
+                .fold((0, f32::INFINITY), |acc, x| if x.1 < acc.1 { x } else { acc });
+            train_a.get(best.0).cloned().unwrap_or_default()
+        })
+        .collect()
+}

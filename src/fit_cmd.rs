@@ -76,3 +76,36 @@ pub fn run(dir: &Path, out: &Path, use_3d: bool, lambda_shape: f64, lambda_expre
     );
     Ok(())
 }
+
+/// ETM training pairs from a twin dataset by the landmark fit: the robot's morphology `m_robot`
+/// and, per ok sample, its facial command `a` (23) and expression `e` (20 AUs relative to the
+/// robot's neutral face, then the jaw angle: 21).
+pub struct FitTargets {
+    pub m_robot: Vec<f64>,
+    pub rows: Vec<(u64, Vec<f64>, Vec<f64>)>,
+}
+
+pub fn fit_targets(dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<FitTargets> {
+    let tmp = std::env::temp_dir().join(format!("facetwin-fit-targets-{}.jsonl", std::process::id()));
+    run(dir, &tmp, true, 0.1, 1.0, twin)?;
+    let text = std::fs::read_to_string(&tmp).with_context(|| format!("cannot read {}", tmp.display()))?;
+    let _ = std::fs::remove_file(&tmp);
+    let model = embedded();
+    let ds = Dataset::open(dir)?;
+    let commands: std::collections::BTreeMap<u64, Vec<f64>> = ds.metadata(StatusFilter::Only(SampleStatus::Ok)).map(|m| m.map(|m| (m.sample.index, m.sample.command[..facetwin_mjcf::FACIAL_COUNT].to_vec()))).collect::<Result<_, _>>()?;
+    let mut m_robot = Vec::new();
+    let mut rows = Vec::new();
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line)?;
+        if v["neutral"] == true {
+            m_robot = v["shape"].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default();
+            continue;
+        }
+        let index = v["index"].as_u64().context("fit line without index")?;
+        let mut e: Vec<f64> = model.expr_names.iter().map(|k| v["expression"][k].as_f64().unwrap_or(0.0)).collect();
+        e.push(v["jaw_rad"].as_f64().unwrap_or(0.0));
+        let a = commands.get(&index).cloned().with_context(|| format!("sample {index} has no command"))?;
+        rows.push((index, a, e));
+    }
+    Ok(FitTargets { m_robot, rows })
+}

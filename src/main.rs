@@ -3,6 +3,7 @@
 mod bus;
 mod dataset;
 mod edm_cmd;
+mod etm_cmd;
 mod eval;
 mod faces;
 mod fit_cmd;
@@ -289,6 +290,32 @@ struct GenerateArgs {
 
 #[derive(Subcommand)]
 enum TrainCmd {
+    /// ETM-INV (a → e) on a twin dataset; targets from the landmark fit. Writes model + targets.json.
+    EtmInv {
+        #[command(flatten)]
+        model: ModelArg,
+        dataset: PathBuf,
+        /// Where e comes from: `fit` (the landmark fit on the twin's exact landmarks).
+        #[arg(long, default_value = "fit")]
+        target: String,
+        /// Start from this ETM-INV (fine-tuning a twin-pretrained model).
+        #[arg(long)]
+        init: Option<PathBuf>,
+        #[arg(long, default_value = "etm_inv")]
+        out: PathBuf,
+        #[command(flatten)]
+        etm: EtmArg,
+    },
+    /// ETM ([e, m_robot] → a) through the frozen ETM-INV (L_com + λ·L_rec, λ = 1).
+    Etm {
+        /// The ETM-INV folder (its targets.json gives the pairs and the test split).
+        #[arg(long)]
+        inv: PathBuf,
+        #[arg(long, default_value = "etm")]
+        out: PathBuf,
+        #[command(flatten)]
+        etm: EtmArg,
+    },
     /// The EDM (image → e, p, m), self-supervised by the landmark loss through the head model.
     Edm {
         /// Faces folder (`faces generate` or `faces import`).
@@ -315,6 +342,27 @@ enum TrainCmd {
     },
 }
 
+#[derive(clap::Args, Clone)]
+struct EtmArg {
+    /// Hidden layer sizes of the MLPs (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "256,256")]
+    hidden: Vec<usize>,
+    /// Maximum epochs (early stopping on the validation loss).
+    #[arg(long, default_value_t = 200)]
+    epochs: usize,
+    /// Epochs without improvement before stopping.
+    #[arg(long, default_value_t = 15)]
+    patience: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+impl EtmArg {
+    fn args(&self) -> etm_cmd::EtmArgs {
+        etm_cmd::EtmArgs { hidden: self.hidden.clone(), epochs: self.epochs, patience: self.patience, seed: self.seed }
+    }
+}
+
 #[derive(Subcommand)]
 enum EdmCmd {
     /// Print e, p, m for a PNG image and draw the reconstructed landmarks over it.
@@ -329,6 +377,17 @@ enum EdmCmd {
 
 #[derive(Subcommand)]
 enum EvalCmd {
+    /// Table III: command MSE/MAE on the held-out 20 % for the ETM and the RI, RI-10, NN and RG+ETM baselines.
+    Etm {
+        #[arg(long)]
+        inv: PathBuf,
+        #[arg(long)]
+        etm: PathBuf,
+        #[arg(long, default_value = "eval_etm")]
+        out: PathBuf,
+        #[command(flatten)]
+        args: EtmArg,
+    },
     /// Tables I and II (CV per class, MSE/MAE vs truth, RG baseline) and t-SNE on a prototype face set.
     Representations {
         /// Folder of `facetwin faces generate --prototypes M`.
@@ -624,6 +683,12 @@ fn run() -> Result<()> {
             edm_cmd::train(&faces, &out, &edm_cmd::TrainArgs { depth, width, size, epochs, batch, lr, seed })?
         }
         Cmd::Edm { cmd: EdmCmd::Infer { image, model, out } } => edm_cmd::infer(&image, &model, &out)?,
+        Cmd::Train { cmd: TrainCmd::EtmInv { model, dataset, target, init, out, etm } } => {
+            let mut twin = load(&model)?;
+            etm_cmd::train_inv(&dataset, &target, init.as_deref(), &out, &etm.args(), &mut twin)?
+        }
+        Cmd::Train { cmd: TrainCmd::Etm { inv, out, etm } } => etm_cmd::train_etm(&inv, &out, &etm.args())?,
+        Cmd::Eval { cmd: EvalCmd::Etm { inv, etm, out, args } } => etm_cmd::eval(&inv, &etm, &out, &args.args())?,
         Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,
         Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,
         Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {

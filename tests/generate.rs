@@ -311,3 +311,29 @@ fn landmark_fit_of_a_twin_dataset_tracks_the_jaw_command() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn etm_inv_etm_and_table_iii_on_a_twin_dataset() {
+    let d = tmp("etm");
+    let o = bin().arg("generate").args(["--samples", "120", "--shard-size", "60", "--size", "96", "--out"]).arg(&d).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (inv, etm, ev) = (d.join("inv"), d.join("etm"), d.join("eval"));
+    let small = ["--hidden", "64,64", "--epochs", "40", "--patience", "8"];
+    let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(&inv).args(small).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(inv.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["target"], "fit");
+    assert_eq!(cfg["dataset_manifest_sha256"].as_str().unwrap().len(), 64);
+    let o = bin().args(["train", "etm", "--inv"]).arg(&inv).arg("--out").arg(&etm).args(small).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = bin().args(["eval", "etm", "--inv"]).arg(&inv).arg("--etm").arg(&etm).arg("--out").arg(&ev).args(small).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(ev.join("table3.json")).unwrap()).unwrap();
+    let mse = |name: &str| t.iter().find(|r| r["method"].as_str().unwrap().starts_with(name)).unwrap()["command_mse"].as_f64().unwrap();
+    assert_eq!(t.len(), 5);
+    assert!(mse("ETM") < mse("RI "), "the trained ETM beats its random initialisation: {} vs {}", mse("ETM"), mse("RI "));
+    // Fine-tuning starts from a given ETM-INV.
+    let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(d.join("tuned")).arg("--init").arg(&inv).args(small).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let _ = std::fs::remove_dir_all(&d);
+}

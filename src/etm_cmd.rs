@@ -1,0 +1,180 @@
+//! `facetwin train etm-inv|etm`, `facetwin eval etm`: the expression transfer module on a twin
+//! dataset, with targets from the landmark fit (`--target fit`; the EDM target comes next).
+//!
+//! `train etm-inv` writes `targets.json` beside the model (m_robot, the (index, a, e) pairs, and
+//! the 20 % test split, by a seeded shuffle), so `train etm` and `eval etm` use the same pairs
+//! and the same held-out samples.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use facetwin_models::etm::{self, Epoch, EtmConfig, FitOptions};
+use serde::{Deserialize, Serialize};
+
+#[derive(Serialize, Deserialize)]
+pub struct Targets {
+    pub target: String,
+    pub dataset: String,
+    pub manifest_sha256: String,
+    pub m_robot: Vec<f64>,
+    pub index: Vec<u64>,
+    pub a: Vec<Vec<f32>>,
+    pub e: Vec<Vec<f32>>,
+    /// Positions (into `index`) of the held-out 20 %.
+    pub test: Vec<usize>,
+    pub seed: u64,
+}
+
+fn f32s(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|x| *x as f32).collect()
+}
+
+fn permutation(n: usize, seed: u64) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..n).collect();
+    let mut s = seed ^ 0x9E37_79B9_7F4A_7C15;
+    for i in (1..n).rev() {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        idx.swap(i, ((s >> 33) as usize) % (i + 1));
+    }
+    idx
+}
+
+fn split(n: usize, seed: u64) -> Vec<usize> {
+    let mut test: Vec<usize> = permutation(n, seed)[..n / 5].to_vec();
+    test.sort_unstable();
+    test
+}
+
+fn manifest_hash(dir: &Path) -> Result<String> {
+    use sha2::Digest;
+    let p = dir.join("manifest.json");
+    let b = std::fs::read(&p).with_context(|| format!("{}: not a dataset (no manifest.json)", dir.display()))?;
+    Ok(sha2::Sha256::digest(&b).iter().map(|x| format!("{x:02x}")).collect())
+}
+
+fn read_targets(dir: &Path) -> Result<Targets> {
+    let p = dir.join("targets.json");
+    serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("cannot read {} (train etm-inv writes it)", p.display()))?).with_context(|| format!("{}: malformed", p.display()))
+}
+
+fn train_rows<'a, T: Clone>(t: &Targets, v: &'a [T], test: bool) -> Vec<T> {
+    let held: std::collections::BTreeSet<usize> = t.test.iter().copied().collect();
+    v.iter().enumerate().filter(|(i, _)| held.contains(i) == test).map(|(_, x)| x.clone()).collect()
+}
+
+fn cfg_of(t: &Targets, hidden: &[usize]) -> EtmConfig {
+    EtmConfig { a_dims: t.a.first().map_or(23, Vec::len), e_dims: t.e.first().map_or(21, Vec::len), m_dims: t.m_robot.len(), hidden: hidden.to_vec(), lambda_rec: 1.0 }
+}
+
+fn progress(label: &'static str) -> impl FnMut(&Epoch) {
+    move |e: &Epoch| eprintln!("{label} epoch {:>3}: train {:.5}  val {:.5}", e.epoch + 1, e.train_loss, e.val_loss)
+}
+
+pub struct EtmArgs {
+    pub hidden: Vec<usize>,
+    pub epochs: usize,
+    pub patience: usize,
+    pub seed: u64,
+}
+
+impl EtmArgs {
+    fn opts(&self) -> FitOptions {
+        FitOptions { epochs: self.epochs, batch: 32, learning_rate: 1e-3, seed: self.seed, patience: self.patience }
+    }
+}
+
+pub fn train_inv(dataset: &Path, target: &str, init: Option<&Path>, out: &Path, args: &EtmArgs, twin: &mut facetwin_sim::FaceSim) -> Result<()> {
+    if target != "fit" {
+        bail!("--target {target}: only `fit` is built so far (the EDM target is next)");
+    }
+    let ft = crate::fit_cmd::fit_targets(dataset, twin)?;
+    if ft.rows.len() < 10 {
+        bail!("{}: {} ok samples; ETM training needs at least 10", dataset.display(), ft.rows.len());
+    }
+    let t = Targets {
+        target: target.into(),
+        dataset: dataset.display().to_string(),
+        manifest_sha256: manifest_hash(dataset)?,
+        m_robot: ft.m_robot.clone(),
+        index: ft.rows.iter().map(|r| r.0).collect(),
+        a: ft.rows.iter().map(|r| f32s(&r.1)).collect(),
+        e: ft.rows.iter().map(|r| f32s(&r.2)).collect(),
+        test: split(ft.rows.len(), args.seed),
+        seed: args.seed,
+    };
+    let cfg = cfg_of(&t, &args.hidden);
+    let init_model = match init {
+        Some(d) => Some(etm::load(d, &cfg.inv_dims()).with_context(|| format!("--init {}", d.display()))?),
+        None => None,
+    };
+    let (model, history) = etm::train_inv(&cfg, &train_rows(&t, &t.a, false), &train_rows(&t, &t.e, false), init_model.as_ref(), &args.opts(), progress("ETM-INV"))?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::write(out.join("targets.json"), serde_json::to_string(&t)?).context("cannot write targets.json")?;
+    let config = serde_json::json!({"kind": "etm-inv", "etm": cfg, "train": args.opts(), "target": target, "dataset_manifest_sha256": t.manifest_sha256, "init": init.map(|p| p.display().to_string()), "history": history});
+    etm::save(&model, &config, out)?;
+    println!("wrote {} (ETM-INV {:?}, {} training pairs, {} held out)", out.display(), cfg.inv_dims(), t.index.len() - t.test.len(), t.test.len());
+    Ok(())
+}
+
+fn em_rows(t: &Targets, e: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    e.iter().map(|x| x.iter().copied().chain(t.m_robot.iter().map(|m| *m as f32)).collect()).collect()
+}
+
+pub fn train_etm(inv_dir: &Path, out: &Path, args: &EtmArgs) -> Result<()> {
+    let t = read_targets(inv_dir)?;
+    let cfg = cfg_of(&t, &args.hidden);
+    let inv = etm::load(inv_dir, &cfg.inv_dims())?;
+    let e = train_rows(&t, &t.e, false);
+    let (model, history) = etm::train_etm(&cfg, &em_rows(&t, &e), &train_rows(&t, &t.a, false), &inv, &args.opts(), progress("ETM"))?;
+    let config = serde_json::json!({"kind": "etm", "etm": cfg, "train": args.opts(), "target": t.target, "dataset_manifest_sha256": t.manifest_sha256, "inv": inv_dir.display().to_string(), "history": history});
+    etm::save(&model, &config, out)?;
+    println!("wrote {} (ETM {:?}, λ = {})", out.display(), cfg.etm_dims(), cfg.lambda_rec);
+    Ok(())
+}
+
+fn mse_mae(p: &[Vec<f32>], t: &[Vec<f32>]) -> (f64, f64) {
+    let (mut se, mut ae, mut n) = (0.0, 0.0, 0usize);
+    for (a, b) in p.iter().zip(t) {
+        for (x, y) in a.iter().zip(b) {
+            se += f64::from((x - y) * (x - y));
+            ae += f64::from((x - y).abs());
+            n += 1;
+        }
+    }
+    (se / n.max(1) as f64, ae / n.max(1) as f64)
+}
+
+/// Table III: command MSE/MAE on the held-out 20 % for the ETM and the baselines, plus the
+/// expression error of each method's commands through ETM-INV.
+pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs) -> Result<()> {
+    let t = read_targets(inv_dir)?;
+    let cfg = cfg_of(&t, &args.hidden);
+    let inv = etm::load(inv_dir, &cfg.inv_dims())?;
+    let etm_model = etm::load(etm_dir, &cfg.etm_dims()).with_context(|| format!("{} (trained with other --hidden sizes?)", etm_dir.display()))?;
+    let (tr_e, tr_a) = (train_rows(&t, &t.e, false), train_rows(&t, &t.a, false));
+    let (te_e, te_a) = (train_rows(&t, &t.e, true), train_rows(&t, &t.a, true));
+    let q = em_rows(&t, &te_e);
+    let mut methods: Vec<(String, Vec<Vec<f32>>)> = vec![("ETM (ours)".into(), etm::predict(&etm_model, &q, true))];
+    let (ri, _) = etm::train_etm(&cfg, &em_rows(&t, &tr_e), &tr_a, &inv, &FitOptions { epochs: 0, ..args.opts() }, |_| {})?;
+    methods.push(("RI (random init)".into(), etm::predict(&ri, &q, true)));
+    let (ri10, _) = etm::train_etm(&cfg, &em_rows(&t, &tr_e), &tr_a, &inv, &FitOptions { epochs: 10, patience: 0, ..args.opts() }, |_| {})?;
+    methods.push(("RI-10 (10 cycles = epochs)".into(), etm::predict(&ri10, &q, true)));
+    methods.push(("NN (nearest training e)".into(), etm::nearest_neighbour(&tr_e, &tr_a, &te_e)));
+    // RG+ETM: trained on random representations (the training e's shuffled across samples).
+    let rg_e: Vec<Vec<f32>> = permutation(tr_e.len(), args.seed ^ 0xabc).into_iter().map(|i| tr_e[i].clone()).collect();
+    let (rg, _) = etm::train_etm(&cfg, &em_rows(&t, &rg_e), &tr_a, &inv, &args.opts(), |_| {})?;
+    methods.push(("RG+ETM (random representations)".into(), etm::predict(&rg, &q, true)));
+    let mut md = format!("# Table III on {} ({} held-out samples, target `{}`)\n\n| method | command MSE | command MAE | expression MSE through ETM-INV |\n|---|---|---|---|\n", t.dataset, te_a.len(), t.target);
+    let mut json = Vec::new();
+    for (name, pred) in &methods {
+        let (mse, mae) = mse_mae(pred, &te_a);
+        let (emse, _) = mse_mae(&etm::predict(&inv, pred, false), &te_e);
+        md.push_str(&format!("| {name} | {mse:.4} | {mae:.4} | {emse:.4} |\n"));
+        json.push(serde_json::json!({"method": name, "command_mse": mse, "command_mae": mae, "expression_mse_via_etm_inv": emse}));
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::write(out.join("table3.md"), &md).context("cannot write table3.md")?;
+    std::fs::write(out.join("table3.json"), serde_json::to_string_pretty(&json)?).context("cannot write table3.json")?;
+    print!("{md}");
+    Ok(())
+}

@@ -315,10 +315,10 @@ fn landmark_fit_of_a_twin_dataset_tracks_the_jaw_command() {
 #[test]
 fn etm_inv_etm_and_table_iii_on_a_twin_dataset() {
     let d = tmp("etm");
-    let o = bin().arg("generate").args(["--samples", "120", "--shard-size", "60", "--size", "96", "--out"]).arg(&d).output().unwrap();
+    let o = bin().arg("generate").args(["--samples", "400", "--shard-size", "100", "--size", "96", "--out"]).arg(&d).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (inv, etm, ev) = (d.join("inv"), d.join("etm"), d.join("eval"));
-    let small = ["--hidden", "64,64", "--epochs", "40", "--patience", "8"];
+    let small = ["--hidden", "128,128", "--epochs", "100", "--patience", "15"];
     let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(&inv).args(small).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(inv.join("config.json")).unwrap()).unwrap();

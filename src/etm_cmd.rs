@@ -146,7 +146,7 @@ fn mse_mae(p: &[Vec<f32>], t: &[Vec<f32>]) -> (f64, f64) {
 
 /// Table III: command MSE/MAE on the held-out 20 % for the ETM and the baselines, plus the
 /// expression error of each method's commands through ETM-INV.
-pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs) -> Result<()> {
+pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &mut facetwin_sim::FaceSim, closed_loop: usize) -> Result<()> {
     let t = read_targets(inv_dir)?;
     let cfg = cfg_of(&t, &args.hidden);
     let inv = etm::load(inv_dir, &cfg.inv_dims())?;
@@ -164,13 +164,67 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs) -> Resul
     let rg_e: Vec<Vec<f32>> = permutation(tr_e.len(), args.seed ^ 0xabc).into_iter().map(|i| tr_e[i].clone()).collect();
     let (rg, _) = etm::train_etm(&cfg, &em_rows(&t, &rg_e), &tr_a, &inv, &args.opts(), |_| {})?;
     methods.push(("RG+ETM (random representations)".into(), etm::predict(&rg, &q, true)));
-    let mut md = format!("# Table III on {} ({} held-out samples, target `{}`)\n\n| method | command MSE | command MAE | expression MSE through ETM-INV |\n|---|---|---|---|\n", t.dataset, te_a.len(), t.target);
+    // Closed loop on the twin: command → settle → landmarks → fit → e, against the target e.
+    let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset))?;
+    let size = ds.metadata(facetwin_recordings::StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px);
+    let nf = crate::fit_cmd::NeutralFit::calibrate(twin, size, true, 0.1, 1.0)?;
+    let k = closed_loop.min(te_a.len());
+    let bar = indicatif::ProgressBar::new((k * methods.len()) as u64);
+    let mut closed = Vec::new();
+    let mut first_faces: Vec<facetwin_sim::RgbImage> = Vec::new();
+    for (m, (_, pred)) in methods.iter().enumerate() {
+        let mut got = Vec::with_capacity(k);
+        for (i, a) in pred.iter().take(k).enumerate() {
+            let mut cmd = facetwin_mjcf::actuators::neutral_command();
+            for (slot, x) in cmd.iter_mut().zip(a) {
+                *slot = f64::from(*x).clamp(0.0, 1.0);
+            }
+            twin.reset();
+            twin.set_command(&cmd)?;
+            twin.settle(&facetwin_sim::SettleOptions::default())?;
+            let lm = twin.landmarks(size, size);
+            let r = nf.fit(&lm.pixels, &lm.visible, &lm.world_m)?;
+            got.push(nf.representation(&r).iter().map(|x| *x as f32).collect::<Vec<f32>>());
+            if m == 0 && i < 4 {
+                first_faces.push(twin.render_rgb(size, size)?);
+            }
+            bar.inc(1);
+        }
+        closed.push(mse_mae(&got, &te_e[..k]).0);
+    }
+    bar.finish_and_clear();
+    let mut md = format!(
+        "# Table III on {} ({} held-out samples, target `{}`)\n\nCommand errors on all held-out samples; expression errors of each method's commands: through ETM-INV, and in closed loop on the twin (command → settle → landmarks → fit → e, first {k} held-out samples).\n\n| method | command MSE | command MAE | expression MSE through ETM-INV | closed-loop expression MSE |\n|---|---|---|---|---|\n",
+        t.dataset,
+        te_a.len(),
+        t.target
+    );
     let mut json = Vec::new();
-    for (name, pred) in &methods {
+    for ((name, pred), cl) in methods.iter().zip(&closed) {
         let (mse, mae) = mse_mae(pred, &te_a);
         let (emse, _) = mse_mae(&etm::predict(&inv, pred, false), &te_e);
-        md.push_str(&format!("| {name} | {mse:.4} | {mae:.4} | {emse:.4} |\n"));
-        json.push(serde_json::json!({"method": name, "command_mse": mse, "command_mae": mae, "expression_mse_via_etm_inv": emse}));
+        md.push_str(&format!("| {name} | {mse:.4} | {mae:.4} | {emse:.4} | {cl:.4} |\n"));
+        json.push(serde_json::json!({"method": name, "command_mse": mse, "command_mae": mae, "expression_mse_via_etm_inv": emse, "closed_loop_expression_mse": cl, "closed_loop_samples": k}));
+    }
+    // Picture: the target face (the dataset's image of the held-out sample) beside the face the
+    // ETM's command gives the twin.
+    let test_index: std::collections::BTreeSet<u64> = t.test.iter().take(first_faces.len()).map(|&i| t.index[i]).collect();
+    let mut pairs = Vec::new();
+    for s in ds.samples(facetwin_recordings::StatusFilter::Only(facetwin_recordings::SampleStatus::Ok)) {
+        let s = s?;
+        if test_index.contains(&s.index) && s.image_format == "png" {
+            pairs.push(crate::image::decode_png(&s.image)?);
+        }
+    }
+    let mut items = Vec::new();
+    for (target, ours) in pairs.into_iter().zip(first_faces) {
+        items.push((target, Vec::new(), Vec::new()));
+        items.push((ours, Vec::new(), Vec::new()));
+    }
+    if !items.is_empty() {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        std::fs::write(out.join("closed_loop.png"), facetwin_sim::encode_png(&crate::faces::contact_sheet(&items, 2))?).context("cannot write closed_loop.png")?;
+        md.push_str("\n`closed_loop.png`: per row, a held-out sample's face (left) and the twin's face under the ETM's command for its expression (right).\n");
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("table3.md"), &md).context("cannot write table3.md")?;

@@ -19,34 +19,64 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use facetwin_models::head::{JOINT_GLOBAL, JOINT_JAW};
 use facetwin_models::{FitOptions, Fitter, embedded};
+
 use facetwin_recordings::{Dataset, SampleStatus, StatusFilter};
+
+/// The fit with the robot's morphology held at its settled neutral face, and that face's own
+/// expression to subtract (see the module docs).
+pub struct NeutralFit {
+    pub model: facetwin_models::HeadModel,
+    pub opts: FitOptions,
+    pub e_neutral: Vec<f64>,
+    pub neutral: facetwin_models::FitResult,
+    use_3d: bool,
+}
+
+impl NeutralFit {
+    /// Settles the twin's neutral face and fits it at `size` px (shape free).
+    pub fn calibrate(twin: &mut facetwin_sim::FaceSim, size: u32, use_3d: bool, lambda_shape: f64, lambda_expression: f64) -> Result<Self> {
+        let model = embedded();
+        let mut opts = FitOptions { lambda_shape, lambda_expression, lambda_pose: 1e-2, ..FitOptions::default() };
+        twin.reset();
+        let r = twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
+        anyhow::ensure!(r.settled, "the twin's neutral face did not settle");
+        let lm = twin.landmarks(size, size);
+        let neutral = Fitter::new(&model).fit(&lm.pixels, &lm.visible, use_3d.then_some(lm.world_m.as_slice()), &opts).context("fitting the robot's neutral face")?;
+        opts.fixed_shape = Some(neutral.params.shape.clone());
+        Ok(Self { e_neutral: neutral.params.expression.clone(), model, opts, neutral, use_3d })
+    }
+
+    /// Fit of one face with the robot's shape held.
+    pub fn fit(&self, px: &[[f64; 2]], visible: &[bool], world: &[[f64; 3]]) -> Result<facetwin_models::FitResult> {
+        Ok(Fitter::new(&self.model).fit(px, visible, self.use_3d.then_some(world), &self.opts)?)
+    }
+
+    /// The ETM representation of a fit: AUs relative to the neutral face, then the jaw angle.
+    pub fn representation(&self, r: &facetwin_models::FitResult) -> Vec<f64> {
+        let mut e: Vec<f64> = r.params.expression.iter().zip(&self.e_neutral).map(|(a, b)| a - b).collect();
+        e.push(r.params.pose.joints_aa_rad[JOINT_JAW][1]);
+        e
+    }
+}
 
 pub fn run(dir: &Path, out: &Path, use_3d: bool, lambda_shape: f64, lambda_expression: f64, twin: &mut facetwin_sim::FaceSim) -> Result<()> {
     let ds = Dataset::open(dir)?;
-    let model = embedded();
-    let fitter = Fitter::new(&model);
-    let mut opts = FitOptions { lambda_shape, lambda_expression, lambda_pose: 1e-2, ..FitOptions::default() };
     // The robot's neutral face, at the dataset's image size.
     let size = ds.metadata(StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px);
-    twin.reset();
-    let r = twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
-    anyhow::ensure!(r.settled, "the twin's neutral face did not settle");
-    let lm = twin.landmarks(size, size);
-    let neutral = fitter.fit(&lm.pixels, &lm.visible, use_3d.then_some(lm.world_m.as_slice()), &opts).context("fitting the robot's neutral face")?;
-    let e_neutral = neutral.params.expression.clone();
-    opts.fixed_shape = Some(neutral.params.shape.clone());
+    let nf = NeutralFit::calibrate(twin, size, use_3d, lambda_shape, lambda_expression)?;
+    let (model, neutral, e_neutral) = (&nf.model, &nf.neutral, &nf.e_neutral);
     let tmp = out.with_extension("jsonl.tmp");
     let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?);
     let names = |e: &[f64]| -> serde_json::Map<String, serde_json::Value> { model.expr_names.iter().zip(e).map(|(k, v)| (k.clone(), serde_json::json!(v))).collect() };
-    writeln!(w, "{}", serde_json::json!({"neutral": true, "rms_px": neutral.rms_px, "expression_raw": names(&e_neutral), "shape": neutral.params.shape}))?;
+    writeln!(w, "{}", serde_json::json!({"neutral": true, "rms_px": neutral.rms_px, "expression_raw": names(e_neutral), "shape": neutral.params.shape}))?;
     let bar = indicatif::ProgressBar::new(ds.len());
     let (mut n, mut rms_sum, mut secs) = (0u64, 0.0, 0.0);
     for meta in ds.metadata(StatusFilter::Only(SampleStatus::Ok)) {
         let s = meta?.sample;
         let t = Instant::now();
-        let r = fitter.fit(&s.landmarks_px, &s.landmarks_visible, use_3d.then_some(s.landmarks_world_m.as_slice()), &opts).with_context(|| format!("sample {}", s.index))?;
+        let r = nf.fit(&s.landmarks_px, &s.landmarks_visible, &s.landmarks_world_m).with_context(|| format!("sample {}", s.index))?;
         secs += t.elapsed().as_secs_f64();
-        let relative: Vec<f64> = r.params.expression.iter().zip(&e_neutral).map(|(a, b)| a - b).collect();
+        let relative: Vec<f64> = r.params.expression.iter().zip(e_neutral).map(|(a, b)| a - b).collect();
         let line = serde_json::json!({
             "index": s.index,
             "status": s.status.as_str(),

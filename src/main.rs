@@ -379,12 +379,17 @@ enum EdmCmd {
 enum EvalCmd {
     /// Table III: command MSE/MAE on the held-out 20 % for the ETM and the RI, RI-10, NN and RG+ETM baselines.
     Etm {
+        #[command(flatten)]
+        model: ModelArg,
         #[arg(long)]
         inv: PathBuf,
         #[arg(long)]
         etm: PathBuf,
         #[arg(long, default_value = "eval_etm")]
         out: PathBuf,
+        /// Held-out samples to run in closed loop on the twin, per method.
+        #[arg(long, default_value_t = 40)]
+        closed_loop: usize,
         #[command(flatten)]
         args: EtmArg,
     },
@@ -688,7 +693,10 @@ fn run() -> Result<()> {
             etm_cmd::train_inv(&dataset, &target, init.as_deref(), &out, &etm.args(), &mut twin)?
         }
         Cmd::Train { cmd: TrainCmd::Etm { inv, out, etm } } => etm_cmd::train_etm(&inv, &out, &etm.args())?,
-        Cmd::Eval { cmd: EvalCmd::Etm { inv, etm, out, args } } => etm_cmd::eval(&inv, &etm, &out, &args.args())?,
+        Cmd::Eval { cmd: EvalCmd::Etm { model, inv, etm, out, closed_loop, args } } => {
+            let mut twin = load(&model)?;
+            etm_cmd::eval(&inv, &etm, &out, &args.args(), &mut twin, closed_loop)?
+        }
         Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,
         Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,
         Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {

@@ -326,11 +326,13 @@ fn etm_inv_etm_and_table_iii_on_a_twin_dataset() {
     assert_eq!(cfg["dataset_manifest_sha256"].as_str().unwrap().len(), 64);
     let o = bin().args(["train", "etm", "--inv"]).arg(&inv).arg("--out").arg(&etm).args(small).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let o = bin().args(["eval", "etm", "--inv"]).arg(&inv).arg("--etm").arg(&etm).arg("--out").arg(&ev).args(small).output().unwrap();
+    let o = bin().args(["eval", "etm", "--closed-loop", "5", "--inv"]).arg(&inv).arg("--etm").arg(&etm).arg("--out").arg(&ev).args(small).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let t: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(ev.join("table3.json")).unwrap()).unwrap();
     let mse = |name: &str| t.iter().find(|r| r["method"].as_str().unwrap().starts_with(name)).unwrap()["command_mse"].as_f64().unwrap();
     assert_eq!(t.len(), 5);
+    assert!(t.iter().all(|r| r["closed_loop_expression_mse"].as_f64().is_some_and(f64::is_finite)), "closed-loop errors for every method");
+    assert!(ev.join("closed_loop.png").exists());
     assert!(mse("ETM") < mse("RI "), "the trained ETM beats its random initialisation: {} vs {}", mse("ETM"), mse("RI "));
     // Fine-tuning starts from a given ETM-INV.
     let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(d.join("tuned")).arg("--init").arg(&inv).args(small).output().unwrap();

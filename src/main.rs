@@ -8,6 +8,7 @@ mod eval;
 mod faces;
 mod fit_cmd;
 mod image;
+mod imitate;
 mod import;
 mod generate;
 
@@ -136,6 +137,25 @@ enum Cmd {
     Edm {
         #[command(subcommand)]
         cmd: EdmCmd,
+    },
+    /// Image(s) → EDM → e → ETM → a → the face (twin by default), through the safety layer.
+    Imitate {
+        #[command(flatten)]
+        model: ModelArg,
+        #[command(flatten)]
+        bus: BusArg,
+        /// One PNG image.
+        #[arg(long, conflicts_with = "dir")]
+        image: Option<PathBuf>,
+        /// A folder of PNG frames (sorted by name).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+        #[arg(long, default_value = "edm")]
+        edm: PathBuf,
+        #[arg(long, default_value = "etm")]
+        etm: PathBuf,
+        #[arg(long, default_value = "imitated")]
+        out: PathBuf,
     },
     /// The paper's evaluation tables.
     Eval {
@@ -696,6 +716,20 @@ fn run() -> Result<()> {
         Cmd::Eval { cmd: EvalCmd::Etm { model, inv, etm, out, closed_loop, args } } => {
             let mut twin = load(&model)?;
             etm_cmd::eval(&inv, &etm, &out, &args.args(), &mut twin, closed_loop)?
+        }
+        Cmd::Imitate { model, bus: b, image, dir, edm, etm, out } => {
+            let frames = match (image, dir) {
+                (Some(i), _) => vec![i],
+                (None, Some(d)) => imitate::frames_in(&d)?,
+                (None, None) => bail!("give --image FILE or --dir DIR"),
+            };
+            let spec = bus::BusSpec::parse(&b.bus)?;
+            let target = if spec == bus::BusSpec::Twin {
+                imitate::Target::Twin(Box::new(facetwin_twin::TwinBus::new(load(&model)?)?))
+            } else {
+                imitate::Target::Bus(bus::open_bus(&spec, b.bus_clock, b.baud, || bail!("not the twin"))?)
+            };
+            imitate::run(&frames, &edm, &etm, target, &out)?;
         }
         Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,
         Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,

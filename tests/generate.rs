@@ -313,7 +313,7 @@ fn landmark_fit_of_a_twin_dataset_tracks_the_jaw_command() {
 }
 
 #[test]
-fn etm_inv_etm_and_table_iii_on_a_twin_dataset() {
+fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     let d = tmp("etm");
     let o = bin().arg("generate").args(["--samples", "400", "--shard-size", "100", "--size", "96", "--out"]).arg(&d).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -334,6 +334,21 @@ fn etm_inv_etm_and_table_iii_on_a_twin_dataset() {
     assert!(t.iter().all(|r| r["closed_loop_expression_mse"].as_f64().is_some_and(f64::is_finite)), "closed-loop errors for every method");
     assert!(ev.join("closed_loop.png").exists());
     assert!(mse("ETM") < mse("RI "), "the trained ETM beats its random initialisation: {} vs {}", mse("ETM"), mse("RI "));
+    // Imitation end to end: a tiny EDM, then image → EDM → e → ETM → a → the twin.
+    let faces = d.join("faces");
+    let o = bin().args(["faces", "generate", "--samples", "20", "--size", "64", "--out"]).arg(&faces).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let edm = d.join("edm");
+    let o = bin().args(["train", "edm"]).arg(&faces).arg("--out").arg(&edm).args(["--epochs", "1", "--width", "8", "--size", "32"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let imitated = d.join("imitated");
+    let o = bin().arg("imitate").arg("--image").arg(faces.join("preview.png")).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(&imitated).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("latency per frame"));
+    assert!(imitated.join("preview_imitated.png").exists());
+    // The ETM-INV folder is not an ETM: a clear error.
+    let o = bin().arg("imitate").arg("--image").arg(faces.join("preview.png")).arg("--edm").arg(&edm).arg("--etm").arg(&inv).arg("--out").arg(&imitated).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not an ETM"));
     // Fine-tuning starts from a given ETM-INV.
     let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(d.join("tuned")).arg("--init").arg(&inv).args(small).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

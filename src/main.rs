@@ -6,6 +6,7 @@ mod edm_cmd;
 mod etm_cmd;
 mod eval;
 mod faces;
+mod experiment;
 mod fit_cmd;
 mod image;
 mod imitate;
@@ -156,6 +157,11 @@ enum Cmd {
         etm: PathBuf,
         #[arg(long, default_value = "imitated")]
         out: PathBuf,
+    },
+    /// Experiments only a twin makes possible.
+    Experiment {
+        #[command(subcommand)]
+        cmd: ExperimentCmd,
     },
     /// The paper's evaluation tables.
     Eval {
@@ -392,6 +398,23 @@ enum EdmCmd {
         model: PathBuf,
         #[arg(long, default_value = "edm_overlay.png")]
         out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum ExperimentCmd {
+    /// ETM-INV pretrained on the twin, fine-tuned with k samples of a described variant robot, vs the variant alone.
+    Sim2real {
+        #[arg(long, default_value = "sim2real")]
+        out: PathBuf,
+        /// Nominal twin samples for pretraining.
+        #[arg(long, default_value_t = 2000)]
+        nominal: u64,
+        /// Variant samples (the last 200 are the test set; k goes up to the rest).
+        #[arg(long, default_value_t = 1200)]
+        variant: u64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
 }
 
@@ -731,6 +754,7 @@ fn run() -> Result<()> {
             };
             imitate::run(&frames, &edm, &etm, target, &out)?;
         }
+        Cmd::Experiment { cmd: ExperimentCmd::Sim2real { out, nominal, variant, seed } } => experiment::sim2real(&out, nominal, variant, seed, &cache_dir())?,
         Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,
         Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,
         Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {

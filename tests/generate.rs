@@ -354,3 +354,19 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn sim2real_experiment_writes_its_table_and_plot() {
+    let d = tmp("s2r");
+    let o = bin().args(["experiment", "sim2real", "--nominal", "150", "--variant", "260", "--out"]).arg(&d).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(d.join("sim2real.json")).unwrap()).unwrap();
+    assert_eq!(rows.iter().map(|r| r["k"].as_u64().unwrap()).collect::<Vec<_>>(), vec![0, 50]);
+    assert!(rows[0]["variant_only_mse"].is_null() && rows[1]["variant_only_mse"].as_f64().is_some());
+    assert!(d.join("sim2real.png").exists() && d.join("sim2real.md").exists());
+    // The variant really is another robot: its model differs from the twin's.
+    let a: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("nominal/manifest.json")).unwrap()).unwrap();
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("variant/manifest.json")).unwrap()).unwrap();
+    assert_ne!(a["model_hashes"], b["model_hashes"]);
+    let _ = std::fs::remove_dir_all(&d);
+}

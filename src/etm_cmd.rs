@@ -30,13 +30,7 @@ fn f32s(v: &[f64]) -> Vec<f32> {
 }
 
 fn permutation(n: usize, seed: u64) -> Vec<usize> {
-    let mut idx: Vec<usize> = (0..n).collect();
-    let mut s = seed ^ 0x9E37_79B9_7F4A_7C15;
-    for i in (1..n).rev() {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        idx.swap(i, ((s >> 33) as usize) % (i + 1));
-    }
-    idx
+    etm::permutation(n, seed)
 }
 
 fn split(n: usize, seed: u64) -> Vec<usize> {

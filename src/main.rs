@@ -299,14 +299,9 @@ struct GenerateArgs {
     /// Settle budget per sample (simulation steps).
     #[arg(long, default_value_t = 200)]
     settle_max_steps: usize,
-    /// Which face: `twin` (default), or `serial:PATH` / `mock` with --camera-cmd for a real collection.
-    #[arg(long, default_value = "twin")]
-    bus: String,
-    /// Clock of a serial bus (see `calibrate`).
-    #[arg(long, value_enum, default_value_t = bus::BusClock::Device)]
-    bus_clock: bus::BusClock,
-    #[arg(long, default_value_t = 1_000_000)]
-    baud: u32,
+    /// The face: the twin (default), or `serial:PATH` / `mock` with --camera-cmd for a real collection.
+    #[command(flatten)]
+    bus: BusArg,
     /// Real collection: shell command that writes one PNG/JPEG of the face to stdout per call.
     #[arg(long)]
     camera_cmd: Option<String>,
@@ -561,9 +556,9 @@ fn load(arg: &ModelArg) -> Result<FaceSim> {
 }
 
 fn run_generate(g: GenerateArgs) -> Result<()> {
-    let spec = bus::BusSpec::parse(&g.bus)?;
+    let spec = bus::BusSpec::parse(&g.bus.bus)?;
     if spec != bus::BusSpec::Twin && g.camera_cmd.is_none() {
-        bail!("--bus {}: a real collection needs a camera source: --camera-cmd CMD (a shell command that writes one PNG or JPEG to stdout)", g.bus);
+        bail!("--bus {}: a real collection needs a camera source: --camera-cmd CMD (a shell command that writes one PNG or JPEG to stdout)", g.bus.bus);
     }
     let src = match (&g.model.model, &g.model.description) {
         (Some(m), _) => generate::ModelSource::Xml(m.clone()),
@@ -610,7 +605,7 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         cache_dir: cache_dir(),
     };
     if let (Some(cmd), true) = (&g.camera_cmd, spec != bus::BusSpec::Twin) {
-        let face = bus::open_bus(&spec, g.bus_clock, g.baud, || bail!("not the twin"))?;
+        let face = bus::open_bus(&spec, g.bus.bus_clock, g.bus.baud, || bail!("not the twin"))?;
         let cfg = generate::GenConfig { model: generate::collect::bus_model_hash(&*face)?, ..cfg };
         generate::collect::run(face, cmd, cfg, g.seed, g.samples, g.shard_size, &opts)?;
         return Ok(());

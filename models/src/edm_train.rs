@@ -69,14 +69,7 @@ pub fn compute_device() -> Device {
 }
 
 fn shuffle(n: usize, seed: u64) -> Vec<usize> {
-    let mut idx: Vec<usize> = (0..n).collect();
-    let mut s = seed ^ 0xA076_1D64_78BD_642F;
-    for i in (1..n).rev() {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        let j = ((s >> 33) as usize) % (i + 1);
-        idx.swap(i, j);
-    }
-    idx
+    crate::etm::permutation(n, seed)
 }
 
 fn batch(data: &TrainData, idx: &[usize], device: &Device) -> (Tensor<4>, Tensor<3>, Tensor<2>) {

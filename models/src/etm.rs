@@ -100,6 +100,12 @@ fn scalar(t: Tensor<1>) -> f64 {
     t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).map_or(f64::NAN, f64::from)
 }
 
+/// A seeded permutation of `0..n` (Fisher-Yates on an LCG): the one shuffle of this crate and of
+/// the commands that split data, so splits are reproducible from the seed alone.
+pub fn permutation(n: usize, seed: u64) -> Vec<usize> {
+    order(n, seed)
+}
+
 fn order(n: usize, seed: u64) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..n).collect();
     let mut s = seed ^ 0xD1B5_4A32_D192_ED03;

@@ -1,5 +1,6 @@
 //! `facetwin train etm-inv|etm`, `facetwin eval etm`: the expression transfer module on a twin
-//! dataset, with targets from the landmark fit (`--target fit`; the EDM target comes next).
+//! dataset, with targets from the landmark fit (`--target fit`) or from the EDM on each sample's
+//! image (`--target edm --edm MODEL`, the paper's way).
 //!
 //! `train etm-inv` writes `targets.json` beside the model (m_robot, the (index, a, e) pairs, and
 //! the 20 % test split, by a seeded shuffle), so `train etm` and `eval etm` use the same pairs
@@ -77,11 +78,56 @@ impl EtmArgs {
     }
 }
 
-pub fn train_inv(dataset: &Path, target: &str, init: Option<&Path>, out: &Path, args: &EtmArgs, twin: &mut facetwin_sim::FaceSim) -> Result<()> {
-    if target != "fit" {
-        bail!("--target {target}: only `fit` is built so far (the EDM target is next)");
+/// ETM pairs with `e` from the EDM on each sample's image (the paper's way): AUs relative to the
+/// EDM's reading of the robot's settled neutral face, then the jaw angle; `m_robot` is the EDM's
+/// morphology of that neutral face.
+fn edm_targets(dataset: &Path, edm_dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<crate::fit_cmd::FitTargets> {
+    let (model, saved) = facetwin_models::edm_train::load(edm_dir)?;
+    let head = facetwin_models::embedded();
+    let ds = facetwin_recordings::Dataset::open(dataset)?;
+    let size = ds.metadata(facetwin_recordings::StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px);
+    twin.reset();
+    twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
+    let mut x = Vec::new();
+    crate::edm_cmd::to_chw(&twin.render_rgb(size, size)?, saved.edm.image_size, &mut x);
+    let neutral = facetwin_models::edm_train::infer(&model, &saved.edm, &head, &x, 1)?.into_iter().next().context("no EDM prediction for the neutral face")?;
+    let mut rows = Vec::new();
+    let mut batch: Vec<(u64, Vec<f64>)> = Vec::new();
+    let mut pixels = Vec::new();
+    let flush = |batch: &mut Vec<(u64, Vec<f64>)>, pixels: &mut Vec<f32>, rows: &mut Vec<(u64, Vec<f64>, Vec<f64>)>| -> Result<()> {
+        let preds = facetwin_models::edm_train::infer(&model, &saved.edm, &head, pixels, batch.len())?;
+        for ((index, a), p) in batch.drain(..).zip(preds) {
+            let mut e: Vec<f64> = p.expression.iter().zip(&neutral.expression).map(|(v, n)| v - n).collect();
+            e.push(p.pose.get(3).copied().unwrap_or(0.0));
+            rows.push((index, a, e));
+        }
+        pixels.clear();
+        Ok(())
+    };
+    for s in ds.samples(facetwin_recordings::StatusFilter::Only(facetwin_recordings::SampleStatus::Ok)) {
+        let s = s?;
+        if s.image_format != "png" {
+            bail!("sample {}: {} image; the EDM target reads PNG", s.index, s.image_format);
+        }
+        crate::edm_cmd::to_chw(&crate::image::decode_png(&s.image)?, saved.edm.image_size, &mut pixels);
+        batch.push((s.index, s.command[..facetwin_mjcf::FACIAL_COUNT].to_vec()));
+        if batch.len() == 64 {
+            flush(&mut batch, &mut pixels, &mut rows)?;
+        }
     }
-    let ft = crate::fit_cmd::fit_targets(dataset, twin)?;
+    if !batch.is_empty() {
+        flush(&mut batch, &mut pixels, &mut rows)?;
+    }
+    Ok(crate::fit_cmd::FitTargets { m_robot: neutral.shape, rows })
+}
+
+pub fn train_inv(dataset: &Path, target: &str, edm: Option<&Path>, init: Option<&Path>, out: &Path, args: &EtmArgs, twin: &mut facetwin_sim::FaceSim) -> Result<()> {
+    let ft = match (target, edm) {
+        ("fit", _) => crate::fit_cmd::fit_targets(dataset, twin)?,
+        ("edm", Some(dir)) => edm_targets(dataset, dir, twin)?,
+        ("edm", None) => bail!("--target edm needs --edm MODEL (a folder from `facetwin train edm`)"),
+        (other, _) => bail!("--target {other}: expected `fit` or `edm`"),
+    };
     if ft.rows.len() < 10 {
         bail!("{}: {} ok samples; ETM training needs at least 10", dataset.display(), ft.rows.len());
     }
@@ -104,7 +150,7 @@ pub fn train_inv(dataset: &Path, target: &str, init: Option<&Path>, out: &Path, 
     let (model, history) = etm::train_inv(&cfg, &train_rows(&t, &t.a, false), &train_rows(&t, &t.e, false), init_model.as_ref(), &args.opts(), progress("ETM-INV"))?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("targets.json"), serde_json::to_string(&t)?).context("cannot write targets.json")?;
-    let config = serde_json::json!({"kind": "etm-inv", "etm": cfg, "train": args.opts(), "target": target, "dataset_manifest_sha256": t.manifest_sha256, "init": init.map(|p| p.display().to_string()), "history": history});
+    let config = serde_json::json!({"kind": "etm-inv", "etm": cfg, "train": args.opts(), "target": target, "edm": edm.map(|p| p.display().to_string()), "dataset_manifest_sha256": t.manifest_sha256, "init": init.map(|p| p.display().to_string()), "history": history});
     etm::save(&model, &config, out)?;
     println!("wrote {} (ETM-INV {:?}, {} training pairs, {} held out)", out.display(), cfg.inv_dims(), t.index.len() - t.test.len(), t.test.len());
     Ok(())
@@ -162,6 +208,21 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &m
     let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset))?;
     let size = ds.metadata(facetwin_recordings::StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px);
     let nf = crate::fit_cmd::NeutralFit::calibrate(twin, size, true, 0.1, 1.0)?;
+    // The closed loop reads e the way the targets were made: the fit, or the EDM.
+    let inv_cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(inv_dir.join("config.json")).context("ETM-INV config.json")?)?;
+    let edm = match (t.target.as_str(), inv_cfg["edm"].as_str()) {
+        ("edm", Some(dir)) => {
+            let (model, saved) = facetwin_models::edm_train::load(Path::new(dir))?;
+            twin.reset();
+            twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
+            let mut x = Vec::new();
+            crate::edm_cmd::to_chw(&twin.render_rgb(size, size)?, saved.edm.image_size, &mut x);
+            let neutral = facetwin_models::edm_train::infer(&model, &saved.edm, &facetwin_models::embedded(), &x, 1)?.into_iter().next().context("EDM on the neutral face")?;
+            Some((model, saved, neutral.expression))
+        }
+        ("edm", None) => bail!("{}: target edm but no EDM recorded in its config", inv_dir.display()),
+        _ => None,
+    };
     let k = closed_loop.min(te_a.len());
     let bar = indicatif::ProgressBar::new((k * methods.len()) as u64);
     let mut closed = Vec::new();
@@ -176,15 +237,27 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &m
             twin.reset();
             twin.set_command(&cmd)?;
             twin.settle(&facetwin_sim::SettleOptions::default())?;
-            let lm = twin.landmarks(size, size);
-            let r = nf.fit(&lm.pixels, &lm.visible, &lm.world_m)?;
-            got.push(nf.representation(&r).iter().map(|x| *x as f32).collect::<Vec<f32>>());
+            let e = match &edm {
+                None => {
+                    let lm = twin.landmarks(size, size);
+                    nf.representation(&nf.fit(&lm.pixels, &lm.visible, &lm.world_m)?)
+                }
+                Some((model, saved, neutral)) => {
+                    let mut x = Vec::new();
+                    crate::edm_cmd::to_chw(&twin.render_rgb(size, size)?, saved.edm.image_size, &mut x);
+                    let p = facetwin_models::edm_train::infer(model, &saved.edm, &facetwin_models::embedded(), &x, 1)?.into_iter().next().context("EDM prediction")?;
+                    let mut e: Vec<f64> = p.expression.iter().zip(neutral).map(|(v, n)| v - n).collect();
+                    e.push(p.pose.get(3).copied().unwrap_or(0.0));
+                    e
+                }
+            };
+            got.push(e.iter().map(|x| *x as f32).collect::<Vec<f32>>());
             if m == 0 && i < 4 {
                 first_faces.push(twin.render_rgb(size, size)?);
             }
             bar.inc(1);
         }
-        closed.push(mse_mae(&got, &te_e[..k]).0);
+        closed.push(if k == 0 { f64::NAN } else { mse_mae(&got, &te_e[..k]).0 });
     }
     bar.finish_and_clear();
     let mut md = format!(
@@ -198,7 +271,7 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &m
         let (mse, mae) = mse_mae(pred, &te_a);
         let (emse, _) = mse_mae(&etm::predict(&inv, pred, false), &te_e);
         md.push_str(&format!("| {name} | {mse:.4} | {mae:.4} | {emse:.4} | {cl:.4} |\n"));
-        json.push(serde_json::json!({"method": name, "command_mse": mse, "command_mae": mae, "expression_mse_via_etm_inv": emse, "closed_loop_expression_mse": cl, "closed_loop_samples": k}));
+        json.push(serde_json::json!({"method": name, "command_mse": mse, "command_mae": mae, "expression_mse_via_etm_inv": emse, "closed_loop_expression_mse": cl.is_finite().then_some(*cl), "closed_loop_samples": k}));
     }
     // Picture: the target face (the dataset's image of the held-out sample) beside the face the
     // ETM's command gives the twin.

@@ -316,9 +316,12 @@ enum TrainCmd {
         #[command(flatten)]
         model: ModelArg,
         dataset: PathBuf,
-        /// Where e comes from: `fit` (the landmark fit on the twin's exact landmarks).
+        /// Where e comes from: `fit` (the landmark fit on the twin's exact landmarks) or `edm` (the EDM on each image).
         #[arg(long, default_value = "fit")]
         target: String,
+        /// The EDM for `--target edm`.
+        #[arg(long)]
+        edm: Option<PathBuf>,
         /// Start from this ETM-INV (fine-tuning a twin-pretrained model).
         #[arg(long)]
         init: Option<PathBuf>,
@@ -726,9 +729,9 @@ fn run() -> Result<()> {
             edm_cmd::train(&faces, &out, &edm_cmd::TrainArgs { depth, width, size, epochs, batch, lr, seed })?
         }
         Cmd::Edm { cmd: EdmCmd::Infer { image, model, out } } => edm_cmd::infer(&image, &model, &out)?,
-        Cmd::Train { cmd: TrainCmd::EtmInv { model, dataset, target, init, out, etm } } => {
+        Cmd::Train { cmd: TrainCmd::EtmInv { model, dataset, target, edm, init, out, etm } } => {
             let mut twin = load(&model)?;
-            etm_cmd::train_inv(&dataset, &target, init.as_deref(), &out, &etm.args(), &mut twin)?
+            etm_cmd::train_inv(&dataset, &target, edm.as_deref(), init.as_deref(), &out, &etm.args(), &mut twin)?
         }
         Cmd::Train { cmd: TrainCmd::Etm { inv, out, etm } } => etm_cmd::train_etm(&inv, &out, &etm.args())?,
         Cmd::Eval { cmd: EvalCmd::Etm { model, inv, etm, out, closed_loop, args } } => {

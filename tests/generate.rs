@@ -349,6 +349,13 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     // The ETM-INV folder is not an ETM: a clear error.
     let o = bin().arg("imitate").arg("--image").arg(faces.join("preview.png")).arg("--edm").arg(&edm).arg("--etm").arg(&inv).arg("--out").arg(&imitated).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not an ETM"));
+    // ETM-INV with e from the EDM on each image (the paper's way); without an EDM it is a clear error.
+    let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--target").arg("edm").arg("--edm").arg(&edm).arg("--out").arg(d.join("inv_edm")).args(small).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("inv_edm/config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["target"], "edm");
+    let o = bin().args(["train", "etm-inv"]).arg(&d).args(["--target", "edm", "--out"]).arg(d.join("never")).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--edm"));
     // Fine-tuning starts from a given ETM-INV.
     let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(d.join("tuned")).arg("--init").arg(&inv).args(small).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -48,7 +48,8 @@ pub enum BusClock {
 }
 
 /// Opens a bus. `load_sim` is called only for the twin.
-pub fn open_bus(spec: &BusSpec, clock: BusClock, baud: u32, load_sim: impl FnOnce() -> Result<FaceSim>) -> Result<Box<dyn FaceBus>> {
+/// `status_timeout_ms`: the longest wait for one status packet on a serial bus.
+pub fn open_bus(spec: &BusSpec, clock: BusClock, baud: u32, status_timeout_ms: u64, load_sim: impl FnOnce() -> Result<FaceSim>) -> Result<Box<dyn FaceBus>> {
     Ok(match spec {
         BusSpec::Twin => Box::new(TwinBus::new(load_sim()?)?),
         BusSpec::Mock => Box::new(MockBus::new().with_rated_hard_stops()),
@@ -58,6 +59,7 @@ pub fn open_bus(spec: &BusSpec, clock: BusClock, baud: u32, load_sim: impl FnOnc
                 BusClock::Device => SerialBusConfig::default(),
                 BusClock::Lockstep => SerialBusConfig::lockstep(),
             };
+            let cfg = SerialBusConfig { status_timeout: std::time::Duration::from_millis(status_timeout_ms.max(1)), ..cfg };
             Box::new(SerialBus::open(port, cfg).with_context(|| format!("no Pengrui face answers on {path} (is `facetwin emulate` running, with the same --clock?)"))?)
         }
     })

@@ -9,7 +9,6 @@ use facetwin_models::edm_train::{self, SavedConfig, TrainData, TrainOptions};
 use facetwin_models::embedded;
 use facetwin_recordings::export::read_safetensors_header;
 use facetwin_sim::RgbImage;
-use sha2::Digest;
 
 /// Bilinear resize into CHW floats in [0, 1].
 pub fn to_chw(img: &RgbImage, size: usize, out: &mut Vec<f32>) {
@@ -28,7 +27,8 @@ pub fn to_chw(img: &RgbImage, size: usize, out: &mut Vec<f32>) {
     out.extend(planes);
 }
 
-fn tensor_bytes<'a>(bytes: &'a [u8], header: &serde_json::Value, start: u64, name: &str) -> Result<&'a [u8]> {
+/// The bytes of tensor `name` of a safetensors file read whole (`start`: the data offset).
+pub fn tensor_bytes<'a>(bytes: &'a [u8], header: &serde_json::Value, start: u64, name: &str) -> Result<&'a [u8]> {
     let t = header.get(name).with_context(|| format!("faces file has no tensor `{name}`"))?;
     let off = t["data_offsets"].as_array().context("offsets")?;
     let (a, b) = (start + off[0].as_u64().context("offset")?, start + off[1].as_u64().context("offset")?);
@@ -40,7 +40,7 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
     let path = dir.join("faces.safetensors");
     let (header, start) = read_safetensors_header(&path)?;
     let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let hash: String = sha2::Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+    let hash = facetwin_recordings::fsutil::sha256_hex(&bytes);
     let lm: Vec<f32> = tensor_bytes(&bytes, &header, start, "landmarks_px")?.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
     let vis = tensor_bytes(&bytes, &header, start, "landmarks_visible")?;
     let off: Vec<u64> = tensor_bytes(&bytes, &header, start, "image_offsets")?.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
@@ -112,4 +112,56 @@ pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
     std::fs::write(overlay, facetwin_sim::encode_png(&sheet)?).with_context(|| format!("cannot write {}", overlay.display()))?;
     println!("wrote {} (reconstructed landmarks over the image)", overlay.display());
     Ok(())
+}
+
+/// An EDM read as the ETM's representation: AUs relative to a neutral face's, then the jaw angle.
+/// The neutral is zero for human faces ([`EdmReader::load`]) or the EDM's reading of the twin's
+/// settled neutral face ([`EdmReader::relative_to_twin`]).
+pub struct EdmReader {
+    model: facetwin_models::edm::Edm,
+    pub saved: SavedConfig,
+    head: facetwin_models::HeadModel,
+    neutral_expression: Vec<f64>,
+    /// The EDM's morphology of the neutral face (empty for [`EdmReader::load`]).
+    pub neutral_shape: Vec<f64>,
+}
+
+impl EdmReader {
+    pub fn load(dir: &Path) -> Result<Self> {
+        let (model, saved) = edm_train::load(dir)?;
+        let e = saved.edm.expr_dims;
+        Ok(Self { model, saved, head: embedded(), neutral_expression: vec![0.0; e], neutral_shape: Vec::new() })
+    }
+
+    /// Makes readings relative to the twin's settled neutral face rendered at `size` px.
+    pub fn relative_to_twin(mut self, twin: &mut facetwin_sim::FaceSim, size: u32) -> Result<Self> {
+        twin.reset();
+        twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
+        let p = self.predict(&[twin.render_rgb(size, size)?])?.into_iter().next().context("no EDM prediction for the neutral face")?;
+        self.neutral_expression = p.expression;
+        self.neutral_shape = p.shape;
+        Ok(self)
+    }
+
+    /// The EDM's predictions for images of any size.
+    pub fn predict(&self, images: &[RgbImage]) -> Result<Vec<edm_train::Prediction>> {
+        let mut x = Vec::new();
+        for img in images {
+            to_chw(img, self.saved.edm.image_size, &mut x);
+        }
+        Ok(edm_train::infer(&self.model, &self.saved.edm, &self.head, &x, images.len())?)
+    }
+
+    /// The representation of each image.
+    pub fn read(&self, images: &[RgbImage]) -> Result<Vec<Vec<f64>>> {
+        Ok(self
+            .predict(images)?
+            .into_iter()
+            .map(|p| {
+                let mut e: Vec<f64> = p.expression.iter().zip(&self.neutral_expression).map(|(v, n)| v - n).collect();
+                e.push(p.pose.get(3).copied().unwrap_or(0.0));
+                e
+            })
+            .collect())
+    }
 }

@@ -30,21 +30,16 @@ fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|x| *x as f32).collect()
 }
 
-fn permutation(n: usize, seed: u64) -> Vec<usize> {
-    etm::permutation(n, seed)
-}
-
 fn split(n: usize, seed: u64) -> Vec<usize> {
-    let mut test: Vec<usize> = permutation(n, seed)[..n / 5].to_vec();
+    let mut test: Vec<usize> = etm::permutation(n, seed)[..n / 5].to_vec();
     test.sort_unstable();
     test
 }
 
 fn manifest_hash(dir: &Path) -> Result<String> {
-    use sha2::Digest;
     let p = dir.join("manifest.json");
     let b = std::fs::read(&p).with_context(|| format!("{}: not a dataset (no manifest.json)", dir.display()))?;
-    Ok(sha2::Sha256::digest(&b).iter().map(|x| format!("{x:02x}")).collect())
+    Ok(facetwin_recordings::fsutil::sha256_hex(&b))
 }
 
 fn read_targets(dir: &Path) -> Result<Targets> {
@@ -82,26 +77,16 @@ impl EtmArgs {
 /// EDM's reading of the robot's settled neutral face, then the jaw angle; `m_robot` is the EDM's
 /// morphology of that neutral face.
 fn edm_targets(dataset: &Path, edm_dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<crate::fit_cmd::FitTargets> {
-    let (model, saved) = facetwin_models::edm_train::load(edm_dir)?;
-    let head = facetwin_models::embedded();
     let ds = facetwin_recordings::Dataset::open(dataset)?;
-    let size = ds.metadata(facetwin_recordings::StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px);
-    twin.reset();
-    twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
-    let mut x = Vec::new();
-    crate::edm_cmd::to_chw(&twin.render_rgb(size, size)?, saved.edm.image_size, &mut x);
-    let neutral = facetwin_models::edm_train::infer(&model, &saved.edm, &head, &x, 1)?.into_iter().next().context("no EDM prediction for the neutral face")?;
+    let edm = crate::edm_cmd::EdmReader::load(edm_dir)?.relative_to_twin(twin, crate::fit_cmd::image_size(&ds)?)?;
     let mut rows = Vec::new();
     let mut batch: Vec<(u64, Vec<f64>)> = Vec::new();
-    let mut pixels = Vec::new();
-    let flush = |batch: &mut Vec<(u64, Vec<f64>)>, pixels: &mut Vec<f32>, rows: &mut Vec<(u64, Vec<f64>, Vec<f64>)>| -> Result<()> {
-        let preds = facetwin_models::edm_train::infer(&model, &saved.edm, &head, pixels, batch.len())?;
-        for ((index, a), p) in batch.drain(..).zip(preds) {
-            let mut e: Vec<f64> = p.expression.iter().zip(&neutral.expression).map(|(v, n)| v - n).collect();
-            e.push(p.pose.get(3).copied().unwrap_or(0.0));
+    let mut images = Vec::new();
+    let mut flush = |batch: &mut Vec<(u64, Vec<f64>)>, images: &mut Vec<facetwin_sim::RgbImage>| -> Result<()> {
+        for ((index, a), e) in batch.drain(..).zip(edm.read(images)?) {
             rows.push((index, a, e));
         }
-        pixels.clear();
+        images.clear();
         Ok(())
     };
     for s in ds.samples(facetwin_recordings::StatusFilter::Only(facetwin_recordings::SampleStatus::Ok)) {
@@ -109,16 +94,15 @@ fn edm_targets(dataset: &Path, edm_dir: &Path, twin: &mut facetwin_sim::FaceSim)
         if s.image_format != "png" {
             bail!("sample {}: {} image; the EDM target reads PNG", s.index, s.image_format);
         }
-        crate::edm_cmd::to_chw(&crate::image::decode_png(&s.image)?, saved.edm.image_size, &mut pixels);
+        images.push(crate::image::decode_png(&s.image)?);
         batch.push((s.index, s.command[..facetwin_mjcf::FACIAL_COUNT].to_vec()));
         if batch.len() == 64 {
-            flush(&mut batch, &mut pixels, &mut rows)?;
+            flush(&mut batch, &mut images)?;
         }
     }
-    if !batch.is_empty() {
-        flush(&mut batch, &mut pixels, &mut rows)?;
-    }
-    Ok(crate::fit_cmd::FitTargets { m_robot: neutral.shape, rows })
+    flush(&mut batch, &mut images)?;
+    drop(flush);
+    Ok(crate::fit_cmd::FitTargets { m_robot: edm.neutral_shape.clone(), rows })
 }
 
 pub fn train_inv(dataset: &Path, target: &str, edm: Option<&Path>, init: Option<&Path>, out: &Path, args: &EtmArgs, twin: &mut facetwin_sim::FaceSim) -> Result<()> {
@@ -172,7 +156,8 @@ pub fn train_etm(inv_dir: &Path, out: &Path, args: &EtmArgs) -> Result<()> {
     Ok(())
 }
 
-fn mse_mae(p: &[Vec<f32>], t: &[Vec<f32>]) -> (f64, f64) {
+/// Mean squared and absolute error over all entries.
+pub fn mse_mae(p: &[Vec<f32>], t: &[Vec<f32>]) -> (f64, f64) {
     let (mut se, mut ae, mut n) = (0.0, 0.0, 0usize);
     for (a, b) in p.iter().zip(t) {
         for (x, y) in a.iter().zip(b) {
@@ -201,25 +186,18 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &m
     methods.push(("RI-10 (10 cycles = epochs)".into(), etm::predict(&ri10, &q, true)));
     methods.push(("NN (nearest training e)".into(), etm::nearest_neighbour(&tr_e, &tr_a, &te_e)));
     // RG+ETM: trained on random representations (the training e's shuffled across samples).
-    let rg_e: Vec<Vec<f32>> = permutation(tr_e.len(), args.seed ^ 0xabc).into_iter().map(|i| tr_e[i].clone()).collect();
+    let rg_e: Vec<Vec<f32>> = etm::permutation(tr_e.len(), args.seed ^ 0xabc).into_iter().map(|i| tr_e[i].clone()).collect();
     let (rg, _) = etm::train_etm(&cfg, &em_rows(&t, &rg_e), &tr_a, &inv, &args.opts(), |_| {})?;
     methods.push(("RG+ETM (random representations)".into(), etm::predict(&rg, &q, true)));
     // Closed loop on the twin: command → settle → landmarks → fit → e, against the target e.
     let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset))?;
     let size = ds.metadata(facetwin_recordings::StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px);
-    let nf = crate::fit_cmd::NeutralFit::calibrate(twin, size, true, 0.1, 1.0)?;
+    let head = facetwin_models::embedded();
+    let nf = crate::fit_cmd::NeutralFit::calibrate(&head, twin, size, true, crate::fit_cmd::LAMBDA_SHAPE, crate::fit_cmd::LAMBDA_EXPRESSION)?;
     // The closed loop reads e the way the targets were made: the fit, or the EDM.
     let inv_cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(inv_dir.join("config.json")).context("ETM-INV config.json")?)?;
     let edm = match (t.target.as_str(), inv_cfg["edm"].as_str()) {
-        ("edm", Some(dir)) => {
-            let (model, saved) = facetwin_models::edm_train::load(Path::new(dir))?;
-            twin.reset();
-            twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
-            let mut x = Vec::new();
-            crate::edm_cmd::to_chw(&twin.render_rgb(size, size)?, saved.edm.image_size, &mut x);
-            let neutral = facetwin_models::edm_train::infer(&model, &saved.edm, &facetwin_models::embedded(), &x, 1)?.into_iter().next().context("EDM on the neutral face")?;
-            Some((model, saved, neutral.expression))
-        }
+        ("edm", Some(dir)) => Some(crate::edm_cmd::EdmReader::load(Path::new(dir))?.relative_to_twin(twin, size)?),
         ("edm", None) => bail!("{}: target edm but no EDM recorded in its config", inv_dir.display()),
         _ => None,
     };
@@ -242,14 +220,7 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &m
                     let lm = twin.landmarks(size, size);
                     nf.representation(&nf.fit(&lm.pixels, &lm.visible, &lm.world_m)?)
                 }
-                Some((model, saved, neutral)) => {
-                    let mut x = Vec::new();
-                    crate::edm_cmd::to_chw(&twin.render_rgb(size, size)?, saved.edm.image_size, &mut x);
-                    let p = facetwin_models::edm_train::infer(model, &saved.edm, &facetwin_models::embedded(), &x, 1)?.into_iter().next().context("EDM prediction")?;
-                    let mut e: Vec<f64> = p.expression.iter().zip(neutral).map(|(v, n)| v - n).collect();
-                    e.push(p.pose.get(3).copied().unwrap_or(0.0));
-                    e
-                }
+                Some(reader) => reader.read(&[twin.render_rgb(size, size)?])?.into_iter().next().context("EDM prediction")?,
             };
             got.push(e.iter().map(|x| *x as f32).collect::<Vec<f32>>());
             if m == 0 && i < 4 {

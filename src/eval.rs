@@ -31,11 +31,9 @@ const COLOURS: [([u8; 3], &str); 7] = [
 ];
 
 fn tensor_f32(bytes: &[u8], header: &serde_json::Value, start: u64, name: &str) -> Result<(Vec<usize>, Vec<f64>)> {
-    let t = header.get(name).with_context(|| format!("faces file has no tensor `{name}`"))?;
+    let raw = crate::edm_cmd::tensor_bytes(bytes, header, start, name)?;
+    let t = &header[name];
     let shape: Vec<usize> = t["shape"].as_array().context("shape")?.iter().filter_map(|x| x.as_u64()).map(|x| x as usize).collect();
-    let off = t["data_offsets"].as_array().context("offsets")?;
-    let (a, b) = (start + off[0].as_u64().context("offset")?, start + off[1].as_u64().context("offset")?);
-    let raw = bytes.get(a as usize..b as usize).context("tensor outside the file")?;
     let v = match t["dtype"].as_str() {
         Some("F32") => raw.chunks_exact(4).map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]]))).collect(),
         Some("U8") => raw.iter().map(|&x| f64::from(x)).collect(),

@@ -40,7 +40,7 @@ fn dataset(desc: &Description, out: &Path, samples: u64, seed: u64, cache: &Path
         settle_max_steps: 200,
         settle_speed_tol: facetwin_sim::SettleOptions::default().speed_tol,
         randomise: RandomiseConfig::default(),
-        model: facetwin_mjcf::generate(desc)?.model_hash,
+        model: String::new(),
     };
     let opts = RunOptions { out: out.to_path_buf(), workers: std::thread::available_parallelism().map_or(1, |n| n.get()), resume: out.join("manifest.json").exists(), force: false, partition: (0, 1), rerun: None, cache_dir: cache.to_path_buf() };
     crate::generate::run(cfg, seed, samples, 100, &ModelSource::Description(desc.clone()), &opts)?;
@@ -56,14 +56,7 @@ fn pairs(dir: &Path, desc: &Description, cache: &Path) -> Result<(Vec<Vec<f32>>,
 }
 
 fn mse(p: &[Vec<f32>], t: &[Vec<f32>]) -> f64 {
-    let (mut s, mut n) = (0.0, 0usize);
-    for (a, b) in p.iter().zip(t) {
-        for (x, y) in a.iter().zip(b) {
-            s += f64::from((x - y) * (x - y));
-            n += 1;
-        }
-    }
-    s / n.max(1) as f64
+    crate::etm_cmd::mse_mae(p, t).0
 }
 
 pub fn sim2real(out: &Path, nominal_samples: u64, variant_samples: u64, seed: u64, cache: &Path) -> Result<()> {

@@ -133,12 +133,9 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
         let eyes = [0.0, face.pose.eye_pitch_rad, face.pose.eye_yaw_rad];
         p.pose.joints_aa_rad[JOINT_EYE_LEFT] = eyes;
         p.pose.joints_aa_rad[JOINT_EYE_RIGHT] = eyes;
-        let verts = model.vertices(&p)?;
-        // Where this morphology puts the mouth (shape only), for the twin's rigid cavity and teeth.
-        let shaped_only = model.vertices(&HeadParams { shape: face.params.shape.clone(), ..model.zero_params() })?;
+        let (verts, l3, has) = model.vertices_and_landmarks(&p)?;
         let mut pose_h = face.pose;
-        pose_h.mouth_offset_m = mouth_offset(&model, &shaped_only, &mouth);
-        let (l3, has) = model.landmarks_3d(&p)?;
+        pose_h.mouth_offset_m = mouth_offset(&model, &face.params.shape, &mouth);
         let look = randomise::draw_look(opts.randomise, &mut sample_rng(opts.seed, PURPOSE_LOOK, i as u64));
         sim.set_appearance(&look.appearance)?;
         sim.set_human_face(&verts, &pose_h)?;
@@ -154,21 +151,19 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
         let mut px = Vec::with_capacity(70);
         let mut vis = Vec::with_capacity(70);
         for (k, q) in l3.iter().enumerate() {
-            let (uv, depth) = cam.project(*q);
-            let inside = depth > 0.0 && uv[0] >= 0.0 && uv[1] >= 0.0 && uv[0] < f64::from(size) && uv[1] < f64::from(size);
-            let facing = match &model.landmarks[k] {
+            // The normal of the landmark's triangle; joint landmarks (pupils) face the camera.
+            let normal = match &model.landmarks[k] {
                 facetwin_models::LandmarkEmbedding::Mesh { face: f, .. } => {
                     let t = model.faces[*f].map(|x| verts[x as usize]);
                     let e1 = [t[1][0] - t[0][0], t[1][1] - t[0][1], t[1][2] - t[0][2]];
                     let e2 = [t[2][0] - t[0][0], t[2][1] - t[0][1], t[2][2] - t[0][2]];
-                    let nrm = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
-                    let to_cam = [cam.world_from_camera_pos[0] - q[0], cam.world_from_camera_pos[1] - q[1], cam.world_from_camera_pos[2] - q[2]];
-                    nrm[0] * to_cam[0] + nrm[1] * to_cam[1] + nrm[2] * to_cam[2] > 0.0
+                    [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]]
                 }
-                _ => true,
+                _ => [cam.world_from_camera_pos[0] - q[0], cam.world_from_camera_pos[1] - q[1], cam.world_from_camera_pos[2] - q[2]],
             };
+            let (uv, seen) = cam.sees(*q, normal);
             px.push(uv);
-            vis.push(has[k] && inside && facing);
+            vis.push(has[k] && seen);
         }
         f32s(&mut shape, &face.params.shape);
         f32s(&mut expr, &face.params.expression);
@@ -224,15 +219,15 @@ fn mouth_vertices(model: &HeadModel) -> Vec<usize> {
     model.template_m.iter().enumerate().filter(|(_, p)| p[1].abs() < half_w && (p[2] - mid_z).abs() < 0.01).map(|(i, _)| i).collect()
 }
 
-/// Mean displacement of the mouth vertices from the template.
-fn mouth_offset(model: &HeadModel, verts: &[[f64; 3]], mouth: &[usize]) -> [f64; 3] {
+/// Mean displacement of the mouth vertices by the morphology `shape` (its blend shapes only).
+fn mouth_offset(model: &HeadModel, shape: &[f64], mouth: &[usize]) -> [f64; 3] {
     if mouth.is_empty() {
         return [0.0; 3];
     }
     let mut o = [0.0; 3];
     for &i in mouth {
-        for d in 0..3 {
-            o[d] += verts[i][d] - model.template_m[i][d];
+        for (d, od) in o.iter_mut().enumerate() {
+            *od += shape.iter().enumerate().map(|(j, m)| model.shape_dirs[(3 * i + d, j)] * m).sum::<f64>();
         }
     }
     o.map(|x| x / mouth.len() as f64)

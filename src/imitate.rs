@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use facetwin_mjcf::FACIAL_COUNT;
-use facetwin_models::{edm_train, embedded, etm};
+use facetwin_models::etm;
 use facetwin_sim::SettleOptions;
 use facetwin_twin::bus::run_until_settled;
 use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, TwinBus};
@@ -39,12 +39,11 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
     if images.is_empty() {
         bail!("no input images (--image FILE or --dir DIR with PNG files)");
     }
-    let (edm, edm_saved) = edm_train::load(edm_dir)?;
+    let edm = crate::edm_cmd::EdmReader::load(edm_dir)?;
     let (etm_model, etm_cfg, m_robot) = load_etm(etm_dir)?;
-    if etm_cfg.e_dims != edm_saved.edm.expr_dims + 1 || etm_cfg.m_dims != m_robot.len() {
-        bail!("the ETM expects e of {} values (+{} morphology); the EDM gives {} AUs + jaw", etm_cfg.e_dims, etm_cfg.m_dims, edm_saved.edm.expr_dims);
+    if etm_cfg.e_dims != edm.saved.edm.expr_dims + 1 || etm_cfg.m_dims != m_robot.len() {
+        bail!("the ETM expects e of {} values (+{} morphology); the EDM gives {} AUs + jaw", etm_cfg.e_dims, etm_cfg.m_dims, edm.saved.edm.expr_dims);
     }
-    let head = embedded();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let (mut twin, mut bus) = match target {
         Target::Twin(t) => (Some(Safe::new(*t, SafetyConfig::default())?), None),
@@ -55,14 +54,10 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
         let t0 = Instant::now();
         let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
         let img = crate::image::decode_png(&bytes).with_context(|| format!("{}: only PNG frames are read", path.display()))?;
-        let mut x = Vec::new();
-        crate::edm_cmd::to_chw(&img, edm_saved.edm.image_size, &mut x);
         let t1 = Instant::now();
-        let p = edm_train::infer(&edm, &edm_saved.edm, &head, &x, 1)?;
-        let Some(p) = p.first() else { bail!("no EDM prediction") };
+        let e = edm.read(std::slice::from_ref(&img))?.into_iter().next().context("no EDM prediction")?;
         let t2 = Instant::now();
-        let mut e: Vec<f32> = p.expression.iter().map(|v| *v as f32).collect();
-        e.push(p.pose.get(3).copied().unwrap_or(0.0) as f32);
+        let mut e: Vec<f32> = e.iter().map(|v| *v as f32).collect();
         e.extend(&m_robot);
         let a = etm::predict(&etm_model, &[e], true);
         let Some(a) = a.first() else { bail!("no ETM prediction") };

@@ -180,10 +180,10 @@ enum Cmd {
         #[arg(long)]
         only_2d: bool,
         /// Prior weight on the shape components (px² per unit²; one unit = one standard deviation).
-        #[arg(long, default_value_t = 0.1)]
+        #[arg(long, default_value_t = fit_cmd::LAMBDA_SHAPE)]
         lambda_shape: f64,
         /// Prior weight on the action units (px² per unit²; one unit = a full AU).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = fit_cmd::LAMBDA_EXPRESSION)]
         lambda_expression: f64,
     },
     /// Measure settle and render times (prints figures).
@@ -209,6 +209,9 @@ struct BusArg {
     /// Baud rate of a serial bus.
     #[arg(long, default_value_t = 1_000_000)]
     baud: u32,
+    /// Longest wait for one status packet on a serial bus (ms); raise it for an emulator on a busy machine.
+    #[arg(long, default_value_t = 20)]
+    bus_timeout_ms: u64,
 }
 
 #[derive(clap::Args, Clone, Default)]
@@ -568,14 +571,6 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         (None, Some(d)) => generate::ModelSource::Description(Description::from_file(d)?),
         (None, None) => generate::ModelSource::Description(Description::embedded()),
     };
-    let model_hash = match &src {
-        generate::ModelSource::Xml(p) => {
-            use sha2::Digest;
-            let bytes = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
-            sha2::Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
-        }
-        generate::ModelSource::Description(d) => facetwin_mjcf::generate(d)?.model_hash,
-    };
     let cfg = generate::GenConfig {
         sampler: generate::sampler::SamplerConfig {
             strategy: g.strategy,
@@ -592,7 +587,7 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         settle_max_steps: g.settle_max_steps,
         settle_speed_tol: SettleOptions::default().speed_tol,
         randomise: generate::randomise::RandomiseConfig::parse(&g.randomise)?,
-        model: model_hash,
+        model: String::new(),
     };
     let workers = g.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     if workers == 0 {
@@ -608,8 +603,7 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         cache_dir: cache_dir(),
     };
     if let (Some(cmd), true) = (&g.camera_cmd, spec != bus::BusSpec::Twin) {
-        let face = bus::open_bus(&spec, g.bus.bus_clock, g.bus.baud, || bail!("not the twin"))?;
-        let cfg = generate::GenConfig { model: generate::collect::bus_model_hash(&*face)?, ..cfg };
+        let face = bus::open_bus(&spec, g.bus.bus_clock, g.bus.baud, g.bus.bus_timeout_ms, || bail!("not the twin"))?;
         generate::collect::run(face, cmd, cfg, g.seed, g.samples, g.shard_size, &opts)?;
         return Ok(());
     }
@@ -712,7 +706,7 @@ fn run() -> Result<()> {
         Cmd::Calibrate { model, bus: b, out, robot_id, date, only } => {
             let spec = bus::BusSpec::parse(&b.bus)?;
             let date = date.unwrap_or_else(bus::today_utc);
-            let face = bus::open_bus(&spec, b.bus_clock, b.baud, || load(&model))?;
+            let face = bus::open_bus(&spec, b.bus_clock, b.baud, b.bus_timeout_ms, || load(&model))?;
             bus::run_calibrate(face, &only, &robot_id, &date, &out)?;
         }
         Cmd::Emulate { model, kinematic, clock, for_secs } => {
@@ -748,7 +742,7 @@ fn run() -> Result<()> {
             let target = if spec == bus::BusSpec::Twin {
                 imitate::Target::Twin(Box::new(facetwin_twin::TwinBus::new(load(&model)?)?))
             } else {
-                imitate::Target::Bus(bus::open_bus(&spec, b.bus_clock, b.baud, || bail!("not the twin"))?)
+                imitate::Target::Bus(bus::open_bus(&spec, b.bus_clock, b.baud, b.bus_timeout_ms, || bail!("not the twin"))?)
             };
             imitate::run(&frames, &edm, &etm, target, &out)?;
         }

@@ -38,7 +38,7 @@ fn calibrate_over_the_serial_bus_against_the_kinematic_emulator() {
     let (_emu, pty) = start_emulator(&["--kinematic", "--clock", "lockstep"]);
     let out = std::env::temp_dir().join(format!("facetwin-cal-kin-{}.json", std::process::id()));
     let st = Command::new(env!("CARGO_BIN_EXE_facetwin"))
-        .args(["calibrate", "--bus", &format!("serial:{pty}"), "--bus-clock", "lockstep", "--robot-id", "virtual-1", "--date", "2026-12-12"])
+        .args(["calibrate", "--bus-timeout-ms", "250", "--bus", &format!("serial:{pty}"), "--bus-clock", "lockstep", "--robot-id", "virtual-1", "--date", "2026-12-12"])
         .args(["--only", "jaw_open,neck_yaw", "--out", out.to_str().unwrap()])
         .output()
         .unwrap();
@@ -60,7 +60,7 @@ fn calibrate_over_the_serial_bus_against_the_mujoco_twin_in_real_time() {
     let (_emu, pty) = start_emulator(&[]);
     let out = std::env::temp_dir().join(format!("facetwin-cal-twin-{}.json", std::process::id()));
     let st = Command::new(env!("CARGO_BIN_EXE_facetwin"))
-        .args(["calibrate", "--bus", &format!("serial:{pty}"), "--only", "brow_inner_raise_l", "--out", out.to_str().unwrap()])
+        .args(["calibrate", "--bus-timeout-ms", "250", "--bus", &format!("serial:{pty}"), "--only", "brow_inner_raise_l", "--out", out.to_str().unwrap()])
         .output()
         .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
@@ -100,7 +100,7 @@ fn generate_collects_from_a_serial_bus_with_a_camera_command() {
     let cam = format!("cat {}", png_path.display());
     let run = |extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_facetwin"))
-            .args(["generate", "--samples", "6", "--shard-size", "3", "--bus", &format!("serial:{pty}"), "--bus-clock", "lockstep", "--out"])
+            .args(["generate", "--samples", "6", "--shard-size", "3", "--bus-timeout-ms", "250", "--bus", &format!("serial:{pty}"), "--bus-clock", "lockstep", "--out"])
             .arg(&out)
             .args(extra)
             .output()

@@ -68,10 +68,6 @@ pub fn compute_device() -> Device {
     Device::default()
 }
 
-fn shuffle(n: usize, seed: u64) -> Vec<usize> {
-    crate::etm::permutation(n, seed)
-}
-
 fn batch(data: &TrainData, idx: &[usize], device: &Device) -> (Tensor<4>, Tensor<3>, Tensor<2>) {
     let px = 3 * data.size * data.size;
     let mut img = Vec::with_capacity(idx.len() * px);
@@ -118,14 +114,14 @@ pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOp
     let lm = DiffLandmarks::new(head, &ad);
     let lm_valid = DiffLandmarks::new(head, &device);
     let mut optim = AdamConfig::new().init();
-    let order = shuffle(data.n, opts.seed);
+    let order = crate::etm::permutation(data.n, opts.seed);
     let n_val = ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
     let (val, tr) = order.split_at(n_val);
     let mut history = Vec::new();
     let mut done = 0;
     for epoch in 0..opts.epochs {
         let t0 = Instant::now();
-        let ep_order: Vec<usize> = shuffle(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1)).into_iter().map(|k| tr[k]).collect();
+        let ep_order: Vec<usize> = crate::etm::permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1)).into_iter().map(|k| tr[k]).collect();
         let (mut sum_loss, mut sum_ldk, mut batches) = (0.0, 0.0, 0usize);
         for chunk in ep_order.chunks(opts.batch.max(1)) {
             let (x, t, v) = batch(data, chunk, &ad);

@@ -103,10 +103,6 @@ fn scalar(t: Tensor<1>) -> f64 {
 /// A seeded permutation of `0..n` (Fisher-Yates on an LCG): the one shuffle of this crate and of
 /// the commands that split data, so splits are reproducible from the seed alone.
 pub fn permutation(n: usize, seed: u64) -> Vec<usize> {
-    order(n, seed)
-}
-
-fn order(n: usize, seed: u64) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..n).collect();
     let mut s = seed ^ 0xD1B5_4A32_D192_ED03;
     for i in (1..n).rev() {
@@ -142,7 +138,7 @@ fn fit_mlp(mut model: Mlp, x: &[Vec<f32>], y: &[Vec<f32>], obj: &Objective, sigm
     if x.len() != y.len() || x.len() < 2 {
         return Err(ModelsError::BadParams { what: "training pairs", expected: "at least 2 inputs with one target each".into(), got: format!("{} inputs, {} targets", x.len(), y.len()) });
     }
-    let idx = order(x.len(), opts.seed);
+    let idx = permutation(x.len(), opts.seed);
     let n_val = (x.len() / 10).max(1);
     let (val, tr) = idx.split_at(n_val);
     let mut optim = AdamConfig::new().init();
@@ -152,7 +148,7 @@ fn fit_mlp(mut model: Mlp, x: &[Vec<f32>], y: &[Vec<f32>], obj: &Objective, sigm
     let val_x: Vec<&[f32]> = val.iter().map(|&i| x[i].as_slice()).collect();
     let val_y: Vec<&[f32]> = val.iter().map(|&i| y[i].as_slice()).collect();
     for epoch in 0..opts.epochs {
-        let ep = order(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1));
+        let ep = permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1));
         let (mut sum, mut k) = (0.0, 0);
         for chunk in ep.chunks(opts.batch.max(1)) {
             let bx: Vec<&[f32]> = chunk.iter().map(|&j| x[tr[j]].as_slice()).collect();

@@ -195,14 +195,7 @@ impl HeadModel {
 
     /// Posed vertices (metres, head frame).
     pub fn vertices(&self, p: &HeadParams) -> Result<Vec<[f64; 3]>> {
-        self.check(p)?;
-        let mut v = self.shaped(p);
-        let rest = self.joint_rest(&v);
-        if let Some(pd) = &self.pose_dirs {
-            v += pd * self.pose_feature(&p.pose);
-        }
-        let t = self.joint_transforms(&p.pose, &rest);
-        Ok((0..self.vertex_count()).map(|i| self.skin_point(&t, i, Vector3::new(v[3 * i], v[3 * i + 1], v[3 * i + 2])).into()).collect())
+        self.vertices_and_landmarks(p).map(|(v, _, _)| v)
     }
 
     /// LBS of one point with vertex `i`'s weights.
@@ -219,10 +212,21 @@ impl HeadModel {
 
     /// The 70 landmarks in 3D (metres, head frame) and whether the model has each.
     pub fn landmarks_3d(&self, p: &HeadParams) -> Result<(Vec<[f64; 3]>, Vec<bool>)> {
-        let verts = self.vertices(p)?;
-        let rest = self.joint_rest(&self.shaped(p));
+        self.vertices_and_landmarks(p).map(|(_, l, has)| (l, has))
+    }
+
+    /// Posed vertices and the landmarks on them, from one evaluation of the model.
+    pub fn vertices_and_landmarks(&self, p: &HeadParams) -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<bool>)> {
+        self.check(p)?;
+        let mut v = self.shaped(p);
+        let rest = self.joint_rest(&v);
+        if let Some(pd) = &self.pose_dirs {
+            v += pd * self.pose_feature(&p.pose);
+        }
         let t = self.joint_transforms(&p.pose, &rest);
-        Ok(self.landmarks_from(&verts, &t))
+        let verts: Vec<[f64; 3]> = (0..self.vertex_count()).map(|i| self.skin_point(&t, i, Vector3::new(v[3 * i], v[3 * i + 1], v[3 * i + 2])).into()).collect();
+        let (l, has) = self.landmarks_from(&verts, &t);
+        Ok((verts, l, has))
     }
 
     /// Landmarks from posed vertices and joint transforms.

@@ -120,6 +120,16 @@ impl CameraModel {
         let cy = f64::from(self.height_px) / 2.0;
         ([cx + self.focal_px * xc / depth, cy - self.focal_px * yc / depth], depth)
     }
+
+    /// Projects a surface point with outward `normal`; it is visible when it lies in front of the
+    /// camera, inside the image, and on a surface facing the camera.
+    pub fn sees(&self, p: [f64; 3], normal: [f64; 3]) -> ([f64; 2], bool) {
+        let (px, depth) = self.project(p);
+        let to_cam = [self.world_from_camera_pos[0] - p[0], self.world_from_camera_pos[1] - p[1], self.world_from_camera_pos[2] - p[2]];
+        let facing = normal[0] * to_cam[0] + normal[1] * to_cam[1] + normal[2] * to_cam[2] > 0.0;
+        let inside = depth > 0.0 && px[0] >= 0.0 && px[1] >= 0.0 && px[0] < f64::from(self.width_px) && px[1] < f64::from(self.height_px);
+        (px, facing && inside)
+    }
 }
 
 /// An RGB image, rows top to bottom.
@@ -343,12 +353,19 @@ impl FaceSim {
             .filter_map(|g| m.name_to_id(MjtObjBase::mjOBJ_GEOM, g))
             .map(|id| (id, m.geom_pos()[id]))
             .collect();
+        let face_normals = m.mesh_facenormal()[face_adr..face_adr + face_num].iter().map(|f| f.map(|i| i as usize)).collect();
+        let mut joint_qpos = [0usize; 8];
+        for (slot, name) in joint_qpos.iter_mut().zip(HUMAN_JOINTS) {
+            let id = m.name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::UnknownName { kind: "joint", name: name.into() })?;
+            *slot = m.jnt_qposadr()[id] as usize;
+        }
         let human = HumanMesh {
             mouth_geoms,
+            face_normals,
+            joint_qpos,
             mesh_id,
             vert_adr,
             vert_num,
-            face_adr,
             faces,
             normal_adr: m.mesh_normaladr()[mesh_id] as usize,
             pos: m.mesh_pos()[mesh_id],
@@ -362,7 +379,7 @@ impl FaceSim {
     /// Reshapes the human face: `vertices_m` in the head (= skull = world) frame, one per skin
     /// vertex; poses the jaw, eyes and neck joints (no physics is stepped).
     pub fn set_human_face(&mut self, vertices_m: &[[f64; 3]], pose: &HumanPose) -> Result<(), SimError> {
-        let Some(h) = self.human.clone() else {
+        let Some(h) = self.human.as_mut() else {
             return Err(SimError::ModelMismatch { message: "not a human-face scene (use FaceSim::load_human_scene)".into() });
         };
         if vertices_m.len() != h.vert_num || vertices_m.iter().flatten().any(|x| !x.is_finite()) {
@@ -381,52 +398,34 @@ impl FaceSim {
                 }
             }
         }
-        // SAFETY: only mesh vertex and normal values change (same counts); the renderer re-uploads
-        // the mesh before the next frame.
+        // SAFETY: only mesh vertex and normal values and geom positions change (same counts); the
+        // renderer re-uploads the mesh before the next frame.
         let m = unsafe { self.data.model_mut() };
-        {
-            let verts = m.mesh_vert_mut();
-            for (i, v) in vertices_m.iter().enumerate() {
-                let d = [v[0] - h.pos[0], v[1] - h.pos[1], v[2] - h.pos[2]];
-                verts[h.vert_adr + i] = mat_t_vec(&h.rot, d).map(|x| x as f32);
-            }
+        let verts = m.mesh_vert_mut();
+        for (i, v) in vertices_m.iter().enumerate() {
+            let d = [v[0] - h.pos[0], v[1] - h.pos[1], v[2] - h.pos[2]];
+            verts[h.vert_adr + i] = mat_t_vec(&h.rot, d).map(|x| x as f32);
         }
         for (id, nominal) in &h.mouth_geoms {
             m.geom_pos_mut()[*id] = [0, 1, 2].map(|d| nominal[d] + pose.mouth_offset_m[d]);
         }
-        let face_normals: Vec<[i32; 3]> = m.mesh_facenormal()[h.face_adr..h.face_adr + h.faces.len()].to_vec();
-        {
-            let nrm = m.mesh_normal_mut();
-            for (f, fnrm) in h.faces.iter().zip(&face_normals) {
-                for c in 0..3 {
-                    let n = normals[f[c]];
-                    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
-                    let local = mat_t_vec(&h.rot, [n[0] / len, n[1] / len, n[2] / len]);
-                    let k = h.normal_adr + fnrm[c] as usize;
-                    if let Some(slot) = nrm.get_mut(k) {
-                        *slot = local.map(|x| x as f32);
-                    }
+        let nrm = m.mesh_normal_mut();
+        for (f, fnrm) in h.faces.iter().zip(&h.face_normals) {
+            for c in 0..3 {
+                let n = normals[f[c]];
+                let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
+                if let Some(slot) = nrm.get_mut(h.normal_adr + fnrm[c]) {
+                    *slot = mat_t_vec(&h.rot, [n[0] / len, n[1] / len, n[2] / len]).map(|x| x as f32);
                 }
             }
         }
-        let set = |sim: &mut Self, name: &str, v: f64| -> Result<(), SimError> {
-            let id = sim.model().name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::UnknownName { kind: "joint", name: name.into() })?;
-            let adr = sim.model().jnt_qposadr()[id] as usize;
-            sim.data.qpos_mut()[adr] = v;
-            Ok(())
-        };
-        set(self, "jaw", pose.jaw_rad)?;
-        for side in ["l", "r"] {
-            set(self, &format!("eye_{side}_yaw"), pose.eye_yaw_rad)?;
-            // The twin's pitch axis is -y; the head model's is +y.
-            set(self, &format!("eye_{side}_pitch"), -pose.eye_pitch_rad)?;
+        // The twin's eye pitch axis is -y; the head model's is +y.
+        let values = [pose.jaw_rad, pose.eye_yaw_rad, pose.eye_yaw_rad, -pose.eye_pitch_rad, -pose.eye_pitch_rad, pose.neck_ypr_rad[0], pose.neck_ypr_rad[1], pose.neck_ypr_rad[2]];
+        let qpos = self.data.qpos_mut();
+        for (&adr, v) in h.joint_qpos.iter().zip(values) {
+            qpos[adr] = v;
         }
-        set(self, "neck_yaw", pose.neck_ypr_rad[0])?;
-        set(self, "neck_pitch", pose.neck_ypr_rad[1])?;
-        set(self, "neck_roll", pose.neck_ypr_rad[2])?;
-        if let Some(hm) = self.human.as_mut() {
-            hm.dirty = true;
-        }
+        h.dirty = true;
         self.data.forward();
         Ok(())
     }
@@ -646,13 +645,10 @@ impl FaceSim {
                     ([t[0] + o[0], t[1] + o[1], t[2] + o[2]], o)
                 }
             };
-            let (px, depth) = cam.project(p);
-            let to_cam = [cam.world_from_camera_pos[0] - p[0], cam.world_from_camera_pos[1] - p[1], cam.world_from_camera_pos[2] - p[2]];
-            let facing = normal[0] * to_cam[0] + normal[1] * to_cam[1] + normal[2] * to_cam[2] > 0.0;
-            let inside = depth > 0.0 && px[0] >= 0.0 && px[1] >= 0.0 && px[0] < f64::from(width_px) && px[1] < f64::from(height_px);
+            let (px, seen) = cam.sees(p, normal);
             world_m.push(p);
             pixels.push(px);
-            visible.push(facing && inside);
+            visible.push(seen);
         }
         Landmarks { world_m, pixels, visible }
     }
@@ -693,16 +689,11 @@ impl FaceSim {
                 .build(self.data.model())
                 .map_err(|e| SimError::Render { message: format!("{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)") })?,
         };
-        if self.human.is_some() {
+        if let Some(h) = self.human.as_mut() {
             // The head-model mesh replaces the robot's skin.
             r.opts_mut().flags[mujoco_rs::mujoco_c::mjtVisFlag::mjVIS_SKIN as usize] = 0;
-            if let Some(h) = &self.human {
-                if h.dirty {
-                    r.update_mesh_from(self.data.model(), h.mesh_id).map_err(render_err)?;
-                }
-            }
-            if let Some(h) = self.human.as_mut() {
-                h.dirty = false;
+            if std::mem::take(&mut h.dirty) {
+                r.update_mesh_from(self.data.model(), h.mesh_id).map_err(render_err)?;
             }
         }
         // The renderer needs `&mut data` while it lives in `self`: it is taken out and put back.
@@ -722,7 +713,6 @@ struct HumanMesh {
     mesh_id: usize,
     vert_adr: usize,
     vert_num: usize,
-    face_adr: usize,
     faces: Vec<[usize; 3]>,
     normal_adr: usize,
     /// MuJoCo re-centres mesh assets: `stored = Rᵀ (v - p)`.
@@ -731,7 +721,14 @@ struct HumanMesh {
     dirty: bool,
     /// Mouth geoms (cavity, teeth) and their nominal positions in their bodies.
     mouth_geoms: Vec<(usize, [f64; 3])>,
+    /// Normal index of each face corner (fixed by the compiler).
+    face_normals: Vec<[usize; 3]>,
+    /// qpos addresses of the joints [`HumanPose`] sets, in the order of [`HUMAN_JOINTS`].
+    joint_qpos: [usize; 8],
 }
+
+/// The twin joints a [`HumanPose`] drives.
+const HUMAN_JOINTS: [&str; 8] = ["jaw", "eye_l_yaw", "eye_r_yaw", "eye_l_pitch", "eye_r_pitch", "neck_yaw", "neck_pitch", "neck_roll"];
 
 /// The MJCF of a human-face scene: the twin's scene (room, camera, lights, eyes, teeth) with a
 /// mesh of the skin's topology in the skull, which [`FaceSim::set_human_face`] reshapes.

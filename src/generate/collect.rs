@@ -16,7 +16,6 @@ use facetwin_mjcf::landmarks::LANDMARK_COUNT;
 use facetwin_recordings::{CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus};
 use facetwin_twin::bus::run_until_settled;
 use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig};
-use sha2::Digest;
 
 use super::sampler::{PURPOSE_COMMAND, PURPOSE_WAYPOINT, Strategy, draw_command, sample_rng};
 use super::{GenConfig, RunOptions};
@@ -42,7 +41,7 @@ fn png_size(bytes: &[u8]) -> Option<(u32, u32)> {
     (bytes.len() > 24 && bytes.starts_with(b"\x89PNG")).then(|| (u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]), u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]])))
 }
 
-pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, opts: &RunOptions) -> Result<Manifest> {
+pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, opts: &RunOptions) -> Result<Manifest> {
     if samples == 0 || shard_size == 0 {
         bail!("--samples and --shard-size must be at least 1");
     }
@@ -55,11 +54,8 @@ pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, cfg: GenConfig, seed: u64, s
     super::prepare_out_dir(opts)?;
     let backend = bus.describe().backend;
     let mut safe = Safe::new(bus, SafetyConfig::default()).with_context(|| format!("safety layer on {backend}"))?;
-    let cal_json = safe.calibration().to_json()?;
-    let model_hash: String = sha2::Sha256::digest(cal_json.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
-    if cfg.model != model_hash {
-        bail!("internal: the config's model hash must be the calibration's");
-    }
+    let model_hash = facetwin_recordings::fsutil::sha256_hex(safe.calibration().to_json()?.as_bytes());
+    cfg.model = model_hash.clone();
     let spec = DatasetSpec { config: serde_json::to_value(&cfg)?, seed, model_hashes: vec![model_hash.clone()], total_samples: samples, shard_size };
     let mut manifest = if facetwin_recordings::manifest::manifest_path(&opts.out).exists() { Manifest::resume(&opts.out, &spec)? } else { Manifest::create(&opts.out, spec)? };
     let (part, parts) = opts.partition;
@@ -127,10 +123,4 @@ pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, cfg: GenConfig, seed: u64, s
     let _ = run_until_settled(&mut safe, dt, 10.0);
     println!("collected {} of {} samples from {backend} into {} (camera: `{camera_cmd}`)", manifest.finished_samples(), manifest.total_samples, opts.out.display());
     Ok(manifest)
-}
-
-/// The dataset model hash of a bus: SHA-256 of its calibration file.
-pub fn bus_model_hash(bus: &dyn FaceBus) -> Result<String> {
-    let json = bus.calibration().to_json()?;
-    Ok(sha2::Sha256::digest(json.as_bytes()).iter().map(|b| format!("{b:02x}")).collect())
 }

@@ -33,7 +33,6 @@ use facetwin_recordings::{CameraIntrinsics, DatasetSpec, Manifest, Sample, Sampl
 use facetwin_sim::{FaceSim, SettleOptions, SimError};
 use facetwin_twin::{Command, FaceBus, TwinBus, TwinError};
 use serde::{Deserialize, Serialize};
-use sha2::Digest;
 
 use randomise::{RandomiseConfig, SampleLook};
 use sampler::{PURPOSE_COMMAND, PURPOSE_LOOK, PURPOSE_VARIANT, PURPOSE_WAYPOINT, SamplerConfig, Strategy, sample_rng};
@@ -51,7 +50,8 @@ pub struct GenConfig {
     pub settle_max_steps: usize,
     pub settle_speed_tol: f64,
     pub randomise: RandomiseConfig,
-    /// Hash of the nominal model (or of the given MJCF file).
+    /// Hash of the nominal model (or of the given MJCF file; or of the bus calibration for a real
+    /// collection). Filled in by [`run`] / [`collect::run`]; callers leave it empty.
     pub model: String,
 }
 
@@ -127,10 +127,6 @@ pub fn parse_partition(s: Option<&str>) -> Result<(u64, u64)> {
     Ok((k, n))
 }
 
-fn sha256_hex(bytes: &[u8]) -> String {
-    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
-}
-
 /// Materialises the model instances up front (main thread; workers only load them).
 fn model_instances(src: &ModelSource, cfg: &RandomiseConfig, seed: u64, shards: u64, cache: &Path) -> Result<(String, Vec<ModelInstance>)> {
     match src {
@@ -139,7 +135,7 @@ fn model_instances(src: &ModelSource, cfg: &RandomiseConfig, seed: u64, shards: 
                 bail!("--randomise stiffness/anchors needs a robot description (--description or the embedded one), not a fixed MJCF file (--model)");
             }
             let bytes = std::fs::read(xml).with_context(|| format!("cannot read {}", xml.display()))?;
-            let hash = sha256_hex(&bytes);
+            let hash = facetwin_recordings::fsutil::sha256_hex(&bytes);
             Ok((hash.clone(), vec![ModelInstance { xml: xml.clone(), hash, params: BTreeMap::new() }]))
         }
         ModelSource::Description(desc) => {
@@ -189,7 +185,7 @@ pub(crate) fn prepare_out_dir(opts: &RunOptions) -> Result<()> {
 }
 
 /// Runs the job. Returns the manifest after the run.
-pub fn run(cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &ModelSource, opts: &RunOptions) -> Result<Manifest> {
+pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &ModelSource, opts: &RunOptions) -> Result<Manifest> {
     // Every check before any work.
     if samples == 0 {
         bail!("--samples must be at least 1");
@@ -207,9 +203,7 @@ pub fn run(cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &Model
     prepare_out_dir(opts)?;
     let shards = samples.div_ceil(shard_size);
     let (nominal, models) = model_instances(src, &cfg.randomise, seed, shards, &opts.cache_dir)?;
-    if nominal != cfg.model {
-        bail!("internal: model hash mismatch");
-    }
+    cfg.model = nominal;
     let mut hashes: Vec<String> = models.iter().map(|m| m.hash.clone()).collect();
     hashes.sort();
     hashes.dedup();
@@ -418,10 +412,7 @@ impl Worker<'_> {
                 return Ok(None);
             }
         }
-        let w0 = Instant::now();
-        let info = writer.finish()?;
-        let _ = w0.elapsed();
-        Ok(Some(info))
+        Ok(Some(writer.finish()?))
     }
 }
 

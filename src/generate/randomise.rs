@@ -150,34 +150,36 @@ pub fn degrade(img: &mut RgbImage, blur_sigma_px: f64, noise_sigma: f64, rng: &m
         let kernel: Vec<f64> = kernel.iter().map(|k| k / sum).collect();
         let src: Vec<f64> = img.data.iter().map(|&b| f64::from(b)).collect();
         let mut tmp = vec![0.0; src.len()];
-        for y in 0..h {
-            for x in 0..w {
-                for c in 0..3 {
-                    let mut acc = 0.0;
-                    for (k, kv) in kernel.iter().enumerate() {
-                        let xx = (x as isize + k as isize - r).clamp(0, w as isize - 1) as usize;
-                        acc += kv * src[(y * w + xx) * 3 + c];
-                    }
-                    tmp[(y * w + x) * 3 + c] = acc;
-                }
-            }
-        }
-        for y in 0..h {
-            for x in 0..w {
-                for c in 0..3 {
-                    let mut acc = 0.0;
-                    for (k, kv) in kernel.iter().enumerate() {
-                        let yy = (y as isize + k as isize - r).clamp(0, h as isize - 1) as usize;
-                        acc += kv * tmp[(yy * w + x) * 3 + c];
-                    }
-                    img.data[(y * w + x) * 3 + c] = acc.round().clamp(0.0, 255.0) as u8;
-                }
-            }
+        let mut out = vec![0.0; src.len()];
+        blur_pass(&src, &mut tmp, w, h, &kernel, true);
+        blur_pass(&tmp, &mut out, w, h, &kernel, false);
+        for (b, v) in img.data.iter_mut().zip(out) {
+            *b = v.round().clamp(0.0, 255.0) as u8;
         }
     }
     if noise_sigma > 0.0 {
         for b in img.data.iter_mut() {
             *b = (f64::from(*b) + 255.0 * noise_sigma * normal(rng)).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+/// One 1D pass of a separable blur over an RGB image of `f64` (edges clamped), along x or y.
+fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], along_x: bool) {
+    let r = (kernel.len() / 2) as isize;
+    let (len, stride) = if along_x { (w as isize, 1) } else { (h as isize, w) };
+    for y in 0..h {
+        for x in 0..w {
+            let at = if along_x { x } else { y } as isize;
+            for c in 0..3 {
+                let mut acc = 0.0;
+                for (k, kv) in kernel.iter().enumerate() {
+                    let q = (at + k as isize - r).clamp(0, len - 1) as usize;
+                    let base = if along_x { y * w } else { x };
+                    acc += kv * src[(base + q * stride) * 3 + c];
+                }
+                dst[(y * w + x) * 3 + c] = acc;
+            }
         }
     }
 }

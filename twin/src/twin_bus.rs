@@ -94,19 +94,28 @@ impl TwinBus {
 
     /// Copies the stepper positions to the simulation's actuator targets.
     fn drive_sim(&mut self) -> Result<()> {
-        let positions: Vec<f64> = self.steppers.state().actuators.iter().map(|a| a.position_si).collect();
-        drive(&mut self.sim, &positions)
+        let state = self.steppers.state();
+        drive(&mut self.sim, |i| state.actuators[i].position_si)
     }
 }
 
-/// Sets the simulation's actuator targets to stepper positions (SI, table order).
-fn drive(sim: &mut FaceSim, positions_si: &[f64]) -> Result<()> {
-    let mut targets = [0.0; ACTUATOR_COUNT];
-    for ((t, &x), spec) in targets.iter_mut().zip(positions_si).zip(ACTUATORS.iter()) {
-        // Steps round to within half a step of the range ends; the model's range is the rated one.
-        *t = x.clamp(spec.min_si.min(spec.max_si), spec.min_si.max(spec.max_si));
-    }
+/// Sets the simulation's actuator targets to the stepper positions `position_si(i)` (SI, table
+/// order), clamped to the model's (rated) ranges: steps round to within half a step of the ends.
+fn drive(sim: &mut FaceSim, position_si: impl Fn(usize) -> f64) -> Result<()> {
+    let targets: [f64; ACTUATOR_COUNT] = std::array::from_fn(|i| {
+        let spec = &ACTUATORS[i];
+        position_si(i).clamp(spec.min_si.min(spec.max_si), spec.min_si.max(spec.max_si))
+    });
     sim.set_targets_si(&targets)?;
+    Ok(())
+}
+
+/// Steps the simulation (in its own, larger time steps) up to `until_secs`, never past it by
+/// more than half a step: the simulation follows the stepper clock.
+fn catch_up(sim: &mut FaceSim, sim_dt_secs: f64, until_secs: f64) -> Result<()> {
+    while sim.time_secs() + 0.5 * sim_dt_secs <= until_secs {
+        sim.step()?;
+    }
     Ok(())
 }
 
@@ -152,11 +161,9 @@ impl VirtualActuators for TwinActuators {
     fn advance(&mut self, dt_secs: f64) {
         self.steppers.advance(dt_secs);
         self.time_secs += dt_secs;
-        let positions: Vec<f64> = (0..ACTUATOR_COUNT).map(|i| f64::from(self.steppers.sample(i).position_steps) * ACTUATORS[i].si_per_step()).collect();
-        let mut ok = drive(&mut self.sim, &positions).is_ok();
-        while ok && self.sim.time_secs() + 0.5 * self.sim_dt_secs <= self.time_secs {
-            ok = self.sim.step().is_ok();
-        }
+        let steppers = &self.steppers;
+        let ok = drive(&mut self.sim, |i| f64::from(steppers.sample(i).position_steps) * ACTUATORS[i].si_per_step()).is_ok()
+            && catch_up(&mut self.sim, self.sim_dt_secs, self.time_secs).is_ok();
         if !ok {
             self.diverged = true;
             self.sim.reset();
@@ -199,11 +206,7 @@ impl FaceBus for TwinBus {
     fn step(&mut self, dt_secs: f64) -> Result<()> {
         self.steppers.step(dt_secs)?;
         self.drive_sim()?;
-        let bus_time = self.steppers.state().time_secs;
-        while self.sim.time_secs() + 0.5 * self.sim_dt_secs <= bus_time {
-            self.sim.step()?;
-        }
-        Ok(())
+        catch_up(&mut self.sim, self.sim_dt_secs, self.steppers.state().time_secs)
     }
     fn stop(&mut self, mode: StopMode) -> Result<()> {
         self.steppers.stop(mode)

@@ -50,11 +50,22 @@ pub struct Rig<B: FaceBus> {
     pub emu: Option<EmulatorHandle>,
 }
 
+/// Lock-step, with a status timeout long enough for a loaded 2-core machine: the contract suite
+/// runs its emulator threads beside every other test (the 20 ms default timed out once there).
+/// Timeout behaviour itself is tested in `serial_faults.rs` with the default ([`serial_pty`]).
+pub fn contract_config() -> SerialBusConfig {
+    SerialBusConfig { status_timeout: std::time::Duration::from_millis(250), ..SerialBusConfig::lockstep() }
+}
+
 pub fn serial_mem() -> Rig<SerialBus<MemPort>> {
+    serial_mem_with(SerialBusConfig::lockstep())
+}
+
+pub fn serial_mem_with(cfg: SerialBusConfig) -> Rig<SerialBus<MemPort>> {
     let (host, dev) = mem_pipe();
     let emu = spawn_emulator(dev, actuators(), EmulatorClock::Lockstep);
     let bus =
-        SerialBus::open(host, SerialBusConfig::lockstep()).expect("open serial bus over mem pipe");
+        SerialBus::open(host, cfg).expect("open serial bus over mem pipe");
     Rig {
         bus,
         emu: Some(emu),
@@ -62,10 +73,14 @@ pub fn serial_mem() -> Rig<SerialBus<MemPort>> {
 }
 
 pub fn serial_pty() -> Rig<SerialBus<FdPort>> {
+    serial_pty_with(SerialBusConfig::lockstep())
+}
+
+pub fn serial_pty_with(cfg: SerialBusConfig) -> Rig<SerialBus<FdPort>> {
     let (master, path) = FdPort::open_pty().expect("openpty");
     let emu = spawn_emulator(master, actuators(), EmulatorClock::Lockstep);
     let port = FdPort::open_serial(&path, 1_000_000).expect("open pty slave");
-    let bus = SerialBus::open(port, SerialBusConfig::lockstep()).expect("open serial bus over pty");
+    let bus = SerialBus::open(port, cfg).expect("open serial bus over pty");
     Rig {
         bus,
         emu: Some(emu),

@@ -2,19 +2,37 @@
 //!
 //! The EDM's expression (20 AUs, the human face's own, zero = neutral) and its jaw angle form the
 //! ETM's input, as the fit's representation does on the twin (AUs relative to the robot's
-//! neutral face, plus the jaw): zero means neutral in both. With the twin (`--bus twin`, the
-//! default) each frame's result is rendered and written beside the input; on a serial bus the
-//! command is sent and the reached state printed. Latency is reported per stage.
+//! neutral face, plus the jaw): zero means neutral in both.
+//!
+//! Two ways to run the face:
+//! * default: each frame's command is held until the face settles (one picture per pose);
+//! * `--frame-secs S`: the frames are a video at `1/S` frames per second; each frame's command
+//!   is sent and the face runs for `S` seconds of its own clock, settled or not, as the robot
+//!   would be driven from a camera.
+//!
+//! With the twin (`--bus twin`, the default) each frame's face is rendered; the input and the
+//! face are written side by side as `<frame>_imitated.png` by a writer thread, off the frame
+//! loop. On a serial bus the command is sent and the reached state printed.
+//!
+//! Latency is measured per stage and frame and written to `latency.json`. The figure to hold
+//! against a camera's frame period is **image → command** (read + decode, EDM, ETM, the bus
+//! write); the face's own motion and the rendering come after it. `--rerun FILE.rrd` records
+//! each frame (input, expression, commands, positions, the twin's face; layout in
+//! `facetwin_recordings::rerun_log::imitation`), without the latencies, so the recording
+//! depends only on the frames and the models.
 
 use std::path::{Path, PathBuf};
+use std::sync::mpsc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use facetwin_mjcf::FACIAL_COUNT;
+use facetwin_mjcf::{ACTUATORS, FACIAL_COUNT};
 use facetwin_models::etm;
-use facetwin_sim::SettleOptions;
+use facetwin_recordings::rerun_log::{ImitationFrame, RerunLogger, RerunSink};
+use facetwin_sim::{RgbImage, SettleOptions};
 use facetwin_twin::bus::run_until_settled;
 use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, TwinBus};
+use serde::Serialize;
 
 /// The ETM folder's config and the robot morphology it is conditioned on.
 fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
@@ -35,9 +53,74 @@ pub enum Target {
     Bus(Box<dyn FaceBus>),
 }
 
-pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, out: &Path) -> Result<()> {
+pub struct Options {
+    /// `None`: settle on each frame's command; `Some(s)`: run the face `s` seconds per frame.
+    pub frame_secs: Option<f64>,
+    pub rerun: Option<RerunSink>,
+}
+
+/// The stages of one frame, ms.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+struct Stages {
+    decode_ms: f64,
+    edm_ms: f64,
+    etm_ms: f64,
+    command_ms: f64,
+    /// Image → command: the sum of the four above.
+    image_to_command_ms: f64,
+    /// The face's motion: the settle, or the frame period on the bus's clock.
+    face_ms: f64,
+    /// Rendering the twin's face (0 on a serial bus).
+    render_ms: f64,
+    /// Logging to Rerun and handing the picture to the writer thread.
+    record_ms: f64,
+}
+
+const STAGE_NAMES: [&str; 8] = ["decode", "EDM", "ETM", "command", "image → command", "face", "render", "record"];
+
+impl Stages {
+    fn values(&self) -> [f64; 8] {
+        [self.decode_ms, self.edm_ms, self.etm_ms, self.command_ms, self.image_to_command_ms, self.face_ms, self.render_ms, self.record_ms]
+    }
+}
+
+fn ms(a: Instant, b: Instant) -> f64 {
+    (b - a).as_secs_f64() * 1e3
+}
+
+/// `q`-quantile (nearest rank) of `v` (sorted in place).
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// A picture for the writer thread: file, input, face.
+type Job = (PathBuf, RgbImage, RgbImage);
+
+/// Writes the side-by-side pictures off the frame loop; the first error is returned by `join`.
+fn spawn_writer() -> (mpsc::Sender<Job>, std::thread::JoinHandle<Result<()>>) {
+    let (tx, rx) = mpsc::channel::<Job>();
+    let handle = std::thread::spawn(move || -> Result<()> {
+        for (path, input, face) in rx {
+            let sheet = crate::faces::contact_sheet(&[(input, Vec::new(), Vec::new()), (face, Vec::new(), Vec::new())], 2);
+            std::fs::write(&path, facetwin_sim::encode_png(&sheet)?).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        Ok(())
+    });
+    (tx, handle)
+}
+
+pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, out: &Path, opts: &Options) -> Result<()> {
     if images.is_empty() {
         bail!("no input images (--image FILE or --dir DIR with PNG files)");
+    }
+    if let Some(s) = opts.frame_secs
+        && !(s.is_finite() && s > 0.0 && s <= 10.0)
+    {
+        bail!("--frame-secs {s}: expected a frame period in (0, 10] s, e.g. 0.0333 for 30 frames per second");
     }
     let edm = crate::edm_cmd::EdmReader::load(edm_dir)?;
     let (etm_model, etm_cfg, m_robot) = load_etm(etm_dir)?;
@@ -45,11 +128,23 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
         bail!("the ETM expects e of {} values (+{} morphology); the EDM gives {} AUs + jaw", etm_cfg.e_dims, etm_cfg.m_dims, edm.saved.edm.expr_dims);
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let logger = match &opts.rerun {
+        Some(sink) => {
+            let l = RerunLogger::new("facetwin", "imitate", sink)?;
+            let aus = facetwin_models::embedded::ACTION_UNITS;
+            let mut names: Vec<String> = (0..edm.saved.edm.expr_dims).map(|i| aus.get(i).map_or_else(|| format!("au{i}"), |(au, _)| au.to_string())).collect();
+            names.push("jaw_rad".into());
+            l.log_imitation_static(&names)?;
+            Some(l)
+        }
+        None => None,
+    };
     let (mut twin, mut bus) = match target {
         Target::Twin(t) => (Some(Safe::new(*t, SafetyConfig::default())?), None),
         Target::Bus(b) => (None, Some(Safe::new(b, SafetyConfig::default())?)),
     };
-    let mut totals = [0.0f64; 5];
+    let (writer, writer_thread) = spawn_writer();
+    let mut frames: Vec<Stages> = Vec::with_capacity(images.len());
     for (k, path) in images.iter().enumerate() {
         let t0 = Instant::now();
         let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -57,9 +152,9 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
         let t1 = Instant::now();
         let e = edm.read(std::slice::from_ref(&img))?.into_iter().next().context("no EDM prediction")?;
         let t2 = Instant::now();
-        let mut e: Vec<f32> = e.iter().map(|v| *v as f32).collect();
-        e.extend(&m_robot);
-        let a = etm::predict(&etm_model, &[e], true);
+        let mut x: Vec<f32> = e.iter().map(|v| *v as f32).collect();
+        x.extend(&m_robot);
+        let a = etm::predict(&etm_model, &[x], true);
         let Some(a) = a.first() else { bail!("no ETM prediction") };
         let mut cmd = facetwin_mjcf::actuators::neutral_command();
         for (slot, v) in cmd.iter_mut().zip(a.iter()).take(FACIAL_COUNT) {
@@ -67,40 +162,87 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
         }
         let t3 = Instant::now();
         let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("frame{k}"));
-        let (t4, t5) = if let Some(tw) = twin.as_mut() {
-            tw.command(&Command::all(&cmd))?;
-            let r = tw.inner_mut().settle_at_goals(&SettleOptions::default())?;
-            let t4 = Instant::now();
-            let face = tw.inner_mut().sim_mut().render_rgb(img.width, img.height)?;
-            let sheet = crate::faces::contact_sheet(&[(img, Vec::new(), Vec::new()), (face, Vec::new(), Vec::new())], 2);
-            let o = out.join(format!("{stem}_imitated.png"));
-            std::fs::write(&o, facetwin_sim::encode_png(&sheet)?).with_context(|| format!("cannot write {}", o.display()))?;
-            println!("{}: {} (settled: {}, {} steps)", path.display(), o.display(), r.settled, r.steps);
-            (t4, Instant::now())
-        } else if let Some(b) = bus.as_mut() {
-            b.command(&Command::all(&cmd))?;
-            let settled = run_until_settled(b, 0.01, 10.0)?;
-            let t4 = Instant::now();
-            println!("{}: sent to {} (settled: {settled})", path.display(), b.describe().backend);
-            (t4, t4)
-        } else {
-            bail!("no face to command")
+        face_of(&mut twin, &mut bus)?.command(&Command::all(&cmd))?;
+        let t4 = Instant::now();
+        let settled = match (opts.frame_secs, twin.as_mut()) {
+            (None, Some(tw)) => tw.inner_mut().settle_at_goals(&SettleOptions::default())?.settled,
+            (Some(s), _) => {
+                let f = face_of(&mut twin, &mut bus)?;
+                f.step(s)?;
+                !f.state().any_moving()
+            }
+            (None, None) => run_until_settled(face_of(&mut twin, &mut bus)?, 0.01, 10.0)?,
         };
-        let stages = [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4];
-        for (tot, d) in totals.iter_mut().zip(stages) {
-            *tot += d.as_secs_f64() * 1e3;
+        let t5 = Instant::now();
+        let f = face_of(&mut twin, &mut bus)?;
+        let (state_time_secs, positions_si) = (f.state().time_secs, f.state().actuators.iter().map(|a| a.position_si).collect::<Vec<_>>());
+        let face = match twin.as_mut() {
+            Some(tw) => Some(tw.inner_mut().sim_mut().render_rgb(img.width, img.height)?),
+            None => None,
+        };
+        let t6 = Instant::now();
+        if let Some(l) = &logger {
+            l.log_imitation_frame(&ImitationFrame {
+                frame: k as u64,
+                time_secs: state_time_secs,
+                input_png: &bytes,
+                twin_rgb: face.as_ref().map(|f| (f.data.as_slice(), f.width, f.height)),
+                expression: &e,
+                command: &cmd,
+                positions_si: &positions_si,
+            })?;
         }
+        match face {
+            Some(face) => {
+                let o = out.join(format!("{stem}_imitated.png"));
+                println!("{}: {} (settled: {settled})", path.display(), o.display());
+                if writer.send((o, img, face)).is_err() {
+                    break; // the writer stopped on an error: `join` below reports it
+                }
+            }
+            None => println!("{}: sent to {} (settled: {settled})", path.display(), bus.as_ref().map_or("?".into(), |b| b.describe().backend)),
+        }
+        let t7 = Instant::now();
+        let (d, e_ms, etm_ms, c) = (ms(t0, t1), ms(t1, t2), ms(t2, t3), ms(t3, t4));
+        frames.push(Stages { decode_ms: d, edm_ms: e_ms, etm_ms, command_ms: c, image_to_command_ms: d + e_ms + etm_ms + c, face_ms: ms(t4, t5), render_ms: ms(t5, t6), record_ms: ms(t6, t7) });
     }
-    let n = images.len() as f64;
-    println!(
-        "latency per frame (ms, mean of {}): decode {:.1}, EDM {:.1}, ETM {:.2}, bus + settle {:.1}, render + write {:.1}",
-        images.len(),
-        totals[0] / n,
-        totals[1] / n,
-        totals[2] / n,
-        totals[3] / n,
-        totals[4] / n
-    );
+    drop(writer);
+    writer_thread.join().map_err(|_| anyhow::anyhow!("the picture writer panicked"))??;
+    if let Some(l) = &logger {
+        l.flush()?;
+    }
+    report_latency(&frames, out)?;
+    Ok(())
+}
+
+/// The face being driven, twin or serial bus.
+fn face_of<'a>(twin: &'a mut Option<Safe<TwinBus>>, bus: &'a mut Option<Safe<Box<dyn FaceBus>>>) -> Result<&'a mut dyn FaceBus> {
+    match (twin, bus) {
+        (Some(t), _) => Ok(t),
+        (None, Some(b)) => Ok(b),
+        (None, None) => bail!("no face to command"),
+    }
+}
+
+/// Prints the latency table (frames after the first; the first builds the render context and
+/// warms the caches, so it is shown on its own) and writes `latency.json` with every frame.
+fn report_latency(frames: &[Stages], out: &Path) -> Result<()> {
+    let warm = if frames.len() > 1 { &frames[1..] } else { frames };
+    println!("latency per frame, ms ({} frame(s){}):", warm.len(), if frames.len() > 1 { " after the first" } else { "" });
+    println!("  {:<16} {:>8} {:>8} {:>8} {:>8}", "stage", "mean", "p50", "p90", "first");
+    let mut summary = serde_json::Map::new();
+    for (s, name) in STAGE_NAMES.iter().enumerate() {
+        let mut v: Vec<f64> = warm.iter().map(|f| f.values()[s]).collect();
+        let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let (p50, p90) = (quantile(&mut v, 0.5), quantile(&mut v, 0.9));
+        let first = frames.first().map_or(f64::NAN, |f| f.values()[s]);
+        println!("  {name:<16} {mean:>8.2} {p50:>8.2} {p90:>8.2} {first:>8.2}");
+        summary.insert(name.to_string(), serde_json::json!({ "mean_ms": mean, "p50_ms": p50, "p90_ms": p90, "first_ms": first }));
+    }
+    let path = out.join("latency.json");
+    let doc = serde_json::json!({ "note": "wall-clock ms on this machine; the summary leaves out the first frame", "summary": summary, "frames": frames, "actuators": ACTUATORS.len() });
+    std::fs::write(&path, serde_json::to_string_pretty(&doc)?).with_context(|| format!("cannot write {}", path.display()))?;
+    println!("wrote {}", path.display());
     Ok(())
 }
 

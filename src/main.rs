@@ -157,6 +157,12 @@ enum Cmd {
         etm: PathBuf,
         #[arg(long, default_value = "imitated")]
         out: PathBuf,
+        /// Treat the frames as a video with this period (s, e.g. 0.0333 for 30 fps): each frame's
+        /// command runs the face for one period, settled or not. Default: settle on each frame.
+        #[arg(long)]
+        frame_secs: Option<f64>,
+        #[command(flatten)]
+        rerun: RerunArg,
     },
     /// Experiments only a twin makes possible.
     Experiment {
@@ -732,7 +738,7 @@ fn run() -> Result<()> {
             let mut twin = load(&model)?;
             etm_cmd::eval(&inv, &etm, &out, &args.args(), &mut twin, closed_loop)?
         }
-        Cmd::Imitate { model, bus: b, image, dir, edm, etm, out } => {
+        Cmd::Imitate { model, bus: b, image, dir, edm, etm, out, frame_secs, rerun } => {
             let frames = match (image, dir) {
                 (Some(i), _) => vec![i],
                 (None, Some(d)) => imitate::frames_in(&d)?,
@@ -744,7 +750,10 @@ fn run() -> Result<()> {
             } else {
                 imitate::Target::Bus(bus::open_bus(&spec, b.bus_clock, b.baud, b.bus_timeout_ms, || bail!("not the twin"))?)
             };
-            imitate::run(&frames, &edm, &etm, target, &out)?;
+            imitate::run(&frames, &edm, &etm, target, &out, &imitate::Options { frame_secs, rerun: rerun.sink() })?;
+            if let Some(p) = &rerun.rerun {
+                println!("Rerun recording: {} (open it with `rerun {}`)", p.display(), p.display());
+            }
         }
         Cmd::Experiment { cmd: ExperimentCmd::Sim2real { out, nominal, variant, seed } } => experiment::sim2real(&out, nominal, variant, seed, &cache_dir())?,
         Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,

@@ -346,6 +346,26 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("latency per frame"));
     assert!(imitated.join("preview_imitated.png").exists());
+    // A video: three frames at 30 fps, recorded for Rerun, with latency per frame and stage.
+    let frames = d.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for k in 0..3 {
+        std::fs::copy(faces.join("preview.png"), frames.join(format!("f{k}.png"))).unwrap();
+    }
+    let video = d.join("video");
+    let rrd = d.join("imitate.rrd");
+    let o = bin().arg("imitate").arg("--dir").arg(&frames).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(&video).args(["--frame-secs", "0.0333", "--rerun"]).arg(&rrd).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("image → command"));
+    let lat: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(video.join("latency.json")).unwrap()).unwrap();
+    assert_eq!(lat["frames"].as_array().unwrap().len(), 3);
+    assert!(lat["summary"]["image → command"]["p50_ms"].as_f64().unwrap() > 0.0);
+    for k in 0..3 {
+        assert!(video.join(format!("f{k}_imitated.png")).exists(), "frame {k} written");
+    }
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000, "the recording holds the frames");
+    let o = bin().arg("imitate").arg("--dir").arg(&frames).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(&video).args(["--frame-secs", "0"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--frame-secs"));
     // The ETM-INV folder is not an ETM: a clear error.
     let o = bin().arg("imitate").arg("--image").arg(faces.join("preview.png")).arg("--edm").arg(&edm).arg("--etm").arg(&inv).arg("--out").arg(&imitated).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not an ETM"));

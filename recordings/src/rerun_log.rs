@@ -45,6 +45,8 @@
 //! `<actuator>` is [`facetwin_mjcf::ACTUATORS`]`[i].name`, e.g. `commands/jaw_open`.
 //!
 //! Call [`RerunLogger::log_static`] once before the first sample that has skin vertices.
+//!
+//! Imitation runs have a layout of their own: see [`imitation`].
 
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -61,6 +63,9 @@ use rerun::{
 
 use crate::error::{RecordingsError, Result};
 use crate::sample::{Sample, SampleStatus};
+
+pub mod imitation;
+pub use imitation::{ImitationFrame, TIMELINE_FRAME};
 
 /// The sequence timeline holding [`Sample::index`].
 pub const TIMELINE_SAMPLE: &str = "sample";
@@ -118,6 +123,8 @@ pub struct RerunLogger {
     rec: RecordingStream,
     /// Skin triangle indices from [`RerunLogger::log_static`], for the per-sample normals.
     skin_faces: OnceLock<Vec<[u32; 3]>>,
+    /// Expression series names of an imitation run ([`RerunLogger::log_imitation_static`]).
+    expression_names: OnceLock<Vec<String>>,
 }
 
 fn rerun_err(what: &str, e: impl std::fmt::Display) -> RecordingsError {
@@ -154,7 +161,7 @@ impl RerunLogger {
         };
         rec.set_log_time_enabled(false);
         rec.set_log_tick_enabled(false);
-        Ok(Self { rec, skin_faces: OnceLock::new() })
+        Ok(Self { rec, skin_faces: OnceLock::new(), expression_names: OnceLock::new() })
     }
 
     /// The underlying stream, for logging anything beyond the facetwin layout.

@@ -6,7 +6,7 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use facetwin_mjcf::{ACTUATOR_COUNT, ACTUATORS};
-use facetwin_recordings::rerun_log::{RerunLogger, RerunSink, TIMELINE_SAMPLE, TIMELINE_SIM_TIME};
+use facetwin_recordings::rerun_log::{ImitationFrame, RerunLogger, RerunSink, TIMELINE_FRAME, TIMELINE_SAMPLE, TIMELINE_SIM_TIME};
 use facetwin_recordings::{CameraIntrinsics, RecordingsError, Sample, SampleStatus};
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
@@ -94,6 +94,7 @@ struct EntityInfo {
     timelines: BTreeSet<String>,
     sample_times: BTreeSet<i64>,
     sim_times: BTreeSet<i64>,
+    frame_times: BTreeSet<i64>,
 }
 
 fn read_rrd(path: &Path) -> BTreeMap<String, EntityInfo> {
@@ -118,6 +119,9 @@ fn read_rrd(path: &Path) -> BTreeMap<String, EntityInfo> {
             }
             if name.as_str() == TIMELINE_SIM_TIME {
                 info.sim_times.extend(column.times_raw());
+            }
+            if name.as_str() == TIMELINE_FRAME {
+                info.frame_times.extend(column.times_raw());
             }
         }
     }
@@ -285,4 +289,55 @@ fn connect_to_no_viewer_fails_on_flush() {
     let logger = RerunLogger::new("facetwin_test", "nobody", &sink).unwrap();
     logger.log_sample(&sample(3, SampleStatus::Diverged)).unwrap();
     assert!(matches!(logger.flush(), Err(RecordingsError::Rerun(_))));
+}
+
+/// `facetwin imitate --rerun`: every frame's input, twin face, expression, commands and
+/// positions, on the `frame` and `sim_time` timelines only.
+#[test]
+fn imitation_frames_to_rrd_read_back_on_frame_and_sim_time() {
+    let dir = Scratch::new("imitation");
+    let rrd = dir.0.join("imitate.rrd");
+    let logger = RerunLogger::new("facetwin_test", "imitate", &RerunSink::File(rrd.clone())).unwrap();
+    let names: Vec<String> = vec!["AU1".into(), "AU12".into(), "jaw_rad".into()];
+    logger.log_imitation_static(&names).unwrap();
+    let png = tiny_png();
+    let rgb = vec![128u8; (W * H * 3) as usize];
+    let command: Vec<f64> = (0..ACTUATOR_COUNT).map(|i| i as f64 / 32.0).collect();
+    let positions = vec![0.001; ACTUATOR_COUNT];
+    for k in 0..3u64 {
+        let expression = [0.1 * k as f64, 0.2, 0.05];
+        let frame = ImitationFrame {
+            frame: k,
+            time_secs: 0.0333 * (k + 1) as f64,
+            input_png: &png,
+            twin_rgb: Some((&rgb, W, H)),
+            expression: &expression,
+            command: &command,
+            positions_si: &positions,
+        };
+        logger.log_imitation_frame(&frame).unwrap();
+    }
+    // A reading of the wrong length is refused before anything is logged.
+    let short = [0.0; 2];
+    let frame = ImitationFrame { frame: 3, time_secs: 0.2, input_png: &png, twin_rgb: None, expression: &short, command: &command, positions_si: &[] };
+    assert!(matches!(logger.log_imitation_frame(&frame), Err(RecordingsError::BadSample { what: "expression", .. })));
+    let bad_rgb = vec![0u8; 5];
+    let frame = ImitationFrame { frame: 3, time_secs: 0.2, input_png: &png, twin_rgb: Some((&bad_rgb, W, H)), expression: &[0.0; 3], command: &command, positions_si: &[] };
+    assert!(matches!(logger.log_imitation_frame(&frame), Err(RecordingsError::BadSample { what: "twin_rgb", .. })));
+    logger.flush().unwrap();
+    drop(logger);
+
+    let entities = read_rrd(&rrd);
+    let get = |p: &str| entities.get(p).unwrap_or_else(|| panic!("entity {p} missing; have {:?}", entities.keys()));
+    assert!(has(get("input/image"), "EncodedImage:blob"));
+    assert!(has(get("twin/image"), "Image:buffer"));
+    assert!(get("expression/AU12").static_components.contains("SeriesLines:names"));
+    let frames: BTreeSet<i64> = [0, 1, 2].into();
+    for p in ["input/image", "twin/image", "expression/AU1", "expression/jaw_rad", "commands/jaw_open", "positions/neck_yaw"] {
+        let info = get(p);
+        assert_eq!(info.frame_times, frames, "{p}: one row per frame");
+        let expected: BTreeSet<String> = [TIMELINE_FRAME, TIMELINE_SIM_TIME].map(String::from).into();
+        assert_eq!(info.timelines, expected, "{p}: no wall-clock timeline");
+    }
+    assert_eq!(get("commands/jaw_open").sim_times, [33_300_000, 66_600_000, 99_900_000].into());
 }

@@ -65,11 +65,16 @@ pub struct EtmArgs {
     pub epochs: usize,
     pub patience: usize,
     pub seed: u64,
+    /// `None`: 1e-3 from scratch, [`crate::experiment::FINETUNE_LR`] when fine-tuning.
+    pub learning_rate: Option<f64>,
 }
 
 impl EtmArgs {
     fn opts(&self) -> FitOptions {
-        FitOptions { epochs: self.epochs, batch: 32, learning_rate: 1e-3, seed: self.seed, patience: self.patience }
+        FitOptions { epochs: self.epochs, batch: 32, learning_rate: self.learning_rate.unwrap_or(1e-3), seed: self.seed, patience: self.patience }
+    }
+    fn finetune_opts(&self) -> FitOptions {
+        FitOptions { learning_rate: self.learning_rate.unwrap_or(crate::experiment::FINETUNE_LR), ..self.opts() }
     }
 }
 
@@ -131,10 +136,12 @@ pub fn train_inv(dataset: &Path, target: &str, edm: Option<&Path>, init: Option<
         Some(d) => Some(etm::load(d, &cfg.inv_dims()).with_context(|| format!("--init {}", d.display()))?),
         None => None,
     };
-    let (model, history) = etm::train_inv(&cfg, &train_rows(&t, &t.a, false), &train_rows(&t, &t.e, false), init_model.as_ref(), &args.opts(), progress("ETM-INV"))?;
+    let opts = if init_model.is_some() { args.finetune_opts() } else { args.opts() };
+    anyhow::ensure!(opts.learning_rate.is_finite() && opts.learning_rate > 0.0, "--lr {}: expected a positive learning rate", opts.learning_rate);
+    let (model, history) = etm::train_inv(&cfg, &train_rows(&t, &t.a, false), &train_rows(&t, &t.e, false), init_model.as_ref(), &opts, progress("ETM-INV"))?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("targets.json"), serde_json::to_string(&t)?).context("cannot write targets.json")?;
-    let config = serde_json::json!({"kind": "etm-inv", "etm": cfg, "train": args.opts(), "target": target, "edm": edm.map(|p| p.display().to_string()), "dataset_manifest_sha256": t.manifest_sha256, "init": init.map(|p| p.display().to_string()), "history": history});
+    let config = serde_json::json!({"kind": "etm-inv", "etm": cfg, "train": opts, "target": target, "edm": edm.map(|p| p.display().to_string()), "dataset_manifest_sha256": t.manifest_sha256, "init": init.map(|p| p.display().to_string()), "history": history});
     etm::save(&model, &config, out)?;
     println!("wrote {} (ETM-INV {:?}, {} training pairs, {} held out)", out.display(), cfg.inv_dims(), t.index.len() - t.test.len(), t.test.len());
     Ok(())

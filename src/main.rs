@@ -388,11 +388,15 @@ struct EtmArg {
     patience: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Adam's learning rate (default: 1e-3, the paper's; 3e-5 when fine-tuning with `--init`,
+    /// the best of those measured in `experiment sim2real`).
+    #[arg(long)]
+    lr: Option<f64>,
 }
 
 impl EtmArg {
     fn args(&self) -> etm_cmd::EtmArgs {
-        etm_cmd::EtmArgs { hidden: self.hidden.clone(), epochs: self.epochs, patience: self.patience, seed: self.seed }
+        etm_cmd::EtmArgs { hidden: self.hidden.clone(), epochs: self.epochs, patience: self.patience, seed: self.seed, learning_rate: self.lr }
     }
 }
 
@@ -422,6 +426,9 @@ enum ExperimentCmd {
         variant: u64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Learning rate of the fine-tuning (pretraining and the variant-only models use 1e-3).
+        #[arg(long, default_value_t = experiment::FINETUNE_LR)]
+        finetune_lr: f64,
     },
 }
 
@@ -755,7 +762,7 @@ fn run() -> Result<()> {
                 println!("Rerun recording: {} (open it with `rerun {}`)", p.display(), p.display());
             }
         }
-        Cmd::Experiment { cmd: ExperimentCmd::Sim2real { out, nominal, variant, seed } } => experiment::sim2real(&out, nominal, variant, seed, &cache_dir())?,
+        Cmd::Experiment { cmd: ExperimentCmd::Sim2real { out, nominal, variant, seed, finetune_lr } } => experiment::sim2real(&out, nominal, variant, seed, finetune_lr, &cache_dir())?,
         Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,
         Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,
         Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {

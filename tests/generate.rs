@@ -379,6 +379,8 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     // Fine-tuning starts from a given ETM-INV.
     let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(d.join("tuned")).arg("--init").arg(&inv).args(small).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("tuned/config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["train"]["learning_rate"].as_f64(), Some(3e-5), "fine-tuning defaults to its own learning rate");
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -176,6 +176,9 @@ pub fn mse_mae(p: &[Vec<f32>], t: &[Vec<f32>]) -> (f64, f64) {
     (se / n.max(1) as f64, ae / n.max(1) as f64)
 }
 
+/// The reference row of Table III: the true commands replayed from rest.
+const REPLAY: &str = "true command, replayed from rest (reference)";
+
 /// Table III: command MSE/MAE on the held-out 20 % for the ETM and the baselines, plus the
 /// expression error of each method's commands through ETM-INV.
 pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &mut facetwin_sim::FaceSim, closed_loop: usize) -> Result<()> {
@@ -196,6 +199,11 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &m
     let rg_e: Vec<Vec<f32>> = etm::permutation(tr_e.len(), args.seed ^ 0xabc).into_iter().map(|i| tr_e[i].clone()).collect();
     let (rg, _) = etm::train_etm(&cfg, &em_rows(&t, &rg_e), &tr_a, &inv, &args.opts(), |_| {})?;
     methods.push(("RG+ETM (random representations)".into(), etm::predict(&rg, &q, true)));
+    // Reference, not a method: the held-out samples' own commands, replayed on the twin from its
+    // rest pose. Its closed-loop error is the floor the others are measured against: the
+    // dataset settled its samples one after another, and the membrane's pose depends on that
+    // history, so even the true command does not give back the target's e exactly.
+    methods.push((REPLAY.into(), te_a.clone()));
     // Closed loop on the twin: command → settle → landmarks → fit → e, against the target e.
     let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset))?;
     let size = ds.metadata(facetwin_recordings::StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px);
@@ -239,7 +247,7 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &m
     }
     bar.finish_and_clear();
     let mut md = format!(
-        "# Table III on {} ({} held-out samples, target `{}`)\n\nCommand errors on all held-out samples; expression errors of each method's commands: through ETM-INV, and in closed loop on the twin (command → settle → landmarks → fit → e, first {k} held-out samples).\n\n| method | command MSE | command MAE | expression MSE through ETM-INV | closed-loop expression MSE |\n|---|---|---|---|---|\n",
+        "# Table III on {} ({} held-out samples, target `{}`)\n\nCommand errors on all held-out samples; expression errors of each method's commands: through ETM-INV, and in closed loop on the twin (command → settle from rest → landmarks → fit → e, first {k} held-out samples). The last row replays each held-out sample's own command from rest: the floor of the closed-loop column (well above zero for a dataset made with `generate --sequential`, whose skin poses depend on the samples before).\n\n| method | command MSE | command MAE | expression MSE through ETM-INV | closed-loop expression MSE |\n|---|---|---|---|---|\n",
         t.dataset,
         te_a.len(),
         t.target

@@ -48,6 +48,7 @@ fn dataset(desc: &Description, out: &Path, samples: u64, seed: u64, cache: &Path
         depth: false,
         skin: false,
         settle_max_steps: 200,
+        from_rest: true,
         settle_speed_tol: facetwin_sim::SettleOptions::default().speed_tol,
         randomise: RandomiseConfig::default(),
         model: String::new(),

@@ -308,6 +308,12 @@ struct GenerateArgs {
     /// Settle budget per sample (simulation steps).
     #[arg(long, default_value_t = 200)]
     settle_max_steps: usize,
+    /// Settle each sample from the pose of the one before (as a robot collecting without
+    /// pause does) instead of from the rest pose. The skin's pose then depends on the order of
+    /// the samples, not only on the command (see `eval etm`'s reference row). The trajectory
+    /// strategy is always sequential.
+    #[arg(long)]
+    sequential: bool,
     /// The face: the twin (default), or `serial:PATH` / `mock` with --camera-cmd for a real collection.
     #[command(flatten)]
     bus: BusArg,
@@ -598,6 +604,7 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         depth: g.depth,
         skin: g.skin,
         settle_max_steps: g.settle_max_steps,
+        from_rest: !g.sequential,
         settle_speed_tol: SettleOptions::default().speed_tol,
         randomise: generate::randomise::RandomiseConfig::parse(&g.randomise)?,
         model: String::new(),

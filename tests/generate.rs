@@ -330,7 +330,8 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let t: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(ev.join("table3.json")).unwrap()).unwrap();
     let mse = |name: &str| t.iter().find(|r| r["method"].as_str().unwrap().starts_with(name)).unwrap()["command_mse"].as_f64().unwrap();
-    assert_eq!(t.len(), 5);
+    assert_eq!(t.len(), 6, "five methods and the replayed true commands");
+    assert_eq!(mse("true command"), 0.0, "the reference row replays the held-out commands themselves");
     assert!(t.iter().all(|r| r["closed_loop_expression_mse"].as_f64().is_some_and(f64::is_finite)), "closed-loop errors for every method");
     assert!(ev.join("closed_loop.png").exists());
     assert!(mse("ETM") < mse("RI "), "the trained ETM beats its random initialisation: {} vs {}", mse("ETM"), mse("RI "));
@@ -398,4 +399,27 @@ fn sim2real_experiment_writes_its_table_and_plot() {
     let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("variant/manifest.json")).unwrap()).unwrap();
     assert_ne!(a["model_hashes"], b["model_hashes"]);
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Guards the default of settling every sample from the rest pose: a sample's face (image and
+/// landmarks) then depends on its command alone, so it is the same whether the sample is the
+/// first of its shard or the fourth; `--sequential` keeps the history (and the difference).
+#[test]
+fn samples_settled_from_rest_do_not_depend_on_their_predecessors() {
+    let faces = |dir: &Path| -> Vec<(Vec<u8>, Vec<[f64; 2]>)> {
+        Dataset::open(dir).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).map(|s| (s.image, s.landmarks_px)).collect()
+    };
+    let (a, b, c) = (tmp("rest4"), tmp("rest1"), tmp("seq4"));
+    let base = ["--samples", "8", "--size", "64", "--seed", "3"];
+    for (dir, extra) in [(&a, vec!["--shard-size", "4"]), (&b, vec!["--shard-size", "1"]), (&c, vec!["--shard-size", "4", "--sequential"])] {
+        let o = bin().arg("generate").args(base).args(&extra).arg("--out").arg(dir).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let (fa, fb, fc) = (faces(&a), faces(&b), faces(&c));
+    assert_eq!(fa.len(), 8);
+    assert!(fa == fb, "from rest, a sample's face must not depend on the samples before it");
+    assert!((1..4).any(|i| fa[i].1 != fc[i].1), "--sequential settles from the pose before, which moves the landmarks");
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }

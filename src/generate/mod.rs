@@ -3,9 +3,15 @@
 //!
 //! ## Determinism and scale-out
 //! The unit of work is a shard of `--shard-size` consecutive samples. A shard starts from the
-//! reset, settled neutral face and its samples follow one another (each settles from the pose of
-//! the one before, as on the real robot), so a shard's bytes depend only on `(seed, shard,
-//! config)`: not on the number of workers, not on which process made it, not on wall time.
+//! reset, settled neutral face. By default each sample then settles from the rest pose, so its
+//! face depends on its command alone; with `--sequential` (and always with the trajectory
+//! strategy) each settles from the pose of the one before, as on a robot collecting without
+//! pause. The membrane's pose depends on that history: on a 1000-sample uniform dataset,
+//! replaying held-out commands from rest gave a closed-loop expression MSE of 0.215 against the
+//! sequential targets, and 0.0004 against targets settled from rest (`facetwin eval etm`, its
+//! reference row). Settling from rest costs nothing measurable (39.4 against 41.5 ms per
+//! sample). Either way a shard's bytes depend only on `(seed, shard, config)`: not on the
+//! number of workers, not on which process made it, not on wall time.
 //! Workers (threads, one simulation and one EGL context each) take shards from a queue; the main
 //! thread records each finished shard in the manifest (atomically) and draws the progress bar.
 //! `--shard K/N` (or `N` with the index from `SLURM_ARRAY_TASK_ID` / `JOB_COMPLETION_INDEX`)
@@ -49,6 +55,12 @@ pub struct GenConfig {
     pub skin: bool,
     pub settle_max_steps: usize,
     pub settle_speed_tol: f64,
+    /// Each sample (of the uniform, sparse and mixture strategies) settles from the rest pose,
+    /// so its face depends on its command alone; `false` (`--sequential`): from the pose of the
+    /// sample before, as a robot collecting without pause. Datasets made before this field
+    /// existed were sequential, hence the serde default.
+    #[serde(default)]
+    pub from_rest: bool,
     pub randomise: RandomiseConfig,
     /// Hash of the nominal model (or of the given MJCF file; or of the bus calibration for a real
     /// collection). Filled in by [`run`] / [`collect::run`]; callers leave it empty.
@@ -424,6 +436,9 @@ pub const SAMPLE_SLOT_NS: u64 = 10_000_000_000;
 #[allow(clippy::too_many_arguments)]
 fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelInstance, bus: &mut TwinBus, opts: &SettleOptions, want_skin: bool) -> Result<(Sample, Timings)> {
     let mut t = Timings::default();
+    if cfg.from_rest && cfg.sampler.strategy != Strategy::Trajectory {
+        bus.reset()?;
+    }
     let look: SampleLook = randomise::draw_look(&cfg.randomise, &mut sample_rng(seed, PURPOSE_LOOK, i));
     bus.sim_mut().set_appearance(&look.appearance)?;
     let t0 = Instant::now();

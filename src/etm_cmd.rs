@@ -56,8 +56,30 @@ fn cfg_of(t: &Targets, hidden: &[usize]) -> EtmConfig {
     EtmConfig { a_dims: t.a.first().map_or(23, Vec::len), e_dims: t.e.first().map_or(21, Vec::len), m_dims: t.m_robot.len(), hidden: hidden.to_vec(), lambda_rec: 1.0 }
 }
 
-fn progress(label: &'static str) -> impl FnMut(&Epoch) {
-    move |e: &Epoch| eprintln!("{label} epoch {:>3}: train {:.5}  val {:.5}", e.epoch + 1, e.train_loss, e.val_loss)
+/// A progress bar over the epochs (early stopping may end it before the last), with the losses;
+/// every epoch's losses also go to stderr as a line when stderr is not a terminal (logs, CI).
+struct EpochBar(indicatif::ProgressBar, &'static str);
+
+impl EpochBar {
+    fn new(label: &'static str, epochs: usize) -> Self {
+        let bar = indicatif::ProgressBar::new(epochs as u64);
+        bar.set_style(indicatif::ProgressStyle::with_template("{prefix} [{elapsed_precise}] {wide_bar} epoch {pos}/{len}  {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+        bar.set_prefix(label);
+        Self(bar, label)
+    }
+    fn tick(&self, e: &Epoch) {
+        self.0.set_position(e.epoch as u64 + 1);
+        self.0.set_message(format!("train {:.5}  val {:.5}", e.train_loss, e.val_loss));
+        if self.0.is_hidden() {
+            eprintln!("{} epoch {:>3}: train {:.5}  val {:.5}", self.1, e.epoch + 1, e.train_loss, e.val_loss);
+        }
+    }
+    fn finish(&self, history: &[Epoch]) {
+        self.0.finish_and_clear();
+        if let Some(best) = history.iter().min_by(|a, b| a.val_loss.total_cmp(&b.val_loss)) {
+            eprintln!("{}: {} epochs, best validation loss {:.5} at epoch {}", self.1, history.len(), best.val_loss, best.epoch + 1);
+        }
+    }
 }
 
 pub struct EtmArgs {
@@ -138,7 +160,9 @@ pub fn train_inv(dataset: &Path, target: &str, edm: Option<&Path>, init: Option<
     };
     let opts = if init_model.is_some() { args.finetune_opts() } else { args.opts() };
     anyhow::ensure!(opts.learning_rate.is_finite() && opts.learning_rate > 0.0, "--lr {}: expected a positive learning rate", opts.learning_rate);
-    let (model, history) = etm::train_inv(&cfg, &train_rows(&t, &t.a, false), &train_rows(&t, &t.e, false), init_model.as_ref(), &opts, progress("ETM-INV"))?;
+    let bar = EpochBar::new("ETM-INV", opts.epochs);
+    let (model, history) = etm::train_inv(&cfg, &train_rows(&t, &t.a, false), &train_rows(&t, &t.e, false), init_model.as_ref(), &opts, |e| bar.tick(e))?;
+    bar.finish(&history);
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("targets.json"), serde_json::to_string(&t)?).context("cannot write targets.json")?;
     let config = serde_json::json!({"kind": "etm-inv", "etm": cfg, "train": opts, "target": target, "edm": edm.map(|p| p.display().to_string()), "dataset_manifest_sha256": t.manifest_sha256, "init": init.map(|p| p.display().to_string()), "history": history});
@@ -156,7 +180,9 @@ pub fn train_etm(inv_dir: &Path, out: &Path, args: &EtmArgs) -> Result<()> {
     let cfg = cfg_of(&t, &args.hidden);
     let inv = etm::load(inv_dir, &cfg.inv_dims())?;
     let e = train_rows(&t, &t.e, false);
-    let (model, history) = etm::train_etm(&cfg, &em_rows(&t, &e), &train_rows(&t, &t.a, false), &inv, &args.opts(), progress("ETM"))?;
+    let bar = EpochBar::new("ETM", args.epochs);
+    let (model, history) = etm::train_etm(&cfg, &em_rows(&t, &e), &train_rows(&t, &t.a, false), &inv, &args.opts(), |e| bar.tick(e))?;
+    bar.finish(&history);
     let config = serde_json::json!({"kind": "etm", "etm": cfg, "train": args.opts(), "target": t.target, "dataset_manifest_sha256": t.manifest_sha256, "inv": inv_dir.display().to_string(), "history": history});
     etm::save(&model, &config, out)?;
     println!("wrote {} (ETM {:?}, λ = {})", out.display(), cfg.etm_dims(), cfg.lambda_rec);

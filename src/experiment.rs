@@ -8,11 +8,11 @@
 //! its own neutral face. Writes `sim2real.md`, `sim2real.json` and `sim2real.png`.
 //!
 //! Fine-tuning uses a learning rate of its own ([`FINETUNE_LR`], 3e-5 against 1e-3 from
-//! scratch). Measured on the default run (2,000 nominal, 1,200 variant samples), the
-//! fine-tuned MSE at k = 50 / 200 / 1000 was 0.0409 / 0.0274 / 0.0210 at 1e-3, 0.0296 / 0.0236
-//! / 0.0205 at 1e-4 and 0.0268 / 0.0233 / 0.0204 at 3e-5; with 1e-3 the 45 training samples of
-//! k = 50 pulled the pretrained model away (k = 0 gives 0.0258). Mixing the nominal data back
-//! in (rehearsal) at 1e-4 gave 0.0270 / 0.0254 / 0.0200: no better, and slower.
+//! scratch). On the default run (2,000 nominal, 1,200 variant samples settled from rest) the
+//! fine-tuned MSE at k = 50 / 200 / 1000 was 0.0383 / 0.0374 / 0.0262 at 1e-3, 0.0352 / 0.0367 /
+//! 0.0257 at 1e-4 and 0.0343 / 0.0357 / 0.0268 at 3e-5 (k = 0: 0.0431). On the older sequential
+//! datasets 1e-3 made the model worse at k = 50 (0.0409 against 0.0258 at k = 0) and 3e-5 did
+//! not (0.0268); mixing the nominal data back in (rehearsal) was no better there (0.0270).
 
 /// Learning rate for fine-tuning a twin-pretrained ETM-INV (see the module docs).
 pub const FINETUNE_LR: f64 = 3e-5;

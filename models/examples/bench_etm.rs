@@ -1,6 +1,7 @@
 //! ETM-INV training speed on this CPU: `cargo run --release -p facetwin-models --example bench_etm`.
 //! Synthetic pairs (23 commands → 21 expression values, a smooth map) of 10,000 and 100,000
 //! samples, the default MLP (256, 256), batch 32, 5 epochs each: steps/s and seconds per epoch.
+//! `FACETWIN_ADAM=burn` runs it with burn's own Adam instead of the fused step (`adam.rs`).
 use std::time::Instant;
 
 use facetwin_models::etm::{self, EtmConfig, FitOptions};

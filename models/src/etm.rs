@@ -6,6 +6,10 @@
 //! learning rate 1e-3, batch 32, 80/20 split (the 20 % is the test set of Table III; 10 % of the
 //! 80 % validates each epoch for early stopping). Losses are means over components.
 //!
+//! The Adam step is [`crate::adam`]'s fused one on the CPU backend (the same maths as burn's Adam
+//! with its defaults, one pass per parameter, and subnormal moments flushed to zero: over twice
+//! as fast as burn's per-op Adam here, see that module), burn's own Adam on GPU backends.
+//!
 //! Saved folder: `model.safetensors` (tensor names `layers.<k>.weight` `[in, out]` and
 //! `layers.<k>.bias`, burn's Linear layout: transpose the weights for `torch.nn.Linear`) and
 //! `config.json`.
@@ -14,11 +18,12 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig, Relu};
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
+use crate::adam::TrainOptimizer;
 use crate::edm_train::compute_device;
 use crate::error::{ModelsError, Result};
 
@@ -90,10 +95,13 @@ pub struct Epoch {
     pub val_loss: f64,
 }
 
-fn tensor(rows: &[&[f32]], device: &Device) -> Tensor<2> {
-    let d = rows.first().map_or(0, |r| r.len());
-    let flat: Vec<f32> = rows.iter().flat_map(|r| r.iter().copied()).collect();
-    Tensor::from_data(TensorData::new(flat, [rows.len(), d]), device)
+/// Rows of one length as a `[rows, len]` tensor, copied straight into one buffer.
+fn tensor<'a>(rows: impl ExactSizeIterator<Item = &'a [f32]> + Clone, device: &Device) -> Tensor<2> {
+    let n = rows.len();
+    let d = rows.clone().next().map_or(0, <[f32]>::len);
+    let mut flat = Vec::with_capacity(n * d);
+    rows.for_each(|r| flat.extend_from_slice(r));
+    Tensor::from_data(TensorData::new(flat, [n, d]), device)
 }
 
 fn scalar(t: Tensor<1>) -> f64 {
@@ -134,32 +142,38 @@ fn loss(model: &Mlp, x: Tensor<2>, y: Tensor<2>, obj: &Objective, sigmoid: bool)
     }
 }
 
-fn fit_mlp(mut model: Mlp, x: &[Vec<f32>], y: &[Vec<f32>], obj: &Objective, sigmoid: bool, opts: &FitOptions, device: &Device, mut on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
+fn fit_mlp(model: Mlp, x: &[Vec<f32>], y: &[Vec<f32>], obj: &Objective, sigmoid: bool, opts: &FitOptions, device: &Device, on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
+    fit_mlp_with(TrainOptimizer::for_device(device), model, x, y, obj, sigmoid, opts, device, on_epoch)
+}
+
+/// [`fit_mlp`] with a given optimiser (the tests compare the fused Adam with burn's).
+#[allow(clippy::too_many_arguments)]
+fn fit_mlp_with(mut optim: TrainOptimizer, mut model: Mlp, x: &[Vec<f32>], y: &[Vec<f32>], obj: &Objective, sigmoid: bool, opts: &FitOptions, device: &Device, mut on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
     if x.len() != y.len() || x.len() < 2 {
         return Err(ModelsError::BadParams { what: "training pairs", expected: "at least 2 inputs with one target each".into(), got: format!("{} inputs, {} targets", x.len(), y.len()) });
     }
     let idx = permutation(x.len(), opts.seed);
     let n_val = (x.len() / 10).max(1);
     let (val, tr) = idx.split_at(n_val);
-    let mut optim = AdamConfig::new().init();
     let mut best: Option<(f64, Mlp)> = None;
     let mut since_best = 0;
     let mut history = Vec::new();
-    let val_x: Vec<&[f32]> = val.iter().map(|&i| x[i].as_slice()).collect();
-    let val_y: Vec<&[f32]> = val.iter().map(|&i| y[i].as_slice()).collect();
+    // Built once: tensors are shared buffers, so each epoch's clone costs nothing.
+    let val_x = tensor(val.iter().map(|&i| x[i].as_slice()), device);
+    let val_y = tensor(val.iter().map(|&i| y[i].as_slice()), device);
     for epoch in 0..opts.epochs {
         let ep = permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1));
         let (mut sum, mut k) = (0.0, 0);
         for chunk in ep.chunks(opts.batch.max(1)) {
-            let bx: Vec<&[f32]> = chunk.iter().map(|&j| x[tr[j]].as_slice()).collect();
-            let by: Vec<&[f32]> = chunk.iter().map(|&j| y[tr[j]].as_slice()).collect();
-            let l = loss(&model, tensor(&bx, device), tensor(&by, device), obj, sigmoid);
+            let bx = tensor(chunk.iter().map(|&j| x[tr[j]].as_slice()), device);
+            let by = tensor(chunk.iter().map(|&j| y[tr[j]].as_slice()), device);
+            let l = loss(&model, bx, by, obj, sigmoid);
             let g = GradientsParams::from_grads(l.backward(), &model);
-            model = optim.step(opts.learning_rate, model, g);
+            model = optim.step(opts.learning_rate, model, g)?;
             sum += scalar(l.detach());
             k += 1;
         }
-        let val_loss = scalar(loss(&model, tensor(&val_x, device), tensor(&val_y, device), obj, sigmoid).detach());
+        let val_loss = scalar(loss(&model, val_x.clone(), val_y.clone(), obj, sigmoid).detach());
         let e = Epoch { epoch, train_loss: sum / k.max(1) as f64, val_loss };
         on_epoch(&e);
         history.push(e);
@@ -209,8 +223,7 @@ pub fn predict(model: &Mlp, x: &[Vec<f32>], sigmoid: bool) -> Vec<Vec<f32>> {
         return Vec::new();
     }
     let device = compute_device();
-    let rows: Vec<&[f32]> = x.iter().map(Vec::as_slice).collect();
-    let out = model.forward(tensor(&rows, &device), sigmoid);
+    let out = model.forward(tensor(x.iter().map(Vec::as_slice), &device), sigmoid);
     let [n, d] = out.dims();
     let v: Vec<f32> = out.into_data().try_to_vec().unwrap_or_default();
     (0..n).map(|i| v[i * d..(i + 1) * d].to_vec()).collect()
@@ -246,4 +259,74 @@ pub fn nearest_neighbour(train_e: &[Vec<f32>], train_a: &[Vec<f32>], query_e: &[
             train_a.get(best.0).cloned().unwrap_or_default()
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::optim::AdamConfig;
+
+    fn data(n: usize) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
+        let mut s = 99u64;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let a: Vec<Vec<f32>> = (0..n).map(|_| (0..5).map(|_| rnd()).collect()).collect();
+        let e = a.iter().map(|a| vec![a[0] - 0.5 * a[1], a[2] * a[3], a[4] * a[4]]).collect();
+        (a, e)
+    }
+
+    fn opts(epochs: usize) -> FitOptions {
+        FitOptions { epochs, batch: 16, learning_rate: 1e-3, seed: 4, patience: 0 }
+    }
+
+    /// Same seed, same weights, bit for bit (the fused optimiser has no threads or reductions
+    /// whose order could change).
+    #[test]
+    fn training_is_deterministic() {
+        let (a, e) = data(300);
+        let cfg = EtmConfig { a_dims: 5, e_dims: 3, m_dims: 0, hidden: vec![32, 32], lambda_rec: 1.0 };
+        let (m1, h1) = train_inv(&cfg, &a, &e, None, &opts(4), |_| {}).unwrap();
+        let (m2, h2) = train_inv(&cfg, &a, &e, None, &opts(4), |_| {}).unwrap();
+        assert_eq!(predict(&m1, &a, false), predict(&m2, &a, false));
+        assert_eq!(h1.iter().map(|h| h.val_loss.to_bits()).collect::<Vec<_>>(), h2.iter().map(|h| h.val_loss.to_bits()).collect::<Vec<_>>());
+        let (t1, _) = train_etm(&cfg, &e, &a, &m1, &opts(2), |_| {}).unwrap();
+        let (t2, _) = train_etm(&cfg, &e, &a, &m1, &opts(2), |_| {}).unwrap();
+        assert_eq!(predict(&t1, &e, true), predict(&t2, &e, true));
+    }
+
+    /// Whole training runs (both objectives) with the fused Adam and with burn's Adam end at the
+    /// same weights (1e-5).
+    #[test]
+    fn fused_training_matches_burn_adam() {
+        let (a, e) = data(300);
+        let device = compute_device();
+        let ad = device.clone().autodiff();
+        let fresh = |dims: &[usize]| {
+            device.seed(11);
+            Mlp::new(dims, &ad)
+        };
+        let close = |p: &[Vec<f32>], q: &[Vec<f32>]| {
+            for (x, y) in p.iter().flatten().zip(q.iter().flatten()) {
+                assert!((x - y).abs() <= 1e-5, "fused {x} vs burn {y}");
+            }
+        };
+        let dims = [5, 32, 32, 3];
+        let run = |optim| fit_mlp_with(optim, fresh(&dims), &a, &e, &Objective::Dec, false, &opts(3), &ad, |_| {}).unwrap().0.valid();
+        let fused = run(TrainOptimizer::Fused(crate::adam::FusedAdam::new()));
+        let burn = run(TrainOptimizer::Burn(AdamConfig::new().init()));
+        close(&predict(&fused, &a, false), &predict(&burn, &a, false));
+        let inv = fused.to_device(&ad).no_grad();
+        let obj = Objective::Enc { inv: &inv, e_dims: 3, lambda: 1.0 };
+        let run = |optim| fit_mlp_with(optim, fresh(&[3, 32, 32, 5]), &e, &a, &obj, true, &opts(2), &ad, |_| {}).unwrap().0.valid();
+        let fused = run(TrainOptimizer::Fused(crate::adam::FusedAdam::new()));
+        let burn = run(TrainOptimizer::Burn(AdamConfig::new().init()));
+        close(&predict(&fused, &e, true), &predict(&burn, &e, true));
+    }
+
+    #[test]
+    fn the_cpu_device_gets_the_fused_optimiser() {
+        assert!(matches!(TrainOptimizer::for_device(&Device::flex().autodiff()), TrainOptimizer::Fused(_)));
+    }
 }

@@ -10,6 +10,7 @@
 //!
 //! Units: metres and radians; the twin's head frame (x out of the face, y to its left, z up).
 
+pub mod adam;
 pub mod edm;
 pub mod edm_train;
 pub mod embedded;

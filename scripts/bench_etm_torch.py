@@ -5,7 +5,9 @@ Same synthetic pairs (the same LCG: 23 commands -> 21 expression values), same M
 (23 -> 256 -> 256 -> 21, ReLU), Adam 1e-3, batch 32, 10 % validation, a fresh permutation each
 epoch, the loss read back every step (`.item()`, as the Rust loop reads its scalar), validation
 and a copy of the best weights after every epoch, 5 epochs. Threads: PyTorch's default
-(one per core) unless FACETWIN_TORCH_THREADS is set.
+(one per core) unless FACETWIN_TORCH_THREADS is set. FACETWIN_TORCH_FLUSH_DENORMAL=1 sets
+`torch.set_flush_denormal(True)` (flush-to-zero on the CPU), the counterpart of facetwin's
+fused Adam flushing subnormal moments.
 """
 import copy
 import os
@@ -32,8 +34,11 @@ def pairs(n):
 def main():
     if "FACETWIN_TORCH_THREADS" in os.environ:
         torch.set_num_threads(int(os.environ["FACETWIN_TORCH_THREADS"]))
+    flush = os.environ.get("FACETWIN_TORCH_FLUSH_DENORMAL") == "1"
+    if flush and not torch.set_flush_denormal(True):
+        raise SystemExit("this CPU does not support flushing denormals")
     torch.manual_seed(1)
-    print(f"PyTorch {torch.__version__}, {torch.get_num_threads()} thread(s), CPU")
+    print(f"PyTorch {torch.__version__}, {torch.get_num_threads()} thread(s), CPU, flush denormals: {flush}")
     for n in (10_000, 100_000):
         a, e = pairs(n)
         g = torch.Generator().manual_seed(1)

@@ -61,7 +61,13 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
             visible.push(f32::from(vis[i * 70 + k]));
         }
     }
-    Ok((TrainData { n, size, images, landmarks, visible }, hash))
+    // The true parameters, when the faces were rendered from the head model (not `faces import`).
+    let f32s = |name: &str| tensor_bytes(&bytes, &header, start, name).ok().map(|b| b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect::<Vec<f32>>());
+    let truth = match (f32s("expression"), f32s("shape"), f32s("pose")) {
+        (Some(expression), Some(shape), Some(pose)) if pose.len() == n * 6 => Some(edm_train::Truth { expression, shape, jaw_rad: pose.chunks_exact(6).map(|p| p[0]).collect() }),
+        _ => None,
+    };
+    Ok((TrainData { n, size, images, landmarks, visible, truth }, hash))
 }
 
 pub struct TrainArgs {
@@ -72,13 +78,14 @@ pub struct TrainArgs {
     pub batch: usize,
     pub lr: f64,
     pub seed: u64,
+    pub supervised: f64,
 }
 
 pub fn train(faces: &Path, out: &Path, a: &TrainArgs) -> Result<()> {
     let head = embedded();
     let (data, hash) = load_faces(faces, a.size)?;
     let cfg = EdmConfig { depth: a.depth, width: a.width, image_size: a.size, expr_dims: head.expr_count(), shape_dims: head.shape_count(), lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
-    let opts = TrainOptions { epochs: a.epochs, batch: a.batch, learning_rate: a.lr, seed: a.seed, val_fraction: 0.1 };
+    let opts = TrainOptions { epochs: a.epochs, batch: a.batch, learning_rate: a.lr, seed: a.seed, val_fraction: 0.1, supervised: a.supervised };
     let n_train = data.n - ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
     let bar = indicatif::ProgressBar::new((n_train * a.epochs) as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} images  {per_sec}  ETA {eta}  {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));

@@ -378,6 +378,10 @@ enum TrainCmd {
         lr: f64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Weight of a supervised loss on the faces' true expression, morphology and jaw (faces
+        /// from `faces generate` have them); 0 = the paper's landmark-only training.
+        #[arg(long, default_value_t = 0.0)]
+        supervised: f64,
     },
 }
 
@@ -739,8 +743,8 @@ fn run() -> Result<()> {
         }
         Cmd::Generate(g) => run_generate(*g)?,
         Cmd::Dataset { cmd } => dataset::run(cmd)?,
-        Cmd::Train { cmd: TrainCmd::Edm { faces, out, depth, width, size, epochs, batch, lr, seed } } => {
-            edm_cmd::train(&faces, &out, &edm_cmd::TrainArgs { depth, width, size, epochs, batch, lr, seed })?
+        Cmd::Train { cmd: TrainCmd::Edm { faces, out, depth, width, size, epochs, batch, lr, seed, supervised } } => {
+            edm_cmd::train(&faces, &out, &edm_cmd::TrainArgs { depth, width, size, epochs, batch, lr, seed, supervised })?
         }
         Cmd::Edm { cmd: EdmCmd::Infer { image, model, out } } => edm_cmd::infer(&image, &model, &out)?,
         Cmd::Train { cmd: TrainCmd::EtmInv { model, dataset, target, edm, init, out, etm } } => {

@@ -6,12 +6,20 @@
 //! paths, e.g. `basic.0.conv1.weight`, `head.weight`, loadable from PyTorch with
 //! `safetensors.torch.load_file`) and `config.json` (architecture, loss weights, seed, data hash,
 //! epochs, final losses).
+//!
+//! # Supervision from the twin
+//! The paper's EDM learns from landmarks alone (`L_ldk`), because real photographs have no
+//! labels. Faces rendered from the head model (`facetwin faces generate`) come with their true
+//! expression, morphology and jaw angle; [`TrainOptions::supervised`] > 0 adds
+//! `w · (‖e − e*‖² + ‖m − m*‖² + (jaw − jaw*)²)` (means over components) for the images that
+//! have them, so a twin-pretrained EDM can start from labels and be fine-tuned on real images
+//! with landmarks only.
 
 use std::path::Path;
 use std::time::Instant;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
@@ -28,6 +36,16 @@ pub struct TrainData {
     pub images: Vec<f32>,
     pub landmarks: Vec<f32>,
     pub visible: Vec<f32>,
+    /// The true parameters of synthetic faces (`None` for real images).
+    pub truth: Option<Truth>,
+}
+
+/// True parameters per image: `expression` `N × E`, `shape` `N × S` (the head model's units),
+/// `jaw_rad` `N`.
+pub struct Truth {
+    pub expression: Vec<f32>,
+    pub shape: Vec<f32>,
+    pub jaw_rad: Vec<f32>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -38,6 +56,10 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Fraction held out for validation (every epoch).
     pub val_fraction: f64,
+    /// Weight of the supervised loss on the true parameters (module docs); 0 = the paper's
+    /// landmark-only training.
+    #[serde(default)]
+    pub supervised: f64,
 }
 
 /// One epoch's figures.
@@ -90,6 +112,21 @@ fn scalar(t: Tensor<1>) -> f64 {
     t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).map_or(f64::NAN, f64::from)
 }
 
+/// The supervised loss of the batch `idx` (module docs).
+fn supervised_loss(out: &EdmOutput, truth: &Truth, idx: &[usize], cfg: &EdmConfig, device: &Device) -> Tensor<1> {
+    let rows = |v: &[f32], d: usize| -> Tensor<2> {
+        let mut flat = Vec::with_capacity(idx.len() * d);
+        for &i in idx {
+            flat.extend_from_slice(&v[i * d..(i + 1) * d]);
+        }
+        Tensor::from_data(TensorData::new(flat, [idx.len(), d]), device)
+    };
+    let e = (out.expression.clone() - rows(&truth.expression, cfg.expr_dims)).powi_scalar(2).mean();
+    let m = (out.shape.clone() - rows(&truth.shape, cfg.shape_dims)).powi_scalar(2).mean();
+    let jaw = (out.pose.clone().narrow(1, 3, 1) - rows(&truth.jaw_rad, 1)).powi_scalar(2).mean();
+    (e + m + jaw).reshape([1])
+}
+
 fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
     let px = 3 * data.size * data.size;
     if data.n == 0 || data.images.len() != data.n * px || data.landmarks.len() != data.n * EDM_LANDMARKS * 2 || data.visible.len() != data.n * EDM_LANDMARKS {
@@ -97,6 +134,11 @@ fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
     }
     if data.size != cfg.image_size {
         return Err(ModelsError::BadParams { what: "image size", expected: cfg.image_size.to_string(), got: data.size.to_string() });
+    }
+    if let Some(t) = &data.truth
+        && (t.expression.len() != data.n * cfg.expr_dims || t.shape.len() != data.n * cfg.shape_dims || t.jaw_rad.len() != data.n)
+    {
+        return Err(ModelsError::BadParams { what: "true parameters", expected: format!("N × {} expression, N × {} shape, N jaw values (N = {})", cfg.expr_dims, cfg.shape_dims, data.n), got: format!("{} / {} / {}", t.expression.len(), t.shape.len(), t.jaw_rad.len()) });
     }
     if ![18, 34, 50].contains(&cfg.depth) {
         return Err(ModelsError::BadParams { what: "ResNet depth", expected: "18, 34 or 50".into(), got: cfg.depth.to_string() });
@@ -107,13 +149,20 @@ fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
 /// Trains an EDM; calls `on_epoch` after every epoch (and `on_batch` with the images done so far).
 pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport)) -> Result<(Edm, Vec<EpochReport>)> {
     check(data, cfg)?;
+    let truth = match (&data.truth, opts.supervised) {
+        (_, w) if w == 0.0 => None,
+        (Some(t), w) if w.is_finite() && w > 0.0 => Some(t),
+        (None, _) => return Err(ModelsError::BadParams { what: "supervised training", expected: "faces with their true parameters (`faces generate`)".into(), got: "images without them".into() }),
+        (Some(_), w) => return Err(ModelsError::BadParams { what: "supervised weight", expected: "finite, >= 0".into(), got: w.to_string() }),
+    };
     let device = compute_device();
     device.seed(opts.seed);
     let ad = device.clone().autodiff();
     let mut model = Edm::new(cfg, &ad);
     let lm = DiffLandmarks::new(head, &ad);
     let lm_valid = DiffLandmarks::new(head, &device);
-    let mut optim = AdamConfig::new().init();
+    // The fused Adam step on the CPU backend, burn's Adam elsewhere (crate::adam).
+    let mut optim = crate::adam::TrainOptimizer::for_device(&ad);
     let order = crate::etm::permutation(data.n, opts.seed);
     let n_val = ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
     let (val, tr) = order.split_at(n_val);
@@ -127,9 +176,13 @@ pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOp
             let (x, t, v) = batch(data, chunk, &ad);
             let out = model.forward(x, cfg);
             let (loss, ldk) = landmark_loss(&out, &lm, t, v, cfg);
+            let loss = match truth {
+                Some(truth) => loss + supervised_loss(&out, truth, chunk, cfg, &ad) * opts.supervised,
+                None => loss,
+            };
             let grads = loss.backward();
             let grads = GradientsParams::from_grads(grads, &model);
-            model = optim.step(opts.learning_rate, model, grads);
+            model = optim.step(opts.learning_rate, model, grads)?;
             sum_loss += scalar(loss.detach());
             sum_ldk += scalar(ldk.detach());
             batches += 1;

@@ -52,7 +52,7 @@ fn tiny_data(n: usize, size: usize) -> TrainData {
             landmarks.push((0.55 - 3.0 * q[2]) as f32);
         }
     }
-    TrainData { n, size, images, landmarks, visible: vec![1.0; n * 68] }
+    TrainData { n, size, images, landmarks, visible: vec![1.0; n * 68], truth: None }
 }
 
 #[test]
@@ -60,7 +60,7 @@ fn training_lowers_the_landmark_loss_and_the_model_round_trips() {
     let head = embedded();
     let cfg = EdmConfig { depth: 18, width: 8, image_size: 32, expr_dims: 20, shape_dims: 20, lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
     let data = tiny_data(24, 32);
-    let opts = TrainOptions { epochs: 6, batch: 8, learning_rate: 3e-3, seed: 1, val_fraction: 0.0 };
+    let opts = TrainOptions { epochs: 6, batch: 8, learning_rate: 3e-3, seed: 1, val_fraction: 0.0, supervised: 0.0 };
     let (model, history) = edm_train::train(&cfg, &head, &data, &opts, |_| {}, |_| {}).unwrap();
     let first = history.first().unwrap().train_ldk;
     let last = history.last().unwrap().train_ldk;
@@ -78,5 +78,35 @@ fn training_lowers_the_landmark_loss_and_the_model_round_trips() {
     // Bad data is a clear error.
     let mut bad = tiny_data(2, 32);
     bad.landmarks.pop();
-    assert!(edm_train::train(&cfg, &head, &bad, &TrainOptions { epochs: 1, batch: 2, learning_rate: 1e-3, seed: 0, val_fraction: 0.0 }, |_| {}, |_| {}).is_err());
+    assert!(edm_train::train(&cfg, &head, &bad, &TrainOptions { epochs: 1, batch: 2, learning_rate: 1e-3, seed: 0, val_fraction: 0.0, supervised: 0.0 }, |_| {}, |_| {}).is_err());
+}
+
+/// Guards the twin's supervision: with the true parameters of synthetic faces, the EDM's
+/// expression error against them falls well below landmark-only training's; asking for it on
+/// images without them is a clear error.
+#[test]
+fn supervision_from_true_parameters_lowers_the_expression_error() {
+    let head = embedded();
+    let cfg = EdmConfig { depth: 18, width: 8, image_size: 32, expr_dims: 20, shape_dims: 20, lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
+    let n = 24;
+    let mut data = tiny_data(n, 32);
+    let mut expression = vec![0.0f32; n * 20];
+    for i in 0..n {
+        expression[i * 20 + 8] = (i % 4) as f32 * 0.3;
+    }
+    let opts = |w: f64| TrainOptions { epochs: 8, batch: 8, learning_rate: 3e-3, seed: 1, val_fraction: 0.0, supervised: w };
+    assert!(edm_train::train(&cfg, &head, &data, &opts(1.0), |_| {}, |_| {}).is_err(), "no truth, no supervision");
+    data.truth = Some(edm_train::Truth { expression: expression.clone(), shape: vec![0.0; n * 20], jaw_rad: vec![0.0; n] });
+    let err = |w: f64| {
+        let (model, _) = edm_train::train(&cfg, &head, &data, &opts(w), |_| {}, |_| {}).unwrap();
+        let p = edm_train::infer(&model, &cfg, &head, &data.images, n).unwrap();
+        p.iter().enumerate().map(|(i, q)| (q.expression[8] - f64::from(expression[i * 20 + 8])).powi(2)).sum::<f64>() / n as f64
+    };
+    let (landmarks_only, supervised) = (err(0.0), err(10.0));
+    assert!(supervised < 0.5 * landmarks_only, "AU12 MSE: supervised {supervised}, landmarks only {landmarks_only}");
+    let mut short = data;
+    if let Some(t) = short.truth.as_mut() {
+        t.jaw_rad.pop();
+    }
+    assert!(edm_train::train(&cfg, &head, &short, &opts(1.0), |_| {}, |_| {}).is_err(), "truth of the wrong length");
 }

@@ -6,7 +6,7 @@
 //! the 20 % test split, by a seeded shuffle), so `train etm` and `eval etm` use the same pairs
 //! and the same held-out samples.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use facetwin_models::etm::{self, Epoch, EtmConfig, FitOptions};
@@ -144,7 +144,8 @@ pub fn train_inv(dataset: &Path, target: &str, edm: Option<&Path>, init: Option<
     }
     let t = Targets {
         target: target.into(),
-        dataset: dataset.display().to_string(),
+        // Absolute, so `eval etm` finds it from any working directory.
+        dataset: absolute(dataset).display().to_string(),
         manifest_sha256: manifest_hash(dataset)?,
         m_robot: ft.m_robot.clone(),
         index: ft.rows.iter().map(|r| r.0).collect(),
@@ -183,10 +184,15 @@ pub fn train_etm(inv_dir: &Path, out: &Path, args: &EtmArgs) -> Result<()> {
     let bar = EpochBar::new("ETM", args.epochs);
     let (model, history) = etm::train_etm(&cfg, &em_rows(&t, &e), &train_rows(&t, &t.a, false), &inv, &args.opts(), |e| bar.tick(e))?;
     bar.finish(&history);
-    let config = serde_json::json!({"kind": "etm", "etm": cfg, "train": args.opts(), "target": t.target, "dataset_manifest_sha256": t.manifest_sha256, "inv": inv_dir.display().to_string(), "history": history});
+    let config = serde_json::json!({"kind": "etm", "etm": cfg, "train": args.opts(), "target": t.target, "dataset_manifest_sha256": t.manifest_sha256, "inv": absolute(inv_dir).display().to_string(), "history": history});
     etm::save(&model, &config, out)?;
     println!("wrote {} (ETM {:?}, λ = {})", out.display(), cfg.etm_dims(), cfg.lambda_rec);
     Ok(())
+}
+
+/// `p` made absolute (canonical where it exists), for the paths a model's config records.
+pub fn absolute(p: &Path) -> PathBuf {
+    p.canonicalize().or_else(|_| std::env::current_dir().map(|d| d.join(p))).unwrap_or_else(|_| p.to_path_buf())
 }
 
 /// Mean squared and absolute error over all entries.

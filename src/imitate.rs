@@ -42,7 +42,13 @@ fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
         bail!("{}: not an ETM (kind {}); train one with `facetwin train etm`", dir.display(), v["kind"]);
     }
     let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
-    let inv = PathBuf::from(v["inv"].as_str().context("ETM config without its ETM-INV folder")?);
+    let recorded = PathBuf::from(v["inv"].as_str().context("ETM config without its ETM-INV folder")?);
+    // Older configs recorded the path as given, relative to where training ran: try it, then
+    // beside the ETM folder.
+    let inv = match (recorded.is_relative(), dir.parent()) {
+        (true, Some(parent)) if !recorded.exists() && parent.join(&recorded).exists() => parent.join(&recorded),
+        _ => recorded,
+    };
     let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(inv.join("targets.json")).with_context(|| format!("cannot read {}/targets.json", inv.display()))?)?;
     let m_robot: Vec<f32> = t["m_robot"].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect()).unwrap_or_default();
     Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))

@@ -309,9 +309,9 @@ struct GenerateArgs {
     #[arg(long, default_value_t = 200)]
     settle_max_steps: usize,
     /// Settle each sample from the pose of the one before (as a robot collecting without
-    /// pause does) instead of from the rest pose. The skin's pose then depends on the order of
-    /// the samples, not only on the command (see `eval etm`'s reference row). The trajectory
-    /// strategy is always sequential.
+    /// pause does) instead of from the settled neutral face: about 1.5× faster, but the skin's
+    /// pose then depends on the order of the samples, not only on the command (see `eval etm`'s
+    /// reference row). The trajectory strategy is always sequential.
     #[arg(long)]
     sequential: bool,
     /// The face: the twin (default), or `serial:PATH` / `mock` with --camera-cmd for a real collection.

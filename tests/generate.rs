@@ -401,7 +401,7 @@ fn sim2real_experiment_writes_its_table_and_plot() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
-/// Guards the default of settling every sample from the rest pose: a sample's face (image and
+/// Guards the default of settling every sample from the settled neutral face: a sample's face (image and
 /// landmarks) then depends on its command alone, so it is the same whether the sample is the
 /// first of its shard or the fourth; `--sequential` keeps the history (and the difference).
 #[test]

@@ -54,8 +54,20 @@ pub enum SimError {
     UnknownName { kind: &'static str, name: String },
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    #[error("cannot restore the simulation state: {message}")]
+    State { message: String },
     #[error(transparent)]
     Mjcf(#[from] facetwin_mjcf::MjcfError),
+}
+
+/// A saved simulation state ([`FaceSim::save_state`]): everything MuJoCo integrates
+/// (`mjSTATE_INTEGRATION`: time, positions, velocities, controls, warm start, ...) and the
+/// command. Appearance (lights, materials, camera) is part of the model and not saved.
+#[derive(Clone, Debug)]
+pub struct SimState {
+    values: Box<[f64]>,
+    steps_total: usize,
+    command: [f64; ACTUATOR_COUNT],
 }
 
 /// Settling parameters.
@@ -312,6 +324,21 @@ impl FaceSim {
         // The neutral command is valid by construction of the table.
         let _ = self.set_command(&neutral);
         self.data.forward();
+    }
+
+    /// The state to come back to with [`FaceSim::restore_state`] (e.g. the settled neutral face,
+    /// so every sample of a dataset can start from it without settling it again).
+    pub fn save_state(&self) -> SimState {
+        SimState { values: self.data.state(MjtState::mjSTATE_INTEGRATION as u32), steps_total: self.steps_total, command: self.command }
+    }
+
+    /// Puts back a state saved from this model by [`FaceSim::save_state`].
+    pub fn restore_state(&mut self, state: &SimState) -> Result<(), SimError> {
+        self.data.set_state(&state.values, MjtState::mjSTATE_INTEGRATION as u32).map_err(|e| SimError::State { message: e.to_string() })?;
+        self.steps_total = state.steps_total;
+        self.command = state.command;
+        self.data.forward();
+        Ok(())
     }
 
     /// The MuJoCo model.

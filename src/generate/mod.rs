@@ -3,14 +3,15 @@
 //!
 //! ## Determinism and scale-out
 //! The unit of work is a shard of `--shard-size` consecutive samples. A shard starts from the
-//! reset, settled neutral face. By default each sample then settles from the rest pose, so its
-//! face depends on its command alone; with `--sequential` (and always with the trajectory
-//! strategy) each settles from the pose of the one before, as on a robot collecting without
-//! pause. The membrane's pose depends on that history: on a 1000-sample uniform dataset,
-//! replaying held-out commands from rest gave a closed-loop expression MSE of 0.215 against the
-//! sequential targets, and 0.0004 against targets settled from rest (`facetwin eval etm`, its
-//! reference row). Settling from rest costs nothing measurable (39.4 against 41.5 ms per
-//! sample). Either way a shard's bytes depend only on `(seed, shard, config)`: not on the
+//! reset, settled neutral face. By default each sample then starts again from that face (its
+//! saved state, [`TwinBus::save_state`]), so a sample's face depends on its command alone; with
+//! `--sequential` (and always with the trajectory strategy) each settles from the pose of the one
+//! before, as on a robot collecting without pause. The membrane's pose depends on that history:
+//! on a 1000-sample uniform dataset, replaying held-out commands from rest gave a closed-loop
+//! expression MSE of 0.215 against sequential targets and 0.0004 against these (`facetwin eval
+//! etm`, its reference row). The price: 40.9 against 60.0 samples/s (224 px, 2 workers; settle
+//! 39.1 against 24.2 ms per sample), since a jump from neutral is on average the longer one.
+//! Either way a shard's bytes depend only on `(seed, shard, config)`: not on the
 //! number of workers, not on which process made it, not on wall time.
 //! Workers (threads, one simulation and one EGL context each) take shards from a queue; the main
 //! thread records each finished shard in the manifest (atomically) and draws the progress bar.
@@ -37,7 +38,7 @@ use facetwin_mjcf::actuators::ACTUATOR_COUNT;
 use facetwin_mjcf::landmarks::LANDMARK_COUNT;
 use facetwin_recordings::{CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus, ShardInfo, StatusCounts};
 use facetwin_sim::{FaceSim, SettleOptions, SimError};
-use facetwin_twin::{Command, FaceBus, TwinBus, TwinError};
+use facetwin_twin::{Command, FaceBus, TwinBus, TwinError, TwinState};
 use serde::{Deserialize, Serialize};
 
 use randomise::{RandomiseConfig, SampleLook};
@@ -55,7 +56,8 @@ pub struct GenConfig {
     pub skin: bool,
     pub settle_max_steps: usize,
     pub settle_speed_tol: f64,
-    /// Each sample (of the uniform, sparse and mixture strategies) settles from the rest pose,
+    /// Each sample (of the uniform, sparse and mixture strategies) settles from the shard's
+    /// settled neutral face (restored, not settled again),
     /// so its face depends on its command alone; `false` (`--sequential`): from the pose of the
     /// sample before, as a robot collecting without pause. Datasets made before this field
     /// existed were sequential, hence the serde default.
@@ -405,6 +407,8 @@ impl Worker<'_> {
         let opts = self.settle_opts();
         let Some((_, bus)) = self.loaded.as_mut() else { bail!("internal: no model loaded") };
         Self::reset(bus, &opts)?;
+        // Samples settled from rest start from this settled neutral face (module docs).
+        let rest = bus.save_state();
         let mut writer = manifest.shard_writer(dir, k)?;
         let range = manifest.shard_range(k);
         for i in range {
@@ -412,7 +416,7 @@ impl Worker<'_> {
                 return Ok(None);
             }
             let Some((_, bus)) = self.loaded.as_mut() else { bail!("internal: no model loaded") };
-            let (mut sample, mut t) = make_sample(self.cfg, self.vary, self.seed, i, &inst, bus, &opts, self.want_skin)?;
+            let (mut sample, mut t) = make_sample(self.cfg, self.vary, self.seed, i, &inst, bus, &rest, &opts, self.want_skin)?;
             let skin_for_rerun = if self.want_skin && !self.cfg.skin { sample.skin_vertices_m.take() } else { None };
             let w0 = Instant::now();
             writer.write(&sample)?;
@@ -434,10 +438,10 @@ impl Worker<'_> {
 pub const SAMPLE_SLOT_NS: u64 = 10_000_000_000;
 
 #[allow(clippy::too_many_arguments)]
-fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelInstance, bus: &mut TwinBus, opts: &SettleOptions, want_skin: bool) -> Result<(Sample, Timings)> {
+fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelInstance, bus: &mut TwinBus, rest: &TwinState, opts: &SettleOptions, want_skin: bool) -> Result<(Sample, Timings)> {
     let mut t = Timings::default();
     if cfg.from_rest && cfg.sampler.strategy != Strategy::Trajectory {
-        bus.reset()?;
+        bus.restore_state(rest)?;
     }
     let look: SampleLook = randomise::draw_look(&cfg.randomise, &mut sample_rng(seed, PURPOSE_LOOK, i));
     bus.sim_mut().set_appearance(&look.appearance)?;

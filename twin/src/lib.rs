@@ -54,4 +54,4 @@ pub use profile::{ProfileLimits, StepperBank, StepperProfile};
 pub use safety::{Safe, SafetyConfig, SafetyEvent};
 pub use serial_bus::{SerialBus, SerialBusConfig, SerialClock};
 #[cfg(feature = "sim")]
-pub use twin_bus::{TwinActuators, TwinBus};
+pub use twin_bus::{TwinActuators, TwinBus, TwinState};

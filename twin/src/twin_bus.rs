@@ -24,6 +24,13 @@ use crate::emulator::{KinematicActuators, VirtualActuators};
 use crate::profile::{ProfileLimits, StepperSample};
 
 /// The face twin as a bus.
+/// A saved [`TwinBus`] state ([`TwinBus::save_state`]).
+#[derive(Clone, Debug)]
+pub struct TwinState {
+    sim: facetwin_sim::SimState,
+    steppers: MockBus,
+}
+
 pub struct TwinBus {
     steppers: MockBus,
     sim: FaceSim,
@@ -75,6 +82,19 @@ impl TwinBus {
         self.steppers = steppers;
         self.steppers.home()?;
         self.drive_sim()?;
+        Ok(())
+    }
+
+    /// The state to come back to with [`TwinBus::restore_state`]: the simulation's and the
+    /// steppers' (positions, goals, clock).
+    pub fn save_state(&self) -> TwinState {
+        TwinState { sim: self.sim.save_state(), steppers: self.steppers.clone() }
+    }
+
+    /// Puts back a state saved by [`TwinBus::save_state`] of this bus.
+    pub fn restore_state(&mut self, state: &TwinState) -> Result<()> {
+        self.sim.restore_state(&state.sim)?;
+        self.steppers = state.steppers.clone();
         Ok(())
     }
 

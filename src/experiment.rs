@@ -8,11 +8,11 @@
 //! its own neutral face. Writes `sim2real.md`, `sim2real.json` and `sim2real.png`.
 //!
 //! Fine-tuning uses a learning rate of its own ([`FINETUNE_LR`], 3e-5 against 1e-3 from
-//! scratch). On the default run (2,000 nominal, 1,200 variant samples settled from rest) the
-//! fine-tuned MSE at k = 50 / 200 / 1000 was 0.0383 / 0.0374 / 0.0262 at 1e-3, 0.0352 / 0.0367 /
-//! 0.0257 at 1e-4 and 0.0343 / 0.0357 / 0.0268 at 3e-5 (k = 0: 0.0431). On the older sequential
-//! datasets 1e-3 made the model worse at k = 50 (0.0409 against 0.0258 at k = 0) and 3e-5 did
-//! not (0.0268); mixing the nominal data back in (rehearsal) was no better there (0.0270).
+//! scratch). On the default run the fine-tuned MSE at k = 50 / 200 / 1000 was 0.0373 / 0.0381 /
+//! 0.0265 at 1e-3, 0.0359 / 0.0345 / 0.0261 at 1e-4 and 0.0359 / 0.0345 / 0.0265 at 3e-5
+//! (k = 0: 0.0442). On sequential datasets (`generate --sequential`) 1e-3 made the model worse
+//! at k = 50 (0.0409 against 0.0258 at k = 0) and 3e-5 did not (0.0268); mixing the nominal
+//! data back in (rehearsal) was no better there (0.0270).
 
 /// Learning rate for fine-tuning a twin-pretrained ETM-INV (see the module docs).
 pub const FINETUNE_LR: f64 = 3e-5;

@@ -8,7 +8,8 @@
 //! * default: each frame's command is held until the face settles (one picture per pose);
 //! * `--frame-secs S`: the frames are a video at `1/S` frames per second; each frame's command
 //!   is sent and the face runs for `S` seconds of its own clock, settled or not, as the robot
-//!   would be driven from a camera.
+//!   would be driven from a camera. On a serial bus each frame also waits for its time on the
+//!   wall clock, so the face moves at the video's pace however fast the files are read.
 //!
 //! With the twin (`--bus twin`, the default) each frame's face is rendered; the input and the
 //! face are written side by side as `<frame>_imitated.png` by a writer thread, off the frame
@@ -23,10 +24,10 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use facetwin_mjcf::{ACTUATORS, FACIAL_COUNT};
+use facetwin_mjcf::FACIAL_COUNT;
 use facetwin_models::etm;
 use facetwin_recordings::rerun_log::{ImitationFrame, RerunLogger, RerunSink};
 use facetwin_sim::{RgbImage, SettleOptions};
@@ -74,7 +75,8 @@ struct Stages {
     command_ms: f64,
     /// Image → command: the sum of the four above.
     image_to_command_ms: f64,
-    /// The face's motion: the settle, or the frame period on the bus's clock.
+    /// The face's motion: the settle, or the frame period on the bus's clock (on a serial bus
+    /// in video mode this includes the wait for the frame's time).
     face_ms: f64,
     /// Rendering the twin's face (0 on a serial bus).
     render_ms: f64,
@@ -151,6 +153,7 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
     };
     let (writer, writer_thread) = spawn_writer();
     let mut frames: Vec<Stages> = Vec::with_capacity(images.len());
+    let run_start = Instant::now();
     for (k, path) in images.iter().enumerate() {
         let t0 = Instant::now();
         let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -173,6 +176,13 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
         let settled = match (opts.frame_secs, twin.as_mut()) {
             (None, Some(tw)) => tw.inner_mut().settle_at_goals(&SettleOptions::default())?.settled,
             (Some(s), _) => {
+                // A real robot runs on the wall clock: hold each frame until its time comes, so
+                // the face moves at the video's pace however fast the frames are read.
+                if bus.is_some()
+                    && let Some(wait) = (run_start + Duration::from_secs_f64(s * (k + 1) as f64)).checked_duration_since(Instant::now())
+                {
+                    std::thread::sleep(wait);
+                }
                 let f = face_of(&mut twin, &mut bus)?;
                 f.step(s)?;
                 !f.state().any_moving()
@@ -246,7 +256,7 @@ fn report_latency(frames: &[Stages], out: &Path) -> Result<()> {
         summary.insert(name.to_string(), serde_json::json!({ "mean_ms": mean, "p50_ms": p50, "p90_ms": p90, "first_ms": first }));
     }
     let path = out.join("latency.json");
-    let doc = serde_json::json!({ "note": "wall-clock ms on this machine; the summary leaves out the first frame", "summary": summary, "frames": frames, "actuators": ACTUATORS.len() });
+    let doc = serde_json::json!({ "note": "wall-clock ms on this machine; the summary leaves out the first frame", "summary": summary, "frames": frames });
     std::fs::write(&path, serde_json::to_string_pretty(&doc)?).with_context(|| format!("cannot write {}", path.display()))?;
     println!("wrote {}", path.display());
     Ok(())

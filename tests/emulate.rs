@@ -1,33 +1,10 @@
 //! The real-bus code path end to end: `facetwin emulate` serves a virtual face on a
 //! pseudo-terminal, `facetwin calibrate --bus serial:PATH` calibrates it through SerialBus.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 
-struct Killed(Child, #[allow(dead_code)] BufReader<std::process::ChildStdout>);
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn start_emulator(args: &[&str]) -> (Killed, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_facetwin"))
-        .arg("emulate")
-        .args(args)
-        .args(["--for-secs", "120"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("spawn emulator");
-    let stdout = child.stdout.take().expect("piped stdout");
-    let mut line = String::new();
-    let mut reader = BufReader::new(stdout);
-    reader.read_line(&mut line).expect("emulator prints its path");
-    let path = line.split_whitespace().last().expect("path on the first line").to_string();
-    assert!(path.starts_with("/dev/"), "first line: {line}");
-    (Killed(child, reader), path)
-}
+mod common;
+use common::start_emulator;
 
 fn calibration(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).expect("calibration written")).expect("json")

@@ -8,6 +8,8 @@ use std::time::{Duration, Instant};
 
 use facetwin_recordings::{Dataset, SampleStatus, StatusFilter};
 
+mod common;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_facetwin"))
 }
@@ -367,6 +369,15 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000, "the recording holds the frames");
     let o = bin().arg("imitate").arg("--dir").arg(&frames).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(&video).args(["--frame-secs", "0"]).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--frame-secs"));
+    // The same video on the real robot's serial bus (a virtual one here), paced to the wall
+    // clock: three frames at 0.25 s take at least 0.75 s however fast they are read.
+    let (_emu, pty) = common::start_emulator(&["--kinematic"]);
+    let t0 = Instant::now();
+    let o = bin().arg("imitate").arg("--dir").arg(&frames).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(d.join("serial")).args(["--frame-secs", "0.25", "--bus-timeout-ms", "250", "--bus"]).arg(format!("serial:{pty}")).output().unwrap();
+    let secs = t0.elapsed().as_secs_f64();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).matches("sent to safe(serial:").count(), 3, "{}", String::from_utf8_lossy(&o.stdout));
+    assert!(secs >= 0.75, "frames paced to the video: {secs:.2} s for 3 frames at 0.25 s");
     // The ETM-INV folder is not an ETM: a clear error.
     let o = bin().arg("imitate").arg("--image").arg(faces.join("preview.png")).arg("--edm").arg(&edm).arg("--etm").arg(&inv).arg("--out").arg(&imitated).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not an ETM"));

@@ -1,5 +1,5 @@
 """ETM-INV training speed in PyTorch, the same job as
-`cargo run --release -p facetwin-models --example bench_etm` (run both with `scripts/bench-etm-torch`).
+`cargo run --release -p facetwin-models --example bench_etm` (run both with `scripts/bench-torch`).
 
 Same synthetic pairs (the same LCG: 23 commands -> 21 expression values), same MLP
 (23 -> 256 -> 256 -> 21, ReLU), Adam 1e-3, batch 32, 10 % validation, a fresh permutation each

@@ -222,7 +222,7 @@ fn trajectory_samples_follow_the_stepper_profile_smoothly() {
 fn the_shipped_slurm_script_runs_as_an_array_and_its_parts_merge() {
     let data = tmp("slurm");
     std::fs::create_dir_all(&data).unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/slurm/generate.sbatch");
+    let script = manifest_dir().join("deploy/slurm/generate.sbatch");
     for task in ["0", "1"] {
         let o = Command::new("bash")
             .arg(&script)
@@ -433,4 +433,11 @@ fn samples_settled_from_rest_do_not_depend_on_their_predecessors() {
     for d in [a, b, c] {
         let _ = std::fs::remove_dir_all(&d);
     }
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")), std::path::PathBuf::from)
 }

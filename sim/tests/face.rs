@@ -9,7 +9,7 @@ use facetwin_sim::{FaceSim, SettleOptions, SimError};
 use rand::{Rng, SeedableRng};
 
 fn model_path() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../mjcf/generated/pengrui.xml")
+    manifest_dir().join("../mjcf/generated/pengrui.xml")
 }
 
 fn settled(sim: &mut FaceSim) {
@@ -278,4 +278,11 @@ fn human_scene_with_the_skins_rest_vertices_looks_like_the_twin_at_rest() {
     assert!(c.data != b.data);
     assert!(human.set_human_face(&rest[..10], &facetwin_sim::HumanPose::default()).is_err(), "wrong vertex count is an error");
     assert!(twin.set_human_face(&rest, &facetwin_sim::HumanPose::default()).is_err(), "the twin itself is not a human scene");
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")), std::path::PathBuf::from)
 }

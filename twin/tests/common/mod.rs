@@ -94,11 +94,18 @@ pub fn temp_path(tag: &str) -> std::path::PathBuf {
 /// The MuJoCo twin, with the same hard stops as the other backends.
 #[cfg(feature = "sim")]
 pub fn twin() -> facetwin_twin::TwinBus {
-    let xml = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../mjcf/generated/pengrui.xml");
+    let xml = manifest_dir().join("../mjcf/generated/pengrui.xml");
     let sim = facetwin_sim::FaceSim::load(&xml).expect("load the generated face model");
     let mut bus = facetwin_twin::TwinBus::new(sim).expect("twin bus");
     for (i, st) in hard_stops() {
         bus.set_hard_stops_si(i, Some(st));
     }
     bus
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")), std::path::PathBuf::from)
 }

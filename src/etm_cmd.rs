@@ -47,7 +47,7 @@ fn read_targets(dir: &Path) -> Result<Targets> {
     serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("cannot read {} (train etm-inv writes it)", p.display()))?).with_context(|| format!("{}: malformed", p.display()))
 }
 
-fn train_rows<'a, T: Clone>(t: &Targets, v: &'a [T], test: bool) -> Vec<T> {
+fn train_rows<T: Clone>(t: &Targets, v: &[T], test: bool) -> Vec<T> {
     let held: std::collections::BTreeSet<usize> = t.test.iter().copied().collect();
     v.iter().enumerate().filter(|(i, _)| held.contains(i) == test).map(|(_, x)| x.clone()).collect()
 }

@@ -1,6 +1,5 @@
 //! Guards that the checked-in model under `mjcf/generated/` is what its description generates.
 
-use std::path::Path;
 
 use facetwin_mjcf::{Description, generate};
 

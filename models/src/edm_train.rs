@@ -149,11 +149,14 @@ fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
 /// Trains an EDM; calls `on_epoch` after every epoch (and `on_batch` with the images done so far).
 pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport)) -> Result<(Edm, Vec<EpochReport>)> {
     check(data, cfg)?;
-    let truth = match (&data.truth, opts.supervised) {
-        (_, w) if w == 0.0 => None,
-        (Some(t), w) if w.is_finite() && w > 0.0 => Some(t),
-        (None, _) => return Err(ModelsError::BadParams { what: "supervised training", expected: "faces with their true parameters (`faces generate`)".into(), got: "images without them".into() }),
-        (Some(_), w) => return Err(ModelsError::BadParams { what: "supervised weight", expected: "finite, >= 0".into(), got: w.to_string() }),
+    let w = opts.supervised;
+    let truth = if w == 0.0 {
+        None
+    } else if !(w.is_finite() && w > 0.0) {
+        return Err(ModelsError::BadParams { what: "supervised weight", expected: "finite, >= 0".into(), got: w.to_string() });
+    } else {
+        let t = data.truth.as_ref().ok_or_else(|| ModelsError::BadParams { what: "supervised training", expected: "faces with their true parameters (`faces generate`)".into(), got: "images without them".into() })?;
+        Some(t)
     };
     let device = compute_device();
     device.seed(opts.seed);

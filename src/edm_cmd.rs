@@ -79,6 +79,10 @@ pub struct TrainArgs {
     pub lr: f64,
     pub seed: u64,
     pub supervised: f64,
+    /// Continue the training in `out` from its last epoch.
+    pub resume: bool,
+    /// Start again even if `out` holds a model.
+    pub force: bool,
 }
 
 pub fn train(faces: &Path, out: &Path, a: &TrainArgs) -> Result<()> {
@@ -87,15 +91,33 @@ pub fn train(faces: &Path, out: &Path, a: &TrainArgs) -> Result<()> {
     let cfg = EdmConfig { depth: a.depth, width: a.width, image_size: a.size, expr_dims: head.expr_count(), shape_dims: head.shape_count(), lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
     let opts = TrainOptions { epochs: a.epochs, batch: a.batch, learning_rate: a.lr, seed: a.seed, val_fraction: 0.1, supervised: a.supervised };
     let n_train = data.n - ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
-    let bar = indicatif::ProgressBar::new((n_train * a.epochs) as u64);
+    // A checkpoint after every epoch: a killed run loses at most the epoch it was in.
+    let start = match (out.join("config.json").exists(), a.resume, a.force) {
+        (true, true, _) => {
+            let (model, saved) = edm_train::load(out).with_context(|| format!("--resume: {}", out.display()))?;
+            let same = |x: &TrainOptions| (x.batch, x.learning_rate, x.seed, x.val_fraction, x.supervised);
+            if saved.edm != cfg || same(&saved.train) != same(&opts) || saved.data_sha256 != hash {
+                bail!("--resume: {} was trained with another architecture, options or faces file; train into a new folder or use --force", out.display());
+            }
+            eprintln!("resuming after epoch {} of {}", saved.history.len(), a.epochs);
+            Some(edm_train::Checkpoint { model, history: saved.history })
+        }
+        (true, false, false) => bail!("{} already holds an EDM: --resume continues its training, --force starts again", out.display()),
+        _ => None,
+    };
+    let first = start.as_ref().map_or(0, |c| c.history.len());
+    let bar = indicatif::ProgressBar::new((n_train * a.epochs.saturating_sub(first)) as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} images  {per_sec}  ETA {eta}  {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
-    let (model, history) = edm_train::train(&cfg, &head, &data, &opts, |done| bar.set_position(done as u64), |r| {
+    let saved_with = |history: Vec<edm_train::EpochReport>| SavedConfig { edm: cfg.clone(), train: opts.clone(), data_sha256: hash.clone(), head_model: head.name.clone(), history };
+    let mut history_so_far = start.as_ref().map(|c| c.history.clone()).unwrap_or_default();
+    let (model, history) = edm_train::train_from(&cfg, &head, &data, &opts, start, |done| bar.set_position(done as u64), |r, model| {
         bar.set_message(format!("epoch {} loss {:.4} L_ldk {:.4} val {:.4}", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN)));
         bar.suspend(|| eprintln!("epoch {:>3}: loss {:.5}  L_ldk train {:.5}  val {:.5}  ({:.1} images/s)", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN), r.images_per_sec));
+        history_so_far.push(r.clone());
+        edm_train::save(model, &saved_with(history_so_far.clone()), out)
     })?;
     bar.finish_and_clear();
-    let saved = SavedConfig { edm: cfg, train: opts, data_sha256: hash, head_model: head.name.clone(), history };
-    edm_train::save(&model, &saved, out)?;
+    edm_train::save(&model, &saved_with(history), out)?;
     println!("wrote {} (edm.safetensors, config.json)", out.display());
     Ok(())
 }

@@ -382,6 +382,12 @@ enum TrainCmd {
         /// from `faces generate` have them); 0 = the paper's landmark-only training.
         #[arg(long, default_value_t = 0.0)]
         supervised: f64,
+        /// Continue an interrupted training in OUT (a checkpoint is saved after every epoch).
+        #[arg(long, conflicts_with = "force")]
+        resume: bool,
+        /// Overwrite a model already in OUT.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -743,8 +749,8 @@ fn run() -> Result<()> {
         }
         Cmd::Generate(g) => run_generate(*g)?,
         Cmd::Dataset { cmd } => dataset::run(cmd)?,
-        Cmd::Train { cmd: TrainCmd::Edm { faces, out, depth, width, size, epochs, batch, lr, seed, supervised } } => {
-            edm_cmd::train(&faces, &out, &edm_cmd::TrainArgs { depth, width, size, epochs, batch, lr, seed, supervised })?
+        Cmd::Train { cmd: TrainCmd::Edm { faces, out, depth, width, size, epochs, batch, lr, seed, supervised, resume, force } } => {
+            edm_cmd::train(&faces, &out, &edm_cmd::TrainArgs { depth, width, size, epochs, batch, lr, seed, supervised, resume, force })?
         }
         Cmd::Edm { cmd: EdmCmd::Infer { image, model, out } } => edm_cmd::infer(&image, &model, &out)?,
         Cmd::Train { cmd: TrainCmd::EtmInv { model, dataset, target, edm, init, out, etm } } => {

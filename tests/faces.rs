@@ -166,3 +166,48 @@ fn train_edm_then_infer_and_evaluate_it() {
     assert!(r["edm_table_ii"]["e_mse"].as_f64().unwrap().is_finite());
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Guards "nothing lost when a run is killed" for EDM training: a checkpoint after every epoch,
+/// written atomically, so a SIGKILL leaves a loadable model, and `--resume` finishes the run.
+#[test]
+fn a_killed_edm_training_leaves_a_checkpoint_and_resumes() {
+    let d = tmp("edm-kill");
+    faces(&d, &["--samples", "40"]);
+    let model = d.join("model");
+    let train = |extra: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_facetwin"));
+        c.args(["train", "edm"]).arg(&d).arg("--out").arg(&model).args(["--width", "8", "--size", "32", "--epochs", "400"]).args(extra);
+        c
+    };
+    let mut child = train(&[]).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while !model.join("config.json").exists() {
+        assert!(t0.elapsed().as_secs() < 120, "no checkpoint after 120 s");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    child.kill().unwrap();
+    let _ = child.wait();
+    let history = |m: &Path| -> usize {
+        let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(m.join("config.json")).unwrap()).unwrap();
+        cfg["history"].as_array().unwrap().len()
+    };
+    let done = history(&model);
+    assert!((1..400).contains(&done), "killed after {done} epochs");
+    // The checkpoint is a model: it infers.
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["edm", "infer"]).arg(d.join("preview.png")).arg("--model").arg(&model).arg("--out").arg(d.join("o.png")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Training into it again needs a decision.
+    let o = train(&[]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--resume"));
+    let o = train(&["--resume", "--lr", "0.01"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("another architecture, options"));
+    // --resume runs only the epochs that are left.
+    let target = (done + 2).to_string();
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin")).args(["train", "edm"]).arg(&d).arg("--out").arg(&model).args(["--width", "8", "--size", "32", "--resume", "--epochs", &target]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("resuming after epoch {done}")));
+    assert_eq!(history(&model), done + 2);
+    assert!(!model.join("edm.safetensors.tmp").exists() && !model.join("config.json.tmp").exists());
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -147,7 +147,25 @@ fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
 }
 
 /// Trains an EDM; calls `on_epoch` after every epoch (and `on_batch` with the images done so far).
-pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport)) -> Result<(Edm, Vec<EpochReport>)> {
+pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport)) -> Result<(Edm, Vec<EpochReport>)> {
+    train_from(cfg, head, data, opts, None, on_batch, |r, _| {
+        on_epoch(r);
+        Ok(())
+    })
+}
+
+/// Where a resumed training starts: the weights after `history.len()` epochs (e.g. from
+/// [`load`] of a checkpoint) and those epochs' reports.
+pub struct Checkpoint {
+    pub model: Edm,
+    pub history: Vec<EpochReport>,
+}
+
+/// [`train`], from a [`Checkpoint`] when given (its epochs are not run again; the data order
+/// of the remaining ones is the same as in an uninterrupted run, Adam's moments start afresh),
+/// calling `on_epoch` with each epoch's report and weights, e.g. to save a checkpoint; an error
+/// from it stops the training.
+pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, start: Option<Checkpoint>, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport, &Edm) -> Result<()>) -> Result<(Edm, Vec<EpochReport>)> {
     check(data, cfg)?;
     let w = opts.supervised;
     let truth = if w == 0.0 {
@@ -161,7 +179,10 @@ pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOp
     let device = compute_device();
     device.seed(opts.seed);
     let ad = device.clone().autodiff();
-    let mut model = Edm::new(cfg, &ad);
+    let (mut model, mut history) = match start {
+        Some(c) => (c.model.to_device(&ad).train(), c.history),
+        None => (Edm::new(cfg, &ad), Vec::new()),
+    };
     let lm = DiffLandmarks::new(head, &ad);
     let lm_valid = DiffLandmarks::new(head, &device);
     // The fused Adam step on the CPU backend, burn's Adam elsewhere (crate::adam).
@@ -169,9 +190,8 @@ pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOp
     let order = crate::etm::permutation(data.n, opts.seed);
     let n_val = ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
     let (val, tr) = order.split_at(n_val);
-    let mut history = Vec::new();
     let mut done = 0;
-    for epoch in 0..opts.epochs {
+    for epoch in history.len()..opts.epochs {
         let t0 = Instant::now();
         let ep_order: Vec<usize> = crate::etm::permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1)).into_iter().map(|k| tr[k]).collect();
         let (mut sum_loss, mut sum_ldk, mut batches) = (0.0, 0.0, 0usize);
@@ -206,21 +226,27 @@ pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOp
             Some(s / k as f64)
         };
         let r = EpochReport { epoch, train_loss: sum_loss / batches.max(1) as f64, train_ldk: sum_ldk / batches.max(1) as f64, val_ldk, images_per_sec: tr.len() as f64 / secs.max(1e-9) };
-        on_epoch(&r);
         history.push(r);
+        if let Some(r) = history.last() {
+            on_epoch(r, &valid)?;
+        }
     }
     Ok((model.valid(), history))
 }
 
-/// Saves weights and config into `dir`.
+/// Saves weights and config into `dir`. Both are written beside their final names and renamed
+/// into place (weights first), so a run killed while saving leaves the previous pair readable.
 pub fn save(model: &Edm, saved: &SavedConfig, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| ModelsError::io(dir, e))?;
-    let weights = dir.join("edm.safetensors");
-    let mut store = SafetensorsStore::from_file(&weights);
-    model.save_into(&mut store).map_err(|e| ModelsError::Npy { path: weights.display().to_string(), what: format!("cannot save weights: {e}") })?;
-    let cfg = dir.join("config.json");
+    let (weights, weights_tmp) = (dir.join("edm.safetensors"), dir.join("edm.safetensors.tmp"));
+    let _ = std::fs::remove_file(&weights_tmp);
+    let mut store = SafetensorsStore::from_file(&weights_tmp);
+    model.save_into(&mut store).map_err(|e| ModelsError::Npy { path: weights_tmp.display().to_string(), what: format!("cannot save weights: {e}") })?;
+    let (cfg, cfg_tmp) = (dir.join("config.json"), dir.join("config.json.tmp"));
     let text = serde_json::to_string_pretty(saved).map_err(|e| ModelsError::Npy { path: cfg.display().to_string(), what: e.to_string() })?;
-    std::fs::write(&cfg, text).map_err(|e| ModelsError::io(&cfg, e))?;
+    std::fs::write(&cfg_tmp, text).map_err(|e| ModelsError::io(&cfg_tmp, e))?;
+    std::fs::rename(&weights_tmp, &weights).map_err(|e| ModelsError::io(&weights, e))?;
+    std::fs::rename(&cfg_tmp, &cfg).map_err(|e| ModelsError::io(&cfg, e))?;
     Ok(())
 }
 

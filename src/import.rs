@@ -50,13 +50,18 @@ pub fn parse_pts(text: &str, path: &Path) -> Result<Vec<[f64; 2]>> {
 
 fn decode(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    decode_bytes(&bytes).with_context(|| path.display().to_string())
+}
+
+/// A PNG or JPEG image from its bytes.
+fn decode_bytes(bytes: &[u8]) -> Result<RgbImage> {
     if bytes.starts_with(b"\x89PNG") {
-        crate::image::decode_png(&bytes).with_context(|| format!("{}: bad PNG", path.display()))
+        crate::image::decode_png(bytes).context("bad PNG")
     } else {
         let opts = zune_core::options::DecoderOptions::default().jpeg_set_out_colorspace(zune_core::colorspace::ColorSpace::RGB);
-        let mut dec = zune_jpeg::JpegDecoder::new_with_options(zune_core::bytestream::ZCursor::new(&bytes), opts);
-        let data = dec.decode().map_err(|e| anyhow::anyhow!("{}: bad JPEG: {e:?}", path.display()))?;
-        let (w, h) = dec.dimensions().with_context(|| format!("{}: JPEG without size", path.display()))?;
+        let mut dec = zune_jpeg::JpegDecoder::new_with_options(zune_core::bytestream::ZCursor::new(bytes), opts);
+        let data = dec.decode().map_err(|e| anyhow::anyhow!("bad JPEG: {e:?}"))?;
+        let (w, h) = dec.dimensions().context("JPEG without size")?;
         Ok(RgbImage { width: w as u32, height: h as u32, data })
     }
 }
@@ -103,16 +108,67 @@ fn images_in(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     Ok(())
 }
 
+/// Images with their 68 landmarks, accumulated into the faces format (`faces.safetensors` without
+/// the true-parameter tensors, and `preview.png`).
+#[derive(Default)]
+struct FacesWriter {
+    lm_px: Vec<u8>,
+    lm_vis: Vec<u8>,
+    blob: Vec<u8>,
+    offsets: Vec<u8>,
+    names: Vec<String>,
+    preview: Vec<(RgbImage, Vec<[f64; 2]>, Vec<bool>)>,
+}
+
+impl FacesWriter {
+    /// Adds one image, its 68 landmarks (pixels) and their visibility; the pupils are not visible.
+    fn push(&mut self, img: RgbImage, pts: &[[f64; 2]], visible: &[bool], name: String) -> Result<()> {
+        if self.offsets.is_empty() {
+            self.offsets.extend_from_slice(&0u64.to_le_bytes());
+        }
+        let mut all: Vec<[f64; 2]> = pts.iter().take(68).copied().collect();
+        all.resize(70, [0.0, 0.0]);
+        let vis: Vec<bool> = (0..70).map(|i| i < 68 && visible.get(i).copied().unwrap_or(false)).collect();
+        for p in &all {
+            self.lm_px.extend_from_slice(&(p[0] as f32).to_le_bytes());
+            self.lm_px.extend_from_slice(&(p[1] as f32).to_le_bytes());
+        }
+        self.lm_vis.extend(vis.iter().map(|v| u8::from(*v)));
+        self.blob.extend(facetwin_sim::encode_png(&img)?);
+        self.offsets.extend_from_slice(&(self.blob.len() as u64).to_le_bytes());
+        self.names.push(name);
+        if self.preview.len() < 14 {
+            self.preview.push((img, all, vis));
+        }
+        Ok(())
+    }
+
+    /// Writes `faces.safetensors` and `preview.png` into `out`; returns the faces file.
+    fn finish(self, out: &Path, mut meta: serde_json::Map<String, serde_json::Value>, size: u32) -> Result<PathBuf> {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        let n = self.names.len() as u64;
+        let tensors = vec![
+            TensorData { name: "landmarks_px".into(), dtype: "F32", shape: vec![n, 70, 2], data: self.lm_px },
+            TensorData { name: "landmarks_visible".into(), dtype: "U8", shape: vec![n, 70], data: self.lm_vis },
+            TensorData { name: "class".into(), dtype: "U8", shape: vec![n], data: vec![255; n as usize] },
+            TensorData { name: "image_offsets".into(), dtype: "U64", shape: vec![n + 1], data: self.offsets },
+            TensorData { name: "image_bytes".into(), dtype: "U8", shape: vec![self.blob.len() as u64], data: self.blob },
+        ];
+        meta.insert("format".into(), "facetwin-faces-1".into());
+        meta.insert("files".into(), self.names.join("\n").into());
+        meta.insert("image_size_px".into(), size.to_string().into());
+        let path = out.join("faces.safetensors");
+        write_safetensors(&path, &tensors, &meta)?;
+        std::fs::write(out.join("preview.png"), facetwin_sim::encode_png(&crate::faces::contact_sheet(&self.preview, 7))?).context("cannot write preview.png")?;
+        Ok(path)
+    }
+}
+
 pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
     let mut files = Vec::new();
     images_in(dir, &mut files)?;
-    let mut lm_px = Vec::new();
-    let mut lm_vis = Vec::new();
-    let mut blob = Vec::new();
-    let mut offsets: Vec<u8> = 0u64.to_le_bytes().to_vec();
-    let mut names = Vec::new();
+    let mut w = FacesWriter::default();
     let mut skipped = 0;
-    let mut preview = Vec::new();
     for f in &files {
         let pts_path = f.with_extension("pts");
         let Ok(text) = std::fs::read_to_string(&pts_path) else {
@@ -122,43 +178,65 @@ pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
         let pts = parse_pts(&text, &pts_path)?;
         let img = decode(f)?;
         let (cropped, moved) = crop(&img, &pts, size);
-        for p in moved.iter().chain([[0.0, 0.0], [0.0, 0.0]].iter()) {
-            lm_px.extend_from_slice(&(p[0] as f32).to_le_bytes());
-            lm_px.extend_from_slice(&(p[1] as f32).to_le_bytes());
-        }
-        lm_vis.extend((0..70).map(|i| u8::from(i < 68)));
-        blob.extend(facetwin_sim::encode_png(&cropped)?);
-        offsets.extend_from_slice(&(blob.len() as u64).to_le_bytes());
-        names.push(f.strip_prefix(dir).unwrap_or(f).display().to_string());
-        if preview.len() < 14 {
-            let mut vis = vec![true; 68];
-            vis.extend([false, false]);
-            let mut all = moved.clone();
-            all.extend([[0.0, 0.0], [0.0, 0.0]]);
-            preview.push((cropped, all, vis));
-        }
+        w.push(cropped, &moved, &[true; 68], f.strip_prefix(dir).unwrap_or(f).display().to_string())?;
     }
-    if names.is_empty() {
+    if w.names.is_empty() {
         bail!("{}: no image with a .pts landmark file beside it ({} images seen)", dir.display(), files.len());
     }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let n = names.len() as u64;
-    let tensors = vec![
-        TensorData { name: "landmarks_px".into(), dtype: "F32", shape: vec![n, 70, 2], data: lm_px },
-        TensorData { name: "landmarks_visible".into(), dtype: "U8", shape: vec![n, 70], data: lm_vis },
-        TensorData { name: "class".into(), dtype: "U8", shape: vec![n], data: vec![255; n as usize] },
-        TensorData { name: "image_offsets".into(), dtype: "U64", shape: vec![n + 1], data: offsets },
-        TensorData { name: "image_bytes".into(), dtype: "U8", shape: vec![blob.len() as u64], data: blob },
-    ];
+    let n = w.names.len();
     let mut meta = serde_json::Map::new();
-    meta.insert("format".into(), "facetwin-faces-1".into());
     meta.insert("source".into(), dir.display().to_string().into());
-    meta.insert("files".into(), names.join("\n").into());
-    meta.insert("image_size_px".into(), size.to_string().into());
     meta.insert("truth".into(), "none (real images: landmarks only)".into());
-    let path = out.join("faces.safetensors");
-    write_safetensors(&path, &tensors, &meta)?;
-    std::fs::write(out.join("preview.png"), facetwin_sim::encode_png(&crate::faces::contact_sheet(&preview, 7))?).context("cannot write preview.png")?;
+    let path = w.finish(out, meta, size)?;
     println!("imported {n} images from {} into {} ({skipped} without a .pts skipped)", dir.display(), path.display());
     Ok(())
+}
+
+/// `facetwin faces from-dataset DATASET`: the ok samples of a twin (or real-robot) dataset with
+/// landmarks, into the faces format, so the EDM can be trained on the robot's own face (whole
+/// frames, as `imitate` and the `edm` target read them, resized to `size`).
+pub fn from_dataset(dataset: &Path, out: &Path, size: u32) -> Result<()> {
+    let ds = facetwin_recordings::Dataset::open(dataset)?;
+    let mut w = FacesWriter::default();
+    let mut skipped = 0;
+    for s in ds.samples(facetwin_recordings::StatusFilter::Only(facetwin_recordings::SampleStatus::Ok)) {
+        let s = s?;
+        if s.image.is_empty() || s.landmarks_px.len() < 68 || !s.landmarks_visible.iter().take(68).any(|v| *v) {
+            skipped += 1;
+            continue;
+        }
+        let img = decode_bytes(&s.image).with_context(|| format!("{}: sample {}", dataset.display(), s.index))?;
+        let (sx, sy) = (f64::from(size) / f64::from(img.width), f64::from(size) / f64::from(img.height));
+        let resized = resize(&img, size);
+        let pts: Vec<[f64; 2]> = s.landmarks_px.iter().take(68).map(|p| [p[0] * sx, p[1] * sy]).collect();
+        w.push(resized, &pts, &s.landmarks_visible, format!("sample {}", s.index))?;
+    }
+    if w.names.is_empty() {
+        bail!("{}: no ok sample with an image and landmarks ({skipped} skipped)", dataset.display());
+    }
+    let n = w.names.len();
+    let mut meta = serde_json::Map::new();
+    meta.insert("source".into(), dataset.display().to_string().into());
+    meta.insert("truth".into(), "none (robot images: landmarks only)".into());
+    let path = w.finish(out, meta, size)?;
+    println!("wrote {n} robot faces from {} into {} ({skipped} samples without image or landmarks skipped)", dataset.display(), path.display());
+    Ok(())
+}
+
+/// The whole image, bilinear resize to `size × size`.
+fn resize(img: &RgbImage, size: u32) -> RgbImage {
+    if img.width == size && img.height == size {
+        return img.clone();
+    }
+    let (sx, sy) = (f64::from(img.width) / f64::from(size), f64::from(img.height) / f64::from(size));
+    let mut out = RgbImage { width: size, height: size, data: vec![0; (size * size * 3) as usize] };
+    for y in 0..size as usize {
+        for x in 0..size as usize {
+            for ch in 0..3 {
+                let v = crate::image::bilinear(img, (x as f64 + 0.5) * sx - 0.5, (y as f64 + 0.5) * sy - 0.5, ch);
+                out.data[(y * size as usize + x) * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    out
 }

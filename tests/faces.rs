@@ -211,3 +211,32 @@ fn a_killed_edm_training_leaves_a_checkpoint_and_resumes() {
     assert!(!model.join("edm.safetensors.tmp").exists() && !model.join("config.json.tmp").exists());
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// `faces from-dataset`: a twin dataset's frames and landmarks become EDM training faces, the
+/// landmarks scaled with the resize, and the EDM trains on them.
+#[test]
+fn a_twin_dataset_becomes_edm_training_faces() {
+    let d = tmp("from-dataset");
+    let ds = d.join("ds");
+    let bin = || Command::new(env!("CARGO_BIN_EXE_facetwin"));
+    let o = bin().args(["generate", "--samples", "6", "--size", "64", "--out"]).arg(&ds).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = d.join("faces");
+    let o = bin().args(["faces", "from-dataset"]).arg(&ds).arg("--out").arg(&out).args(["--size", "32"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let f = out.join("faces.safetensors");
+    let (shape, lm) = tensor(&f, "landmarks_px");
+    assert_eq!(shape, vec![6, 70, 2]);
+    let first = facetwin_recordings::Dataset::open(&ds).unwrap().samples(facetwin_recordings::StatusFilter::All).next().unwrap().unwrap();
+    let x0 = f32::from_le_bytes([lm[0], lm[1], lm[2], lm[3]]);
+    assert!((f64::from(x0) - first.landmarks_px[0][0] / 2.0).abs() < 1e-3, "landmark x {x0} vs {} / 2", first.landmarks_px[0][0]);
+    let (vis_shape, vis) = tensor(&f, "landmarks_visible");
+    assert_eq!(vis_shape, vec![6, 70]);
+    assert_eq!(vis[68] + vis[69], 0, "the pupils are not EDM landmarks");
+    let o = bin().args(["train", "edm"]).arg(&out).arg("--out").arg(d.join("edm")).args(["--epochs", "1", "--width", "8", "--size", "32"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A dataset folder that is not one is a clear error.
+    let o = bin().args(["faces", "from-dataset"]).arg(d.join("nothing")).arg("--out").arg(d.join("x")).output().unwrap();
+    assert!(!o.status.success());
+    let _ = std::fs::remove_dir_all(&d);
+}

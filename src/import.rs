@@ -143,8 +143,12 @@ impl FacesWriter {
         Ok(())
     }
 
-    /// Writes `faces.safetensors` and `preview.png` into `out`; returns the faces file.
-    fn finish(self, out: &Path, mut meta: serde_json::Map<String, serde_json::Value>, size: u32) -> Result<PathBuf> {
+    /// Writes `faces.safetensors` and `preview.png` into `out`, recording where the images came
+    /// from and what truth they carry; returns the faces file.
+    fn finish(self, out: &Path, source: &Path, truth: &str, size: u32) -> Result<PathBuf> {
+        let mut meta = serde_json::Map::new();
+        meta.insert("source".into(), source.display().to_string().into());
+        meta.insert("truth".into(), truth.into());
         std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
         let n = self.names.len() as u64;
         let tensors = vec![
@@ -184,10 +188,7 @@ pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
         bail!("{}: no image with a .pts landmark file beside it ({} images seen)", dir.display(), files.len());
     }
     let n = w.names.len();
-    let mut meta = serde_json::Map::new();
-    meta.insert("source".into(), dir.display().to_string().into());
-    meta.insert("truth".into(), "none (real images: landmarks only)".into());
-    let path = w.finish(out, meta, size)?;
+    let path = w.finish(out, dir, "none (real images: landmarks only)", size)?;
     println!("imported {n} images from {} into {} ({skipped} without a .pts skipped)", dir.display(), path.display());
     Ok(())
 }
@@ -215,10 +216,7 @@ pub fn from_dataset(dataset: &Path, out: &Path, size: u32) -> Result<()> {
         bail!("{}: no ok sample with an image and landmarks ({skipped} skipped)", dataset.display());
     }
     let n = w.names.len();
-    let mut meta = serde_json::Map::new();
-    meta.insert("source".into(), dataset.display().to_string().into());
-    meta.insert("truth".into(), "none (robot images: landmarks only)".into());
-    let path = w.finish(out, meta, size)?;
+    let path = w.finish(out, dataset, "none (robot images: landmarks only)", size)?;
     println!("wrote {n} robot faces from {} into {} ({skipped} samples without image or landmarks skipped)", dataset.display(), path.display());
     Ok(())
 }

@@ -118,6 +118,8 @@ struct FacesWriter {
     offsets: Vec<u8>,
     names: Vec<String>,
     preview: Vec<(RgbImage, Vec<[f64; 2]>, Vec<bool>)>,
+    /// Per image, when known: expression, shape and the jaw angle (rad).
+    truth: Vec<(Vec<f64>, Vec<f64>, f64)>,
 }
 
 impl FacesWriter {
@@ -151,13 +153,29 @@ impl FacesWriter {
         meta.insert("truth".into(), truth.into());
         std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
         let n = self.names.len() as u64;
-        let tensors = vec![
+        let mut tensors = vec![
             TensorData { name: "landmarks_px".into(), dtype: "F32", shape: vec![n, 70, 2], data: self.lm_px },
             TensorData { name: "landmarks_visible".into(), dtype: "U8", shape: vec![n, 70], data: self.lm_vis },
             TensorData { name: "class".into(), dtype: "U8", shape: vec![n], data: vec![255; n as usize] },
             TensorData { name: "image_offsets".into(), dtype: "U64", shape: vec![n + 1], data: self.offsets },
             TensorData { name: "image_bytes".into(), dtype: "U8", shape: vec![self.blob.len() as u64], data: self.blob },
         ];
+        // The true-parameter tensors of `faces generate`'s layout (pose: jaw first, then five
+        // zeros), when every image has them.
+        if let Some((e0, m0, _)) = self.truth.first()
+            && self.truth.len() == self.names.len()
+        {
+            let f32s = |v: &mut Vec<u8>, x: f64| v.extend_from_slice(&(x as f32).to_le_bytes());
+            let (mut e, mut m, mut p) = (Vec::new(), Vec::new(), Vec::new());
+            for (te, tm, jaw) in &self.truth {
+                te.iter().for_each(|x| f32s(&mut e, *x));
+                tm.iter().for_each(|x| f32s(&mut m, *x));
+                [*jaw, 0.0, 0.0, 0.0, 0.0, 0.0].iter().for_each(|x| f32s(&mut p, *x));
+            }
+            tensors.push(TensorData { name: "expression".into(), dtype: "F32", shape: vec![n, e0.len() as u64], data: e });
+            tensors.push(TensorData { name: "shape".into(), dtype: "F32", shape: vec![n, m0.len() as u64], data: m });
+            tensors.push(TensorData { name: "pose".into(), dtype: "F32", shape: vec![n, 6], data: p });
+        }
         meta.insert("format".into(), "facetwin-faces-1".into());
         meta.insert("files".into(), self.names.join("\n").into());
         meta.insert("image_size_px".into(), size.to_string().into());
@@ -196,8 +214,18 @@ pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
 /// `facetwin faces from-dataset DATASET`: the ok samples of a twin (or real-robot) dataset with
 /// landmarks, into the faces format, so the EDM can be trained on the robot's own face (whole
 /// frames, as `imitate` and the `edm` target read them, resized to `size`).
-pub fn from_dataset(dataset: &Path, out: &Path, size: u32) -> Result<()> {
+///
+/// With `fit` (the twin, for its neutral face), each frame also gets the landmark fit's
+/// parameters (the robot's morphology held, as `facetwin fit` does) as its truth, so
+/// `train edm --supervised` learns to read the robot's face in the fit's representation from the
+/// image alone, e.g. for real-robot frames that have no landmarks.
+pub fn from_dataset(dataset: &Path, out: &Path, size: u32, fit: Option<&mut facetwin_sim::FaceSim>) -> Result<()> {
     let ds = facetwin_recordings::Dataset::open(dataset)?;
+    let head = facetwin_models::embedded();
+    let nf = match fit {
+        Some(twin) => Some(crate::fit_cmd::NeutralFit::calibrate(&head, twin, crate::fit_cmd::image_size(&ds)?, true, crate::fit_cmd::LAMBDA_SHAPE, crate::fit_cmd::LAMBDA_EXPRESSION)?),
+        None => None,
+    };
     let mut w = FacesWriter::default();
     let mut skipped = 0;
     for s in ds.samples(facetwin_recordings::StatusFilter::Only(facetwin_recordings::SampleStatus::Ok)) {
@@ -210,13 +238,18 @@ pub fn from_dataset(dataset: &Path, out: &Path, size: u32) -> Result<()> {
         let (sx, sy) = (f64::from(size) / f64::from(img.width), f64::from(size) / f64::from(img.height));
         let resized = resize(&img, size);
         let pts: Vec<[f64; 2]> = s.landmarks_px.iter().take(68).map(|p| [p[0] * sx, p[1] * sy]).collect();
+        if let Some(nf) = &nf {
+            let r = nf.fit(&s.landmarks_px, &s.landmarks_visible, &s.landmarks_world_m).with_context(|| format!("fitting sample {}", s.index))?;
+            w.truth.push((r.params.expression.clone(), r.params.shape.clone(), r.params.pose.joints_aa_rad[facetwin_models::head::JOINT_JAW][1]));
+        }
         w.push(resized, &pts, &s.landmarks_visible, format!("sample {}", s.index))?;
     }
     if w.names.is_empty() {
         bail!("{}: no ok sample with an image and landmarks ({skipped} skipped)", dataset.display());
     }
     let n = w.names.len();
-    let path = w.finish(out, dataset, "none (robot images: landmarks only)", size)?;
+    let truth = if nf.is_some() { "the landmark fit with the robot's morphology held (facetwin fit)" } else { "none (robot images: landmarks only)" };
+    let path = w.finish(out, dataset, truth, size)?;
     println!("wrote {n} robot faces from {} into {} ({skipped} samples without image or landmarks skipped)", dataset.display(), path.display());
     Ok(())
 }

@@ -492,12 +492,17 @@ enum FacesCmd {
     },
     /// The ok samples of a twin (or robot) dataset with landmarks, into the faces format: EDM training on the robot's own face.
     FromDataset {
+        #[command(flatten)]
+        model: ModelArg,
         dataset: PathBuf,
         #[arg(long)]
         out: PathBuf,
         /// Image size (pixels; whole frames, resized).
         #[arg(long, default_value_t = 128)]
         size: u32,
+        /// Record each frame's landmark fit (robot morphology held) as its truth, for `train edm --supervised`.
+        #[arg(long)]
+        fit_truth: bool,
     },
     /// Sample (e, p, m), render, record image, landmarks and the true parameters (safetensors + preview.png).
     Generate {
@@ -791,7 +796,10 @@ fn run() -> Result<()> {
         Cmd::Experiment { cmd: ExperimentCmd::Sim2real { out, nominal, variant, seed, finetune_lr } } => experiment::sim2real(&out, nominal, variant, seed, finetune_lr, &cache_dir())?,
         Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,
         Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,
-        Cmd::Faces { cmd: FacesCmd::FromDataset { dataset, out, size } } => import::from_dataset(&dataset, &out, size)?,
+        Cmd::Faces { cmd: FacesCmd::FromDataset { model, dataset, out, size, fit_truth } } => {
+            let mut twin = if fit_truth { Some(load(&model)?) } else { None };
+            import::from_dataset(&dataset, &out, size, twin.as_mut())?
+        }
         Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {
             let xml = model_xml(&model)?;
             let randomise = generate::randomise::RandomiseConfig::parse(&randomise)?;

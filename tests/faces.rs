@@ -235,6 +235,22 @@ fn a_twin_dataset_becomes_edm_training_faces() {
     assert_eq!(vis[68] + vis[69], 0, "the pupils are not EDM landmarks");
     let o = bin().args(["train", "edm"]).arg(&out).arg("--out").arg(d.join("edm")).args(["--epochs", "1", "--width", "8", "--size", "32"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Landmarks only: no truth to supervise with, a clear error.
+    let o = bin().args(["train", "edm"]).arg(&out).arg("--out").arg(d.join("edm-sup")).args(["--epochs", "1", "--width", "8", "--size", "32", "--supervised", "1"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("true parameters"), "{}", String::from_utf8_lossy(&o.stderr));
+    // With the fit as truth: the faces-generate layout, the robot's morphology in every row.
+    let fitted = d.join("fitted");
+    let o = bin().args(["faces", "from-dataset"]).arg(&ds).arg("--out").arg(&fitted).args(["--size", "32", "--fit-truth"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let f = fitted.join("faces.safetensors");
+    let (e_shape, _) = tensor(&f, "expression");
+    let (m_shape, m) = tensor(&f, "shape");
+    let (p_shape, _) = tensor(&f, "pose");
+    assert_eq!((e_shape, m_shape.clone(), p_shape), (vec![6, 20], vec![6, 20], vec![6, 6]));
+    let row = (m_shape[1] * 4) as usize;
+    assert!(m.chunks(row).all(|r| r == &m[..row]), "one robot, one morphology");
+    let o = bin().args(["train", "edm"]).arg(&fitted).arg("--out").arg(d.join("edm-sup")).args(["--epochs", "1", "--width", "8", "--size", "32", "--supervised", "1"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // A dataset folder that is not one is a clear error.
     let o = bin().args(["faces", "from-dataset"]).arg(d.join("nothing")).arg("--out").arg(d.join("x")).output().unwrap();
     assert!(!o.status.success());

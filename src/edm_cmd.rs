@@ -108,16 +108,20 @@ pub fn train(faces: &Path, out: &Path, a: &TrainArgs) -> Result<()> {
     let first = start.as_ref().map_or(0, |c| c.history.len());
     let bar = indicatif::ProgressBar::new((n_train * a.epochs.saturating_sub(first)) as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} images  {per_sec}  ETA {eta}  {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
-    let saved_with = |history: Vec<edm_train::EpochReport>| SavedConfig { edm: cfg.clone(), train: opts.clone(), data_sha256: hash.clone(), head_model: head.name.clone(), history };
-    let mut history_so_far = start.as_ref().map(|c| c.history.clone()).unwrap_or_default();
-    let (model, history) = edm_train::train_from(&cfg, &head, &data, &opts, start, |done| bar.set_position(done as u64), |r, model| {
-        bar.set_message(format!("epoch {} loss {:.4} L_ldk {:.4} val {:.4}", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN)));
-        bar.suspend(|| eprintln!("epoch {:>3}: loss {:.5}  L_ldk train {:.5}  val {:.5}  ({:.1} images/s)", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN), r.images_per_sec));
-        history_so_far.push(r.clone());
-        edm_train::save(model, &saved_with(history_so_far.clone()), out)
+    let saved_with = |history: &[edm_train::EpochReport]| SavedConfig { edm: cfg.clone(), train: opts.clone(), data_sha256: hash.clone(), head_model: head.name.clone(), history: history.to_vec() };
+    // Every epoch's checkpoint is the model so far: the last one is the result.
+    let (model, history) = edm_train::train_from(&cfg, &head, &data, &opts, start, |done| bar.set_position(done as u64), |history, model| {
+        if let Some(r) = history.last() {
+            bar.set_message(format!("epoch {} loss {:.4} L_ldk {:.4} val {:.4}", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN)));
+            bar.suspend(|| eprintln!("epoch {:>3}: loss {:.5}  L_ldk train {:.5}  val {:.5}  ({:.1} images/s)", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN), r.images_per_sec));
+        }
+        edm_train::save(model, &saved_with(history), out)
     })?;
     bar.finish_and_clear();
-    edm_train::save(&model, &saved_with(history), out)?;
+    if history.len() == first {
+        // No epoch ran (nothing left to resume, or --epochs 0): write what there is.
+        edm_train::save(&model, &saved_with(&history), out)?;
+    }
     println!("wrote {} (edm.safetensors, config.json)", out.display());
     Ok(())
 }

@@ -42,7 +42,7 @@ fn manifest_hash(dir: &Path) -> Result<String> {
     Ok(facetwin_recordings::fsutil::sha256_hex(&b))
 }
 
-fn read_targets(dir: &Path) -> Result<Targets> {
+pub fn read_targets(dir: &Path) -> Result<Targets> {
     let p = dir.join("targets.json");
     serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("cannot read {} (train etm-inv writes it)", p.display()))?).with_context(|| format!("{}: malformed", p.display()))
 }
@@ -118,10 +118,7 @@ fn edm_targets(dataset: &Path, edm_dir: &Path, twin: &mut facetwin_sim::FaceSim)
     };
     for s in ds.samples(facetwin_recordings::StatusFilter::Only(facetwin_recordings::SampleStatus::Ok)) {
         let s = s?;
-        if s.image_format != "png" {
-            bail!("sample {}: {} image; the EDM target reads PNG", s.index, s.image_format);
-        }
-        images.push(crate::image::decode_png(&s.image)?);
+        images.push(crate::image::decode(&s.image).with_context(|| format!("sample {}", s.index))?);
         batch.push((s.index, s.command[..facetwin_mjcf::FACIAL_COUNT].to_vec()));
         if batch.len() == 64 {
             flush(&mut batch, &mut images)?;
@@ -297,8 +294,8 @@ pub fn eval(inv_dir: &Path, etm_dir: &Path, out: &Path, args: &EtmArgs, twin: &m
     let mut pairs = Vec::new();
     for s in ds.samples(facetwin_recordings::StatusFilter::Only(facetwin_recordings::SampleStatus::Ok)) {
         let s = s?;
-        if test_index.contains(&s.index) && s.image_format == "png" {
-            pairs.push(crate::image::decode_png(&s.image)?);
+        if test_index.contains(&s.index) {
+            pairs.push(crate::image::decode(&s.image).with_context(|| format!("sample {}", s.index))?);
         }
     }
     let mut items = Vec::new();

@@ -1,4 +1,4 @@
-//! Small image helpers shared by the commands that read pictures (import, EDM).
+//! Small image helpers shared by the commands that read pictures (import, EDM, ETM targets).
 
 use anyhow::{Context, Result};
 use facetwin_sim::RgbImage;
@@ -25,4 +25,16 @@ pub fn decode_png(bytes: &[u8]) -> Result<RgbImage> {
     let ch = info.color_type.samples();
     let data = buf[..(info.width * info.height) as usize * ch].chunks_exact(ch).flat_map(|p| if ch >= 3 { [p[0], p[1], p[2]] } else { [p[0]; 3] }).collect();
     Ok(RgbImage { width: info.width, height: info.height, data })
+}
+
+/// Decodes a PNG or a JPEG (as datasets store them under `--randomise jpeg`) into RGB.
+pub fn decode(bytes: &[u8]) -> Result<RgbImage> {
+    if bytes.starts_with(b"\x89PNG") {
+        return decode_png(bytes);
+    }
+    let opts = zune_core::options::DecoderOptions::default().jpeg_set_out_colorspace(zune_core::colorspace::ColorSpace::RGB);
+    let mut dec = zune_jpeg::JpegDecoder::new_with_options(zune_core::bytestream::ZCursor::new(bytes), opts);
+    let data = dec.decode().map_err(|e| anyhow::anyhow!("bad JPEG: {e:?}"))?;
+    let (w, h) = dec.dimensions().context("JPEG without size")?;
+    Ok(RgbImage { width: w as u32, height: h as u32, data })
 }

@@ -43,15 +43,8 @@ fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
         bail!("{}: not an ETM (kind {}); train one with `facetwin train etm`", dir.display(), v["kind"]);
     }
     let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
-    let recorded = PathBuf::from(v["inv"].as_str().context("ETM config without its ETM-INV folder")?);
-    // Older configs recorded the path as given, relative to where training ran: try it, then
-    // beside the ETM folder.
-    let inv = match (recorded.is_relative(), dir.parent()) {
-        (true, Some(parent)) if !recorded.exists() && parent.join(&recorded).exists() => parent.join(&recorded),
-        _ => recorded,
-    };
-    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(inv.join("targets.json")).with_context(|| format!("cannot read {}/targets.json", inv.display()))?)?;
-    let m_robot: Vec<f32> = t["m_robot"].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect()).unwrap_or_default();
+    let inv = PathBuf::from(v["inv"].as_str().context("ETM config without its ETM-INV folder")?);
+    let m_robot = crate::etm_cmd::read_targets(&inv)?.m_robot.iter().map(|x| *x as f32).collect();
     Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))
 }
 
@@ -73,8 +66,6 @@ struct Stages {
     edm_ms: f64,
     etm_ms: f64,
     command_ms: f64,
-    /// Image → command: the sum of the four above.
-    image_to_command_ms: f64,
     /// The face's motion: the settle, or the frame period on the bus's clock (on a serial bus
     /// in video mode this includes the wait for the frame's time).
     face_ms: f64,
@@ -87,8 +78,10 @@ struct Stages {
 const STAGE_NAMES: [&str; 8] = ["decode", "EDM", "ETM", "command", "image → command", "face", "render", "record"];
 
 impl Stages {
+    /// The stages in [`STAGE_NAMES`] order, with image → command (the first four summed).
     fn values(&self) -> [f64; 8] {
-        [self.decode_ms, self.edm_ms, self.etm_ms, self.command_ms, self.image_to_command_ms, self.face_ms, self.render_ms, self.record_ms]
+        let image_to_command = self.decode_ms + self.edm_ms + self.etm_ms + self.command_ms;
+        [self.decode_ms, self.edm_ms, self.etm_ms, self.command_ms, image_to_command, self.face_ms, self.render_ms, self.record_ms]
     }
 }
 
@@ -96,13 +89,12 @@ fn ms(a: Instant, b: Instant) -> f64 {
     (b - a).as_secs_f64() * 1e3
 }
 
-/// `q`-quantile (nearest rank) of `v` (sorted in place).
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
+/// `q`-quantile (nearest rank) of the sorted `v`.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
         return f64::NAN;
     }
-    v[((v.len() - 1) as f64 * q).round() as usize]
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 /// A picture for the writer thread: file, input, face.
@@ -190,17 +182,18 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
             (None, None) => run_until_settled(face_of(&mut twin, &mut bus)?, 0.01, 10.0)?,
         };
         let t5 = Instant::now();
-        let f = face_of(&mut twin, &mut bus)?;
-        let (state_time_secs, positions_si) = (f.state().time_secs, f.state().actuators.iter().map(|a| a.position_si).collect::<Vec<_>>());
         let face = match twin.as_mut() {
             Some(tw) => Some(tw.inner_mut().sim_mut().render_rgb(img.width, img.height)?),
             None => None,
         };
         let t6 = Instant::now();
         if let Some(l) = &logger {
+            let f = face_of(&mut twin, &mut bus)?;
+            let state = f.state();
+            let positions_si: Vec<f64> = state.actuators.iter().map(|a| a.position_si).collect();
             l.log_imitation_frame(&ImitationFrame {
                 frame: k as u64,
-                time_secs: state_time_secs,
+                time_secs: state.time_secs,
                 input_png: &bytes,
                 twin_rgb: face.as_ref().map(|f| (f.data.as_slice(), f.width, f.height)),
                 expression: &e,
@@ -219,8 +212,7 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
             None => println!("{}: sent to {} (settled: {settled})", path.display(), bus.as_ref().map_or("?".into(), |b| b.describe().backend)),
         }
         let t7 = Instant::now();
-        let (d, e_ms, etm_ms, c) = (ms(t0, t1), ms(t1, t2), ms(t2, t3), ms(t3, t4));
-        frames.push(Stages { decode_ms: d, edm_ms: e_ms, etm_ms, command_ms: c, image_to_command_ms: d + e_ms + etm_ms + c, face_ms: ms(t4, t5), render_ms: ms(t5, t6), record_ms: ms(t6, t7) });
+        frames.push(Stages { decode_ms: ms(t0, t1), edm_ms: ms(t1, t2), etm_ms: ms(t2, t3), command_ms: ms(t3, t4), face_ms: ms(t4, t5), render_ms: ms(t5, t6), record_ms: ms(t6, t7) });
     }
     drop(writer);
     writer_thread.join().map_err(|_| anyhow::anyhow!("the picture writer panicked"))??;
@@ -250,7 +242,8 @@ fn report_latency(frames: &[Stages], out: &Path) -> Result<()> {
     for (s, name) in STAGE_NAMES.iter().enumerate() {
         let mut v: Vec<f64> = warm.iter().map(|f| f.values()[s]).collect();
         let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let (p50, p90) = (quantile(&mut v, 0.5), quantile(&mut v, 0.9));
+        v.sort_by(f64::total_cmp);
+        let (p50, p90) = (quantile(&v, 0.5), quantile(&v, 0.9));
         let first = frames.first().map_or(f64::NAN, |f| f.values()[s]);
         println!("  {name:<16} {mean:>8.2} {p50:>8.2} {p90:>8.2} {first:>8.2}");
         summary.insert(name.to_string(), serde_json::json!({ "mean_ms": mean, "p50_ms": p50, "p90_ms": p90, "first_ms": first }));

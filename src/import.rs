@@ -50,20 +50,7 @@ pub fn parse_pts(text: &str, path: &Path) -> Result<Vec<[f64; 2]>> {
 
 fn decode(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    decode_bytes(&bytes).with_context(|| path.display().to_string())
-}
-
-/// A PNG or JPEG image from its bytes.
-fn decode_bytes(bytes: &[u8]) -> Result<RgbImage> {
-    if bytes.starts_with(b"\x89PNG") {
-        crate::image::decode_png(bytes).context("bad PNG")
-    } else {
-        let opts = zune_core::options::DecoderOptions::default().jpeg_set_out_colorspace(zune_core::colorspace::ColorSpace::RGB);
-        let mut dec = zune_jpeg::JpegDecoder::new_with_options(zune_core::bytestream::ZCursor::new(bytes), opts);
-        let data = dec.decode().map_err(|e| anyhow::anyhow!("bad JPEG: {e:?}"))?;
-        let (w, h) = dec.dimensions().context("JPEG without size")?;
-        Ok(RgbImage { width: w as u32, height: h as u32, data })
-    }
+    crate::image::decode(&bytes).with_context(|| path.display().to_string())
 }
 
 /// Square crop around the landmarks (30 % margin), bilinear resize to `size`.
@@ -234,7 +221,7 @@ pub fn from_dataset(dataset: &Path, out: &Path, size: u32, fit: Option<&mut face
             skipped += 1;
             continue;
         }
-        let img = decode_bytes(&s.image).with_context(|| format!("{}: sample {}", dataset.display(), s.index))?;
+        let img = crate::image::decode(&s.image).with_context(|| format!("{}: sample {}", dataset.display(), s.index))?;
         let (sx, sy) = (f64::from(size) / f64::from(img.width), f64::from(size) / f64::from(img.height));
         let resized = resize(&img, size);
         let pts: Vec<[f64; 2]> = s.landmarks_px.iter().take(68).map(|p| [p[0] * sx, p[1] * sy]).collect();

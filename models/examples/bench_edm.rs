@@ -3,7 +3,7 @@
 //! reports, and training images/s (forward + backward + Adam step) at batch 32.
 use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use facetwin_models::edm::{DiffLandmarks, Edm, EdmConfig, landmark_loss};
 use facetwin_models::embedded;
@@ -37,7 +37,8 @@ fn main() {
     let ad = device.clone().autodiff();
     let mut model = Edm::new(&c, &ad);
     let lm = DiffLandmarks::new(&embedded(), &ad);
-    let mut optim = AdamConfig::new().init();
+    // The optimiser `train edm` uses (the fused step on the CPU backend).
+    let mut optim = facetwin_models::adam::TrainOptimizer::for_device(&ad);
     let x = Tensor::<4>::ones([32, 3, 64, 64], &ad) * 0.5;
     let target = Tensor::<3>::ones([32, 68, 2], &ad) * 0.5 + Tensor::<3>::random([32, 68, 2], burn::tensor::Distribution::Uniform(-0.2, 0.2), &ad);
     let vis = Tensor::<2>::ones([32, 68], &ad);
@@ -50,7 +51,7 @@ fn main() {
         let out = model.forward(x.clone(), &c);
         let (loss, _) = landmark_loss(&out, &lm, target.clone(), vis.clone(), &c);
         let g = GradientsParams::from_grads(loss.backward(), &model);
-        model = optim.step(1e-3, model, g);
+        model = optim.step(1e-3, model, g).expect("Adam step");
     }
     println!("training ResNet-18 width 16 at 64x64, batch 32: {:.1} images/s ({:.1} steps/s)", 32.0 * steps as f64 / t.elapsed().as_secs_f64(), steps as f64 / t.elapsed().as_secs_f64());
 }

@@ -1,4 +1,5 @@
-//! A fused Adam step for the small MLPs of [`crate::etm`] on the CPU (`flex`) backend.
+//! A fused Adam step on the CPU (`flex`) backend, for the MLPs of [`crate::etm`] and the EDM's
+//! training ([`crate::edm_train`]).
 //!
 //! **Why it exists.** With burn's Adam (`burn-optim` 0.22, `optim/adam.rs`), ETM-INV training
 //! (23 → 256 → 256 → 21, ~78 k parameters, batch 32) spent 55 % of its time in burn-flex's

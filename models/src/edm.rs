@@ -26,7 +26,7 @@ use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::head::{HeadModel, JointSource, LandmarkEmbedding};
+use crate::head::{HeadModel, LandmarkEmbedding};
 
 /// Architecture and loss settings (saved as `config.json` beside the weights).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -255,10 +255,10 @@ impl DiffLandmarks {
             base.extend(p.iter().map(|x| *x as f32));
             jaw.push(w as f32);
         }
-        let hinge = match &model.joints {
-            JointSource::Fixed(j) => [j[crate::head::JOINT_JAW][0], j[crate::head::JOINT_JAW][2]],
-            JointSource::Regressor(_) => [0.0, 0.0],
-        };
+        // The jaw's rest position, as the fit takes it (`Fitter::new`): fixed joints, or FLAME's
+        // regressor on the zero-shape mesh.
+        let jaw_rest = model.joint_rest(&model.shaped(&model.zero_params()))[crate::head::JOINT_JAW];
+        let hinge = [jaw_rest.x, jaw_rest.z];
         Self {
             base: Tensor::from_data(TensorData::new(base, [1, EDM_LANDMARKS * 3]), device),
             shape_rows: Tensor::from_data(TensorData::new(srows, [EDM_LANDMARKS * 3, s]), device),
@@ -305,7 +305,7 @@ impl DiffLandmarks {
     }
 }
 
-/// The landmark loss and its parts for a batch: `(total, L_ldk, best-fit camera)`.
+/// The landmark loss of a batch and its `L_ldk` part: `(total, L_ldk)`.
 /// `target`: `[B, 68, 2]` in image units (pixels / image size); `visible`: `[B, 68]` (0/1).
 pub fn landmark_loss(out: &EdmOutput, lm: &DiffLandmarks, target: Tensor<3>, visible: Tensor<2>, cfg: &EdmConfig) -> (Tensor<1>, Tensor<1>) {
     let p = lm.project(out.expression.clone(), out.pose.clone(), out.shape.clone());

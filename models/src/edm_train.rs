@@ -11,8 +11,8 @@
 //! The paper's EDM learns from landmarks alone (`L_ldk`), because real photographs have no
 //! labels. Faces rendered from the head model (`facetwin faces generate`) come with their true
 //! expression, morphology and jaw angle; [`TrainOptions::supervised`] > 0 adds
-//! `w · (‖e − e*‖² + ‖m − m*‖² + (jaw − jaw*)²)` (means over components) for the images that
-//! have them, so a twin-pretrained EDM can start from labels and be fine-tuned on real images
+//! `w · (‖e − e*‖² + ‖m − m*‖² + (jaw − jaw*)²)` (means over components; the truth covers every
+//! image or none), so a twin-pretrained EDM can start from labels and be fine-tuned on real images
 //! with landmarks only.
 
 use std::path::Path;
@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::edm::{DiffLandmarks, EDM_LANDMARKS, Edm, EdmConfig, EdmOutput, landmark_loss};
 use crate::error::{ModelsError, Result};
+use crate::etm::scalar;
 use crate::head::HeadModel;
 
 /// Images and landmarks for training: `images` is `N × 3 × H × W` in `[0, 1]`, `landmarks`
@@ -108,19 +109,10 @@ fn batch(data: &TrainData, idx: &[usize], device: &Device) -> (Tensor<4>, Tensor
     )
 }
 
-fn scalar(t: Tensor<1>) -> f64 {
-    t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).map_or(f64::NAN, f64::from)
-}
 
 /// The supervised loss of the batch `idx` (module docs).
 fn supervised_loss(out: &EdmOutput, truth: &Truth, idx: &[usize], cfg: &EdmConfig, device: &Device) -> Tensor<1> {
-    let rows = |v: &[f32], d: usize| -> Tensor<2> {
-        let mut flat = Vec::with_capacity(idx.len() * d);
-        for &i in idx {
-            flat.extend_from_slice(&v[i * d..(i + 1) * d]);
-        }
-        Tensor::from_data(TensorData::new(flat, [idx.len(), d]), device)
-    };
+    let rows = |v: &[f32], d: usize| crate::etm::tensor(idx.iter().map(|&i| &v[i * d..(i + 1) * d]), device);
     let e = (out.expression.clone() - rows(&truth.expression, cfg.expr_dims)).powi_scalar(2).mean();
     let m = (out.shape.clone() - rows(&truth.shape, cfg.shape_dims)).powi_scalar(2).mean();
     let jaw = (out.pose.clone().narrow(1, 3, 1) - rows(&truth.jaw_rad, 1)).powi_scalar(2).mean();
@@ -140,6 +132,11 @@ fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
     {
         return Err(ModelsError::BadParams { what: "true parameters", expected: format!("N × {} expression, N × {} shape, N jaw values (N = {})", cfg.expr_dims, cfg.shape_dims, data.n), got: format!("{} / {} / {}", t.expression.len(), t.shape.len(), t.jaw_rad.len()) });
     }
+    check_depth(cfg)
+}
+
+/// `Edm::new` builds ResNet-18 for any depth it does not know: training and loading refuse them.
+fn check_depth(cfg: &EdmConfig) -> Result<()> {
     if ![18, 34, 50].contains(&cfg.depth) {
         return Err(ModelsError::BadParams { what: "ResNet depth", expected: "18, 34 or 50".into(), got: cfg.depth.to_string() });
     }
@@ -148,8 +145,10 @@ fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
 
 /// Trains an EDM; calls `on_epoch` after every epoch (and `on_batch` with the images done so far).
 pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport)) -> Result<(Edm, Vec<EpochReport>)> {
-    train_from(cfg, head, data, opts, None, on_batch, |r, _| {
-        on_epoch(r);
+    train_from(cfg, head, data, opts, None, on_batch, |history, _| {
+        if let Some(r) = history.last() {
+            on_epoch(r);
+        }
         Ok(())
     })
 }
@@ -163,9 +162,9 @@ pub struct Checkpoint {
 
 /// [`train`], from a [`Checkpoint`] when given (its epochs are not run again; the data order
 /// of the remaining ones is the same as in an uninterrupted run, Adam's moments start afresh),
-/// calling `on_epoch` with each epoch's report and weights, e.g. to save a checkpoint; an error
-/// from it stops the training.
-pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, start: Option<Checkpoint>, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport, &Edm) -> Result<()>) -> Result<(Edm, Vec<EpochReport>)> {
+/// calling `on_epoch` after each epoch with the reports so far (the checkpoint's included) and
+/// the weights, e.g. to save a checkpoint; an error from it stops the training.
+pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, start: Option<Checkpoint>, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&[EpochReport], &Edm) -> Result<()>) -> Result<(Edm, Vec<EpochReport>)> {
     check(data, cfg)?;
     let w = opts.supervised;
     let truth = if w == 0.0 {
@@ -200,7 +199,7 @@ pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &Tr
             let out = model.forward(x, cfg);
             let (loss, ldk) = landmark_loss(&out, &lm, t, v, cfg);
             let loss = match truth {
-                Some(truth) => loss + supervised_loss(&out, truth, chunk, cfg, &ad) * opts.supervised,
+                Some(truth) => loss + supervised_loss(&out, truth, chunk, cfg, &ad) * w,
                 None => loss,
             };
             let grads = loss.backward();
@@ -227,9 +226,7 @@ pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &Tr
         };
         let r = EpochReport { epoch, train_loss: sum_loss / batches.max(1) as f64, train_ldk: sum_ldk / batches.max(1) as f64, val_ldk, images_per_sec: tr.len() as f64 / secs.max(1e-9) };
         history.push(r);
-        if let Some(r) = history.last() {
-            on_epoch(r, &valid)?;
-        }
+        on_epoch(&history, &valid)?;
     }
     Ok((model.valid(), history))
 }
@@ -255,6 +252,7 @@ pub fn load(dir: &Path) -> Result<(Edm, SavedConfig)> {
     let cfg_path = dir.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| ModelsError::io(&cfg_path, e))?;
     let saved: SavedConfig = serde_json::from_str(&text).map_err(|e| ModelsError::Npy { path: cfg_path.display().to_string(), what: format!("not an EDM config: {e}") })?;
+    check_depth(&saved.edm)?;
     let device = compute_device();
     let mut model = Edm::new(&saved.edm, &device);
     let weights = dir.join("edm.safetensors");

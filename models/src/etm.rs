@@ -96,7 +96,7 @@ pub struct Epoch {
 }
 
 /// Rows of one length as a `[rows, len]` tensor, copied straight into one buffer.
-fn tensor<'a>(rows: impl ExactSizeIterator<Item = &'a [f32]> + Clone, device: &Device) -> Tensor<2> {
+pub(crate) fn tensor<'a>(rows: impl ExactSizeIterator<Item = &'a [f32]> + Clone, device: &Device) -> Tensor<2> {
     let n = rows.len();
     let d = rows.clone().next().map_or(0, <[f32]>::len);
     let mut flat = Vec::with_capacity(n * d);
@@ -104,7 +104,8 @@ fn tensor<'a>(rows: impl ExactSizeIterator<Item = &'a [f32]> + Clone, device: &D
     Tensor::from_data(TensorData::new(flat, [n, d]), device)
 }
 
-fn scalar(t: Tensor<1>) -> f64 {
+/// The value of a one-element tensor (NaN if it cannot be read).
+pub(crate) fn scalar(t: Tensor<1>) -> f64 {
     t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).map_or(f64::NAN, f64::from)
 }
 

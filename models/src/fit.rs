@@ -280,8 +280,7 @@ impl<'a> Fitter<'a> {
         let (mut se, mut k) = (0.0, 0usize);
         for i in 0..pts.len() {
             if let (true, Some(p)) = (used[i], pts[i]) {
-                let u = theta[np - 3] * p.y + theta[np - 2];
-                let v = -theta[np - 3] * p.z + theta[np - 1];
+                let [u, v] = project(p.into(), theta[np - 3], [theta[np - 2], theta[np - 1]]);
                 se += (u - landmarks_px[i][0]).powi(2) + (v - landmarks_px[i][1]).powi(2);
                 k += 1;
             }
@@ -302,8 +301,9 @@ impl<'a> Fitter<'a> {
         let mut r = Vec::new();
         for i in 0..pts.len() {
             if let (true, Some(p)) = (used[i], pts[i]) {
-                r.push(theta[np - 3] * p.y + theta[np - 2] - px[i][0]);
-                r.push(-theta[np - 3] * p.z + theta[np - 1] - px[i][1]);
+                let [u, v] = project(p.into(), theta[np - 3], [theta[np - 2], theta[np - 1]]);
+                r.push(u - px[i][0]);
+                r.push(v - px[i][1]);
                 if let Some(l3) = l3 {
                     for k in 0..3 {
                         r.push(opts.weight_3d_px_per_m * (p[k] - l3[i][k]));

@@ -593,15 +593,7 @@ fn model_xml(arg: &ModelArg) -> Result<PathBuf> {
 }
 
 fn load(arg: &ModelArg) -> Result<FaceSim> {
-    let xml = match (&arg.model, &arg.description) {
-        (Some(m), _) => m.clone(),
-        (None, Some(d)) => {
-            let desc = Description::from_file(d)?;
-            facetwin_sim::materialise(&desc, &cache_dir())?
-        }
-        (None, None) => facetwin_sim::materialise(&Description::embedded(), &cache_dir())?,
-    };
-    Ok(FaceSim::load(&xml)?)
+    Ok(FaceSim::load(&model_xml(arg)?)?)
 }
 
 fn run_generate(g: GenerateArgs) -> Result<()> {
@@ -721,7 +713,7 @@ fn run() -> Result<()> {
             let mut sim = load(&model)?;
             sim.set_command(&a)?;
             settle_or_fail(&mut sim)?;
-            let (img, _) = sim.render(size, size)?;
+            let img = sim.render_rgb(size, size)?;
             write_png(&out, &img)?;
             println!("wrote {}", out.display());
         }
@@ -736,7 +728,7 @@ fn run() -> Result<()> {
                 let a = preset(name).context("preset")?;
                 sim.set_command(&a)?;
                 settle_or_fail(&mut sim)?;
-                let (img, _) = sim.render(size, size)?;
+                let img = sim.render_rgb(size, size)?;
                 let (cx, cy) = ((k as u32 % cols) * size, (k as u32 / cols) * size);
                 for y in 0..size {
                     let src = (y * size * 3) as usize;

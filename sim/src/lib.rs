@@ -332,9 +332,15 @@ impl FaceSim {
         SimState { values: self.data.state(MjtState::mjSTATE_INTEGRATION as u32), steps_total: self.steps_total, command: self.command }
     }
 
-    /// Puts back a state saved from this model by [`FaceSim::save_state`].
+    /// Puts back a state saved from this model by [`FaceSim::save_state`]; a state of another
+    /// model (another size) is refused.
     pub fn restore_state(&mut self, state: &SimState) -> Result<(), SimError> {
-        self.data.set_state(&state.values, MjtState::mjSTATE_INTEGRATION as u32).map_err(|e| SimError::State { message: e.to_string() })?;
+        let spec = MjtState::mjSTATE_INTEGRATION as u32;
+        let expected = self.data.model().state_size(spec);
+        if state.values.len() != expected {
+            return Err(SimError::State { message: format!("a state of {} values, this model's has {expected}", state.values.len()) });
+        }
+        self.data.set_state(&state.values, spec).map_err(|e| SimError::State { message: e.to_string() })?;
         self.steps_total = state.steps_total;
         self.command = state.command;
         self.data.forward();
@@ -542,7 +548,9 @@ impl FaceSim {
         let time_secs = self.time_secs();
         let d = self.data.ffi();
         for (i, w) in d.warning.iter().enumerate().take(8) {
-            if w.number > self.warnings_seen[i] {
+            // Any change, not only a rise: when MuJoCo resets the data after a bad qacc its counter
+            // restarts at 1, which may equal or undercut what was seen before the reset.
+            if w.number != self.warnings_seen[i] && w.number > 0 {
                 self.warnings_seen[i] = w.number;
                 let reason = match i {
                     0 => "inertia matrix too close to singular (effective-metric solve failed)",

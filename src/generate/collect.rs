@@ -83,7 +83,7 @@ pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, mut cfg: GenConfig, seed: u6
                     let a = draw_command(&cfg.sampler, &vary, &mut sample_rng(seed, PURPOSE_COMMAND, i));
                     if cfg.from_rest {
                         // The robot cannot be reset: it goes back to neutral and waits there.
-                        safe.command(&Command::all(&facetwin_mjcf::actuators::neutral_command()))?;
+                        safe.home()?;
                         run_until_settled(&mut safe, dt, 10.0)?;
                     }
                     safe.command(&Command::all(&a))?;

@@ -386,9 +386,9 @@ impl Worker<'_> {
     /// Resets the twin to the settled neutral face (the start of every shard, and the recovery
     /// after a divergence).
     fn reset(bus: &mut TwinBus, opts: &SettleOptions) -> Result<()> {
+        // TwinBus::reset homes the steppers; the look stays the last sample's until the next
+        // sample sets its own (it does not touch the physics).
         bus.reset()?;
-        bus.sim_mut().set_appearance(&facetwin_sim::Appearance::default())?;
-        bus.home()?;
         let r = bus.settle_at_goals(&SettleOptions { max_steps: opts.max_steps.max(400), ..*opts })?;
         if !r.settled {
             bail!("the neutral face does not settle within {} steps (max speed {:.2e})", r.steps, r.max_speed);
@@ -408,15 +408,14 @@ impl Worker<'_> {
         let Some((_, bus)) = self.loaded.as_mut() else { bail!("internal: no model loaded") };
         Self::reset(bus, &opts)?;
         // Samples settled from rest start from this settled neutral face (module docs).
-        let rest = bus.save_state();
+        let rest = (self.cfg.from_rest && self.cfg.sampler.strategy != Strategy::Trajectory).then(|| bus.save_state());
         let mut writer = manifest.shard_writer(dir, k)?;
         let range = manifest.shard_range(k);
         for i in range {
             if stop.load(Ordering::SeqCst) {
                 return Ok(None);
             }
-            let Some((_, bus)) = self.loaded.as_mut() else { bail!("internal: no model loaded") };
-            let (mut sample, mut t) = make_sample(self.cfg, self.vary, self.seed, i, &inst, bus, &rest, &opts, self.want_skin)?;
+            let (mut sample, mut t) = make_sample(self.cfg, self.vary, self.seed, i, &inst, bus, rest.as_ref(), &opts, self.want_skin)?;
             let skin_for_rerun = if self.want_skin && !self.cfg.skin { sample.skin_vertices_m.take() } else { None };
             let w0 = Instant::now();
             writer.write(&sample)?;
@@ -438,9 +437,10 @@ impl Worker<'_> {
 pub const SAMPLE_SLOT_NS: u64 = 10_000_000_000;
 
 #[allow(clippy::too_many_arguments)]
-fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelInstance, bus: &mut TwinBus, rest: &TwinState, opts: &SettleOptions, want_skin: bool) -> Result<(Sample, Timings)> {
+/// `rest`: the state each sample starts from (settled from rest), or `None` (sequential).
+fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelInstance, bus: &mut TwinBus, rest: Option<&TwinState>, opts: &SettleOptions, want_skin: bool) -> Result<(Sample, Timings)> {
     let mut t = Timings::default();
-    if cfg.from_rest && cfg.sampler.strategy != Strategy::Trajectory {
+    if let Some(rest) = rest {
         bus.restore_state(rest)?;
     }
     let look: SampleLook = randomise::draw_look(&cfg.randomise, &mut sample_rng(seed, PURPOSE_LOOK, i));

@@ -23,7 +23,6 @@ use crate::error::Result;
 use crate::emulator::{KinematicActuators, VirtualActuators};
 use crate::profile::{ProfileLimits, StepperSample};
 
-/// The face twin as a bus.
 /// A saved [`TwinBus`] state ([`TwinBus::save_state`]).
 #[derive(Clone, Debug)]
 pub struct TwinState {
@@ -31,6 +30,7 @@ pub struct TwinState {
     steppers: MockBus,
 }
 
+/// The face twin as a bus.
 pub struct TwinBus {
     steppers: MockBus,
     sim: FaceSim,
@@ -86,7 +86,8 @@ impl TwinBus {
     }
 
     /// The state to come back to with [`TwinBus::restore_state`]: the simulation's and the
-    /// steppers' (positions, goals, clock).
+    /// whole stepper model's (positions, goals, clock, and also calibration, limits and injected
+    /// faults).
     pub fn save_state(&self) -> TwinState {
         TwinState { sim: self.sim.save_state(), steppers: self.steppers.clone() }
     }

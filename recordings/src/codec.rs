@@ -77,21 +77,34 @@ impl Topic {
         Topic::ALL.into_iter().find(|t| t.name() == name)
     }
 
-    /// Fully qualified protobuf message name of the topic's schema.
+    /// Fully qualified protobuf message name of the topic's schema (checked on every message read,
+    /// so it is a plain match, not built from the schema).
     pub fn schema_name(self) -> &'static str {
-        self.schema().name
+        match self {
+            Topic::Sample => "facetwin.Sample",
+            Topic::Tf => "foxglove.FrameTransform",
+            Topic::Calibration => "foxglove.CameraCalibration",
+            Topic::Image => "foxglove.CompressedImage",
+            Topic::Landmarks2d => "foxglove.ImageAnnotations",
+            Topic::Landmarks3d | Topic::Skin => "foxglove.PointCloud",
+            Topic::Depth => "foxglove.RawImage",
+        }
     }
 
+    /// The schema record written once per shard: [`Topic::schema_name`] and the serialised
+    /// descriptors.
     pub fn schema(self) -> ProtoSchema {
-        match self {
-            Topic::Sample => proto::schema_sample(),
-            Topic::Tf => proto::schema_frame_transform(),
-            Topic::Calibration => proto::schema_camera_calibration(),
-            Topic::Image => proto::schema_compressed_image(),
-            Topic::Landmarks2d => proto::schema_image_annotations(),
-            Topic::Landmarks3d | Topic::Skin => proto::schema_point_cloud(),
-            Topic::Depth => proto::schema_raw_image(),
-        }
+        use proto::foxglove::descriptors as fg;
+        let data = match self {
+            Topic::Sample => proto::facetwin::file_descriptor_set(),
+            Topic::Tf => fg::FRAME_TRANSFORM.to_vec(),
+            Topic::Calibration => fg::CAMERA_CALIBRATION.to_vec(),
+            Topic::Image => fg::COMPRESSED_IMAGE.to_vec(),
+            Topic::Landmarks2d => fg::IMAGE_ANNOTATIONS.to_vec(),
+            Topic::Landmarks3d | Topic::Skin => fg::POINT_CLOUD.to_vec(),
+            Topic::Depth => fg::RAW_IMAGE.to_vec(),
+        };
+        ProtoSchema { name: self.schema_name(), data }
     }
 
     pub(crate) fn slot(self) -> usize {
@@ -408,7 +421,7 @@ impl Assembler {
         if self.meta_only {
             return Ok(None);
         }
-        let path = self.path.clone();
+        let path = &self.path;
         let Some(p) = self.pending.as_mut() else {
             return Err(corrupt(&path, format!("{} message before any /facetwin/sample", topic.name())));
         };

@@ -483,29 +483,6 @@ pub mod facetwin {
     }
 }
 
-/// The schema record of each message type this crate writes.
-pub fn schema_compressed_image() -> ProtoSchema {
-    ProtoSchema { name: "foxglove.CompressedImage", data: foxglove::descriptors::COMPRESSED_IMAGE.to_vec() }
-}
-pub fn schema_raw_image() -> ProtoSchema {
-    ProtoSchema { name: "foxglove.RawImage", data: foxglove::descriptors::RAW_IMAGE.to_vec() }
-}
-pub fn schema_camera_calibration() -> ProtoSchema {
-    ProtoSchema { name: "foxglove.CameraCalibration", data: foxglove::descriptors::CAMERA_CALIBRATION.to_vec() }
-}
-pub fn schema_frame_transform() -> ProtoSchema {
-    ProtoSchema { name: "foxglove.FrameTransform", data: foxglove::descriptors::FRAME_TRANSFORM.to_vec() }
-}
-pub fn schema_point_cloud() -> ProtoSchema {
-    ProtoSchema { name: "foxglove.PointCloud", data: foxglove::descriptors::POINT_CLOUD.to_vec() }
-}
-pub fn schema_image_annotations() -> ProtoSchema {
-    ProtoSchema { name: "foxglove.ImageAnnotations", data: foxglove::descriptors::IMAGE_ANNOTATIONS.to_vec() }
-}
-pub fn schema_sample() -> ProtoSchema {
-    ProtoSchema { name: "facetwin.Sample", data: facetwin::file_descriptor_set() }
-}
-
 /// Encodes any prost message (shorthand used by the codec).
 pub(crate) fn encode<M: prost::Message>(m: &M) -> Vec<u8> {
     m.encode_to_vec()

@@ -51,7 +51,6 @@
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use facetwin_mjcf::actuators::Motion;
 use facetwin_mjcf::landmarks::{LANDMARK_COUNT, landmark_params};
 use facetwin_mjcf::{ACTUATOR_COUNT, ACTUATORS, Description};
 use rerun::datatypes::{ChannelDatatype, ClassDescription, KeypointPair, Quaternion, Rgba32};
@@ -183,19 +182,7 @@ impl RerunLogger {
         rec.log_static(paths::ACTUATORS, &TextDocument::from_markdown(actuator_table())).map_err(err)?;
         rec.log_static(paths::WORLD, &ViewCoordinates::FLU()).map_err(err)?;
         rec.log_static(paths::WORLD, &landmark_annotation_context()).map_err(err)?;
-        for a in ACTUATORS.iter() {
-            let unit = unit_of(a.motion);
-            rec.log_static(
-                path2(paths::COMMANDS, a.name),
-                &SeriesLines::new().with_names([format!("{} (command 0..1)", a.name)]),
-            )
-            .map_err(err)?;
-            rec.log_static(
-                path2(paths::POSITIONS, a.name),
-                &SeriesLines::new().with_names([format!("{} ({unit})", a.name)]),
-            )
-            .map_err(err)?;
-        }
+        log_actuator_series(rec).map_err(err)?;
         if !skin_faces.is_empty() {
             rec.log_static(paths::SKIN, &Mesh3D::update_fields().with_triangle_indices(skin_faces.iter().copied()))
                 .map_err(err)?;
@@ -306,12 +293,7 @@ impl RerunLogger {
         }
 
         // Commands, positions, settle figures, status.
-        for (a, &v) in ACTUATORS.iter().zip(&sample.command) {
-            rec.log(path2(paths::COMMANDS, a.name), &Scalars::single(v)).map_err(err)?;
-        }
-        for (a, &v) in ACTUATORS.iter().zip(&sample.positions_si) {
-            rec.log(path2(paths::POSITIONS, a.name), &Scalars::single(v)).map_err(err)?;
-        }
+        log_actuators(rec, &sample.command, &sample.positions_si).map_err(err)?;
         rec.log(paths::SETTLE_STEPS, &Scalars::single(f64::from(sample.settle_steps))).map_err(err)?;
         rec.log(paths::SETTLE_MAX_SPEED, &Scalars::single(sample.max_speed)).map_err(err)?;
         let (level, code) = match sample.status {
@@ -399,17 +381,30 @@ fn vertex_normals(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Option<Vec<[f32;
     Some(normals)
 }
 
-fn unit_of(motion: Motion) -> &'static str {
-    match motion {
-        Motion::Linear => "m",
-        Motion::Rotary => "rad",
+/// The series names of `commands/<actuator>` and `positions/<actuator>` (static).
+fn log_actuator_series(rec: &RecordingStream) -> std::result::Result<(), rerun::RecordingStreamError> {
+    for a in ACTUATORS.iter() {
+        rec.log_static(path2(paths::COMMANDS, a.name), &SeriesLines::new().with_names([format!("{} (command 0..1)", a.name)]))?;
+        rec.log_static(path2(paths::POSITIONS, a.name), &SeriesLines::new().with_names([format!("{} ({})", a.name, a.motion.unit())]))?;
     }
+    Ok(())
+}
+
+/// One time's `commands/<actuator>` (normalised) and `positions/<actuator>` (SI; may be empty).
+fn log_actuators(rec: &RecordingStream, command: &[f64], positions_si: &[f64]) -> std::result::Result<(), rerun::RecordingStreamError> {
+    for (a, &v) in ACTUATORS.iter().zip(command) {
+        rec.log(path2(paths::COMMANDS, a.name), &Scalars::single(v))?;
+    }
+    for (a, &v) in ACTUATORS.iter().zip(positions_si) {
+        rec.log(path2(paths::POSITIONS, a.name), &Scalars::single(v))?;
+    }
+    Ok(())
 }
 
 fn actuator_table() -> String {
     let mut s = String::from("# Actuators\n\n| index | name | SI unit |\n|---|---|---|\n");
     for a in ACTUATORS.iter() {
-        s.push_str(&format!("| {} | `{}` | {} |\n", a.index, a.name, unit_of(a.motion)));
+        s.push_str(&format!("| {} | `{}` | {} |\n", a.index, a.name, a.motion.unit()));
     }
     s
 }

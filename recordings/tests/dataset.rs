@@ -20,7 +20,8 @@ fn manifest_is_deterministic_and_lists_missing_shards() {
     common::make_dataset(&b, 25, 10, &[2, 0], false, false);
     assert_eq!(fs::read(a.join(MANIFEST_FILE)).unwrap(), fs::read(b.join(MANIFEST_FILE)).unwrap());
     let text = fs::read_to_string(a.join(MANIFEST_FILE)).unwrap();
-    assert!(text.find("\"config\"").unwrap() < text.find("\"config_hash\"").unwrap(), "keys sorted");
+    // `Manifest` declares `dataset_id` before `counts`: only sorted output puts `counts` first.
+    assert!(text.find("\"counts\"").unwrap() < text.find("\"dataset_id\"").unwrap(), "keys sorted");
     assert_eq!(ma.shard_count(), 3);
     assert_eq!(ma.shard_range(2), 20..25);
     assert_eq!(ma.missing_shards(), vec![1]);

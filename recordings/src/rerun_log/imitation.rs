@@ -16,8 +16,8 @@
 
 use rerun::{EncodedImage, Image, Scalars, SeriesLines, TextDocument, TimeCell};
 
-use super::{ACTUATORS, RerunLogger, path2, paths, rerun_err, unit_of};
-use crate::error::{RecordingsError, Result};
+use super::{ACTUATORS, RerunLogger, bad, log_actuator_series, log_actuators, path2, paths, rerun_err};
+use crate::error::Result;
 
 /// The sequence timeline of an imitation run.
 pub const TIMELINE_FRAME: &str = "frame";
@@ -43,10 +43,6 @@ pub struct ImitationFrame<'a> {
     pub positions_si: &'a [f64],
 }
 
-fn bad(frame: u64, what: &'static str, expected: String, got: usize) -> RecordingsError {
-    RecordingsError::BadSample { index: frame, what, expected, got: got.to_string() }
-}
-
 impl RerunLogger {
     /// Logs the static part of an imitation run: the readme and the series names of the
     /// expression (`expression_names`, in the order of [`ImitationFrame::expression`]),
@@ -58,12 +54,7 @@ impl RerunLogger {
         for name in expression_names {
             rec.log_static(path2(EXPRESSION, name), &SeriesLines::new().with_names([name.clone()])).map_err(err)?;
         }
-        for a in ACTUATORS.iter() {
-            rec.log_static(path2(paths::COMMANDS, a.name), &SeriesLines::new().with_names([format!("{} (command 0..1)", a.name)]))
-                .map_err(err)?;
-            rec.log_static(path2(paths::POSITIONS, a.name), &SeriesLines::new().with_names([format!("{} ({})", a.name, unit_of(a.motion))]))
-                .map_err(err)?;
-        }
+        log_actuator_series(rec).map_err(err)?;
         let _ = self.expression_names.set(expression_names.to_vec());
         Ok(())
     }
@@ -92,7 +83,7 @@ impl RerunLogger {
         }
         let rec = self.stream();
         let err = |e| rerun_err(&format!("frame {}", f.frame), e);
-        let sequence = i64::try_from(f.frame).map_err(|_| bad(f.frame, "frame", "< 2^63".into(), 0))?;
+        let sequence = i64::try_from(f.frame).map_err(|_| bad(f.frame, "frame", "< 2^63", f.frame))?;
         rec.set_time(TIMELINE_FRAME, TimeCell::from_sequence(sequence));
         rec.set_time(super::TIMELINE_SIM_TIME, TimeCell::from_duration_nanos((f.time_secs * 1e9).round() as i64));
         rec.log(INPUT_IMAGE, &EncodedImage::new(f.input_png.to_vec()).with_media_type(rerun::MediaType::png())).map_err(err)?;
@@ -102,12 +93,7 @@ impl RerunLogger {
         for (name, &v) in names.iter().zip(f.expression) {
             rec.log(path2(EXPRESSION, name), &Scalars::single(v)).map_err(err)?;
         }
-        for (a, &v) in ACTUATORS.iter().zip(f.command) {
-            rec.log(path2(paths::COMMANDS, a.name), &Scalars::single(v)).map_err(err)?;
-        }
-        for (a, &v) in ACTUATORS.iter().zip(f.positions_si) {
-            rec.log(path2(paths::POSITIONS, a.name), &Scalars::single(v)).map_err(err)?;
-        }
+        log_actuators(rec, f.command, f.positions_si).map_err(err)?;
         Ok(())
     }
 }

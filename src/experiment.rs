@@ -24,7 +24,7 @@ use facetwin_mjcf::Description;
 use facetwin_models::etm::{self, EtmConfig, FitOptions};
 
 use crate::generate::randomise::RandomiseConfig;
-use crate::generate::sampler::{SamplerConfig, Strategy};
+use crate::generate::sampler::SamplerConfig;
 use crate::generate::{GenConfig, ModelSource, RunOptions};
 
 /// The described variant ("real" robot stand-in).
@@ -42,7 +42,7 @@ pub fn variant(base: &Description) -> Description {
 
 fn dataset(desc: &Description, out: &Path, samples: u64, seed: u64, cache: &Path) -> Result<()> {
     let cfg = GenConfig {
-        sampler: SamplerConfig { strategy: Strategy::Uniform, vary: SamplerConfig::default_vary(), sparse_max_active: 3, mixture_noise: 0.08, trajectory_waypoint_every: 8, trajectory_dt_secs: 0.08 },
+        sampler: SamplerConfig::default(),
         image_size_px: 128,
         antialias_samples: 0,
         depth: false,

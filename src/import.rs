@@ -95,8 +95,8 @@ fn images_in(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     Ok(())
 }
 
-/// Images with their 68 landmarks, accumulated into the faces format (`faces.safetensors` without
-/// the true-parameter tensors, and `preview.png`).
+/// Images with their 68 landmarks, accumulated into the faces format (`faces.safetensors`, with
+/// the true-parameter tensors when every image has a truth, and `preview.png`).
 #[derive(Default)]
 struct FacesWriter {
     lm_px: Vec<u8>,

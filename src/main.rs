@@ -267,22 +267,22 @@ struct GenerateArgs {
     #[arg(long, conflicts_with = "resume")]
     force: bool,
     /// How commands are drawn.
-    #[arg(long, value_enum, default_value_t = generate::sampler::Strategy::Uniform)]
+    #[arg(long, value_enum, default_value_t = generate::sampler::SamplerConfig::default().strategy)]
     strategy: generate::sampler::Strategy,
     /// Actuators that vary (comma-separated names; default: the 23 facial ones, eyes and neck at neutral).
     #[arg(long, value_delimiter = ',')]
     vary: Vec<String>,
     /// Sparse strategy: most actuators active at once.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = generate::sampler::SamplerConfig::default().sparse_max_active)]
     sparse_max_active: usize,
     /// Mixture strategy: noise (standard deviation) on the preset mixture.
-    #[arg(long, default_value_t = 0.08)]
+    #[arg(long, default_value_t = generate::sampler::SamplerConfig::default().mixture_noise)]
     mixture_noise: f64,
     /// Trajectory strategy: a new waypoint every this many samples.
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = generate::sampler::SamplerConfig::default().trajectory_waypoint_every)]
     waypoint_every: u64,
     /// Trajectory strategy: observation period (s of simulated time).
-    #[arg(long, default_value_t = 0.08)]
+    #[arg(long, default_value_t = generate::sampler::SamplerConfig::default().trajectory_dt_secs)]
     trajectory_dt_secs: f64,
     /// Image size (square, pixels).
     #[arg(long, default_value_t = 224)]

@@ -39,6 +39,13 @@ pub struct SamplerConfig {
     pub trajectory_dt_secs: f64,
 }
 
+/// The CLI's defaults (`facetwin generate`), also the experiments'.
+impl Default for SamplerConfig {
+    fn default() -> Self {
+        Self { strategy: Strategy::Uniform, vary: Self::default_vary(), sparse_max_active: 3, mixture_noise: 0.08, trajectory_waypoint_every: 8, trajectory_dt_secs: 0.08 }
+    }
+}
+
 impl SamplerConfig {
     pub fn default_vary() -> Vec<String> {
         ACTUATORS[..FACIAL_COUNT].iter().map(|a| a.name.to_string()).collect()

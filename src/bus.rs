@@ -14,8 +14,8 @@ use facetwin_sim::FaceSim;
 use facetwin_twin::emulator::Emulator;
 use facetwin_twin::port::FdPort;
 use facetwin_twin::{
-    CalibrationConfig, EmulatorClock, FaceBus, KinematicActuators, MockBus, Safe, SafetyConfig, SerialBus,
-    SerialBusConfig, TwinActuators, TwinBus, calibrate,
+    CalibrationConfig, EmulatorClock, FaceBus, KinematicActuators, MockBus, Safe, SafetyConfig,
+    SerialBus, SerialBusConfig, TwinActuators, TwinBus, calibrate,
 };
 
 /// Which backend a command talks to.
@@ -33,7 +33,9 @@ impl BusSpec {
             "mock" => Ok(BusSpec::Mock),
             _ => match s.strip_prefix("serial:") {
                 Some(p) if !p.is_empty() => Ok(BusSpec::Serial(p.to_string())),
-                _ => bail!("`--bus {s}`: expected `twin`, `mock` or `serial:PATH` (e.g. serial:/dev/ttyUSB0, or the path `facetwin emulate` prints)"),
+                _ => bail!(
+                    "`--bus {s}`: expected `twin`, `mock` or `serial:PATH` (e.g. serial:/dev/ttyUSB0, or the path `facetwin emulate` prints)"
+                ),
             },
         }
     }
@@ -49,17 +51,27 @@ pub enum BusClock {
 
 /// Opens a bus. `load_sim` is called only for the twin.
 /// `status_timeout_ms`: the longest wait for one status packet on a serial bus.
-pub fn open_bus(spec: &BusSpec, clock: BusClock, baud: u32, status_timeout_ms: u64, load_sim: impl FnOnce() -> Result<FaceSim>) -> Result<Box<dyn FaceBus>> {
+pub fn open_bus(
+    spec: &BusSpec,
+    clock: BusClock,
+    baud: u32,
+    status_timeout_ms: u64,
+    load_sim: impl FnOnce() -> Result<FaceSim>,
+) -> Result<Box<dyn FaceBus>> {
     Ok(match spec {
         BusSpec::Twin => Box::new(TwinBus::new(load_sim()?)?),
         BusSpec::Mock => Box::new(MockBus::new().with_rated_hard_stops()),
         BusSpec::Serial(path) => {
-            let port = FdPort::open_serial(path, baud).with_context(|| format!("cannot open serial port {path}"))?;
+            let port = FdPort::open_serial(path, baud)
+                .with_context(|| format!("cannot open serial port {path}"))?;
             let cfg = match clock {
                 BusClock::Device => SerialBusConfig::default(),
                 BusClock::Lockstep => SerialBusConfig::lockstep(),
             };
-            let cfg = SerialBusConfig { status_timeout: std::time::Duration::from_millis(status_timeout_ms.max(1)), ..cfg };
+            let cfg = SerialBusConfig {
+                status_timeout: std::time::Duration::from_millis(status_timeout_ms.max(1)),
+                ..cfg
+            };
             Box::new(SerialBus::open(port, cfg).with_context(|| format!("no Pengrui face answers on {path} (is `facetwin emulate` running, with the same --clock?)"))?)
         }
     })
@@ -67,7 +79,10 @@ pub fn open_bus(spec: &BusSpec, clock: BusClock, baud: u32, status_timeout_ms: u
 
 /// Today's UTC date as YYYY-MM-DD (for the calibration file's date only).
 pub fn today_utc() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
     let days = (secs / 86_400) as i64;
     // Howard Hinnant's civil-from-days.
     let z = days + 719_468;
@@ -83,41 +98,72 @@ pub fn today_utc() -> String {
 }
 
 /// `facetwin calibrate`: sweep, write the file, print the table.
-pub fn run_calibrate(bus: Box<dyn FaceBus>, only: &[String], robot_id: &str, date: &str, out: &Path) -> Result<()> {
+pub fn run_calibrate(
+    bus: Box<dyn FaceBus>,
+    only: &[String],
+    robot_id: &str,
+    date: &str,
+    out: &Path,
+) -> Result<()> {
     let mut cfg = CalibrationConfig::default();
     if !only.is_empty() {
         let mut idx = Vec::new();
         for name in only {
-            let spec = actuator_by_name(name).with_context(|| format!("unknown actuator `{name}` (run `facetwin model check` for the list)"))?;
+            let spec = actuator_by_name(name).with_context(|| {
+                format!("unknown actuator `{name}` (run `facetwin model check` for the list)")
+            })?;
             idx.push(spec.index);
         }
         cfg.only = Some(idx);
     }
     let backend = bus.describe().backend;
     let mut safe = Safe::new(bus, SafetyConfig::default())?;
-    eprintln!("calibrating {} actuator(s) on {backend} ...", cfg.only.as_ref().map_or(ACTUATORS.len(), Vec::len));
-    let cal = calibrate(&mut safe, &cfg, robot_id, date).with_context(|| format!("calibration on {backend} failed"))?;
+    eprintln!(
+        "calibrating {} actuator(s) on {backend} ...",
+        cfg.only.as_ref().map_or(ACTUATORS.len(), Vec::len)
+    );
+    let cal = calibrate(&mut safe, &cfg, robot_id, date)
+        .with_context(|| format!("calibration on {backend} failed"))?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
     cal.save(out)?;
-    println!("{:<22} {:>10} {:>10} {:>10}  {:<16} {:<16}", "actuator", "min", "neutral", "max", "min from", "max from");
+    println!(
+        "{:<22} {:>10} {:>10} {:>10}  {:<16} {:<16}",
+        "actuator", "min", "neutral", "max", "min from", "max from"
+    );
     for (i, a) in cal.actuators.iter().enumerate() {
         if cfg.only.as_ref().is_some_and(|o| !o.contains(&i)) {
             continue;
         }
-        println!("{:<22} {:>10.5} {:>10.5} {:>10.5}  {:<16} {:<16}", a.name, a.min_si, a.neutral_si, a.max_si, format!("{:?}", a.min_source), format!("{:?}", a.max_source));
+        println!(
+            "{:<22} {:>10.5} {:>10.5} {:>10.5}  {:<16} {:<16}",
+            a.name,
+            a.min_si,
+            a.neutral_si,
+            a.max_si,
+            format!("{:?}", a.min_source),
+            format!("{:?}", a.max_source)
+        );
     }
-    println!("wrote {} (robot {robot_id}, {date}, backend {backend}; SI units: m or rad)", out.display());
+    println!(
+        "wrote {} (robot {robot_id}, {date}, backend {backend}; SI units: m or rad)",
+        out.display()
+    );
     Ok(())
 }
 
 /// `facetwin emulate`: the device side of the bus on a pseudo-terminal until Ctrl-C (or `for_secs`).
-pub fn run_emulate(sim: Option<FaceSim>, clock: EmulatorClock, for_secs: Option<f64>) -> Result<()> {
+pub fn run_emulate(
+    sim: Option<FaceSim>,
+    clock: EmulatorClock,
+    for_secs: Option<f64>,
+) -> Result<()> {
     let (master, path) = FdPort::open_pty().context("cannot open a pseudo-terminal")?;
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("cannot install the Ctrl-C handler")?;
+    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
+        .context("cannot install the Ctrl-C handler")?;
     if let Some(secs) = for_secs {
         let s = stop.clone();
         std::thread::spawn(move || {
@@ -125,7 +171,11 @@ pub fn run_emulate(sim: Option<FaceSim>, clock: EmulatorClock, for_secs: Option<
             s.store(true, Ordering::SeqCst);
         });
     }
-    let kind = if sim.is_some() { "MuJoCo twin" } else { "kinematic steppers" };
+    let kind = if sim.is_some() {
+        "MuJoCo twin"
+    } else {
+        "kinematic steppers"
+    };
     let clock_flag = match clock {
         EmulatorClock::Wall => "",
         EmulatorClock::Lockstep => " --bus-clock lockstep",
@@ -134,13 +184,30 @@ pub fn run_emulate(sim: Option<FaceSim>, clock: EmulatorClock, for_secs: Option<
     // whoever started us stopped reading stdout.
     use std::io::Write;
     let mut out = std::io::stdout();
-    let _ = writeln!(out, "emulating 32 Pengrui actuator nodes (ids 1-32, {kind}) on {}", path.display());
-    let _ = writeln!(out, "try: facetwin calibrate --bus serial:{}{clock_flag}", path.display());
+    let _ = writeln!(
+        out,
+        "emulating 32 Pengrui actuator nodes (ids 1-32, {kind}) on {}",
+        path.display()
+    );
+    let _ = writeln!(
+        out,
+        "try: facetwin calibrate --bus serial:{}{clock_flag}",
+        path.display()
+    );
     let _ = out.flush();
     let stats = match sim {
         Some(sim) => Emulator::new(master, TwinActuators::new(sim)?, clock).run_until(&stop)?,
-        None => Emulator::new(master, KinematicActuators::new().with_rated_hard_stops(), clock).run_until(&stop)?,
+        None => Emulator::new(
+            master,
+            KinematicActuators::new().with_rated_hard_stops(),
+            clock,
+        )
+        .run_until(&stop)?,
     };
-    let _ = writeln!(out, "emulator stopped: {} packets, {} replies, {} bad frames", stats.packets, stats.replies, stats.bad_frames);
+    let _ = writeln!(
+        out,
+        "emulator stopped: {} packets, {} replies, {} bad frames",
+        stats.packets, stats.replies, stats.bad_frames
+    );
     Ok(())
 }

@@ -26,12 +26,21 @@ pub fn run(cmd: DatasetCmd) -> Result<()> {
                 bail!("{}: the dataset has problems (listed above)", dir.display());
             }
             if !report.is_complete() {
-                println!("valid but incomplete: {} shard(s) not generated yet (`facetwin generate --resume` completes it)", report.missing_shards.len());
+                println!(
+                    "valid but incomplete: {} shard(s) not generated yet (`facetwin generate --resume` completes it)",
+                    report.missing_shards.len()
+                );
             }
         }
         DatasetCmd::Merge { out, inputs } => {
             let r = facetwin_recordings::merge(&inputs, &out)?;
-            println!("merged {} input(s) into {}: {} shards, {} samples", inputs.len(), out.display(), r.shards, r.samples);
+            println!(
+                "merged {} input(s) into {}: {} shards, {} samples",
+                inputs.len(),
+                out.display(),
+                r.shards,
+                r.samples
+            );
             for d in &r.duplicates {
                 println!("duplicate (identical, taken once): {d:?}");
             }
@@ -43,16 +52,39 @@ pub fn run(cmd: DatasetCmd) -> Result<()> {
                 bail!("the merged dataset does not verify");
             }
         }
-        DatasetCmd::Export { dir, out, images, status } => {
+        DatasetCmd::Export {
+            dir,
+            out,
+            images,
+            status,
+        } => {
             let images = match images.as_str() {
                 "none" => ImageExport::None,
                 "png-folder" => ImageExport::PngFolder,
                 "blob" => ImageExport::Blob,
                 other => bail!("--images {other}: expected none, png-folder or blob"),
             };
-            let r = facetwin_recordings::export_safetensors(&dir, &out, &ExportOptions { filter: filter(Some(&status))?, images })?;
-            println!("wrote {} ({} samples, {:.1} MiB){}", r.path.display(), r.samples, r.bytes as f64 / 1048576.0, r.images_dir.map(|d| format!(", images in {}", d.display())).unwrap_or_default());
-            println!("python: from safetensors.numpy import load_file; t = load_file({:?})", r.path.display().to_string());
+            let r = facetwin_recordings::export_safetensors(
+                &dir,
+                &out,
+                &ExportOptions {
+                    filter: filter(Some(&status))?,
+                    images,
+                },
+            )?;
+            println!(
+                "wrote {} ({} samples, {:.1} MiB){}",
+                r.path.display(),
+                r.samples,
+                r.bytes as f64 / 1048576.0,
+                r.images_dir
+                    .map(|d| format!(", images in {}", d.display()))
+                    .unwrap_or_default()
+            );
+            println!(
+                "python: from safetensors.numpy import load_file; t = load_file({:?})",
+                r.path.display().to_string()
+            );
         }
     }
     Ok(())
@@ -62,7 +94,11 @@ pub fn run(cmd: DatasetCmd) -> Result<()> {
 pub fn view(dir: &Path, sink: &RerunSink, status: Option<&str>) -> Result<()> {
     let ds = Dataset::open(dir)?;
     let m = ds.manifest();
-    let logger = RerunLogger::new("facetwin", &format!("{}-seed{}", m.dataset_id, m.seed), sink)?;
+    let logger = RerunLogger::new(
+        "facetwin",
+        &format!("{}-seed{}", m.dataset_id, m.seed),
+        sink,
+    )?;
     let mut faces_logged = false;
     let bar = indicatif::ProgressBar::new(ds.len());
     let mut n = 0u64;
@@ -85,7 +121,11 @@ pub fn view(dir: &Path, sink: &RerunSink, status: Option<&str>) -> Result<()> {
     bar.finish_and_clear();
     logger.flush()?;
     match sink {
-        RerunSink::File(p) => println!("wrote {} ({n} samples); open it with `rerun {}`", p.display(), p.display()),
+        RerunSink::File(p) => println!(
+            "wrote {} ({n} samples); open it with `rerun {}`",
+            p.display(),
+            p.display()
+        ),
         _ => println!("streamed {n} samples"),
     }
     Ok(())
@@ -93,8 +133,13 @@ pub fn view(dir: &Path, sink: &RerunSink, status: Option<&str>) -> Result<()> {
 
 /// Skin triangles of the embedded face (the datasets' topology).
 fn skin_faces(dir: &Path) -> Result<Vec<[u32; 3]>> {
-    let xml = facetwin_sim::materialise(&facetwin_mjcf::Description::embedded(), &crate::cache_dir())
-        .with_context(|| format!("model for the skin mesh of {}", dir.display()))?;
+    let xml =
+        facetwin_sim::materialise(&facetwin_mjcf::Description::embedded(), &crate::cache_dir())
+            .with_context(|| format!("model for the skin mesh of {}", dir.display()))?;
     let sim = facetwin_sim::FaceSim::load(&xml)?;
-    Ok(sim.skin_faces().iter().map(|f| f.map(|i| i as u32)).collect())
+    Ok(sim
+        .skin_faces()
+        .iter()
+        .map(|f| f.map(|i| i as u32))
+        .collect())
 }

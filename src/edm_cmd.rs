@@ -28,11 +28,23 @@ pub fn to_chw(img: &RgbImage, size: usize, out: &mut Vec<f32>) {
 }
 
 /// The bytes of tensor `name` of a safetensors file read whole (`start`: the data offset).
-pub fn tensor_bytes<'a>(bytes: &'a [u8], header: &serde_json::Value, start: u64, name: &str) -> Result<&'a [u8]> {
-    let t = header.get(name).with_context(|| format!("faces file has no tensor `{name}`"))?;
+pub fn tensor_bytes<'a>(
+    bytes: &'a [u8],
+    header: &serde_json::Value,
+    start: u64,
+    name: &str,
+) -> Result<&'a [u8]> {
+    let t = header
+        .get(name)
+        .with_context(|| format!("faces file has no tensor `{name}`"))?;
     let off = t["data_offsets"].as_array().context("offsets")?;
-    let (a, b) = (start + off[0].as_u64().context("offset")?, start + off[1].as_u64().context("offset")?);
-    bytes.get(a as usize..b as usize).context("tensor outside the file")
+    let (a, b) = (
+        start + off[0].as_u64().context("offset")?,
+        start + off[1].as_u64().context("offset")?,
+    );
+    bytes
+        .get(a as usize..b as usize)
+        .context("tensor outside the file")
 }
 
 /// Loads a faces folder (`faces generate` / `faces import`) as EDM training data at `size`.
@@ -41,19 +53,30 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
     let (header, start) = read_safetensors_header(&path)?;
     let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
     let hash = facetwin_recordings::fsutil::sha256_hex(&bytes);
-    let lm: Vec<f32> = tensor_bytes(&bytes, &header, start, "landmarks_px")?.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    let lm: Vec<f32> = tensor_bytes(&bytes, &header, start, "landmarks_px")?
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
     let vis = tensor_bytes(&bytes, &header, start, "landmarks_visible")?;
-    let off: Vec<u64> = tensor_bytes(&bytes, &header, start, "image_offsets")?.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
+    let off: Vec<u64> = tensor_bytes(&bytes, &header, start, "image_offsets")?
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+        .collect();
     let blob = tensor_bytes(&bytes, &header, start, "image_bytes")?;
     let n = off.len().saturating_sub(1);
     if n == 0 || lm.len() != n * 140 {
-        bail!("{}: inconsistent faces file ({n} images, {} landmark values)", path.display(), lm.len());
+        bail!(
+            "{}: inconsistent faces file ({n} images, {} landmark values)",
+            path.display(),
+            lm.len()
+        );
     }
     let mut images = Vec::with_capacity(n * 3 * size * size);
     let mut landmarks = Vec::with_capacity(n * EDM_LANDMARKS * 2);
     let mut visible = Vec::with_capacity(n * EDM_LANDMARKS);
     for i in 0..n {
-        let img = crate::image::decode_png(&blob[off[i] as usize..off[i + 1] as usize]).with_context(|| format!("{}: image {i}", path.display()))?;
+        let img = crate::image::decode_png(&blob[off[i] as usize..off[i + 1] as usize])
+            .with_context(|| format!("{}: image {i}", path.display()))?;
         to_chw(&img, size, &mut images);
         for k in 0..EDM_LANDMARKS {
             landmarks.push(lm[i * 140 + 2 * k] / img.width as f32);
@@ -62,12 +85,34 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
         }
     }
     // The true parameters, when the faces were rendered from the head model (not `faces import`).
-    let f32s = |name: &str| tensor_bytes(&bytes, &header, start, name).ok().map(|b| b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect::<Vec<f32>>());
+    let f32s = |name: &str| {
+        tensor_bytes(&bytes, &header, start, name).ok().map(|b| {
+            b.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect::<Vec<f32>>()
+        })
+    };
     let truth = match (f32s("expression"), f32s("shape"), f32s("pose")) {
-        (Some(expression), Some(shape), Some(pose)) if pose.len() == n * 6 => Some(edm_train::Truth { expression, shape, jaw_rad: pose.chunks_exact(6).map(|p| p[0]).collect() }),
+        (Some(expression), Some(shape), Some(pose)) if pose.len() == n * 6 => {
+            Some(edm_train::Truth {
+                expression,
+                shape,
+                jaw_rad: pose.chunks_exact(6).map(|p| p[0]).collect(),
+            })
+        }
         _ => None,
     };
-    Ok((TrainData { n, size, images, landmarks, visible, truth }, hash))
+    Ok((
+        TrainData {
+            n,
+            size,
+            images,
+            landmarks,
+            visible,
+            truth,
+        },
+        hash,
+    ))
 }
 
 pub struct TrainArgs {
@@ -88,35 +133,103 @@ pub struct TrainArgs {
 pub fn train(faces: &Path, out: &Path, a: &TrainArgs) -> Result<()> {
     let head = embedded();
     let (data, hash) = load_faces(faces, a.size)?;
-    let cfg = EdmConfig { depth: a.depth, width: a.width, image_size: a.size, expr_dims: head.expr_count(), shape_dims: head.shape_count(), lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
-    let opts = TrainOptions { epochs: a.epochs, batch: a.batch, learning_rate: a.lr, seed: a.seed, val_fraction: 0.1, supervised: a.supervised };
-    let n_train = data.n - ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
+    let cfg = EdmConfig {
+        depth: a.depth,
+        width: a.width,
+        image_size: a.size,
+        expr_dims: head.expr_count(),
+        shape_dims: head.shape_count(),
+        lambda_expression: 1e-3,
+        lambda_shape: 1e-3,
+        lambda_jaw: 1e-3,
+    };
+    let opts = TrainOptions {
+        epochs: a.epochs,
+        batch: a.batch,
+        learning_rate: a.lr,
+        seed: a.seed,
+        val_fraction: 0.1,
+        supervised: a.supervised,
+    };
+    let n_train = data.n
+        - ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
     // A checkpoint after every epoch: a killed run loses at most the epoch it was in.
     let start = match (out.join("config.json").exists(), a.resume, a.force) {
         (true, true, _) => {
-            let (model, saved) = edm_train::load(out).with_context(|| format!("--resume: {}", out.display()))?;
-            let same = |x: &TrainOptions| (x.batch, x.learning_rate, x.seed, x.val_fraction, x.supervised);
+            let (model, saved) =
+                edm_train::load(out).with_context(|| format!("--resume: {}", out.display()))?;
+            let same = |x: &TrainOptions| {
+                (
+                    x.batch,
+                    x.learning_rate,
+                    x.seed,
+                    x.val_fraction,
+                    x.supervised,
+                )
+            };
             if saved.edm != cfg || same(&saved.train) != same(&opts) || saved.data_sha256 != hash {
-                bail!("--resume: {} was trained with another architecture, options or faces file; train into a new folder or use --force", out.display());
+                bail!(
+                    "--resume: {} was trained with another architecture, options or faces file; train into a new folder or use --force",
+                    out.display()
+                );
             }
-            eprintln!("resuming after epoch {} of {}", saved.history.len(), a.epochs);
-            Some(edm_train::Checkpoint { model, history: saved.history })
+            eprintln!(
+                "resuming after epoch {} of {}",
+                saved.history.len(),
+                a.epochs
+            );
+            Some(edm_train::Checkpoint {
+                model,
+                history: saved.history,
+            })
         }
-        (true, false, false) => bail!("{} already holds an EDM: --resume continues its training, --force starts again", out.display()),
+        (true, false, false) => bail!(
+            "{} already holds an EDM: --resume continues its training, --force starts again",
+            out.display()
+        ),
         _ => None,
     };
     let first = start.as_ref().map_or(0, |c| c.history.len());
     let bar = indicatif::ProgressBar::new((n_train * a.epochs.saturating_sub(first)) as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} images  {per_sec}  ETA {eta}  {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
-    let saved_with = |history: &[edm_train::EpochReport]| SavedConfig { edm: cfg.clone(), train: opts.clone(), data_sha256: hash.clone(), head_model: head.name.clone(), history: history.to_vec() };
+    let saved_with = |history: &[edm_train::EpochReport]| SavedConfig {
+        edm: cfg.clone(),
+        train: opts.clone(),
+        data_sha256: hash.clone(),
+        head_model: head.name.clone(),
+        history: history.to_vec(),
+    };
     // Every epoch's checkpoint is the model so far: the last one is the result.
-    let (model, history) = edm_train::train_from(&cfg, &head, &data, &opts, start, |done| bar.set_position(done as u64), |history, model| {
-        if let Some(r) = history.last() {
-            bar.set_message(format!("epoch {} loss {:.4} L_ldk {:.4} val {:.4}", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN)));
-            bar.suspend(|| eprintln!("epoch {:>3}: loss {:.5}  L_ldk train {:.5}  val {:.5}  ({:.1} images/s)", r.epoch + 1, r.train_loss, r.train_ldk, r.val_ldk.unwrap_or(f64::NAN), r.images_per_sec));
-        }
-        edm_train::save(model, &saved_with(history), out)
-    })?;
+    let (model, history) = edm_train::train_from(
+        &cfg,
+        &head,
+        &data,
+        &opts,
+        start,
+        |done| bar.set_position(done as u64),
+        |history, model| {
+            if let Some(r) = history.last() {
+                bar.set_message(format!(
+                    "epoch {} loss {:.4} L_ldk {:.4} val {:.4}",
+                    r.epoch + 1,
+                    r.train_loss,
+                    r.train_ldk,
+                    r.val_ldk.unwrap_or(f64::NAN)
+                ));
+                bar.suspend(|| {
+                    eprintln!(
+                        "epoch {:>3}: loss {:.5}  L_ldk train {:.5}  val {:.5}  ({:.1} images/s)",
+                        r.epoch + 1,
+                        r.train_loss,
+                        r.train_ldk,
+                        r.val_ldk.unwrap_or(f64::NAN),
+                        r.images_per_sec
+                    )
+                });
+            }
+            edm_train::save(model, &saved_with(history), out)
+        },
+    )?;
     bar.finish_and_clear();
     if history.len() == first {
         // No epoch ran (nothing left to resume, or --epochs 0): write what there is.
@@ -131,19 +244,35 @@ pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
     let (model, saved) = edm_train::load(model_dir)?;
     let head = embedded();
     let bytes = std::fs::read(image).with_context(|| format!("cannot read {}", image.display()))?;
-    let img = crate::image::decode_png(&bytes).with_context(|| format!("{}: only PNG images are read here", image.display()))?;
+    let img = crate::image::decode_png(&bytes)
+        .with_context(|| format!("{}: only PNG images are read here", image.display()))?;
     let mut x = Vec::new();
     to_chw(&img, saved.edm.image_size, &mut x);
     let p = edm_train::infer(&model, &saved.edm, &head, &x, 1)?;
-    let Some(p) = p.first() else { bail!("no prediction") };
-    let fmt = |v: &[f64]| v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(" ");
+    let Some(p) = p.first() else {
+        bail!("no prediction")
+    };
+    let fmt = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.3}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     println!("e ({}): {}", head.expr_names.join(","), fmt(&p.expression));
     println!("p (global axis-angle x y z, jaw; rad): {}", fmt(&p.pose));
     println!("m: {}", fmt(&p.shape));
-    let px: Vec<[f64; 2]> = p.landmarks.iter().map(|q| [q[0] * f64::from(img.width), q[1] * f64::from(img.height)]).collect();
+    let px: Vec<[f64; 2]> = p
+        .landmarks
+        .iter()
+        .map(|q| [q[0] * f64::from(img.width), q[1] * f64::from(img.height)])
+        .collect();
     let sheet = crate::faces::contact_sheet(&[(img, px, vec![true; EDM_LANDMARKS])], 1);
-    std::fs::write(overlay, facetwin_sim::encode_png(&sheet)?).with_context(|| format!("cannot write {}", overlay.display()))?;
-    println!("wrote {} (reconstructed landmarks over the image)", overlay.display());
+    std::fs::write(overlay, facetwin_sim::encode_png(&sheet)?)
+        .with_context(|| format!("cannot write {}", overlay.display()))?;
+    println!(
+        "wrote {} (reconstructed landmarks over the image)",
+        overlay.display()
+    );
     Ok(())
 }
 
@@ -163,14 +292,27 @@ impl EdmReader {
     pub fn load(dir: &Path) -> Result<Self> {
         let (model, saved) = edm_train::load(dir)?;
         let e = saved.edm.expr_dims;
-        Ok(Self { model, saved, head: embedded(), neutral_expression: vec![0.0; e], neutral_shape: Vec::new() })
+        Ok(Self {
+            model,
+            saved,
+            head: embedded(),
+            neutral_expression: vec![0.0; e],
+            neutral_shape: Vec::new(),
+        })
     }
 
     /// Makes readings relative to the twin's settled neutral face rendered at `size` px.
     pub fn relative_to_twin(mut self, twin: &mut facetwin_sim::FaceSim, size: u32) -> Result<Self> {
         twin.reset();
-        twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
-        let p = self.predict(&[twin.render_rgb(size, size)?])?.into_iter().next().context("no EDM prediction for the neutral face")?;
+        twin.settle(&facetwin_sim::SettleOptions {
+            max_steps: 400,
+            ..Default::default()
+        })?;
+        let p = self
+            .predict(&[twin.render_rgb(size, size)?])?
+            .into_iter()
+            .next()
+            .context("no EDM prediction for the neutral face")?;
         self.neutral_expression = p.expression;
         self.neutral_shape = p.shape;
         Ok(self)
@@ -182,7 +324,13 @@ impl EdmReader {
         for img in images {
             to_chw(img, self.saved.edm.image_size, &mut x);
         }
-        Ok(edm_train::infer(&self.model, &self.saved.edm, &self.head, &x, images.len())?)
+        Ok(edm_train::infer(
+            &self.model,
+            &self.saved.edm,
+            &self.head,
+            &x,
+            images.len(),
+        )?)
     }
 
     /// The representation of each image.
@@ -191,7 +339,12 @@ impl EdmReader {
             .predict(images)?
             .into_iter()
             .map(|p| {
-                let mut e: Vec<f64> = p.expression.iter().zip(&self.neutral_expression).map(|(v, n)| v - n).collect();
+                let mut e: Vec<f64> = p
+                    .expression
+                    .iter()
+                    .zip(&self.neutral_expression)
+                    .map(|(v, n)| v - n)
+                    .collect();
                 e.push(p.pose.get(3).copied().unwrap_or(0.0));
                 e
             })

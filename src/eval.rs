@@ -30,12 +30,26 @@ const COLOURS: [([u8; 3], &str); 7] = [
     ([40, 160, 40], "green"),
 ];
 
-fn tensor_f32(bytes: &[u8], header: &serde_json::Value, start: u64, name: &str) -> Result<(Vec<usize>, Vec<f64>)> {
+fn tensor_f32(
+    bytes: &[u8],
+    header: &serde_json::Value,
+    start: u64,
+    name: &str,
+) -> Result<(Vec<usize>, Vec<f64>)> {
     let raw = crate::edm_cmd::tensor_bytes(bytes, header, start, name)?;
     let t = &header[name];
-    let shape: Vec<usize> = t["shape"].as_array().context("shape")?.iter().filter_map(|x| x.as_u64()).map(|x| x as usize).collect();
+    let shape: Vec<usize> = t["shape"]
+        .as_array()
+        .context("shape")?
+        .iter()
+        .filter_map(|x| x.as_u64())
+        .map(|x| x as usize)
+        .collect();
     let v = match t["dtype"].as_str() {
-        Some("F32") => raw.chunks_exact(4).map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]]))).collect(),
+        Some("F32") => raw
+            .chunks_exact(4)
+            .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+            .collect(),
         Some("U8") => raw.iter().map(|&x| f64::from(x)).collect(),
         other => bail!("tensor `{name}`: dtype {other:?} not expected"),
     };
@@ -44,11 +58,20 @@ fn tensor_f32(bytes: &[u8], header: &serde_json::Value, start: u64, name: &str) 
 
 fn landmark_representation(px: &[f64]) -> Vec<f64> {
     let p: Vec<[f64; 2]> = px.chunks_exact(2).take(68).map(|c| [c[0], c[1]]).collect();
-    let c = p.iter().fold([0.0, 0.0], |a, q| [a[0] + q[0] / 68.0, a[1] + q[1] / 68.0]);
-    let eye = |r: std::ops::Range<usize>| { let k = r.len() as f64; r.fold([0.0, 0.0], |a, i| [a[0] + p[i][0] / k, a[1] + p[i][1] / k]) };
+    let c = p
+        .iter()
+        .fold([0.0, 0.0], |a, q| [a[0] + q[0] / 68.0, a[1] + q[1] / 68.0]);
+    let eye = |r: std::ops::Range<usize>| {
+        let k = r.len() as f64;
+        r.fold([0.0, 0.0], |a, i| [a[0] + p[i][0] / k, a[1] + p[i][1] / k])
+    };
     let (l, r) = (eye(36..42), eye(42..48));
-    let iod = ((l[0] - r[0]).powi(2) + (l[1] - r[1]).powi(2)).sqrt().max(1e-9);
-    p.iter().flat_map(|q| [(q[0] - c[0]) / iod, (q[1] - c[1]) / iod]).collect()
+    let iod = ((l[0] - r[0]).powi(2) + (l[1] - r[1]).powi(2))
+        .sqrt()
+        .max(1e-9);
+    p.iter()
+        .flat_map(|q| [(q[0] - c[0]) / iod, (q[1] - c[1]) / iod])
+        .collect()
 }
 
 pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()> {
@@ -63,22 +86,35 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
     let n = lshape[0];
     let class: Vec<usize> = class.iter().map(|&c| c as usize).collect();
     if class.iter().any(|&c| c >= PROTOTYPES.len()) {
-        bail!("{}: not a prototype set (classes missing); make one with `facetwin faces generate --prototypes 50`", path.display());
+        bail!(
+            "{}: not a prototype set (classes missing); make one with `facetwin faces generate --prototypes 50`",
+            path.display()
+        );
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let model = embedded();
     let fitter = Fitter::new(&model);
-    let opts = FitOptions { lambda_shape: 1.0, lambda_expression: 1.0, lambda_pose: 1e-2, ..FitOptions::default() };
+    let opts = FitOptions {
+        lambda_shape: 1.0,
+        lambda_expression: 1.0,
+        lambda_pose: 1e-2,
+        ..FitOptions::default()
+    };
     let (e_dim, s_dim) = (eshape[1], sshape[1]);
     let mut rep_lm = Vec::with_capacity(n);
     let mut rep_fit = Vec::with_capacity(n);
     let mut m_fit = Vec::with_capacity(n);
     let bar = indicatif::ProgressBar::new(n as u64);
     for i in 0..n {
-        let px: Vec<[f64; 2]> = lm[i * 140..(i + 1) * 140].chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        let px: Vec<[f64; 2]> = lm[i * 140..(i + 1) * 140]
+            .chunks_exact(2)
+            .map(|c| [c[0], c[1]])
+            .collect();
         let v: Vec<bool> = vis[i * 70..(i + 1) * 70].iter().map(|&x| x > 0.5).collect();
         rep_lm.push(landmark_representation(&lm[i * 140..(i + 1) * 140]));
-        let r = fitter.fit(&px, &v, None, &opts).with_context(|| format!("fitting face {i}"))?;
+        let r = fitter
+            .fit(&px, &v, None, &opts)
+            .with_context(|| format!("fitting face {i}"))?;
         rep_fit.push(r.params.expression.clone());
         m_fit.push(r.params.shape.clone());
         bar.inc(1);
@@ -89,8 +125,17 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
         Some(model_dir) => {
             let (model, saved) = facetwin_models::edm_train::load(model_dir)?;
             let (data, _) = crate::edm_cmd::load_faces(dir, saved.edm.image_size)?;
-            let p = facetwin_models::edm_train::infer(&model, &saved.edm, &embedded(), &data.images, data.n)?;
-            Some((p.iter().map(|x| x.expression.clone()).collect::<Vec<_>>(), p.iter().map(|x| x.shape.clone()).collect::<Vec<_>>()))
+            let p = facetwin_models::edm_train::infer(
+                &model,
+                &saved.edm,
+                &embedded(),
+                &data.images,
+                data.n,
+            )?;
+            Some((
+                p.iter().map(|x| x.expression.clone()).collect::<Vec<_>>(),
+                p.iter().map(|x| x.shape.clone()).collect::<Vec<_>>(),
+            ))
         }
         None => None,
     };
@@ -98,15 +143,38 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
     let m_truth: Vec<Vec<f64>> = m_true.chunks_exact(s_dim).map(<[f64]>::to_vec).collect();
     // RG: random representations from the generator's priors.
     let mut rng = sample_rng(0, 99, 0);
-    let e_rg: Vec<Vec<f64>> = (0..n).map(|_| (0..e_dim).map(|_| if rng.random_bool(0.3) { rng.random_range(0.0..1.0) } else { 0.0 }).collect()).collect();
-    let m_rg: Vec<Vec<f64>> = (0..n).map(|_| (0..s_dim).map(|_| normal(&mut rng).clamp(-2.5, 2.5)).collect()).collect();
+    let e_rg: Vec<Vec<f64>> = (0..n)
+        .map(|_| {
+            (0..e_dim)
+                .map(|_| {
+                    if rng.random_bool(0.3) {
+                        rng.random_range(0.0..1.0)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let m_rg: Vec<Vec<f64>> = (0..n)
+        .map(|_| {
+            (0..s_dim)
+                .map(|_| normal(&mut rng).clamp(-2.5, 2.5))
+                .collect()
+        })
+        .collect();
     let cv_lm = class_cv(&rep_lm, &class, PROTOTYPES.len());
     let cv_fit = class_cv(&rep_fit, &class, PROTOTYPES.len());
     let (e_mse_fit, e_mae_fit) = mse_mae(&rep_fit, &e_truth);
     let (m_mse_fit, m_mae_fit) = mse_mae(&m_fit, &m_truth);
     let (e_mse_rg, e_mae_rg) = mse_mae(&e_rg, &e_truth);
     let (m_mse_rg, m_mae_rg) = mse_mae(&m_rg, &m_truth);
-    let all = |a: &[Vec<f64>], b: &[Vec<f64>]| -> Vec<Vec<f64>> { a.iter().zip(b).map(|(x, y)| x.iter().chain(y).copied().collect()).collect() };
+    let all = |a: &[Vec<f64>], b: &[Vec<f64>]| -> Vec<Vec<f64>> {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| x.iter().chain(y).copied().collect())
+            .collect()
+    };
     let (all_mse_fit, all_mae_fit) = mse_mae(&all(&rep_fit, &m_fit), &all(&e_truth, &m_truth));
     let (all_mse_rg, all_mae_rg) = mse_mae(&all(&e_rg, &m_rg), &all(&e_truth, &m_truth));
 
@@ -114,29 +182,64 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
         let (em, ea) = mse_mae(e, &e_truth);
         let (mm, ma) = mse_mae(m, &m_truth);
         let (am, aa) = mse_mae(&all(e, m), &all(&e_truth, &m_truth));
-        (class_cv(e, &class, PROTOTYPES.len()), [em, ea, mm, ma, am, aa])
+        (
+            class_cv(e, &class, PROTOTYPES.len()),
+            [em, ea, mm, ma, am, aa],
+        )
     });
     let names: Vec<&str> = PROTOTYPES.iter().map(|p| p.0).collect();
     let mut md = String::new();
-    md.push_str(&format!("# Representations on {} ({n} faces, {} morphologies)\n\n", path.display(), n / PROTOTYPES.len()));
+    md.push_str(&format!(
+        "# Representations on {} ({n} faces, {} morphologies)\n\n",
+        path.display(),
+        n / PROTOTYPES.len()
+    ));
     md.push_str("## Table I: CV per expression class across morphologies (lower is better)\n\n");
     md.push_str("CV_c = 100 · RMS within-class standard deviation / RMS spread of the class means around their mean (see `models/src/metrics.rs`).\n\n");
-    md.push_str(&format!("| representation | {} |\n|---|{}\n", names.join(" | "), "---|".repeat(names.len())));
-    let row = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" | ");
-    md.push_str(&format!("| landmark-based (68 × 2D, inter-ocular normalised) | {} |\n", row(&cv_lm)));
-    md.push_str(&format!("| head-model landmark fit (e, {e_dim} AUs) | {} |\n", row(&cv_fit)));
+    md.push_str(&format!(
+        "| representation | {} |\n|---|{}\n",
+        names.join(" | "),
+        "---|".repeat(names.len())
+    ));
+    let row = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.2}"))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    };
+    md.push_str(&format!(
+        "| landmark-based (68 × 2D, inter-ocular normalised) | {} |\n",
+        row(&cv_lm)
+    ));
+    md.push_str(&format!(
+        "| head-model landmark fit (e, {e_dim} AUs) | {} |\n",
+        row(&cv_fit)
+    ));
     if let Some((cv, _)) = &edm_rows {
-        md.push_str(&format!("| EDM (e, {e_dim} AUs, from the image) | {} |\n", row(cv)));
+        md.push_str(&format!(
+            "| EDM (e, {e_dim} AUs, from the image) | {} |\n",
+            row(cv)
+        ));
     }
     md.push('\n');
     md.push_str("## Table II: error against the true parameters\n\n| method | e MSE | e MAE | m MSE | m MAE | all MSE | all MAE |\n|---|---|---|---|---|---|---|\n");
     md.push_str(&format!("| landmark fit | {e_mse_fit:.4} | {e_mae_fit:.4} | {m_mse_fit:.4} | {m_mae_fit:.4} | {all_mse_fit:.4} | {all_mae_fit:.4} |\n"));
     if let Some((_, t)) = &edm_rows {
-        md.push_str(&format!("| EDM | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |\n", t[0], t[1], t[2], t[3], t[4], t[5]));
+        md.push_str(&format!(
+            "| EDM | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |\n",
+            t[0], t[1], t[2], t[3], t[4], t[5]
+        ));
     }
     md.push_str(&format!("| RG (random generation) | {e_mse_rg:.4} | {e_mae_rg:.4} | {m_mse_rg:.4} | {m_mae_rg:.4} | {all_mse_rg:.4} | {all_mae_rg:.4} |\n\n"));
     md.push_str("`tsne.png`: t-SNE (perplexity 30, 500 iterations) of the landmark-based representation (left) and the fit (right); colours: ");
-    md.push_str(&names.iter().zip(COLOURS.iter()).map(|(n, (_, c))| format!("{n} = {c}")).collect::<Vec<_>>().join(", "));
+    md.push_str(
+        &names
+            .iter()
+            .zip(COLOURS.iter())
+            .map(|(n, (_, c))| format!("{n} = {c}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
     md.push_str(".\n");
     let md_path = out.join("report.md");
     std::fs::write(&md_path, &md).with_context(|| format!("cannot write {}", md_path.display()))?;
@@ -152,10 +255,18 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
             "rg": {"e_mse": e_mse_rg, "e_mae": e_mae_rg, "m_mse": m_mse_rg, "m_mae": m_mae_rg, "all_mse": all_mse_rg, "all_mae": all_mae_rg},
         },
     });
-    std::fs::write(out.join("report.json"), serde_json::to_string_pretty(&json)?).context("cannot write report.json")?;
+    std::fs::write(
+        out.join("report.json"),
+        serde_json::to_string_pretty(&json)?,
+    )
+    .context("cannot write report.json")?;
     let left = scatter(&tsne(&rep_lm, 30.0, 500, 7), &class, 400);
     let right = scatter(&tsne(&rep_fit, 30.0, 500, 7), &class, 400);
-    let mut pic = RgbImage { width: 810, height: 400, data: vec![255; 810 * 400 * 3] };
+    let mut pic = RgbImage {
+        width: 810,
+        height: 400,
+        data: vec![255; 810 * 400 * 3],
+    };
     for (img, ox) in [(&left, 0usize), (&right, 410usize)] {
         for y in 0..400usize {
             let s = y * 400 * 3;
@@ -163,14 +274,19 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
             pic.data[d..d + 1200].copy_from_slice(&img.data[s..s + 1200]);
         }
     }
-    std::fs::write(out.join("tsne.png"), facetwin_sim::encode_png(&pic)?).context("cannot write tsne.png")?;
+    std::fs::write(out.join("tsne.png"), facetwin_sim::encode_png(&pic)?)
+        .context("cannot write tsne.png")?;
     print!("{md}");
     println!("wrote {}, report.json, tsne.png", md_path.display());
     Ok(())
 }
 
 fn scatter(y: &[[f64; 2]], class: &[usize], size: usize) -> RgbImage {
-    let mut img = RgbImage { width: size as u32, height: size as u32, data: vec![250; size * size * 3] };
+    let mut img = RgbImage {
+        width: size as u32,
+        height: size as u32,
+        data: vec![250; size * size * 3],
+    };
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     for p in y {
         for k in 0..2 {
@@ -180,13 +296,20 @@ fn scatter(y: &[[f64; 2]], class: &[usize], size: usize) -> RgbImage {
     }
     let margin = 12.0;
     for (p, &c) in y.iter().zip(class) {
-        let px = margin + (p[0] - lo[0]) / (hi[0] - lo[0]).max(1e-12) * (size as f64 - 2.0 * margin);
-        let py = margin + (p[1] - lo[1]) / (hi[1] - lo[1]).max(1e-12) * (size as f64 - 2.0 * margin);
+        let px =
+            margin + (p[0] - lo[0]) / (hi[0] - lo[0]).max(1e-12) * (size as f64 - 2.0 * margin);
+        let py =
+            margin + (p[1] - lo[1]) / (hi[1] - lo[1]).max(1e-12) * (size as f64 - 2.0 * margin);
         let colour = COLOURS[c % COLOURS.len()].0;
         for dy in -2i64..=2 {
             for dx in -2i64..=2 {
                 let (x, yy) = (px as i64 + dx, py as i64 + dy);
-                if x >= 0 && yy >= 0 && (x as usize) < size && (yy as usize) < size && dx * dx + dy * dy <= 5 {
+                if x >= 0
+                    && yy >= 0
+                    && (x as usize) < size
+                    && (yy as usize) < size
+                    && dx * dx + dy * dy <= 5
+                {
                     let o = (yy as usize * size + x as usize) * 3;
                     img.data[o..o + 3].copy_from_slice(&colour);
                 }

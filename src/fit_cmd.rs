@@ -38,26 +38,61 @@ pub struct NeutralFit<'a> {
 
 impl<'a> NeutralFit<'a> {
     /// Settles the twin's neutral face and fits it at `size` px (shape free).
-    pub fn calibrate(model: &'a HeadModel, twin: &mut facetwin_sim::FaceSim, size: u32, use_3d: bool, lambda_shape: f64, lambda_expression: f64) -> Result<Self> {
+    pub fn calibrate(
+        model: &'a HeadModel,
+        twin: &mut facetwin_sim::FaceSim,
+        size: u32,
+        use_3d: bool,
+        lambda_shape: f64,
+        lambda_expression: f64,
+    ) -> Result<Self> {
         let fitter = Fitter::new(model);
-        let mut opts = FitOptions { lambda_shape, lambda_expression, lambda_pose: 1e-2, ..FitOptions::default() };
+        let mut opts = FitOptions {
+            lambda_shape,
+            lambda_expression,
+            lambda_pose: 1e-2,
+            ..FitOptions::default()
+        };
         twin.reset();
-        let r = twin.settle(&facetwin_sim::SettleOptions { max_steps: 400, ..Default::default() })?;
+        let r = twin.settle(&facetwin_sim::SettleOptions {
+            max_steps: 400,
+            ..Default::default()
+        })?;
         anyhow::ensure!(r.settled, "the twin's neutral face did not settle");
         let lm = twin.landmarks(size, size);
-        let neutral = fitter.fit(&lm.pixels, &lm.visible, use_3d.then_some(lm.world_m.as_slice()), &opts).context("fitting the robot's neutral face")?;
+        let neutral = fitter
+            .fit(
+                &lm.pixels,
+                &lm.visible,
+                use_3d.then_some(lm.world_m.as_slice()),
+                &opts,
+            )
+            .context("fitting the robot's neutral face")?;
         opts.fixed_shape = Some(neutral.params.shape.clone());
-        Ok(Self { e_neutral: neutral.params.expression.clone(), fitter, opts, neutral, use_3d })
+        Ok(Self {
+            e_neutral: neutral.params.expression.clone(),
+            fitter,
+            opts,
+            neutral,
+            use_3d,
+        })
     }
 
     /// Fit of one face with the robot's shape held.
     pub fn fit(&self, px: &[[f64; 2]], visible: &[bool], world: &[[f64; 3]]) -> Result<FitResult> {
-        Ok(self.fitter.fit(px, visible, self.use_3d.then_some(world), &self.opts)?)
+        Ok(self
+            .fitter
+            .fit(px, visible, self.use_3d.then_some(world), &self.opts)?)
     }
 
     /// AUs of a fit relative to the neutral face.
     pub fn relative(&self, r: &FitResult) -> Vec<f64> {
-        r.params.expression.iter().zip(&self.e_neutral).map(|(a, b)| a - b).collect()
+        r.params
+            .expression
+            .iter()
+            .zip(&self.e_neutral)
+            .map(|(a, b)| a - b)
+            .collect()
     }
 
     /// The ETM representation of a fit: AUs relative to the neutral face, then the jaw angle.
@@ -83,9 +118,15 @@ fn fit_all(ds: &Dataset, nf: &NeutralFit) -> Result<(Vec<FitRow>, f64)> {
     for meta in ds.metadata(StatusFilter::Only(SampleStatus::Ok)) {
         let s = meta?.sample;
         let t = Instant::now();
-        let fit = nf.fit(&s.landmarks_px, &s.landmarks_visible, &s.landmarks_world_m).with_context(|| format!("sample {}", s.index))?;
+        let fit = nf
+            .fit(&s.landmarks_px, &s.landmarks_visible, &s.landmarks_world_m)
+            .with_context(|| format!("sample {}", s.index))?;
         secs += t.elapsed().as_secs_f64();
-        rows.push(FitRow { index: s.index, command: s.command[..facetwin_mjcf::FACIAL_COUNT].to_vec(), fit });
+        rows.push(FitRow {
+            index: s.index,
+            command: s.command[..facetwin_mjcf::FACIAL_COUNT].to_vec(),
+            fit,
+        });
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -94,18 +135,49 @@ fn fit_all(ds: &Dataset, nf: &NeutralFit) -> Result<(Vec<FitRow>, f64)> {
 
 /// The dataset's image size (its first sample's camera).
 pub fn image_size(ds: &Dataset) -> Result<u32> {
-    Ok(ds.metadata(StatusFilter::All).next().transpose()?.map_or(224, |m| m.sample.camera.width_px))
+    Ok(ds
+        .metadata(StatusFilter::All)
+        .next()
+        .transpose()?
+        .map_or(224, |m| m.sample.camera.width_px))
 }
 
-pub fn run(dir: &Path, out: &Path, use_3d: bool, lambda_shape: f64, lambda_expression: f64, twin: &mut facetwin_sim::FaceSim) -> Result<()> {
+pub fn run(
+    dir: &Path,
+    out: &Path,
+    use_3d: bool,
+    lambda_shape: f64,
+    lambda_expression: f64,
+    twin: &mut facetwin_sim::FaceSim,
+) -> Result<()> {
     let ds = Dataset::open(dir)?;
     let model = embedded();
-    let nf = NeutralFit::calibrate(&model, twin, image_size(&ds)?, use_3d, lambda_shape, lambda_expression)?;
+    let nf = NeutralFit::calibrate(
+        &model,
+        twin,
+        image_size(&ds)?,
+        use_3d,
+        lambda_shape,
+        lambda_expression,
+    )?;
     let (rows, secs) = fit_all(&ds, &nf)?;
     let tmp = out.with_extension("jsonl.tmp");
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?);
-    let names = |e: &[f64]| -> serde_json::Map<String, serde_json::Value> { model.expr_names.iter().zip(e).map(|(k, v)| (k.clone(), serde_json::json!(v))).collect() };
-    writeln!(w, "{}", serde_json::json!({"neutral": true, "rms_px": nf.neutral.rms_px, "expression_raw": names(&nf.e_neutral), "shape": nf.neutral.params.shape}))?;
+    let mut w = std::io::BufWriter::new(
+        std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?,
+    );
+    let names = |e: &[f64]| -> serde_json::Map<String, serde_json::Value> {
+        model
+            .expr_names
+            .iter()
+            .zip(e)
+            .map(|(k, v)| (k.clone(), serde_json::json!(v)))
+            .collect()
+    };
+    writeln!(
+        w,
+        "{}",
+        serde_json::json!({"neutral": true, "rms_px": nf.neutral.rms_px, "expression_raw": names(&nf.e_neutral), "shape": nf.neutral.params.shape})
+    )?;
     for r in &rows {
         let line = serde_json::json!({
             "index": r.index,
@@ -127,7 +199,11 @@ pub fn run(dir: &Path, out: &Path, use_3d: bool, lambda_shape: f64, lambda_expre
         "fitted {} ok samples of {} ({}): mean reprojection rms {:.3} px, {:.2} ms per fit; wrote {}",
         rows.len(),
         dir.display(),
-        if use_3d { "2D + 3D landmarks" } else { "2D landmarks" },
+        if use_3d {
+            "2D + 3D landmarks"
+        } else {
+            "2D landmarks"
+        },
         rows.iter().map(|r| r.fit.rms_px).sum::<f64>() / n,
         secs * 1e3 / n,
         out.display()
@@ -146,7 +222,20 @@ pub struct FitTargets {
 pub fn fit_targets(dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<FitTargets> {
     let ds = Dataset::open(dir)?;
     let model = embedded();
-    let nf = NeutralFit::calibrate(&model, twin, image_size(&ds)?, true, LAMBDA_SHAPE, LAMBDA_EXPRESSION)?;
+    let nf = NeutralFit::calibrate(
+        &model,
+        twin,
+        image_size(&ds)?,
+        true,
+        LAMBDA_SHAPE,
+        LAMBDA_EXPRESSION,
+    )?;
     let (rows, _) = fit_all(&ds, &nf)?;
-    Ok(FitTargets { m_robot: nf.neutral.params.shape.clone(), rows: rows.into_iter().map(|r| (r.index, r.command.clone(), nf.representation(&r.fit))).collect() })
+    Ok(FitTargets {
+        m_robot: nf.neutral.params.shape.clone(),
+        rows: rows
+            .into_iter()
+            .map(|r| (r.index, r.command.clone(), nf.representation(&r.fit)))
+            .collect(),
+    })
 }

@@ -38,13 +38,28 @@ use serde::Serialize;
 /// The ETM folder's config and the robot morphology it is conditioned on.
 fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
     let cfg_path = dir.join("config.json");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&cfg_path).with_context(|| format!("cannot read {}", cfg_path.display()))?)?;
+    let v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&cfg_path)
+            .with_context(|| format!("cannot read {}", cfg_path.display()))?,
+    )?;
     if v["kind"] != "etm" {
-        bail!("{}: not an ETM (kind {}); train one with `facetwin train etm`", dir.display(), v["kind"]);
+        bail!(
+            "{}: not an ETM (kind {}); train one with `facetwin train etm`",
+            dir.display(),
+            v["kind"]
+        );
     }
     let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
-    let inv = PathBuf::from(v["inv"].as_str().context("ETM config without its ETM-INV folder")?);
-    let m_robot = crate::etm_cmd::read_targets(&inv)?.m_robot.iter().map(|x| *x as f32).collect();
+    let inv = PathBuf::from(
+        v["inv"]
+            .as_str()
+            .context("ETM config without its ETM-INV folder")?,
+    );
+    let m_robot = crate::etm_cmd::read_targets(&inv)?
+        .m_robot
+        .iter()
+        .map(|x| *x as f32)
+        .collect();
     Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))
 }
 
@@ -75,13 +90,31 @@ struct Stages {
     record_ms: f64,
 }
 
-const STAGE_NAMES: [&str; 8] = ["decode", "EDM", "ETM", "command", "image → command", "face", "render", "record"];
+const STAGE_NAMES: [&str; 8] = [
+    "decode",
+    "EDM",
+    "ETM",
+    "command",
+    "image → command",
+    "face",
+    "render",
+    "record",
+];
 
 impl Stages {
     /// The stages in [`STAGE_NAMES`] order, with image → command (the first four summed).
     fn values(&self) -> [f64; 8] {
         let image_to_command = self.decode_ms + self.edm_ms + self.etm_ms + self.command_ms;
-        [self.decode_ms, self.edm_ms, self.etm_ms, self.command_ms, image_to_command, self.face_ms, self.render_ms, self.record_ms]
+        [
+            self.decode_ms,
+            self.edm_ms,
+            self.etm_ms,
+            self.command_ms,
+            image_to_command,
+            self.face_ms,
+            self.render_ms,
+            self.record_ms,
+        ]
     }
 }
 
@@ -105,34 +138,60 @@ fn spawn_writer() -> (mpsc::Sender<Job>, std::thread::JoinHandle<Result<()>>) {
     let (tx, rx) = mpsc::channel::<Job>();
     let handle = std::thread::spawn(move || -> Result<()> {
         for (path, input, face) in rx {
-            let sheet = crate::faces::contact_sheet(&[(input, Vec::new(), Vec::new()), (face, Vec::new(), Vec::new())], 2);
-            std::fs::write(&path, facetwin_sim::encode_png(&sheet)?).with_context(|| format!("cannot write {}", path.display()))?;
+            let sheet = crate::faces::contact_sheet(
+                &[
+                    (input, Vec::new(), Vec::new()),
+                    (face, Vec::new(), Vec::new()),
+                ],
+                2,
+            );
+            std::fs::write(&path, facetwin_sim::encode_png(&sheet)?)
+                .with_context(|| format!("cannot write {}", path.display()))?;
         }
         Ok(())
     });
     (tx, handle)
 }
 
-pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, out: &Path, opts: &Options) -> Result<()> {
+pub fn run(
+    images: &[PathBuf],
+    edm_dir: &Path,
+    etm_dir: &Path,
+    target: Target,
+    out: &Path,
+    opts: &Options,
+) -> Result<()> {
     if images.is_empty() {
         bail!("no input images (--image FILE or --dir DIR with PNG files)");
     }
     if let Some(s) = opts.frame_secs
         && !(s.is_finite() && s > 0.0 && s <= 10.0)
     {
-        bail!("--frame-secs {s}: expected a frame period in (0, 10] s, e.g. 0.0333 for 30 frames per second");
+        bail!(
+            "--frame-secs {s}: expected a frame period in (0, 10] s, e.g. 0.0333 for 30 frames per second"
+        );
     }
     let edm = crate::edm_cmd::EdmReader::load(edm_dir)?;
     let (etm_model, etm_cfg, m_robot) = load_etm(etm_dir)?;
     if etm_cfg.e_dims != edm.saved.edm.expr_dims + 1 || etm_cfg.m_dims != m_robot.len() {
-        bail!("the ETM expects e of {} values (+{} morphology); the EDM gives {} AUs + jaw", etm_cfg.e_dims, etm_cfg.m_dims, edm.saved.edm.expr_dims);
+        bail!(
+            "the ETM expects e of {} values (+{} morphology); the EDM gives {} AUs + jaw",
+            etm_cfg.e_dims,
+            etm_cfg.m_dims,
+            edm.saved.edm.expr_dims
+        );
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let logger = match &opts.rerun {
         Some(sink) => {
             let l = RerunLogger::new("facetwin", "imitate", sink)?;
             let aus = facetwin_models::embedded::ACTION_UNITS;
-            let mut names: Vec<String> = (0..edm.saved.edm.expr_dims).map(|i| aus.get(i).map_or_else(|| format!("au{i}"), |(au, _)| au.to_string())).collect();
+            let mut names: Vec<String> = (0..edm.saved.edm.expr_dims)
+                .map(|i| {
+                    aus.get(i)
+                        .map_or_else(|| format!("au{i}"), |(au, _)| au.to_string())
+                })
+                .collect();
             names.push("jaw_rad".into());
             l.log_imitation_static(&names)?;
             Some(l)
@@ -148,30 +207,46 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
     let run_start = Instant::now();
     for (k, path) in images.iter().enumerate() {
         let t0 = Instant::now();
-        let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let img = crate::image::decode_png(&bytes).with_context(|| format!("{}: only PNG frames are read", path.display()))?;
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let img = crate::image::decode_png(&bytes)
+            .with_context(|| format!("{}: only PNG frames are read", path.display()))?;
         let t1 = Instant::now();
-        let e = edm.read(std::slice::from_ref(&img))?.into_iter().next().context("no EDM prediction")?;
+        let e = edm
+            .read(std::slice::from_ref(&img))?
+            .into_iter()
+            .next()
+            .context("no EDM prediction")?;
         let t2 = Instant::now();
         let mut x: Vec<f32> = e.iter().map(|v| *v as f32).collect();
         x.extend(&m_robot);
         let a = etm::predict(&etm_model, &[x], true);
-        let Some(a) = a.first() else { bail!("no ETM prediction") };
+        let Some(a) = a.first() else {
+            bail!("no ETM prediction")
+        };
         let mut cmd = facetwin_mjcf::actuators::neutral_command();
         for (slot, v) in cmd.iter_mut().zip(a.iter()).take(FACIAL_COUNT) {
             *slot = f64::from(*v);
         }
         let t3 = Instant::now();
-        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("frame{k}"));
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| format!("frame{k}"));
         face_of(&mut twin, &mut bus)?.command(&Command::all(&cmd))?;
         let t4 = Instant::now();
         let settled = match (opts.frame_secs, twin.as_mut()) {
-            (None, Some(tw)) => tw.inner_mut().settle_at_goals(&SettleOptions::default())?.settled,
+            (None, Some(tw)) => {
+                tw.inner_mut()
+                    .settle_at_goals(&SettleOptions::default())?
+                    .settled
+            }
             (Some(s), _) => {
                 // A real robot runs on the wall clock: hold each frame until its time comes, so
                 // the face moves at the video's pace however fast the frames are read.
                 if bus.is_some()
-                    && let Some(wait) = (run_start + Duration::from_secs_f64(s * (k + 1) as f64)).checked_duration_since(Instant::now())
+                    && let Some(wait) = (run_start + Duration::from_secs_f64(s * (k + 1) as f64))
+                        .checked_duration_since(Instant::now())
                 {
                     std::thread::sleep(wait);
                 }
@@ -195,7 +270,9 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
                 frame: k as u64,
                 time_secs: state.time_secs,
                 input_png: &bytes,
-                twin_rgb: face.as_ref().map(|f| (f.data.as_slice(), f.width, f.height)),
+                twin_rgb: face
+                    .as_ref()
+                    .map(|f| (f.data.as_slice(), f.width, f.height)),
                 expression: &e,
                 command: &cmd,
                 positions_si: &positions_si,
@@ -209,13 +286,27 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
                     break; // the writer stopped on an error: `join` below reports it
                 }
             }
-            None => println!("{}: sent to {} (settled: {settled})", path.display(), bus.as_ref().map_or("?".into(), |b| b.describe().backend)),
+            None => println!(
+                "{}: sent to {} (settled: {settled})",
+                path.display(),
+                bus.as_ref().map_or("?".into(), |b| b.describe().backend)
+            ),
         }
         let t7 = Instant::now();
-        frames.push(Stages { decode_ms: ms(t0, t1), edm_ms: ms(t1, t2), etm_ms: ms(t2, t3), command_ms: ms(t3, t4), face_ms: ms(t4, t5), render_ms: ms(t5, t6), record_ms: ms(t6, t7) });
+        frames.push(Stages {
+            decode_ms: ms(t0, t1),
+            edm_ms: ms(t1, t2),
+            etm_ms: ms(t2, t3),
+            command_ms: ms(t3, t4),
+            face_ms: ms(t4, t5),
+            render_ms: ms(t5, t6),
+            record_ms: ms(t6, t7),
+        });
     }
     drop(writer);
-    writer_thread.join().map_err(|_| anyhow::anyhow!("the picture writer panicked"))??;
+    writer_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the picture writer panicked"))??;
     if let Some(l) = &logger {
         l.flush()?;
     }
@@ -224,7 +315,10 @@ pub fn run(images: &[PathBuf], edm_dir: &Path, etm_dir: &Path, target: Target, o
 }
 
 /// The face being driven, twin or serial bus.
-fn face_of<'a>(twin: &'a mut Option<Safe<TwinBus>>, bus: &'a mut Option<Safe<Box<dyn FaceBus>>>) -> Result<&'a mut dyn FaceBus> {
+fn face_of<'a>(
+    twin: &'a mut Option<Safe<TwinBus>>,
+    bus: &'a mut Option<Safe<Box<dyn FaceBus>>>,
+) -> Result<&'a mut dyn FaceBus> {
     match (twin, bus) {
         (Some(t), _) => Ok(t),
         (None, Some(b)) => Ok(b),
@@ -235,9 +329,24 @@ fn face_of<'a>(twin: &'a mut Option<Safe<TwinBus>>, bus: &'a mut Option<Safe<Box
 /// Prints the latency table (frames after the first; the first builds the render context and
 /// warms the caches, so it is shown on its own) and writes `latency.json` with every frame.
 fn report_latency(frames: &[Stages], out: &Path) -> Result<()> {
-    let warm = if frames.len() > 1 { &frames[1..] } else { frames };
-    println!("latency per frame, ms ({} frame(s){}):", warm.len(), if frames.len() > 1 { " after the first" } else { "" });
-    println!("  {:<16} {:>8} {:>8} {:>8} {:>8}", "stage", "mean", "p50", "p90", "first");
+    let warm = if frames.len() > 1 {
+        &frames[1..]
+    } else {
+        frames
+    };
+    println!(
+        "latency per frame, ms ({} frame(s){}):",
+        warm.len(),
+        if frames.len() > 1 {
+            " after the first"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "  {:<16} {:>8} {:>8} {:>8} {:>8}",
+        "stage", "mean", "p50", "p90", "first"
+    );
     let mut summary = serde_json::Map::new();
     for (s, name) in STAGE_NAMES.iter().enumerate() {
         let mut v: Vec<f64> = warm.iter().map(|f| f.values()[s]).collect();
@@ -246,18 +355,26 @@ fn report_latency(frames: &[Stages], out: &Path) -> Result<()> {
         let (p50, p90) = (quantile(&v, 0.5), quantile(&v, 0.9));
         let first = frames.first().map_or(f64::NAN, |f| f.values()[s]);
         println!("  {name:<16} {mean:>8.2} {p50:>8.2} {p90:>8.2} {first:>8.2}");
-        summary.insert(name.to_string(), serde_json::json!({ "mean_ms": mean, "p50_ms": p50, "p90_ms": p90, "first_ms": first }));
+        summary.insert(
+            name.to_string(),
+            serde_json::json!({ "mean_ms": mean, "p50_ms": p50, "p90_ms": p90, "first_ms": first }),
+        );
     }
     let path = out.join("latency.json");
     let doc = serde_json::json!({ "note": "wall-clock ms on this machine; the summary leaves out the first frame", "summary": summary, "frames": frames });
-    std::fs::write(&path, serde_json::to_string_pretty(&doc)?).with_context(|| format!("cannot write {}", path.display()))?;
+    std::fs::write(&path, serde_json::to_string_pretty(&doc)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
     println!("wrote {}", path.display());
     Ok(())
 }
 
 /// The PNG files of a folder, sorted (a frame sequence).
 pub fn frames_in(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"))).collect();
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
+        .collect();
     v.sort();
     Ok(v)
 }

@@ -28,22 +28,41 @@ use facetwin_sim::RgbImage;
 pub fn parse_pts(text: &str, path: &Path) -> Result<Vec<[f64; 2]>> {
     let n: usize = text
         .lines()
-        .find_map(|l| l.trim().strip_prefix("n_points:").map(|v| v.trim().to_string()))
+        .find_map(|l| {
+            l.trim()
+                .strip_prefix("n_points:")
+                .map(|v| v.trim().to_string())
+        })
         .with_context(|| format!("{}: no `n_points:` line", path.display()))?
         .parse()
         .with_context(|| format!("{}: bad n_points", path.display()))?;
-    let body = text.split_once('{').and_then(|(_, b)| b.split_once('}')).map(|(b, _)| b).with_context(|| format!("{}: no {{ ... }} block", path.display()))?;
+    let body = text
+        .split_once('{')
+        .and_then(|(_, b)| b.split_once('}'))
+        .map(|(b, _)| b)
+        .with_context(|| format!("{}: no {{ ... }} block", path.display()))?;
     let pts: Vec<[f64; 2]> = body
         .lines()
         .map(str::trim)
         .filter(|l| !l.is_empty())
         .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().filter_map(|x| x.parse().ok()).collect();
-            if v.len() == 2 && v.iter().all(|x| x.is_finite()) { Ok([v[0], v[1]]) } else { bail!("{}: bad point line `{l}`", path.display()) }
+            let v: Vec<f64> = l
+                .split_whitespace()
+                .filter_map(|x| x.parse().ok())
+                .collect();
+            if v.len() == 2 && v.iter().all(|x| x.is_finite()) {
+                Ok([v[0], v[1]])
+            } else {
+                bail!("{}: bad point line `{l}`", path.display())
+            }
         })
         .collect::<Result<_>>()?;
     if pts.len() != n || n != 68 {
-        bail!("{}: expected 68 points (n_points {n}), got {}", path.display(), pts.len());
+        bail!(
+            "{}: expected 68 points (n_points {n}), got {}",
+            path.display(),
+            pts.len()
+        );
     }
     Ok(pts)
 }
@@ -67,7 +86,11 @@ fn crop(img: &RgbImage, pts: &[[f64; 2]], size: u32) -> (RgbImage, Vec<[f64; 2]>
     let x0 = c[0] - side / 2.0;
     let y0 = c[1] - side / 2.0;
     let s = side / f64::from(size);
-    let mut out = RgbImage { width: size, height: size, data: vec![0; (size * size * 3) as usize] };
+    let mut out = RgbImage {
+        width: size,
+        height: size,
+        data: vec![0; (size * size * 3) as usize],
+    };
     for y in 0..size as usize {
         for x in 0..size as usize {
             let sx = x0 + (x as f64 + 0.5) * s - 0.5;
@@ -78,17 +101,29 @@ fn crop(img: &RgbImage, pts: &[[f64; 2]], size: u32) -> (RgbImage, Vec<[f64; 2]>
             }
         }
     }
-    let moved = pts.iter().map(|p| [(p[0] - x0) / s, (p[1] - y0) / s]).collect();
+    let moved = pts
+        .iter()
+        .map(|p| [(p[0] - x0) / s, (p[1] - y0) / s])
+        .collect();
     (out, moved)
 }
 
 fn images_in(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
     entries.sort();
     for p in entries {
         if p.is_dir() {
             images_in(&p, out)?;
-        } else if matches!(p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("png" | "jpg" | "jpeg")) {
+        } else if matches!(
+            p.extension()
+                .and_then(|e| e.to_str())
+                .map(str::to_ascii_lowercase)
+                .as_deref(),
+            Some("png" | "jpg" | "jpeg")
+        ) {
             out.push(p);
         }
     }
@@ -111,20 +146,29 @@ struct FacesWriter {
 
 impl FacesWriter {
     /// Adds one image, its 68 landmarks (pixels) and their visibility; the pupils are not visible.
-    fn push(&mut self, img: RgbImage, pts: &[[f64; 2]], visible: &[bool], name: String) -> Result<()> {
+    fn push(
+        &mut self,
+        img: RgbImage,
+        pts: &[[f64; 2]],
+        visible: &[bool],
+        name: String,
+    ) -> Result<()> {
         if self.offsets.is_empty() {
             self.offsets.extend_from_slice(&0u64.to_le_bytes());
         }
         let mut all: Vec<[f64; 2]> = pts.iter().take(68).copied().collect();
         all.resize(70, [0.0, 0.0]);
-        let vis: Vec<bool> = (0..70).map(|i| i < 68 && visible.get(i).copied().unwrap_or(false)).collect();
+        let vis: Vec<bool> = (0..70)
+            .map(|i| i < 68 && visible.get(i).copied().unwrap_or(false))
+            .collect();
         for p in &all {
             self.lm_px.extend_from_slice(&(p[0] as f32).to_le_bytes());
             self.lm_px.extend_from_slice(&(p[1] as f32).to_le_bytes());
         }
         self.lm_vis.extend(vis.iter().map(|v| u8::from(*v)));
         self.blob.extend(facetwin_sim::encode_png(&img)?);
-        self.offsets.extend_from_slice(&(self.blob.len() as u64).to_le_bytes());
+        self.offsets
+            .extend_from_slice(&(self.blob.len() as u64).to_le_bytes());
         self.names.push(name);
         if self.preview.len() < 14 {
             self.preview.push((img, all, vis));
@@ -141,11 +185,36 @@ impl FacesWriter {
         std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
         let n = self.names.len() as u64;
         let mut tensors = vec![
-            TensorData { name: "landmarks_px".into(), dtype: "F32", shape: vec![n, 70, 2], data: self.lm_px },
-            TensorData { name: "landmarks_visible".into(), dtype: "U8", shape: vec![n, 70], data: self.lm_vis },
-            TensorData { name: "class".into(), dtype: "U8", shape: vec![n], data: vec![255; n as usize] },
-            TensorData { name: "image_offsets".into(), dtype: "U64", shape: vec![n + 1], data: self.offsets },
-            TensorData { name: "image_bytes".into(), dtype: "U8", shape: vec![self.blob.len() as u64], data: self.blob },
+            TensorData {
+                name: "landmarks_px".into(),
+                dtype: "F32",
+                shape: vec![n, 70, 2],
+                data: self.lm_px,
+            },
+            TensorData {
+                name: "landmarks_visible".into(),
+                dtype: "U8",
+                shape: vec![n, 70],
+                data: self.lm_vis,
+            },
+            TensorData {
+                name: "class".into(),
+                dtype: "U8",
+                shape: vec![n],
+                data: vec![255; n as usize],
+            },
+            TensorData {
+                name: "image_offsets".into(),
+                dtype: "U64",
+                shape: vec![n + 1],
+                data: self.offsets,
+            },
+            TensorData {
+                name: "image_bytes".into(),
+                dtype: "U8",
+                shape: vec![self.blob.len() as u64],
+                data: self.blob,
+            },
         ];
         // The true-parameter tensors of `faces generate`'s layout (pose: jaw first, then five
         // zeros), when every image has them.
@@ -157,18 +226,39 @@ impl FacesWriter {
             for (te, tm, jaw) in &self.truth {
                 te.iter().for_each(|x| f32s(&mut e, *x));
                 tm.iter().for_each(|x| f32s(&mut m, *x));
-                [*jaw, 0.0, 0.0, 0.0, 0.0, 0.0].iter().for_each(|x| f32s(&mut p, *x));
+                [*jaw, 0.0, 0.0, 0.0, 0.0, 0.0]
+                    .iter()
+                    .for_each(|x| f32s(&mut p, *x));
             }
-            tensors.push(TensorData { name: "expression".into(), dtype: "F32", shape: vec![n, e0.len() as u64], data: e });
-            tensors.push(TensorData { name: "shape".into(), dtype: "F32", shape: vec![n, m0.len() as u64], data: m });
-            tensors.push(TensorData { name: "pose".into(), dtype: "F32", shape: vec![n, 6], data: p });
+            tensors.push(TensorData {
+                name: "expression".into(),
+                dtype: "F32",
+                shape: vec![n, e0.len() as u64],
+                data: e,
+            });
+            tensors.push(TensorData {
+                name: "shape".into(),
+                dtype: "F32",
+                shape: vec![n, m0.len() as u64],
+                data: m,
+            });
+            tensors.push(TensorData {
+                name: "pose".into(),
+                dtype: "F32",
+                shape: vec![n, 6],
+                data: p,
+            });
         }
         meta.insert("format".into(), "facetwin-faces-1".into());
         meta.insert("files".into(), self.names.join("\n").into());
         meta.insert("image_size_px".into(), size.to_string().into());
         let path = out.join("faces.safetensors");
         write_safetensors(&path, &tensors, &meta)?;
-        std::fs::write(out.join("preview.png"), facetwin_sim::encode_png(&crate::faces::contact_sheet(&self.preview, 7))?).context("cannot write preview.png")?;
+        std::fs::write(
+            out.join("preview.png"),
+            facetwin_sim::encode_png(&crate::faces::contact_sheet(&self.preview, 7))?,
+        )
+        .context("cannot write preview.png")?;
         Ok(path)
     }
 }
@@ -187,14 +277,27 @@ pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
         let pts = parse_pts(&text, &pts_path)?;
         let img = decode(f)?;
         let (cropped, moved) = crop(&img, &pts, size);
-        w.push(cropped, &moved, &[true; 68], f.strip_prefix(dir).unwrap_or(f).display().to_string())?;
+        w.push(
+            cropped,
+            &moved,
+            &[true; 68],
+            f.strip_prefix(dir).unwrap_or(f).display().to_string(),
+        )?;
     }
     if w.names.is_empty() {
-        bail!("{}: no image with a .pts landmark file beside it ({} images seen)", dir.display(), files.len());
+        bail!(
+            "{}: no image with a .pts landmark file beside it ({} images seen)",
+            dir.display(),
+            files.len()
+        );
     }
     let n = w.names.len();
     let path = w.finish(out, dir, "none (real images: landmarks only)", size)?;
-    println!("imported {n} images from {} into {} ({skipped} without a .pts skipped)", dir.display(), path.display());
+    println!(
+        "imported {n} images from {} into {} ({skipped} without a .pts skipped)",
+        dir.display(),
+        path.display()
+    );
     Ok(())
 }
 
@@ -206,38 +309,86 @@ pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
 /// parameters (the robot's morphology held, as `facetwin fit` does) as its truth, so
 /// `train edm --supervised` learns to read the robot's face in the fit's representation from the
 /// image alone, e.g. for real-robot frames that have no landmarks.
-pub fn from_dataset(dataset: &Path, out: &Path, size: u32, fit: Option<&mut facetwin_sim::FaceSim>) -> Result<()> {
+pub fn from_dataset(
+    dataset: &Path,
+    out: &Path,
+    size: u32,
+    fit: Option<&mut facetwin_sim::FaceSim>,
+) -> Result<()> {
     let ds = facetwin_recordings::Dataset::open(dataset)?;
     let head = facetwin_models::embedded();
     let nf = match fit {
-        Some(twin) => Some(crate::fit_cmd::NeutralFit::calibrate(&head, twin, crate::fit_cmd::image_size(&ds)?, true, crate::fit_cmd::LAMBDA_SHAPE, crate::fit_cmd::LAMBDA_EXPRESSION)?),
+        Some(twin) => Some(crate::fit_cmd::NeutralFit::calibrate(
+            &head,
+            twin,
+            crate::fit_cmd::image_size(&ds)?,
+            true,
+            crate::fit_cmd::LAMBDA_SHAPE,
+            crate::fit_cmd::LAMBDA_EXPRESSION,
+        )?),
         None => None,
     };
     let mut w = FacesWriter::default();
     let mut skipped = 0;
-    for s in ds.samples(facetwin_recordings::StatusFilter::Only(facetwin_recordings::SampleStatus::Ok)) {
+    for s in ds.samples(facetwin_recordings::StatusFilter::Only(
+        facetwin_recordings::SampleStatus::Ok,
+    )) {
         let s = s?;
-        if s.image.is_empty() || s.landmarks_px.len() < 68 || !s.landmarks_visible.iter().take(68).any(|v| *v) {
+        if s.image.is_empty()
+            || s.landmarks_px.len() < 68
+            || !s.landmarks_visible.iter().take(68).any(|v| *v)
+        {
             skipped += 1;
             continue;
         }
-        let img = crate::image::decode(&s.image).with_context(|| format!("{}: sample {}", dataset.display(), s.index))?;
-        let (sx, sy) = (f64::from(size) / f64::from(img.width), f64::from(size) / f64::from(img.height));
+        let img = crate::image::decode(&s.image)
+            .with_context(|| format!("{}: sample {}", dataset.display(), s.index))?;
+        let (sx, sy) = (
+            f64::from(size) / f64::from(img.width),
+            f64::from(size) / f64::from(img.height),
+        );
         let resized = resize(&img, size);
-        let pts: Vec<[f64; 2]> = s.landmarks_px.iter().take(68).map(|p| [p[0] * sx, p[1] * sy]).collect();
+        let pts: Vec<[f64; 2]> = s
+            .landmarks_px
+            .iter()
+            .take(68)
+            .map(|p| [p[0] * sx, p[1] * sy])
+            .collect();
         if let Some(nf) = &nf {
-            let r = nf.fit(&s.landmarks_px, &s.landmarks_visible, &s.landmarks_world_m).with_context(|| format!("fitting sample {}", s.index))?;
-            w.truth.push((r.params.expression.clone(), r.params.shape.clone(), r.params.pose.joints_aa_rad[facetwin_models::head::JOINT_JAW][1]));
+            let r = nf
+                .fit(&s.landmarks_px, &s.landmarks_visible, &s.landmarks_world_m)
+                .with_context(|| format!("fitting sample {}", s.index))?;
+            w.truth.push((
+                r.params.expression.clone(),
+                r.params.shape.clone(),
+                r.params.pose.joints_aa_rad[facetwin_models::head::JOINT_JAW][1],
+            ));
         }
-        w.push(resized, &pts, &s.landmarks_visible, format!("sample {}", s.index))?;
+        w.push(
+            resized,
+            &pts,
+            &s.landmarks_visible,
+            format!("sample {}", s.index),
+        )?;
     }
     if w.names.is_empty() {
-        bail!("{}: no ok sample with an image and landmarks ({skipped} skipped)", dataset.display());
+        bail!(
+            "{}: no ok sample with an image and landmarks ({skipped} skipped)",
+            dataset.display()
+        );
     }
     let n = w.names.len();
-    let truth = if nf.is_some() { "the landmark fit with the robot's morphology held (facetwin fit)" } else { "none (robot images: landmarks only)" };
+    let truth = if nf.is_some() {
+        "the landmark fit with the robot's morphology held (facetwin fit)"
+    } else {
+        "none (robot images: landmarks only)"
+    };
     let path = w.finish(out, dataset, truth, size)?;
-    println!("wrote {n} robot faces from {} into {} ({skipped} samples without image or landmarks skipped)", dataset.display(), path.display());
+    println!(
+        "wrote {n} robot faces from {} into {} ({skipped} samples without image or landmarks skipped)",
+        dataset.display(),
+        path.display()
+    );
     Ok(())
 }
 
@@ -246,12 +397,24 @@ fn resize(img: &RgbImage, size: u32) -> RgbImage {
     if img.width == size && img.height == size {
         return img.clone();
     }
-    let (sx, sy) = (f64::from(img.width) / f64::from(size), f64::from(img.height) / f64::from(size));
-    let mut out = RgbImage { width: size, height: size, data: vec![0; (size * size * 3) as usize] };
+    let (sx, sy) = (
+        f64::from(img.width) / f64::from(size),
+        f64::from(img.height) / f64::from(size),
+    );
+    let mut out = RgbImage {
+        width: size,
+        height: size,
+        data: vec![0; (size * size * 3) as usize],
+    };
     for y in 0..size as usize {
         for x in 0..size as usize {
             for ch in 0..3 {
-                let v = crate::image::bilinear(img, (x as f64 + 0.5) * sx - 0.5, (y as f64 + 0.5) * sy - 0.5, ch);
+                let v = crate::image::bilinear(
+                    img,
+                    (x as f64 + 0.5) * sx - 0.5,
+                    (y as f64 + 0.5) * sy - 0.5,
+                    ch,
+                );
                 out.data[(y * size as usize + x) * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
             }
         }

@@ -5,13 +5,13 @@ mod dataset;
 mod edm_cmd;
 mod etm_cmd;
 mod eval;
-mod faces;
 mod experiment;
+mod faces;
 mod fit_cmd;
+mod generate;
 mod image;
 mod imitate;
 mod import;
-mod generate;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -25,7 +25,11 @@ use facetwin_sim::{FaceSim, SettleOptions, encode_png};
 use rand::{Rng, SeedableRng};
 
 #[derive(Parser)]
-#[command(name = "facetwin", version, about = "Digital twin of the Pengrui animatronic face")]
+#[command(
+    name = "facetwin",
+    version,
+    about = "Digital twin of the Pengrui animatronic face"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -412,7 +416,13 @@ struct EtmArg {
 
 impl EtmArg {
     fn args(&self) -> etm_cmd::EtmArgs {
-        etm_cmd::EtmArgs { hidden: self.hidden.clone(), epochs: self.epochs, patience: self.patience, seed: self.seed, learning_rate: self.lr }
+        etm_cmd::EtmArgs {
+            hidden: self.hidden.clone(),
+            epochs: self.epochs,
+            patience: self.patience,
+            seed: self.seed,
+            learning_rate: self.lr,
+        }
     }
 }
 
@@ -580,7 +590,9 @@ fn cache_dir() -> PathBuf {
     if let Some(d) = std::env::var_os("FACETWIN_CACHE") {
         return PathBuf::from(d);
     }
-    let home = std::env::var_os("HOME").map(PathBuf::from).unwrap_or_else(std::env::temp_dir);
+    let home = std::env::var_os("HOME")
+        .map(PathBuf::from)
+        .unwrap_or_else(std::env::temp_dir);
     home.join(".cache").join("facetwin").join("models")
 }
 
@@ -599,7 +611,10 @@ fn load(arg: &ModelArg) -> Result<FaceSim> {
 fn run_generate(g: GenerateArgs) -> Result<()> {
     let spec = bus::BusSpec::parse(&g.bus.bus)?;
     if spec != bus::BusSpec::Twin && g.camera_cmd.is_none() {
-        bail!("--bus {}: a real collection needs a camera source: --camera-cmd CMD (a shell command that writes one PNG or JPEG to stdout)", g.bus.bus);
+        bail!(
+            "--bus {}: a real collection needs a camera source: --camera-cmd CMD (a shell command that writes one PNG or JPEG to stdout)",
+            g.bus.bus
+        );
     }
     let src = match (&g.model.model, &g.model.description) {
         (Some(m), _) => generate::ModelSource::Xml(m.clone()),
@@ -609,7 +624,11 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
     let cfg = generate::GenConfig {
         sampler: generate::sampler::SamplerConfig {
             strategy: g.strategy,
-            vary: if g.vary.is_empty() { generate::sampler::SamplerConfig::default_vary() } else { g.vary.clone() },
+            vary: if g.vary.is_empty() {
+                generate::sampler::SamplerConfig::default_vary()
+            } else {
+                g.vary.clone()
+            },
             sparse_max_active: g.sparse_max_active,
             mixture_noise: g.mixture_noise,
             trajectory_waypoint_every: g.waypoint_every,
@@ -625,7 +644,9 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         randomise: generate::randomise::RandomiseConfig::parse(&g.randomise)?,
         model: String::new(),
     };
-    let workers = g.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let workers = g
+        .workers
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     if workers == 0 {
         bail!("--workers must be at least 1");
     }
@@ -639,13 +660,23 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         cache_dir: cache_dir(),
     };
     if let (Some(cmd), true) = (&g.camera_cmd, spec != bus::BusSpec::Twin) {
-        let face = bus::open_bus(&spec, g.bus.bus_clock, g.bus.baud, g.bus.bus_timeout_ms, || bail!("not the twin"))?;
+        let face = bus::open_bus(
+            &spec,
+            g.bus.bus_clock,
+            g.bus.baud,
+            g.bus.bus_timeout_ms,
+            || bail!("not the twin"),
+        )?;
         generate::collect::run(face, cmd, cfg, g.seed, g.samples, g.shard_size, &opts)?;
         return Ok(());
     }
     generate::run(cfg, g.seed, g.samples, g.shard_size, &src, &opts)?;
     if let Some(p) = &g.rerun.rerun {
-        println!("Rerun recording: {} (open it with `rerun {}`)", p.display(), p.display());
+        println!(
+            "Rerun recording: {} (open it with `rerun {}`)",
+            p.display(),
+            p.display()
+        );
     }
     Ok(())
 }
@@ -655,8 +686,13 @@ fn parse_sets(base: &mut [f64; 32], sets: &[String]) -> Result<()> {
         let Some((name, value)) = s.split_once('=') else {
             bail!("`--set {s}`: expected NAME=VALUE, e.g. jaw_open=0.5");
         };
-        let spec = actuator_by_name(name.trim()).with_context(|| format!("unknown actuator `{name}` (run `facetwin model check` for the list)"))?;
-        let v: f64 = value.trim().parse().with_context(|| format!("`{name}`: `{value}` is not a number"))?;
+        let spec = actuator_by_name(name.trim()).with_context(|| {
+            format!("unknown actuator `{name}` (run `facetwin model check` for the list)")
+        })?;
+        let v: f64 = value
+            .trim()
+            .parse()
+            .with_context(|| format!("`{name}`: `{value}` is not a number"))?;
         if !v.is_finite() || !(0.0..=1.0).contains(&v) {
             bail!("`{name}` = {v}: normalised commands must be finite and in [0, 1]");
         }
@@ -666,9 +702,16 @@ fn parse_sets(base: &mut [f64; 32], sets: &[String]) -> Result<()> {
 }
 
 fn settle_or_fail(sim: &mut FaceSim) -> Result<()> {
-    let r = sim.settle(&SettleOptions { max_steps: 400, ..SettleOptions::default() })?;
+    let r = sim.settle(&SettleOptions {
+        max_steps: 400,
+        ..SettleOptions::default()
+    })?;
     if !r.settled {
-        bail!("pose did not settle within {} steps (max speed {:.2e})", r.steps, r.max_speed);
+        bail!(
+            "pose did not settle within {} steps (max speed {:.2e})",
+            r.steps,
+            r.max_speed
+        );
     }
     Ok(())
 }
@@ -688,27 +731,67 @@ fn main() {
 fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Model { cmd: ModelCmd::Build { description, out } } => {
+        Cmd::Model {
+            cmd: ModelCmd::Build { description, out },
+        } => {
             let desc = match description {
                 Some(p) => Description::from_file(&p)?,
                 None => Description::embedded(),
             };
             let m = facetwin_mjcf::generate(&desc)?;
             m.write_to(&out)?;
-            println!("wrote {} files to {} (physics vertices {}, render vertices {}, hash {})", m.files.len(), out.display(), m.physics_vertices, m.render_vertices, &m.model_hash[..16]);
+            println!(
+                "wrote {} files to {} (physics vertices {}, render vertices {}, hash {})",
+                m.files.len(),
+                out.display(),
+                m.physics_vertices,
+                m.render_vertices,
+                &m.model_hash[..16]
+            );
         }
-        Cmd::Model { cmd: ModelCmd::Check { model } } => {
+        Cmd::Model {
+            cmd: ModelCmd::Check { model },
+        } => {
             let sim = load(&model)?;
             let m = sim.model().ffi();
-            println!("{:>3}  {:<22} {:>4}  {:>10} {:>10} {:>8}  {:<5} {:>12}", "#", "name", "node", "min", "max", "neutral", "unit", "SI/step");
+            println!(
+                "{:>3}  {:<22} {:>4}  {:>10} {:>10} {:>8}  {:<5} {:>12}",
+                "#", "name", "node", "min", "max", "neutral", "unit", "SI/step"
+            );
             for a in ACTUATORS.iter() {
-                println!("{:>3}  {:<22} {:>4}  {:>10.4} {:>10.4} {:>8.2}  {:<5} {:>12.3e}", a.index, a.name, a.node_id(), a.min_si, a.max_si, a.neutral, a.motion.unit(), a.si_per_step());
+                println!(
+                    "{:>3}  {:<22} {:>4}  {:>10.4} {:>10.4} {:>8.2}  {:<5} {:>12.3e}",
+                    a.index,
+                    a.name,
+                    a.node_id(),
+                    a.min_si,
+                    a.max_si,
+                    a.neutral,
+                    a.motion.unit(),
+                    a.si_per_step()
+                );
             }
-            println!("joints {}  dofs {}  bodies {}  equality constraints {}  tendons {}", m.njnt, m.nv, m.nbody, m.neq, m.ntendon);
-            println!("skin: flex vertices {}  render vertices {}  render faces {}", m.nflexvert, sim.skin_vertex_count(), sim.skin_faces().len());
+            println!(
+                "joints {}  dofs {}  bodies {}  equality constraints {}  tendons {}",
+                m.njnt, m.nv, m.nbody, m.neq, m.ntendon
+            );
+            println!(
+                "skin: flex vertices {}  render vertices {}  render faces {}",
+                m.nflexvert,
+                sim.skin_vertex_count(),
+                sim.skin_faces().len()
+            );
         }
-        Cmd::Pose { model, preset: p, set, out, size } => {
-            let mut a = preset(&p).with_context(|| format!("unknown preset `{p}` (known: {})", PRESET_NAMES.join(", ")))?;
+        Cmd::Pose {
+            model,
+            preset: p,
+            set,
+            out,
+            size,
+        } => {
+            let mut a = preset(&p).with_context(|| {
+                format!("unknown preset `{p}` (known: {})", PRESET_NAMES.join(", "))
+            })?;
             parse_sets(&mut a, &set)?;
             let mut sim = load(&model)?;
             sim.set_command(&a)?;
@@ -721,7 +804,11 @@ fn run() -> Result<()> {
             let mut sim = load(&model)?;
             let cols = 3u32;
             let rows = (PRESET_NAMES.len() as u32).div_ceil(cols);
-            let mut sheet = facetwin_sim::RgbImage { width: size * cols, height: size * rows, data: vec![255; (size * cols * size * rows * 3) as usize] };
+            let mut sheet = facetwin_sim::RgbImage {
+                width: size * cols,
+                height: size * rows,
+                data: vec![255; (size * cols * size * rows * 3) as usize],
+            };
             for (k, name) in PRESET_NAMES.iter().enumerate() {
                 sim.reset();
                 settle_or_fail(&mut sim)?;
@@ -733,19 +820,34 @@ fn run() -> Result<()> {
                 for y in 0..size {
                     let src = (y * size * 3) as usize;
                     let dst = (((cy + y) * sheet.width + cx) * 3) as usize;
-                    sheet.data[dst..dst + (size * 3) as usize].copy_from_slice(&img.data[src..src + (size * 3) as usize]);
+                    sheet.data[dst..dst + (size * 3) as usize]
+                        .copy_from_slice(&img.data[src..src + (size * 3) as usize]);
                 }
             }
             write_png(&out, &sheet)?;
             println!("wrote {} ({})", out.display(), PRESET_NAMES.join(", "));
         }
-        Cmd::Calibrate { model, bus: b, out, robot_id, date, only } => {
+        Cmd::Calibrate {
+            model,
+            bus: b,
+            out,
+            robot_id,
+            date,
+            only,
+        } => {
             let spec = bus::BusSpec::parse(&b.bus)?;
             let date = date.unwrap_or_else(bus::today_utc);
-            let face = bus::open_bus(&spec, b.bus_clock, b.baud, b.bus_timeout_ms, || load(&model))?;
+            let face = bus::open_bus(&spec, b.bus_clock, b.baud, b.bus_timeout_ms, || {
+                load(&model)
+            })?;
             bus::run_calibrate(face, &only, &robot_id, &date, &out)?;
         }
-        Cmd::Emulate { model, kinematic, clock, for_secs } => {
+        Cmd::Emulate {
+            model,
+            kinematic,
+            clock,
+            for_secs,
+        } => {
             let sim = if kinematic { None } else { Some(load(&model)?) };
             let clock = match clock {
                 EmuClock::Wall => facetwin_twin::EmulatorClock::Wall,
@@ -755,20 +857,92 @@ fn run() -> Result<()> {
         }
         Cmd::Generate(g) => run_generate(*g)?,
         Cmd::Dataset { cmd } => dataset::run(cmd)?,
-        Cmd::Train { cmd: TrainCmd::Edm { faces, out, depth, width, size, epochs, batch, lr, seed, supervised, resume, force } } => {
-            edm_cmd::train(&faces, &out, &edm_cmd::TrainArgs { depth, width, size, epochs, batch, lr, seed, supervised, resume, force })?
-        }
-        Cmd::Edm { cmd: EdmCmd::Infer { image, model, out } } => edm_cmd::infer(&image, &model, &out)?,
-        Cmd::Train { cmd: TrainCmd::EtmInv { model, dataset, target, edm, init, out, etm } } => {
+        Cmd::Train {
+            cmd:
+                TrainCmd::Edm {
+                    faces,
+                    out,
+                    depth,
+                    width,
+                    size,
+                    epochs,
+                    batch,
+                    lr,
+                    seed,
+                    supervised,
+                    resume,
+                    force,
+                },
+        } => edm_cmd::train(
+            &faces,
+            &out,
+            &edm_cmd::TrainArgs {
+                depth,
+                width,
+                size,
+                epochs,
+                batch,
+                lr,
+                seed,
+                supervised,
+                resume,
+                force,
+            },
+        )?,
+        Cmd::Edm {
+            cmd: EdmCmd::Infer { image, model, out },
+        } => edm_cmd::infer(&image, &model, &out)?,
+        Cmd::Train {
+            cmd:
+                TrainCmd::EtmInv {
+                    model,
+                    dataset,
+                    target,
+                    edm,
+                    init,
+                    out,
+                    etm,
+                },
+        } => {
             let mut twin = load(&model)?;
-            etm_cmd::train_inv(&dataset, &target, edm.as_deref(), init.as_deref(), &out, &etm.args(), &mut twin)?
+            etm_cmd::train_inv(
+                &dataset,
+                &target,
+                edm.as_deref(),
+                init.as_deref(),
+                &out,
+                &etm.args(),
+                &mut twin,
+            )?
         }
-        Cmd::Train { cmd: TrainCmd::Etm { inv, out, etm } } => etm_cmd::train_etm(&inv, &out, &etm.args())?,
-        Cmd::Eval { cmd: EvalCmd::Etm { model, inv, etm, out, closed_loop, args } } => {
+        Cmd::Train {
+            cmd: TrainCmd::Etm { inv, out, etm },
+        } => etm_cmd::train_etm(&inv, &out, &etm.args())?,
+        Cmd::Eval {
+            cmd:
+                EvalCmd::Etm {
+                    model,
+                    inv,
+                    etm,
+                    out,
+                    closed_loop,
+                    args,
+                },
+        } => {
             let mut twin = load(&model)?;
             etm_cmd::eval(&inv, &etm, &out, &args.args(), &mut twin, closed_loop)?
         }
-        Cmd::Imitate { model, bus: b, image, dir, edm, etm, out, frame_secs, rerun } => {
+        Cmd::Imitate {
+            model,
+            bus: b,
+            image,
+            dir,
+            edm,
+            etm,
+            out,
+            frame_secs,
+            rerun,
+        } => {
             let frames = match (image, dir) {
                 (Some(i), _) => vec![i],
                 (None, Some(d)) => imitate::frames_in(&d)?,
@@ -778,34 +952,123 @@ fn run() -> Result<()> {
             let target = if spec == bus::BusSpec::Twin {
                 imitate::Target::Twin(Box::new(facetwin_twin::TwinBus::new(load(&model)?)?))
             } else {
-                imitate::Target::Bus(bus::open_bus(&spec, b.bus_clock, b.baud, b.bus_timeout_ms, || bail!("not the twin"))?)
+                imitate::Target::Bus(bus::open_bus(
+                    &spec,
+                    b.bus_clock,
+                    b.baud,
+                    b.bus_timeout_ms,
+                    || bail!("not the twin"),
+                )?)
             };
-            imitate::run(&frames, &edm, &etm, target, &out, &imitate::Options { frame_secs, rerun: rerun.sink() })?;
+            imitate::run(
+                &frames,
+                &edm,
+                &etm,
+                target,
+                &out,
+                &imitate::Options {
+                    frame_secs,
+                    rerun: rerun.sink(),
+                },
+            )?;
             if let Some(p) = &rerun.rerun {
-                println!("Rerun recording: {} (open it with `rerun {}`)", p.display(), p.display());
+                println!(
+                    "Rerun recording: {} (open it with `rerun {}`)",
+                    p.display(),
+                    p.display()
+                );
             }
         }
-        Cmd::Experiment { cmd: ExperimentCmd::Sim2real { out, nominal, variant, seed, finetune_lr } } => experiment::sim2real(&out, nominal, variant, seed, finetune_lr, &cache_dir())?,
-        Cmd::Eval { cmd: EvalCmd::Representations { faces, out, edm } } => eval::representations(&faces, &out, edm.as_deref())?,
-        Cmd::Faces { cmd: FacesCmd::Import { dir, out, size } } => import::import(&dir, &out, size)?,
-        Cmd::Faces { cmd: FacesCmd::FromDataset { model, dataset, out, size, fit_truth } } => {
+        Cmd::Experiment {
+            cmd:
+                ExperimentCmd::Sim2real {
+                    out,
+                    nominal,
+                    variant,
+                    seed,
+                    finetune_lr,
+                },
+        } => experiment::sim2real(&out, nominal, variant, seed, finetune_lr, &cache_dir())?,
+        Cmd::Eval {
+            cmd: EvalCmd::Representations { faces, out, edm },
+        } => eval::representations(&faces, &out, edm.as_deref())?,
+        Cmd::Faces {
+            cmd: FacesCmd::Import { dir, out, size },
+        } => import::import(&dir, &out, size)?,
+        Cmd::Faces {
+            cmd:
+                FacesCmd::FromDataset {
+                    model,
+                    dataset,
+                    out,
+                    size,
+                    fit_truth,
+                },
+        } => {
             let mut twin = if fit_truth { Some(load(&model)?) } else { None };
             import::from_dataset(&dataset, &out, size, twin.as_mut())?
         }
-        Cmd::Faces { cmd: FacesCmd::Generate { model, samples, prototypes, out, seed, size, randomise } } => {
+        Cmd::Faces {
+            cmd:
+                FacesCmd::Generate {
+                    model,
+                    samples,
+                    prototypes,
+                    out,
+                    seed,
+                    size,
+                    randomise,
+                },
+        } => {
             let xml = model_xml(&model)?;
             let randomise = generate::randomise::RandomiseConfig::parse(&randomise)?;
-            faces::generate(&xml, &out, &faces::FacesOptions { samples, prototypes, seed, size, randomise: &randomise })?;
+            faces::generate(
+                &xml,
+                &out,
+                &faces::FacesOptions {
+                    samples,
+                    prototypes,
+                    seed,
+                    size,
+                    randomise: &randomise,
+                },
+            )?;
         }
-        Cmd::View { dataset, rerun, status } => {
-            let sink = rerun.sink().unwrap_or(facetwin_recordings::rerun_log::RerunSink::File(dataset.with_extension("rrd")));
+        Cmd::View {
+            dataset,
+            rerun,
+            status,
+        } => {
+            let sink = rerun
+                .sink()
+                .unwrap_or(facetwin_recordings::rerun_log::RerunSink::File(
+                    dataset.with_extension("rrd"),
+                ));
             dataset::view(&dataset, &sink, status.as_deref())?;
         }
-        Cmd::Fit { model, dataset, out, only_2d, lambda_shape, lambda_expression } => {
+        Cmd::Fit {
+            model,
+            dataset,
+            out,
+            only_2d,
+            lambda_shape,
+            lambda_expression,
+        } => {
             let mut twin = load(&model)?;
-            fit_cmd::run(&dataset, &out, !only_2d, lambda_shape, lambda_expression, &mut twin)?
+            fit_cmd::run(
+                &dataset,
+                &out,
+                !only_2d,
+                lambda_shape,
+                lambda_expression,
+                &mut twin,
+            )?
         }
-        Cmd::Bench { model, commands, seed } => {
+        Cmd::Bench {
+            model,
+            commands,
+            seed,
+        } => {
             let mut sim = load(&model)?;
             settle_or_fail(&mut sim)?;
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -838,8 +1101,24 @@ fn run() -> Result<()> {
                 v[v.len() / 2]
             };
             let m = sim.model().ffi();
-            println!("model: {} DOFs, {} flex (physics) vertices, {} render skin vertices", m.nv, m.nflexvert, sim.skin_vertex_count());
-            println!("settle random facial command from previous pose: median {:.2} ms, p90 {:.2} ms, median steps {:.0} ({} commands, {} not settled)", med(&mut settle_ms.clone()), { let mut s = settle_ms.clone(); s.sort_by(f64::total_cmp); s[s.len() * 9 / 10] }, med(&mut steps), commands, unsettled);
+            println!(
+                "model: {} DOFs, {} flex (physics) vertices, {} render skin vertices",
+                m.nv,
+                m.nflexvert,
+                sim.skin_vertex_count()
+            );
+            println!(
+                "settle random facial command from previous pose: median {:.2} ms, p90 {:.2} ms, median steps {:.0} ({} commands, {} not settled)",
+                med(&mut settle_ms.clone()),
+                {
+                    let mut s = settle_ms.clone();
+                    s.sort_by(f64::total_cmp);
+                    s[s.len() * 9 / 10]
+                },
+                med(&mut steps),
+                commands,
+                unsettled
+            );
             let mut rgb_ms = Vec::new();
             sim.set_antialias_samples(0);
             sim.render_rgb(224, 224)?;
@@ -848,8 +1127,14 @@ fn run() -> Result<()> {
                 sim.render_rgb(224, 224)?;
                 rgb_ms.push(t.elapsed().as_secs_f64() * 1e3);
             }
-            println!("render 224x224 RGB+depth, 4x multisampling (the model's default): median {:.2} ms (50 frames)", med(&mut render_ms));
-            println!("render 224x224 RGB only, no multisampling (generate's default): median {:.2} ms (50 frames)", med(&mut rgb_ms));
+            println!(
+                "render 224x224 RGB+depth, 4x multisampling (the model's default): median {:.2} ms (50 frames)",
+                med(&mut render_ms)
+            );
+            println!(
+                "render 224x224 RGB only, no multisampling (generate's default): median {:.2} ms (50 frames)",
+                med(&mut rgb_ms)
+            );
         }
     }
     Ok(())

@@ -20,11 +20,31 @@ fn tmp(tag: &str) -> PathBuf {
     d
 }
 
-const SMALL: &[&str] = &["--samples", "12", "--shard-size", "4", "--size", "64", "--seed", "5"];
+const SMALL: &[&str] = &[
+    "--samples",
+    "12",
+    "--shard-size",
+    "4",
+    "--size",
+    "64",
+    "--seed",
+    "5",
+];
 
 fn generate(out: &Path, extra: &[&str]) -> Output {
-    let o = bin().arg("generate").args(SMALL).arg("--out").arg(out).args(extra).output().expect("runs");
-    assert!(o.status.success(), "generate {extra:?} failed: {}", String::from_utf8_lossy(&o.stderr));
+    let o = bin()
+        .arg("generate")
+        .args(SMALL)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("runs");
+    assert!(
+        o.status.success(),
+        "generate {extra:?} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     o
 }
 
@@ -35,7 +55,8 @@ fn shards(dir: &Path) -> Vec<(String, Vec<u8>)> {
         .filter_map(|e| {
             let p = e.unwrap().path();
             let name = p.file_name()?.to_str()?.to_string();
-            name.ends_with(".mcap").then(|| (name, std::fs::read(&p).unwrap()))
+            name.ends_with(".mcap")
+                .then(|| (name, std::fs::read(&p).unwrap()))
         })
         .collect();
     v.sort();
@@ -50,22 +71,46 @@ fn same_seed_gives_byte_identical_shards_with_one_or_two_workers() {
     let (sa, sb) = (shards(&a), shards(&b));
     assert_eq!(sa.len(), 3);
     assert!(sa == sb, "shards differ between 1 and 2 workers");
-    assert_eq!(std::fs::read(a.join("manifest.json")).unwrap(), std::fs::read(b.join("manifest.json")).unwrap());
+    assert_eq!(
+        std::fs::read(a.join("manifest.json")).unwrap(),
+        std::fs::read(b.join("manifest.json")).unwrap()
+    );
     // A different seed gives different data.
     let c = tmp("seed6");
-    let o = bin().arg("generate").args(["--samples", "12", "--shard-size", "4", "--size", "64", "--seed", "6", "--out"]).arg(&c).output().unwrap();
+    let o = bin()
+        .arg("generate")
+        .args([
+            "--samples",
+            "12",
+            "--shard-size",
+            "4",
+            "--size",
+            "64",
+            "--seed",
+            "6",
+            "--out",
+        ])
+        .arg(&c)
+        .output()
+        .unwrap();
     assert!(o.status.success());
     assert!(shards(&c)[0].1 != sa[0].1);
     // Reading back: 12 samples in index order, all ok, landmarks and images present.
     let ds = Dataset::open(&a).unwrap();
     let samples: Vec<_> = ds.samples(StatusFilter::All).map(|s| s.unwrap()).collect();
-    assert_eq!(samples.iter().map(|s| s.index).collect::<Vec<_>>(), (0..12).collect::<Vec<_>>());
+    assert_eq!(
+        samples.iter().map(|s| s.index).collect::<Vec<_>>(),
+        (0..12).collect::<Vec<_>>()
+    );
     for s in &samples {
         assert_eq!(s.status, SampleStatus::Ok, "sample {}", s.index);
         assert!(s.image.starts_with(b"\x89PNG"));
         assert!(s.landmarks_visible.iter().filter(|v| **v).count() > 50);
         // Eyes and neck stay neutral by default.
-        assert_eq!(s.command[23..], facetwin_mjcf::actuators::neutral_command()[23..]);
+        assert_eq!(
+            s.command[23..],
+            facetwin_mjcf::actuators::neutral_command()[23..]
+        );
     }
     for d in [a, b, c] {
         let _ = std::fs::remove_dir_all(d);
@@ -76,10 +121,33 @@ fn same_seed_gives_byte_identical_shards_with_one_or_two_workers() {
 fn sigkill_then_resume_loses_and_duplicates_nothing() {
     let reference = tmp("ref");
     let cut = tmp("cut");
-    let args = ["--samples", "40", "--shard-size", "4", "--size", "64", "--seed", "9", "--workers", "1"];
-    let o = bin().arg("generate").args(args).arg("--out").arg(&reference).output().unwrap();
+    let args = [
+        "--samples",
+        "40",
+        "--shard-size",
+        "4",
+        "--size",
+        "64",
+        "--seed",
+        "9",
+        "--workers",
+        "1",
+    ];
+    let o = bin()
+        .arg("generate")
+        .args(args)
+        .arg("--out")
+        .arg(&reference)
+        .output()
+        .unwrap();
     assert!(o.status.success());
-    let mut child = bin().arg("generate").args(args).arg("--out").arg(&cut).spawn().unwrap();
+    let mut child = bin()
+        .arg("generate")
+        .args(args)
+        .arg("--out")
+        .arg(&cut)
+        .spawn()
+        .unwrap();
     // Kill it once at least one shard is finished (or after a while, wherever it is).
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(30) {
@@ -92,19 +160,55 @@ fn sigkill_then_resume_loses_and_duplicates_nothing() {
     }
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
-    let listed_before = facetwin_recordings::Manifest::open(&cut).unwrap().shards.len();
-    assert!(listed_before < 10, "killed too late to test anything ({listed_before} shards done)");
+    let listed_before = facetwin_recordings::Manifest::open(&cut)
+        .unwrap()
+        .shards
+        .len();
+    assert!(
+        listed_before < 10,
+        "killed too late to test anything ({listed_before} shards done)"
+    );
     // What is there is valid, and a plain rerun refuses to overwrite it.
-    let v = bin().args(["dataset", "verify"]).arg(&cut).output().unwrap();
+    let v = bin()
+        .args(["dataset", "verify"])
+        .arg(&cut)
+        .output()
+        .unwrap();
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stdout));
-    let again = bin().arg("generate").args(args).arg("--out").arg(&cut).output().unwrap();
+    let again = bin()
+        .arg("generate")
+        .args(args)
+        .arg("--out")
+        .arg(&cut)
+        .output()
+        .unwrap();
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
-    let o = bin().arg("generate").args(args).arg("--out").arg(&cut).arg("--resume").output().unwrap();
+    let o = bin()
+        .arg("generate")
+        .args(args)
+        .arg("--out")
+        .arg(&cut)
+        .arg("--resume")
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(shards(&cut) == shards(&reference), "resumed dataset differs from an uninterrupted one");
-    assert_eq!(std::fs::read(cut.join("manifest.json")).unwrap(), std::fs::read(reference.join("manifest.json")).unwrap());
-    assert!(!std::fs::read_dir(&cut).unwrap().any(|e| e.unwrap().path().to_string_lossy().ends_with(".tmp")), "no leftover .tmp after resume");
+    assert!(
+        shards(&cut) == shards(&reference),
+        "resumed dataset differs from an uninterrupted one"
+    );
+    assert_eq!(
+        std::fs::read(cut.join("manifest.json")).unwrap(),
+        std::fs::read(reference.join("manifest.json")).unwrap()
+    );
+    assert!(
+        !std::fs::read_dir(&cut).unwrap().any(|e| e
+            .unwrap()
+            .path()
+            .to_string_lossy()
+            .ends_with(".tmp")),
+        "no leftover .tmp after resume"
+    );
     let _ = std::fs::remove_dir_all(&reference);
     let _ = std::fs::remove_dir_all(&cut);
 }
@@ -113,7 +217,14 @@ fn sigkill_then_resume_loses_and_duplicates_nothing() {
 fn resume_with_another_config_is_refused_naming_the_field() {
     let d = tmp("cfg");
     generate(&d, &["--workers", "1"]);
-    let o = bin().arg("generate").args(SMALL).arg("--out").arg(&d).args(["--resume", "--strategy", "sparse"]).output().unwrap();
+    let o = bin()
+        .arg("generate")
+        .args(SMALL)
+        .arg("--out")
+        .arg(&d)
+        .args(["--resume", "--strategy", "sparse"])
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("strategy"), "{e}");
@@ -123,24 +234,61 @@ fn resume_with_another_config_is_refused_naming_the_field() {
 #[test]
 fn shard_parts_in_separate_processes_merge_into_the_single_run() {
     let (p0, p1, merged, whole) = (tmp("p0"), tmp("p1"), tmp("merged"), tmp("whole"));
-    let spawn = |out: &Path, shard: &str| bin().arg("generate").args(SMALL).arg("--out").arg(out).args(["--workers", "1", "--shard", shard]).spawn().unwrap();
+    let spawn = |out: &Path, shard: &str| {
+        bin()
+            .arg("generate")
+            .args(SMALL)
+            .arg("--out")
+            .arg(out)
+            .args(["--workers", "1", "--shard", shard])
+            .spawn()
+            .unwrap()
+    };
     let (mut c0, mut c1) = (spawn(&p0, "0/2"), spawn(&p1, "1/2"));
     assert!(c0.wait().unwrap().success() && c1.wait().unwrap().success());
     assert_eq!(shards(&p0).len(), 2, "part 0 of 2 does shards 0 and 2");
     assert_eq!(shards(&p1).len(), 1);
     // The index also comes from SLURM's environment.
-    let o = bin().arg("generate").args(SMALL).arg("--out").arg(&whole).args(["--shard", "2"]).env("SLURM_ARRAY_TASK_ID", "1").output().unwrap();
+    let o = bin()
+        .arg("generate")
+        .args(SMALL)
+        .arg("--out")
+        .arg(&whole)
+        .args(["--shard", "2"])
+        .env("SLURM_ARRAY_TASK_ID", "1")
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(shards(&whole) == shards(&p1));
     let _ = std::fs::remove_dir_all(&whole);
     generate(&whole, &[]);
-    let o = bin().args(["dataset", "merge", "--out"]).arg(&merged).arg(&p0).arg(&p1).output().unwrap();
-    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    assert!(shards(&merged) == shards(&whole), "merged parts differ from one run");
+    let o = bin()
+        .args(["dataset", "merge", "--out"])
+        .arg(&merged)
+        .arg(&p0)
+        .arg(&p1)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        shards(&merged) == shards(&whole),
+        "merged parts differ from one run"
+    );
     // Mismatched configs are refused.
     let other = tmp("other");
     generate(&other, &["--strategy", "mixture"]);
-    let o = bin().args(["dataset", "merge", "--out"]).arg(tmp("bad-merge")).arg(&p0).arg(&other).output().unwrap();
+    let o = bin()
+        .args(["dataset", "merge", "--out"])
+        .arg(tmp("bad-merge"))
+        .arg(&p0)
+        .arg(&other)
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     for d in [p0, p1, merged, whole, other] {
         let _ = std::fs::remove_dir_all(d);
@@ -150,18 +298,50 @@ fn shard_parts_in_separate_processes_merge_into_the_single_run() {
 #[test]
 fn randomisation_is_recorded_per_sample_and_models_vary_per_shard() {
     let d = tmp("dr");
-    generate(&d, &["--randomise", "lighting,camera,background,noise,jpeg,stiffness", "--strategy", "sparse"]);
-    let samples: Vec<_> = Dataset::open(&d).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    generate(
+        &d,
+        &[
+            "--randomise",
+            "lighting,camera,background,noise,jpeg,stiffness",
+            "--strategy",
+            "sparse",
+        ],
+    );
+    let samples: Vec<_> = Dataset::open(&d)
+        .unwrap()
+        .samples(StatusFilter::All)
+        .map(|s| s.unwrap())
+        .collect();
     for s in &samples {
-        for k in ["light_yaw_rad", "camera_dx_m", "backdrop_r", "noise_sigma", "jpeg_quality", "silicone_young_scale"] {
-            assert!(s.randomisation.contains_key(k), "sample {} lacks {k}", s.index);
+        for k in [
+            "light_yaw_rad",
+            "camera_dx_m",
+            "backdrop_r",
+            "noise_sigma",
+            "jpeg_quality",
+            "silicone_young_scale",
+        ] {
+            assert!(
+                s.randomisation.contains_key(k),
+                "sample {} lacks {k}",
+                s.index
+            );
         }
         assert_eq!(s.image_format, "jpeg");
         assert!(s.image.starts_with(&[0xFF, 0xD8]), "JPEG bytes");
     }
-    assert_ne!(samples[0].randomisation["light_yaw_rad"], samples[1].randomisation["light_yaw_rad"]);
-    assert_ne!(samples[0].model_hash, samples[4].model_hash, "shards 0 and 1 use different model instances");
-    assert_eq!(samples[0].model_hash, samples[3].model_hash, "one model per shard");
+    assert_ne!(
+        samples[0].randomisation["light_yaw_rad"],
+        samples[1].randomisation["light_yaw_rad"]
+    );
+    assert_ne!(
+        samples[0].model_hash, samples[4].model_hash,
+        "shards 0 and 1 use different model instances"
+    );
+    assert_eq!(
+        samples[0].model_hash, samples[3].model_hash,
+        "one model per shard"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -174,14 +354,27 @@ fn bad_input_is_one_clear_error_before_any_work() {
         (vec!["--samples", "0"], "--samples"),
         (vec!["--bus", "serial:/dev/ttyUSB0"], "camera source"),
     ] {
-        let o = bin().arg("generate").arg("--out").arg(&d).args(&args).output().unwrap();
+        let o = bin()
+            .arg("generate")
+            .arg("--out")
+            .arg(&d)
+            .args(&args)
+            .output()
+            .unwrap();
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && e.contains(want), "{args:?}: {e}");
         assert!(!d.join("manifest.json").exists(), "{args:?} started work");
     }
-    let o = bin().arg("generate").args(["--out", "/proc/facetwin-cannot-write-here"]).output().unwrap();
+    let o = bin()
+        .arg("generate")
+        .args(["--out", "/proc/facetwin-cannot-write-here"])
+        .output()
+        .unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("/proc/facetwin-cannot-write-here"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("/proc/facetwin-cannot-write-here"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -189,7 +382,13 @@ fn verify_names_a_corrupted_shard_and_view_writes_a_recording() {
     let d = tmp("corrupt");
     generate(&d, &["--skin"]);
     let rrd = d.join("view.rrd");
-    let o = bin().arg("view").arg(&d).arg("--rerun").arg(&rrd).output().unwrap();
+    let o = bin()
+        .arg("view")
+        .arg(&d)
+        .arg("--rerun")
+        .arg(&rrd)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
     let shard = d.join("shard-000001.mcap");
@@ -198,8 +397,12 @@ fn verify_names_a_corrupted_shard_and_view_writes_a_recording() {
     bytes[mid] ^= 0xFF;
     std::fs::write(&shard, bytes).unwrap();
     let o = bin().args(["dataset", "verify"]).arg(&d).output().unwrap();
-    let text = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && text.contains("shard-000001.mcap"), "{text}");
+    let text =
+        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && text.contains("shard-000001.mcap"),
+        "{text}"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -207,13 +410,23 @@ fn verify_names_a_corrupted_shard_and_view_writes_a_recording() {
 fn trajectory_samples_follow_the_stepper_profile_smoothly() {
     let d = tmp("traj");
     generate(&d, &["--strategy", "trajectory"]);
-    let samples: Vec<_> = Dataset::open(&d).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    let samples: Vec<_> = Dataset::open(&d)
+        .unwrap()
+        .samples(StatusFilter::All)
+        .map(|s| s.unwrap())
+        .collect();
     // Within a shard, consecutive positions move by at most what the profile allows in one period.
     let jaw = facetwin_mjcf::actuators::actuator_by_name("jaw_open").unwrap();
     let max_step = jaw.max_speed_si * 0.08 + 1e-9;
-    for w in samples.windows(2).filter(|w| w[0].index / 4 == w[1].index / 4) {
+    for w in samples
+        .windows(2)
+        .filter(|w| w[0].index / 4 == w[1].index / 4)
+    {
         let dj = (w[1].positions_si[jaw.index] - w[0].positions_si[jaw.index]).abs();
-        assert!(dj <= max_step * 1.01, "jaw jumped {dj} rad in one period (max {max_step})");
+        assert!(
+            dj <= max_step * 1.01,
+            "jaw jumped {dj} rad in one period (max {max_step})"
+        );
     }
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -237,10 +450,20 @@ fn the_shipped_slurm_script_runs_as_an_array_and_its_parts_merge() {
             .env("EXTRA_ARGS", "--shard-size 4 --size 64")
             .output()
             .unwrap();
-        assert!(o.status.success(), "task {task}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "task {task}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
     }
     let merged = data.join("tiny");
-    let o = bin().args(["dataset", "merge", "--out"]).arg(&merged).arg(data.join("tiny.part-000")).arg(data.join("tiny.part-001")).output().unwrap();
+    let o = bin()
+        .args(["dataset", "merge", "--out"])
+        .arg(&merged)
+        .arg(data.join("tiny.part-000"))
+        .arg(data.join("tiny.part-001"))
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let whole = tmp("slurm-whole");
     generate(&whole, &[]);
@@ -261,13 +484,37 @@ fn shards_open_in_rerun_as_images_cameras_and_points() {
     let d = tmp("rerun-mcap");
     generate(&d, &[]);
     let rrd = d.join("shard0.rrd");
-    let o = Command::new(&cli).args(["mcap", "convert"]).arg(d.join("shard-000000.mcap")).arg("-o").arg(&rrd).env("RERUN_ANALYTICS", "off").output().unwrap();
-    assert!(o.status.success(), "rerun mcap convert: {}", String::from_utf8_lossy(&o.stderr));
-    let o = Command::new(&cli).args(["rrd", "print", "-v"]).arg(&rrd).env("RERUN_ANALYTICS", "off").output().unwrap();
+    let o = Command::new(&cli)
+        .args(["mcap", "convert"])
+        .arg(d.join("shard-000000.mcap"))
+        .arg("-o")
+        .arg(&rrd)
+        .env("RERUN_ANALYTICS", "off")
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "rerun mcap convert: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let o = Command::new(&cli)
+        .args(["rrd", "print", "-v"])
+        .arg(&rrd)
+        .env("RERUN_ANALYTICS", "off")
+        .output()
+        .unwrap();
     assert!(o.status.success());
     let text = String::from_utf8_lossy(&o.stdout);
-    for want in ["/camera/image@EncodedImage:blob", "Pinhole:image_from_camera", "/face/landmarks3d@Points3D:positions", "/facetwin/sample"] {
-        assert!(text.contains(want), "Rerun's view of the shard lacks {want}");
+    for want in [
+        "/camera/image@EncodedImage:blob",
+        "Pinhole:image_from_camera",
+        "/face/landmarks3d@Points3D:positions",
+        "/facetwin/sample",
+    ] {
+        assert!(
+            text.contains(want),
+            "Rerun's view of the shard lacks {want}"
+        );
     }
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -278,36 +525,96 @@ fn unsettled_samples_are_recorded_with_their_status_not_dropped() {
     let o = generate(&d, &["--settle-max-steps", "1"]);
     let summary = String::from_utf8_lossy(&o.stdout);
     assert!(summary.contains("not settled"), "{summary}");
-    let all: Vec<_> = Dataset::open(&d).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    let all: Vec<_> = Dataset::open(&d)
+        .unwrap()
+        .samples(StatusFilter::All)
+        .map(|s| s.unwrap())
+        .collect();
     assert_eq!(all.len(), 12, "every sample is in the dataset");
-    let unsettled = all.iter().filter(|s| s.status == SampleStatus::NotSettled).count();
-    assert!(unsettled >= 10, "{unsettled} of 12 not settled with a 1-step budget");
-    let ok_only = Dataset::open(&d).unwrap().samples(StatusFilter::Only(SampleStatus::Ok)).count();
-    assert_eq!(ok_only, 12 - unsettled, "the reader's filter leaves them out");
+    let unsettled = all
+        .iter()
+        .filter(|s| s.status == SampleStatus::NotSettled)
+        .count();
+    assert!(
+        unsettled >= 10,
+        "{unsettled} of 12 not settled with a 1-step budget"
+    );
+    let ok_only = Dataset::open(&d)
+        .unwrap()
+        .samples(StatusFilter::Only(SampleStatus::Ok))
+        .count();
+    assert_eq!(
+        ok_only,
+        12 - unsettled,
+        "the reader's filter leaves them out"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn landmark_fit_of_a_twin_dataset_tracks_the_jaw_command() {
     let d = tmp("fit");
-    let o = bin().arg("generate").args(["--samples", "16", "--shard-size", "16", "--size", "128", "--vary", "jaw_open", "--out"]).arg(&d).output().unwrap();
+    let o = bin()
+        .arg("generate")
+        .args([
+            "--samples",
+            "16",
+            "--shard-size",
+            "16",
+            "--size",
+            "128",
+            "--vary",
+            "jaw_open",
+            "--out",
+        ])
+        .arg(&d)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = d.join("fits.jsonl");
-    let o = bin().arg("fit").arg(&d).arg("--out").arg(&out).output().unwrap();
+    let o = bin()
+        .arg("fit")
+        .arg(&d)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert_eq!(lines.len(), 17, "the neutral calibration and one line per sample");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(
+        lines.len(),
+        17,
+        "the neutral calibration and one line per sample"
+    );
     assert_eq!(lines[0]["neutral"], true);
-    let samples: Vec<_> = Dataset::open(&d).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).collect();
+    let samples: Vec<_> = Dataset::open(&d)
+        .unwrap()
+        .samples(StatusFilter::All)
+        .map(|s| s.unwrap())
+        .collect();
     let jaw_cmd: Vec<f64> = samples.iter().map(|s| s.command[21]).collect();
-    let jaw_fit: Vec<f64> = lines[1..].iter().map(|l| l["jaw_rad"].as_f64().unwrap()).collect();
+    let jaw_fit: Vec<f64> = lines[1..]
+        .iter()
+        .map(|l| l["jaw_rad"].as_f64().unwrap())
+        .collect();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let (mc, mf) = (mean(&jaw_cmd), mean(&jaw_fit));
-    let cov: f64 = jaw_cmd.iter().zip(&jaw_fit).map(|(a, b)| (a - mc) * (b - mf)).sum();
+    let cov: f64 = jaw_cmd
+        .iter()
+        .zip(&jaw_fit)
+        .map(|(a, b)| (a - mc) * (b - mf))
+        .sum();
     let sc: f64 = jaw_cmd.iter().map(|a| (a - mc).powi(2)).sum::<f64>().sqrt();
     let sf: f64 = jaw_fit.iter().map(|b| (b - mf).powi(2)).sum::<f64>().sqrt();
     let corr = cov / (sc * sf);
-    assert!(corr > 0.95, "fitted jaw angle follows the jaw_open command: correlation {corr}");
+    assert!(
+        corr > 0.95,
+        "fitted jaw angle follows the jaw_open command: correlation {corr}"
+    );
     for l in &lines[1..] {
         assert!(l["rms_px"].as_f64().unwrap() < 3.0, "{l}");
     }
@@ -317,35 +624,123 @@ fn landmark_fit_of_a_twin_dataset_tracks_the_jaw_command() {
 #[test]
 fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     let d = tmp("etm");
-    let o = bin().arg("generate").args(["--samples", "400", "--shard-size", "100", "--size", "96", "--out"]).arg(&d).output().unwrap();
+    let o = bin()
+        .arg("generate")
+        .args([
+            "--samples",
+            "400",
+            "--shard-size",
+            "100",
+            "--size",
+            "96",
+            "--out",
+        ])
+        .arg(&d)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (inv, etm, ev) = (d.join("inv"), d.join("etm"), d.join("eval"));
     let small = ["--hidden", "128,128", "--epochs", "100", "--patience", "15"];
-    let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(&inv).args(small).output().unwrap();
+    let o = bin()
+        .args(["train", "etm-inv"])
+        .arg(&d)
+        .arg("--out")
+        .arg(&inv)
+        .args(small)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(inv.join("config.json")).unwrap()).unwrap();
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(inv.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["target"], "fit");
     assert_eq!(cfg["dataset_manifest_sha256"].as_str().unwrap().len(), 64);
-    let o = bin().args(["train", "etm", "--inv"]).arg(&inv).arg("--out").arg(&etm).args(small).output().unwrap();
+    let o = bin()
+        .args(["train", "etm", "--inv"])
+        .arg(&inv)
+        .arg("--out")
+        .arg(&etm)
+        .args(small)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let o = bin().args(["eval", "etm", "--closed-loop", "5", "--inv"]).arg(&inv).arg("--etm").arg(&etm).arg("--out").arg(&ev).args(small).output().unwrap();
+    let o = bin()
+        .args(["eval", "etm", "--closed-loop", "5", "--inv"])
+        .arg(&inv)
+        .arg("--etm")
+        .arg(&etm)
+        .arg("--out")
+        .arg(&ev)
+        .args(small)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let t: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(ev.join("table3.json")).unwrap()).unwrap();
-    let mse = |name: &str| t.iter().find(|r| r["method"].as_str().unwrap().starts_with(name)).unwrap()["command_mse"].as_f64().unwrap();
+    let t: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(ev.join("table3.json")).unwrap()).unwrap();
+    let mse = |name: &str| {
+        t.iter()
+            .find(|r| r["method"].as_str().unwrap().starts_with(name))
+            .unwrap()["command_mse"]
+            .as_f64()
+            .unwrap()
+    };
     assert_eq!(t.len(), 6, "five methods and the replayed true commands");
-    assert_eq!(mse("true command"), 0.0, "the reference row replays the held-out commands themselves");
-    assert!(t.iter().all(|r| r["closed_loop_expression_mse"].as_f64().is_some_and(f64::is_finite)), "closed-loop errors for every method");
+    assert_eq!(
+        mse("true command"),
+        0.0,
+        "the reference row replays the held-out commands themselves"
+    );
+    assert!(
+        t.iter().all(|r| r["closed_loop_expression_mse"]
+            .as_f64()
+            .is_some_and(f64::is_finite)),
+        "closed-loop errors for every method"
+    );
     assert!(ev.join("closed_loop.png").exists());
-    assert!(mse("ETM") < mse("RI "), "the trained ETM beats its random initialisation: {} vs {}", mse("ETM"), mse("RI "));
+    assert!(
+        mse("ETM") < mse("RI "),
+        "the trained ETM beats its random initialisation: {} vs {}",
+        mse("ETM"),
+        mse("RI ")
+    );
     // Imitation end to end: a tiny EDM, then image → EDM → e → ETM → a → the twin.
     let faces = d.join("faces");
-    let o = bin().args(["faces", "generate", "--samples", "20", "--size", "64", "--out"]).arg(&faces).output().unwrap();
+    let o = bin()
+        .args([
+            "faces",
+            "generate",
+            "--samples",
+            "20",
+            "--size",
+            "64",
+            "--out",
+        ])
+        .arg(&faces)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let edm = d.join("edm");
-    let o = bin().args(["train", "edm"]).arg(&faces).arg("--out").arg(&edm).args(["--epochs", "1", "--width", "8", "--size", "32"]).output().unwrap();
+    let o = bin()
+        .args(["train", "edm"])
+        .arg(&faces)
+        .arg("--out")
+        .arg(&edm)
+        .args(["--epochs", "1", "--width", "8", "--size", "32"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let imitated = d.join("imitated");
-    let o = bin().arg("imitate").arg("--image").arg(faces.join("preview.png")).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(&imitated).output().unwrap();
+    let o = bin()
+        .arg("imitate")
+        .arg("--image")
+        .arg(faces.join("preview.png"))
+        .arg("--edm")
+        .arg(&edm)
+        .arg("--etm")
+        .arg(&etm)
+        .arg("--out")
+        .arg(&imitated)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("latency per frame"));
     assert!(imitated.join("preview_imitated.png").exists());
@@ -357,57 +752,187 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     }
     let video = d.join("video");
     let rrd = d.join("imitate.rrd");
-    let o = bin().arg("imitate").arg("--dir").arg(&frames).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(&video).args(["--frame-secs", "0.0333", "--rerun"]).arg(&rrd).output().unwrap();
+    let o = bin()
+        .arg("imitate")
+        .arg("--dir")
+        .arg(&frames)
+        .arg("--edm")
+        .arg(&edm)
+        .arg("--etm")
+        .arg(&etm)
+        .arg("--out")
+        .arg(&video)
+        .args(["--frame-secs", "0.0333", "--rerun"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("image → command"));
-    let lat: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(video.join("latency.json")).unwrap()).unwrap();
+    let lat: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(video.join("latency.json")).unwrap())
+            .unwrap();
     assert_eq!(lat["frames"].as_array().unwrap().len(), 3);
-    assert!(lat["summary"]["image → command"]["p50_ms"].as_f64().unwrap() > 0.0);
+    assert!(
+        lat["summary"]["image → command"]["p50_ms"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
     for k in 0..3 {
-        assert!(video.join(format!("f{k}_imitated.png")).exists(), "frame {k} written");
+        assert!(
+            video.join(format!("f{k}_imitated.png")).exists(),
+            "frame {k} written"
+        );
     }
-    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000, "the recording holds the frames");
-    let o = bin().arg("imitate").arg("--dir").arg(&frames).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(&video).args(["--frame-secs", "0"]).output().unwrap();
+    assert!(
+        std::fs::metadata(&rrd).unwrap().len() > 10_000,
+        "the recording holds the frames"
+    );
+    let o = bin()
+        .arg("imitate")
+        .arg("--dir")
+        .arg(&frames)
+        .arg("--edm")
+        .arg(&edm)
+        .arg("--etm")
+        .arg(&etm)
+        .arg("--out")
+        .arg(&video)
+        .args(["--frame-secs", "0"])
+        .output()
+        .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--frame-secs"));
     // The same video on the real robot's serial bus (a virtual one here), paced to the wall
     // clock: three frames at 0.25 s take at least 0.75 s however fast they are read.
     let (_emu, pty) = common::start_emulator(&["--kinematic"]);
     let t0 = Instant::now();
-    let o = bin().arg("imitate").arg("--dir").arg(&frames).arg("--edm").arg(&edm).arg("--etm").arg(&etm).arg("--out").arg(d.join("serial")).args(["--frame-secs", "0.25", "--bus-timeout-ms", "250", "--bus"]).arg(format!("serial:{pty}")).output().unwrap();
+    let o = bin()
+        .arg("imitate")
+        .arg("--dir")
+        .arg(&frames)
+        .arg("--edm")
+        .arg(&edm)
+        .arg("--etm")
+        .arg(&etm)
+        .arg("--out")
+        .arg(d.join("serial"))
+        .args(["--frame-secs", "0.25", "--bus-timeout-ms", "250", "--bus"])
+        .arg(format!("serial:{pty}"))
+        .output()
+        .unwrap();
     let secs = t0.elapsed().as_secs_f64();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(String::from_utf8_lossy(&o.stdout).matches("sent to safe(serial:").count(), 3, "{}", String::from_utf8_lossy(&o.stdout));
-    assert!(secs >= 0.75, "frames paced to the video: {secs:.2} s for 3 frames at 0.25 s");
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout)
+            .matches("sent to safe(serial:")
+            .count(),
+        3,
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert!(
+        secs >= 0.75,
+        "frames paced to the video: {secs:.2} s for 3 frames at 0.25 s"
+    );
     // The ETM-INV folder is not an ETM: a clear error.
-    let o = bin().arg("imitate").arg("--image").arg(faces.join("preview.png")).arg("--edm").arg(&edm).arg("--etm").arg(&inv).arg("--out").arg(&imitated).output().unwrap();
+    let o = bin()
+        .arg("imitate")
+        .arg("--image")
+        .arg(faces.join("preview.png"))
+        .arg("--edm")
+        .arg(&edm)
+        .arg("--etm")
+        .arg(&inv)
+        .arg("--out")
+        .arg(&imitated)
+        .output()
+        .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not an ETM"));
     // ETM-INV with e from the EDM on each image (the paper's way); without an EDM it is a clear error.
-    let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--target").arg("edm").arg("--edm").arg(&edm).arg("--out").arg(d.join("inv_edm")).args(small).output().unwrap();
+    let o = bin()
+        .args(["train", "etm-inv"])
+        .arg(&d)
+        .arg("--target")
+        .arg("edm")
+        .arg("--edm")
+        .arg(&edm)
+        .arg("--out")
+        .arg(d.join("inv_edm"))
+        .args(small)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("inv_edm/config.json")).unwrap()).unwrap();
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("inv_edm/config.json")).unwrap())
+            .unwrap();
     assert_eq!(cfg["target"], "edm");
-    let o = bin().args(["train", "etm-inv"]).arg(&d).args(["--target", "edm", "--out"]).arg(d.join("never")).output().unwrap();
+    let o = bin()
+        .args(["train", "etm-inv"])
+        .arg(&d)
+        .args(["--target", "edm", "--out"])
+        .arg(d.join("never"))
+        .output()
+        .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--edm"));
     // Fine-tuning starts from a given ETM-INV.
-    let o = bin().args(["train", "etm-inv"]).arg(&d).arg("--out").arg(d.join("tuned")).arg("--init").arg(&inv).args(small).output().unwrap();
+    let o = bin()
+        .args(["train", "etm-inv"])
+        .arg(&d)
+        .arg("--out")
+        .arg(d.join("tuned"))
+        .arg("--init")
+        .arg(&inv)
+        .args(small)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("tuned/config.json")).unwrap()).unwrap();
-    assert_eq!(cfg["train"]["learning_rate"].as_f64(), Some(3e-5), "fine-tuning defaults to its own learning rate");
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("tuned/config.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        cfg["train"]["learning_rate"].as_f64(),
+        Some(3e-5),
+        "fine-tuning defaults to its own learning rate"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn sim2real_experiment_writes_its_table_and_plot() {
     let d = tmp("s2r");
-    let o = bin().args(["experiment", "sim2real", "--nominal", "150", "--variant", "260", "--out"]).arg(&d).output().unwrap();
+    let o = bin()
+        .args([
+            "experiment",
+            "sim2real",
+            "--nominal",
+            "150",
+            "--variant",
+            "260",
+            "--out",
+        ])
+        .arg(&d)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rows: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(d.join("sim2real.json")).unwrap()).unwrap();
-    assert_eq!(rows.iter().map(|r| r["k"].as_u64().unwrap()).collect::<Vec<_>>(), vec![0, 50]);
-    assert!(rows[0]["variant_only_mse"].is_null() && rows[1]["variant_only_mse"].as_f64().is_some());
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(d.join("sim2real.json")).unwrap()).unwrap();
+    assert_eq!(
+        rows.iter()
+            .map(|r| r["k"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
+        vec![0, 50]
+    );
+    assert!(
+        rows[0]["variant_only_mse"].is_null() && rows[1]["variant_only_mse"].as_f64().is_some()
+    );
     assert!(d.join("sim2real.png").exists() && d.join("sim2real.md").exists());
     // The variant really is another robot: its model differs from the twin's.
-    let a: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("nominal/manifest.json")).unwrap()).unwrap();
-    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("variant/manifest.json")).unwrap()).unwrap();
+    let a: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("nominal/manifest.json")).unwrap())
+            .unwrap();
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("variant/manifest.json")).unwrap())
+            .unwrap();
     assert_ne!(a["model_hashes"], b["model_hashes"]);
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -418,18 +943,40 @@ fn sim2real_experiment_writes_its_table_and_plot() {
 #[test]
 fn samples_settled_from_rest_do_not_depend_on_their_predecessors() {
     let faces = |dir: &Path| -> Vec<(Vec<u8>, Vec<[f64; 2]>)> {
-        Dataset::open(dir).unwrap().samples(StatusFilter::All).map(|s| s.unwrap()).map(|s| (s.image, s.landmarks_px)).collect()
+        Dataset::open(dir)
+            .unwrap()
+            .samples(StatusFilter::All)
+            .map(|s| s.unwrap())
+            .map(|s| (s.image, s.landmarks_px))
+            .collect()
     };
     let (a, b, c) = (tmp("rest4"), tmp("rest1"), tmp("seq4"));
     let base = ["--samples", "8", "--size", "64", "--seed", "3"];
-    for (dir, extra) in [(&a, vec!["--shard-size", "4"]), (&b, vec!["--shard-size", "1"]), (&c, vec!["--shard-size", "4", "--sequential"])] {
-        let o = bin().arg("generate").args(base).args(&extra).arg("--out").arg(dir).output().unwrap();
+    for (dir, extra) in [
+        (&a, vec!["--shard-size", "4"]),
+        (&b, vec!["--shard-size", "1"]),
+        (&c, vec!["--shard-size", "4", "--sequential"]),
+    ] {
+        let o = bin()
+            .arg("generate")
+            .args(base)
+            .args(&extra)
+            .arg("--out")
+            .arg(dir)
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     let (fa, fb, fc) = (faces(&a), faces(&b), faces(&c));
     assert_eq!(fa.len(), 8);
-    assert!(fa == fb, "from rest, a sample's face must not depend on the samples before it");
-    assert!((1..4).any(|i| fa[i].1 != fc[i].1), "--sequential settles from the pose before, which moves the landmarks");
+    assert!(
+        fa == fb,
+        "from rest, a sample's face must not depend on the samples before it"
+    );
+    assert!(
+        (1..4).any(|i| fa[i].1 != fc[i].1),
+        "--sequential settles from the pose before, which moves the landmarks"
+    );
     for d in [a, b, c] {
         let _ = std::fs::remove_dir_all(&d);
     }
@@ -439,5 +986,8 @@ fn samples_settled_from_rest_do_not_depend_on_their_predecessors() {
 /// test process. The compile-time `env!` value would name whichever checkout last built the
 /// test binary when several checkouts share one target dir (cargo then reuses the binary).
 fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")), std::path::PathBuf::from)
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

@@ -258,7 +258,10 @@ mod tests {
         names.sort_unstable();
         names.dedup();
         assert_eq!(names.len(), ACTUATOR_COUNT);
-        assert_eq!(ACTUATORS.iter().filter(|a| a.is_facial()).count(), FACIAL_COUNT);
+        assert_eq!(
+            ACTUATORS.iter().filter(|a| a.is_facial()).count(),
+            FACIAL_COUNT
+        );
     }
 
     #[test]
@@ -266,7 +269,10 @@ mod tests {
         for a in ACTUATORS.iter().filter(|a| a.side != Side::Midline) {
             let m = mirror_of(a).unwrap_or_else(|| panic!("{} has no partner", a.name));
             assert_ne!(m.side, a.side);
-            assert_eq!((m.min_si, m.max_si, m.motion), (a.min_si, a.max_si, a.motion));
+            assert_eq!(
+                (m.min_si, m.max_si, m.motion),
+                (a.min_si, a.max_si, a.motion)
+            );
         }
     }
 

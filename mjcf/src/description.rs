@@ -175,22 +175,29 @@ impl Description {
 
     /// Reads and validates a description file.
     pub fn from_file(path: &Path) -> Result<Self, MjcfError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| MjcfError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| MjcfError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::from_toml_str(&text, path)
     }
 
     /// Parses and validates TOML text; `path` is only used in error messages.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, MjcfError> {
-        let d: Description = toml::from_str(text)
-            .map_err(|e| MjcfError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+        let d: Description = toml::from_str(text).map_err(|e| MjcfError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
         d.validate()?;
         Ok(d)
     }
 
     /// Serialises to TOML.
     pub fn to_toml(&self) -> Result<String, MjcfError> {
-        toml::to_string_pretty(self).map_err(|e| MjcfError::Invalid { field: "description".into(), message: e.to_string() })
+        toml::to_string_pretty(self).map_err(|e| MjcfError::Invalid {
+            field: "description".into(),
+            message: e.to_string(),
+        })
     }
 
     /// Checks ranges and that every facial actuator has exactly one anchor.
@@ -199,7 +206,10 @@ impl Description {
             if x.is_finite() && x > 0.0 {
                 Ok(())
             } else {
-                Err(MjcfError::Invalid { field: field.into(), message: format!("must be a positive number, got {x}") })
+                Err(MjcfError::Invalid {
+                    field: field.into(),
+                    message: format!("must be a positive number, got {x}"),
+                })
             }
         };
         positive("silicone.young_pa", self.silicone.young_pa)?;
@@ -216,7 +226,10 @@ impl Description {
             });
         }
         if self.face.top_m <= self.face.chin_m {
-            return Err(MjcfError::Invalid { field: "face.top_m".into(), message: "must be above face.chin_m".into() });
+            return Err(MjcfError::Invalid {
+                field: "face.top_m".into(),
+                message: "must be above face.chin_m".into(),
+            });
         }
         if self.face.render_subdivision == 0 || self.face.render_subdivision > 8 {
             return Err(MjcfError::Invalid {
@@ -225,11 +238,16 @@ impl Description {
             });
         }
         if self.camera.width_px == 0 || self.camera.height_px == 0 {
-            return Err(MjcfError::Invalid { field: "camera".into(), message: "image size must be non-zero".into() });
+            return Err(MjcfError::Invalid {
+                field: "camera".into(),
+                message: "image size must be non-zero".into(),
+            });
         }
         let mut seen = vec![false; FACIAL_COUNT];
         for a in &self.anchors {
-            let spec = actuator_by_name(&a.actuator).ok_or_else(|| MjcfError::UnknownActuator { name: a.actuator.clone() })?;
+            let spec = actuator_by_name(&a.actuator).ok_or_else(|| MjcfError::UnknownActuator {
+                name: a.actuator.clone(),
+            })?;
             if !spec.is_facial() || a.actuator.ends_with("_r") || spec.name == "jaw_open" {
                 return Err(MjcfError::Invalid {
                     field: format!("anchor {}", a.actuator),
@@ -237,17 +255,26 @@ impl Description {
                 });
             }
             if seen[spec.index] {
-                return Err(MjcfError::Invalid { field: format!("anchor {}", a.actuator), message: "given twice".into() });
+                return Err(MjcfError::Invalid {
+                    field: format!("anchor {}", a.actuator),
+                    message: "given twice".into(),
+                });
             }
             seen[spec.index] = true;
             if a.pull.iter().map(|x| x * x).sum::<f64>() < 1e-12 {
-                return Err(MjcfError::Invalid { field: format!("anchor {}", a.actuator), message: "pull direction is zero".into() });
+                return Err(MjcfError::Invalid {
+                    field: format!("anchor {}", a.actuator),
+                    message: "pull direction is zero".into(),
+                });
             }
         }
         for spec in ACTUATORS.iter().take(FACIAL_COUNT) {
             let needed = !spec.name.ends_with("_r") && spec.name != "jaw_open";
             if needed && !seen[spec.index] {
-                return Err(MjcfError::Invalid { field: "anchor".into(), message: format!("missing anchor for {}", spec.name) });
+                return Err(MjcfError::Invalid {
+                    field: "anchor".into(),
+                    message: format!("missing anchor for {}", spec.name),
+                });
             }
         }
         Ok(())

@@ -53,7 +53,10 @@ pub struct GeneratedModel {
 impl GeneratedModel {
     /// Writes every file into `dir` (created if missing).
     pub fn write_to(&self, dir: &Path) -> Result<(), MjcfError> {
-        std::fs::create_dir_all(dir).map_err(|source| MjcfError::Io { path: dir.to_path_buf(), source })?;
+        std::fs::create_dir_all(dir).map_err(|source| MjcfError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
         for f in &self.files {
             let path = dir.join(&f.name);
             std::fs::write(&path, &f.bytes).map_err(|source| MjcfError::Io { path, source })?;
@@ -120,10 +123,20 @@ fn lid_mesh(az: f64, el0: f64, el1: f64, r0: f64, r1: f64) -> (Vec<[f64; 3]>, Ve
     let mut faces = Vec::new();
     for j in 0..ne {
         for i in 0..na {
-            let (a, b, c, d) = (id(0, i, j), id(0, i + 1, j), id(0, i + 1, j + 1), id(0, i, j + 1));
+            let (a, b, c, d) = (
+                id(0, i, j),
+                id(0, i + 1, j),
+                id(0, i + 1, j + 1),
+                id(0, i, j + 1),
+            );
             faces.push([a, b, c]);
             faces.push([a, c, d]);
-            let (a, b, c, d) = (id(1, i, j), id(1, i + 1, j), id(1, i + 1, j + 1), id(1, i, j + 1));
+            let (a, b, c, d) = (
+                id(1, i, j),
+                id(1, i + 1, j),
+                id(1, i + 1, j + 1),
+                id(1, i, j + 1),
+            );
             faces.push([a, c, b]);
             faces.push([a, d, c]);
         }
@@ -175,7 +188,9 @@ fn skin_texture(desc: &Description) -> Result<Vec<u8>, MjcfError> {
                 }
             };
             // Cheek colour.
-            let cheek = (-((u.abs() - 0.042) / 0.016).powi(2) - ((v - (ecv - 0.037)) / 0.014).powi(2)).exp();
+            let cheek = (-((u.abs() - 0.042) / 0.016).powi(2)
+                - ((v - (ecv - 0.037)) / 0.014).powi(2))
+            .exp();
             mix(&mut c, [0.88, 0.58, 0.52], 0.5 * cheek);
             // Lips.
             let w = s.mouth_half_width_m;
@@ -192,7 +207,11 @@ fn skin_texture(desc: &Description) -> Result<Vec<u8>, MjcfError> {
                 let half = 0.0028 * (1.0 - 0.5 * t);
                 let d = ((v - centre) / half).abs();
                 let edge = (1.0 - (t - 0.5).abs() * 2.0).clamp(0.0, 0.2) / 0.2;
-                mix(&mut c, [0.30, 0.21, 0.16], (1.0 - d).clamp(0.0, 0.5) * 2.0 * edge);
+                mix(
+                    &mut c,
+                    [0.30, 0.21, 0.16],
+                    (1.0 - d).clamp(0.0, 0.5) * 2.0 * edge,
+                );
             }
             let i = (row * size + col) * 3;
             for k in 0..3 {
@@ -205,7 +224,10 @@ fn skin_texture(desc: &Description) -> Result<Vec<u8>, MjcfError> {
         let mut enc = png::Encoder::new(&mut out, size as u32, size as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let err = |e: png::EncodingError| MjcfError::Invalid { field: "texture".into(), message: e.to_string() };
+        let err = |e: png::EncodingError| MjcfError::Invalid {
+            field: "texture".into(),
+            message: e.to_string(),
+        };
         let mut w = enc.write_header().map_err(err)?;
         w.write_image_data(&rgb).map_err(err)?;
     }
@@ -213,7 +235,12 @@ fn skin_texture(desc: &Description) -> Result<Vec<u8>, MjcfError> {
 }
 
 /// Nearest physics vertex to a parameter point on the given slit side, not pinned.
-fn nearest_vertex(meshes: &FaceMeshes, uv: [f64; 2], side: SlitSide, pinned: &[bool]) -> Option<usize> {
+fn nearest_vertex(
+    meshes: &FaceMeshes,
+    uv: [f64; 2],
+    side: SlitSide,
+    pinned: &[bool],
+) -> Option<usize> {
     let m = &meshes.physics;
     (0..m.uv.len())
         .filter(|&i| !pinned[i] && (side == SlitSide::None || m.slit[i] == side))
@@ -244,7 +271,11 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let mut gripped: Vec<Option<String>> = vec![None; nphys];
     let mut grip = |i: usize, who: &str| -> Result<(), MjcfError> {
         if let Some(first) = &gripped[i] {
-            return Err(MjcfError::AnchorClash { first: first.clone(), second: who.to_string(), vertex: i });
+            return Err(MjcfError::AnchorClash {
+                first: first.clone(),
+                second: who.to_string(),
+                vertex: i,
+            });
         }
         gripped[i] = Some(who.to_string());
         Ok(())
@@ -257,18 +288,21 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             Lip::Upper => SlitSide::Upper,
             Lip::Lower => SlitSide::Lower,
         };
-        let i = nearest_vertex(&meshes, a.uv_m, side, &pinned).ok_or_else(|| MjcfError::Invalid {
-            field: format!("anchor {}", a.actuator),
-            message: "no free skin vertex near the anchor".into(),
-        })?;
+        let i =
+            nearest_vertex(&meshes, a.uv_m, side, &pinned).ok_or_else(|| MjcfError::Invalid {
+                field: format!("anchor {}", a.actuator),
+                message: "no free skin vertex near the anchor".into(),
+            })?;
         grip(i, &a.actuator)?;
         anchor_vertex.push(i);
     }
     let mut jaw_vertex = Vec::new();
     for (k, &uv) in mech.jaw_keys_uv_m.iter().enumerate() {
-        let i = nearest_vertex(&meshes, uv, SlitSide::None, &pinned).ok_or_else(|| MjcfError::Invalid {
-            field: format!("mechanics.jaw_keys_uv_m[{k}]"),
-            message: "no free skin vertex".into(),
+        let i = nearest_vertex(&meshes, uv, SlitSide::None, &pinned).ok_or_else(|| {
+            MjcfError::Invalid {
+                field: format!("mechanics.jaw_keys_uv_m[{k}]"),
+                message: "no free skin vertex".into(),
+            }
         })?;
         grip(i, &format!("jaw key {k}"))?;
         jaw_vertex.push(i);
@@ -279,9 +313,16 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let sim = &desc.sim;
     let sil = &desc.silicone;
     let damp_time = 0.002;
-    let _ = writeln!(w, "<!-- Generated by `facetwin model build` from the description {}; do not edit. -->", desc.robot_id);
+    let _ = writeln!(
+        w,
+        "<!-- Generated by `facetwin model build` from the description {}; do not edit. -->",
+        desc.robot_id
+    );
     let _ = writeln!(w, "<mujoco model=\"{MODEL_NAME}\">");
-    let _ = writeln!(w, "  <compiler angle=\"radian\" inertiafromgeom=\"false\" autolimits=\"true\"/>");
+    let _ = writeln!(
+        w,
+        "  <compiler angle=\"radian\" inertiafromgeom=\"false\" autolimits=\"true\"/>"
+    );
     let _ = writeln!(
         w,
         "  <option integrator=\"discrete\" solver=\"CG\" timestep=\"{}\" gravity=\"0 0 -9.81\">\n    <flag contact=\"disable\"/>\n  </option>",
@@ -294,23 +335,61 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     // Assets.
     let tex_name = format!("{MODEL_NAME}_skin.png");
     let _ = writeln!(w, "  <asset>");
-    let _ = writeln!(w, "    <texture name=\"skin\" type=\"2d\" file=\"{tex_name}\"/>");
-    let _ = writeln!(w, "    <material name=\"skin\" texture=\"skin\" specular=\"0.12\" shininess=\"0.25\"/>");
-    let _ = writeln!(w, "    <material name=\"head\" rgba=\"0.86 0.69 0.59 1\" specular=\"0.1\" shininess=\"0.2\"/>");
-    let _ = writeln!(w, "    <material name=\"sclera\" rgba=\"0.96 0.95 0.93 1\" specular=\"0.5\" shininess=\"0.8\"/>");
-    let _ = writeln!(w, "    <material name=\"iris\" rgba=\"0.33 0.22 0.13 1\" specular=\"0.4\" shininess=\"0.8\"/>");
-    let _ = writeln!(w, "    <material name=\"pupil\" rgba=\"0.03 0.03 0.03 1\" specular=\"0.6\" shininess=\"0.9\"/>");
-    let _ = writeln!(w, "    <material name=\"cavity\" rgba=\"0.25 0.07 0.07 1\"/>");
-    let _ = writeln!(w, "    <material name=\"socket\" rgba=\"0.12 0.08 0.07 1\"/>");
-    let _ = writeln!(w, "    <material name=\"teeth\" rgba=\"0.93 0.91 0.85 1\"/>");
+    let _ = writeln!(
+        w,
+        "    <texture name=\"skin\" type=\"2d\" file=\"{tex_name}\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"skin\" texture=\"skin\" specular=\"0.12\" shininess=\"0.25\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"head\" rgba=\"0.86 0.69 0.59 1\" specular=\"0.1\" shininess=\"0.2\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"sclera\" rgba=\"0.96 0.95 0.93 1\" specular=\"0.5\" shininess=\"0.8\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"iris\" rgba=\"0.33 0.22 0.13 1\" specular=\"0.4\" shininess=\"0.8\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"pupil\" rgba=\"0.03 0.03 0.03 1\" specular=\"0.6\" shininess=\"0.9\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"cavity\" rgba=\"0.25 0.07 0.07 1\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"socket\" rgba=\"0.12 0.08 0.07 1\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"teeth\" rgba=\"0.93 0.91 0.85 1\"/>"
+    );
     let _ = writeln!(w, "    <material name=\"cloth\" rgba=\"0.18 0.2 0.24 1\"/>");
-    let _ = writeln!(w, "    <material name=\"backdrop\" rgba=\"0.55 0.58 0.62 1\"/>");
+    let _ = writeln!(
+        w,
+        "    <material name=\"backdrop\" rgba=\"0.55 0.58 0.62 1\"/>"
+    );
     let r_eye = mech.eyeball_radius_m;
     for (name, el0, el1) in [("lid_upper", 0.50f64, 1.75f64), ("lid_lower", -1.75, -0.50)] {
         let (verts, faces) = lid_mesh(1.25, el0, el1, r_eye + 0.0003, r_eye + 0.0011);
         let vs: Vec<String> = verts.iter().map(|&p| v3(p)).collect();
-        let fs: Vec<String> = faces.iter().map(|f| format!("{} {} {}", f[0], f[1], f[2])).collect();
-        let _ = writeln!(w, "    <mesh name=\"{name}\" vertex=\"{}\" face=\"{}\"/>", vs.join(" "), fs.join(" "));
+        let fs: Vec<String> = faces
+            .iter()
+            .map(|f| format!("{} {} {}", f[0], f[1], f[2]))
+            .collect();
+        let _ = writeln!(
+            w,
+            "    <mesh name=\"{name}\" vertex=\"{}\" face=\"{}\"/>",
+            vs.join(" "),
+            fs.join(" ")
+        );
     }
     let _ = writeln!(w, "  </asset>");
 
@@ -319,8 +398,16 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let fwd = normalise(sub(cam.target_m, cam.pos_m));
     // Image right = forward x world-up; image up = right x forward.
     let up_w = [0.0, 0.0, 1.0];
-    let right = normalise([fwd[1] * up_w[2] - fwd[2] * up_w[1], fwd[2] * up_w[0] - fwd[0] * up_w[2], fwd[0] * up_w[1] - fwd[1] * up_w[0]]);
-    let up = [right[1] * fwd[2] - right[2] * fwd[1], right[2] * fwd[0] - right[0] * fwd[2], right[0] * fwd[1] - right[1] * fwd[0]];
+    let right = normalise([
+        fwd[1] * up_w[2] - fwd[2] * up_w[1],
+        fwd[2] * up_w[0] - fwd[0] * up_w[2],
+        fwd[0] * up_w[1] - fwd[1] * up_w[0],
+    ]);
+    let up = [
+        right[1] * fwd[2] - right[2] * fwd[1],
+        right[2] * fwd[0] - right[0] * fwd[2],
+        right[0] * fwd[1] - right[1] * fwd[0],
+    ];
     let _ = writeln!(w, "  <worldbody>");
     // The neck is modelled inverted: the skull is fixed in the world and the neck chain carries
     // the torso and the room (camera, lights, backdrop) around it. Relative motion is the same, so
@@ -332,22 +419,75 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let nkp = sim.neck_kp;
     let neck_damping = |kp: f64| num(kp * damp_time);
     let skull_base = [0.0, 0.0, -0.09];
-    let _ = writeln!(w, "      <geom name=\"cranium\" type=\"ellipsoid\" pos=\"-0.035 0 0\" size=\"0.092 0.074 0.112\" material=\"head\"/>");
-    let _ = writeln!(w, "      <body name=\"neck\" pos=\"{}\" gravcomp=\"1\">", v3(skull_base));
-    let _ = writeln!(w, "        <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>");
-    let _ = writeln!(w, "        <joint name=\"head_nod\" type=\"hinge\" axis=\"0 -1 0\" damping=\"{}\"/>", neck_damping(nkp));
-    let _ = writeln!(w, "        <geom name=\"neck\" type=\"capsule\" fromto=\"0 0 0 {}\" size=\"0.042\" material=\"head\"/>", v3(sub(nb, skull_base)));
-    let _ = writeln!(w, "        <body name=\"torso\" pos=\"{}\" gravcomp=\"1\">", v3(sub(nb, skull_base)));
-    let _ = writeln!(w, "          <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>");
-    let _ = writeln!(w, "          <joint name=\"neck_roll\" type=\"hinge\" axis=\"-1 0 0\" damping=\"{}\"/>", neck_damping(nkp));
-    let _ = writeln!(w, "          <joint name=\"neck_pitch\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>", neck_damping(nkp));
-    let _ = writeln!(w, "          <joint name=\"neck_yaw\" type=\"hinge\" axis=\"0 0 -1\" damping=\"{}\"/>", neck_damping(nkp));
-    let _ = writeln!(w, "          <geom name=\"shoulders\" type=\"box\" pos=\"-0.01 0 -0.13\" size=\"0.09 0.2 0.06\" material=\"cloth\"/>");
+    let _ = writeln!(
+        w,
+        "      <geom name=\"cranium\" type=\"ellipsoid\" pos=\"-0.035 0 0\" size=\"0.092 0.074 0.112\" material=\"head\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "      <body name=\"neck\" pos=\"{}\" gravcomp=\"1\">",
+        v3(skull_base)
+    );
+    let _ = writeln!(
+        w,
+        "        <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "        <joint name=\"head_nod\" type=\"hinge\" axis=\"0 -1 0\" damping=\"{}\"/>",
+        neck_damping(nkp)
+    );
+    let _ = writeln!(
+        w,
+        "        <geom name=\"neck\" type=\"capsule\" fromto=\"0 0 0 {}\" size=\"0.042\" material=\"head\"/>",
+        v3(sub(nb, skull_base))
+    );
+    let _ = writeln!(
+        w,
+        "        <body name=\"torso\" pos=\"{}\" gravcomp=\"1\">",
+        v3(sub(nb, skull_base))
+    );
+    let _ = writeln!(
+        w,
+        "          <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "          <joint name=\"neck_roll\" type=\"hinge\" axis=\"-1 0 0\" damping=\"{}\"/>",
+        neck_damping(nkp)
+    );
+    let _ = writeln!(
+        w,
+        "          <joint name=\"neck_pitch\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>",
+        neck_damping(nkp)
+    );
+    let _ = writeln!(
+        w,
+        "          <joint name=\"neck_yaw\" type=\"hinge\" axis=\"0 0 -1\" damping=\"{}\"/>",
+        neck_damping(nkp)
+    );
+    let _ = writeln!(
+        w,
+        "          <geom name=\"shoulders\" type=\"box\" pos=\"-0.01 0 -0.13\" size=\"0.09 0.2 0.06\" material=\"cloth\"/>"
+    );
     // The room hangs off the torso; its frame equals the world frame at the neutral pose.
-    let _ = writeln!(w, "          <body name=\"room\" pos=\"{}\" gravcomp=\"1\">", v3([-nb[0], -nb[1], -nb[2]]));
-    let _ = writeln!(w, "            <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>");
-    let _ = writeln!(w, "            <light name=\"key\" pos=\"0.6 0.35 0.45\" dir=\"-0.75 -0.4 -0.5\" directional=\"true\" diffuse=\"0.5 0.48 0.45\" specular=\"0.1 0.1 0.1\" castshadow=\"false\"/>");
-    let _ = writeln!(w, "            <light name=\"fill\" pos=\"0.6 -0.4 0.1\" dir=\"-0.8 0.5 -0.1\" directional=\"true\" diffuse=\"0.2 0.2 0.22\" specular=\"0 0 0\" castshadow=\"false\"/>");
+    let _ = writeln!(
+        w,
+        "          <body name=\"room\" pos=\"{}\" gravcomp=\"1\">",
+        v3([-nb[0], -nb[1], -nb[2]])
+    );
+    let _ = writeln!(
+        w,
+        "            <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "            <light name=\"key\" pos=\"0.6 0.35 0.45\" dir=\"-0.75 -0.4 -0.5\" directional=\"true\" diffuse=\"0.5 0.48 0.45\" specular=\"0.1 0.1 0.1\" castshadow=\"false\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "            <light name=\"fill\" pos=\"0.6 -0.4 0.1\" dir=\"-0.8 0.5 -0.1\" directional=\"true\" diffuse=\"0.2 0.2 0.22\" specular=\"0 0 0\" castshadow=\"false\"/>"
+    );
     let _ = writeln!(
         w,
         "            <camera name=\"{CAMERA_NAME}\" pos=\"{}\" xyaxes=\"{} {}\" fovy=\"{}\" resolution=\"{} {}\"/>",
@@ -358,7 +498,10 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         cam.width_px,
         cam.height_px
     );
-    let _ = writeln!(w, "            <geom name=\"backdrop\" type=\"box\" pos=\"-0.35 0 0\" size=\"0.005 1 1\" material=\"backdrop\"/>");
+    let _ = writeln!(
+        w,
+        "            <geom name=\"backdrop\" type=\"box\" pos=\"-0.35 0 0\" size=\"0.005 1 1\" material=\"backdrop\"/>"
+    );
     let _ = writeln!(w, "          </body>\n        </body>\n      </body>");
     // Back of the head, sockets, mouth cavity, upper teeth.
     let [ecu, ecv] = s.eye_centre_m;
@@ -372,26 +515,79 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     }
     let mv = s.mouth_v_m;
     let mouth_x = s.depth(0.0, mv);
-    let _ = writeln!(w, "            <geom name=\"mouth_cavity\" type=\"ellipsoid\" pos=\"{}\" size=\"0.012 {} 0.02\" material=\"cavity\"/>", v3([mouth_x - 0.02, 0.0, mv - 0.004]), num(s.mouth_half_width_m * 1.05));
-    let _ = writeln!(w, "            <geom name=\"teeth_upper\" type=\"box\" pos=\"{}\" size=\"0.003 {} 0.0035\" material=\"teeth\"/>", v3([mouth_x - 0.0085, 0.0, mv + 0.0045]), num(s.mouth_half_width_m * 0.62));
+    let _ = writeln!(
+        w,
+        "            <geom name=\"mouth_cavity\" type=\"ellipsoid\" pos=\"{}\" size=\"0.012 {} 0.02\" material=\"cavity\"/>",
+        v3([mouth_x - 0.02, 0.0, mv - 0.004]),
+        num(s.mouth_half_width_m * 1.05)
+    );
+    let _ = writeln!(
+        w,
+        "            <geom name=\"teeth_upper\" type=\"box\" pos=\"{}\" size=\"0.003 {} 0.0035\" material=\"teeth\"/>",
+        v3([mouth_x - 0.0085, 0.0, mv + 0.0045]),
+        num(s.mouth_half_width_m * 0.62)
+    );
 
     // Eyes and lids.
     for (side, sign) in [("l", 1.0), ("r", -1.0)] {
         let c = [eye_x, sign * ecu, ecv];
-        let _ = writeln!(w, "            <body name=\"eye_{side}\" pos=\"{}\">", v3(c));
-        let _ = writeln!(w, "              <inertial pos=\"0 0 0\" mass=\"0.005\" diaginertia=\"3e-7 3e-7 3e-7\"/>");
+        let _ = writeln!(
+            w,
+            "            <body name=\"eye_{side}\" pos=\"{}\">",
+            v3(c)
+        );
+        let _ = writeln!(
+            w,
+            "              <inertial pos=\"0 0 0\" mass=\"0.005\" diaginertia=\"3e-7 3e-7 3e-7\"/>"
+        );
         let rkp = sim.rotary_kp;
-        let _ = writeln!(w, "              <joint name=\"eye_{side}_yaw\" type=\"hinge\" axis=\"0 0 1\" damping=\"{}\"/>", num(rkp * damp_time));
-        let _ = writeln!(w, "              <joint name=\"eye_{side}_pitch\" type=\"hinge\" axis=\"0 -1 0\" damping=\"{}\"/>", num(rkp * damp_time));
-        let _ = writeln!(w, "              <geom name=\"sclera_{side}\" type=\"sphere\" size=\"{}\" material=\"sclera\"/>", num(r_eye));
-        let _ = writeln!(w, "              <geom name=\"iris_{side}\" type=\"cylinder\" pos=\"{}\" zaxis=\"1 0 0\" size=\"{} 0.0004\" material=\"iris\"/>", v3([r_eye * 0.93, 0.0, 0.0]), num(r_eye * 0.42));
-        let _ = writeln!(w, "              <geom name=\"pupil_{side}\" type=\"cylinder\" pos=\"{}\" zaxis=\"1 0 0\" size=\"{} 0.0004\" material=\"pupil\"/>", v3([r_eye * 0.955, 0.0, 0.0]), num(r_eye * 0.18));
+        let _ = writeln!(
+            w,
+            "              <joint name=\"eye_{side}_yaw\" type=\"hinge\" axis=\"0 0 1\" damping=\"{}\"/>",
+            num(rkp * damp_time)
+        );
+        let _ = writeln!(
+            w,
+            "              <joint name=\"eye_{side}_pitch\" type=\"hinge\" axis=\"0 -1 0\" damping=\"{}\"/>",
+            num(rkp * damp_time)
+        );
+        let _ = writeln!(
+            w,
+            "              <geom name=\"sclera_{side}\" type=\"sphere\" size=\"{}\" material=\"sclera\"/>",
+            num(r_eye)
+        );
+        let _ = writeln!(
+            w,
+            "              <geom name=\"iris_{side}\" type=\"cylinder\" pos=\"{}\" zaxis=\"1 0 0\" size=\"{} 0.0004\" material=\"iris\"/>",
+            v3([r_eye * 0.93, 0.0, 0.0]),
+            num(r_eye * 0.42)
+        );
+        let _ = writeln!(
+            w,
+            "              <geom name=\"pupil_{side}\" type=\"cylinder\" pos=\"{}\" zaxis=\"1 0 0\" size=\"{} 0.0004\" material=\"pupil\"/>",
+            v3([r_eye * 0.955, 0.0, 0.0]),
+            num(r_eye * 0.18)
+        );
         let _ = writeln!(w, "            </body>");
         for (lid, axis) in [("upper", "0 1 0"), ("lower", "0 -1 0")] {
-            let _ = writeln!(w, "            <body name=\"lid_{lid}_{side}\" pos=\"{}\">", v3(c));
-            let _ = writeln!(w, "              <inertial pos=\"0 0 0\" mass=\"0.002\" diaginertia=\"1e-7 1e-7 1e-7\"/>");
-            let _ = writeln!(w, "              <joint name=\"lid_{lid}_{side}\" type=\"hinge\" axis=\"{axis}\" damping=\"{}\"/>", num(sim.rotary_kp * damp_time));
-            let _ = writeln!(w, "              <geom name=\"lid_{lid}_{side}\" type=\"mesh\" mesh=\"lid_{lid}\" material=\"head\"/>");
+            let _ = writeln!(
+                w,
+                "            <body name=\"lid_{lid}_{side}\" pos=\"{}\">",
+                v3(c)
+            );
+            let _ = writeln!(
+                w,
+                "              <inertial pos=\"0 0 0\" mass=\"0.002\" diaginertia=\"1e-7 1e-7 1e-7\"/>"
+            );
+            let _ = writeln!(
+                w,
+                "              <joint name=\"lid_{lid}_{side}\" type=\"hinge\" axis=\"{axis}\" damping=\"{}\"/>",
+                num(sim.rotary_kp * damp_time)
+            );
+            let _ = writeln!(
+                w,
+                "              <geom name=\"lid_{lid}_{side}\" type=\"mesh\" mesh=\"lid_{lid}\" material=\"head\"/>"
+            );
             let _ = writeln!(w, "            </body>");
         }
     }
@@ -402,10 +598,28 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         let a = &anchors[ai];
         let p = sub(phys.pos[anchor_vertex[ai]], origin);
         let dir = normalise(a.pull);
-        let _ = writeln!(w, "{indent}<body name=\"link_{}\" pos=\"{}\">", a.actuator, v3(p));
-        let _ = writeln!(w, "{indent}  <inertial pos=\"0 0 0\" mass=\"0.004\" diaginertia=\"1e-7 1e-7 1e-7\"/>");
-        let _ = writeln!(w, "{indent}  <joint name=\"{}\" type=\"slide\" axis=\"{}\" damping=\"{}\"/>", a.actuator, v3(dir), num(sim.linear_kp * damp_time));
-        let _ = writeln!(w, "{indent}  <geom name=\"pad_{}\" type=\"sphere\" size=\"0.002\" rgba=\"0.9 0.2 0.2 1\" group=\"4\"/>", a.actuator);
+        let _ = writeln!(
+            w,
+            "{indent}<body name=\"link_{}\" pos=\"{}\">",
+            a.actuator,
+            v3(p)
+        );
+        let _ = writeln!(
+            w,
+            "{indent}  <inertial pos=\"0 0 0\" mass=\"0.004\" diaginertia=\"1e-7 1e-7 1e-7\"/>"
+        );
+        let _ = writeln!(
+            w,
+            "{indent}  <joint name=\"{}\" type=\"slide\" axis=\"{}\" damping=\"{}\"/>",
+            a.actuator,
+            v3(dir),
+            num(sim.linear_kp * damp_time)
+        );
+        let _ = writeln!(
+            w,
+            "{indent}  <geom name=\"pad_{}\" type=\"sphere\" size=\"0.002\" rgba=\"0.9 0.2 0.2 1\" group=\"4\"/>",
+            a.actuator
+        );
         let _ = writeln!(w, "{indent}</body>");
     };
     for (ai, a) in anchors.iter().enumerate() {
@@ -414,9 +628,21 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         }
     }
     let _ = writeln!(w, "            <body name=\"jaw\" pos=\"{}\">", v3(hinge));
-    let _ = writeln!(w, "              <inertial pos=\"0.06 0 -0.05\" mass=\"0.08\" diaginertia=\"1e-4 1e-4 1e-4\"/>");
-    let _ = writeln!(w, "              <joint name=\"jaw\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>", num(sim.jaw_kp * damp_time));
-    let _ = writeln!(w, "              <geom name=\"teeth_lower\" type=\"box\" pos=\"{}\" size=\"0.003 {} 0.003\" material=\"teeth\"/>", v3(sub([mouth_x - 0.0095, 0.0, mv - 0.005], hinge)), num(s.mouth_half_width_m * 0.55));
+    let _ = writeln!(
+        w,
+        "              <inertial pos=\"0.06 0 -0.05\" mass=\"0.08\" diaginertia=\"1e-4 1e-4 1e-4\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "              <joint name=\"jaw\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>",
+        num(sim.jaw_kp * damp_time)
+    );
+    let _ = writeln!(
+        w,
+        "              <geom name=\"teeth_lower\" type=\"box\" pos=\"{}\" size=\"0.003 {} 0.003\" material=\"teeth\"/>",
+        v3(sub([mouth_x - 0.0095, 0.0, mv - 0.005], hinge)),
+        num(s.mouth_half_width_m * 0.55)
+    );
     for (ai, a) in anchors.iter().enumerate() {
         if a.mount == Mount::Jaw {
             linkage(w, "              ", ai, hinge);
@@ -432,13 +658,21 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             let (a, b, c) = (phys.pos[t[0]], phys.pos[t[1]], phys.pos[t[2]]);
             let e1 = sub(b, a);
             let e2 = sub(c, a);
-            let cr = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            let cr = [
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            ];
             0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt()
         })
         .sum();
     let mass = area * sil.thickness_m * sil.density_kg_m3 * sim.skin_mass_scale;
     let points: Vec<String> = phys.pos.iter().map(|&p| v3(p)).collect();
-    let elems: Vec<String> = phys.tris.iter().map(|t| format!("{} {} {}", t[0], t[1], t[2])).collect();
+    let elems: Vec<String> = phys
+        .tris
+        .iter()
+        .map(|t| format!("{} {} {}", t[0], t[1], t[2]))
+        .collect();
     let _ = writeln!(
         w,
         "            <flexcomp name=\"{FLEX_NAME}\" type=\"direct\" dim=\"2\" dof=\"full\" radius=\"0.0008\" mass=\"{}\" group=\"3\" rgba=\"0.9 0.7 0.6 1\"\n              point=\"{}\"\n              element=\"{}\">",
@@ -454,8 +688,14 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         num(sil.poisson),
         num(sil.thickness_m)
     );
-    let _ = writeln!(w, "              <contact contype=\"0\" conaffinity=\"0\" selfcollide=\"none\"/>");
-    let pins: Vec<String> = (0..nphys).filter(|&i| pinned[i]).map(|i| i.to_string()).collect();
+    let _ = writeln!(
+        w,
+        "              <contact contype=\"0\" conaffinity=\"0\" selfcollide=\"none\"/>"
+    );
+    let pins: Vec<String> = (0..nphys)
+        .filter(|&i| pinned[i])
+        .map(|i| i.to_string())
+        .collect();
     let _ = writeln!(w, "              <pin id=\"{}\"/>", pins.join(" "));
     let _ = writeln!(w, "            </flexcomp>");
     let _ = writeln!(w, "    </body>\n  </worldbody>");
@@ -472,7 +712,11 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             format!("{} {}", num(sx), num(ty))
         })
         .collect();
-    let faces: Vec<String> = render.tris.iter().map(|t| format!("{} {} {}", t[0], t[1], t[2])).collect();
+    let faces: Vec<String> = render
+        .tris
+        .iter()
+        .map(|t| format!("{} {} {}", t[0], t[1], t[2]))
+        .collect();
     let _ = writeln!(w, "  <deformable>");
     let _ = writeln!(
         w,
@@ -502,7 +746,11 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         if merged.is_empty() {
             continue;
         }
-        let (body, bind) = if bone == nphys { ("skull".to_string(), [0.0; 3]) } else { (format!("{FLEX_NAME}_{bone}"), phys.pos[bone]) };
+        let (body, bind) = if bone == nphys {
+            ("skull".to_string(), [0.0; 3])
+        } else {
+            (format!("{FLEX_NAME}_{bone}"), phys.pos[bone])
+        };
         let ids: Vec<String> = merged.iter().map(|p| p.0.to_string()).collect();
         let ws: Vec<String> = merged.iter().map(|p| num(p.1)).collect();
         let _ = writeln!(
@@ -518,18 +766,40 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     // Equalities: anchor pads, jaw keys, yoked joints.
     let _ = writeln!(w, "  <equality>");
     for (ai, a) in anchors.iter().enumerate() {
-        let _ = writeln!(w, "    <connect name=\"grip_{}\" body1=\"{FLEX_NAME}_{}\" body2=\"link_{}\" anchor=\"0 0 0\"/>", a.actuator, anchor_vertex[ai], a.actuator);
+        let _ = writeln!(
+            w,
+            "    <connect name=\"grip_{}\" body1=\"{FLEX_NAME}_{}\" body2=\"link_{}\" anchor=\"0 0 0\"/>",
+            a.actuator, anchor_vertex[ai], a.actuator
+        );
     }
     for (k, &vi) in jaw_vertex.iter().enumerate() {
-        let _ = writeln!(w, "    <connect name=\"jaw_key_{k}\" body1=\"{FLEX_NAME}_{vi}\" body2=\"jaw\" anchor=\"0 0 0\"/>");
+        let _ = writeln!(
+            w,
+            "    <connect name=\"jaw_key_{k}\" body1=\"{FLEX_NAME}_{vi}\" body2=\"jaw\" anchor=\"0 0 0\"/>"
+        );
     }
-    let _ = writeln!(w, "    <joint name=\"yoke_tilt\" joint1=\"eye_r_pitch\" joint2=\"eye_l_pitch\" polycoef=\"0 1 0 0 0\"/>");
-    let _ = writeln!(w, "    <joint name=\"lids_upper\" joint1=\"lid_upper_r\" joint2=\"lid_upper_l\" polycoef=\"0 1 0 0 0\"/>");
-    let _ = writeln!(w, "    <joint name=\"lids_lower\" joint1=\"lid_lower_r\" joint2=\"lid_lower_l\" polycoef=\"0 1 0 0 0\"/>");
+    let _ = writeln!(
+        w,
+        "    <joint name=\"yoke_tilt\" joint1=\"eye_r_pitch\" joint2=\"eye_l_pitch\" polycoef=\"0 1 0 0 0\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <joint name=\"lids_upper\" joint1=\"lid_upper_r\" joint2=\"lid_upper_l\" polycoef=\"0 1 0 0 0\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <joint name=\"lids_lower\" joint1=\"lid_lower_r\" joint2=\"lid_lower_l\" polycoef=\"0 1 0 0 0\"/>"
+    );
     let _ = writeln!(w, "  </equality>");
     let _ = writeln!(w, "  <tendon>");
-    let _ = writeln!(w, "    <fixed name=\"eyes_pan\">\n      <joint joint=\"eye_l_yaw\" coef=\"0.5\"/>\n      <joint joint=\"eye_r_yaw\" coef=\"0.5\"/>\n    </fixed>");
-    let _ = writeln!(w, "    <fixed name=\"eyes_vergence\">\n      <joint joint=\"eye_r_yaw\" coef=\"0.5\"/>\n      <joint joint=\"eye_l_yaw\" coef=\"-0.5\"/>\n    </fixed>");
+    let _ = writeln!(
+        w,
+        "    <fixed name=\"eyes_pan\">\n      <joint joint=\"eye_l_yaw\" coef=\"0.5\"/>\n      <joint joint=\"eye_r_yaw\" coef=\"0.5\"/>\n    </fixed>"
+    );
+    let _ = writeln!(
+        w,
+        "    <fixed name=\"eyes_vergence\">\n      <joint joint=\"eye_r_yaw\" coef=\"0.5\"/>\n      <joint joint=\"eye_l_yaw\" coef=\"-0.5\"/>\n    </fixed>"
+    );
     let _ = writeln!(w, "  </tendon>");
 
     // Actuators, in the order of the actuator map.
@@ -542,8 +812,17 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             "eyes_tilt" => ("joint=\"eye_l_pitch\"".to_string(), sim.rotary_kp),
             "upper_lids" => ("joint=\"lid_upper_l\"".to_string(), sim.rotary_kp),
             "lower_lids" => ("joint=\"lid_lower_l\"".to_string(), sim.rotary_kp),
-            n if n.starts_with("neck_") || n == "head_nod" => (format!("joint=\"{n}\""), sim.neck_kp),
-            n => (format!("joint=\"{n}\""), if spec.motion == Motion::Linear { sim.linear_kp } else { sim.rotary_kp }),
+            n if n.starts_with("neck_") || n == "head_nod" => {
+                (format!("joint=\"{n}\""), sim.neck_kp)
+            }
+            n => (
+                format!("joint=\"{n}\""),
+                if spec.motion == Motion::Linear {
+                    sim.linear_kp
+                } else {
+                    sim.rotary_kp
+                },
+            ),
         };
         let _ = writeln!(
             w,
@@ -558,12 +837,24 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let _ = writeln!(w, "</mujoco>");
 
     let landmarks = landmark_set(s, render, SKIN_NAME, [r_eye * 0.96, 0.0, 0.0]);
-    let landmark_json = serde_json::to_string_pretty(&landmarks)
-        .map_err(|e| MjcfError::Invalid { field: "landmarks".into(), message: e.to_string() })?;
+    let landmark_json =
+        serde_json::to_string_pretty(&landmarks).map_err(|e| MjcfError::Invalid {
+            field: "landmarks".into(),
+            message: e.to_string(),
+        })?;
     let files = vec![
-        GeneratedFile { name: format!("{MODEL_NAME}.xml"), bytes: x.into_bytes() },
-        GeneratedFile { name: format!("{MODEL_NAME}.landmarks.json"), bytes: (landmark_json + "\n").into_bytes() },
-        GeneratedFile { name: tex_name, bytes: skin_texture(desc)? },
+        GeneratedFile {
+            name: format!("{MODEL_NAME}.xml"),
+            bytes: x.into_bytes(),
+        },
+        GeneratedFile {
+            name: format!("{MODEL_NAME}.landmarks.json"),
+            bytes: (landmark_json + "\n").into_bytes(),
+        },
+        GeneratedFile {
+            name: tex_name,
+            bytes: skin_texture(desc)?,
+        },
     ];
     let mut h = Sha256::new();
     for f in &files {
@@ -572,5 +863,11 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         h.update(&f.bytes);
     }
     let model_hash = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
-    Ok(GeneratedModel { files, landmarks, physics_vertices: nphys, render_vertices: render.uv.len(), model_hash })
+    Ok(GeneratedModel {
+        files,
+        landmarks,
+        physics_vertices: nphys,
+        render_vertices: render.uv.len(),
+        model_hash,
+    })
 }

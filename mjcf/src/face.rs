@@ -102,7 +102,9 @@ impl FaceShape {
         let s = self;
         let a = u.abs();
         let v0 = s.centre_v();
-        let base_r = 1.0 - 0.85 * (a / (s.half_width_m * 1.2)).powi(2) - ((v - v0) / (s.half_height() * 1.35)).powi(2);
+        let base_r = 1.0
+            - 0.85 * (a / (s.half_width_m * 1.2)).powi(2)
+            - ((v - v0) / (s.half_height() * 1.35)).powi(2);
         let mut x = s.front_m * base_r.max(0.05).sqrt();
         let [ecu, ecv] = s.eye_centre_m;
         let ev = v - ecv;
@@ -115,7 +117,10 @@ impl FaceShape {
         let bridge_v = ecv + 0.004;
         let along = ((bridge_v - v) / (bridge_v - tip_v)).clamp(0.0, 1.0);
         let below_tip = smoothstep(tip_v, tip_v - 0.014, v);
-        let height = s.nose_height_m * (0.25 + 0.75 * along.powf(1.4)) * (1.0 - below_tip) * smoothstep(bridge_v + 0.012, bridge_v, v);
+        let height = s.nose_height_m
+            * (0.25 + 0.75 * along.powf(1.4))
+            * (1.0 - below_tip)
+            * smoothstep(bridge_v + 0.012, bridge_v, v);
         let width = 0.006 + 0.01 * along.powi(2);
         x += height * (-(u / width).powi(2)).exp();
         // Nostril wings.
@@ -163,7 +168,13 @@ pub fn grid_mesh(shape: &FaceShape, du: f64, dv: f64, snap: bool, eye_scale: f64
     // Vertex ids per grid node: [main/upper, lower] (lower only on the slit).
     let mut ids = vec![[usize::MAX; 2]; ncol * nrow];
     let cell = |k: i64, j: i64| ((j - jmin) as usize) * ncol + (k + kmax) as usize;
-    let mut mesh = FaceMesh { uv: vec![], pos: vec![], slit: vec![], border: vec![], tris: vec![] };
+    let mut mesh = FaceMesh {
+        uv: vec![],
+        pos: vec![],
+        slit: vec![],
+        border: vec![],
+        tris: vec![],
+    };
     // A node is kept if it is inside and belongs to at least one fully-inside triangle; decided
     // after triangles are formed, so first collect triangles over candidate nodes.
     let mut tri_nodes: Vec<[(i64, i64, bool); 3]> = Vec::new();
@@ -256,7 +267,12 @@ pub fn grid_mesh(shape: &FaceShape, du: f64, dv: f64, snap: bool, eye_scale: f64
             }
         }
     }
-    mesh.pos = mesh.uv.iter().zip(&mesh.slit).map(|(p, &s)| shape.lift(p[0], p[1], s)).collect();
+    mesh.pos = mesh
+        .uv
+        .iter()
+        .zip(&mesh.slit)
+        .map(|(p, &s)| shape.lift(p[0], p[1], s))
+        .collect();
     mesh
 }
 
@@ -300,18 +316,27 @@ impl FaceMesh {
     /// (weights clamped to the triangle). `slit` chooses the lip for points on the mouth slit.
     pub fn locate(&self, uv: [f64; 2], slit: SlitSide) -> BaryPoint {
         let p = [uv[0], uv[1] + 1e-7 * slit.sign()];
-        let mut best = BaryPoint { tri: 0, weights: [1.0, 0.0, 0.0] };
+        let mut best = BaryPoint {
+            tri: 0,
+            weights: [1.0, 0.0, 0.0],
+        };
         let mut best_score = f64::NEG_INFINITY;
         for (ti, t) in self.tris.iter().enumerate() {
             // Triangles on the other lip never take a point from this lip.
-            if slit != SlitSide::None && t.iter().any(|&i| self.slit[i] != SlitSide::None && self.slit[i] != slit) {
+            if slit != SlitSide::None
+                && t.iter()
+                    .any(|&i| self.slit[i] != SlitSide::None && self.slit[i] != slit)
+            {
                 continue;
             }
             let w = barycentric(p, self.uv[t[0]], self.uv[t[1]], self.uv[t[2]]);
             let score = w[0].min(w[1]).min(w[2]);
             if score > best_score {
                 best_score = score;
-                best = BaryPoint { tri: ti, weights: w };
+                best = BaryPoint {
+                    tri: ti,
+                    weights: w,
+                };
             }
         }
         let mut w = best.weights.map(|x| x.max(0.0));
@@ -319,7 +344,10 @@ impl FaceMesh {
         if sum > 0.0 {
             w = w.map(|x| x / sum);
         }
-        BaryPoint { tri: best.tri, weights: w }
+        BaryPoint {
+            tri: best.tri,
+            weights: w,
+        }
     }
 
     /// A point's position given vertex positions.
@@ -358,13 +386,21 @@ pub fn build_meshes(shape: &FaceShape) -> FaceMeshes {
         .map(|(&uv, &side)| {
             let p = physics.locate(uv, side);
             let t = physics.tris[p.tri];
-            let mut pairs: Vec<(usize, f64)> =
-                t.iter().zip(p.weights).filter(|(_, w)| *w > 1e-9).map(|(&i, w)| (i, w)).collect();
+            let mut pairs: Vec<(usize, f64)> = t
+                .iter()
+                .zip(p.weights)
+                .filter(|(_, w)| *w > 1e-9)
+                .map(|(&i, w)| (i, w))
+                .collect();
             pairs.sort_by_key(|&(i, _)| i);
             pairs
         })
         .collect();
-    FaceMeshes { physics, render, binding }
+    FaceMeshes {
+        physics,
+        render,
+        binding,
+    }
 }
 
 #[cfg(test)]
@@ -390,8 +426,16 @@ mod tests {
     fn render_mesh_is_dense_and_physics_mesh_is_coarse() {
         let d = Description::default();
         let m = build_meshes(&d.face);
-        assert!(m.render.uv.len() >= 2000, "render vertices {}", m.render.uv.len());
-        assert!(m.physics.uv.len() < 400, "physics vertices {}", m.physics.uv.len());
+        assert!(
+            m.render.uv.len() >= 2000,
+            "render vertices {}",
+            m.render.uv.len()
+        );
+        assert!(
+            m.physics.uv.len() < 400,
+            "physics vertices {}",
+            m.physics.uv.len()
+        );
         for b in &m.binding {
             let s: f64 = b.iter().map(|p| p.1).sum();
             assert!((s - 1.0).abs() < 1e-9);
@@ -402,8 +446,18 @@ mod tests {
     fn mouth_slit_edges_are_separate_vertices() {
         let d = Description::default();
         let m = build_meshes(&d.face);
-        let upper = m.render.slit.iter().filter(|&&s| s == SlitSide::Upper).count();
-        let lower = m.render.slit.iter().filter(|&&s| s == SlitSide::Lower).count();
+        let upper = m
+            .render
+            .slit
+            .iter()
+            .filter(|&&s| s == SlitSide::Upper)
+            .count();
+        let lower = m
+            .render
+            .slit
+            .iter()
+            .filter(|&&s| s == SlitSide::Lower)
+            .count();
         assert!(upper > 5 && upper == lower);
         // No triangle joins the two lips.
         for t in &m.render.tris {

@@ -69,7 +69,11 @@ pub fn landmark_params(s: &FaceShape) -> Vec<([f64; 2], SlitSide, String)> {
             }
         }
         let r = lo * 0.9;
-        out.push(([dir[0] * r, v0 + dir[1] * r], SlitSide::None, format!("jaw_{k}")));
+        out.push((
+            [dir[0] * r, v0 + dir[1] * r],
+            SlitSide::None,
+            format!("jaw_{k}"),
+        ));
     }
     let [ecu, ecv] = s.eye_centre_m;
     let [eau, eav] = s.eye_half_axes_m;
@@ -95,7 +99,11 @@ pub fn landmark_params(s: &FaceShape) -> Vec<([f64; 2], SlitSide, String)> {
     let base_v = s.nose_tip_v_m - 0.009;
     for (i, u) in [-0.012f64, -0.006, 0.0, 0.006, 0.012].iter().enumerate() {
         let lift = if u.abs() > 0.01 { 0.002 } else { 0.0 };
-        out.push(([*u, base_v + lift], SlitSide::None, format!("nose_base_{i}")));
+        out.push((
+            [*u, base_v + lift],
+            SlitSide::None,
+            format!("nose_base_{i}"),
+        ));
     }
     // Eyes: on the rim of the opening, 6 points each in iBUG order.
     let rim = |ang_deg: f64, side: f64| {
@@ -117,12 +125,29 @@ pub fn landmark_params(s: &FaceShape) -> Vec<([f64; 2], SlitSide, String)> {
     let w = s.mouth_half_width_m;
     let mv = s.mouth_v_m;
     out.push(([-w, mv], SlitSide::None, "lip_outer_0".into()));
-    for (i, (t, h)) in [(-0.6, 0.008), (-0.25, 0.010), (0.0, 0.009), (0.25, 0.010), (0.6, 0.008)].iter().enumerate() {
-        out.push(([t * w, mv + h], SlitSide::None, format!("lip_outer_{}", i + 1)));
+    for (i, (t, h)) in [
+        (-0.6, 0.008),
+        (-0.25, 0.010),
+        (0.0, 0.009),
+        (0.25, 0.010),
+        (0.6, 0.008),
+    ]
+    .iter()
+    .enumerate()
+    {
+        out.push((
+            [t * w, mv + h],
+            SlitSide::None,
+            format!("lip_outer_{}", i + 1),
+        ));
     }
     out.push(([w, mv], SlitSide::None, "lip_outer_6".into()));
     for (i, t) in [0.6, 0.3, 0.0, -0.3, -0.6].iter().enumerate() {
-        out.push(([t * w, mv - 0.010], SlitSide::None, format!("lip_outer_{}", i + 7)));
+        out.push((
+            [t * w, mv - 0.010],
+            SlitSide::None,
+            format!("lip_outer_{}", i + 7),
+        ));
     }
     // Inner lips 60-67, on the two edges of the slit.
     out.push(([-w * 0.92, mv], SlitSide::None, "lip_inner_0".into()));
@@ -137,24 +162,46 @@ pub fn landmark_params(s: &FaceShape) -> Vec<([f64; 2], SlitSide, String)> {
 }
 
 /// Builds the landmark set for a render mesh. `eye_front` is the pupil position in each eye body.
-pub fn landmark_set(shape: &FaceShape, render: &FaceMesh, skin_name: &str, eye_front_m: [f64; 3]) -> LandmarkSet {
+pub fn landmark_set(
+    shape: &FaceShape,
+    render: &FaceMesh,
+    skin_name: &str,
+    eye_front_m: [f64; 3],
+) -> LandmarkSet {
     let mut landmarks: Vec<Landmark> = landmark_params(shape)
         .into_iter()
         .enumerate()
         .map(|(index, (uv, side, name))| {
             let p = render.locate(uv, side);
             let weights = p.weights.map(|w| (w * 1e6).round() / 1e6);
-            Landmark { index, name, anchor: LandmarkAnchor::Skin { face: p.tri, weights } }
+            Landmark {
+                index,
+                name,
+                anchor: LandmarkAnchor::Skin {
+                    face: p.tri,
+                    weights,
+                },
+            }
         })
         .collect();
-    for (index, (body, name)) in [("eye_r", "pupil_right"), ("eye_l", "pupil_left")].iter().enumerate() {
+    for (index, (body, name)) in [("eye_r", "pupil_right"), ("eye_l", "pupil_left")]
+        .iter()
+        .enumerate()
+    {
         landmarks.push(Landmark {
             index: PUPIL_RIGHT + index,
             name: (*name).into(),
-            anchor: LandmarkAnchor::Body { body: (*body).into(), pos_m: eye_front_m },
+            anchor: LandmarkAnchor::Body {
+                body: (*body).into(),
+                pos_m: eye_front_m,
+            },
         });
     }
-    LandmarkSet { scheme: "ibug68+pupils".into(), skin: skin_name.into(), landmarks }
+    LandmarkSet {
+        scheme: "ibug68+pupils".into(),
+        skin: skin_name.into(),
+        landmarks,
+    }
 }
 
 /// Index of the iBUG mirror partner of each of the 70 landmarks.
@@ -190,7 +237,12 @@ mod tests {
         for i in 0..68 {
             let j = mirror_index(i);
             assert_eq!(mirror_index(j), i);
-            assert!((p[i].0[0] + p[j].0[0]).abs() < 1e-9, "{i} {:?} vs {j} {:?}", p[i].0, p[j].0);
+            assert!(
+                (p[i].0[0] + p[j].0[0]).abs() < 1e-9,
+                "{i} {:?} vs {j} {:?}",
+                p[i].0,
+                p[j].0
+            );
             assert!((p[i].0[1] - p[j].0[1]).abs() < 1e-9, "{i} vs {j}");
         }
         // Subject's right (point 0) is at negative y.

@@ -3,7 +3,14 @@
 use crate::actuators::{ACTUATOR_COUNT, actuator_by_name, neutral_command};
 
 /// The preset names, in the order of the README's contact sheet.
-pub const PRESET_NAMES: [&str; 6] = ["neutral", "smile", "surprise", "jaw_open", "brows_lowered", "gaze_left"];
+pub const PRESET_NAMES: [&str; 6] = [
+    "neutral",
+    "smile",
+    "surprise",
+    "jaw_open",
+    "brows_lowered",
+    "gaze_left",
+];
 
 /// The command of a preset, or `None` for an unknown name.
 pub fn preset(name: &str) -> Option<[f64; ACTUATOR_COUNT]> {
@@ -28,7 +35,11 @@ pub fn preset(name: &str) -> Option<[f64; ACTUATOR_COUNT]> {
             ("lower_lip_depress", 0.5),
         ],
         "jaw_open" => &[("jaw_open", 1.0)],
-        "brows_lowered" => &[("brow_lower_l", 1.0), ("brow_lower_r", 1.0), ("upper_lids", 0.25)],
+        "brows_lowered" => &[
+            ("brow_lower_l", 1.0),
+            ("brow_lower_r", 1.0),
+            ("upper_lids", 0.25),
+        ],
         "gaze_left" => &[("eyes_pan", 0.9), ("neck_yaw", 0.62)],
         _ => return None,
     };

@@ -1,6 +1,5 @@
 //! Guards that the checked-in model under `mjcf/generated/` is what its description generates.
 
-
 use facetwin_mjcf::{Description, generate};
 
 #[test]
@@ -33,5 +32,8 @@ fn generation_is_deterministic() {
 /// test process. The compile-time `env!` value would name whichever checkout last built the
 /// test binary when several checkouts share one target dir (cargo then reuses the binary).
 fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")), std::path::PathBuf::from)
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

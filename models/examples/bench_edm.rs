@@ -9,7 +9,16 @@ use facetwin_models::edm::{DiffLandmarks, Edm, EdmConfig, landmark_loss};
 use facetwin_models::embedded;
 
 fn cfg(depth: usize, width: usize, size: usize) -> EdmConfig {
-    EdmConfig { depth, width, image_size: size, expr_dims: 20, shape_dims: 20, lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 }
+    EdmConfig {
+        depth,
+        width,
+        image_size: size,
+        expr_dims: 20,
+        shape_dims: 20,
+        lambda_expression: 1e-3,
+        lambda_shape: 1e-3,
+        lambda_jaw: 1e-3,
+    }
 }
 
 fn main() {
@@ -31,7 +40,10 @@ fn main() {
         let t = Instant::now();
         let _ = model.forward(batch, &c).expression.into_data();
         let ips = 32.0 / t.elapsed().as_secs_f64();
-        println!("ResNet-{depth} width {width} at {size}x{size}: inference {per:.1} ms/image (batch 1, {:.1} images/s), {ips:.1} images/s (batch 32)", 1e3 / per);
+        println!(
+            "ResNet-{depth} width {width} at {size}x{size}: inference {per:.1} ms/image (batch 1, {:.1} images/s), {ips:.1} images/s (batch 32)",
+            1e3 / per
+        );
     }
     let c = cfg(18, 16, 64);
     let ad = device.clone().autodiff();
@@ -40,7 +52,12 @@ fn main() {
     // The optimiser `train edm` uses (the fused step on the CPU backend).
     let mut optim = facetwin_models::adam::TrainOptimizer::for_device(&ad);
     let x = Tensor::<4>::ones([32, 3, 64, 64], &ad) * 0.5;
-    let target = Tensor::<3>::ones([32, 68, 2], &ad) * 0.5 + Tensor::<3>::random([32, 68, 2], burn::tensor::Distribution::Uniform(-0.2, 0.2), &ad);
+    let target = Tensor::<3>::ones([32, 68, 2], &ad) * 0.5
+        + Tensor::<3>::random(
+            [32, 68, 2],
+            burn::tensor::Distribution::Uniform(-0.2, 0.2),
+            &ad,
+        );
     let vis = Tensor::<2>::ones([32, 68], &ad);
     let steps = 10;
     let mut t = Instant::now();
@@ -53,5 +70,9 @@ fn main() {
         let g = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(1e-3, model, g).expect("Adam step");
     }
-    println!("training ResNet-18 width 16 at 64x64, batch 32: {:.1} images/s ({:.1} steps/s)", 32.0 * steps as f64 / t.elapsed().as_secs_f64(), steps as f64 / t.elapsed().as_secs_f64());
+    println!(
+        "training ResNet-18 width 16 at 64x64, batch 32: {:.1} images/s ({:.1} steps/s)",
+        32.0 * steps as f64 / t.elapsed().as_secs_f64(),
+        steps as f64 / t.elapsed().as_secs_f64()
+    );
 }

@@ -83,7 +83,12 @@ impl FusedAdam {
     /// Errors if a parameter or gradient cannot be read back as `f32` data, or if their sizes
     /// differ; the module is consumed either way (as with burn's `step`).
     pub fn step<M: Module>(&mut self, lr: f64, module: M, grads: GradientsParams) -> Result<M> {
-        let mut mapper = Mapper { lr: lr as f32, states: &mut self.states, grads, error: None };
+        let mut mapper = Mapper {
+            lr: lr as f32,
+            states: &mut self.states,
+            grads,
+            error: None,
+        };
         let module = module.map(&mut mapper);
         match mapper.error {
             Some(e) => Err(e),
@@ -108,7 +113,11 @@ struct Mapper<'a> {
 }
 
 fn bad(what: &'static str, got: String) -> ModelsError {
-    ModelsError::BadParams { what, expected: "f32 parameter and gradient of the same size".into(), got }
+    ModelsError::BadParams {
+        what,
+        expected: "f32 parameter and gradient of the same size".into(),
+        got,
+    }
 }
 
 impl Mapper<'_> {
@@ -117,21 +126,49 @@ impl Mapper<'_> {
     /// The parameter is consumed so that its buffer is uniquely owned and `into_data` hands it
     /// over without a copy. On an error its value is gone: the caller puts zeros in its place and
     /// reports the error (the whole module is discarded then).
-    fn update<const D: usize>(&mut self, id: ParamId, tensor: Tensor<D>, grad: Tensor<D>) -> Result<Tensor<D>> {
+    fn update<const D: usize>(
+        &mut self,
+        id: ParamId,
+        tensor: Tensor<D>,
+        grad: Tensor<D>,
+    ) -> Result<Tensor<D>> {
         // The autodiff state the parameter had, put back on the updated value (as burn's own
         // optimisers do, burn-optim's ParameterContext).
-        let (device, autodiff, strategy) = (tensor.device(), tensor.is_autodiff(), tensor.gradient_checkpointing_strategy());
+        let (device, autodiff, strategy) = (
+            tensor.device(),
+            tensor.is_autodiff(),
+            tensor.gradient_checkpointing_strategy(),
+        );
         let (require_grad, distributed) = (tensor.is_require_grad(), tensor.is_distributed());
-        let g = grad.try_into_data().map_err(|e| bad("Adam gradient", format!("{e:?}")))?;
-        let g = g.as_slice::<f32>().map_err(|e| bad("Adam gradient", format!("{e:?}")))?;
-        let mut p = tensor.inner().try_into_data().map_err(|e| bad("Adam parameter", format!("{e:?}")))?;
-        let ps = p.as_mut_slice::<f32>().map_err(|e| bad("Adam parameter", format!("{e:?}")))?;
+        let g = grad
+            .try_into_data()
+            .map_err(|e| bad("Adam gradient", format!("{e:?}")))?;
+        let g = g
+            .as_slice::<f32>()
+            .map_err(|e| bad("Adam gradient", format!("{e:?}")))?;
+        let mut p = tensor
+            .inner()
+            .try_into_data()
+            .map_err(|e| bad("Adam parameter", format!("{e:?}")))?;
+        let ps = p
+            .as_mut_slice::<f32>()
+            .map_err(|e| bad("Adam parameter", format!("{e:?}")))?;
         if ps.len() != g.len() {
-            return Err(bad("Adam parameter", format!("{} values, gradient {}", ps.len(), g.len())));
+            return Err(bad(
+                "Adam parameter",
+                format!("{} values, gradient {}", ps.len(), g.len()),
+            ));
         }
-        let st = self.states.entry(id).or_insert_with(|| Moments { time: 0, m: vec![0.0; g.len()], v: vec![0.0; g.len()] });
+        let st = self.states.entry(id).or_insert_with(|| Moments {
+            time: 0,
+            m: vec![0.0; g.len()],
+            v: vec![0.0; g.len()],
+        });
         if st.m.len() != g.len() {
-            return Err(bad("Adam state", format!("{} values, gradient {}", st.m.len(), g.len())));
+            return Err(bad(
+                "Adam state",
+                format!("{} values, gradient {}", st.m.len(), g.len()),
+            ));
         }
         st.time += 1;
         // As burn's AdaptiveMomentum::transform, in f32 and in its order of operations.
@@ -139,7 +176,12 @@ impl Mapper<'_> {
         let factor = bc2 / (1.0 - BETA_1.powi(st.time));
         let eps = EPSILON * bc2;
         let (f1, f2, lr) = (1.0 - BETA_1, 1.0 - BETA_2, self.lr);
-        for (((p, m), v), &g) in ps.iter_mut().zip(st.m.iter_mut()).zip(st.v.iter_mut()).zip(g) {
+        for (((p, m), v), &g) in ps
+            .iter_mut()
+            .zip(st.m.iter_mut())
+            .zip(st.v.iter_mut())
+            .zip(g)
+        {
             *m = flush(*m * BETA_1 + g * f1);
             *v = flush(*v * BETA_2 + (g * g) * f2);
             *p -= (*m * factor) / (v.sqrt() + eps) * lr;
@@ -191,7 +233,11 @@ impl TrainOptimizer {
     /// `bench_etm`).
     pub fn for_device(device: &Device) -> Self {
         let forced_burn = std::env::var_os("FACETWIN_ADAM").is_some_and(|v| v == "burn");
-        if *device == Device::flex() && !forced_burn { Self::Fused(FusedAdam::new()) } else { Self::Burn(AdamConfig::new().init()) }
+        if *device == Device::flex() && !forced_burn {
+            Self::Fused(FusedAdam::new())
+        } else {
+            Self::Burn(AdamConfig::new().init())
+        }
     }
 
     pub fn step<M: Module>(&mut self, lr: f64, module: M, grads: GradientsParams) -> Result<M> {
@@ -213,13 +259,22 @@ mod tests {
         let c = serde_json::to_value(AdamConfig::new()).unwrap();
         assert_eq!(c["beta_1"].as_f64().map(|x| x as f32), Some(BETA_1), "{c}");
         assert_eq!(c["beta_2"].as_f64().map(|x| x as f32), Some(BETA_2), "{c}");
-        assert_eq!(c["epsilon"].as_f64().map(|x| x as f32), Some(EPSILON), "{c}");
+        assert_eq!(
+            c["epsilon"].as_f64().map(|x| x as f32),
+            Some(EPSILON),
+            "{c}"
+        );
         assert_eq!(c["amsgrad"], serde_json::json!(false), "{c}");
-        assert!(c["weight_decay"].is_null() && c["grad_clipping"].is_null(), "{c}");
+        assert!(
+            c["weight_decay"].is_null() && c["grad_clipping"].is_null(),
+            "{c}"
+        );
     }
 
     fn batch(step: usize, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-        let v: Vec<f32> = (0..rows * cols).map(|i| (((i * 7 + step * 13) % 17) as f32 / 17.0 - 0.4) * 1.5).collect();
+        let v: Vec<f32> = (0..rows * cols)
+            .map(|i| (((i * 7 + step * 13) % 17) as f32 / 17.0 - 0.4) * 1.5)
+            .collect();
         Tensor::from_data(TensorData::new(v, [rows, cols]), device)
     }
 
@@ -228,7 +283,8 @@ mod tests {
         struct Collect<'a>(&'a mut Vec<Vec<f32>>);
         impl burn::module::ModuleVisitor for Collect<'_> {
             fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-                self.0.push(p.val().into_data().try_to_vec::<f32>().unwrap());
+                self.0
+                    .push(p.val().into_data().try_to_vec::<f32>().unwrap());
             }
         }
         m.visit(&mut Collect(&mut out));
@@ -249,7 +305,9 @@ mod tests {
         let mut burn_adam = AdamConfig::new().init();
         for step in 0..8 {
             let (x, y) = (batch(step, 9, 5, &ad), batch(step + 100, 9, 3, &ad));
-            let la = (a.forward(x.clone(), false) - y.clone()).powi_scalar(2).mean();
+            let la = (a.forward(x.clone(), false) - y.clone())
+                .powi_scalar(2)
+                .mean();
             let ga = GradientsParams::from_grads(la.backward(), &a);
             a = fused.step(0.01, a, ga).unwrap();
             let lb = (b.forward(x, false) - y).powi_scalar(2).mean();
@@ -265,7 +323,11 @@ mod tests {
             }
         }
         // And the parameters did move (the comparison is not between two untouched models).
-        let moved = wa.iter().zip(&init).flat_map(|(pa, p0)| pa.iter().zip(p0).map(|(x, y)| (x - y).abs())).fold(0.0f32, f32::max);
+        let moved = wa
+            .iter()
+            .zip(&init)
+            .flat_map(|(pa, p0)| pa.iter().zip(p0).map(|(x, y)| (x - y).abs()))
+            .fold(0.0f32, f32::max);
         assert!(moved > 0.01, "parameters moved by at most {moved}");
     }
 
@@ -276,7 +338,9 @@ mod tests {
         let mut m = Mlp::new(&[4, 8, 2], &ad);
         let mut opt = FusedAdam::new();
         for step in 0..3 {
-            let l = (m.forward(batch(step, 6, 4, &ad), false) - batch(step, 6, 2, &ad)).powi_scalar(2).mean();
+            let l = (m.forward(batch(step, 6, 4, &ad), false) - batch(step, 6, 2, &ad))
+                .powi_scalar(2)
+                .mean();
             let g = GradientsParams::from_grads(l.backward(), &m);
             assert_eq!(g.len(), 4, "step {step}: every parameter has a gradient");
             m = opt.step(1e-3, m, g).unwrap();

@@ -62,7 +62,11 @@ pub struct BasicBlock {
 }
 
 fn conv(cin: usize, cout: usize, k: usize, stride: usize, device: &Device) -> Conv2d {
-    Conv2dConfig::new([cin, cout], [k, k]).with_stride([stride, stride]).with_padding(PaddingConfig2d::Explicit(k / 2, k / 2, k / 2, k / 2)).with_bias(false).init(device)
+    Conv2dConfig::new([cin, cout], [k, k])
+        .with_stride([stride, stride])
+        .with_padding(PaddingConfig2d::Explicit(k / 2, k / 2, k / 2, k / 2))
+        .with_bias(false)
+        .init(device)
 }
 
 impl BasicBlock {
@@ -79,7 +83,9 @@ impl BasicBlock {
         }
     }
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.relu.forward(self.bn1.forward(self.conv1.forward(x.clone())));
+        let y = self
+            .relu
+            .forward(self.bn1.forward(self.conv1.forward(x.clone())));
         let y = self.bn2.forward(self.conv2.forward(y));
         let skip = match (&self.down, &self.down_bn) {
             (Some(d), Some(b)) => b.forward(d.forward(x)),
@@ -119,7 +125,9 @@ impl Bottleneck {
         }
     }
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.relu.forward(self.bn1.forward(self.conv1.forward(x.clone())));
+        let y = self
+            .relu
+            .forward(self.bn1.forward(self.conv1.forward(x.clone())));
         let y = self.relu.forward(self.bn2.forward(self.conv2.forward(y)));
         let y = self.bn3.forward(self.conv3.forward(y));
         let skip = match (&self.down, &self.down_bn) {
@@ -179,7 +187,10 @@ impl Edm {
         Self {
             stem: conv(3, w, 7, 2, device),
             stem_bn: BatchNormConfig::new(w).init(device),
-            stem_pool: MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(),
+            stem_pool: MaxPool2dConfig::new([3, 3])
+                .with_strides([2, 2])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .init(),
             basic,
             bottleneck: bottle,
             pool: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
@@ -191,7 +202,10 @@ impl Edm {
     /// `images`: `[B, 3, H, W]`, values in `[0, 1]`.
     pub fn forward(&self, images: Tensor<4>, cfg: &EdmConfig) -> EdmOutput {
         let x = (images - 0.5) * 4.0;
-        let mut x = self.stem_pool.forward(self.relu.forward(self.stem_bn.forward(self.stem.forward(x))));
+        let mut x = self.stem_pool.forward(
+            self.relu
+                .forward(self.stem_bn.forward(self.stem.forward(x))),
+        );
         for b in &self.basic {
             x = b.forward(x);
         }
@@ -257,7 +271,8 @@ impl DiffLandmarks {
         }
         // The jaw's rest position, as the fit takes it (`Fitter::new`): fixed joints, or FLAME's
         // regressor on the zero-shape mesh.
-        let jaw_rest = model.joint_rest(&model.shaped(&model.zero_params()))[crate::head::JOINT_JAW];
+        let jaw_rest =
+            model.joint_rest(&model.shaped(&model.zero_params()))[crate::head::JOINT_JAW];
         let hinge = [jaw_rest.x, jaw_rest.z];
         Self {
             base: Tensor::from_data(TensorData::new(base, [1, EDM_LANDMARKS * 3]), device),
@@ -271,9 +286,13 @@ impl DiffLandmarks {
     /// Projected landmarks `[B, 68, 2]` (metres, orthographic: `u = y`, `v = -z`).
     pub fn project(&self, expression: Tensor<2>, pose: Tensor<2>, shape: Tensor<2>) -> Tensor<3> {
         let [b, _] = expression.dims();
-        let x3 = self.base.clone() + shape.matmul(self.shape_rows.clone().transpose()) + expression.matmul(self.expr_rows.clone().transpose());
+        let x3 = self.base.clone()
+            + shape.matmul(self.shape_rows.clone().transpose())
+            + expression.matmul(self.expr_rows.clone().transpose());
         let x3: Tensor<3> = x3.reshape([b, EDM_LANDMARKS, 3]);
-        let comp = |t: &Tensor<3>, k: usize| -> Tensor<2> { t.clone().narrow(2, k, 1).reshape([b, EDM_LANDMARKS]) };
+        let comp = |t: &Tensor<3>, k: usize| -> Tensor<2> {
+            t.clone().narrow(2, k, 1).reshape([b, EDM_LANDMARKS])
+        };
         let (x, y, z) = (comp(&x3, 0), comp(&x3, 1), comp(&x3, 2));
         // Jaw: rotation about +y through the hinge, blended by the skinning weight.
         let th = pose.clone().narrow(1, 3, 1);
@@ -289,7 +308,11 @@ impl DiffLandmarks {
         let aa = pose.narrow(1, 0, 3);
         let th = (aa.clone().powi_scalar(2).sum_dim(1) + 1e-10).sqrt();
         let k = aa / th.clone();
-        let (kx, ky, kz) = (k.clone().narrow(1, 0, 1), k.clone().narrow(1, 1, 1), k.narrow(1, 2, 1));
+        let (kx, ky, kz) = (
+            k.clone().narrow(1, 0, 1),
+            k.clone().narrow(1, 1, 1),
+            k.narrow(1, 2, 1),
+        );
         let (st, ct) = (th.clone().sin(), th.cos());
         let vt = ct.clone().neg() + 1.0;
         // R = I + sinθ K + (1 − cosθ) K², rows 1 and 2 (y and z) are all the projection needs.
@@ -307,7 +330,13 @@ impl DiffLandmarks {
 
 /// The landmark loss of a batch and its `L_ldk` part: `(total, L_ldk)`.
 /// `target`: `[B, 68, 2]` in image units (pixels / image size); `visible`: `[B, 68]` (0/1).
-pub fn landmark_loss(out: &EdmOutput, lm: &DiffLandmarks, target: Tensor<3>, visible: Tensor<2>, cfg: &EdmConfig) -> (Tensor<1>, Tensor<1>) {
+pub fn landmark_loss(
+    out: &EdmOutput,
+    lm: &DiffLandmarks,
+    target: Tensor<3>,
+    visible: Tensor<2>,
+    cfg: &EdmConfig,
+) -> (Tensor<1>, Tensor<1>) {
     let p = lm.project(out.expression.clone(), out.pose.clone(), out.shape.clone());
     let [b, n, _] = p.dims();
     let w: Tensor<3> = visible.reshape([b, n, 1]);
@@ -317,17 +346,34 @@ pub fn landmark_loss(out: &EdmOutput, lm: &DiffLandmarks, target: Tensor<3>, vis
     let pc = p - pbar;
     let tc = target.clone() - tbar.clone();
     let num = (pc.clone() * tc * w.clone()).sum_dim(1).sum_dim(2);
-    let den = (pc.clone().powi_scalar(2) * w.clone()).sum_dim(1).sum_dim(2) + 1e-9;
+    let den = (pc.clone().powi_scalar(2) * w.clone())
+        .sum_dim(1)
+        .sum_dim(2)
+        + 1e-9;
     let scale = num / den; // [B,1,1]
     let aligned = pc * scale.clone() + tbar.clone();
     let l1 = ((aligned - target).abs() * w).sum_dim(1).sum_dim(2) / (wsum.clone() * 2.0);
     let ldk: Tensor<1> = l1.mean().reshape([1]);
     // Camera head learns the best-fit camera (detached): log scale and the translation of the
     // model origin.
-    let cam_target = Tensor::cat(vec![scale.clone().clamp_min(1e-6).log().reshape([b, 1]), tbar.reshape([b, 2])], 1).detach();
+    let cam_target = Tensor::cat(
+        vec![
+            scale.clone().clamp_min(1e-6).log().reshape([b, 1]),
+            tbar.reshape([b, 2]),
+        ],
+        1,
+    )
+    .detach();
     let cam = (out.camera.clone() - cam_target).abs().mean().reshape([1]);
     let prior = out.expression.clone().powi_scalar(2).mean().reshape([1]) * cfg.lambda_expression
         + out.shape.clone().powi_scalar(2).mean().reshape([1]) * cfg.lambda_shape
-        + out.pose.clone().narrow(1, 3, 1).powi_scalar(2).mean().reshape([1]) * cfg.lambda_jaw;
+        + out
+            .pose
+            .clone()
+            .narrow(1, 3, 1)
+            .powi_scalar(2)
+            .mean()
+            .reshape([1])
+            * cfg.lambda_jaw;
     (ldk.clone() + prior + cam * 0.1, ldk)
 }

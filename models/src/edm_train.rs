@@ -109,28 +109,76 @@ fn batch(data: &TrainData, idx: &[usize], device: &Device) -> (Tensor<4>, Tensor
     )
 }
 
-
 /// The supervised loss of the batch `idx` (module docs).
-fn supervised_loss(out: &EdmOutput, truth: &Truth, idx: &[usize], cfg: &EdmConfig, device: &Device) -> Tensor<1> {
-    let rows = |v: &[f32], d: usize| crate::etm::tensor(idx.iter().map(|&i| &v[i * d..(i + 1) * d]), device);
-    let e = (out.expression.clone() - rows(&truth.expression, cfg.expr_dims)).powi_scalar(2).mean();
-    let m = (out.shape.clone() - rows(&truth.shape, cfg.shape_dims)).powi_scalar(2).mean();
-    let jaw = (out.pose.clone().narrow(1, 3, 1) - rows(&truth.jaw_rad, 1)).powi_scalar(2).mean();
+fn supervised_loss(
+    out: &EdmOutput,
+    truth: &Truth,
+    idx: &[usize],
+    cfg: &EdmConfig,
+    device: &Device,
+) -> Tensor<1> {
+    let rows = |v: &[f32], d: usize| {
+        crate::etm::tensor(idx.iter().map(|&i| &v[i * d..(i + 1) * d]), device)
+    };
+    let e = (out.expression.clone() - rows(&truth.expression, cfg.expr_dims))
+        .powi_scalar(2)
+        .mean();
+    let m = (out.shape.clone() - rows(&truth.shape, cfg.shape_dims))
+        .powi_scalar(2)
+        .mean();
+    let jaw = (out.pose.clone().narrow(1, 3, 1) - rows(&truth.jaw_rad, 1))
+        .powi_scalar(2)
+        .mean();
     (e + m + jaw).reshape([1])
 }
 
 fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
     let px = 3 * data.size * data.size;
-    if data.n == 0 || data.images.len() != data.n * px || data.landmarks.len() != data.n * EDM_LANDMARKS * 2 || data.visible.len() != data.n * EDM_LANDMARKS {
-        return Err(ModelsError::BadParams { what: "training data", expected: format!("N × (3·{0}·{0}) image values, N × 68 × 2 landmarks, N × 68 flags", data.size), got: format!("N = {}, {} / {} / {}", data.n, data.images.len(), data.landmarks.len(), data.visible.len()) });
+    if data.n == 0
+        || data.images.len() != data.n * px
+        || data.landmarks.len() != data.n * EDM_LANDMARKS * 2
+        || data.visible.len() != data.n * EDM_LANDMARKS
+    {
+        return Err(ModelsError::BadParams {
+            what: "training data",
+            expected: format!(
+                "N × (3·{0}·{0}) image values, N × 68 × 2 landmarks, N × 68 flags",
+                data.size
+            ),
+            got: format!(
+                "N = {}, {} / {} / {}",
+                data.n,
+                data.images.len(),
+                data.landmarks.len(),
+                data.visible.len()
+            ),
+        });
     }
     if data.size != cfg.image_size {
-        return Err(ModelsError::BadParams { what: "image size", expected: cfg.image_size.to_string(), got: data.size.to_string() });
+        return Err(ModelsError::BadParams {
+            what: "image size",
+            expected: cfg.image_size.to_string(),
+            got: data.size.to_string(),
+        });
     }
     if let Some(t) = &data.truth
-        && (t.expression.len() != data.n * cfg.expr_dims || t.shape.len() != data.n * cfg.shape_dims || t.jaw_rad.len() != data.n)
+        && (t.expression.len() != data.n * cfg.expr_dims
+            || t.shape.len() != data.n * cfg.shape_dims
+            || t.jaw_rad.len() != data.n)
     {
-        return Err(ModelsError::BadParams { what: "true parameters", expected: format!("N × {} expression, N × {} shape, N jaw values (N = {})", cfg.expr_dims, cfg.shape_dims, data.n), got: format!("{} / {} / {}", t.expression.len(), t.shape.len(), t.jaw_rad.len()) });
+        return Err(ModelsError::BadParams {
+            what: "true parameters",
+            expected: format!(
+                "N × {} expression, N × {} shape, N jaw values (N = {})",
+                cfg.expr_dims, cfg.shape_dims, data.n
+            ),
+            got: format!(
+                "{} / {} / {}",
+                t.expression.len(),
+                t.shape.len(),
+                t.jaw_rad.len()
+            ),
+        });
     }
     check_depth(cfg)
 }
@@ -138,13 +186,24 @@ fn check(data: &TrainData, cfg: &EdmConfig) -> Result<()> {
 /// `Edm::new` builds ResNet-18 for any depth it does not know: training and loading refuse them.
 fn check_depth(cfg: &EdmConfig) -> Result<()> {
     if ![18, 34, 50].contains(&cfg.depth) {
-        return Err(ModelsError::BadParams { what: "ResNet depth", expected: "18, 34 or 50".into(), got: cfg.depth.to_string() });
+        return Err(ModelsError::BadParams {
+            what: "ResNet depth",
+            expected: "18, 34 or 50".into(),
+            got: cfg.depth.to_string(),
+        });
     }
     Ok(())
 }
 
 /// Trains an EDM; calls `on_epoch` after every epoch (and `on_batch` with the images done so far).
-pub fn train(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&EpochReport)) -> Result<(Edm, Vec<EpochReport>)> {
+pub fn train(
+    cfg: &EdmConfig,
+    head: &HeadModel,
+    data: &TrainData,
+    opts: &TrainOptions,
+    on_batch: impl FnMut(usize),
+    mut on_epoch: impl FnMut(&EpochReport),
+) -> Result<(Edm, Vec<EpochReport>)> {
     train_from(cfg, head, data, opts, None, on_batch, |history, _| {
         if let Some(r) = history.last() {
             on_epoch(r);
@@ -164,15 +223,31 @@ pub struct Checkpoint {
 /// of the remaining ones is the same as in an uninterrupted run, Adam's moments start afresh),
 /// calling `on_epoch` after each epoch with the reports so far (the checkpoint's included) and
 /// the weights, e.g. to save a checkpoint; an error from it stops the training.
-pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &TrainOptions, start: Option<Checkpoint>, mut on_batch: impl FnMut(usize), mut on_epoch: impl FnMut(&[EpochReport], &Edm) -> Result<()>) -> Result<(Edm, Vec<EpochReport>)> {
+pub fn train_from(
+    cfg: &EdmConfig,
+    head: &HeadModel,
+    data: &TrainData,
+    opts: &TrainOptions,
+    start: Option<Checkpoint>,
+    mut on_batch: impl FnMut(usize),
+    mut on_epoch: impl FnMut(&[EpochReport], &Edm) -> Result<()>,
+) -> Result<(Edm, Vec<EpochReport>)> {
     check(data, cfg)?;
     let w = opts.supervised;
     let truth = if w == 0.0 {
         None
     } else if !(w.is_finite() && w > 0.0) {
-        return Err(ModelsError::BadParams { what: "supervised weight", expected: "finite, >= 0".into(), got: w.to_string() });
+        return Err(ModelsError::BadParams {
+            what: "supervised weight",
+            expected: "finite, >= 0".into(),
+            got: w.to_string(),
+        });
     } else {
-        let t = data.truth.as_ref().ok_or_else(|| ModelsError::BadParams { what: "supervised training", expected: "faces with their true parameters (`faces generate`)".into(), got: "images without them".into() })?;
+        let t = data.truth.as_ref().ok_or_else(|| ModelsError::BadParams {
+            what: "supervised training",
+            expected: "faces with their true parameters (`faces generate`)".into(),
+            got: "images without them".into(),
+        })?;
         Some(t)
     };
     let device = compute_device();
@@ -187,12 +262,17 @@ pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &Tr
     // The fused Adam step on the CPU backend, burn's Adam elsewhere (crate::adam).
     let mut optim = crate::adam::TrainOptimizer::for_device(&ad);
     let order = crate::etm::permutation(data.n, opts.seed);
-    let n_val = ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
+    let n_val =
+        ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
     let (val, tr) = order.split_at(n_val);
     let mut done = 0;
     for epoch in history.len()..opts.epochs {
         let t0 = Instant::now();
-        let ep_order: Vec<usize> = crate::etm::permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1)).into_iter().map(|k| tr[k]).collect();
+        let ep_order: Vec<usize> =
+            crate::etm::permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1))
+                .into_iter()
+                .map(|k| tr[k])
+                .collect();
         let (mut sum_loss, mut sum_ldk, mut batches) = (0.0, 0.0, 0usize);
         for chunk in ep_order.chunks(opts.batch.max(1)) {
             let (x, t, v) = batch(data, chunk, &ad);
@@ -213,7 +293,9 @@ pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &Tr
         }
         let secs = t0.elapsed().as_secs_f64();
         let valid = model.valid();
-        let val_ldk = if val.is_empty() { None } else {
+        let val_ldk = if val.is_empty() {
+            None
+        } else {
             let mut s = 0.0;
             let mut k = 0;
             for chunk in val.chunks(64) {
@@ -224,7 +306,13 @@ pub fn train_from(cfg: &EdmConfig, head: &HeadModel, data: &TrainData, opts: &Tr
             }
             Some(s / k as f64)
         };
-        let r = EpochReport { epoch, train_loss: sum_loss / batches.max(1) as f64, train_ldk: sum_ldk / batches.max(1) as f64, val_ldk, images_per_sec: tr.len() as f64 / secs.max(1e-9) };
+        let r = EpochReport {
+            epoch,
+            train_loss: sum_loss / batches.max(1) as f64,
+            train_ldk: sum_ldk / batches.max(1) as f64,
+            val_ldk,
+            images_per_sec: tr.len() as f64 / secs.max(1e-9),
+        };
         history.push(r);
         on_epoch(&history, &valid)?;
     }
@@ -238,9 +326,15 @@ pub fn save(model: &Edm, saved: &SavedConfig, dir: &Path) -> Result<()> {
     let (weights, weights_tmp) = (dir.join("edm.safetensors"), dir.join("edm.safetensors.tmp"));
     let _ = std::fs::remove_file(&weights_tmp);
     let mut store = SafetensorsStore::from_file(&weights_tmp);
-    model.save_into(&mut store).map_err(|e| ModelsError::Npy { path: weights_tmp.display().to_string(), what: format!("cannot save weights: {e}") })?;
+    model.save_into(&mut store).map_err(|e| ModelsError::Npy {
+        path: weights_tmp.display().to_string(),
+        what: format!("cannot save weights: {e}"),
+    })?;
     let (cfg, cfg_tmp) = (dir.join("config.json"), dir.join("config.json.tmp"));
-    let text = serde_json::to_string_pretty(saved).map_err(|e| ModelsError::Npy { path: cfg.display().to_string(), what: e.to_string() })?;
+    let text = serde_json::to_string_pretty(saved).map_err(|e| ModelsError::Npy {
+        path: cfg.display().to_string(),
+        what: e.to_string(),
+    })?;
     std::fs::write(&cfg_tmp, text).map_err(|e| ModelsError::io(&cfg_tmp, e))?;
     std::fs::rename(&weights_tmp, &weights).map_err(|e| ModelsError::io(&weights, e))?;
     std::fs::rename(&cfg_tmp, &cfg).map_err(|e| ModelsError::io(&cfg, e))?;
@@ -251,13 +345,19 @@ pub fn save(model: &Edm, saved: &SavedConfig, dir: &Path) -> Result<()> {
 pub fn load(dir: &Path) -> Result<(Edm, SavedConfig)> {
     let cfg_path = dir.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| ModelsError::io(&cfg_path, e))?;
-    let saved: SavedConfig = serde_json::from_str(&text).map_err(|e| ModelsError::Npy { path: cfg_path.display().to_string(), what: format!("not an EDM config: {e}") })?;
+    let saved: SavedConfig = serde_json::from_str(&text).map_err(|e| ModelsError::Npy {
+        path: cfg_path.display().to_string(),
+        what: format!("not an EDM config: {e}"),
+    })?;
     check_depth(&saved.edm)?;
     let device = compute_device();
     let mut model = Edm::new(&saved.edm, &device);
     let weights = dir.join("edm.safetensors");
     let mut store = SafetensorsStore::from_file(&weights);
-    model.load_from(&mut store).map_err(|e| ModelsError::Npy { path: weights.display().to_string(), what: format!("cannot load weights: {e}") })?;
+    model.load_from(&mut store).map_err(|e| ModelsError::Npy {
+        path: weights.display().to_string(),
+        what: format!("cannot load weights: {e}"),
+    })?;
     Ok((model, saved))
 }
 
@@ -274,31 +374,84 @@ pub struct Prediction {
 fn rows(t: Tensor<2>) -> Vec<Vec<f64>> {
     let [b, d] = t.dims();
     let v: Vec<f32> = t.into_data().try_to_vec().unwrap_or_default();
-    (0..b).map(|i| v[i * d..(i + 1) * d].iter().map(|x| f64::from(*x)).collect()).collect()
+    (0..b)
+        .map(|i| {
+            v[i * d..(i + 1) * d]
+                .iter()
+                .map(|x| f64::from(*x))
+                .collect()
+        })
+        .collect()
 }
 
 /// Runs the EDM on `images` (`N × 3 × H × W` in `[0, 1]`).
-pub fn infer(model: &Edm, cfg: &EdmConfig, head: &HeadModel, images: &[f32], n: usize) -> Result<Vec<Prediction>> {
+pub fn infer(
+    model: &Edm,
+    cfg: &EdmConfig,
+    head: &HeadModel,
+    images: &[f32],
+    n: usize,
+) -> Result<Vec<Prediction>> {
     let device = compute_device();
     let px = 3 * cfg.image_size * cfg.image_size;
     if images.len() != n * px {
-        return Err(ModelsError::BadParams { what: "images", expected: format!("{n} × {px} values"), got: images.len().to_string() });
+        return Err(ModelsError::BadParams {
+            what: "images",
+            expected: format!("{n} × {px} values"),
+            got: images.len().to_string(),
+        });
     }
     let lm = DiffLandmarks::new(head, &device);
     let mut out = Vec::with_capacity(n);
     for start in (0..n).step_by(32) {
         let b = (n - start).min(32);
-        let x = Tensor::<4>::from_data(TensorData::new(images[start * px..(start + b) * px].to_vec(), [b, 3, cfg.image_size, cfg.image_size]), &device);
+        let x = Tensor::<4>::from_data(
+            TensorData::new(
+                images[start * px..(start + b) * px].to_vec(),
+                [b, 3, cfg.image_size, cfg.image_size],
+            ),
+            &device,
+        );
         let o: EdmOutput = model.forward(x, cfg);
         let p = lm.project(o.expression.clone(), o.pose.clone(), o.shape.clone());
         let pts: Vec<f32> = p.into_data().try_to_vec().unwrap_or_default();
-        let (e, ps, s, cam) = (rows(o.expression), rows(o.pose), rows(o.shape), rows(o.camera));
+        let (e, ps, s, cam) = (
+            rows(o.expression),
+            rows(o.pose),
+            rows(o.shape),
+            rows(o.camera),
+        );
         for i in 0..b {
-            let q: Vec<[f64; 2]> = (0..EDM_LANDMARKS).map(|k| [f64::from(pts[(i * EDM_LANDMARKS + k) * 2]), f64::from(pts[(i * EDM_LANDMARKS + k) * 2 + 1])]).collect();
-            let c = q.iter().fold([0.0, 0.0], |a, v| [a[0] + v[0] / EDM_LANDMARKS as f64, a[1] + v[1] / EDM_LANDMARKS as f64]);
+            let q: Vec<[f64; 2]> = (0..EDM_LANDMARKS)
+                .map(|k| {
+                    [
+                        f64::from(pts[(i * EDM_LANDMARKS + k) * 2]),
+                        f64::from(pts[(i * EDM_LANDMARKS + k) * 2 + 1]),
+                    ]
+                })
+                .collect();
+            let c = q.iter().fold([0.0, 0.0], |a, v| {
+                [
+                    a[0] + v[0] / EDM_LANDMARKS as f64,
+                    a[1] + v[1] / EDM_LANDMARKS as f64,
+                ]
+            });
             let scale = cam[i][0].exp();
-            let landmarks = q.iter().map(|v| [scale * (v[0] - c[0]) + cam[i][1], scale * (v[1] - c[1]) + cam[i][2]]).collect();
-            out.push(Prediction { expression: e[i].clone(), pose: ps[i].clone(), shape: s[i].clone(), landmarks });
+            let landmarks = q
+                .iter()
+                .map(|v| {
+                    [
+                        scale * (v[0] - c[0]) + cam[i][1],
+                        scale * (v[1] - c[1]) + cam[i][2],
+                    ]
+                })
+                .collect();
+            out.push(Prediction {
+                expression: e[i].clone(),
+                pose: ps[i].clone(),
+                shape: s[i].clone(),
+                landmarks,
+            });
         }
     }
     Ok(out)

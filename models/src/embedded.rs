@@ -19,7 +19,10 @@ use facetwin_mjcf::face::{FaceMesh, SlitSide, build_meshes};
 use facetwin_mjcf::landmarks::{LANDMARK_COUNT, PUPIL_RIGHT, landmark_set};
 use nalgebra::DMatrix;
 
-use crate::head::{HeadModel, JOINT_EYE_LEFT, JOINT_EYE_RIGHT, JOINT_JAW, JOINT_NECK, JointSource, LandmarkEmbedding};
+use crate::head::{
+    HeadModel, JOINT_EYE_LEFT, JOINT_EYE_RIGHT, JOINT_JAW, JOINT_NECK, JointSource,
+    LandmarkEmbedding,
+};
 
 /// The action units of the expression basis, in order.
 pub const ACTION_UNITS: [(&str, &str); 20] = [
@@ -50,7 +53,18 @@ pub fn au_index(name: &str) -> Option<usize> {
     ACTION_UNITS.iter().position(|(n, _)| *n == name)
 }
 
-pub const NAMED_SHAPES: [&str; 10] = ["face_width", "face_length", "face_depth", "nose", "jaw", "cheeks", "eye_spacing", "lips", "brow_ridge", "chin"];
+pub const NAMED_SHAPES: [&str; 10] = [
+    "face_width",
+    "face_length",
+    "face_depth",
+    "nose",
+    "jaw",
+    "cheeks",
+    "eye_spacing",
+    "lips",
+    "brow_ridge",
+    "chin",
+];
 const RANDOM_SHAPES: usize = 10;
 /// RMS displacement per vertex of one unit of a shape component.
 pub const SHAPE_UNIT_RMS_M: f64 = 0.002;
@@ -111,7 +125,10 @@ pub fn from_description(desc: &Description) -> HeadModel {
     let meshes = build_meshes(shape);
     let mesh = meshes.render;
     let n = mesh.pos.len();
-    let geo = Geo { mesh: &mesh, mouth_v: shape.mouth_v_m };
+    let geo = Geo {
+        mesh: &mesh,
+        mouth_v: shape.mouth_v_m,
+    };
     let mouth_v = shape.mouth_v_m;
     let mw = shape.mouth_half_width_m;
     let [ecu, ecv] = shape.eye_centre_m;
@@ -145,7 +162,11 @@ pub fn from_description(desc: &Description) -> HeadModel {
                     "face_width" => [0.0, 0.06 * p[1], 0.0],
                     "face_length" => [0.0, 0.0, 0.06 * p[2]],
                     "face_depth" => [0.06 * (p[0] - xs), 0.0, 0.0],
-                    "nose" => [0.004 * geo.g2(i, 0.0, shape.nose_tip_v_m + 0.01, 0.01, 0.02), 0.0, 0.0],
+                    "nose" => [
+                        0.004 * geo.g2(i, 0.0, shape.nose_tip_v_m + 0.01, 0.01, 0.02),
+                        0.0,
+                        0.0,
+                    ],
                     "jaw" => [0.0, 0.08 * p[1] * lower(i), 0.0],
                     "cheeks" => [0.003 * geo.g(i, 0.04, -0.015, 0.015), 0.0, 0.0],
                     "eye_spacing" => [0.0, s * 0.003 * geo.g(i, ecu, ecv, 0.014), 0.0],
@@ -216,7 +237,11 @@ pub fn from_description(desc: &Description) -> HeadModel {
                     let w = geo.g(i, 0.024, brow_z - 0.002, 0.012);
                     [0.0, -s * 0.003 * w, -0.005 * w]
                 }
-                "AU5" => [0.0, 0.0, 0.002 * geo.g2(i, ecu, eye_top + 0.002, 0.012, 0.004)],
+                "AU5" => [
+                    0.0,
+                    0.0,
+                    0.002 * geo.g2(i, ecu, eye_top + 0.002, 0.012, 0.004),
+                ],
                 "AU6" => {
                     let w = geo.g(i, 0.036, eye_bottom - 0.01, 0.012);
                     [0.001 * w, 0.0, 0.004 * w]
@@ -228,14 +253,26 @@ pub fn from_description(desc: &Description) -> HeadModel {
                     let corners = geo.g2(i, ecu, ecv, 0.02, 0.006) * (dy / 0.014).clamp(-1.0, 1.0);
                     [0.0, -s * 0.0015 * corners, 0.002 * lower_rim]
                 }
-                "AU9" => [0.0, 0.0, 0.003 * geo.g(i, 0.01, shape.nose_tip_v_m + 0.012, 0.009)],
-                "AU10" => [0.0, 0.0, 0.004 * up * geo.g2(i, 0.008, mouth_v + 0.006, 0.014, 0.01)],
+                "AU9" => [
+                    0.0,
+                    0.0,
+                    0.003 * geo.g(i, 0.01, shape.nose_tip_v_m + 0.012, 0.009),
+                ],
+                "AU10" => [
+                    0.0,
+                    0.0,
+                    0.004 * up * geo.g2(i, 0.008, mouth_v + 0.006, 0.014, 0.01),
+                ],
                 "AU12" => {
                     let w = geo.g(i, mw, mouth_v, 0.011);
                     [-0.002 * w, s * 0.004 * w, 0.005 * w]
                 }
                 "AU15" => [0.0, 0.0, -0.005 * geo.g(i, mw, mouth_v - 0.002, 0.011)],
-                "AU16" => [0.0, 0.0, -0.004 * down * geo.g2(i, 0.008, mouth_v - 0.006, 0.014, 0.01)],
+                "AU16" => [
+                    0.0,
+                    0.0,
+                    -0.004 * down * geo.g2(i, 0.008, mouth_v - 0.006, 0.014, 0.01),
+                ],
                 "AU17" => {
                     let w = geo.g(i, 0.0, shape.chin_m + 0.03, 0.014);
                     [0.002 * w, 0.0, 0.004 * w]
@@ -264,7 +301,11 @@ pub fn from_description(desc: &Description) -> HeadModel {
                 "AU26" => [0.0, 0.0, -0.003 * jaw_w[i]],
                 "AU27" => {
                     let w = geo.g2(i, 0.0, mouth_v, 0.03, 0.012);
-                    [0.0, -s * 0.004 * geo.g(i, mw, mouth_v, 0.011), (0.002 * up - 0.004 * down) * w]
+                    [
+                        0.0,
+                        -s * 0.004 * geo.g(i, mw, mouth_v, 0.011),
+                        (0.002 * up - 0.004 * down) * w,
+                    ]
                 }
                 "AU43" => {
                     // Both lids close: the upper rim comes down most, the lower one rises a little,
@@ -285,8 +326,20 @@ pub fn from_description(desc: &Description) -> HeadModel {
     // Joints (FLAME's five): global at the head origin, neck below it, jaw on the hinge, eyes.
     let eye_x = shape.depth(ecu, ecv) - desc.mechanics.eyeball_inset_m;
     let hinge = desc.mechanics.jaw_hinge_m;
-    let joints = vec![[0.0, 0.0, 0.0], [-0.03, 0.0, shape.chin_m - 0.01], [hinge[0], 0.0, hinge[1]], [eye_x, ecu, ecv], [eye_x, -ecu, ecv]];
-    let parents = vec![None, Some(0), Some(JOINT_NECK), Some(JOINT_NECK), Some(JOINT_NECK)];
+    let joints = vec![
+        [0.0, 0.0, 0.0],
+        [-0.03, 0.0, shape.chin_m - 0.01],
+        [hinge[0], 0.0, hinge[1]],
+        [eye_x, ecu, ecv],
+        [eye_x, -ecu, ecv],
+    ];
+    let parents = vec![
+        None,
+        Some(0),
+        Some(JOINT_NECK),
+        Some(JOINT_NECK),
+        Some(JOINT_NECK),
+    ];
     let mut weights = DMatrix::zeros(n, 5);
     for i in 0..n {
         weights[(i, JOINT_JAW)] = jaw_w[i];
@@ -294,19 +347,35 @@ pub fn from_description(desc: &Description) -> HeadModel {
     }
 
     // Landmarks: the twin's own embedding; pupils on the eye joints.
-    let set = landmark_set(shape, &mesh, "skin", [desc.mechanics.eyeball_radius_m, 0.0, 0.0]);
+    let set = landmark_set(
+        shape,
+        &mesh,
+        "skin",
+        [desc.mechanics.eyeball_radius_m, 0.0, 0.0],
+    );
     let mut landmarks: Vec<LandmarkEmbedding> = set
         .landmarks
         .iter()
         .map(|l| match &l.anchor {
-            facetwin_mjcf::landmarks::LandmarkAnchor::Skin { face, weights } => LandmarkEmbedding::Mesh { face: *face, weights: *weights },
+            facetwin_mjcf::landmarks::LandmarkAnchor::Skin { face, weights } => {
+                LandmarkEmbedding::Mesh {
+                    face: *face,
+                    weights: *weights,
+                }
+            }
             facetwin_mjcf::landmarks::LandmarkAnchor::Body { .. } => LandmarkEmbedding::Missing,
         })
         .collect();
     landmarks.resize(LANDMARK_COUNT, LandmarkEmbedding::Missing);
     let pupil = [desc.mechanics.eyeball_radius_m, 0.0, 0.0];
-    landmarks[PUPIL_RIGHT] = LandmarkEmbedding::Joint { joint: JOINT_EYE_RIGHT, offset_m: pupil };
-    landmarks[PUPIL_RIGHT + 1] = LandmarkEmbedding::Joint { joint: JOINT_EYE_LEFT, offset_m: pupil };
+    landmarks[PUPIL_RIGHT] = LandmarkEmbedding::Joint {
+        joint: JOINT_EYE_RIGHT,
+        offset_m: pupil,
+    };
+    landmarks[PUPIL_RIGHT + 1] = LandmarkEmbedding::Joint {
+        joint: JOINT_EYE_LEFT,
+        offset_m: pupil,
+    };
 
     HeadModel {
         name: format!("facetwin-embedded ({})", desc.robot_id),

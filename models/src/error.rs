@@ -17,10 +17,19 @@ pub enum ModelsError {
     Npy { path: String, what: String },
     /// A FLAME file without a key we need, or with one of the wrong shape.
     #[error("{path}: array `{key}`: expected {expected}, got {got}")]
-    BadArray { path: String, key: String, expected: String, got: String },
+    BadArray {
+        path: String,
+        key: String,
+        expected: String,
+        got: String,
+    },
     /// Parameters of the wrong size or not finite.
     #[error("{what}: expected {expected}, got {got}")]
-    BadParams { what: &'static str, expected: String, got: String },
+    BadParams {
+        what: &'static str,
+        expected: String,
+        got: String,
+    },
     /// Fitting inputs that cannot be fitted (too few visible landmarks, ...).
     #[error("landmark fit: {0}")]
     Fit(String),
@@ -28,6 +37,9 @@ pub enum ModelsError {
 
 impl ModelsError {
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        ModelsError::Io { path: path.into(), source }
+        ModelsError::Io {
+            path: path.into(),
+            source,
+        }
     }
 }

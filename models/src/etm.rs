@@ -36,7 +36,13 @@ pub struct Mlp {
 
 impl Mlp {
     pub fn new(dims: &[usize], device: &Device) -> Self {
-        Self { layers: dims.windows(2).map(|w| LinearConfig::new(w[0], w[1]).init(device)).collect(), relu: Relu::new() }
+        Self {
+            layers: dims
+                .windows(2)
+                .map(|w| LinearConfig::new(w[0], w[1]).init(device))
+                .collect(),
+            relu: Relu::new(),
+        }
     }
     pub fn forward(&self, x: Tensor<2>, sigmoid_out: bool) -> Tensor<2> {
         let mut x = x;
@@ -47,7 +53,11 @@ impl Mlp {
                 x = self.relu.forward(x);
             }
         }
-        if sigmoid_out { burn::tensor::activation::sigmoid(x) } else { x }
+        if sigmoid_out {
+            burn::tensor::activation::sigmoid(x)
+        } else {
+            x
+        }
     }
 }
 
@@ -96,7 +106,10 @@ pub struct Epoch {
 }
 
 /// Rows of one length as a `[rows, len]` tensor, copied straight into one buffer.
-pub(crate) fn tensor<'a>(rows: impl ExactSizeIterator<Item = &'a [f32]> + Clone, device: &Device) -> Tensor<2> {
+pub(crate) fn tensor<'a>(
+    rows: impl ExactSizeIterator<Item = &'a [f32]> + Clone,
+    device: &Device,
+) -> Tensor<2> {
     let n = rows.len();
     let d = rows.clone().next().map_or(0, <[f32]>::len);
     let mut flat = Vec::with_capacity(n * d);
@@ -106,7 +119,11 @@ pub(crate) fn tensor<'a>(rows: impl ExactSizeIterator<Item = &'a [f32]> + Clone,
 
 /// The value of a one-element tensor (NaN if it cannot be read).
 pub(crate) fn scalar(t: Tensor<1>) -> f64 {
-    t.into_data().try_to_vec::<f32>().ok().and_then(|v| v.first().copied()).map_or(f64::NAN, f64::from)
+    t.into_data()
+        .try_to_vec::<f32>()
+        .ok()
+        .and_then(|v| v.first().copied())
+        .map_or(f64::NAN, f64::from)
 }
 
 /// A seeded permutation of `0..n` (Fisher-Yates on an LCG): the one shuffle of this crate and of
@@ -115,7 +132,9 @@ pub fn permutation(n: usize, seed: u64) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..n).collect();
     let mut s = seed ^ 0xD1B5_4A32_D192_ED03;
     for i in (1..n).rev() {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         idx.swap(i, ((s >> 33) as usize) % (i + 1));
     }
     idx
@@ -127,7 +146,11 @@ enum Objective<'a> {
     Dec,
     /// ETM: inputs `[e, m]`, targets `a`, plus `λ·L_rec` through the frozen ETM-INV (on the
     /// autodiff device, its parameters not updated).
-    Enc { inv: &'a Mlp, e_dims: usize, lambda: f64 },
+    Enc {
+        inv: &'a Mlp,
+        e_dims: usize,
+        lambda: f64,
+    },
 }
 
 fn loss(model: &Mlp, x: Tensor<2>, y: Tensor<2>, obj: &Objective, sigmoid: bool) -> Tensor<1> {
@@ -135,23 +158,63 @@ fn loss(model: &Mlp, x: Tensor<2>, y: Tensor<2>, obj: &Objective, sigmoid: bool)
     let com: Tensor<1> = (pred.clone() - y).powi_scalar(2).mean().reshape([1]);
     match obj {
         Objective::Dec => com,
-        Objective::Enc { inv, e_dims, lambda } => {
+        Objective::Enc {
+            inv,
+            e_dims,
+            lambda,
+        } => {
             let e = x.narrow(1, 0, *e_dims);
-            let rec: Tensor<1> = (inv.forward(pred, false) - e).powi_scalar(2).mean().reshape([1]);
+            let rec: Tensor<1> = (inv.forward(pred, false) - e)
+                .powi_scalar(2)
+                .mean()
+                .reshape([1]);
             com + rec * *lambda
         }
     }
 }
 
-fn fit_mlp(model: Mlp, x: &[Vec<f32>], y: &[Vec<f32>], obj: &Objective, sigmoid: bool, opts: &FitOptions, device: &Device, on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
-    fit_mlp_with(TrainOptimizer::for_device(device), model, x, y, obj, sigmoid, opts, device, on_epoch)
+fn fit_mlp(
+    model: Mlp,
+    x: &[Vec<f32>],
+    y: &[Vec<f32>],
+    obj: &Objective,
+    sigmoid: bool,
+    opts: &FitOptions,
+    device: &Device,
+    on_epoch: impl FnMut(&Epoch),
+) -> Result<(Mlp, Vec<Epoch>)> {
+    fit_mlp_with(
+        TrainOptimizer::for_device(device),
+        model,
+        x,
+        y,
+        obj,
+        sigmoid,
+        opts,
+        device,
+        on_epoch,
+    )
 }
 
 /// [`fit_mlp`] with a given optimiser (the tests compare the fused Adam with burn's).
 #[allow(clippy::too_many_arguments)]
-fn fit_mlp_with(mut optim: TrainOptimizer, mut model: Mlp, x: &[Vec<f32>], y: &[Vec<f32>], obj: &Objective, sigmoid: bool, opts: &FitOptions, device: &Device, mut on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
+fn fit_mlp_with(
+    mut optim: TrainOptimizer,
+    mut model: Mlp,
+    x: &[Vec<f32>],
+    y: &[Vec<f32>],
+    obj: &Objective,
+    sigmoid: bool,
+    opts: &FitOptions,
+    device: &Device,
+    mut on_epoch: impl FnMut(&Epoch),
+) -> Result<(Mlp, Vec<Epoch>)> {
     if x.len() != y.len() || x.len() < 2 {
-        return Err(ModelsError::BadParams { what: "training pairs", expected: "at least 2 inputs with one target each".into(), got: format!("{} inputs, {} targets", x.len(), y.len()) });
+        return Err(ModelsError::BadParams {
+            what: "training pairs",
+            expected: "at least 2 inputs with one target each".into(),
+            got: format!("{} inputs, {} targets", x.len(), y.len()),
+        });
     }
     let idx = permutation(x.len(), opts.seed);
     let n_val = (x.len() / 10).max(1);
@@ -175,7 +238,11 @@ fn fit_mlp_with(mut optim: TrainOptimizer, mut model: Mlp, x: &[Vec<f32>], y: &[
             k += 1;
         }
         let val_loss = scalar(loss(&model, val_x.clone(), val_y.clone(), obj, sigmoid).detach());
-        let e = Epoch { epoch, train_loss: sum / k.max(1) as f64, val_loss };
+        let e = Epoch {
+            epoch,
+            train_loss: sum / k.max(1) as f64,
+            val_loss,
+        };
         on_epoch(&e);
         history.push(e);
         if best.as_ref().is_none_or(|(b, _)| val_loss < *b) {
@@ -192,7 +259,14 @@ fn fit_mlp_with(mut optim: TrainOptimizer, mut model: Mlp, x: &[Vec<f32>], y: &[
 }
 
 /// Trains ETM-INV (`a → e`), from `init` (fine-tuning) or from scratch.
-pub fn train_inv(cfg: &EtmConfig, a: &[Vec<f32>], e: &[Vec<f32>], init: Option<&Mlp>, opts: &FitOptions, on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
+pub fn train_inv(
+    cfg: &EtmConfig,
+    a: &[Vec<f32>],
+    e: &[Vec<f32>],
+    init: Option<&Mlp>,
+    opts: &FitOptions,
+    on_epoch: impl FnMut(&Epoch),
+) -> Result<(Mlp, Vec<Epoch>)> {
     let device = compute_device();
     device.seed(opts.seed);
     let ad = device.autodiff();
@@ -206,14 +280,25 @@ pub fn train_inv(cfg: &EtmConfig, a: &[Vec<f32>], e: &[Vec<f32>], init: Option<&
 
 /// Trains the ETM (`[e, m_robot] → a`) through the frozen ETM-INV. `epochs = 0` gives the
 /// randomly initialised baseline (RI).
-pub fn train_etm(cfg: &EtmConfig, em: &[Vec<f32>], a: &[Vec<f32>], inv: &Mlp, opts: &FitOptions, on_epoch: impl FnMut(&Epoch)) -> Result<(Mlp, Vec<Epoch>)> {
+pub fn train_etm(
+    cfg: &EtmConfig,
+    em: &[Vec<f32>],
+    a: &[Vec<f32>],
+    inv: &Mlp,
+    opts: &FitOptions,
+    on_epoch: impl FnMut(&Epoch),
+) -> Result<(Mlp, Vec<Epoch>)> {
     let device = compute_device();
     device.seed(opts.seed);
     let ad = device.autodiff();
     // Frozen: on the autodiff device so gradients flow through it to the ETM, never stepped.
     let inv_ad = inv.clone().to_device(&ad).no_grad();
     let model = Mlp::new(&cfg.etm_dims(), &ad);
-    let obj = Objective::Enc { inv: &inv_ad, e_dims: cfg.e_dims, lambda: cfg.lambda_rec };
+    let obj = Objective::Enc {
+        inv: &inv_ad,
+        e_dims: cfg.e_dims,
+        lambda: cfg.lambda_rec,
+    };
     let (m, h) = fit_mlp(model, em, a, &obj, true, opts, &ad, on_epoch)?;
     Ok((m.valid(), h))
 }
@@ -234,29 +319,51 @@ pub fn predict(model: &Mlp, x: &[Vec<f32>], sigmoid: bool) -> Vec<Vec<f32>> {
 pub fn save(model: &Mlp, config: &serde_json::Value, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| ModelsError::io(dir, e))?;
     let w = dir.join("model.safetensors");
-    model.save_into(&mut SafetensorsStore::from_file(&w)).map_err(|e| ModelsError::Npy { path: w.display().to_string(), what: format!("cannot save: {e}") })?;
+    model
+        .save_into(&mut SafetensorsStore::from_file(&w))
+        .map_err(|e| ModelsError::Npy {
+            path: w.display().to_string(),
+            what: format!("cannot save: {e}"),
+        })?;
     let c = dir.join("config.json");
-    std::fs::write(&c, serde_json::to_string_pretty(config).unwrap_or_default()).map_err(|e| ModelsError::io(&c, e))
+    std::fs::write(&c, serde_json::to_string_pretty(config).unwrap_or_default())
+        .map_err(|e| ModelsError::io(&c, e))
 }
 
 /// Loads an MLP of layer sizes `dims` from a folder written by [`save`].
 pub fn load(dir: &Path, dims: &[usize]) -> Result<Mlp> {
     let mut m = Mlp::new(dims, &compute_device());
     let w = dir.join("model.safetensors");
-    m.load_from(&mut SafetensorsStore::from_file(&w)).map_err(|e| ModelsError::Npy { path: w.display().to_string(), what: format!("cannot load: {e}") })?;
+    m.load_from(&mut SafetensorsStore::from_file(&w))
+        .map_err(|e| ModelsError::Npy {
+            path: w.display().to_string(),
+            what: format!("cannot load: {e}"),
+        })?;
     Ok(m)
 }
 
 /// The NN baseline: the command of the training sample nearest in `e`.
-pub fn nearest_neighbour(train_e: &[Vec<f32>], train_a: &[Vec<f32>], query_e: &[Vec<f32>]) -> Vec<Vec<f32>> {
+pub fn nearest_neighbour(
+    train_e: &[Vec<f32>],
+    train_a: &[Vec<f32>],
+    query_e: &[Vec<f32>],
+) -> Vec<Vec<f32>> {
     query_e
         .iter()
         .map(|q| {
             let best = train_e
                 .iter()
                 .enumerate()
-                .map(|(i, t)| (i, t.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum::<f32>()))
-                .fold((0, f32::INFINITY), |acc, x| if x.1 < acc.1 { x } else { acc });
+                .map(|(i, t)| {
+                    (
+                        i,
+                        t.iter().zip(q).map(|(a, b)| (a - b) * (a - b)).sum::<f32>(),
+                    )
+                })
+                .fold(
+                    (0, f32::INFINITY),
+                    |acc, x| if x.1 < acc.1 { x } else { acc },
+                );
             train_a.get(best.0).cloned().unwrap_or_default()
         })
         .collect()
@@ -270,16 +377,27 @@ mod tests {
     fn data(n: usize) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
         let mut s = 99u64;
         let mut rnd = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32
         };
         let a: Vec<Vec<f32>> = (0..n).map(|_| (0..5).map(|_| rnd()).collect()).collect();
-        let e = a.iter().map(|a| vec![a[0] - 0.5 * a[1], a[2] * a[3], a[4] * a[4]]).collect();
+        let e = a
+            .iter()
+            .map(|a| vec![a[0] - 0.5 * a[1], a[2] * a[3], a[4] * a[4]])
+            .collect();
         (a, e)
     }
 
     fn opts(epochs: usize) -> FitOptions {
-        FitOptions { epochs, batch: 16, learning_rate: 1e-3, seed: 4, patience: 0 }
+        FitOptions {
+            epochs,
+            batch: 16,
+            learning_rate: 1e-3,
+            seed: 4,
+            patience: 0,
+        }
     }
 
     /// Same seed, same weights, bit for bit (the fused optimiser has no threads or reductions
@@ -287,11 +405,20 @@ mod tests {
     #[test]
     fn training_is_deterministic() {
         let (a, e) = data(300);
-        let cfg = EtmConfig { a_dims: 5, e_dims: 3, m_dims: 0, hidden: vec![32, 32], lambda_rec: 1.0 };
+        let cfg = EtmConfig {
+            a_dims: 5,
+            e_dims: 3,
+            m_dims: 0,
+            hidden: vec![32, 32],
+            lambda_rec: 1.0,
+        };
         let (m1, h1) = train_inv(&cfg, &a, &e, None, &opts(4), |_| {}).unwrap();
         let (m2, h2) = train_inv(&cfg, &a, &e, None, &opts(4), |_| {}).unwrap();
         assert_eq!(predict(&m1, &a, false), predict(&m2, &a, false));
-        assert_eq!(h1.iter().map(|h| h.val_loss.to_bits()).collect::<Vec<_>>(), h2.iter().map(|h| h.val_loss.to_bits()).collect::<Vec<_>>());
+        assert_eq!(
+            h1.iter().map(|h| h.val_loss.to_bits()).collect::<Vec<_>>(),
+            h2.iter().map(|h| h.val_loss.to_bits()).collect::<Vec<_>>()
+        );
         let (t1, _) = train_etm(&cfg, &e, &a, &m1, &opts(2), |_| {}).unwrap();
         let (t2, _) = train_etm(&cfg, &e, &a, &m1, &opts(2), |_| {}).unwrap();
         assert_eq!(predict(&t1, &e, true), predict(&t2, &e, true));
@@ -314,13 +441,47 @@ mod tests {
             }
         };
         let dims = [5, 32, 32, 3];
-        let run = |optim| fit_mlp_with(optim, fresh(&dims), &a, &e, &Objective::Dec, false, &opts(3), &ad, |_| {}).unwrap().0.valid();
+        let run = |optim| {
+            fit_mlp_with(
+                optim,
+                fresh(&dims),
+                &a,
+                &e,
+                &Objective::Dec,
+                false,
+                &opts(3),
+                &ad,
+                |_| {},
+            )
+            .unwrap()
+            .0
+            .valid()
+        };
         let fused = run(TrainOptimizer::Fused(crate::adam::FusedAdam::new()));
         let burn = run(TrainOptimizer::Burn(AdamConfig::new().init()));
         close(&predict(&fused, &a, false), &predict(&burn, &a, false));
         let inv = fused.to_device(&ad).no_grad();
-        let obj = Objective::Enc { inv: &inv, e_dims: 3, lambda: 1.0 };
-        let run = |optim| fit_mlp_with(optim, fresh(&[3, 32, 32, 5]), &e, &a, &obj, true, &opts(2), &ad, |_| {}).unwrap().0.valid();
+        let obj = Objective::Enc {
+            inv: &inv,
+            e_dims: 3,
+            lambda: 1.0,
+        };
+        let run = |optim| {
+            fit_mlp_with(
+                optim,
+                fresh(&[3, 32, 32, 5]),
+                &e,
+                &a,
+                &obj,
+                true,
+                &opts(2),
+                &ad,
+                |_| {},
+            )
+            .unwrap()
+            .0
+            .valid()
+        };
         let fused = run(TrainOptimizer::Fused(crate::adam::FusedAdam::new()));
         let burn = run(TrainOptimizer::Burn(AdamConfig::new().init()));
         close(&predict(&fused, &e, true), &predict(&burn, &e, true));
@@ -328,6 +489,9 @@ mod tests {
 
     #[test]
     fn the_cpu_device_gets_the_fused_optimiser() {
-        assert!(matches!(TrainOptimizer::for_device(&Device::flex().autodiff()), TrainOptimizer::Fused(_)));
+        assert!(matches!(
+            TrainOptimizer::for_device(&Device::flex().autodiff()),
+            TrainOptimizer::Fused(_)
+        ));
     }
 }

@@ -16,7 +16,10 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ModelsError, Result};
-use crate::head::{HeadModel, HeadParams, JOINT_EYE_LEFT, JOINT_EYE_RIGHT, JOINT_GLOBAL, JOINT_JAW, LandmarkEmbedding, Pose};
+use crate::head::{
+    HeadModel, HeadParams, JOINT_EYE_LEFT, JOINT_EYE_RIGHT, JOINT_GLOBAL, JOINT_JAW,
+    LandmarkEmbedding, Pose,
+};
 
 /// Fitting options.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -36,7 +39,15 @@ pub struct FitOptions {
 
 impl Default for FitOptions {
     fn default() -> Self {
-        Self { lambda_shape: 1e-4, lambda_expression: 1e-4, lambda_pose: 1e-4, weight_3d_px_per_m: 1000.0, max_iterations: 60, tolerance: 1e-12, fixed_shape: None }
+        Self {
+            lambda_shape: 1e-4,
+            lambda_expression: 1e-4,
+            lambda_pose: 1e-4,
+            weight_3d_px_per_m: 1000.0,
+            max_iterations: 60,
+            tolerance: 1e-12,
+            fixed_shape: None,
+        }
     }
 }
 
@@ -81,7 +92,9 @@ impl<'a> Fitter<'a> {
                     let f = model.faces[*face];
                     Src::Mesh([0, 1, 2].map(|c| (f[c] as usize, weights[c])))
                 }
-                LandmarkEmbedding::Joint { joint, offset_m } => Src::Joint(*joint, Vector3::from(*offset_m)),
+                LandmarkEmbedding::Joint { joint, offset_m } => {
+                    Src::Joint(*joint, Vector3::from(*offset_m))
+                }
                 LandmarkEmbedding::Missing => Src::Missing,
             })
             .collect();
@@ -102,7 +115,12 @@ impl<'a> Fitter<'a> {
                 }
             }
         }
-        Self { model, srcs, rest, corner_rows }
+        Self {
+            model,
+            srcs,
+            rest,
+            corner_rows,
+        }
     }
 
     fn dims(&self) -> (usize, usize) {
@@ -121,7 +139,11 @@ impl<'a> Fitter<'a> {
     }
 
     /// Posed landmarks for `theta`, plus (when `want_linear`) `d landmark / d [m, e]` (3 × (S+E)) each.
-    fn landmarks(&self, theta: &[f64], want_linear: bool) -> (Vec<Option<Vector3<f64>>>, Vec<DMatrix<f64>>) {
+    fn landmarks(
+        &self,
+        theta: &[f64],
+        want_linear: bool,
+    ) -> (Vec<Option<Vector3<f64>>>, Vec<DMatrix<f64>>) {
         let m = self.model;
         let (s, e) = self.dims();
         let pose = Self::pose_of(theta, s, e);
@@ -134,14 +156,21 @@ impl<'a> Fitter<'a> {
             match src {
                 Src::Mesh(corners) => {
                     let mut p = Vector3::zeros();
-                    let mut d = if want_linear { DMatrix::zeros(3, s + e) } else { DMatrix::zeros(0, 0) };
+                    let mut d = if want_linear {
+                        DMatrix::zeros(3, s + e)
+                    } else {
+                        DMatrix::zeros(0, 0)
+                    };
                     for &(vi, bw) in corners {
-                        let Some(rows) = self.corner_rows.get(&vi) else { continue };
+                        let Some(rows) = self.corner_rows.get(&vi) else {
+                            continue;
+                        };
                         let w = s + e;
                         let mut shaped = Vector3::from(m.template_m[vi]);
                         for k in 0..3 {
                             let row = &rows[k * w..(k + 1) * w];
-                            shaped[k] += row[..s].iter().zip(ms).map(|(a, b)| a * b).sum::<f64>() + row[s..].iter().zip(es).map(|(a, b)| a * b).sum::<f64>();
+                            shaped[k] += row[..s].iter().zip(ms).map(|(a, b)| a * b).sum::<f64>()
+                                + row[s..].iter().zip(es).map(|(a, b)| a * b).sum::<f64>();
                         }
                         p += bw * m.skin_point(&t, vi, shaped);
                         if want_linear {
@@ -178,33 +207,58 @@ impl<'a> Fitter<'a> {
     }
 
     /// Fits to 2D landmarks (`visible[i]` false = ignored), optionally also to 3D ones (head frame, m).
-    pub fn fit(&self, landmarks_px: &[[f64; 2]], visible: &[bool], landmarks_3d_m: Option<&[[f64; 3]]>, opts: &FitOptions) -> Result<FitResult> {
+    pub fn fit(
+        &self,
+        landmarks_px: &[[f64; 2]],
+        visible: &[bool],
+        landmarks_3d_m: Option<&[[f64; 3]]>,
+        opts: &FitOptions,
+    ) -> Result<FitResult> {
         let n = self.srcs.len();
         if landmarks_px.len() != n || visible.len() != n {
-            return Err(ModelsError::Fit(format!("expected {n} landmarks and visibility flags, got {} and {}", landmarks_px.len(), visible.len())));
+            return Err(ModelsError::Fit(format!(
+                "expected {n} landmarks and visibility flags, got {} and {}",
+                landmarks_px.len(),
+                visible.len()
+            )));
         }
         if let Some(l3) = landmarks_3d_m {
             if l3.len() != n {
-                return Err(ModelsError::Fit(format!("expected {n} 3D landmarks, got {}", l3.len())));
+                return Err(ModelsError::Fit(format!(
+                    "expected {n} 3D landmarks, got {}",
+                    l3.len()
+                )));
             }
         }
-        let used: Vec<bool> = (0..n).map(|i| visible[i] && !matches!(self.srcs[i], Src::Missing) && landmarks_px[i].iter().all(|x| x.is_finite())).collect();
+        let used: Vec<bool> = (0..n)
+            .map(|i| {
+                visible[i]
+                    && !matches!(self.srcs[i], Src::Missing)
+                    && landmarks_px[i].iter().all(|x| x.is_finite())
+            })
+            .collect();
         let count = used.iter().filter(|u| **u).count();
         if count < 6 {
-            return Err(ModelsError::Fit(format!("only {count} usable landmarks; need at least 6")));
+            return Err(ModelsError::Fit(format!(
+                "only {count} usable landmarks; need at least 6"
+            )));
         }
         let (s, e) = self.dims();
         let np = s + e + POSE_PARAMS + 3;
         let mut theta = vec![0.0; np];
         if let Some(fs) = &opts.fixed_shape {
             if fs.len() != s {
-                return Err(ModelsError::Fit(format!("fixed shape: expected {s} values, got {}", fs.len())));
+                return Err(ModelsError::Fit(format!(
+                    "fixed shape: expected {s} values, got {}",
+                    fs.len()
+                )));
             }
             theta[..s].copy_from_slice(fs);
         }
         // Initial camera: least squares of the neutral face's landmarks onto the targets.
         let (l0, _) = self.landmarks(&theta, false);
-        let (mut sy, mut sz, mut su, mut sv, mut syy, mut szz, mut syu, mut szv) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut sy, mut sz, mut su, mut sv, mut syy, mut szz, mut syu, mut szv) =
+            (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         for i in (0..n).filter(|&i| used[i]) {
             if let Some(p) = l0[i] {
                 let (y, z, u, v) = (p.y, -p.z, landmarks_px[i][0], landmarks_px[i][1]);
@@ -273,7 +327,13 @@ impl<'a> Fitter<'a> {
         Ok(self.result(theta, landmarks_px, &used, iterations))
     }
 
-    fn result(&self, theta: Vec<f64>, landmarks_px: &[[f64; 2]], used: &[bool], iterations: usize) -> FitResult {
+    fn result(
+        &self,
+        theta: Vec<f64>,
+        landmarks_px: &[[f64; 2]],
+        used: &[bool],
+        iterations: usize,
+    ) -> FitResult {
         let (s, e) = self.dims();
         let np = theta.len();
         let (pts, _) = self.landmarks(&theta, false);
@@ -286,7 +346,11 @@ impl<'a> Fitter<'a> {
             }
         }
         FitResult {
-            params: HeadParams { shape: theta[..s].to_vec(), expression: theta[s..s + e].to_vec(), pose: Self::pose_of(&theta, s, e) },
+            params: HeadParams {
+                shape: theta[..s].to_vec(),
+                expression: theta[s..s + e].to_vec(),
+                pose: Self::pose_of(&theta, s, e),
+            },
             scale_px_per_m: theta[np - 3],
             translation_px: [theta[np - 2], theta[np - 1]],
             rms_px: (se / k.max(1) as f64).sqrt(),
@@ -294,7 +358,14 @@ impl<'a> Fitter<'a> {
         }
     }
 
-    fn residuals(&self, theta: &[f64], px: &[[f64; 2]], used: &[bool], l3: Option<&[[f64; 3]]>, opts: &FitOptions) -> DVector<f64> {
+    fn residuals(
+        &self,
+        theta: &[f64],
+        px: &[[f64; 2]],
+        used: &[bool],
+        l3: Option<&[[f64; 3]]>,
+        opts: &FitOptions,
+    ) -> DVector<f64> {
         let (s, e) = self.dims();
         let np = theta.len();
         let (pts, _) = self.landmarks(theta, false);
@@ -311,7 +382,11 @@ impl<'a> Fitter<'a> {
                 }
             }
         }
-        let (lm, le, lp) = (opts.lambda_shape.sqrt(), opts.lambda_expression.sqrt(), opts.lambda_pose.sqrt());
+        let (lm, le, lp) = (
+            opts.lambda_shape.sqrt(),
+            opts.lambda_expression.sqrt(),
+            opts.lambda_pose.sqrt(),
+        );
         let lm = if opts.fixed_shape.is_some() { 0.0 } else { lm };
         r.extend(theta[..s].iter().map(|x| lm * x));
         r.extend(theta[s..s + e].iter().map(|x| le * x));
@@ -319,12 +394,24 @@ impl<'a> Fitter<'a> {
         DVector::from_vec(r)
     }
 
-    fn jacobian(&self, theta: &[f64], _px: &[[f64; 2]], used: &[bool], l3: Option<&[[f64; 3]]>, opts: &FitOptions) -> DMatrix<f64> {
+    fn jacobian(
+        &self,
+        theta: &[f64],
+        _px: &[[f64; 2]],
+        used: &[bool],
+        l3: Option<&[[f64; 3]]>,
+        opts: &FitOptions,
+    ) -> DMatrix<f64> {
         let (s, e) = self.dims();
         let np = theta.len();
         let (pts, lin) = self.landmarks(theta, true);
         let per = if l3.is_some() { 5 } else { 2 };
-        let rows_lm = used.iter().zip(&pts).filter(|(u, p)| **u && p.is_some()).count() * per;
+        let rows_lm = used
+            .iter()
+            .zip(&pts)
+            .filter(|(u, p)| **u && p.is_some())
+            .count()
+            * per;
         let rows = rows_lm + s + e + (POSE_PARAMS - 3);
         let mut j = DMatrix::zeros(rows, np);
         let sc = theta[np - 3];
@@ -338,11 +425,21 @@ impl<'a> Fitter<'a> {
             tm[s + e + q] -= h;
             let (pp, _) = self.landmarks(&tp, false);
             let (pm, _) = self.landmarks(&tm, false);
-            dpose.push(pp.iter().zip(&pm).map(|(a, b)| match (a, b) { (Some(a), Some(b)) => Some((a - b) / (2.0 * h)), _ => None }).collect());
+            dpose.push(
+                pp.iter()
+                    .zip(&pm)
+                    .map(|(a, b)| match (a, b) {
+                        (Some(a), Some(b)) => Some((a - b) / (2.0 * h)),
+                        _ => None,
+                    })
+                    .collect(),
+            );
         }
         let mut row = 0;
         for i in 0..pts.len() {
-            let (true, Some(p)) = (used[i], pts[i]) else { continue };
+            let (true, Some(p)) = (used[i], pts[i]) else {
+                continue;
+            };
             for c in 0..s + e {
                 j[(row, c)] = sc * lin[i][(1, c)];
                 j[(row + 1, c)] = -sc * lin[i][(2, c)];
@@ -369,7 +466,11 @@ impl<'a> Fitter<'a> {
             j[(row + 1, np - 1)] = 1.0;
             row += per;
         }
-        let (lm, le, lp) = (opts.lambda_shape.sqrt(), opts.lambda_expression.sqrt(), opts.lambda_pose.sqrt());
+        let (lm, le, lp) = (
+            opts.lambda_shape.sqrt(),
+            opts.lambda_expression.sqrt(),
+            opts.lambda_pose.sqrt(),
+        );
         if opts.fixed_shape.is_some() {
             // Held: no column, no prior (the step leaves them where they are).
             for r in 0..rows_lm {
@@ -394,5 +495,8 @@ impl<'a> Fitter<'a> {
 
 /// Projects landmarks with the fit's camera model (for rendering a fit over an image, or tests).
 pub fn project(p: [f64; 3], scale_px_per_m: f64, translation_px: [f64; 2]) -> [f64; 2] {
-    [scale_px_per_m * p[1] + translation_px[0], -scale_px_per_m * p[2] + translation_px[1]]
+    [
+        scale_px_per_m * p[1] + translation_px[0],
+        -scale_px_per_m * p[2] + translation_px[1],
+    ]
 }

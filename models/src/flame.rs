@@ -39,16 +39,36 @@ fn c_from_flame() -> Matrix3<f64> {
 }
 
 fn get<'a>(arrays: &'a BTreeMap<String, Array>, path: &str, key: &str) -> Result<&'a Array> {
-    arrays.get(key).ok_or_else(|| ModelsError::BadArray { path: path.into(), key: key.into(), expected: "present".into(), got: format!("missing (keys: {})", arrays.keys().cloned().collect::<Vec<_>>().join(", ")) })
+    arrays.get(key).ok_or_else(|| ModelsError::BadArray {
+        path: path.into(),
+        key: key.into(),
+        expected: "present".into(),
+        got: format!(
+            "missing (keys: {})",
+            arrays.keys().cloned().collect::<Vec<_>>().join(", ")
+        ),
+    })
 }
 
 fn expect_shape(a: &Array, path: &str, key: &str, want: &[Option<usize>]) -> Result<()> {
-    let ok = a.shape.len() == want.len() && a.shape.iter().zip(want).all(|(g, w)| w.is_none_or(|w| w == *g));
+    let ok = a.shape.len() == want.len()
+        && a.shape
+            .iter()
+            .zip(want)
+            .all(|(g, w)| w.is_none_or(|w| w == *g));
     if ok {
         Ok(())
     } else {
-        let exp: Vec<String> = want.iter().map(|w| w.map_or("*".into(), |x| x.to_string())).collect();
-        Err(ModelsError::BadArray { path: path.into(), key: key.into(), expected: format!("shape ({})", exp.join(", ")), got: format!("{:?}", a.shape) })
+        let exp: Vec<String> = want
+            .iter()
+            .map(|w| w.map_or("*".into(), |x| x.to_string()))
+            .collect();
+        Err(ModelsError::BadArray {
+            path: path.into(),
+            key: key.into(),
+            expected: format!("shape ({})", exp.join(", ")),
+            got: format!("{:?}", a.shape),
+        })
     }
 }
 
@@ -61,7 +81,11 @@ pub fn load_flame_npz(path: &Path, shape_count: Option<usize>) -> Result<HeadMod
     let v = vt.shape[0];
     let c = c_from_flame();
     let conv = |p: [f64; 3]| -> [f64; 3] { (c * nalgebra::Vector3::from(p)).into() };
-    let template_m: Vec<[f64; 3]> = vt.data.chunks_exact(3).map(|p| conv([p[0], p[1], p[2]])).collect();
+    let template_m: Vec<[f64; 3]> = vt
+        .data
+        .chunks_exact(3)
+        .map(|p| conv([p[0], p[1], p[2]]))
+        .collect();
     let sd = get(&a, &name, "shapedirs")?;
     expect_shape(sd, &name, "shapedirs", &[Some(v), Some(3), None])?;
     let k = sd.shape[2];
@@ -71,7 +95,11 @@ pub fn load_flame_npz(path: &Path, shape_count: Option<usize>) -> Result<HeadMod
             let mut m = DMatrix::zeros(3 * v, cols.len());
             for i in 0..v {
                 for (jj, j) in cols.clone().enumerate() {
-                    let f = [arr.data[(i * 3) * kk + j], arr.data[(i * 3 + 1) * kk + j], arr.data[(i * 3 + 2) * kk + j]];
+                    let f = [
+                        arr.data[(i * 3) * kk + j],
+                        arr.data[(i * 3 + 1) * kk + j],
+                        arr.data[(i * 3 + 2) * kk + j],
+                    ];
                     let o = conv(f);
                     for d in 0..3 {
                         m[(3 * i + d, jj)] = o[d];
@@ -95,7 +123,11 @@ pub fn load_flame_npz(path: &Path, shape_count: Option<usize>) -> Result<HeadMod
             if pd.shape == [v, 3, 36] {
                 for i in 0..v {
                     for j in 0..36 {
-                        let f = [pd.data[(i * 3) * 36 + j], pd.data[(i * 3 + 1) * 36 + j], pd.data[(i * 3 + 2) * 36 + j]];
+                        let f = [
+                            pd.data[(i * 3) * 36 + j],
+                            pd.data[(i * 3 + 1) * 36 + j],
+                            pd.data[(i * 3 + 2) * 36 + j],
+                        ];
                         let o = conv(f);
                         for d in 0..3 {
                             m[(3 * i + d, j)] = o[d];
@@ -105,7 +137,11 @@ pub fn load_flame_npz(path: &Path, shape_count: Option<usize>) -> Result<HeadMod
             } else if pd.shape == [36, 3 * v] {
                 for j in 0..36 {
                     for i in 0..v {
-                        let f = [pd.data[j * 3 * v + 3 * i], pd.data[j * 3 * v + 3 * i + 1], pd.data[j * 3 * v + 3 * i + 2]];
+                        let f = [
+                            pd.data[j * 3 * v + 3 * i],
+                            pd.data[j * 3 * v + 3 * i + 1],
+                            pd.data[j * 3 * v + 3 * i + 2],
+                        ];
                         let o = conv(f);
                         for d in 0..3 {
                             m[(3 * i + d, j)] = o[d];
@@ -113,7 +149,12 @@ pub fn load_flame_npz(path: &Path, shape_count: Option<usize>) -> Result<HeadMod
                     }
                 }
             } else {
-                return Err(ModelsError::BadArray { path: name, key: "posedirs".into(), expected: format!("shape ({v}, 3, 36) or (36, {})", 3 * v), got: format!("{:?}", pd.shape) });
+                return Err(ModelsError::BadArray {
+                    path: name,
+                    key: "posedirs".into(),
+                    expected: format!("shape ({v}, 3, 36) or (36, {})", 3 * v),
+                    got: format!("{:?}", pd.shape),
+                });
             }
             Some(m)
         }
@@ -121,43 +162,94 @@ pub fn load_flame_npz(path: &Path, shape_count: Option<usize>) -> Result<HeadMod
     let jr = get(&a, &name, "J_regressor")?;
     expect_shape(jr, &name, "J_regressor", &[None, Some(v)])?;
     let nj = jr.shape[0];
-    let regressor: Vec<Vec<(usize, f64)>> = (0..nj).map(|j| (0..v).filter_map(|i| { let w = jr.data[j * v + i]; (w != 0.0).then_some((i, w)) }).collect()).collect();
+    let regressor: Vec<Vec<(usize, f64)>> = (0..nj)
+        .map(|j| {
+            (0..v)
+                .filter_map(|i| {
+                    let w = jr.data[j * v + i];
+                    (w != 0.0).then_some((i, w))
+                })
+                .collect()
+        })
+        .collect();
     let w = get(&a, &name, "weights")?;
     expect_shape(w, &name, "weights", &[Some(v), Some(nj)])?;
     let weights = DMatrix::from_row_slice(v, nj, &w.data);
     let kt = get(&a, &name, "kintree_table")?;
     expect_shape(kt, &name, "kintree_table", &[Some(2), Some(nj)])?;
-    let parents: Vec<Option<usize>> = (0..nj).map(|j| { let p = kt.data[j]; (j > 0 && p >= 0.0 && (p as usize) < nj).then_some(p as usize) }).collect();
+    let parents: Vec<Option<usize>> = (0..nj)
+        .map(|j| {
+            let p = kt.data[j];
+            (j > 0 && p >= 0.0 && (p as usize) < nj).then_some(p as usize)
+        })
+        .collect();
     let f = get(&a, &name, "f")?;
     expect_shape(f, &name, "f", &[None, Some(3)])?;
-    let faces: Vec<[u32; 3]> = f.data.chunks_exact(3).map(|t| [t[0] as u32, t[1] as u32, t[2] as u32]).collect();
+    let faces: Vec<[u32; 3]> = f
+        .data
+        .chunks_exact(3)
+        .map(|t| [t[0] as u32, t[1] as u32, t[2] as u32])
+        .collect();
     if let Some(bad) = faces.iter().flatten().find(|&&i| i as usize >= v) {
-        return Err(ModelsError::BadArray { path: name, key: "f".into(), expected: format!("vertex indices < {v}"), got: bad.to_string() });
+        return Err(ModelsError::BadArray {
+            path: name,
+            key: "f".into(),
+            expected: format!("vertex indices < {v}"),
+            got: bad.to_string(),
+        });
     }
     let (fi, bc) = match (a.get("lmk_faces_idx"), a.get("lmk_bary_coords")) {
         (Some(fi), Some(bc)) => (fi, bc),
-        _ => (get(&a, &name, "full_lmk_faces_idx")?, get(&a, &name, "full_lmk_bary_coords")?),
+        _ => (
+            get(&a, &name, "full_lmk_faces_idx")?,
+            get(&a, &name, "full_lmk_bary_coords")?,
+        ),
     };
     let nl = fi.len();
     if bc.len() != nl * 3 {
-        return Err(ModelsError::BadArray { path: name, key: "lmk_bary_coords".into(), expected: format!("{nl} × 3"), got: format!("{:?}", bc.shape) });
+        return Err(ModelsError::BadArray {
+            path: name,
+            key: "lmk_bary_coords".into(),
+            expected: format!("{nl} × 3"),
+            got: format!("{:?}", bc.shape),
+        });
     }
     let mut landmarks: Vec<LandmarkEmbedding> = (0..nl.min(LANDMARK_COUNT))
         .map(|l| {
             let face = fi.data[l] as usize;
-            LandmarkEmbedding::Mesh { face, weights: [bc.data[3 * l], bc.data[3 * l + 1], bc.data[3 * l + 2]] }
+            LandmarkEmbedding::Mesh {
+                face,
+                weights: [bc.data[3 * l], bc.data[3 * l + 1], bc.data[3 * l + 2]],
+            }
         })
         .collect();
-    if let Some(LandmarkEmbedding::Mesh { face, .. }) = landmarks.iter().find(|l| matches!(l, LandmarkEmbedding::Mesh { face, .. } if *face >= faces.len())) {
-        return Err(ModelsError::BadArray { path: name, key: "lmk_faces_idx".into(), expected: format!("face indices < {}", faces.len()), got: face.to_string() });
+    if let Some(LandmarkEmbedding::Mesh { face, .. }) = landmarks
+        .iter()
+        .find(|l| matches!(l, LandmarkEmbedding::Mesh { face, .. } if *face >= faces.len()))
+    {
+        return Err(ModelsError::BadArray {
+            path: name,
+            key: "lmk_faces_idx".into(),
+            expected: format!("face indices < {}", faces.len()),
+            got: face.to_string(),
+        });
     }
     landmarks.resize(LANDMARK_COUNT, LandmarkEmbedding::Missing);
     Ok(HeadModel {
-        name: format!("FLAME ({})", path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()),
+        name: format!(
+            "FLAME ({})",
+            path.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        ),
         template_m,
         faces,
-        shape_names: (0..shape_dirs.ncols()).map(|i| format!("shape_{i}")).collect(),
-        expr_names: (0..expr_dirs.ncols()).map(|i| format!("expr_{i}")).collect(),
+        shape_names: (0..shape_dirs.ncols())
+            .map(|i| format!("shape_{i}"))
+            .collect(),
+        expr_names: (0..expr_dirs.ncols())
+            .map(|i| format!("expr_{i}"))
+            .collect(),
         shape_dirs,
         expr_dirs,
         pose_dirs,

@@ -119,27 +119,50 @@ impl HeadModel {
 
     /// Neutral parameters (all zero) of the right sizes.
     pub fn zero_params(&self) -> HeadParams {
-        HeadParams { shape: vec![0.0; self.shape_count()], expression: vec![0.0; self.expr_count()], pose: Pose::default() }
+        HeadParams {
+            shape: vec![0.0; self.shape_count()],
+            expression: vec![0.0; self.expr_count()],
+            pose: Pose::default(),
+        }
     }
 
     /// Checks parameter sizes and finiteness.
     pub fn check(&self, p: &HeadParams) -> Result<()> {
         if p.shape.len() != self.shape_count() {
-            return Err(ModelsError::BadParams { what: "shape", expected: format!("{} values", self.shape_count()), got: p.shape.len().to_string() });
+            return Err(ModelsError::BadParams {
+                what: "shape",
+                expected: format!("{} values", self.shape_count()),
+                got: p.shape.len().to_string(),
+            });
         }
         if p.expression.len() != self.expr_count() {
-            return Err(ModelsError::BadParams { what: "expression", expected: format!("{} values", self.expr_count()), got: p.expression.len().to_string() });
+            return Err(ModelsError::BadParams {
+                what: "expression",
+                expected: format!("{} values", self.expr_count()),
+                got: p.expression.len().to_string(),
+            });
         }
-        let all = p.shape.iter().chain(&p.expression).chain(p.pose.joints_aa_rad.iter().flatten());
+        let all = p
+            .shape
+            .iter()
+            .chain(&p.expression)
+            .chain(p.pose.joints_aa_rad.iter().flatten());
         if let Some(x) = all.into_iter().find(|x| !x.is_finite()) {
-            return Err(ModelsError::BadParams { what: "parameters", expected: "finite values".into(), got: x.to_string() });
+            return Err(ModelsError::BadParams {
+                what: "parameters",
+                expected: "finite values".into(),
+                got: x.to_string(),
+            });
         }
         Ok(())
     }
 
     /// Template plus shape and expression blend shapes (before skinning), `3V` flat.
     pub fn shaped(&self, p: &HeadParams) -> DVector<f64> {
-        let mut v = DVector::from_iterator(3 * self.vertex_count(), self.template_m.iter().flatten().copied());
+        let mut v = DVector::from_iterator(
+            3 * self.vertex_count(),
+            self.template_m.iter().flatten().copied(),
+        );
         v += &self.shape_dirs * DVector::from_column_slice(&p.shape);
         v += &self.expr_dirs * DVector::from_column_slice(&p.expression);
         v
@@ -151,7 +174,11 @@ impl HeadModel {
             JointSource::Fixed(j) => j.iter().map(|x| Vector3::from(*x)).collect(),
             JointSource::Regressor(r) => r
                 .iter()
-                .map(|row| row.iter().fold(Vector3::zeros(), |acc, &(i, w)| acc + w * Vector3::new(shaped[3 * i], shaped[3 * i + 1], shaped[3 * i + 2])))
+                .map(|row| {
+                    row.iter().fold(Vector3::zeros(), |acc, &(i, w)| {
+                        acc + w * Vector3::new(shaped[3 * i], shaped[3 * i + 1], shaped[3 * i + 2])
+                    })
+                })
                 .collect(),
         }
     }
@@ -175,7 +202,11 @@ impl HeadModel {
                 }
             }
         }
-        JointTransforms { rotation, translation, rest: rest.to_vec() }
+        JointTransforms {
+            rotation,
+            translation,
+            rest: rest.to_vec(),
+        }
     }
 
     fn pose_feature(&self, pose: &Pose) -> DVector<f64> {
@@ -183,7 +214,10 @@ impl HeadModel {
         let mut f = DVector::zeros(9 * (n - 1));
         for k in 1..n {
             let fr = self.pose_feature_frame;
-            let r = fr * rodrigues(pose.joints_aa_rad.get(k).copied().unwrap_or([0.0; 3])) * fr.transpose() - Matrix3::identity();
+            let r = fr
+                * rodrigues(pose.joints_aa_rad.get(k).copied().unwrap_or([0.0; 3]))
+                * fr.transpose()
+                - Matrix3::identity();
             for a in 0..3 {
                 for b in 0..3 {
                     f[9 * (k - 1) + 3 * a + b] = r[(a, b)];
@@ -216,7 +250,10 @@ impl HeadModel {
     }
 
     /// Posed vertices and the landmarks on them, from one evaluation of the model.
-    pub fn vertices_and_landmarks(&self, p: &HeadParams) -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<bool>)> {
+    pub fn vertices_and_landmarks(
+        &self,
+        p: &HeadParams,
+    ) -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<bool>)> {
         self.check(p)?;
         let mut v = self.shaped(p);
         let rest = self.joint_rest(&v);
@@ -224,19 +261,32 @@ impl HeadModel {
             v += pd * self.pose_feature(&p.pose);
         }
         let t = self.joint_transforms(&p.pose, &rest);
-        let verts: Vec<[f64; 3]> = (0..self.vertex_count()).map(|i| self.skin_point(&t, i, Vector3::new(v[3 * i], v[3 * i + 1], v[3 * i + 2])).into()).collect();
+        let verts: Vec<[f64; 3]> = (0..self.vertex_count())
+            .map(|i| {
+                self.skin_point(&t, i, Vector3::new(v[3 * i], v[3 * i + 1], v[3 * i + 2]))
+                    .into()
+            })
+            .collect();
         let (l, has) = self.landmarks_from(&verts, &t);
         Ok((verts, l, has))
     }
 
     /// Landmarks from posed vertices and joint transforms.
-    pub fn landmarks_from(&self, verts: &[[f64; 3]], t: &JointTransforms) -> (Vec<[f64; 3]>, Vec<bool>) {
+    pub fn landmarks_from(
+        &self,
+        verts: &[[f64; 3]],
+        t: &JointTransforms,
+    ) -> (Vec<[f64; 3]>, Vec<bool>) {
         self.landmarks
             .iter()
             .map(|l| match l {
                 LandmarkEmbedding::Mesh { face, weights } => {
                     let f = self.faces[*face];
-                    let p = [0, 1, 2].map(|d| (0..3).map(|c| weights[c] * verts[f[c] as usize][d]).sum::<f64>());
+                    let p = [0, 1, 2].map(|d| {
+                        (0..3)
+                            .map(|c| weights[c] * verts[f[c] as usize][d])
+                            .sum::<f64>()
+                    });
                     (p, true)
                 }
                 LandmarkEmbedding::Joint { joint, offset_m } => {

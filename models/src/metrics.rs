@@ -27,8 +27,15 @@ pub fn class_cv(x: &[Vec<f64>], class: &[usize], n_classes: usize) -> Vec<f64> {
         m.iter_mut().for_each(|v| *v /= n.max(1) as f64);
     }
     let present: Vec<usize> = (0..n_classes).filter(|&c| count[c] > 0).collect();
-    let grand: Vec<f64> = (0..d).map(|k| present.iter().map(|&c| mean[c][k]).sum::<f64>() / present.len().max(1) as f64).collect();
-    let between = (present.iter().map(|&c| (0..d).map(|k| (mean[c][k] - grand[k]).powi(2)).sum::<f64>() / d as f64).sum::<f64>() / present.len().max(1) as f64).sqrt();
+    let grand: Vec<f64> = (0..d)
+        .map(|k| present.iter().map(|&c| mean[c][k]).sum::<f64>() / present.len().max(1) as f64)
+        .collect();
+    let between = (present
+        .iter()
+        .map(|&c| (0..d).map(|k| (mean[c][k] - grand[k]).powi(2)).sum::<f64>() / d as f64)
+        .sum::<f64>()
+        / present.len().max(1) as f64)
+        .sqrt();
     let mut var = vec![vec![0.0; d]; n_classes];
     for (v, &c) in x.iter().zip(class) {
         for k in 0..d {
@@ -40,7 +47,12 @@ pub fn class_cv(x: &[Vec<f64>], class: &[usize], n_classes: usize) -> Vec<f64> {
             if count[c] < 2 || between <= 0.0 {
                 return f64::NAN;
             }
-            let within = (var[c].iter().map(|v| v / (count[c] - 1) as f64).sum::<f64>() / d as f64).sqrt();
+            let within = (var[c]
+                .iter()
+                .map(|v| v / (count[c] - 1) as f64)
+                .sum::<f64>()
+                / d as f64)
+                .sqrt();
             100.0 * within / between
         })
         .collect()
@@ -79,7 +91,12 @@ pub fn tsne(x: &[Vec<f64>], perplexity: f64, iterations: usize, seed: u64) -> Ve
     let mut p = vec![0.0; n * n];
     for i in 0..n {
         let (mut lo, mut hi, mut beta) = (0.0f64, f64::INFINITY, 1.0f64);
-        let scale = d2[i * n..(i + 1) * n].iter().copied().filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min).max(1e-12);
+        let scale = d2[i * n..(i + 1) * n]
+            .iter()
+            .copied()
+            .filter(|v| *v > 0.0)
+            .fold(f64::INFINITY, f64::min)
+            .max(1e-12);
         for _ in 0..64 {
             let mut sum = 0.0;
             let mut hsum = 0.0;
@@ -101,7 +118,11 @@ pub fn tsne(x: &[Vec<f64>], perplexity: f64, iterations: usize, seed: u64) -> Ve
             }
             if h > target {
                 lo = beta;
-                beta = if hi.is_finite() { 0.5 * (beta + hi) } else { beta * 2.0 };
+                beta = if hi.is_finite() {
+                    0.5 * (beta + hi)
+                } else {
+                    beta * 2.0
+                };
             } else {
                 hi = beta;
                 beta = 0.5 * (beta + lo);
@@ -117,7 +138,9 @@ pub fn tsne(x: &[Vec<f64>], perplexity: f64, iterations: usize, seed: u64) -> Ve
     // Init: small deterministic noise.
     let mut state = seed ^ 0x9E37_79B9_7F4A_7C15;
     let mut rnd = || {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     };
     let mut y: Vec<[f64; 2]> = (0..n).map(|_| [1e-2 * rnd(), 1e-2 * rnd()]).collect();
@@ -148,7 +171,11 @@ pub fn tsne(x: &[Vec<f64>], perplexity: f64, iterations: usize, seed: u64) -> Ve
                 }
             }
             for k in 0..2 {
-                gains[i][k] = if (g[k] > 0.0) != (vel[i][k] > 0.0) { gains[i][k] + 0.2 } else { (gains[i][k] * 0.8f64).max(0.01) };
+                gains[i][k] = if (g[k] > 0.0) != (vel[i][k] > 0.0) {
+                    gains[i][k] + 0.2
+                } else {
+                    (gains[i][k] * 0.8f64).max(0.01)
+                };
                 vel[i][k] = momentum * vel[i][k] - 200.0 * gains[i][k] * g[k];
             }
         }
@@ -166,7 +193,14 @@ mod tests {
 
     #[test]
     fn cv_is_low_for_tight_classes_and_high_for_mixed_ones() {
-        let x: Vec<Vec<f64>> = (0..20).map(|i| vec![if i % 2 == 0 { 0.0 } else { 10.0 } + 0.1 * (i as f64 % 3.0), 1.0]).collect();
+        let x: Vec<Vec<f64>> = (0..20)
+            .map(|i| {
+                vec![
+                    if i % 2 == 0 { 0.0 } else { 10.0 } + 0.1 * (i as f64 % 3.0),
+                    1.0,
+                ]
+            })
+            .collect();
         let c: Vec<usize> = (0..20).map(|i| i % 2).collect();
         let tight = class_cv(&x, &c, 2);
         assert!(tight.iter().all(|v| *v < 5.0), "{tight:?}");
@@ -177,12 +211,26 @@ mod tests {
 
     #[test]
     fn tsne_separates_two_blobs() {
-        let x: Vec<Vec<f64>> = (0..40).map(|i| vec![if i < 20 { 0.0 } else { 50.0 } + (i % 5) as f64, (i % 7) as f64]).collect();
+        let x: Vec<Vec<f64>> = (0..40)
+            .map(|i| {
+                vec![
+                    if i < 20 { 0.0 } else { 50.0 } + (i % 5) as f64,
+                    (i % 7) as f64,
+                ]
+            })
+            .collect();
         let y = tsne(&x, 8.0, 300, 1);
-        let centre = |r: std::ops::Range<usize>| { let k = r.len() as f64; let s = r.fold([0.0, 0.0], |a, i| [a[0] + y[i][0], a[1] + y[i][1]]); [s[0] / k, s[1] / k] };
+        let centre = |r: std::ops::Range<usize>| {
+            let k = r.len() as f64;
+            let s = r.fold([0.0, 0.0], |a, i| [a[0] + y[i][0], a[1] + y[i][1]]);
+            [s[0] / k, s[1] / k]
+        };
         let (a, b) = (centre(0..20), centre(20..40));
         let between = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-        let within = (0..20).map(|i| ((y[i][0] - a[0]).powi(2) + (y[i][1] - a[1]).powi(2)).sqrt()).sum::<f64>() / 20.0;
+        let within = (0..20)
+            .map(|i| ((y[i][0] - a[0]).powi(2) + (y[i][1] - a[1]).powi(2)).sqrt())
+            .sum::<f64>()
+            / 20.0;
         assert!(between > 2.0 * within, "between {between}, within {within}");
         assert_eq!(y, tsne(&x, 8.0, 300, 1), "deterministic");
     }

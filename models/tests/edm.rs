@@ -20,15 +20,29 @@ fn differentiable_landmarks_match_the_reference_head_model() {
     p.pose.joints_aa_rad[JOINT_JAW] = [0.0, 0.15, 0.0];
     p.pose.joints_aa_rad[JOINT_GLOBAL] = [0.1, -0.2, 0.15];
     let (truth, _) = m.landmarks_3d(&p).unwrap();
-    let t = |v: Vec<f64>, d: usize| Tensor::<2>::from_data(TensorData::new(v.iter().map(|x| *x as f32).collect::<Vec<_>>(), [1, d]), &device);
+    let t = |v: Vec<f64>, d: usize| {
+        Tensor::<2>::from_data(
+            TensorData::new(v.iter().map(|x| *x as f32).collect::<Vec<_>>(), [1, d]),
+            &device,
+        )
+    };
     let pose = vec![0.1, -0.2, 0.15, 0.15];
-    let out = lm.project(t(p.expression.clone(), 20), t(pose, 4), t(p.shape.clone(), 20));
+    let out = lm.project(
+        t(p.expression.clone(), 20),
+        t(pose, 4),
+        t(p.shape.clone(), 20),
+    );
     let v: Vec<f32> = out.into_data().try_to_vec().unwrap();
     for k in 0..68 {
         let (u, w) = (f64::from(v[2 * k]), f64::from(v[2 * k + 1]));
         // The tensor version skins each landmark with its barycentric jaw weight instead of
         // skinning its three corners: identical off the jaw's blend zone, within 20 µm in it.
-        assert!((u - truth[k][1]).abs() < 2e-5 && (w + truth[k][2]).abs() < 2e-5, "landmark {k}: ({u}, {w}) vs ({}, {})", truth[k][1], -truth[k][2]);
+        assert!(
+            (u - truth[k][1]).abs() < 2e-5 && (w + truth[k][2]).abs() < 2e-5,
+            "landmark {k}: ({u}, {w}) vs ({}, {})",
+            truth[k][1],
+            -truth[k][2]
+        );
     }
 }
 
@@ -43,7 +57,10 @@ fn tiny_data(n: usize, size: usize) -> TrainData {
         for c in 0..3 {
             for y in 0..size {
                 for x in 0..size {
-                    images.push(((x * (c + 1) + y + i * 7) % 17) as f32 / 17.0 * (1.0 + (i % 4) as f32) / 4.0);
+                    images.push(
+                        ((x * (c + 1) + y + i * 7) % 17) as f32 / 17.0 * (1.0 + (i % 4) as f32)
+                            / 4.0,
+                    );
                 }
             }
         }
@@ -52,33 +69,82 @@ fn tiny_data(n: usize, size: usize) -> TrainData {
             landmarks.push((0.55 - 3.0 * q[2]) as f32);
         }
     }
-    TrainData { n, size, images, landmarks, visible: vec![1.0; n * 68], truth: None }
+    TrainData {
+        n,
+        size,
+        images,
+        landmarks,
+        visible: vec![1.0; n * 68],
+        truth: None,
+    }
 }
 
 #[test]
 fn training_lowers_the_landmark_loss_and_the_model_round_trips() {
     let head = embedded();
-    let cfg = EdmConfig { depth: 18, width: 8, image_size: 32, expr_dims: 20, shape_dims: 20, lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
+    let cfg = EdmConfig {
+        depth: 18,
+        width: 8,
+        image_size: 32,
+        expr_dims: 20,
+        shape_dims: 20,
+        lambda_expression: 1e-3,
+        lambda_shape: 1e-3,
+        lambda_jaw: 1e-3,
+    };
     let data = tiny_data(24, 32);
-    let opts = TrainOptions { epochs: 6, batch: 8, learning_rate: 3e-3, seed: 1, val_fraction: 0.0, supervised: 0.0 };
+    let opts = TrainOptions {
+        epochs: 6,
+        batch: 8,
+        learning_rate: 3e-3,
+        seed: 1,
+        val_fraction: 0.0,
+        supervised: 0.0,
+    };
     let (model, history) = edm_train::train(&cfg, &head, &data, &opts, |_| {}, |_| {}).unwrap();
     let first = history.first().unwrap().train_ldk;
     let last = history.last().unwrap().train_ldk;
     assert!(last < first * 0.8, "L_ldk {first} -> {last}");
     let dir = std::env::temp_dir().join(format!("facetwin-edm-{}", std::process::id()));
-    let saved = SavedConfig { edm: cfg.clone(), train: opts, data_sha256: "test".into(), head_model: head.name.clone(), history };
+    let saved = SavedConfig {
+        edm: cfg.clone(),
+        train: opts,
+        data_sha256: "test".into(),
+        head_model: head.name.clone(),
+        history,
+    };
     edm_train::save(&model, &saved, &dir).unwrap();
     let (loaded, back) = edm_train::load(&dir).unwrap();
     assert_eq!(back.edm, cfg);
     let a = edm_train::infer(&model, &cfg, &head, &data.images[..2 * 3 * 32 * 32], 2).unwrap();
     let b = edm_train::infer(&loaded, &cfg, &head, &data.images[..2 * 3 * 32 * 32], 2).unwrap();
-    assert_eq!(a[0].expression, b[0].expression, "saved weights give the same predictions");
+    assert_eq!(
+        a[0].expression, b[0].expression,
+        "saved weights give the same predictions"
+    );
     assert_eq!(a[1].landmarks, b[1].landmarks);
     let _ = std::fs::remove_dir_all(&dir);
     // Bad data is a clear error.
     let mut bad = tiny_data(2, 32);
     bad.landmarks.pop();
-    assert!(edm_train::train(&cfg, &head, &bad, &TrainOptions { epochs: 1, batch: 2, learning_rate: 1e-3, seed: 0, val_fraction: 0.0, supervised: 0.0 }, |_| {}, |_| {}).is_err());
+    assert!(
+        edm_train::train(
+            &cfg,
+            &head,
+            &bad,
+            &TrainOptions {
+                epochs: 1,
+                batch: 2,
+                learning_rate: 1e-3,
+                seed: 0,
+                val_fraction: 0.0,
+                supervised: 0.0
+            },
+            |_| {},
+            |_| {}
+        )
+        .is_err()
+    );
 }
 
 /// Guards the twin's supervision: with the true parameters of synthetic faces, the EDM's
@@ -87,26 +153,59 @@ fn training_lowers_the_landmark_loss_and_the_model_round_trips() {
 #[test]
 fn supervision_from_true_parameters_lowers_the_expression_error() {
     let head = embedded();
-    let cfg = EdmConfig { depth: 18, width: 8, image_size: 32, expr_dims: 20, shape_dims: 20, lambda_expression: 1e-3, lambda_shape: 1e-3, lambda_jaw: 1e-3 };
+    let cfg = EdmConfig {
+        depth: 18,
+        width: 8,
+        image_size: 32,
+        expr_dims: 20,
+        shape_dims: 20,
+        lambda_expression: 1e-3,
+        lambda_shape: 1e-3,
+        lambda_jaw: 1e-3,
+    };
     let n = 24;
     let mut data = tiny_data(n, 32);
     let mut expression = vec![0.0f32; n * 20];
     for i in 0..n {
         expression[i * 20 + 8] = (i % 4) as f32 * 0.3;
     }
-    let opts = |w: f64| TrainOptions { epochs: 8, batch: 8, learning_rate: 3e-3, seed: 1, val_fraction: 0.0, supervised: w };
-    assert!(edm_train::train(&cfg, &head, &data, &opts(1.0), |_| {}, |_| {}).is_err(), "no truth, no supervision");
-    data.truth = Some(edm_train::Truth { expression: expression.clone(), shape: vec![0.0; n * 20], jaw_rad: vec![0.0; n] });
+    let opts = |w: f64| TrainOptions {
+        epochs: 8,
+        batch: 8,
+        learning_rate: 3e-3,
+        seed: 1,
+        val_fraction: 0.0,
+        supervised: w,
+    };
+    assert!(
+        edm_train::train(&cfg, &head, &data, &opts(1.0), |_| {}, |_| {}).is_err(),
+        "no truth, no supervision"
+    );
+    data.truth = Some(edm_train::Truth {
+        expression: expression.clone(),
+        shape: vec![0.0; n * 20],
+        jaw_rad: vec![0.0; n],
+    });
     let err = |w: f64| {
         let (model, _) = edm_train::train(&cfg, &head, &data, &opts(w), |_| {}, |_| {}).unwrap();
         let p = edm_train::infer(&model, &cfg, &head, &data.images, n).unwrap();
-        p.iter().enumerate().map(|(i, q)| (q.expression[8] - f64::from(expression[i * 20 + 8])).powi(2)).sum::<f64>() / n as f64
+        p.iter()
+            .enumerate()
+            .map(|(i, q)| (q.expression[8] - f64::from(expression[i * 20 + 8])).powi(2))
+            .sum::<f64>()
+            / n as f64
     };
     let (landmarks_only, supervised) = (err(0.0), err(10.0));
-    assert!(supervised < 0.5 * landmarks_only, "AU12 MSE: supervised {supervised}, landmarks only {landmarks_only}");
+    assert!(
+        supervised < 0.5 * landmarks_only,
+        "AU12 MSE: supervised {supervised}, landmarks only {landmarks_only}"
+    );
     let mut short = data;
     if let Some(t) = short.truth.as_mut() {
         t.jaw_rad.pop();
     }
-    assert!(edm_train::train(&cfg, &head, &short, &opts(1.0), |_| {}, |_| {}).is_err(), "truth of the wrong length");
+    assert!(
+        edm_train::train(&cfg, &head, &short, &opts(1.0), |_| {}, |_| {}).is_err(),
+        "truth of the wrong length"
+    );
 }

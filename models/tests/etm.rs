@@ -6,38 +6,90 @@ use facetwin_models::etm::{self, EtmConfig, FitOptions};
 fn data(n: usize) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
     let mut s = 12345u64;
     let mut rnd = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (s >> 40) as f32 / (1u64 << 24) as f32
     };
     let a: Vec<Vec<f32>> = (0..n).map(|_| (0..6).map(|_| rnd()).collect()).collect();
     // A smooth, invertible-ish map to 4 expression values.
-    let e = a.iter().map(|a| vec![a[0] - 0.5 * a[1], a[2] * a[2], (a[3] + a[4]) * 0.5, a[5] - a[0] * 0.3]).collect();
+    let e = a
+        .iter()
+        .map(|a| {
+            vec![
+                a[0] - 0.5 * a[1],
+                a[2] * a[2],
+                (a[3] + a[4]) * 0.5,
+                a[5] - a[0] * 0.3,
+            ]
+        })
+        .collect();
     (a, e)
 }
 
 #[test]
 fn etm_inv_and_etm_learn_and_round_trip() {
     let (a, e) = data(600);
-    let cfg = EtmConfig { a_dims: 6, e_dims: 4, m_dims: 0, hidden: vec![64, 64], lambda_rec: 1.0 };
-    let opts = FitOptions { epochs: 60, batch: 32, learning_rate: 1e-3, seed: 3, patience: 10 };
+    let cfg = EtmConfig {
+        a_dims: 6,
+        e_dims: 4,
+        m_dims: 0,
+        hidden: vec![64, 64],
+        lambda_rec: 1.0,
+    };
+    let opts = FitOptions {
+        epochs: 60,
+        batch: 32,
+        learning_rate: 1e-3,
+        seed: 3,
+        patience: 10,
+    };
     let (inv, hist) = etm::train_inv(&cfg, &a, &e, None, &opts, |_| {}).unwrap();
-    let best = hist.iter().map(|h| h.val_loss).fold(f64::INFINITY, f64::min);
+    let best = hist
+        .iter()
+        .map(|h| h.val_loss)
+        .fold(f64::INFINITY, f64::min);
     assert!(best < 0.01, "ETM-INV validation MSE {best}");
     let (etm_model, _) = etm::train_etm(&cfg, &e, &a, &inv, &opts, |_| {}).unwrap();
-    let (ri, _) = etm::train_etm(&cfg, &e, &a, &inv, &FitOptions { epochs: 0, ..opts.clone() }, |_| {}).unwrap();
-    let mse = |p: &[Vec<f32>]| p.iter().zip(&a).flat_map(|(x, y)| x.iter().zip(y).map(|(u, v)| (u - v) * (u - v))).sum::<f32>() / (a.len() * 6) as f32;
+    let (ri, _) = etm::train_etm(
+        &cfg,
+        &e,
+        &a,
+        &inv,
+        &FitOptions {
+            epochs: 0,
+            ..opts.clone()
+        },
+        |_| {},
+    )
+    .unwrap();
+    let mse = |p: &[Vec<f32>]| {
+        p.iter()
+            .zip(&a)
+            .flat_map(|(x, y)| x.iter().zip(y).map(|(u, v)| (u - v) * (u - v)))
+            .sum::<f32>()
+            / (a.len() * 6) as f32
+    };
     let trained = mse(&etm::predict(&etm_model, &e, true));
     let random = mse(&etm::predict(&ri, &e, true));
     assert!(trained < 0.6 * random, "ETM {trained} vs RI {random}");
     // The expression of the ETM's command, through ETM-INV, is close to the asked one.
     let a_hat = etm::predict(&etm_model, &e, true);
     let e_hat = etm::predict(&inv, &a_hat, false);
-    let rec = e_hat.iter().zip(&e).flat_map(|(x, y)| x.iter().zip(y).map(|(u, v)| (u - v) * (u - v))).sum::<f32>() / (e.len() * 4) as f32;
+    let rec = e_hat
+        .iter()
+        .zip(&e)
+        .flat_map(|(x, y)| x.iter().zip(y).map(|(u, v)| (u - v) * (u - v)))
+        .sum::<f32>()
+        / (e.len() * 4) as f32;
     assert!(rec < 0.02, "reconstruction {rec}");
     let dir = std::env::temp_dir().join(format!("facetwin-etm-{}", std::process::id()));
     etm::save(&inv, &serde_json::json!({"test": true}), &dir).unwrap();
     let back = etm::load(&dir, &cfg.inv_dims()).unwrap();
-    assert_eq!(etm::predict(&back, &a[..3], false), etm::predict(&inv, &a[..3], false));
+    assert_eq!(
+        etm::predict(&back, &a[..3], false),
+        etm::predict(&inv, &a[..3], false)
+    );
     let _ = std::fs::remove_dir_all(&dir);
     // NN baseline returns the training command of the nearest expression.
     let nn = etm::nearest_neighbour(&e[..10], &a[..10], &e[3..4]);

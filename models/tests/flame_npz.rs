@@ -1,10 +1,10 @@
 //! The FLAME `.npz` loader on a small synthetic file written in FLAME's layout and axes: the
 //! embedded model exported as if it were FLAME must come back as the same model.
 
+use facetwin_models::embedded;
 use facetwin_models::flame::load_flame_npz;
 use facetwin_models::head::{JOINT_GLOBAL, JOINT_JAW, JointSource, LandmarkEmbedding};
 use facetwin_models::npy::write_npz;
-use facetwin_models::embedded;
 
 /// FLAME axes from the twin's: (x, y, z)_flame = (y, z, x)_ours.
 fn to_flame(p: [f64; 3]) -> [f64; 3] {
@@ -14,7 +14,9 @@ fn to_flame(p: [f64; 3]) -> [f64; 3] {
 fn write_flame_like(path: &std::path::Path, drop: Option<&str>) {
     let m = embedded();
     let v0 = m.vertex_count();
-    let JointSource::Fixed(joints) = &m.joints else { panic!("embedded joints are fixed") };
+    let JointSource::Fixed(joints) = &m.joints else {
+        panic!("embedded joints are fixed")
+    };
     // Five extra (unused) vertices at the joints, so a J_regressor can reproduce them exactly.
     let v = v0 + joints.len();
     let mut vt = Vec::new();
@@ -26,8 +28,18 @@ fn write_flame_like(path: &std::path::Path, drop: Option<&str>) {
     let mut sd = vec![0.0; v * 3 * k];
     for i in 0..v0 {
         for j in 0..k {
-            let col = if j < s { [m.shape_dirs[(3 * i, j)], m.shape_dirs[(3 * i + 1, j)], m.shape_dirs[(3 * i + 2, j)]] } else {
-                [m.expr_dirs[(3 * i, j - s)], m.expr_dirs[(3 * i + 1, j - s)], m.expr_dirs[(3 * i + 2, j - s)]]
+            let col = if j < s {
+                [
+                    m.shape_dirs[(3 * i, j)],
+                    m.shape_dirs[(3 * i + 1, j)],
+                    m.shape_dirs[(3 * i + 2, j)],
+                ]
+            } else {
+                [
+                    m.expr_dirs[(3 * i, j - s)],
+                    m.expr_dirs[(3 * i + 1, j - s)],
+                    m.expr_dirs[(3 * i + 2, j - s)],
+                ]
             };
             let f = to_flame(col);
             for d in 0..3 {
@@ -42,14 +54,22 @@ fn write_flame_like(path: &std::path::Path, drop: Option<&str>) {
     let mut w = vec![0.0; v * 5];
     for i in 0..v {
         for j in 0..5 {
-            w[i * 5 + j] = if i < v0 { m.weights[(i, j)] } else if j == 1 { 1.0 } else { 0.0 };
+            w[i * 5 + j] = if i < v0 {
+                m.weights[(i, j)]
+            } else if j == 1 {
+                1.0
+            } else {
+                0.0
+            };
         }
     }
     let kt = vec![4294967295.0, 0.0, 1.0, 1.0, 1.0, 0.0, 1.0, 2.0, 3.0, 4.0];
     let f: Vec<f64> = m.faces.iter().flatten().map(|&x| f64::from(x)).collect();
     let (mut fi, mut bc) = (Vec::new(), Vec::new());
     for l in m.landmarks.iter().take(68) {
-        let LandmarkEmbedding::Mesh { face, weights } = l else { panic!("68 mesh landmarks") };
+        let LandmarkEmbedding::Mesh { face, weights } = l else {
+            panic!("68 mesh landmarks")
+        };
         fi.push(*face as f64);
         bc.extend(weights);
     }
@@ -77,7 +97,10 @@ fn flame_layout_file_loads_as_the_same_model() {
     let m = embedded();
     let f = load_flame_npz(&path, Some(m.shape_count())).unwrap();
     let _ = std::fs::remove_file(&path);
-    assert_eq!((f.shape_count(), f.expr_count()), (m.shape_count(), m.expr_count()));
+    assert_eq!(
+        (f.shape_count(), f.expr_count()),
+        (m.shape_count(), m.expr_count())
+    );
     assert_eq!(f.parents, m.parents);
     let mut p = m.zero_params();
     p.shape[0] = 0.7;
@@ -89,7 +112,10 @@ fn flame_layout_file_loads_as_the_same_model() {
     let (b, has) = f.landmarks_3d(&p).unwrap();
     for i in 0..68 {
         assert!(has[i]);
-        let d = ((a[i][0] - b[i][0]).powi(2) + (a[i][1] - b[i][1]).powi(2) + (a[i][2] - b[i][2]).powi(2)).sqrt();
+        let d = ((a[i][0] - b[i][0]).powi(2)
+            + (a[i][1] - b[i][1]).powi(2)
+            + (a[i][2] - b[i][2]).powi(2))
+        .sqrt();
         assert!(d < 1e-9, "landmark {i} differs by {d} m");
     }
     assert!(!has[68] && !has[69], "a FLAME file has no pupil landmarks");
@@ -100,7 +126,10 @@ fn missing_or_misshapen_arrays_are_named() {
     let path = std::env::temp_dir().join(format!("facetwin-flame-bad-{}.npz", std::process::id()));
     write_flame_like(&path, Some("J_regressor"));
     let e = load_flame_npz(&path, None).unwrap_err().to_string();
-    assert!(e.contains("J_regressor") && e.contains(path.to_str().unwrap()), "{e}");
+    assert!(
+        e.contains("J_regressor") && e.contains(path.to_str().unwrap()),
+        "{e}"
+    );
     std::fs::write(&path, b"not a zip").unwrap();
     let e = load_flame_npz(&path, None).unwrap_err().to_string();
     assert!(e.contains("npz"), "{e}");

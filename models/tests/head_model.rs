@@ -19,11 +19,18 @@ fn the_robots_neutral_face_is_the_models_zero() {
     let v = m.vertices(&m.zero_params()).unwrap();
     assert_eq!(v.len(), twin.pos.len());
     assert_eq!(m.faces.len(), twin.tris.len());
-    let worst = v.iter().zip(&twin.pos).map(|(a, b)| dist(*a, *b)).fold(0.0, f64::max);
+    let worst = v
+        .iter()
+        .zip(&twin.pos)
+        .map(|(a, b)| dist(*a, *b))
+        .fold(0.0, f64::max);
     assert!(worst < 1e-12, "{worst}");
     let (l, has) = m.landmarks_3d(&m.zero_params()).unwrap();
     assert_eq!(l.len(), 70);
-    assert!(has.iter().all(|h| *h), "the embedded model has all 70 landmarks");
+    assert!(
+        has.iter().all(|h| *h),
+        "the embedded model has all 70 landmarks"
+    );
     // Pupils sit in front of the eye openings, left one on +y.
     assert!(l[69][1] > 0.02 && l[68][1] < -0.02);
 }
@@ -55,17 +62,33 @@ fn action_units_move_the_landmarks_they_name() {
     };
     // iBUG: 48/54 mouth corners, 19/24 brow middles, 21/22 inner brows, 57 lower lip.
     let au12 = with("AU12", 1.0);
-    assert!(au12[48][2] - zero[48][2] > 0.002 && au12[54][2] - zero[54][2] > 0.002, "AU12 raises the corners");
-    assert!((au12[48][2] - zero[48][2] - (au12[54][2] - zero[54][2])).abs() < 1e-6, "symmetric");
+    assert!(
+        au12[48][2] - zero[48][2] > 0.002 && au12[54][2] - zero[54][2] > 0.002,
+        "AU12 raises the corners"
+    );
+    assert!(
+        (au12[48][2] - zero[48][2] - (au12[54][2] - zero[54][2])).abs() < 1e-6,
+        "symmetric"
+    );
     let au1 = with("AU1", 1.0);
-    assert!(au1[21][2] - zero[21][2] > 0.003, "AU1 raises the inner brow");
+    assert!(
+        au1[21][2] - zero[21][2] > 0.003,
+        "AU1 raises the inner brow"
+    );
     let au4 = with("AU4", 1.0);
-    assert!(au4[21][2] < zero[21][2] && au4[21][1].abs() < zero[21][1].abs(), "AU4 lowers and gathers the brows");
+    assert!(
+        au4[21][2] < zero[21][2] && au4[21][1].abs() < zero[21][1].abs(),
+        "AU4 lowers and gathers the brows"
+    );
     // The jaw joint opens the mouth: the lower lip goes down, the upper one stays.
     let mut p = m.zero_params();
     p.pose.joints_aa_rad[JOINT_JAW] = [0.0, 0.2, 0.0];
     let open = m.landmarks_3d(&p).unwrap().0;
-    assert!(zero[57][2] - open[57][2] > 0.005, "lower lip drops {}", zero[57][2] - open[57][2]);
+    assert!(
+        zero[57][2] - open[57][2] > 0.005,
+        "lower lip drops {}",
+        zero[57][2] - open[57][2]
+    );
     assert!((open[51][2] - zero[51][2]).abs() < 1e-4, "upper lip stays");
 }
 
@@ -86,9 +109,17 @@ fn random_params(rng: &mut ChaCha8Rng, m: &facetwin_models::HeadModel) -> HeadPa
         *x = rng.random_range(-1.0..1.0);
     }
     for x in p.expression.iter_mut() {
-        *x = if rng.random_bool(0.4) { rng.random_range(0.0..0.8) } else { 0.0 };
+        *x = if rng.random_bool(0.4) {
+            rng.random_range(0.0..0.8)
+        } else {
+            0.0
+        };
     }
-    p.pose.joints_aa_rad[JOINT_GLOBAL] = [rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(-0.15..0.15)];
+    p.pose.joints_aa_rad[JOINT_GLOBAL] = [
+        rng.random_range(-0.1..0.1),
+        rng.random_range(-0.1..0.1),
+        rng.random_range(-0.15..0.15),
+    ];
     p.pose.joints_aa_rad[JOINT_JAW] = [0.0, rng.random_range(0.0..0.2), 0.0];
     p
 }
@@ -98,21 +129,55 @@ fn fit_reproduces_noise_free_landmarks_exactly() {
     let m = embedded();
     let fitter = Fitter::new(&m);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let opts = FitOptions { lambda_shape: 1e-8, lambda_expression: 1e-8, lambda_pose: 1e-8, ..FitOptions::default() };
+    let opts = FitOptions {
+        lambda_shape: 1e-8,
+        lambda_expression: 1e-8,
+        lambda_pose: 1e-8,
+        ..FitOptions::default()
+    };
     for trial in 0..5 {
         let truth = random_params(&mut rng, &m);
         let (l3, _) = m.landmarks_3d(&truth).unwrap();
-        let px: Vec<[f64; 2]> = l3.iter().map(|p| project(*p, 1800.0, [112.0, 118.0])).collect();
+        let px: Vec<[f64; 2]> = l3
+            .iter()
+            .map(|p| project(*p, 1800.0, [112.0, 118.0]))
+            .collect();
         let vis = vec![true; 70];
         let r = fitter.fit(&px, &vis, None, &opts).unwrap();
-        assert!(r.rms_px < 0.01, "trial {trial}: rms {} px after {} iterations", r.rms_px, r.iterations);
+        assert!(
+            r.rms_px < 0.01,
+            "trial {trial}: rms {} px after {} iterations",
+            r.rms_px,
+            r.iterations
+        );
         // With 3D landmarks too, the parameters themselves come back.
         let r3 = fitter.fit(&px, &vis, Some(&l3), &opts).unwrap();
-        let (worst, e_err) = r3.params.expression.iter().zip(&truth.expression).map(|(a, b)| (a - b).abs()).enumerate().fold((0, 0.0), |acc, (k, x)| if x > acc.1 { (k, x) } else { acc });
-        let jaw_err = (r3.params.pose.joints_aa_rad[JOINT_JAW][1] - truth.pose.joints_aa_rad[JOINT_JAW][1]).abs();
-        assert!(r3.rms_px < 0.01 && jaw_err < 1e-3, "trial {trial}: rms {} jaw err {jaw_err}", r3.rms_px);
-        assert!(e_err < 0.02, "trial {trial}: worst AU error {e_err} ({})", m.expr_names[worst]);
-        assert!((r.scale_px_per_m - 1800.0).abs() / 1800.0 < 0.02, "scale {}", r.scale_px_per_m);
+        let (worst, e_err) = r3
+            .params
+            .expression
+            .iter()
+            .zip(&truth.expression)
+            .map(|(a, b)| (a - b).abs())
+            .enumerate()
+            .fold((0, 0.0), |acc, (k, x)| if x > acc.1 { (k, x) } else { acc });
+        let jaw_err = (r3.params.pose.joints_aa_rad[JOINT_JAW][1]
+            - truth.pose.joints_aa_rad[JOINT_JAW][1])
+            .abs();
+        assert!(
+            r3.rms_px < 0.01 && jaw_err < 1e-3,
+            "trial {trial}: rms {} jaw err {jaw_err}",
+            r3.rms_px
+        );
+        assert!(
+            e_err < 0.02,
+            "trial {trial}: worst AU error {e_err} ({})",
+            m.expr_names[worst]
+        );
+        assert!(
+            (r.scale_px_per_m - 1800.0).abs() / 1800.0 < 0.02,
+            "scale {}",
+            r.scale_px_per_m
+        );
     }
 }
 
@@ -121,7 +186,10 @@ fn fit_ignores_hidden_landmarks_and_refuses_too_few() {
     let m = embedded();
     let fitter = Fitter::new(&m);
     let (l3, _) = m.landmarks_3d(&m.zero_params()).unwrap();
-    let mut px: Vec<[f64; 2]> = l3.iter().map(|p| project(*p, 1500.0, [100.0, 100.0])).collect();
+    let mut px: Vec<[f64; 2]> = l3
+        .iter()
+        .map(|p| project(*p, 1500.0, [100.0, 100.0]))
+        .collect();
     let mut vis = vec![true; 70];
     for i in 0..17 {
         px[i] = [1e6, -1e6]; // garbage on the jaw line, flagged hidden
@@ -130,5 +198,11 @@ fn fit_ignores_hidden_landmarks_and_refuses_too_few() {
     let r = fitter.fit(&px, &vis, None, &FitOptions::default()).unwrap();
     assert!(r.rms_px < 0.05, "{}", r.rms_px);
     let few = vec![false; 70];
-    assert!(fitter.fit(&px, &few, None, &FitOptions::default()).unwrap_err().to_string().contains("usable landmarks"));
+    assert!(
+        fitter
+            .fit(&px, &few, None, &FitOptions::default())
+            .unwrap_err()
+            .to_string()
+            .contains("usable landmarks")
+    );
 }

@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 use prost::Message as _;
 
 use crate::error::{RecordingsError, Result};
-use crate::proto::{self, facetwin as pb, foxglove as fg, ProtoSchema};
+use crate::proto::{self, ProtoSchema, facetwin as pb, foxglove as fg};
 use crate::sample::{CameraIntrinsics, Sample, SampleStatus};
 
 /// Frame ids (Foxglove frame names).
@@ -104,7 +104,10 @@ impl Topic {
             Topic::Landmarks3d | Topic::Skin => fg::POINT_CLOUD.to_vec(),
             Topic::Depth => fg::RAW_IMAGE.to_vec(),
         };
-        ProtoSchema { name: self.schema_name(), data }
+        ProtoSchema {
+            name: self.schema_name(),
+            data,
+        }
     }
 
     pub(crate) fn slot(self) -> usize {
@@ -134,7 +137,10 @@ fn status_from_pb(v: i32) -> Option<SampleStatus> {
     }
 }
 
-fn xyz_f32_cloud(timestamp: fg::Timestamp, points: impl Iterator<Item = [f32; 3]>) -> fg::PointCloud {
+fn xyz_f32_cloud(
+    timestamp: fg::Timestamp,
+    points: impl Iterator<Item = [f32; 3]>,
+) -> fg::PointCloud {
     let mut data = Vec::new();
     for p in points {
         for c in p {
@@ -150,8 +156,17 @@ fn xyz_f32_cloud(timestamp: fg::Timestamp, points: impl Iterator<Item = [f32; 3]
         timestamp: Some(timestamp),
         frame_id: FRAME_WORLD.to_string(),
         pose: Some(fg::Pose {
-            position: Some(fg::Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
-            orientation: Some(fg::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+            position: Some(fg::Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+            orientation: Some(fg::Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            }),
         }),
         point_stride: 12,
         fields: vec![field("x", 0), field("y", 4), field("z", 8)],
@@ -208,8 +223,17 @@ pub fn encode_sample(s: &Sample) -> Vec<(Topic, Vec<u8>)> {
             timestamp: Some(ts),
             parent_frame_id: FRAME_WORLD.to_string(),
             child_frame_id: FRAME_CAMERA.to_string(),
-            translation: Some(fg::Vector3 { x: tx, y: ty, z: tz }),
-            rotation: Some(fg::Quaternion { x: qx, y: qy, z: qz, w: qw }),
+            translation: Some(fg::Vector3 {
+                x: tx,
+                y: ty,
+                z: tz,
+            }),
+            rotation: Some(fg::Quaternion {
+                x: qx,
+                y: qy,
+                z: qz,
+                w: qw,
+            }),
         }),
     ));
     out.push((
@@ -223,7 +247,9 @@ pub fn encode_sample(s: &Sample) -> Vec<(Topic, Vec<u8>)> {
             d: vec![0.0; 5],
             k: vec![c.fx_px, 0.0, c.cx_px, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 1.0],
             r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: vec![c.fx_px, 0.0, c.cx_px, 0.0, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0],
+            p: vec![
+                c.fx_px, 0.0, c.cx_px, 0.0, 0.0, c.fy_px, c.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
         }),
     ));
     if !s.image.is_empty() {
@@ -237,17 +263,35 @@ pub fn encode_sample(s: &Sample) -> Vec<(Topic, Vec<u8>)> {
             }),
         ));
     }
-    let green = fg::Color { r: 0.1, g: 0.9, b: 0.2, a: 1.0 };
-    let red = fg::Color { r: 0.95, g: 0.15, b: 0.1, a: 1.0 };
+    let green = fg::Color {
+        r: 0.1,
+        g: 0.9,
+        b: 0.2,
+        a: 1.0,
+    };
+    let red = fg::Color {
+        r: 0.95,
+        g: 0.15,
+        b: 0.1,
+        a: 1.0,
+    };
     out.push((
         Topic::Landmarks2d,
         proto::encode(&fg::ImageAnnotations {
             points: vec![fg::PointsAnnotation {
                 timestamp: Some(ts),
                 r#type: fg::POINTS_ANNOTATION_TYPE_POINTS,
-                points: s.landmarks_px.iter().map(|&[x, y]| fg::Point2 { x, y }).collect(),
+                points: s
+                    .landmarks_px
+                    .iter()
+                    .map(|&[x, y]| fg::Point2 { x, y })
+                    .collect(),
                 outline_color: Some(green),
-                outline_colors: s.landmarks_visible.iter().map(|&v| if v { green } else { red }).collect(),
+                outline_colors: s
+                    .landmarks_visible
+                    .iter()
+                    .map(|&v| if v { green } else { red })
+                    .collect(),
                 fill_color: Some(green),
                 thickness: 4.0,
             }],
@@ -257,7 +301,9 @@ pub fn encode_sample(s: &Sample) -> Vec<(Topic, Vec<u8>)> {
         Topic::Landmarks3d,
         proto::encode(&xyz_f32_cloud(
             ts,
-            s.landmarks_world_m.iter().map(|&[x, y, z]| [x as f32, y as f32, z as f32]),
+            s.landmarks_world_m
+                .iter()
+                .map(|&[x, y, z]| [x as f32, y as f32, z as f32]),
         )),
     ));
     if let Some(depth) = &s.depth_m {
@@ -279,7 +325,10 @@ pub fn encode_sample(s: &Sample) -> Vec<(Topic, Vec<u8>)> {
         ));
     }
     if let Some(skin) = &s.skin_vertices_m {
-        out.push((Topic::Skin, proto::encode(&xyz_f32_cloud(ts, skin.iter().copied()))));
+        out.push((
+            Topic::Skin,
+            proto::encode(&xyz_f32_cloud(ts, skin.iter().copied())),
+        ));
     }
     out
 }
@@ -296,14 +345,18 @@ pub struct SampleMeta {
 }
 
 fn corrupt(path: &Path, what: impl Into<String>) -> RecordingsError {
-    RecordingsError::Corrupt { path: path.to_path_buf(), what: what.into() }
+    RecordingsError::Corrupt {
+        path: path.to_path_buf(),
+        what: what.into(),
+    }
 }
 
 /// Decodes a `facetwin.Sample` message.
 pub fn decode_sample_message(path: &Path, data: &[u8]) -> Result<SampleMeta> {
     let m = pb::Sample::decode(data).map_err(|e| corrupt(path, format!("facetwin.Sample: {e}")))?;
     let ctx = |what: &str| format!("sample {}: {what}", m.index);
-    let status = status_from_pb(m.status).ok_or_else(|| corrupt(path, ctx(&format!("unknown status {}", m.status))))?;
+    let status = status_from_pb(m.status)
+        .ok_or_else(|| corrupt(path, ctx(&format!("unknown status {}", m.status))))?;
     if m.landmarks_px.len() % 2 != 0 || m.landmarks_world_m.len() % 3 != 0 {
         return Err(corrupt(path, ctx("landmark arrays are not whole points")));
     }
@@ -317,7 +370,9 @@ pub fn decode_sample_message(path: &Path, data: &[u8]) -> Result<SampleMeta> {
         .as_slice()
         .try_into()
         .map_err(|_| corrupt(path, ctx("camera rotation is not 4 values")))?;
-    let cam = m.camera.ok_or_else(|| corrupt(path, ctx("no camera intrinsics")))?;
+    let cam = m
+        .camera
+        .ok_or_else(|| corrupt(path, ctx("no camera intrinsics")))?;
     let sample = Sample {
         seed: m.seed,
         index: m.index,
@@ -340,15 +395,28 @@ pub fn decode_sample_message(path: &Path, data: &[u8]) -> Result<SampleMeta> {
         },
         world_from_camera_translation_m: t,
         world_from_camera_rotation_xyzw: q,
-        landmarks_px: m.landmarks_px.chunks_exact(2).map(|p| [p[0], p[1]]).collect(),
-        landmarks_world_m: m.landmarks_world_m.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+        landmarks_px: m
+            .landmarks_px
+            .chunks_exact(2)
+            .map(|p| [p[0], p[1]])
+            .collect(),
+        landmarks_world_m: m
+            .landmarks_world_m
+            .chunks_exact(3)
+            .map(|p| [p[0], p[1], p[2]])
+            .collect(),
         landmarks_visible: m.landmarks_visible,
         skin_vertices_m: None,
         depth_m: None,
         randomisation: m.randomisation,
         model_hash: m.model_hash,
     };
-    Ok(SampleMeta { sample, has_image: m.has_image, has_depth: m.has_depth, has_skin: m.has_skin })
+    Ok(SampleMeta {
+        sample,
+        has_image: m.has_image,
+        has_depth: m.has_depth,
+        has_skin: m.has_skin,
+    })
 }
 
 fn decode_xyz_cloud(path: &Path, index: u64, data: &[u8]) -> Result<Vec<[f32; 3]>> {
@@ -357,7 +425,11 @@ fn decode_xyz_cloud(path: &Path, index: u64, data: &[u8]) -> Result<Vec<[f32; 3]
     if pc.point_stride != 12 || pc.data.len() % 12 != 0 {
         return Err(corrupt(
             path,
-            format!("sample {index}: skin point cloud stride {} / {} bytes, expected 12-byte xyz points", pc.point_stride, pc.data.len()),
+            format!(
+                "sample {index}: skin point cloud stride {} / {} bytes, expected 12-byte xyz points",
+                pc.point_stride,
+                pc.data.len()
+            ),
         ));
     }
     Ok(pc
@@ -387,18 +459,34 @@ struct Pending {
 
 impl Assembler {
     pub fn new(path: &Path, meta_only: bool) -> Self {
-        Assembler { path: path.to_path_buf(), meta_only, pending: None }
+        Assembler {
+            path: path.to_path_buf(),
+            meta_only,
+            pending: None,
+        }
     }
 
     /// Feeds one message; returns a completed sample when `msg` starts the next one.
-    pub fn push(&mut self, topic: &str, schema_name: Option<&str>, sequence: u32, log_time: u64, data: &[u8]) -> Result<Option<SampleMeta>> {
+    pub fn push(
+        &mut self,
+        topic: &str,
+        schema_name: Option<&str>,
+        sequence: u32,
+        log_time: u64,
+        data: &[u8],
+    ) -> Result<Option<SampleMeta>> {
         let Some(topic) = Topic::from_name(topic) else {
             return Ok(None); // a channel this version does not know: skipped
         };
         if schema_name != Some(topic.schema_name()) {
             return Err(corrupt(
                 &self.path,
-                format!("topic {}: schema expected {}, got {}", topic.name(), topic.schema_name(), schema_name.unwrap_or("none")),
+                format!(
+                    "topic {}: schema expected {}, got {}",
+                    topic.name(),
+                    topic.schema_name(),
+                    schema_name.unwrap_or("none")
+                ),
             ));
         }
         if topic == Topic::Sample {
@@ -415,7 +503,13 @@ impl Assembler {
                 ));
             }
             let done = self.finish()?;
-            self.pending = Some(Pending { meta, sequence, got_image: false, got_depth: false, got_skin: false });
+            self.pending = Some(Pending {
+                meta,
+                sequence,
+                got_image: false,
+                got_depth: false,
+                got_skin: false,
+            });
             return Ok(done);
         }
         if self.meta_only {
@@ -423,7 +517,10 @@ impl Assembler {
         }
         let path = &self.path;
         let Some(p) = self.pending.as_mut() else {
-            return Err(corrupt(&path, format!("{} message before any /facetwin/sample", topic.name())));
+            return Err(corrupt(
+                &path,
+                format!("{} message before any /facetwin/sample", topic.name()),
+            ));
         };
         let index = p.meta.sample.index;
         if sequence != p.sequence || log_time != p.meta.sample.time_ns {
@@ -437,24 +534,49 @@ impl Assembler {
                 ),
             ));
         }
-        let dup = |got: bool| if got { Err(corrupt(&path, format!("sample {index}: two {} messages", topic.name()))) } else { Ok(()) };
+        let dup = |got: bool| {
+            if got {
+                Err(corrupt(
+                    &path,
+                    format!("sample {index}: two {} messages", topic.name()),
+                ))
+            } else {
+                Ok(())
+            }
+        };
         match topic {
             Topic::Image => {
                 dup(p.got_image)?;
-                let m = fg::CompressedImage::decode(data)
-                    .map_err(|e| corrupt(&path, format!("sample {index}: foxglove.CompressedImage: {e}")))?;
+                let m = fg::CompressedImage::decode(data).map_err(|e| {
+                    corrupt(
+                        &path,
+                        format!("sample {index}: foxglove.CompressedImage: {e}"),
+                    )
+                })?;
                 p.meta.sample.image = m.data;
                 p.got_image = true;
             }
             Topic::Depth => {
                 dup(p.got_depth)?;
-                let m = fg::RawImage::decode(data)
-                    .map_err(|e| corrupt(&path, format!("sample {index}: foxglove.RawImage: {e}")))?;
+                let m = fg::RawImage::decode(data).map_err(|e| {
+                    corrupt(&path, format!("sample {index}: foxglove.RawImage: {e}"))
+                })?;
                 if m.encoding != "32FC1" || m.data.len() % 4 != 0 {
-                    return Err(corrupt(&path, format!("sample {index}: depth encoding {} with {} bytes, expected 32FC1", m.encoding, m.data.len())));
+                    return Err(corrupt(
+                        &path,
+                        format!(
+                            "sample {index}: depth encoding {} with {} bytes, expected 32FC1",
+                            m.encoding,
+                            m.data.len()
+                        ),
+                    ));
                 }
-                p.meta.sample.depth_m =
-                    Some(m.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect());
+                p.meta.sample.depth_m = Some(
+                    m.data
+                        .chunks_exact(4)
+                        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                        .collect(),
+                );
                 p.got_depth = true;
             }
             Topic::Skin => {
@@ -463,14 +585,20 @@ impl Assembler {
                 p.got_skin = true;
             }
             // Derived views of data already in /facetwin/sample.
-            Topic::Tf | Topic::Calibration | Topic::Landmarks2d | Topic::Landmarks3d | Topic::Sample => {}
+            Topic::Tf
+            | Topic::Calibration
+            | Topic::Landmarks2d
+            | Topic::Landmarks3d
+            | Topic::Sample => {}
         }
         Ok(None)
     }
 
     /// Ends the current sample (at the next `/facetwin/sample` or the end of the shard).
     pub fn finish(&mut self) -> Result<Option<SampleMeta>> {
-        let Some(p) = self.pending.take() else { return Ok(None) };
+        let Some(p) = self.pending.take() else {
+            return Ok(None);
+        };
         if !self.meta_only {
             let index = p.meta.sample.index;
             for (announced, got, topic) in [
@@ -481,7 +609,10 @@ impl Assembler {
                 if announced != got {
                     return Err(corrupt(
                         &self.path,
-                        format!("sample {index}: {} message expected {announced}, got {got}", topic.name()),
+                        format!(
+                            "sample {index}: {} message expected {announced}, got {got}",
+                            topic.name()
+                        ),
                     ));
                 }
             }

@@ -76,7 +76,10 @@ fn filter_name(f: &StatusFilter) -> String {
 
 /// The folder PNG files go to for output `out`.
 pub fn images_dir_for(out: &Path) -> PathBuf {
-    let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "export".into());
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "export".into());
     fsutil::parent_dir(out).join(format!("{stem}_images"))
 }
 
@@ -115,16 +118,27 @@ impl Columns {
         self.status.push(s.status.code());
         push_f32s(&mut self.command, s.command.iter().copied());
         push_f32s(&mut self.positions_si, s.positions_si.iter().copied());
-        push_f32s(&mut self.landmarks_px, s.landmarks_px.iter().flatten().copied());
-        push_f32s(&mut self.landmarks_world_m, s.landmarks_world_m.iter().flatten().copied());
-        self.landmarks_visible.extend(s.landmarks_visible.iter().map(|&v| v as u8));
+        push_f32s(
+            &mut self.landmarks_px,
+            s.landmarks_px.iter().flatten().copied(),
+        );
+        push_f32s(
+            &mut self.landmarks_world_m,
+            s.landmarks_world_m.iter().flatten().copied(),
+        );
+        self.landmarks_visible
+            .extend(s.landmarks_visible.iter().map(|&v| v as u8));
         Ok(())
     }
 }
 
 /// Exports the dataset in `dataset_dir` to the safetensors file `out` (written through a
 /// `.tmp`; an existing file is replaced).
-pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) -> Result<ExportReport> {
+pub fn export_safetensors(
+    dataset_dir: &Path,
+    out: &Path,
+    opts: &ExportOptions,
+) -> Result<ExportReport> {
     use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
     use facetwin_mjcf::landmarks::LANDMARK_COUNT;
 
@@ -146,7 +160,11 @@ pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) 
                 let s = s?;
                 cols.push(&s)?;
                 if !s.image.is_empty() {
-                    let ext = if s.image_format == "jpeg" { "jpg" } else { "png" };
+                    let ext = if s.image_format == "jpeg" {
+                        "jpg"
+                    } else {
+                        "png"
+                    };
                     let p = dir.join(format!("{:010}.{ext}", s.index));
                     fs::write(&p, &s.image).map_err(|e| RecordingsError::io(&p, e))?;
                 }
@@ -160,11 +178,14 @@ pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) 
             for s in ds.samples(opts.filter.clone()) {
                 let s = s?;
                 cols.push(&s)?;
-                blob.write_all(&s.image).map_err(|e| RecordingsError::io(&blob_tmp, e))?;
+                blob.write_all(&s.image)
+                    .map_err(|e| RecordingsError::io(&blob_tmp, e))?;
                 cols.image_total += s.image.len() as u64;
-                cols.image_offsets.extend_from_slice(&cols.image_total.to_le_bytes());
+                cols.image_offsets
+                    .extend_from_slice(&cols.image_total.to_le_bytes());
             }
-            blob.flush().map_err(|e| RecordingsError::io(&blob_tmp, e))?;
+            blob.flush()
+                .map_err(|e| RecordingsError::io(&blob_tmp, e))?;
         }
     }
 
@@ -172,17 +193,57 @@ pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) 
     let a = ACTUATOR_COUNT as u64;
     let l = LANDMARK_COUNT as u64;
     // Widest dtypes first, so every tensor starts aligned to its element size.
-    let mut tensors = vec![Tensor { name: "index", dtype: "U64", shape: vec![n], data: cols.index }];
+    let mut tensors = vec![Tensor {
+        name: "index",
+        dtype: "U64",
+        shape: vec![n],
+        data: cols.index,
+    }];
     if opts.images == ImageExport::Blob {
-        tensors.push(Tensor { name: "image_offsets", dtype: "U64", shape: vec![n + 1], data: cols.image_offsets });
+        tensors.push(Tensor {
+            name: "image_offsets",
+            dtype: "U64",
+            shape: vec![n + 1],
+            data: cols.image_offsets,
+        });
     }
     tensors.extend([
-        Tensor { name: "command", dtype: "F32", shape: vec![n, a], data: cols.command },
-        Tensor { name: "positions_si", dtype: "F32", shape: vec![n, a], data: cols.positions_si },
-        Tensor { name: "landmarks_px", dtype: "F32", shape: vec![n, l, 2], data: cols.landmarks_px },
-        Tensor { name: "landmarks_world_m", dtype: "F32", shape: vec![n, l, 3], data: cols.landmarks_world_m },
-        Tensor { name: "landmarks_visible", dtype: "U8", shape: vec![n, l], data: cols.landmarks_visible },
-        Tensor { name: "status", dtype: "U8", shape: vec![n], data: cols.status },
+        Tensor {
+            name: "command",
+            dtype: "F32",
+            shape: vec![n, a],
+            data: cols.command,
+        },
+        Tensor {
+            name: "positions_si",
+            dtype: "F32",
+            shape: vec![n, a],
+            data: cols.positions_si,
+        },
+        Tensor {
+            name: "landmarks_px",
+            dtype: "F32",
+            shape: vec![n, l, 2],
+            data: cols.landmarks_px,
+        },
+        Tensor {
+            name: "landmarks_world_m",
+            dtype: "F32",
+            shape: vec![n, l, 3],
+            data: cols.landmarks_world_m,
+        },
+        Tensor {
+            name: "landmarks_visible",
+            dtype: "U8",
+            shape: vec![n, l],
+            data: cols.landmarks_visible,
+        },
+        Tensor {
+            name: "status",
+            dtype: "U8",
+            shape: vec![n],
+            data: cols.status,
+        },
     ]);
 
     let descriptions = json!({
@@ -198,7 +259,12 @@ pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) 
     });
     let images = match (&opts.images, &images_dir) {
         (ImageExport::PngFolder, Some(d)) => {
-            format!("png_folder:{}", d.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default())
+            format!(
+                "png_folder:{}",
+                d.file_name()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            )
         }
         (ImageExport::Blob, _) => "blob".into(),
         _ => "none".into(),
@@ -220,7 +286,10 @@ pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) 
     let mut header = serde_json::Map::new();
     let mut offset = 0u64;
     let mut entry = |name: &str, dtype: &str, shape: &[u64], len: u64| {
-        header.insert(name.to_string(), json!({ "dtype": dtype, "shape": shape, "data_offsets": [offset, offset + len] }));
+        header.insert(
+            name.to_string(),
+            json!({ "dtype": dtype, "shape": shape, "data_offsets": [offset, offset + len] }),
+        );
         offset += len;
     };
     for t in &tensors {
@@ -242,7 +311,12 @@ pub fn export_safetensors(dataset_dir: &Path, out: &Path, opts: &ExportOptions) 
     if opts.images == ImageExport::Blob {
         fs::remove_file(&blob_tmp).map_err(|e| RecordingsError::io(&blob_tmp, e))?;
     }
-    Ok(ExportReport { path: out.to_path_buf(), samples: n, bytes, images_dir })
+    Ok(ExportReport {
+        path: out.to_path_buf(),
+        samples: n,
+        bytes,
+        images_dir,
+    })
 }
 
 /// Reads a safetensors header back: (header JSON, offset of the data section).
@@ -250,14 +324,22 @@ pub fn read_safetensors_header(path: &Path) -> Result<(Value, u64)> {
     use std::io::Read;
     let mut f = File::open(path).map_err(|e| RecordingsError::io(path, e))?;
     let mut len = [0u8; 8];
-    f.read_exact(&mut len).map_err(|e| RecordingsError::io(path, e))?;
+    f.read_exact(&mut len)
+        .map_err(|e| RecordingsError::io(path, e))?;
     let n = u64::from_le_bytes(len);
     if n > 100 << 20 {
-        return Err(RecordingsError::Corrupt { path: path.to_path_buf(), what: format!("safetensors header of {n} bytes") });
+        return Err(RecordingsError::Corrupt {
+            path: path.to_path_buf(),
+            what: format!("safetensors header of {n} bytes"),
+        });
     }
     let mut buf = vec![0u8; n as usize];
-    f.read_exact(&mut buf).map_err(|e| RecordingsError::io(path, e))?;
-    let v = serde_json::from_slice(&buf).map_err(|e| RecordingsError::Json { path: path.to_path_buf(), source: e })?;
+    f.read_exact(&mut buf)
+        .map_err(|e| RecordingsError::io(path, e))?;
+    let v = serde_json::from_slice(&buf).map_err(|e| RecordingsError::Json {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
     Ok((v, 8 + n))
 }
 
@@ -271,15 +353,33 @@ pub struct TensorData {
 }
 
 /// Writes a safetensors file (through `.tmp`, fsync, rename) with string `metadata`. Returns its size.
-pub fn write_safetensors(out: &Path, tensors: &[TensorData], metadata: &serde_json::Map<String, Value>) -> Result<u64> {
+pub fn write_safetensors(
+    out: &Path,
+    tensors: &[TensorData],
+    metadata: &serde_json::Map<String, Value>,
+) -> Result<u64> {
     let mut header = serde_json::Map::new();
     let mut offset = 0u64;
     for t in tensors {
         let len = t.data.len() as u64;
-        header.insert(t.name.clone(), json!({ "dtype": t.dtype, "shape": t.shape, "data_offsets": [offset, offset + len] }));
+        header.insert(
+            t.name.clone(),
+            json!({ "dtype": t.dtype, "shape": t.shape, "data_offsets": [offset, offset + len] }),
+        );
         offset += len;
     }
-    let meta: serde_json::Map<String, Value> = metadata.iter().map(|(k, v)| (k.clone(), match v { Value::String(_) => v.clone(), other => Value::String(other.to_string()) })).collect();
+    let meta: serde_json::Map<String, Value> = metadata
+        .iter()
+        .map(|(k, v)| {
+            (
+                k.clone(),
+                match v {
+                    Value::String(_) => v.clone(),
+                    other => Value::String(other.to_string()),
+                },
+            )
+        })
+        .collect();
     header.insert("__metadata__".into(), Value::Object(meta));
     write_with_header(out, header, |w| {
         for t in tensors {
@@ -291,7 +391,11 @@ pub fn write_safetensors(out: &Path, tensors: &[TensorData], metadata: &serde_js
 
 /// Writes `header` (padded to 8 bytes, as safetensors requires) and the data `body` writes,
 /// through `.tmp` + fsync + rename. Returns the file size.
-fn write_with_header(out: &Path, header: serde_json::Map<String, Value>, body: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>) -> Result<u64> {
+fn write_with_header(
+    out: &Path,
+    header: serde_json::Map<String, Value>,
+    body: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
+) -> Result<u64> {
     let mut header_text = sorted_json(&Value::Object(header)).to_string();
     while !header_text.len().is_multiple_of(8) {
         header_text.push(' ');

@@ -45,7 +45,8 @@ pub fn commit_tmp(tmp: &Path, path: &Path) -> Result<()> {
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = tmp_path(path);
     let mut f = File::create(&tmp).map_err(|e| RecordingsError::io(&tmp, e))?;
-    f.write_all(bytes).map_err(|e| RecordingsError::io(&tmp, e))?;
+    f.write_all(bytes)
+        .map_err(|e| RecordingsError::io(&tmp, e))?;
     f.sync_all().map_err(|e| RecordingsError::io(&tmp, e))?;
     drop(f);
     commit_tmp(&tmp, path)
@@ -74,7 +75,11 @@ pub struct HashingReader<R> {
 
 impl<R: Read> HashingReader<R> {
     pub fn new(inner: R) -> Self {
-        HashingReader { inner, hasher: Sha256::new(), bytes: 0 }
+        HashingReader {
+            inner,
+            hasher: Sha256::new(),
+            bytes: 0,
+        }
     }
 
     /// Reads the rest of the stream and returns (bytes, sha256 hex) of all of it.
@@ -96,5 +101,7 @@ impl<R: Read> Read for HashingReader<R> {
 /// (bytes, sha256 hex) of a file.
 pub fn hash_file(path: &Path) -> Result<(u64, String)> {
     let f = File::open(path).map_err(|e| RecordingsError::io(path, e))?;
-    HashingReader::new(io::BufReader::new(f)).finish().map_err(|e| RecordingsError::io(path, e))
+    HashingReader::new(io::BufReader::new(f))
+        .finish()
+        .map_err(|e| RecordingsError::io(path, e))
 }

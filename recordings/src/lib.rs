@@ -24,17 +24,19 @@ pub mod manifest;
 pub mod merge;
 pub mod proto;
 pub mod reader;
+#[cfg(feature = "rerun")]
+pub mod rerun_log;
 pub mod sample;
 pub mod shard;
 pub mod verify;
-#[cfg(feature = "rerun")]
-pub mod rerun_log;
 
 pub use error::{RecordingsError, Result};
 pub use sample::{CameraIntrinsics, Sample, SampleStatus};
 
 pub use codec::{SampleMeta, Topic};
-pub use export::{ExportOptions, ExportReport, ImageExport, TensorData, export_safetensors, write_safetensors};
+pub use export::{
+    ExportOptions, ExportReport, ImageExport, TensorData, export_safetensors, write_safetensors,
+};
 pub use manifest::{DatasetSpec, Manifest, ShardInfo, StatusCounts};
 pub use merge::{MergeReport, merge};
 pub use reader::{Dataset, StatusFilter};

@@ -196,14 +196,24 @@ pub fn first_difference(a: &Value, b: &Value, path: &str) -> Option<(String, Str
                 }
             }
             (xa.len() != xb.len()).then(|| {
-                (format!("{path} length"), xa.len().to_string(), xb.len().to_string())
+                (
+                    format!("{path} length"),
+                    xa.len().to_string(),
+                    xb.len().to_string(),
+                )
             })
         }
         _ => (a != b).then(|| (path.to_string(), a.to_string(), b.to_string())),
     }
 }
 
-fn dataset_id(config_hash: &str, seed: u64, model_hashes: &[String], total: u64, shard_size: u64) -> String {
+fn dataset_id(
+    config_hash: &str,
+    seed: u64,
+    model_hashes: &[String],
+    total: u64,
+    shard_size: u64,
+) -> String {
     let v = serde_json::json!({
         "config_hash": config_hash,
         "seed": seed,
@@ -220,19 +230,29 @@ impl Manifest {
     /// A manifest for a new dataset, with no shards yet.
     pub fn new(spec: DatasetSpec) -> Result<Manifest> {
         if spec.shard_size == 0 {
-            return Err(RecordingsError::Invalid { what: "shard size must be at least 1".into() });
+            return Err(RecordingsError::Invalid {
+                what: "shard size must be at least 1".into(),
+            });
         }
         let mut model_hashes = spec.model_hashes;
         model_hashes.sort();
         model_hashes.dedup();
         if model_hashes.is_empty() || model_hashes.iter().any(|h| h.is_empty()) {
-            return Err(RecordingsError::Invalid { what: "a dataset needs at least one non-empty model hash".into() });
+            return Err(RecordingsError::Invalid {
+                what: "a dataset needs at least one non-empty model hash".into(),
+            });
         }
         let config_hash = config_hash(&spec.config);
         Ok(Manifest {
             format: FORMAT.into(),
             format_version: FORMAT_VERSION,
-            dataset_id: dataset_id(&config_hash, spec.seed, &model_hashes, spec.total_samples, spec.shard_size),
+            dataset_id: dataset_id(
+                &config_hash,
+                spec.seed,
+                &model_hashes,
+                spec.total_samples,
+                spec.shard_size,
+            ),
             config: spec.config,
             config_hash,
             seed: spec.seed,
@@ -261,23 +281,47 @@ impl Manifest {
     pub fn open(dir: &Path) -> Result<Manifest> {
         let path = manifest_path(dir);
         let text = fs::read(&path).map_err(|e| RecordingsError::io(&path, e))?;
-        let m: Manifest = serde_json::from_slice(&text).map_err(|e| RecordingsError::Json { path: path.clone(), source: e })?;
+        let m: Manifest = serde_json::from_slice(&text).map_err(|e| RecordingsError::Json {
+            path: path.clone(),
+            source: e,
+        })?;
         if m.format != FORMAT {
-            return Err(RecordingsError::manifest(&path, format!("format expected {FORMAT:?}, got {:?}", m.format)));
+            return Err(RecordingsError::manifest(
+                &path,
+                format!("format expected {FORMAT:?}, got {:?}", m.format),
+            ));
         }
         if m.format_version != FORMAT_VERSION {
             return Err(RecordingsError::manifest(
                 &path,
-                format!("format_version expected {FORMAT_VERSION}, got {} (written by another version)", m.format_version),
+                format!(
+                    "format_version expected {FORMAT_VERSION}, got {} (written by another version)",
+                    m.format_version
+                ),
             ));
         }
         let h = config_hash(&m.config);
         if h != m.config_hash {
-            return Err(RecordingsError::manifest(&path, format!("config_hash expected {h} (hash of config), got {}", m.config_hash)));
+            return Err(RecordingsError::manifest(
+                &path,
+                format!(
+                    "config_hash expected {h} (hash of config), got {}",
+                    m.config_hash
+                ),
+            ));
         }
-        let id = dataset_id(&m.config_hash, m.seed, &m.model_hashes, m.total_samples, m.shard_size);
+        let id = dataset_id(
+            &m.config_hash,
+            m.seed,
+            &m.model_hashes,
+            m.total_samples,
+            m.shard_size,
+        );
         if id != m.dataset_id {
-            return Err(RecordingsError::manifest(&path, format!("dataset_id expected {id}, got {}", m.dataset_id)));
+            return Err(RecordingsError::manifest(
+                &path,
+                format!("dataset_id expected {id}, got {}", m.dataset_id),
+            ));
         }
         if m.shard_size == 0 {
             return Err(RecordingsError::manifest(&path, "shard_size is 0"));
@@ -301,7 +345,12 @@ impl Manifest {
     pub fn check_matches(&self, dir: &Path, spec: &DatasetSpec) -> Result<()> {
         let path = manifest_path(dir);
         let mismatch = |field: String, dataset: String, requested: String| {
-            Err(RecordingsError::Mismatch { path: path.clone(), field, dataset, requested })
+            Err(RecordingsError::Mismatch {
+                path: path.clone(),
+                field,
+                dataset,
+                requested,
+            })
         };
         if let Some((field, a, b)) = first_difference(&self.config, &spec.config, "config") {
             return mismatch(field, a, b);
@@ -313,13 +362,25 @@ impl Manifest {
         hashes.sort();
         hashes.dedup();
         if self.model_hashes != hashes {
-            return mismatch("model_hashes".into(), self.model_hashes.join(","), hashes.join(","));
+            return mismatch(
+                "model_hashes".into(),
+                self.model_hashes.join(","),
+                hashes.join(","),
+            );
         }
         if self.total_samples != spec.total_samples {
-            return mismatch("total_samples".into(), self.total_samples.to_string(), spec.total_samples.to_string());
+            return mismatch(
+                "total_samples".into(),
+                self.total_samples.to_string(),
+                spec.total_samples.to_string(),
+            );
         }
         if self.shard_size != spec.shard_size {
-            return mismatch("shard_size".into(), self.shard_size.to_string(), spec.shard_size.to_string());
+            return mismatch(
+                "shard_size".into(),
+                self.shard_size.to_string(),
+                spec.shard_size.to_string(),
+            );
         }
         Ok(())
     }
@@ -343,12 +404,16 @@ impl Manifest {
     /// The sample indices of shard `k` (empty past the end).
     pub fn shard_range(&self, k: u64) -> Range<u64> {
         let start = k.saturating_mul(self.shard_size).min(self.total_samples);
-        start..start.saturating_add(self.shard_size).min(self.total_samples)
+        start
+            ..start
+                .saturating_add(self.shard_size)
+                .min(self.total_samples)
     }
 
     /// The shard number whose range starts at `first_index`, if it is a shard start.
     pub fn shard_of(&self, first_index: u64) -> Option<u64> {
-        (first_index.is_multiple_of(self.shard_size) && first_index < self.total_samples).then(|| first_index / self.shard_size)
+        (first_index.is_multiple_of(self.shard_size) && first_index < self.total_samples)
+            .then(|| first_index / self.shard_size)
     }
 
     /// File name of shard `k`.
@@ -358,8 +423,14 @@ impl Manifest {
 
     /// Shards `0..shard_count()` not listed as finished, ascending.
     pub fn missing_shards(&self) -> Vec<u64> {
-        let have: std::collections::BTreeSet<u64> = self.shards.iter().filter_map(|s| self.shard_of(s.first_index)).collect();
-        (0..self.shard_count()).filter(|k| !have.contains(k)).collect()
+        let have: std::collections::BTreeSet<u64> = self
+            .shards
+            .iter()
+            .filter_map(|s| self.shard_of(s.first_index))
+            .collect();
+        (0..self.shard_count())
+            .filter(|k| !have.contains(k))
+            .collect()
     }
 
     /// Sample index ranges (merged) not covered by a finished shard.
@@ -394,9 +465,19 @@ impl Manifest {
     /// A writer for shard `k` in `dir` (samples `shard_range(k)`, in order).
     pub fn shard_writer(&self, dir: &Path, k: u64) -> Result<ShardWriter> {
         if k >= self.shard_count() {
-            return Err(RecordingsError::Invalid { what: format!("shard {k} out of range: the dataset has {} shards", self.shard_count()) });
+            return Err(RecordingsError::Invalid {
+                what: format!(
+                    "shard {k} out of range: the dataset has {} shards",
+                    self.shard_count()
+                ),
+            });
         }
-        ShardWriter::create(dir, &Manifest::shard_file_name(k), self.shard_range(k).start, &self.shard_meta())
+        ShardWriter::create(
+            dir,
+            &Manifest::shard_file_name(k),
+            self.shard_range(k).start,
+            &self.shard_meta(),
+        )
     }
 
     /// Problems with the shard list itself (empty when consistent): unaligned, out-of-range,
@@ -408,19 +489,36 @@ impl Manifest {
         let mut sum = StatusCounts::default();
         for s in &self.shards {
             match self.shard_of(s.first_index) {
-                None => out.push(format!("{}: first_index {} is not a shard start (shard size {}, total {})", s.file, s.first_index, self.shard_size, self.total_samples)),
+                None => out.push(format!(
+                    "{}: first_index {} is not a shard start (shard size {}, total {})",
+                    s.file, s.first_index, self.shard_size, self.total_samples
+                )),
                 Some(k) => {
                     let r = self.shard_range(k);
                     if s.count != r.end - r.start {
-                        out.push(format!("{}: count expected {}, got {}", s.file, r.end - r.start, s.count));
+                        out.push(format!(
+                            "{}: count expected {}, got {}",
+                            s.file,
+                            r.end - r.start,
+                            s.count
+                        ));
                     }
                     if s.file != Manifest::shard_file_name(k) {
-                        out.push(format!("{}: file name expected {}", s.file, Manifest::shard_file_name(k)));
+                        out.push(format!(
+                            "{}: file name expected {}",
+                            s.file,
+                            Manifest::shard_file_name(k)
+                        ));
                     }
                 }
             }
             if s.counts.total() != s.count {
-                out.push(format!("{}: status counts add up to {}, count is {}", s.file, s.counts.total(), s.count));
+                out.push(format!(
+                    "{}: status counts add up to {}, count is {}",
+                    s.file,
+                    s.counts.total(),
+                    s.count
+                ));
             }
             if let Some(p) = prev
                 && s.first_index < p.end_index()
@@ -437,7 +535,10 @@ impl Manifest {
             prev = Some(s);
         }
         if sum != self.counts {
-            out.push(format!("counts expected {:?} (sum of the shards), got {:?}", sum, self.counts));
+            out.push(format!(
+                "counts expected {:?} (sum of the shards), got {:?}",
+                sum, self.counts
+            ));
         }
         out
     }
@@ -454,28 +555,51 @@ impl Manifest {
     pub(crate) fn insert_shard(&mut self, dir: &Path, info: ShardInfo) -> Result<bool> {
         let path = dir.join(&info.file);
         let bad = |what: &str, expected: String, got: String| {
-            Err(RecordingsError::Shard { path: path.clone(), what: what.into(), expected, got })
+            Err(RecordingsError::Shard {
+                path: path.clone(),
+                what: what.into(),
+                expected,
+                got,
+            })
         };
         let Some(k) = self.shard_of(info.first_index) else {
             return bad(
                 "first_index",
-                format!("a multiple of the shard size {} below {}", self.shard_size, self.total_samples),
+                format!(
+                    "a multiple of the shard size {} below {}",
+                    self.shard_size, self.total_samples
+                ),
                 info.first_index.to_string(),
             );
         };
         let r = self.shard_range(k);
         if info.count != r.end - r.start {
-            return bad("sample count", (r.end - r.start).to_string(), info.count.to_string());
+            return bad(
+                "sample count",
+                (r.end - r.start).to_string(),
+                info.count.to_string(),
+            );
         }
         if info.file != Manifest::shard_file_name(k) {
             return bad("file name", Manifest::shard_file_name(k), info.file.clone());
         }
         if info.counts.total() != info.count {
-            return bad("status counts total", info.count.to_string(), info.counts.total().to_string());
+            return bad(
+                "status counts total",
+                info.count.to_string(),
+                info.counts.total().to_string(),
+            );
         }
-        match self.shards.binary_search_by_key(&info.first_index, |s| s.first_index) {
+        match self
+            .shards
+            .binary_search_by_key(&info.first_index, |s| s.first_index)
+        {
             Ok(i) if self.shards[i] == info => Ok(false),
-            Ok(i) => bad("shard already recorded with sha256", self.shards[i].sha256.clone(), info.sha256.clone()),
+            Ok(i) => bad(
+                "shard already recorded with sha256",
+                self.shards[i].sha256.clone(),
+                info.sha256.clone(),
+            ),
             Err(i) => {
                 self.counts.merge(&info.counts);
                 self.shards.insert(i, info);

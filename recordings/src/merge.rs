@@ -91,18 +91,24 @@ fn link_or_copy(src: &Path, dst: &Path) -> Result<()> {
 /// hold a manifest yet and must not be one of the inputs).
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeReport> {
     let Some(first_dir) = inputs.first() else {
-        return Err(RecordingsError::Invalid { what: "merge needs at least one input dataset".into() });
+        return Err(RecordingsError::Invalid {
+            what: "merge needs at least one input dataset".into(),
+        });
     };
     let out_manifest = manifest_path(out);
     if out_manifest.exists() {
         return Err(RecordingsError::ManifestExists { path: out_manifest });
     }
-    let manifests: Vec<(PathBuf, Manifest)> =
-        inputs.iter().map(|d| Manifest::open(d).map(|m| (d.clone(), m))).collect::<Result<_>>()?;
+    let manifests: Vec<(PathBuf, Manifest)> = inputs
+        .iter()
+        .map(|d| Manifest::open(d).map(|m| (d.clone(), m)))
+        .collect::<Result<_>>()?;
     if let (Ok(o), true) = (out.canonicalize(), out.exists()) {
         for d in inputs {
             if d.canonicalize().ok().as_ref() == Some(&o) {
-                return Err(RecordingsError::Invalid { what: format!("merge output {} is one of the inputs", out.display()) });
+                return Err(RecordingsError::Invalid {
+                    what: format!("merge output {} is one of the inputs", out.display()),
+                });
             }
         }
     }
@@ -110,11 +116,23 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeReport> {
     for (dir, m) in &manifests[1..] {
         let a = first_dir.as_path();
         let b = dir.as_path();
-        same("format_version", (a, &m0.format_version), (b, &m.format_version))?;
+        same(
+            "format_version",
+            (a, &m0.format_version),
+            (b, &m.format_version),
+        )?;
         same("config_hash", (a, &m0.config_hash), (b, &m.config_hash))?;
         same("seed", (a, &m0.seed), (b, &m.seed))?;
-        same("model_hashes", (a, &m0.model_hashes.join(",")), (b, &m.model_hashes.join(",")))?;
-        same("total_samples", (a, &m0.total_samples), (b, &m.total_samples))?;
+        same(
+            "model_hashes",
+            (a, &m0.model_hashes.join(",")),
+            (b, &m.model_hashes.join(",")),
+        )?;
+        same(
+            "total_samples",
+            (a, &m0.total_samples),
+            (b, &m.total_samples),
+        )?;
         same("shard_size", (a, &m0.shard_size), (b, &m.shard_size))?;
     }
 
@@ -148,7 +166,11 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeReport> {
     for (info, src_dir, all) in chosen.into_values() {
         link_or_copy(&src_dir.join(&info.file), &out.join(&info.file))?;
         if all.len() > 1 {
-            duplicates.push(DuplicateShard { file: info.file.clone(), indices: info.indices(), inputs: all });
+            duplicates.push(DuplicateShard {
+                file: info.file.clone(),
+                indices: info.indices(),
+                inputs: all,
+            });
         }
         merged.insert_shard(out, info)?;
     }

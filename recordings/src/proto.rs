@@ -41,7 +41,10 @@ pub mod foxglove {
     impl Timestamp {
         pub fn from_ns(time_ns: u64) -> Self {
             // u64 ns / 1e9 fits an i64 second count; the remainder fits i32.
-            Timestamp { seconds: (time_ns / 1_000_000_000) as i64, nanos: (time_ns % 1_000_000_000) as i32 }
+            Timestamp {
+                seconds: (time_ns / 1_000_000_000) as i64,
+                nanos: (time_ns % 1_000_000_000) as i32,
+            }
         }
     }
 
@@ -234,12 +237,15 @@ pub mod foxglove {
 
     /// The official descriptor sets, vendored from the `foxglove` crate (see the module docs).
     pub mod descriptors {
-        pub const COMPRESSED_IMAGE: &[u8] = include_bytes!("../schemas/foxglove/CompressedImage.bin");
+        pub const COMPRESSED_IMAGE: &[u8] =
+            include_bytes!("../schemas/foxglove/CompressedImage.bin");
         pub const RAW_IMAGE: &[u8] = include_bytes!("../schemas/foxglove/RawImage.bin");
-        pub const CAMERA_CALIBRATION: &[u8] = include_bytes!("../schemas/foxglove/CameraCalibration.bin");
+        pub const CAMERA_CALIBRATION: &[u8] =
+            include_bytes!("../schemas/foxglove/CameraCalibration.bin");
         pub const FRAME_TRANSFORM: &[u8] = include_bytes!("../schemas/foxglove/FrameTransform.bin");
         pub const POINT_CLOUD: &[u8] = include_bytes!("../schemas/foxglove/PointCloud.bin");
-        pub const IMAGE_ANNOTATIONS: &[u8] = include_bytes!("../schemas/foxglove/ImageAnnotations.bin");
+        pub const IMAGE_ANNOTATIONS: &[u8] =
+            include_bytes!("../schemas/foxglove/ImageAnnotations.bin");
     }
 }
 
@@ -380,12 +386,36 @@ pub mod facetwin {
         ("landmarks_px", 10, true, Type::Double, ""),
         ("landmarks_world_m", 11, true, Type::Double, ""),
         ("landmarks_visible", 12, true, Type::Bool, ""),
-        ("randomisation", 13, true, Type::Message, ".facetwin.Sample.RandomisationEntry"),
+        (
+            "randomisation",
+            13,
+            true,
+            Type::Message,
+            ".facetwin.Sample.RandomisationEntry",
+        ),
         ("model_hash", 14, false, Type::String, ""),
         ("image_format", 15, false, Type::String, ""),
-        ("camera", 16, false, Type::Message, ".facetwin.CameraIntrinsics"),
-        ("world_from_camera_translation_m", 17, true, Type::Double, ""),
-        ("world_from_camera_rotation_xyzw", 18, true, Type::Double, ""),
+        (
+            "camera",
+            16,
+            false,
+            Type::Message,
+            ".facetwin.CameraIntrinsics",
+        ),
+        (
+            "world_from_camera_translation_m",
+            17,
+            true,
+            Type::Double,
+            "",
+        ),
+        (
+            "world_from_camera_rotation_xyzw",
+            18,
+            true,
+            Type::Double,
+            "",
+        ),
         ("has_image", 19, false, Type::Bool, ""),
         ("has_depth", 20, false, Type::Bool, ""),
         ("has_skin", 21, false, Type::Bool, ""),
@@ -400,8 +430,10 @@ pub mod facetwin {
         ("cy_px", 6, false, Type::Double, ""),
     ];
 
-    const RANDOMISATION_ENTRY_FIELDS: &[FieldSpec] =
-        &[("key", 1, false, Type::String, ""), ("value", 2, false, Type::Double, "")];
+    const RANDOMISATION_ENTRY_FIELDS: &[FieldSpec] = &[
+        ("key", 1, false, Type::String, ""),
+        ("value", 2, false, Type::Double, ""),
+    ];
 
     /// protoc's json_name: lowerCamelCase of the field name.
     fn json_name(name: &str) -> String {
@@ -423,15 +455,21 @@ pub mod facetwin {
     fn fields(specs: &[FieldSpec]) -> Vec<FieldDescriptorProto> {
         specs
             .iter()
-            .map(|&(name, number, repeated, ty, type_name)| FieldDescriptorProto {
-                name: Some(name.to_string()),
-                number: Some(number),
-                label: Some(if repeated { Label::Repeated } else { Label::Optional } as i32),
-                r#type: Some(ty as i32),
-                type_name: (!type_name.is_empty()).then(|| type_name.to_string()),
-                json_name: Some(json_name(name)),
-                ..Default::default()
-            })
+            .map(
+                |&(name, number, repeated, ty, type_name)| FieldDescriptorProto {
+                    name: Some(name.to_string()),
+                    number: Some(number),
+                    label: Some(if repeated {
+                        Label::Repeated
+                    } else {
+                        Label::Optional
+                    } as i32),
+                    r#type: Some(ty as i32),
+                    type_name: (!type_name.is_empty()).then(|| type_name.to_string()),
+                    json_name: Some(json_name(name)),
+                    ..Default::default()
+                },
+            )
             .collect()
     }
 
@@ -439,21 +477,29 @@ pub mod facetwin {
     pub fn file_descriptor() -> FileDescriptorProto {
         let status = EnumDescriptorProto {
             name: Some("Status".into()),
-            value: ["STATUS_UNSPECIFIED", "STATUS_OK", "STATUS_DIVERGED", "STATUS_NOT_SETTLED"]
-                .iter()
-                .zip(0..)
-                .map(|(name, number)| EnumValueDescriptorProto {
-                    name: Some(name.to_string()),
-                    number: Some(number),
-                    ..Default::default()
-                })
-                .collect(),
+            value: [
+                "STATUS_UNSPECIFIED",
+                "STATUS_OK",
+                "STATUS_DIVERGED",
+                "STATUS_NOT_SETTLED",
+            ]
+            .iter()
+            .zip(0..)
+            .map(|(name, number)| EnumValueDescriptorProto {
+                name: Some(name.to_string()),
+                number: Some(number),
+                ..Default::default()
+            })
+            .collect(),
             ..Default::default()
         };
         let randomisation_entry = DescriptorProto {
             name: Some("RandomisationEntry".into()),
             field: fields(RANDOMISATION_ENTRY_FIELDS),
-            options: Some(MessageOptions { map_entry: Some(true), ..Default::default() }),
+            options: Some(MessageOptions {
+                map_entry: Some(true),
+                ..Default::default()
+            }),
             ..Default::default()
         };
         let sample = DescriptorProto {
@@ -479,7 +525,10 @@ pub mod facetwin {
 
     /// The serialised `FileDescriptorSet` of `facetwin.Sample` (no dependencies).
     pub fn file_descriptor_set() -> Vec<u8> {
-        FileDescriptorSet { file: vec![file_descriptor()] }.encode_to_vec()
+        FileDescriptorSet {
+            file: vec![file_descriptor()],
+        }
+        .encode_to_vec()
     }
 }
 

@@ -46,9 +46,16 @@ impl StatusFilter {
         if s == "all" {
             return Some(StatusFilter::All);
         }
-        let v: Option<Vec<SampleStatus>> = s.split(',').map(|p| SampleStatus::parse(p.trim())).collect();
+        let v: Option<Vec<SampleStatus>> = s
+            .split(',')
+            .map(|p| SampleStatus::parse(p.trim()))
+            .collect();
         let v = v?;
-        Some(if v.len() == 1 { StatusFilter::Only(v[0]) } else { StatusFilter::AnyOf(v) })
+        Some(if v.len() == 1 {
+            StatusFilter::Only(v[0])
+        } else {
+            StatusFilter::AnyOf(v)
+        })
     }
 }
 
@@ -95,7 +102,11 @@ impl<R: Read> ShardReader<R> {
 impl ShardReader<BufReader<File>> {
     pub fn open(path: &Path, meta_only: bool) -> Result<Self> {
         let f = File::open(path).map_err(|e| RecordingsError::io(path, e))?;
-        Ok(ShardReader::new(path, BufReader::with_capacity(1 << 20, f), meta_only))
+        Ok(ShardReader::new(
+            path,
+            BufReader::with_capacity(1 << 20, f),
+            meta_only,
+        ))
     }
 }
 
@@ -107,7 +118,13 @@ impl<R: Read> Iterator for ShardReader<R> {
             match self.messages.next() {
                 Some(Ok(msg)) => {
                     let schema = msg.channel.schema.as_ref().map(|s| s.name.as_str());
-                    match self.asm.push(&msg.channel.topic, schema, msg.sequence, msg.log_time, &msg.data) {
+                    match self.asm.push(
+                        &msg.channel.topic,
+                        schema,
+                        msg.sequence,
+                        msg.log_time,
+                        &msg.data,
+                    ) {
                         Ok(Some(meta)) => return Some(Ok(meta)),
                         Ok(None) => {}
                         Err(e) => {
@@ -139,7 +156,10 @@ pub struct Dataset {
 
 impl Dataset {
     pub fn open(dir: &Path) -> Result<Dataset> {
-        Ok(Dataset { dir: dir.to_path_buf(), manifest: Manifest::open(dir)? })
+        Ok(Dataset {
+            dir: dir.to_path_buf(),
+            manifest: Manifest::open(dir)?,
+        })
     }
 
     pub fn dir(&self) -> &Path {
@@ -210,7 +230,14 @@ impl DatasetIter {
     fn new(ds: &Dataset, filter: StatusFilter, meta_only: bool) -> Self {
         let mut shards: Vec<ShardInfo> = ds.manifest.shards.clone();
         shards.sort_by_key(|s| s.first_index);
-        DatasetIter { dir: ds.dir.clone(), shards: shards.into(), current: None, filter, meta_only, failed: false }
+        DatasetIter {
+            dir: ds.dir.clone(),
+            shards: shards.into(),
+            current: None,
+            filter,
+            meta_only,
+            failed: false,
+        }
     }
 
     fn step(&mut self) -> Result<Option<SampleMeta>> {
@@ -218,10 +245,17 @@ impl DatasetIter {
             let cur = match self.current.as_mut() {
                 Some(c) => c,
                 None => {
-                    let Some(info) = self.shards.pop_front() else { return Ok(None) };
+                    let Some(info) = self.shards.pop_front() else {
+                        return Ok(None);
+                    };
                     let path = self.dir.join(&info.file);
                     let reader = ShardReader::open(&path, self.meta_only)?;
-                    self.current.insert(Current { next: info.first_index, info, path, reader })
+                    self.current.insert(Current {
+                        next: info.first_index,
+                        info,
+                        path,
+                        reader,
+                    })
                 }
             };
             match cur.reader.next() {
@@ -230,7 +264,11 @@ impl DatasetIter {
                     if index != cur.next || index >= cur.info.end_index() {
                         return Err(RecordingsError::Shard {
                             path: cur.path.clone(),
-                            what: format!("sample index (shard holds {}..{})", cur.info.first_index, cur.info.end_index()),
+                            what: format!(
+                                "sample index (shard holds {}..{})",
+                                cur.info.first_index,
+                                cur.info.end_index()
+                            ),
                             expected: cur.next.to_string(),
                             got: index.to_string(),
                         });

@@ -55,9 +55,9 @@ use facetwin_mjcf::landmarks::{LANDMARK_COUNT, landmark_params};
 use facetwin_mjcf::{ACTUATOR_COUNT, ACTUATORS, Description};
 use rerun::datatypes::{ChannelDatatype, ClassDescription, KeypointPair, Quaternion, Rgba32};
 use rerun::{
-    AnnotationContext, Clear, DepthImage, EncodedImage, EntityPath, EntityPathPart, Mesh3D, Pinhole, Points2D,
-    Points3D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, TextDocument, TextLog, TimeCell,
-    Transform3D, ViewCoordinates,
+    AnnotationContext, Clear, DepthImage, EncodedImage, EntityPath, EntityPathPart, Mesh3D,
+    Pinhole, Points2D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines,
+    TextDocument, TextLog, TimeCell, Transform3D, ViewCoordinates,
 };
 
 use crate::error::{RecordingsError, Result};
@@ -131,11 +131,24 @@ fn rerun_err(what: &str, e: impl std::fmt::Display) -> RecordingsError {
 }
 
 fn path2(first: &str, second: &str) -> EntityPath {
-    EntityPath::new(vec![EntityPathPart::from(first), EntityPathPart::from(second)])
+    EntityPath::new(vec![
+        EntityPathPart::from(first),
+        EntityPathPart::from(second),
+    ])
 }
 
-fn bad(index: u64, what: &'static str, expected: impl Into<String>, got: impl ToString) -> RecordingsError {
-    RecordingsError::BadSample { index, what, expected: expected.into(), got: got.to_string() }
+fn bad(
+    index: u64,
+    what: &'static str,
+    expected: impl Into<String>,
+    got: impl ToString,
+) -> RecordingsError {
+    RecordingsError::BadSample {
+        index,
+        what,
+        expected: expected.into(),
+        got: got.to_string(),
+    }
 }
 
 impl RerunLogger {
@@ -148,19 +161,27 @@ impl RerunLogger {
     pub fn new(application_id: &str, recording_id: &str, sink: &RerunSink) -> Result<Self> {
         let app_id = rerun::ApplicationId::try_new(application_id)
             .map_err(|e| rerun_err(&format!("invalid application id {application_id:?}"), e))?;
-        let builder = RecordingStreamBuilder::new(app_id).recording_id(recording_id.to_owned()).enabled(true);
+        let builder = RecordingStreamBuilder::new(app_id)
+            .recording_id(recording_id.to_owned())
+            .enabled(true);
         let rec = match sink {
-            RerunSink::File(path) => {
-                builder.save(path).map_err(|e| rerun_err(&format!("cannot create {}", path.display()), e))?
-            }
-            RerunSink::Spawn => builder.spawn().map_err(|e| rerun_err("cannot spawn a viewer", e))?,
-            RerunSink::Connect(url) => {
-                builder.connect_grpc_opts(url.clone()).map_err(|e| rerun_err(&format!("cannot connect to {url}"), e))?
-            }
+            RerunSink::File(path) => builder
+                .save(path)
+                .map_err(|e| rerun_err(&format!("cannot create {}", path.display()), e))?,
+            RerunSink::Spawn => builder
+                .spawn()
+                .map_err(|e| rerun_err("cannot spawn a viewer", e))?,
+            RerunSink::Connect(url) => builder
+                .connect_grpc_opts(url.clone())
+                .map_err(|e| rerun_err(&format!("cannot connect to {url}"), e))?,
         };
         rec.set_log_time_enabled(false);
         rec.set_log_tick_enabled(false);
-        Ok(Self { rec, skin_faces: OnceLock::new(), expression_names: OnceLock::new() })
+        Ok(Self {
+            rec,
+            skin_faces: OnceLock::new(),
+            expression_names: OnceLock::new(),
+        })
     }
 
     /// The underlying stream, for logging anything beyond the facetwin layout.
@@ -178,14 +199,24 @@ impl RerunLogger {
     pub fn log_static(&self, skin_faces: &[[u32; 3]]) -> Result<()> {
         let rec = &self.rec;
         let err = |e| rerun_err("log_static", e);
-        rec.log_static(paths::README, &TextDocument::from_markdown(README_MARKDOWN)).map_err(err)?;
-        rec.log_static(paths::ACTUATORS, &TextDocument::from_markdown(actuator_table())).map_err(err)?;
-        rec.log_static(paths::WORLD, &ViewCoordinates::FLU()).map_err(err)?;
-        rec.log_static(paths::WORLD, &landmark_annotation_context()).map_err(err)?;
+        rec.log_static(paths::README, &TextDocument::from_markdown(README_MARKDOWN))
+            .map_err(err)?;
+        rec.log_static(
+            paths::ACTUATORS,
+            &TextDocument::from_markdown(actuator_table()),
+        )
+        .map_err(err)?;
+        rec.log_static(paths::WORLD, &ViewCoordinates::FLU())
+            .map_err(err)?;
+        rec.log_static(paths::WORLD, &landmark_annotation_context())
+            .map_err(err)?;
         log_actuator_series(rec).map_err(err)?;
         if !skin_faces.is_empty() {
-            rec.log_static(paths::SKIN, &Mesh3D::update_fields().with_triangle_indices(skin_faces.iter().copied()))
-                .map_err(err)?;
+            rec.log_static(
+                paths::SKIN,
+                &Mesh3D::update_fields().with_triangle_indices(skin_faces.iter().copied()),
+            )
+            .map_err(err)?;
             // First topology wins; a second call with other faces cannot change the normals.
             let _ = self.skin_faces.set(skin_faces.to_vec());
         }
@@ -208,15 +239,23 @@ impl RerunLogger {
         let rec = &self.rec;
         let err = |e| rerun_err(&format!("sample {idx}"), e);
 
-        let sim_time_ns = i64::try_from(sample.time_ns).map_err(|_| bad(idx, "time_ns", "< 2^63", sample.time_ns))?;
+        let sim_time_ns = i64::try_from(sample.time_ns)
+            .map_err(|_| bad(idx, "time_ns", "< 2^63", sample.time_ns))?;
         let sequence = i64::try_from(idx).map_err(|_| bad(idx, "index", "< 2^63", idx))?;
         rec.set_time(TIMELINE_SAMPLE, TimeCell::from_sequence(sequence));
-        rec.set_time(TIMELINE_SIM_TIME, TimeCell::from_duration_nanos(sim_time_ns));
+        rec.set_time(
+            TIMELINE_SIM_TIME,
+            TimeCell::from_duration_nanos(sim_time_ns),
+        );
 
         // Camera: pose and intrinsics (known even for a diverged sample).
         let t = sample.world_from_camera_translation_m.map(|v| v as f32);
         let q = sample.world_from_camera_rotation_xyzw.map(|v| v as f32);
-        rec.log(paths::CAMERA, &Transform3D::from_translation_rotation(t, Quaternion::from_xyzw(q))).map_err(err)?;
+        rec.log(
+            paths::CAMERA,
+            &Transform3D::from_translation_rotation(t, Quaternion::from_xyzw(q)),
+        )
+        .map_err(err)?;
         let c = &sample.camera;
         let pinhole = Pinhole::from_focal_length_and_resolution(
             [c.fx_px as f32, c.fy_px as f32],
@@ -244,10 +283,16 @@ impl RerunLogger {
             rec.log(paths::LANDMARKS_2D, &Clear::flat()).map_err(err)?;
             rec.log(paths::LANDMARKS_3D, &Clear::flat()).map_err(err)?;
         } else {
-            let colors: Vec<Rgba32> =
-                sample.landmarks_visible.iter().map(|&v| if v { VISIBLE_COLOR } else { HIDDEN_COLOR }).collect();
+            let colors: Vec<Rgba32> = sample
+                .landmarks_visible
+                .iter()
+                .map(|&v| if v { VISIBLE_COLOR } else { HIDDEN_COLOR })
+                .collect();
             let keypoints: Vec<u16> = (0..sample.landmarks_px.len()).map(|i| i as u16).collect();
-            let px = sample.landmarks_px.iter().map(|p| [p[0] as f32, p[1] as f32]);
+            let px = sample
+                .landmarks_px
+                .iter()
+                .map(|p| [p[0] as f32, p[1] as f32]);
             let points2d = Points2D::new(px)
                 .with_colors(colors.iter().copied())
                 .with_radii([LANDMARK_RADIUS_PX])
@@ -267,9 +312,12 @@ impl RerunLogger {
         match &sample.depth_m {
             Some(depth) => {
                 let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
-                let image =
-                    DepthImage::from_data_type_and_bytes(bytes, [c.width_px, c.height_px], ChannelDatatype::F32)
-                        .with_meter(1.0);
+                let image = DepthImage::from_data_type_and_bytes(
+                    bytes,
+                    [c.width_px, c.height_px],
+                    ChannelDatatype::F32,
+                )
+                .with_meter(1.0);
                 rec.log(paths::DEPTH, &image).map_err(err)?;
             }
             None => rec.log(paths::DEPTH, &Clear::flat()).map_err(err)?,
@@ -279,10 +327,21 @@ impl RerunLogger {
         match &sample.skin_vertices_m {
             Some(vertices) => {
                 let faces = self.skin_faces.get().ok_or_else(|| {
-                    bad(idx, "skin faces", "log_static called with the skin topology first", "none logged")
+                    bad(
+                        idx,
+                        "skin faces",
+                        "log_static called with the skin topology first",
+                        "none logged",
+                    )
                 })?;
-                let normals = vertex_normals(vertices, faces)
-                    .ok_or_else(|| bad(idx, "skin_vertices_m", "more vertices than the faces index", vertices.len()))?;
+                let normals = vertex_normals(vertices, faces).ok_or_else(|| {
+                    bad(
+                        idx,
+                        "skin_vertices_m",
+                        "more vertices than the faces index",
+                        vertices.len(),
+                    )
+                })?;
                 let mesh = Mesh3D::update_fields()
                     .with_vertex_positions(vertices.iter().copied())
                     .with_vertex_normals(normals);
@@ -294,8 +353,13 @@ impl RerunLogger {
 
         // Commands, positions, settle figures, status.
         log_actuators(rec, &sample.command, &sample.positions_si).map_err(err)?;
-        rec.log(paths::SETTLE_STEPS, &Scalars::single(f64::from(sample.settle_steps))).map_err(err)?;
-        rec.log(paths::SETTLE_MAX_SPEED, &Scalars::single(sample.max_speed)).map_err(err)?;
+        rec.log(
+            paths::SETTLE_STEPS,
+            &Scalars::single(f64::from(sample.settle_steps)),
+        )
+        .map_err(err)?;
+        rec.log(paths::SETTLE_MAX_SPEED, &Scalars::single(sample.max_speed))
+            .map_err(err)?;
         let (level, code) = match sample.status {
             SampleStatus::Ok => (rerun::TextLogLevel::INFO, 0.0),
             SampleStatus::NotSettled => (rerun::TextLogLevel::WARN, 1.0),
@@ -309,10 +373,13 @@ impl RerunLogger {
             sample.max_speed,
             sample.model_hash
         );
-        rec.log(paths::STATUS, &TextLog::new(text).with_level(level)).map_err(err)?;
-        rec.log(paths::STATUS_CODE, &Scalars::single(code)).map_err(err)?;
+        rec.log(paths::STATUS, &TextLog::new(text).with_level(level))
+            .map_err(err)?;
+        rec.log(paths::STATUS_CODE, &Scalars::single(code))
+            .map_err(err)?;
         for (name, &v) in &sample.randomisation {
-            rec.log(path2(paths::RANDOMISATION, name), &Scalars::single(v)).map_err(err)?;
+            rec.log(path2(paths::RANDOMISATION, name), &Scalars::single(v))
+                .map_err(err)?;
         }
         Ok(())
     }
@@ -329,10 +396,20 @@ impl RerunLogger {
 fn check_shape(s: &Sample) -> Result<()> {
     let idx = s.index;
     if s.command.len() != ACTUATOR_COUNT {
-        return Err(bad(idx, "command", ACTUATOR_COUNT.to_string(), s.command.len()));
+        return Err(bad(
+            idx,
+            "command",
+            ACTUATOR_COUNT.to_string(),
+            s.command.len(),
+        ));
     }
     if !s.positions_si.is_empty() && s.positions_si.len() != ACTUATOR_COUNT {
-        return Err(bad(idx, "positions_si", format!("{ACTUATOR_COUNT} or 0"), s.positions_si.len()));
+        return Err(bad(
+            idx,
+            "positions_si",
+            format!("{ACTUATOR_COUNT} or 0"),
+            s.positions_si.len(),
+        ));
     }
     let n = s.landmarks_px.len();
     if s.landmarks_world_m.len() != n || s.landmarks_visible.len() != n {
@@ -340,7 +417,11 @@ fn check_shape(s: &Sample) -> Result<()> {
             idx,
             "landmarks_world_m/landmarks_visible",
             format!("{n} each (as landmarks_px)"),
-            format!("{}/{}", s.landmarks_world_m.len(), s.landmarks_visible.len()),
+            format!(
+                "{}/{}",
+                s.landmarks_world_m.len(),
+                s.landmarks_visible.len()
+            ),
         ));
     }
     if n > usize::from(u16::MAX) {
@@ -349,7 +430,12 @@ fn check_shape(s: &Sample) -> Result<()> {
     if let Some(d) = &s.depth_m {
         let expected = s.camera.width_px as usize * s.camera.height_px as usize;
         if d.len() != expected {
-            return Err(bad(idx, "depth_m", format!("{expected} (width × height)"), d.len()));
+            return Err(bad(
+                idx,
+                "depth_m",
+                format!("{expected} (width × height)"),
+                d.len(),
+            ));
         }
     }
     Ok(())
@@ -363,7 +449,11 @@ fn vertex_normals(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Option<Vec<[f32;
         let (pa, pb, pc) = (vertices.get(a)?, vertices.get(b)?, vertices.get(c)?);
         let u = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
         let v = [pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]];
-        let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+        let n = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
         for i in [a, b, c] {
             for k in 0..3 {
                 normals[i][k] += n[k];
@@ -382,16 +472,28 @@ fn vertex_normals(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Option<Vec<[f32;
 }
 
 /// The series names of `commands/<actuator>` and `positions/<actuator>` (static).
-fn log_actuator_series(rec: &RecordingStream) -> std::result::Result<(), rerun::RecordingStreamError> {
+fn log_actuator_series(
+    rec: &RecordingStream,
+) -> std::result::Result<(), rerun::RecordingStreamError> {
     for a in ACTUATORS.iter() {
-        rec.log_static(path2(paths::COMMANDS, a.name), &SeriesLines::new().with_names([format!("{} (command 0..1)", a.name)]))?;
-        rec.log_static(path2(paths::POSITIONS, a.name), &SeriesLines::new().with_names([format!("{} ({})", a.name, a.motion.unit())]))?;
+        rec.log_static(
+            path2(paths::COMMANDS, a.name),
+            &SeriesLines::new().with_names([format!("{} (command 0..1)", a.name)]),
+        )?;
+        rec.log_static(
+            path2(paths::POSITIONS, a.name),
+            &SeriesLines::new().with_names([format!("{} ({})", a.name, a.motion.unit())]),
+        )?;
     }
     Ok(())
 }
 
 /// One time's `commands/<actuator>` (normalised) and `positions/<actuator>` (SI; may be empty).
-fn log_actuators(rec: &RecordingStream, command: &[f64], positions_si: &[f64]) -> std::result::Result<(), rerun::RecordingStreamError> {
+fn log_actuators(
+    rec: &RecordingStream,
+    command: &[f64],
+    positions_si: &[f64],
+) -> std::result::Result<(), rerun::RecordingStreamError> {
     for (a, &v) in ACTUATORS.iter().zip(command) {
         rec.log(path2(paths::COMMANDS, a.name), &Scalars::single(v))?;
     }
@@ -404,18 +506,28 @@ fn log_actuators(rec: &RecordingStream, command: &[f64], positions_si: &[f64]) -
 fn actuator_table() -> String {
     let mut s = String::from("# Actuators\n\n| index | name | SI unit |\n|---|---|---|\n");
     for a in ACTUATORS.iter() {
-        s.push_str(&format!("| {} | `{}` | {} |\n", a.index, a.name, a.motion.unit()));
+        s.push_str(&format!(
+            "| {} | `{}` | {} |\n",
+            a.index,
+            a.name,
+            a.motion.unit()
+        ));
     }
     s
 }
 
 /// Landmark names: the scheme's names (they do not depend on the face shape) plus the pupils.
 fn landmark_names() -> Vec<String> {
-    let mut names: Vec<String> = landmark_params(&Description::default().face).into_iter().map(|p| p.2).collect();
+    let mut names: Vec<String> = landmark_params(&Description::default().face)
+        .into_iter()
+        .map(|p| p.2)
+        .collect();
     names.push("pupil_right".into());
     names.push("pupil_left".into());
     if names.len() != LANDMARK_COUNT {
-        names = (0..LANDMARK_COUNT).map(|i| format!("landmark_{i}")).collect();
+        names = (0..LANDMARK_COUNT)
+            .map(|i| format!("landmark_{i}"))
+            .collect();
     }
     names
 }
@@ -438,7 +550,11 @@ fn landmark_annotation_context() -> AnnotationContext {
     let names = landmark_names();
     let class = ClassDescription {
         info: (LANDMARK_CLASS_ID, "landmarks").into(),
-        keypoint_annotations: names.iter().enumerate().map(|(i, n)| (i as u16, n.as_str()).into()).collect(),
+        keypoint_annotations: names
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (i as u16, n.as_str()).into())
+            .collect(),
         keypoint_connections: landmark_connections(),
     };
     AnnotationContext::new([class])

@@ -21,7 +21,11 @@ pub enum SampleStatus {
 }
 
 impl SampleStatus {
-    pub const ALL: [SampleStatus; 3] = [SampleStatus::Ok, SampleStatus::Diverged, SampleStatus::NotSettled];
+    pub const ALL: [SampleStatus; 3] = [
+        SampleStatus::Ok,
+        SampleStatus::Diverged,
+        SampleStatus::NotSettled,
+    ];
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -107,7 +111,12 @@ impl Sample {
         use facetwin_mjcf::actuators::ACTUATOR_COUNT;
         use facetwin_mjcf::landmarks::LANDMARK_COUNT;
         let bad = |what: &'static str, expected: String, got: String| {
-            Err(crate::RecordingsError::BadSample { index: self.index, what, expected, got })
+            Err(crate::RecordingsError::BadSample {
+                index: self.index,
+                what,
+                expected,
+                got,
+            })
         };
         for (what, n) in [
             ("command length", self.command.len()),
@@ -128,12 +137,20 @@ impl Sample {
             }
         }
         if !self.image.is_empty() && !matches!(self.image_format.as_str(), "png" | "jpeg") {
-            return bad("image_format", "\"png\" or \"jpeg\"".into(), format!("{:?}", self.image_format));
+            return bad(
+                "image_format",
+                "\"png\" or \"jpeg\"".into(),
+                format!("{:?}", self.image_format),
+            );
         }
         if let Some(depth) = &self.depth_m {
             let n = self.camera.width_px as usize * self.camera.height_px as usize;
             if depth.len() != n {
-                return bad("depth_m length (width_px × height_px)", n.to_string(), depth.len().to_string());
+                return bad(
+                    "depth_m length (width_px × height_px)",
+                    n.to_string(),
+                    depth.len().to_string(),
+                );
             }
         }
         if self.model_hash.is_empty() {

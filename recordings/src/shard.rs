@@ -64,10 +64,19 @@ pub struct ShardWriter {
 impl ShardWriter {
     /// Starts `dir/<file_name>` (must end in `.mcap`) whose first sample is `first_index`.
     /// An old `.tmp` of the same name is overwritten.
-    pub fn create(dir: &Path, file_name: &str, first_index: u64, meta: &ShardMeta) -> Result<ShardWriter> {
+    pub fn create(
+        dir: &Path,
+        file_name: &str,
+        first_index: u64,
+        meta: &ShardMeta,
+    ) -> Result<ShardWriter> {
         let final_path = dir.join(file_name);
         if !file_name.ends_with(".mcap") || file_name.contains('/') {
-            return Err(RecordingsError::Invalid { what: format!("shard file name {file_name:?}: expected a plain name ending in .mcap") });
+            return Err(RecordingsError::Invalid {
+                what: format!(
+                    "shard file name {file_name:?}: expected a plain name ending in .mcap"
+                ),
+            });
         }
         fs::create_dir_all(dir).map_err(|e| RecordingsError::io(dir, e))?;
         let tmp = fsutil::tmp_path(&final_path);
@@ -79,7 +88,9 @@ impl ShardWriter {
             .chunk_size(Some(CHUNK_SIZE_BYTES))
             .profile("")
             .library(LIBRARY);
-        let mut writer = opts.create(BufWriter::new(f)).map_err(|e| RecordingsError::mcap(&tmp, e))?;
+        let mut writer = opts
+            .create(BufWriter::new(f))
+            .map_err(|e| RecordingsError::mcap(&tmp, e))?;
         let metadata: BTreeMap<String, String> = [
             ("dataset_id", meta.dataset_id.clone()),
             ("config_hash", meta.config_hash.clone()),
@@ -92,7 +103,10 @@ impl ShardWriter {
         .map(|(k, v)| (k.to_string(), v))
         .collect();
         writer
-            .write_metadata(&mcap::records::Metadata { name: METADATA_NAME.into(), metadata })
+            .write_metadata(&mcap::records::Metadata {
+                name: METADATA_NAME.into(),
+                metadata,
+            })
             .map_err(|e| RecordingsError::mcap(&tmp, e))?;
         Ok(ShardWriter {
             dir: dir.to_path_buf(),
@@ -120,7 +134,11 @@ impl ShardWriter {
 
     fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>> {
         let tmp = &self.tmp;
-        self.writer.as_mut().ok_or_else(|| RecordingsError::Invalid { what: format!("{}: shard already finished", tmp.display()) })
+        self.writer
+            .as_mut()
+            .ok_or_else(|| RecordingsError::Invalid {
+                what: format!("{}: shard already finished", tmp.display()),
+            })
     }
 
     fn channel(&mut self, topic: Topic) -> Result<u16> {
@@ -132,7 +150,10 @@ impl ShardWriter {
         let schema_id = match self.schemas.get(schema.name) {
             Some(&id) => id,
             None => {
-                let id = self.writer()?.add_schema(schema.name, "protobuf", &schema.data).map_err(|e| RecordingsError::mcap(&tmp, e))?;
+                let id = self
+                    .writer()?
+                    .add_schema(schema.name, "protobuf", &schema.data)
+                    .map_err(|e| RecordingsError::mcap(&tmp, e))?;
                 self.schemas.insert(schema.name, id);
                 id
             }
@@ -149,16 +170,29 @@ impl ShardWriter {
     /// one of the dataset's, and its shapes valid ([`Sample::validate`]).
     pub fn write(&mut self, sample: &Sample) -> Result<()> {
         let bad = |what: &'static str, expected: String, got: String| {
-            Err(RecordingsError::BadSample { index: sample.index, what, expected, got })
+            Err(RecordingsError::BadSample {
+                index: sample.index,
+                what,
+                expected,
+                got,
+            })
         };
         if sample.index != self.next_index {
-            return bad("index (consecutive within a shard)", self.next_index.to_string(), sample.index.to_string());
+            return bad(
+                "index (consecutive within a shard)",
+                self.next_index.to_string(),
+                sample.index.to_string(),
+            );
         }
         if sample.seed != self.meta.seed {
             return bad("seed", self.meta.seed.to_string(), sample.seed.to_string());
         }
         if !self.meta.model_hashes.contains(&sample.model_hash) {
-            return bad("model_hash", self.meta.model_hashes.join(" or "), sample.model_hash.clone());
+            return bad(
+                "model_hash",
+                self.meta.model_hashes.join(" or "),
+                sample.model_hash.clone(),
+            );
         }
         sample.validate()?;
         let sequence = codec::sequence_of(sample.index);
@@ -171,7 +205,9 @@ impl ShardWriter {
                 publish_time: sample.time_ns,
             };
             let tmp = self.tmp.clone();
-            self.writer()?.write_to_known_channel(&header, &data).map_err(|e| RecordingsError::mcap(&tmp, e))?;
+            self.writer()?
+                .write_to_known_channel(&header, &data)
+                .map_err(|e| RecordingsError::mcap(&tmp, e))?;
         }
         self.counts.add(sample.status);
         self.next_index += 1;
@@ -181,11 +217,12 @@ impl ShardWriter {
     /// Ends the file, makes it durable under its final name and describes it.
     pub fn finish(mut self) -> Result<ShardInfo> {
         let tmp = self.tmp.clone();
-        let mut writer = self
-            .writer
-            .take()
-            .ok_or_else(|| RecordingsError::Invalid { what: format!("{}: shard already finished", tmp.display()) })?;
-        writer.finish().map_err(|e| RecordingsError::mcap(&tmp, e))?;
+        let mut writer = self.writer.take().ok_or_else(|| RecordingsError::Invalid {
+            what: format!("{}: shard already finished", tmp.display()),
+        })?;
+        writer
+            .finish()
+            .map_err(|e| RecordingsError::mcap(&tmp, e))?;
         let file = writer
             .into_inner()
             .into_inner()
@@ -217,7 +254,13 @@ impl Drop for ShardWriter {
 }
 
 /// Writes `samples` (consecutive indices from `first_index`) as one shard; see [`ShardWriter`].
-pub fn write_shard(dir: &Path, file_name: &str, first_index: u64, meta: &ShardMeta, samples: &[Sample]) -> Result<ShardInfo> {
+pub fn write_shard(
+    dir: &Path,
+    file_name: &str,
+    first_index: u64,
+    meta: &ShardMeta,
+    samples: &[Sample],
+) -> Result<ShardInfo> {
     let mut w = ShardWriter::create(dir, file_name, first_index, meta)?;
     for s in samples {
         w.write(s)?;

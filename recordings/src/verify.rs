@@ -78,7 +78,14 @@ impl fmt::Display for Problem {
         if self.expected.is_empty() {
             write!(f, "{}: {}: {}", self.file, self.kind.as_str(), self.got)
         } else {
-            write!(f, "{}: {}: expected {}, got {}", self.file, self.kind.as_str(), self.expected, self.got)
+            write!(
+                f,
+                "{}: {}: expected {}, got {}",
+                self.file,
+                self.kind.as_str(),
+                self.expected,
+                self.got
+            )
         }
     }
 }
@@ -127,7 +134,12 @@ impl fmt::Display for VerifyReport {
             writeln!(f, "  problem: {p}")?;
         }
         if !self.missing_shards.is_empty() {
-            writeln!(f, "  incomplete: {} planned shards not finished yet (first: {})", self.missing_shards.len(), self.missing_shards[0])?;
+            writeln!(
+                f,
+                "  incomplete: {} planned shards not finished yet (first: {})",
+                self.missing_shards.len(),
+                self.missing_shards[0]
+            )?;
         }
         for u in &self.unfinished {
             writeln!(f, "  {u}: unfinished, ignored")?;
@@ -153,7 +165,12 @@ pub fn verify(dir: &Path) -> Result<VerifyReport> {
         unlisted: Vec::new(),
     };
     for p in manifest.consistency_problems() {
-        report.problems.push(Problem { file: MANIFEST_FILE.into(), kind: ProblemKind::Manifest, expected: String::new(), got: p });
+        report.problems.push(Problem {
+            file: MANIFEST_FILE.into(),
+            kind: ProblemKind::Manifest,
+            expected: String::new(),
+            got: p,
+        });
     }
 
     let mut names: Vec<String> = Vec::new();
@@ -174,17 +191,30 @@ pub fn verify(dir: &Path) -> Result<VerifyReport> {
         let path = dir.join(&info.file);
         let mut found: Vec<Problem> = Vec::new();
         let mut problem = |kind: ProblemKind, expected: String, got: String| {
-            found.push(Problem { file: info.file.clone(), kind, expected, got });
+            found.push(Problem {
+                file: info.file.clone(),
+                kind,
+                expected,
+                got,
+            });
         };
         let file = match File::open(&path) {
             Ok(f) => f,
             Err(e) => {
-                problem(ProblemKind::MissingFile, String::new(), format!("{}: {e}", path.display()));
+                problem(
+                    ProblemKind::MissingFile,
+                    String::new(),
+                    format!("{}: {e}", path.display()),
+                );
                 report.problems.extend(found);
                 continue;
             }
         };
-        let mut reader = ShardReader::new(&path, HashingReader::new(BufReader::with_capacity(1 << 20, file)), false);
+        let mut reader = ShardReader::new(
+            &path,
+            HashingReader::new(BufReader::with_capacity(1 << 20, file)),
+            false,
+        );
         let mut next = info.first_index;
         let mut counts = StatusCounts::default();
         let mut read = 0u64;
@@ -195,15 +225,27 @@ pub fn verify(dir: &Path) -> Result<VerifyReport> {
                 Ok(meta) => {
                     let s = &meta.sample;
                     if s.index != next && !index_problem {
-                        problem(ProblemKind::IndexRange, next.to_string(), s.index.to_string());
+                        problem(
+                            ProblemKind::IndexRange,
+                            next.to_string(),
+                            s.index.to_string(),
+                        );
                         index_problem = true;
                     }
                     if s.index >= info.end_index() && !index_problem {
-                        problem(ProblemKind::IndexRange, format!("below {}", info.end_index()), s.index.to_string());
+                        problem(
+                            ProblemKind::IndexRange,
+                            format!("below {}", info.end_index()),
+                            s.index.to_string(),
+                        );
                         index_problem = true;
                     }
                     if s.seed != manifest.seed {
-                        problem(ProblemKind::SampleIdentity, format!("seed {}", manifest.seed), format!("seed {} in sample {}", s.seed, s.index));
+                        problem(
+                            ProblemKind::SampleIdentity,
+                            format!("seed {}", manifest.seed),
+                            format!("seed {} in sample {}", s.seed, s.index),
+                        );
                     }
                     if !manifest.model_hashes.contains(&s.model_hash) {
                         problem(
@@ -217,13 +259,21 @@ pub fn verify(dir: &Path) -> Result<VerifyReport> {
                     read += 1;
                 }
                 Err(e) => {
-                    problem(ProblemKind::Unreadable, String::new(), format!("after {read} samples: {e}"));
+                    problem(
+                        ProblemKind::Unreadable,
+                        String::new(),
+                        format!("after {read} samples: {e}"),
+                    );
                     unreadable = true;
                 }
             }
         }
         if read != info.count {
-            problem(ProblemKind::SampleCount, info.count.to_string(), read.to_string());
+            problem(
+                ProblemKind::SampleCount,
+                info.count.to_string(),
+                read.to_string(),
+            );
         }
         // (Status counts of a shard that could not be read to its end say nothing new.)
         for status in SampleStatus::ALL.into_iter().filter(|_| !unreadable) {
@@ -244,7 +294,11 @@ pub fn verify(dir: &Path) -> Result<VerifyReport> {
                     problem(ProblemKind::Sha256, info.sha256.clone(), sha256);
                 }
             }
-            Err(e) => problem(ProblemKind::Unreadable, String::new(), format!("reading {}: {e}", path.display())),
+            Err(e) => problem(
+                ProblemKind::Unreadable,
+                String::new(),
+                format!("reading {}: {e}", path.display()),
+            ),
         }
         report.samples_read += read;
         report.problems.extend(found);

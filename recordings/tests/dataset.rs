@@ -6,7 +6,9 @@ use std::fs;
 use std::path::PathBuf;
 
 use facetwin_recordings::RecordingsError;
-use facetwin_recordings::export::{ExportOptions, ImageExport, export_safetensors, read_safetensors_header};
+use facetwin_recordings::export::{
+    ExportOptions, ImageExport, export_safetensors, read_safetensors_header,
+};
 use facetwin_recordings::manifest::{MANIFEST_FILE, Manifest, manifest_sha256};
 use facetwin_recordings::merge::merge;
 use facetwin_recordings::reader::{Dataset, StatusFilter};
@@ -18,21 +20,33 @@ fn manifest_is_deterministic_and_lists_missing_shards() {
     let b = common::scratch("manifest_b");
     let ma = common::make_dataset(&a, 25, 10, &[0, 2], false, false);
     common::make_dataset(&b, 25, 10, &[2, 0], false, false);
-    assert_eq!(fs::read(a.join(MANIFEST_FILE)).unwrap(), fs::read(b.join(MANIFEST_FILE)).unwrap());
+    assert_eq!(
+        fs::read(a.join(MANIFEST_FILE)).unwrap(),
+        fs::read(b.join(MANIFEST_FILE)).unwrap()
+    );
     let text = fs::read_to_string(a.join(MANIFEST_FILE)).unwrap();
     // `Manifest` declares `dataset_id` before `counts`: only sorted output puts `counts` first.
-    assert!(text.find("\"counts\"").unwrap() < text.find("\"dataset_id\"").unwrap(), "keys sorted");
+    assert!(
+        text.find("\"counts\"").unwrap() < text.find("\"dataset_id\"").unwrap(),
+        "keys sorted"
+    );
     assert_eq!(ma.shard_count(), 3);
     assert_eq!(ma.shard_range(2), 20..25);
     assert_eq!(ma.missing_shards(), vec![1]);
     assert_eq!(ma.missing_indices(), vec![10..20]);
-    assert_eq!(ma.shards.iter().map(|s| s.first_index).collect::<Vec<_>>(), vec![0, 20]);
+    assert_eq!(
+        ma.shards.iter().map(|s| s.first_index).collect::<Vec<_>>(),
+        vec![0, 20]
+    );
     assert_eq!(ma.counts.total(), 15);
     let reopened = Manifest::open(&a).unwrap();
     assert_eq!(reopened, ma);
     assert!(reopened.consistency_problems().is_empty());
     // Creating over an existing dataset is refused.
-    assert!(matches!(Manifest::create(&a, common::spec(25, 10)), Err(RecordingsError::ManifestExists { .. })));
+    assert!(matches!(
+        Manifest::create(&a, common::spec(25, 10)),
+        Err(RecordingsError::ManifestExists { .. })
+    ));
 }
 
 #[test]
@@ -59,12 +73,22 @@ fn resume_continues_matching_datasets_and_refuses_others() {
     let text = err.to_string();
     eprintln!("{text}");
     assert!(matches!(err, RecordingsError::Mismatch { .. }));
-    assert!(text.contains("config.sampler.settle_max_steps") && text.contains("4000") && text.contains("5000"), "{text}");
+    assert!(
+        text.contains("config.sampler.settle_max_steps")
+            && text.contains("4000")
+            && text.contains("5000"),
+        "{text}"
+    );
 
     let mut other = common::spec(30, 10);
     other.model_hashes = vec!["b".repeat(64)];
     let text = Manifest::resume(&dir, &other).unwrap_err().to_string();
-    assert!(text.contains("model_hashes") && text.contains(common::MODEL_HASH) && text.contains(&"b".repeat(64)), "{text}");
+    assert!(
+        text.contains("model_hashes")
+            && text.contains(common::MODEL_HASH)
+            && text.contains(&"b".repeat(64)),
+        "{text}"
+    );
 
     let mut other = common::spec(30, 10);
     other.seed = 99;
@@ -72,7 +96,9 @@ fn resume_continues_matching_datasets_and_refuses_others() {
     let text = Manifest::resume(&dir, &other).unwrap_err().to_string();
     assert!(text.contains("seed") && text.contains("99"), "{text}");
 
-    let text = Manifest::resume(&dir, &common::spec(30, 5)).unwrap_err().to_string();
+    let text = Manifest::resume(&dir, &common::spec(30, 5))
+        .unwrap_err()
+        .to_string();
     assert!(text.contains("shard_size"), "{text}");
 }
 
@@ -85,7 +111,10 @@ fn verify_accepts_a_good_dataset_and_reports_strays() {
     assert!(r.is_ok() && r.is_complete(), "{r}");
     assert_eq!(r.samples_read, 20);
     assert_eq!(r.unfinished, vec!["shard-000005.mcap.tmp".to_string()]);
-    assert!(r.to_string().contains("shard-000005.mcap.tmp: unfinished, ignored"));
+    assert!(
+        r.to_string()
+            .contains("shard-000005.mcap.tmp: unfinished, ignored")
+    );
 }
 
 #[test]
@@ -100,9 +129,19 @@ fn verify_catches_a_flipped_byte() {
     let r = verify(&dir).unwrap();
     eprintln!("{r}");
     assert!(!r.is_ok());
-    assert!(r.problems.iter().all(|p| p.file == "shard-000001.mcap"), "{r}");
-    assert!(r.problems.iter().any(|p| p.kind == ProblemKind::Sha256), "{r}");
-    assert!(r.to_string().contains("shard-000001.mcap: sha256: expected"), "{r}");
+    assert!(
+        r.problems.iter().all(|p| p.file == "shard-000001.mcap"),
+        "{r}"
+    );
+    assert!(
+        r.problems.iter().any(|p| p.kind == ProblemKind::Sha256),
+        "{r}"
+    );
+    assert!(
+        r.to_string()
+            .contains("shard-000001.mcap: sha256: expected"),
+        "{r}"
+    );
 }
 
 #[test]
@@ -116,15 +155,33 @@ fn verify_catches_a_truncated_shard() {
     eprintln!("{r}");
     assert!(!r.is_ok());
     let kinds: Vec<ProblemKind> = r.problems.iter().map(|p| p.kind).collect();
-    assert!(kinds.contains(&ProblemKind::Size) && kinds.contains(&ProblemKind::Unreadable), "{r}");
-    assert!(r.to_string().contains(&format!("shard-000000.mcap: size in bytes: expected {}, got", m.shards[0].bytes)), "{r}");
+    assert!(
+        kinds.contains(&ProblemKind::Size) && kinds.contains(&ProblemKind::Unreadable),
+        "{r}"
+    );
+    assert!(
+        r.to_string().contains(&format!(
+            "shard-000000.mcap: size in bytes: expected {}, got",
+            m.shards[0].bytes
+        )),
+        "{r}"
+    );
     // The reader fails on it too, naming the file.
-    let err = Dataset::open(&dir).unwrap().samples(StatusFilter::All).find_map(Result::err).unwrap();
+    let err = Dataset::open(&dir)
+        .unwrap()
+        .samples(StatusFilter::All)
+        .find_map(Result::err)
+        .unwrap();
     assert!(err.to_string().contains("shard-000000.mcap"), "{err}");
 
     fs::remove_file(&p).unwrap();
     let r = verify(&dir).unwrap();
-    assert!(r.problems.iter().any(|p| p.kind == ProblemKind::MissingFile && p.file == "shard-000000.mcap"), "{r}");
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.kind == ProblemKind::MissingFile && p.file == "shard-000000.mcap"),
+        "{r}"
+    );
 }
 
 #[test]
@@ -138,14 +195,24 @@ fn merge_of_two_partial_datasets() {
     assert!(r.is_ok() && r.is_complete(), "{}", r.verify);
     assert_eq!((r.shards, r.samples), (4, 35));
     assert!(r.duplicates.is_empty() && r.missing.is_empty());
-    let got: Vec<_> = Dataset::open(&out).unwrap().samples(StatusFilter::All).collect::<Result<_, _>>().unwrap();
+    let got: Vec<_> = Dataset::open(&out)
+        .unwrap()
+        .samples(StatusFilter::All)
+        .collect::<Result<_, _>>()
+        .unwrap();
     assert_eq!(got, common::samples(0..35, false, true));
     // The merged manifest equals one made in a single run.
     let single = common::scratch("merge_ok_single");
     common::make_dataset(&single, 35, 10, &[0, 1, 2, 3], false, true);
-    assert_eq!(fs::read(out.join(MANIFEST_FILE)).unwrap(), fs::read(single.join(MANIFEST_FILE)).unwrap());
+    assert_eq!(
+        fs::read(out.join(MANIFEST_FILE)).unwrap(),
+        fs::read(single.join(MANIFEST_FILE)).unwrap()
+    );
     // Merging into an existing dataset is refused.
-    assert!(matches!(merge(&[a, b], &out), Err(RecordingsError::ManifestExists { .. })));
+    assert!(matches!(
+        merge(&[a, b], &out),
+        Err(RecordingsError::ManifestExists { .. })
+    ));
 }
 
 #[test]
@@ -178,7 +245,12 @@ fn merge_of_overlapping_datasets_reports_duplicates_and_gaps() {
     let err = merge(&[a.clone(), c.clone()], &common::scratch("merge_dup_out2")).unwrap_err();
     assert!(matches!(err, RecordingsError::MergeConflict { .. }));
     let text = err.to_string();
-    assert!(text.contains("shard-000001.mcap") && text.contains("merge_dup_a") && text.contains("merge_dup_c"), "{text}");
+    assert!(
+        text.contains("shard-000001.mcap")
+            && text.contains("merge_dup_a")
+            && text.contains("merge_dup_c"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -195,21 +267,38 @@ fn merge_refuses_mismatched_datasets() {
     assert!(matches!(err, RecordingsError::MergeMismatch { .. }));
     let ha = Manifest::open(&a).unwrap().config_hash;
     let hb = Manifest::open(&b).unwrap().config_hash;
-    assert!(text.contains("config_hash") && text.contains(&ha) && text.contains(&hb), "{text}");
+    assert!(
+        text.contains("config_hash") && text.contains(&ha) && text.contains(&hb),
+        "{text}"
+    );
 
     let c = common::scratch("merge_bad_c");
     let mut spec = common::spec(20, 10);
     spec.seed = 8;
     Manifest::create(&c, spec).unwrap();
-    let text = merge(&[a, c], &common::scratch("merge_bad_out2")).unwrap_err().to_string();
-    assert!(text.contains("seed") && text.contains(" 7") && text.contains(" 8"), "{text}");
+    let text = merge(&[a, c], &common::scratch("merge_bad_out2"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        text.contains("seed") && text.contains(" 7") && text.contains(" 8"),
+        "{text}"
+    );
 }
 
 fn tensor_info(header: &serde_json::Value, name: &str) -> (String, Vec<u64>, [u64; 2]) {
     let t = &header[name];
-    let shape = t["shape"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    let shape = t["shape"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
     let off = t["data_offsets"].as_array().unwrap();
-    (t["dtype"].as_str().unwrap().to_string(), shape, [off[0].as_u64().unwrap(), off[1].as_u64().unwrap()])
+    (
+        t["dtype"].as_str().unwrap().to_string(),
+        shape,
+        [off[0].as_u64().unwrap(), off[1].as_u64().unwrap()],
+    )
 }
 
 #[test]
@@ -221,24 +310,53 @@ fn export_writes_a_valid_safetensors_file() {
 
     for images in [ImageExport::None, ImageExport::Blob, ImageExport::PngFolder] {
         let out = out_dir.join(format!("{images:?}.safetensors"));
-        let r = export_safetensors(&dir, &out, &ExportOptions { filter: StatusFilter::All, images }).unwrap();
+        let r = export_safetensors(
+            &dir,
+            &out,
+            &ExportOptions {
+                filter: StatusFilter::All,
+                images,
+            },
+        )
+        .unwrap();
         assert_eq!(r.samples, 14);
         let bytes = fs::read(&out).unwrap();
         assert_eq!(r.bytes, bytes.len() as u64);
         let (header, data_start) = read_safetensors_header(&out).unwrap();
         assert_eq!(data_start % 8, 0);
         let meta = &header["__metadata__"];
-        assert_eq!(meta["manifest_sha256"].as_str().unwrap(), manifest_sha256(&dir).unwrap());
-        assert!(meta.as_object().unwrap().values().all(|v| v.is_string()), "metadata values are strings");
-        let tensors: serde_json::Value = serde_json::from_str(meta["tensors"].as_str().unwrap()).unwrap();
+        assert_eq!(
+            meta["manifest_sha256"].as_str().unwrap(),
+            manifest_sha256(&dir).unwrap()
+        );
+        assert!(
+            meta.as_object().unwrap().values().all(|v| v.is_string()),
+            "metadata values are strings"
+        );
+        let tensors: serde_json::Value =
+            serde_json::from_str(meta["tensors"].as_str().unwrap()).unwrap();
         assert!(tensors["command"].as_str().unwrap().contains("[N,32]"));
 
         // Offsets tile the data section exactly, sizes match dtype × shape.
         let mut spans: Vec<[u64; 2]> = Vec::new();
-        for (name, _) in header.as_object().unwrap().iter().filter(|(k, _)| *k != "__metadata__") {
+        for (name, _) in header
+            .as_object()
+            .unwrap()
+            .iter()
+            .filter(|(k, _)| *k != "__metadata__")
+        {
             let (dtype, shape, off) = tensor_info(&header, name);
-            let size = match dtype.as_str() { "U64" => 8, "F32" => 4, "U8" => 1, d => panic!("{d}") };
-            assert_eq!(off[1] - off[0], size * shape.iter().product::<u64>(), "{name}");
+            let size = match dtype.as_str() {
+                "U64" => 8,
+                "F32" => 4,
+                "U8" => 1,
+                d => panic!("{d}"),
+            };
+            assert_eq!(
+                off[1] - off[0],
+                size * shape.iter().product::<u64>(),
+                "{name}"
+            );
             assert_eq!(off[0] % size, 0, "{name} aligned");
             spans.push(off);
         }
@@ -250,11 +368,18 @@ fn export_writes_a_valid_safetensors_file() {
         let data = &bytes[data_start as usize..];
         let (_, shape, off) = tensor_info(&header, "command");
         assert_eq!(shape, vec![14, 32]);
-        let c13_5 = f32::from_le_bytes(data[(off[0] + (13 * 32 + 5) * 4) as usize..][..4].try_into().unwrap());
+        let c13_5 = f32::from_le_bytes(
+            data[(off[0] + (13 * 32 + 5) * 4) as usize..][..4]
+                .try_into()
+                .unwrap(),
+        );
         assert_eq!(c13_5, samples[13].command[5] as f32);
         let (_, shape, off) = tensor_info(&header, "index");
         assert_eq!(shape, vec![14]);
-        assert_eq!(u64::from_le_bytes(data[(off[0] + 9 * 8) as usize..][..8].try_into().unwrap()), 9);
+        assert_eq!(
+            u64::from_le_bytes(data[(off[0] + 9 * 8) as usize..][..8].try_into().unwrap()),
+            9
+        );
         let (_, shape, _) = tensor_info(&header, "landmarks_px");
         assert_eq!(shape, vec![14, 70, 2]);
         let (_, _, off) = tensor_info(&header, "status");
@@ -264,14 +389,19 @@ fn export_writes_a_valid_safetensors_file() {
             ImageExport::Blob => {
                 let (_, _, offs) = tensor_info(&header, "image_offsets");
                 let (_, _, blob) = tensor_info(&header, "image_bytes");
-                let o = |i: u64| u64::from_le_bytes(data[(offs[0] + i * 8) as usize..][..8].try_into().unwrap());
+                let o = |i: u64| {
+                    u64::from_le_bytes(data[(offs[0] + i * 8) as usize..][..8].try_into().unwrap())
+                };
                 let img2 = &data[(blob[0] + o(2)) as usize..(blob[0] + o(3)) as usize];
                 assert_eq!(img2, &samples[2].image[..]);
                 assert_eq!(o(3), o(4), "sample 3 has no image");
             }
             ImageExport::PngFolder => {
                 let d = r.images_dir.unwrap();
-                assert_eq!(fs::read(d.join("0000000002.png")).unwrap(), samples[2].image);
+                assert_eq!(
+                    fs::read(d.join("0000000002.png")).unwrap(),
+                    samples[2].image
+                );
                 assert!(!d.join("0000000003.png").exists());
             }
             ImageExport::None => assert!(header.get("image_bytes").is_none()),
@@ -281,8 +411,19 @@ fn export_writes_a_valid_safetensors_file() {
 
     // Filtered export; and with Python's safetensors where it is installed.
     let out = out_dir.join("ok.safetensors");
-    let r = export_safetensors(&dir, &out, &ExportOptions { filter: StatusFilter::parse("ok").unwrap(), images: ImageExport::Blob }).unwrap();
-    let n_ok = samples.iter().filter(|s| s.status == facetwin_recordings::SampleStatus::Ok).count() as u64;
+    let r = export_safetensors(
+        &dir,
+        &out,
+        &ExportOptions {
+            filter: StatusFilter::parse("ok").unwrap(),
+            images: ImageExport::Blob,
+        },
+    )
+    .unwrap();
+    let n_ok = samples
+        .iter()
+        .filter(|s| s.status == facetwin_recordings::SampleStatus::Ok)
+        .count() as u64;
     assert_eq!(r.samples, n_ok);
     let py = std::process::Command::new("python3")
         .args(["-c", "import sys, safetensors.numpy as s; t = s.load_file(sys.argv[1]); print(t['command'].shape, t['image_bytes'].shape[0] > 0)", out.to_str().unwrap()])

@@ -6,7 +6,9 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use facetwin_mjcf::{ACTUATOR_COUNT, ACTUATORS};
-use facetwin_recordings::rerun_log::{ImitationFrame, RerunLogger, RerunSink, TIMELINE_FRAME, TIMELINE_SAMPLE, TIMELINE_SIM_TIME};
+use facetwin_recordings::rerun_log::{
+    ImitationFrame, RerunLogger, RerunSink, TIMELINE_FRAME, TIMELINE_SAMPLE, TIMELINE_SIM_TIME,
+};
 use facetwin_recordings::{CameraIntrinsics, RecordingsError, Sample, SampleStatus};
 use rerun::external::re_log_encoding::DecoderApp;
 use rerun::log::{Chunk, LogMsg};
@@ -19,7 +21,8 @@ struct Scratch(PathBuf);
 
 impl Scratch {
     fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("facetwin-rerun-{name}-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("facetwin-rerun-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         Scratch(dir)
@@ -49,7 +52,12 @@ fn tiny_png() -> Vec<u8> {
 const FACES: [[u32; 3]; 2] = [[0, 1, 2], [0, 2, 3]];
 
 fn quad(z_offset_m: f32) -> Vec<[f32; 3]> {
-    vec![[0.1, 0.0, z_offset_m], [0.1, 0.05, z_offset_m], [0.1, 0.05, 0.05 + z_offset_m], [0.1, 0.0, 0.05 + z_offset_m]]
+    vec![
+        [0.1, 0.0, z_offset_m],
+        [0.1, 0.05, z_offset_m],
+        [0.1, 0.05, 0.05 + z_offset_m],
+        [0.1, 0.0, 0.05 + z_offset_m],
+    ]
 }
 
 fn sample(index: u64, status: SampleStatus) -> Sample {
@@ -62,7 +70,9 @@ fn sample(index: u64, status: SampleStatus) -> Sample {
         status,
         settle_steps: 100 + index as u32,
         max_speed: 1e-4,
-        command: (0..ACTUATOR_COUNT).map(|i| (i as f64 + index as f64) / 64.0).collect(),
+        command: (0..ACTUATOR_COUNT)
+            .map(|i| (i as f64 + index as f64) / 64.0)
+            .collect(),
         positions_si: if diverged {
             vec![f64::NAN; ACTUATOR_COUNT]
         } else {
@@ -71,16 +81,46 @@ fn sample(index: u64, status: SampleStatus) -> Sample {
         positions_steps: vec![index as i32; ACTUATOR_COUNT],
         image: if diverged { Vec::new() } else { tiny_png() },
         image_format: "png".into(),
-        camera: CameraIntrinsics { width_px: W, height_px: H, fx_px: 10.0, fy_px: 10.0, cx_px: 4.0, cy_px: 3.0 },
+        camera: CameraIntrinsics {
+            width_px: W,
+            height_px: H,
+            fx_px: 10.0,
+            fy_px: 10.0,
+            cx_px: 4.0,
+            cy_px: 3.0,
+        },
         world_from_camera_translation_m: [0.5, 0.0, 0.05],
         // Camera looking along -x (z_cam = -x_world), x_cam = y_world, y_cam = -z_world.
         world_from_camera_rotation_xyzw: [0.5, -0.5, 0.5, -0.5],
-        landmarks_px: if diverged { Vec::new() } else { (0..n).map(|i| [i as f64 % 8.0, i as f64 % 6.0]).collect() },
-        landmarks_world_m: if diverged { Vec::new() } else { (0..n).map(|i| [0.1, 0.001 * i as f64, 0.0]).collect() },
-        landmarks_visible: if diverged { Vec::new() } else { (0..n).map(|i| i % 3 != 0).collect() },
-        skin_vertices_m: if diverged { None } else { Some(quad(0.001 * index as f32)) },
-        depth_m: if index == 2 { Some((0..W * H).map(|i| 0.4 + 0.001 * i as f32).collect()) } else { None },
-        randomisation: BTreeMap::from([("skin.stiffness_scale".to_string(), 1.0 + 0.1 * index as f64)]),
+        landmarks_px: if diverged {
+            Vec::new()
+        } else {
+            (0..n).map(|i| [i as f64 % 8.0, i as f64 % 6.0]).collect()
+        },
+        landmarks_world_m: if diverged {
+            Vec::new()
+        } else {
+            (0..n).map(|i| [0.1, 0.001 * i as f64, 0.0]).collect()
+        },
+        landmarks_visible: if diverged {
+            Vec::new()
+        } else {
+            (0..n).map(|i| i % 3 != 0).collect()
+        },
+        skin_vertices_m: if diverged {
+            None
+        } else {
+            Some(quad(0.001 * index as f32))
+        },
+        depth_m: if index == 2 {
+            Some((0..W * H).map(|i| 0.4 + 0.001 * i as f32).collect())
+        } else {
+            None
+        },
+        randomisation: BTreeMap::from([(
+            "skin.stiffness_scale".to_string(),
+            1.0 + 0.1 * index as f64,
+        )]),
         model_hash: "ab".repeat(32),
     }
 }
@@ -101,11 +141,19 @@ fn read_rrd(path: &Path) -> BTreeMap<String, EntityInfo> {
     let file = std::fs::File::open(path).unwrap();
     let mut out: BTreeMap<String, EntityInfo> = BTreeMap::new();
     for msg in DecoderApp::decode_eager(BufReader::new(file)).unwrap() {
-        let LogMsg::ArrowMsg(_, arrow) = msg.unwrap() else { continue };
+        let LogMsg::ArrowMsg(_, arrow) = msg.unwrap() else {
+            continue;
+        };
         let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
-        let entity = chunk.entity_path().to_string().trim_start_matches('/').to_string();
+        let entity = chunk
+            .entity_path()
+            .to_string()
+            .trim_start_matches('/')
+            .to_string();
         let info = out.entry(entity).or_default();
-        let components = chunk.component_descriptors().map(|d| d.component.to_string());
+        let components = chunk
+            .component_descriptors()
+            .map(|d| d.component.to_string());
         if chunk.is_static() {
             info.static_components.extend(components);
             continue;
@@ -136,7 +184,8 @@ fn has(info: &EntityInfo, component: &str) -> bool {
 fn samples_to_rrd_read_back_with_layout_and_timelines() {
     let dir = Scratch::new("layout");
     let rrd = dir.0.join("run.rrd");
-    let logger = RerunLogger::new("facetwin_test", "layout-7", &RerunSink::File(rrd.clone())).unwrap();
+    let logger =
+        RerunLogger::new("facetwin_test", "layout-7", &RerunSink::File(rrd.clone())).unwrap();
     logger.log_static(&FACES).unwrap();
     let samples = [
         sample(0, SampleStatus::Ok),
@@ -152,15 +201,43 @@ fn samples_to_rrd_read_back_with_layout_and_timelines() {
 
     assert!(std::fs::metadata(&rrd).unwrap().len() > 0);
     let entities = read_rrd(&rrd);
-    let get = |p: &str| entities.get(p).unwrap_or_else(|| panic!("entity {p} missing; have {:?}", entities.keys()));
+    let get = |p: &str| {
+        entities
+            .get(p)
+            .unwrap_or_else(|| panic!("entity {p} missing; have {:?}", entities.keys()))
+    };
 
     // Static data.
-    assert!(get("readme").static_components.contains("TextDocument:text"));
-    assert!(get("actuators").static_components.contains("TextDocument:text"));
-    assert!(get("world").static_components.contains("ViewCoordinates:xyz"));
-    assert!(get("world").static_components.contains("AnnotationContext:context"));
-    assert!(get("world/skin").static_components.contains("Mesh3D:triangle_indices"));
-    assert!(get("positions/jaw_open").static_components.contains("SeriesLines:names"));
+    assert!(
+        get("readme")
+            .static_components
+            .contains("TextDocument:text")
+    );
+    assert!(
+        get("actuators")
+            .static_components
+            .contains("TextDocument:text")
+    );
+    assert!(
+        get("world")
+            .static_components
+            .contains("ViewCoordinates:xyz")
+    );
+    assert!(
+        get("world")
+            .static_components
+            .contains("AnnotationContext:context")
+    );
+    assert!(
+        get("world/skin")
+            .static_components
+            .contains("Mesh3D:triangle_indices")
+    );
+    assert!(
+        get("positions/jaw_open")
+            .static_components
+            .contains("SeriesLines:names")
+    );
 
     // Per-sample data, at the expected entities.
     assert!(has(get("world/camera"), "Transform3D:translation"));
@@ -169,8 +246,14 @@ fn samples_to_rrd_read_back_with_layout_and_timelines() {
     assert!(has(get("world/camera"), "Pinhole:resolution"));
     assert!(has(get("world/camera/image"), "EncodedImage:blob"));
     assert!(has(get("world/camera/image"), "EncodedImage:media_type"));
-    assert!(has(get("world/camera/image/landmarks"), "Points2D:positions"));
-    assert!(has(get("world/camera/image/landmarks"), "Points2D:keypoint_ids"));
+    assert!(has(
+        get("world/camera/image/landmarks"),
+        "Points2D:positions"
+    ));
+    assert!(has(
+        get("world/camera/image/landmarks"),
+        "Points2D:keypoint_ids"
+    ));
     assert!(has(get("world/landmarks"), "Points3D:positions"));
     assert!(has(get("world/skin"), "Mesh3D:vertex_positions"));
     assert!(has(get("world/skin"), "Mesh3D:vertex_normals"));
@@ -178,19 +261,34 @@ fn samples_to_rrd_read_back_with_layout_and_timelines() {
     assert!(has(get("world/camera/depth"), "DepthImage:meter"));
     assert!(has(get("status"), "TextLog:text"));
     assert!(has(get("status"), "TextLog:level"));
-    for p in ["status/code", "settle/steps", "settle/max_speed_si_per_s", "randomisation/skin.stiffness_scale"] {
+    for p in [
+        "status/code",
+        "settle/steps",
+        "settle/max_speed_si_per_s",
+        "randomisation/skin.stiffness_scale",
+    ] {
         assert!(has(get(p), "Scalars:scalars"), "{p}");
     }
     for a in ACTUATORS.iter() {
         for root in ["commands", "positions"] {
             let info = get(&format!("{root}/{}", a.name));
             assert!(has(info, "Scalars:scalars"));
-            assert_eq!(info.temporal_rows, samples.len(), "{root}/{}: one row per sample", a.name);
+            assert_eq!(
+                info.temporal_rows,
+                samples.len(),
+                "{root}/{}: one row per sample",
+                a.name
+            );
         }
     }
 
     // The diverged sample (3) cleared its image, landmarks and skin; the others had none.
-    for p in ["world/camera/image", "world/camera/image/landmarks", "world/landmarks", "world/skin"] {
+    for p in [
+        "world/camera/image",
+        "world/camera/image/landmarks",
+        "world/landmarks",
+        "world/skin",
+    ] {
         assert!(has(get(p), "Clear:is_recursive"), "{p} not cleared");
     }
 
@@ -202,24 +300,41 @@ fn samples_to_rrd_read_back_with_layout_and_timelines() {
         if info.temporal_rows == 0 {
             continue;
         }
-        let expected: BTreeSet<String> = [TIMELINE_SAMPLE, TIMELINE_SIM_TIME].map(String::from).into();
+        let expected: BTreeSet<String> = [TIMELINE_SAMPLE, TIMELINE_SIM_TIME]
+            .map(String::from)
+            .into();
         assert_eq!(info.timelines, expected, "{path}");
-        assert!(info.sample_times.is_subset(&want_samples), "{path}: {:?}", info.sample_times);
-        assert!(info.sim_times.is_subset(&want_sim), "{path}: {:?}", info.sim_times);
+        assert!(
+            info.sample_times.is_subset(&want_samples),
+            "{path}: {:?}",
+            info.sample_times
+        );
+        assert!(
+            info.sim_times.is_subset(&want_sim),
+            "{path}: {:?}",
+            info.sim_times
+        );
     }
     assert_eq!(get("status").sample_times, want_samples);
     assert_eq!(get("status").sim_times, want_sim);
     assert_eq!(get("commands/jaw_open").sample_times, want_samples);
-    assert_eq!(get("world/camera/depth").sample_times, want_samples, "depth at 2, cleared at 0, 1, 3");
+    assert_eq!(
+        get("world/camera/depth").sample_times,
+        want_samples,
+        "depth at 2, cleared at 0, 1, 3"
+    );
 }
 
 #[test]
 fn diverged_sample_logs_status_and_commands() {
     let dir = Scratch::new("diverged");
     let rrd = dir.0.join("diverged.rrd");
-    let logger = RerunLogger::new("facetwin_test", "diverged", &RerunSink::File(rrd.clone())).unwrap();
+    let logger =
+        RerunLogger::new("facetwin_test", "diverged", &RerunSink::File(rrd.clone())).unwrap();
     // No log_static: a diverged sample has no skin, so it needs no topology.
-    logger.log_sample(&sample(5, SampleStatus::Diverged)).unwrap();
+    logger
+        .log_sample(&sample(5, SampleStatus::Diverged))
+        .unwrap();
     logger.flush().unwrap();
     drop(logger);
 
@@ -230,39 +345,80 @@ fn diverged_sample_logs_status_and_commands() {
     assert!(has(&entities["commands/jaw_open"], "Scalars:scalars"));
     assert!(has(&entities["positions/jaw_open"], "Scalars:scalars"));
     let image = &entities["world/camera/image"];
-    assert!(!has(image, "EncodedImage:blob"), "a diverged sample has no image");
+    assert!(
+        !has(image, "EncodedImage:blob"),
+        "a diverged sample has no image"
+    );
     assert!(has(image, "Clear:is_recursive"));
 }
 
 #[test]
 fn malformed_samples_are_rejected() {
     let dir = Scratch::new("bad");
-    let logger = RerunLogger::new("facetwin_test", "bad", &RerunSink::File(dir.0.join("bad.rrd"))).unwrap();
+    let logger = RerunLogger::new(
+        "facetwin_test",
+        "bad",
+        &RerunSink::File(dir.0.join("bad.rrd")),
+    )
+    .unwrap();
 
     let mut s = sample(0, SampleStatus::Ok);
     s.command.pop();
-    assert!(matches!(logger.log_sample(&s), Err(RecordingsError::BadSample { what: "command", .. })));
+    assert!(matches!(
+        logger.log_sample(&s),
+        Err(RecordingsError::BadSample {
+            what: "command",
+            ..
+        })
+    ));
 
     // Skin vertices before the topology was logged.
     let s = sample(0, SampleStatus::Ok);
-    assert!(matches!(logger.log_sample(&s), Err(RecordingsError::BadSample { what: "skin faces", .. })));
+    assert!(matches!(
+        logger.log_sample(&s),
+        Err(RecordingsError::BadSample {
+            what: "skin faces",
+            ..
+        })
+    ));
 
     logger.log_static(&FACES).unwrap();
     let mut s = sample(0, SampleStatus::Ok);
     s.image_format = "bmp".into();
-    assert!(matches!(logger.log_sample(&s), Err(RecordingsError::BadSample { what: "image_format", .. })));
+    assert!(matches!(
+        logger.log_sample(&s),
+        Err(RecordingsError::BadSample {
+            what: "image_format",
+            ..
+        })
+    ));
 
     let mut s = sample(2, SampleStatus::Ok);
     s.depth_m.as_mut().unwrap().pop();
-    assert!(matches!(logger.log_sample(&s), Err(RecordingsError::BadSample { what: "depth_m", .. })));
+    assert!(matches!(
+        logger.log_sample(&s),
+        Err(RecordingsError::BadSample {
+            what: "depth_m",
+            ..
+        })
+    ));
 
     let mut s = sample(0, SampleStatus::Ok);
     s.skin_vertices_m.as_mut().unwrap().truncate(3);
-    assert!(matches!(logger.log_sample(&s), Err(RecordingsError::BadSample { what: "skin_vertices_m", .. })));
+    assert!(matches!(
+        logger.log_sample(&s),
+        Err(RecordingsError::BadSample {
+            what: "skin_vertices_m",
+            ..
+        })
+    ));
 
     let mut s = sample(0, SampleStatus::Ok);
     s.landmarks_visible.pop();
-    assert!(matches!(logger.log_sample(&s), Err(RecordingsError::BadSample { .. })));
+    assert!(matches!(
+        logger.log_sample(&s),
+        Err(RecordingsError::BadSample { .. })
+    ));
 
     // A well-formed one still goes through after the rejections.
     logger.log_sample(&sample(1, SampleStatus::Ok)).unwrap();
@@ -278,7 +434,10 @@ fn bad_sink_arguments_are_errors() {
         Err(RecordingsError::Rerun(_))
     ));
     let not_a_url = RerunSink::Connect("not a url".into());
-    assert!(matches!(RerunLogger::new("facetwin_test", "x", &not_a_url), Err(RecordingsError::Rerun(_))));
+    assert!(matches!(
+        RerunLogger::new("facetwin_test", "x", &not_a_url),
+        Err(RecordingsError::Rerun(_))
+    ));
 }
 
 /// A gRPC sink connects lazily: `new` succeeds, the flush reports the missing viewer (after the
@@ -287,7 +446,9 @@ fn bad_sink_arguments_are_errors() {
 fn connect_to_no_viewer_fails_on_flush() {
     let sink = RerunSink::Connect("rerun+http://127.0.0.1:1/proxy".into());
     let logger = RerunLogger::new("facetwin_test", "nobody", &sink).unwrap();
-    logger.log_sample(&sample(3, SampleStatus::Diverged)).unwrap();
+    logger
+        .log_sample(&sample(3, SampleStatus::Diverged))
+        .unwrap();
     assert!(matches!(logger.flush(), Err(RecordingsError::Rerun(_))));
 }
 
@@ -297,7 +458,8 @@ fn connect_to_no_viewer_fails_on_flush() {
 fn imitation_frames_to_rrd_read_back_on_frame_and_sim_time() {
     let dir = Scratch::new("imitation");
     let rrd = dir.0.join("imitate.rrd");
-    let logger = RerunLogger::new("facetwin_test", "imitate", &RerunSink::File(rrd.clone())).unwrap();
+    let logger =
+        RerunLogger::new("facetwin_test", "imitate", &RerunSink::File(rrd.clone())).unwrap();
     let names: Vec<String> = vec!["AU1".into(), "AU12".into(), "jaw_rad".into()];
     logger.log_imitation_static(&names).unwrap();
     let png = tiny_png();
@@ -319,25 +481,72 @@ fn imitation_frames_to_rrd_read_back_on_frame_and_sim_time() {
     }
     // A reading of the wrong length is refused before anything is logged.
     let short = [0.0; 2];
-    let frame = ImitationFrame { frame: 3, time_secs: 0.2, input_png: &png, twin_rgb: None, expression: &short, command: &command, positions_si: &[] };
-    assert!(matches!(logger.log_imitation_frame(&frame), Err(RecordingsError::BadSample { what: "expression", .. })));
+    let frame = ImitationFrame {
+        frame: 3,
+        time_secs: 0.2,
+        input_png: &png,
+        twin_rgb: None,
+        expression: &short,
+        command: &command,
+        positions_si: &[],
+    };
+    assert!(matches!(
+        logger.log_imitation_frame(&frame),
+        Err(RecordingsError::BadSample {
+            what: "expression",
+            ..
+        })
+    ));
     let bad_rgb = vec![0u8; 5];
-    let frame = ImitationFrame { frame: 3, time_secs: 0.2, input_png: &png, twin_rgb: Some((&bad_rgb, W, H)), expression: &[0.0; 3], command: &command, positions_si: &[] };
-    assert!(matches!(logger.log_imitation_frame(&frame), Err(RecordingsError::BadSample { what: "twin_rgb", .. })));
+    let frame = ImitationFrame {
+        frame: 3,
+        time_secs: 0.2,
+        input_png: &png,
+        twin_rgb: Some((&bad_rgb, W, H)),
+        expression: &[0.0; 3],
+        command: &command,
+        positions_si: &[],
+    };
+    assert!(matches!(
+        logger.log_imitation_frame(&frame),
+        Err(RecordingsError::BadSample {
+            what: "twin_rgb",
+            ..
+        })
+    ));
     logger.flush().unwrap();
     drop(logger);
 
     let entities = read_rrd(&rrd);
-    let get = |p: &str| entities.get(p).unwrap_or_else(|| panic!("entity {p} missing; have {:?}", entities.keys()));
+    let get = |p: &str| {
+        entities
+            .get(p)
+            .unwrap_or_else(|| panic!("entity {p} missing; have {:?}", entities.keys()))
+    };
     assert!(has(get("input/image"), "EncodedImage:blob"));
     assert!(has(get("twin/image"), "Image:buffer"));
-    assert!(get("expression/AU12").static_components.contains("SeriesLines:names"));
+    assert!(
+        get("expression/AU12")
+            .static_components
+            .contains("SeriesLines:names")
+    );
     let frames: BTreeSet<i64> = [0, 1, 2].into();
-    for p in ["input/image", "twin/image", "expression/AU1", "expression/jaw_rad", "commands/jaw_open", "positions/neck_yaw"] {
+    for p in [
+        "input/image",
+        "twin/image",
+        "expression/AU1",
+        "expression/jaw_rad",
+        "commands/jaw_open",
+        "positions/neck_yaw",
+    ] {
         let info = get(p);
         assert_eq!(info.frame_times, frames, "{p}: one row per frame");
-        let expected: BTreeSet<String> = [TIMELINE_FRAME, TIMELINE_SIM_TIME].map(String::from).into();
+        let expected: BTreeSet<String> =
+            [TIMELINE_FRAME, TIMELINE_SIM_TIME].map(String::from).into();
         assert_eq!(info.timelines, expected, "{p}: no wall-clock timeline");
     }
-    assert_eq!(get("commands/jaw_open").sim_times, [33_300_000, 66_600_000, 99_900_000].into());
+    assert_eq!(
+        get("commands/jaw_open").sim_times,
+        [33_300_000, 66_600_000, 99_900_000].into()
+    );
 }

@@ -21,14 +21,20 @@ fn round_trip_with_and_without_depth_and_skin() {
         common::make_dataset(&dir, 23, 10, &[0, 1, 2], depth, skin);
         let ds = Dataset::open(&dir).unwrap();
         assert_eq!(ds.len(), 23);
-        let got: Vec<_> = ds.samples(StatusFilter::All).collect::<Result<_, _>>().unwrap();
+        let got: Vec<_> = ds
+            .samples(StatusFilter::All)
+            .collect::<Result<_, _>>()
+            .unwrap();
         let want = common::samples(0..23, depth, skin);
         assert_eq!(got.len(), want.len());
         for (g, w) in got.iter().zip(&want) {
             assert_eq!(g, w, "sample {} (depth {depth}, skin {skin})", w.index);
         }
         // Diverged samples have no image, and still round-trip.
-        assert!(got.iter().any(|s| s.status == SampleStatus::Diverged && s.image.is_empty()));
+        assert!(
+            got.iter()
+                .any(|s| s.status == SampleStatus::Diverged && s.image.is_empty())
+        );
     }
 }
 
@@ -37,11 +43,20 @@ fn status_filter_and_metadata_only_reader() {
     let dir = common::scratch("filter_meta");
     common::make_dataset(&dir, 30, 8, &[0, 1, 2, 3], true, true);
     let ds = Dataset::open(&dir).unwrap();
-    let ok: Vec<_> = ds.samples(SampleStatus::Ok.into()).collect::<Result<_, _>>().unwrap();
-    let want: Vec<_> = common::samples(0..30, true, true).into_iter().filter(|s| s.status == SampleStatus::Ok).collect();
+    let ok: Vec<_> = ds
+        .samples(SampleStatus::Ok.into())
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let want: Vec<_> = common::samples(0..30, true, true)
+        .into_iter()
+        .filter(|s| s.status == SampleStatus::Ok)
+        .collect();
     assert_eq!(ok, want);
 
-    let metas: Vec<_> = ds.metadata(StatusFilter::All).collect::<Result<_, _>>().unwrap();
+    let metas: Vec<_> = ds
+        .metadata(StatusFilter::All)
+        .collect::<Result<_, _>>()
+        .unwrap();
     assert_eq!(metas.len(), 30);
     for (m, mut w) in metas.into_iter().zip(common::samples(0..30, true, true)) {
         assert_eq!(m.has_image, !w.image.is_empty());
@@ -51,7 +66,9 @@ fn status_filter_and_metadata_only_reader() {
         w.skin_vertices_m = None;
         assert_eq!(m.sample, w);
     }
-    let not_ok = ds.metadata(StatusFilter::parse("diverged,not_settled").unwrap()).count();
+    let not_ok = ds
+        .metadata(StatusFilter::parse("diverged,not_settled").unwrap())
+        .count();
     assert_eq!(not_ok, 30 - want.len());
 }
 
@@ -64,7 +81,10 @@ fn same_samples_give_identical_bytes() {
     let ia = write_shard(&a, "shard-000000.mcap", 0, &m.shard_meta(), &samples).unwrap();
     let ib = write_shard(&b, "shard-000000.mcap", 0, &m.shard_meta(), &samples).unwrap();
     assert_eq!(ia, ib);
-    let (ba, bb) = (fs::read(a.join(&ia.file)).unwrap(), fs::read(b.join(&ib.file)).unwrap());
+    let (ba, bb) = (
+        fs::read(a.join(&ia.file)).unwrap(),
+        fs::read(b.join(&ib.file)).unwrap(),
+    );
     assert_eq!(ba, bb);
     assert_eq!(ia.bytes, ba.len() as u64);
     assert_eq!(ia.count, 12);
@@ -81,16 +101,30 @@ fn writer_refuses_bad_samples_and_abandons_tmp() {
     let mut s = common::sample(0, false, false);
     s.command.pop();
     match w.write(&s) {
-        Err(RecordingsError::BadSample { index: 0, expected, got, .. }) => assert_eq!((expected.as_str(), got.as_str()), ("32", "31")),
+        Err(RecordingsError::BadSample {
+            index: 0,
+            expected,
+            got,
+            ..
+        }) => assert_eq!((expected.as_str(), got.as_str()), ("32", "31")),
         other => panic!("expected BadSample, got {other:?}"),
     }
-    let err = w.write(&common::sample(1, false, false)).unwrap_err().to_string();
-    assert!(err.contains("index") && err.contains("expected 0, got 1"), "{err}");
+    let err = w
+        .write(&common::sample(1, false, false))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("index") && err.contains("expected 0, got 1"),
+        "{err}"
+    );
     let mut s = common::sample(0, false, false);
     s.seed = 8;
     assert!(w.write(&s).unwrap_err().to_string().contains("seed"));
     drop(w);
-    assert!(!dir.join("shard-000000.mcap.tmp").exists(), "an abandoned shard removes its .tmp");
+    assert!(
+        !dir.join("shard-000000.mcap.tmp").exists(),
+        "an abandoned shard removes its .tmp"
+    );
     assert!(!dir.join("shard-000000.mcap").exists());
 }
 
@@ -127,21 +161,33 @@ fn varint(data: &[u8], pos: &mut usize) -> u64 {
 /// Walks protobuf bytes against a descriptor: every field number must be declared, with a
 /// compatible wire type; sub-messages are walked recursively. Returns the field numbers seen.
 fn walk(types: &BTreeMap<String, DescriptorProto>, type_name: &str, data: &[u8]) -> Vec<i32> {
-    let d = types.get(type_name).unwrap_or_else(|| panic!("{type_name} not in descriptor set"));
+    let d = types
+        .get(type_name)
+        .unwrap_or_else(|| panic!("{type_name} not in descriptor set"));
     let mut seen = Vec::new();
     let mut pos = 0;
     while pos < data.len() {
         let key = varint(data, &mut pos);
         let (number, wire) = ((key >> 3) as i32, key & 7);
-        let f = d.field.iter().find(|f| f.number() == number).unwrap_or_else(|| panic!("{type_name}: field {number} not declared"));
+        let f = d
+            .field
+            .iter()
+            .find(|f| f.number() == number)
+            .unwrap_or_else(|| panic!("{type_name}: field {number} not declared"));
         let scalar_wire = match f.r#type() {
             Type::Double | Type::Fixed64 | Type::Sfixed64 => 1,
             Type::Float | Type::Fixed32 | Type::Sfixed32 => 5,
             Type::String | Type::Bytes | Type::Message | Type::Group => 2,
             _ => 0,
         };
-        let packed_ok = f.label() == prost_types::field_descriptor_proto::Label::Repeated && wire == 2;
-        assert!(wire == scalar_wire || packed_ok, "{type_name}.{}: wire type {wire}, declared {:?}", f.name(), f.r#type());
+        let packed_ok =
+            f.label() == prost_types::field_descriptor_proto::Label::Repeated && wire == 2;
+        assert!(
+            wire == scalar_wire || packed_ok,
+            "{type_name}.{}: wire type {wire}, declared {:?}",
+            f.name(),
+            f.r#type()
+        );
         match wire {
             0 => {
                 varint(data, &mut pos);
@@ -169,7 +215,9 @@ fn shard_is_standard_mcap_with_foxglove_schemas() {
     let dir = common::scratch("mcap_schemas");
     let m = common::make_dataset(&dir, 9, 9, &[0], true, true);
     let bytes = fs::read(dir.join(&m.shards[0].file)).unwrap();
-    let summary = mcap::Summary::read(&bytes).unwrap().expect("shard has a summary section");
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("shard has a summary section");
 
     let want: BTreeMap<&str, &str> = [
         ("/facetwin/sample", "facetwin.Sample"),
@@ -186,7 +234,12 @@ fn shard_is_standard_mcap_with_foxglove_schemas() {
     let got: BTreeMap<&str, &str> = summary
         .channels
         .values()
-        .map(|c| (c.topic.as_str(), c.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("")))
+        .map(|c| {
+            (
+                c.topic.as_str(),
+                c.schema.as_ref().map(|s| s.name.as_str()).unwrap_or(""),
+            )
+        })
         .collect();
     assert_eq!(got, want);
     for c in summary.channels.values() {
@@ -198,23 +251,50 @@ fn shard_is_standard_mcap_with_foxglove_schemas() {
         let names: Vec<&str> = fds.file.iter().map(|f| f.name()).collect();
         for f in &fds.file {
             for dep in &f.dependency {
-                assert!(names.contains(&dep.as_str()), "{}: dependency {dep} missing", s.name);
+                assert!(
+                    names.contains(&dep.as_str()),
+                    "{}: dependency {dep} missing",
+                    s.name
+                );
             }
         }
-        assert!(messages_by_name(&fds).contains_key(&format!(".{}", s.name)), "{} not in its schema", s.name);
+        assert!(
+            messages_by_name(&fds).contains_key(&format!(".{}", s.name)),
+            "{} not in its schema",
+            s.name
+        );
     }
     let stats = summary.stats.as_ref().unwrap();
     assert_eq!(stats.channel_count, 8);
-    assert_eq!(stats.schema_count, 7, "one schema per message type (PointCloud shared)");
+    assert_eq!(
+        stats.schema_count, 7,
+        "one schema per message type (PointCloud shared)"
+    );
     assert!(stats.chunk_count >= 1);
-    assert!(summary.chunk_indexes.iter().all(|c| c.compression == "zstd"));
+    assert!(
+        summary
+            .chunk_indexes
+            .iter()
+            .all(|c| c.compression == "zstd")
+    );
 
     // CompressedImage as in foxglove/CompressedImage.proto.
-    let ci = summary.channels.values().find(|c| c.topic == "/camera/image").unwrap().schema.clone().unwrap();
+    let ci = summary
+        .channels
+        .values()
+        .find(|c| c.topic == "/camera/image")
+        .unwrap()
+        .schema
+        .clone()
+        .unwrap();
     let fds = FileDescriptorSet::decode(&ci.data[..]).unwrap();
     let types = messages_by_name(&fds);
     let d = &types[".foxglove.CompressedImage"];
-    let fields: BTreeMap<&str, (i32, Type)> = d.field.iter().map(|f| (f.name(), (f.number(), f.r#type()))).collect();
+    let fields: BTreeMap<&str, (i32, Type)> = d
+        .field
+        .iter()
+        .map(|f| (f.name(), (f.number(), f.r#type())))
+        .collect();
     let expect: BTreeMap<&str, (i32, Type)> = [
         ("timestamp", (1, Type::Message)),
         ("data", (2, Type::Bytes)),
@@ -242,7 +322,11 @@ fn shard_is_standard_mcap_with_foxglove_schemas() {
         let msg = msg.unwrap();
         let schema = msg.channel.schema.as_ref().unwrap();
         let fds = FileDescriptorSet::decode(&schema.data[..]).unwrap();
-        let seen = walk(&messages_by_name(&fds), &format!(".{}", schema.name), &msg.data);
+        let seen = walk(
+            &messages_by_name(&fds),
+            &format!(".{}", schema.name),
+            &msg.data,
+        );
         assert!(!seen.is_empty());
         if msg.channel.topic == Topic::Sample.name() {
             current = per_topic.get(Topic::Sample.name()).copied().unwrap_or(0);

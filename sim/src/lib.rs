@@ -42,18 +42,29 @@ pub enum SimError {
     Landmarks { path: PathBuf, message: String },
     #[error("model does not match the actuator map: {message}")]
     ModelMismatch { message: String },
-    #[error("command for `{actuator}` is {value}: normalised commands must be finite and in [0, 1]")]
+    #[error(
+        "command for `{actuator}` is {value}: normalised commands must be finite and in [0, 1]"
+    )]
     BadCommand { actuator: String, value: f64 },
     #[error("simulation diverged at step {step} (t = {time_secs:.3} s): {reason}")]
-    Diverged { step: usize, time_secs: f64, reason: String },
-    #[error("appearance has a non-finite or out-of-range value (intensity >= 0, fovy scale 0.2..5): {message}")]
+    Diverged {
+        step: usize,
+        time_secs: f64,
+        reason: String,
+    },
+    #[error(
+        "appearance has a non-finite or out-of-range value (intensity >= 0, fovy scale 0.2..5): {message}"
+    )]
     BadAppearance { message: String },
     #[error("rendering failed: {message}")]
     Render { message: String },
     #[error("no {kind} named `{name}` in the model")]
     UnknownName { kind: &'static str, name: String },
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot restore the simulation state: {message}")]
     State { message: String },
     #[error(transparent)]
@@ -81,7 +92,10 @@ pub struct SettleOptions {
 
 impl Default for SettleOptions {
     fn default() -> Self {
-        SettleOptions { max_steps: 200, speed_tol: 1e-3 }
+        SettleOptions {
+            max_steps: 200,
+            speed_tol: 1e-3,
+        }
     }
 }
 
@@ -121,7 +135,11 @@ pub struct CameraModel {
 impl CameraModel {
     /// Projects a world point to pixels; returns the pixel and the depth along the view axis.
     pub fn project(&self, p: [f64; 3]) -> ([f64; 2], f64) {
-        let d = [p[0] - self.world_from_camera_pos[0], p[1] - self.world_from_camera_pos[1], p[2] - self.world_from_camera_pos[2]];
+        let d = [
+            p[0] - self.world_from_camera_pos[0],
+            p[1] - self.world_from_camera_pos[1],
+            p[2] - self.world_from_camera_pos[2],
+        ];
         let r = &self.world_from_camera_rot;
         // camera coords = R^T d
         let xc = r[0] * d[0] + r[3] * d[1] + r[6] * d[2];
@@ -130,16 +148,30 @@ impl CameraModel {
         let depth = -zc;
         let cx = f64::from(self.width_px) / 2.0;
         let cy = f64::from(self.height_px) / 2.0;
-        ([cx + self.focal_px * xc / depth, cy - self.focal_px * yc / depth], depth)
+        (
+            [
+                cx + self.focal_px * xc / depth,
+                cy - self.focal_px * yc / depth,
+            ],
+            depth,
+        )
     }
 
     /// Projects a surface point with outward `normal`; it is visible when it lies in front of the
     /// camera, inside the image, and on a surface facing the camera.
     pub fn sees(&self, p: [f64; 3], normal: [f64; 3]) -> ([f64; 2], bool) {
         let (px, depth) = self.project(p);
-        let to_cam = [self.world_from_camera_pos[0] - p[0], self.world_from_camera_pos[1] - p[1], self.world_from_camera_pos[2] - p[2]];
+        let to_cam = [
+            self.world_from_camera_pos[0] - p[0],
+            self.world_from_camera_pos[1] - p[1],
+            self.world_from_camera_pos[2] - p[2],
+        ];
         let facing = normal[0] * to_cam[0] + normal[1] * to_cam[1] + normal[2] * to_cam[2] > 0.0;
-        let inside = depth > 0.0 && px[0] >= 0.0 && px[1] >= 0.0 && px[0] < f64::from(self.width_px) && px[1] < f64::from(self.height_px);
+        let inside = depth > 0.0
+            && px[0] >= 0.0
+            && px[1] >= 0.0
+            && px[0] < f64::from(self.width_px)
+            && px[1] < f64::from(self.height_px);
         (px, facing && inside)
     }
 }
@@ -197,22 +229,37 @@ fn quat_to_mat(q: [f64; 4]) -> [f64; 9] {
 }
 
 fn mat_vec(m: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
-    [m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2], m[6] * v[0] + m[7] * v[1] + m[8] * v[2]]
+    [
+        m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
+        m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+        m[6] * v[0] + m[7] * v[1] + m[8] * v[2],
+    ]
 }
 
 fn mat_t_vec(m: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
-    [m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2], m[2] * v[0] + m[5] * v[1] + m[8] * v[2]]
+    [
+        m[0] * v[0] + m[3] * v[1] + m[6] * v[2],
+        m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+        m[2] * v[0] + m[5] * v[1] + m[8] * v[2],
+    ]
 }
 
 /// Writes the model generated from `desc` into `cache_dir/<hash>/` (if not there yet) and returns
 /// the path of its XML. The folder name is the model hash, so a changed description never reuses
 /// a stale model.
-pub fn materialise(desc: &facetwin_mjcf::Description, cache_dir: &Path) -> Result<PathBuf, SimError> {
+pub fn materialise(
+    desc: &facetwin_mjcf::Description,
+    cache_dir: &Path,
+) -> Result<PathBuf, SimError> {
     let generated = facetwin_mjcf::generate(desc)?;
     let dir = cache_dir.join(&generated.model_hash[..16]);
     let xml = dir.join(format!("{MODEL_NAME}.xml"));
     if !xml.exists() {
-        let tmp = cache_dir.join(format!(".{}.tmp{}", &generated.model_hash[..16], std::process::id()));
+        let tmp = cache_dir.join(format!(
+            ".{}.tmp{}",
+            &generated.model_hash[..16],
+            std::process::id()
+        ));
         generated.write_to(&tmp)?;
         match std::fs::rename(&tmp, &dir) {
             Ok(()) => {}
@@ -230,47 +277,91 @@ impl FaceSim {
     /// Loads a generated model and the landmark file beside it (`<stem>.landmarks.json`).
     pub fn load(xml: &Path) -> Result<Self, SimError> {
         if !xml.is_file() {
-            return Err(SimError::Load { path: xml.to_path_buf(), message: "no such file".into() });
+            return Err(SimError::Load {
+                path: xml.to_path_buf(),
+                message: "no such file".into(),
+            });
         }
-        let model = MjModel::from_xml(xml).map_err(|e| SimError::Load { path: xml.to_path_buf(), message: e.to_string() })?;
-        let stem = xml.file_stem().and_then(|s| s.to_str()).unwrap_or(MODEL_NAME);
+        let model = MjModel::from_xml(xml).map_err(|e| SimError::Load {
+            path: xml.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let stem = xml
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or(MODEL_NAME);
         let lm_path = xml.with_file_name(format!("{stem}.landmarks.json"));
-        let text = std::fs::read_to_string(&lm_path).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
-        let set: LandmarkSet = serde_json::from_str(&text).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
+        let text = std::fs::read_to_string(&lm_path).map_err(|e| SimError::Landmarks {
+            path: lm_path.clone(),
+            message: e.to_string(),
+        })?;
+        let set: LandmarkSet = serde_json::from_str(&text).map_err(|e| SimError::Landmarks {
+            path: lm_path.clone(),
+            message: e.to_string(),
+        })?;
         Self::from_model(Box::new(model), &set, &lm_path)
     }
 
-    fn from_model(model: Box<MjModel>, set: &LandmarkSet, lm_path: &Path) -> Result<Self, SimError> {
+    fn from_model(
+        model: Box<MjModel>,
+        set: &LandmarkSet,
+        lm_path: &Path,
+    ) -> Result<Self, SimError> {
         let m = model.ffi();
         if m.nu as usize != ACTUATOR_COUNT {
-            return Err(SimError::ModelMismatch { message: format!("expected {ACTUATOR_COUNT} actuators, got {}", m.nu) });
+            return Err(SimError::ModelMismatch {
+                message: format!("expected {ACTUATOR_COUNT} actuators, got {}", m.nu),
+            });
         }
         for spec in ACTUATORS.iter() {
             let id = model.name_to_id(MjtObjBase::mjOBJ_ACTUATOR, spec.name);
             if id != Some(spec.index) {
-                return Err(SimError::ModelMismatch { message: format!("actuator `{}` should be number {} (got {:?})", spec.name, spec.index, id) });
+                return Err(SimError::ModelMismatch {
+                    message: format!(
+                        "actuator `{}` should be number {} (got {:?})",
+                        spec.name, spec.index, id
+                    ),
+                });
             }
         }
         let camera_id = model
             .name_to_id(MjtObjBase::mjOBJ_CAMERA, CAMERA_NAME)
-            .ok_or(SimError::UnknownName { kind: "camera", name: CAMERA_NAME.into() })?;
-        let skin_id = model
-            .name_to_id(MjtObjBase::mjOBJ_SKIN, &set.skin)
-            .ok_or(SimError::UnknownName { kind: "skin", name: set.skin.clone() })?;
+            .ok_or(SimError::UnknownName {
+                kind: "camera",
+                name: CAMERA_NAME.into(),
+            })?;
+        let skin_id =
+            model
+                .name_to_id(MjtObjBase::mjOBJ_SKIN, &set.skin)
+                .ok_or(SimError::UnknownName {
+                    kind: "skin",
+                    name: set.skin.clone(),
+                })?;
         let vadr = model.skin_vertadr()[skin_id] as usize;
         let vnum = model.skin_vertnum()[skin_id] as usize;
         let fadr = model.skin_faceadr()[skin_id] as usize;
         let fnum = model.skin_facenum()[skin_id] as usize;
         let badr = model.skin_boneadr()[skin_id] as usize;
         let bnum = model.skin_bonenum()[skin_id] as usize;
-        let skin_rest: Vec<[f64; 3]> = model.skin_vert()[vadr..vadr + vnum].iter().map(|v| v.map(f64::from)).collect();
-        let skin_faces: Vec<[usize; 3]> = model.skin_face()[fadr..fadr + fnum].iter().map(|f| f.map(|i| i as usize)).collect();
+        let skin_rest: Vec<[f64; 3]> = model.skin_vert()[vadr..vadr + vnum]
+            .iter()
+            .map(|v| v.map(f64::from))
+            .collect();
+        let skin_faces: Vec<[usize; 3]> = model.skin_face()[fadr..fadr + fnum]
+            .iter()
+            .map(|f| f.map(|i| i as usize))
+            .collect();
         let mut bones = Vec::with_capacity(bnum);
         for b in badr..badr + bnum {
             let adr = model.skin_bonevertadr()[b] as usize;
             let num = model.skin_bonevertnum()[b] as usize;
             let verts = (adr..adr + num)
-                .map(|k| (model.skin_bonevertid()[k] as usize, f64::from(model.skin_bonevertweight()[k])))
+                .map(|k| {
+                    (
+                        model.skin_bonevertid()[k] as usize,
+                        f64::from(model.skin_bonevertweight()[k]),
+                    )
+                })
                 .collect();
             bones.push(Bone {
                 body: model.skin_bonebodyid()[b] as usize,
@@ -285,12 +376,24 @@ impl FaceSim {
                 LandmarkAnchor::Skin { face, weights } => {
                     let f = skin_faces.get(*face).ok_or_else(|| SimError::Landmarks {
                         path: lm_path.to_path_buf(),
-                        message: format!("landmark {} refers to face {face}, the skin has {}", l.index, skin_faces.len()),
+                        message: format!(
+                            "landmark {} refers to face {face}, the skin has {}",
+                            l.index,
+                            skin_faces.len()
+                        ),
                     })?;
-                    LandmarkSource::Skin { face: *f, weights: *weights }
+                    LandmarkSource::Skin {
+                        face: *f,
+                        weights: *weights,
+                    }
                 }
                 LandmarkAnchor::Body { body, pos_m } => LandmarkSource::Body {
-                    body: model.name_to_id(MjtObjBase::mjOBJ_BODY, body).ok_or(SimError::UnknownName { kind: "body", name: body.clone() })?,
+                    body: model.name_to_id(MjtObjBase::mjOBJ_BODY, body).ok_or(
+                        SimError::UnknownName {
+                            kind: "body",
+                            name: body.clone(),
+                        },
+                    )?,
                     pos: *pos_m,
                 },
             });
@@ -329,7 +432,11 @@ impl FaceSim {
     /// The state to come back to with [`FaceSim::restore_state`] (e.g. the settled neutral face,
     /// so every sample of a dataset can start from it without settling it again).
     pub fn save_state(&self) -> SimState {
-        SimState { values: self.data.state(MjtState::mjSTATE_INTEGRATION as u32), steps_total: self.steps_total, command: self.command }
+        SimState {
+            values: self.data.state(MjtState::mjSTATE_INTEGRATION as u32),
+            steps_total: self.steps_total,
+            command: self.command,
+        }
     }
 
     /// Puts back a state saved from this model by [`FaceSim::save_state`]; a state of another
@@ -338,9 +445,18 @@ impl FaceSim {
         let spec = MjtState::mjSTATE_INTEGRATION as u32;
         let expected = self.data.model().state_size(spec);
         if state.values.len() != expected {
-            return Err(SimError::State { message: format!("a state of {} values, this model's has {expected}", state.values.len()) });
+            return Err(SimError::State {
+                message: format!(
+                    "a state of {} values, this model's has {expected}",
+                    state.values.len()
+                ),
+            });
         }
-        self.data.set_state(&state.values, spec).map_err(|e| SimError::State { message: e.to_string() })?;
+        self.data
+            .set_state(&state.values, spec)
+            .map_err(|e| SimError::State {
+                message: e.to_string(),
+            })?;
         self.steps_total = state.steps_total;
         self.command = state.command;
         self.data.forward();
@@ -356,40 +472,83 @@ impl FaceSim {
     /// folder, so the texture and landmark files are shared): the twin's room, camera, lights,
     /// eyes and teeth with a reshapeable mesh of the skin's topology instead of the skin.
     pub fn load_human_scene(xml: &Path) -> Result<Self, SimError> {
-        let text = std::fs::read_to_string(xml).map_err(|e| SimError::Load { path: xml.to_path_buf(), message: e.to_string() })?;
+        let text = std::fs::read_to_string(xml).map_err(|e| SimError::Load {
+            path: xml.to_path_buf(),
+            message: e.to_string(),
+        })?;
         let human = human_scene_xml(&text)?;
-        let stem = xml.file_stem().and_then(|s| s.to_str()).unwrap_or(MODEL_NAME);
+        let stem = xml
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or(MODEL_NAME);
         let out = xml.with_file_name(format!("{stem}.human.xml"));
         if std::fs::read_to_string(&out).ok().as_deref() != Some(human.as_str()) {
             let tmp = xml.with_file_name(format!(".{stem}.human.xml.{}", std::process::id()));
-            std::fs::write(&tmp, &human).map_err(|e| SimError::Io { path: tmp.clone(), source: e })?;
-            std::fs::rename(&tmp, &out).map_err(|e| SimError::Io { path: out.clone(), source: e })?;
+            std::fs::write(&tmp, &human).map_err(|e| SimError::Io {
+                path: tmp.clone(),
+                source: e,
+            })?;
+            std::fs::rename(&tmp, &out).map_err(|e| SimError::Io {
+                path: out.clone(),
+                source: e,
+            })?;
         }
-        let model = MjModel::from_xml(&out).map_err(|e| SimError::Load { path: out.clone(), message: e.to_string() })?;
+        let model = MjModel::from_xml(&out).map_err(|e| SimError::Load {
+            path: out.clone(),
+            message: e.to_string(),
+        })?;
         let lm_path = xml.with_file_name(format!("{stem}.landmarks.json"));
-        let lm_text = std::fs::read_to_string(&lm_path).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
-        let set: LandmarkSet = serde_json::from_str(&lm_text).map_err(|e| SimError::Landmarks { path: lm_path.clone(), message: e.to_string() })?;
+        let lm_text = std::fs::read_to_string(&lm_path).map_err(|e| SimError::Landmarks {
+            path: lm_path.clone(),
+            message: e.to_string(),
+        })?;
+        let set: LandmarkSet = serde_json::from_str(&lm_text).map_err(|e| SimError::Landmarks {
+            path: lm_path.clone(),
+            message: e.to_string(),
+        })?;
         let mut sim = Self::from_model(Box::new(model), &set, &lm_path)?;
         let m = sim.model();
-        let mesh_id = m.name_to_id(MjtObjBase::mjOBJ_MESH, HUMAN_MESH).ok_or(SimError::UnknownName { kind: "mesh", name: HUMAN_MESH.into() })?;
+        let mesh_id =
+            m.name_to_id(MjtObjBase::mjOBJ_MESH, HUMAN_MESH)
+                .ok_or(SimError::UnknownName {
+                    kind: "mesh",
+                    name: HUMAN_MESH.into(),
+                })?;
         let vert_adr = m.mesh_vertadr()[mesh_id] as usize;
         let vert_num = m.mesh_vertnum()[mesh_id] as usize;
         let face_adr = m.mesh_faceadr()[mesh_id] as usize;
         let face_num = m.mesh_facenum()[mesh_id] as usize;
         if vert_num != sim.skin_rest.len() || face_num != sim.skin_faces.len() {
-            return Err(SimError::ModelMismatch { message: format!("human mesh has {vert_num} vertices / {face_num} faces, the skin {} / {}", sim.skin_rest.len(), sim.skin_faces.len()) });
+            return Err(SimError::ModelMismatch {
+                message: format!(
+                    "human mesh has {vert_num} vertices / {face_num} faces, the skin {} / {}",
+                    sim.skin_rest.len(),
+                    sim.skin_faces.len()
+                ),
+            });
         }
-        let faces: Vec<[usize; 3]> = m.mesh_face()[face_adr..face_adr + face_num].iter().map(|f| f.map(|i| i as usize)).collect();
+        let faces: Vec<[usize; 3]> = m.mesh_face()[face_adr..face_adr + face_num]
+            .iter()
+            .map(|f| f.map(|i| i as usize))
+            .collect();
         let q = m.mesh_quat()[mesh_id];
         let mouth_geoms = ["mouth_cavity", "teeth_upper", "teeth_lower"]
             .iter()
             .filter_map(|g| m.name_to_id(MjtObjBase::mjOBJ_GEOM, g))
             .map(|id| (id, m.geom_pos()[id]))
             .collect();
-        let face_normals = m.mesh_facenormal()[face_adr..face_adr + face_num].iter().map(|f| f.map(|i| i as usize)).collect();
+        let face_normals = m.mesh_facenormal()[face_adr..face_adr + face_num]
+            .iter()
+            .map(|f| f.map(|i| i as usize))
+            .collect();
         let mut joint_qpos = [0usize; 8];
         for (slot, name) in joint_qpos.iter_mut().zip(HUMAN_JOINTS) {
-            let id = m.name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::UnknownName { kind: "joint", name: name.into() })?;
+            let id = m
+                .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
+                .ok_or(SimError::UnknownName {
+                    kind: "joint",
+                    name: name.into(),
+                })?;
             *slot = m.jnt_qposadr()[id] as usize;
         }
         let human = HumanMesh {
@@ -411,12 +570,24 @@ impl FaceSim {
 
     /// Reshapes the human face: `vertices_m` in the head (= skull = world) frame, one per skin
     /// vertex; poses the jaw, eyes and neck joints (no physics is stepped).
-    pub fn set_human_face(&mut self, vertices_m: &[[f64; 3]], pose: &HumanPose) -> Result<(), SimError> {
+    pub fn set_human_face(
+        &mut self,
+        vertices_m: &[[f64; 3]],
+        pose: &HumanPose,
+    ) -> Result<(), SimError> {
         let Some(h) = self.human.as_mut() else {
-            return Err(SimError::ModelMismatch { message: "not a human-face scene (use FaceSim::load_human_scene)".into() });
+            return Err(SimError::ModelMismatch {
+                message: "not a human-face scene (use FaceSim::load_human_scene)".into(),
+            });
         };
         if vertices_m.len() != h.vert_num || vertices_m.iter().flatten().any(|x| !x.is_finite()) {
-            return Err(SimError::ModelMismatch { message: format!("human face: expected {} finite vertices, got {}", h.vert_num, vertices_m.len()) });
+            return Err(SimError::ModelMismatch {
+                message: format!(
+                    "human face: expected {} finite vertices, got {}",
+                    h.vert_num,
+                    vertices_m.len()
+                ),
+            });
         }
         // Vertex normals (area weighted) in the head frame.
         let mut normals = vec![[0.0f64; 3]; h.vert_num];
@@ -424,7 +595,11 @@ impl FaceSim {
             let [a, b, c] = f.map(|i| vertices_m[i]);
             let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
             let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-            let n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+            let n = [
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            ];
             for &i in f {
                 for d in 0..3 {
                     normals[i][d] += n[d];
@@ -448,12 +623,22 @@ impl FaceSim {
                 let n = normals[f[c]];
                 let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
                 if let Some(slot) = nrm.get_mut(h.normal_adr + fnrm[c]) {
-                    *slot = mat_t_vec(&h.rot, [n[0] / len, n[1] / len, n[2] / len]).map(|x| x as f32);
+                    *slot =
+                        mat_t_vec(&h.rot, [n[0] / len, n[1] / len, n[2] / len]).map(|x| x as f32);
                 }
             }
         }
         // The twin's eye pitch axis is -y; the head model's is +y.
-        let values = [pose.jaw_rad, pose.eye_yaw_rad, pose.eye_yaw_rad, -pose.eye_pitch_rad, -pose.eye_pitch_rad, pose.neck_ypr_rad[0], pose.neck_ypr_rad[1], pose.neck_ypr_rad[2]];
+        let values = [
+            pose.jaw_rad,
+            pose.eye_yaw_rad,
+            pose.eye_yaw_rad,
+            -pose.eye_pitch_rad,
+            -pose.eye_pitch_rad,
+            pose.neck_ypr_rad[0],
+            pose.neck_ypr_rad[1],
+            pose.neck_ypr_rad[2],
+        ];
         let qpos = self.data.qpos_mut();
         for (&adr, v) in h.joint_qpos.iter().zip(values) {
             qpos[adr] = v;
@@ -476,10 +661,16 @@ impl FaceSim {
         for (i, (dir, diffuse)) in n.light_dir.iter().zip(&n.light_diffuse).enumerate() {
             let d = rotate_yaw_pitch(*dir, look.light_yaw_rad, look.light_pitch_rad);
             m.light_dir_mut()[i] = d;
-            m.light_diffuse_mut()[i] = [0, 1, 2].map(|k| (diffuse[k] * look.light_intensity * look.light_rgb[k]) as f32);
+            m.light_diffuse_mut()[i] =
+                [0, 1, 2].map(|k| (diffuse[k] * look.light_intensity * look.light_rgb[k]) as f32);
         }
         if let Some(skin) = n.skin_mat {
-            m.mat_rgba_mut()[skin] = [look.skin_rgb[0] as f32, look.skin_rgb[1] as f32, look.skin_rgb[2] as f32, 1.0];
+            m.mat_rgba_mut()[skin] = [
+                look.skin_rgb[0] as f32,
+                look.skin_rgb[1] as f32,
+                look.skin_rgb[2] as f32,
+                1.0,
+            ];
         }
         if let (Some(bd), Some(rgb)) = (n.backdrop_mat, look.backdrop_rgb) {
             m.mat_rgba_mut()[bd] = [rgb[0] as f32, rgb[1] as f32, rgb[2] as f32, 1.0];
@@ -517,7 +708,10 @@ impl FaceSim {
     pub fn set_command(&mut self, normalised: &[f64; ACTUATOR_COUNT]) -> Result<(), SimError> {
         for (spec, &a) in ACTUATORS.iter().zip(normalised) {
             if !a.is_finite() || !(0.0..=1.0).contains(&a) {
-                return Err(SimError::BadCommand { actuator: spec.name.into(), value: a });
+                return Err(SimError::BadCommand {
+                    actuator: spec.name.into(),
+                    value: a,
+                });
             }
         }
         let ctrl = self.data.ctrl_mut();
@@ -560,13 +754,21 @@ impl FaceSim {
                     7 => "bad ctrl",
                     _ => continue,
                 };
-                return Err(SimError::Diverged { step, time_secs, reason: reason.into() });
+                return Err(SimError::Diverged {
+                    step,
+                    time_secs,
+                    reason: reason.into(),
+                });
             }
         }
         let mut max_speed = 0.0f64;
         for (i, &v) in self.data.qvel().iter().enumerate() {
             if !v.is_finite() || v.abs() > 100.0 {
-                return Err(SimError::Diverged { step, time_secs, reason: format!("DOF {i} speed {v}") });
+                return Err(SimError::Diverged {
+                    step,
+                    time_secs,
+                    reason: format!("DOF {i} speed {v}"),
+                });
             }
             max_speed = max_speed.max(v.abs());
         }
@@ -595,10 +797,18 @@ impl FaceSim {
         for k in 1..=opts.max_steps {
             let v = self.step()?;
             if v < opts.speed_tol {
-                return Ok(SettleReport { settled: true, steps: k, max_speed: v });
+                return Ok(SettleReport {
+                    settled: true,
+                    steps: k,
+                    max_speed: v,
+                });
             }
         }
-        Ok(SettleReport { settled: false, steps: opts.max_steps, max_speed: self.max_speed() })
+        Ok(SettleReport {
+            settled: false,
+            steps: opts.max_steps,
+            max_speed: self.max_speed(),
+        })
     }
 
     /// Actuator positions reached, in SI (m or rad): MuJoCo's actuator lengths.
@@ -611,14 +821,26 @@ impl FaceSim {
 
     /// Position (qpos) of a one-DOF joint by name.
     pub fn joint_position(&self, name: &str) -> Result<f64, SimError> {
-        let id = self.model().name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::UnknownName { kind: "joint", name: name.into() })?;
+        let id = self
+            .model()
+            .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
+            .ok_or(SimError::UnknownName {
+                kind: "joint",
+                name: name.into(),
+            })?;
         let adr = self.model().jnt_qposadr()[id] as usize;
         Ok(self.data.qpos()[adr])
     }
 
     /// World position of a body by name.
     pub fn body_position(&self, name: &str) -> Result<[f64; 3], SimError> {
-        let id = self.model().name_to_id(MjtObjBase::mjOBJ_BODY, name).ok_or(SimError::UnknownName { kind: "body", name: name.into() })?;
+        let id = self
+            .model()
+            .name_to_id(MjtObjBase::mjOBJ_BODY, name)
+            .ok_or(SimError::UnknownName {
+                kind: "body",
+                name: name.into(),
+            })?;
         Ok(self.data.xpos()[id])
     }
 
@@ -632,7 +854,14 @@ impl FaceSim {
             let rb = quat_to_mat(b.bind_quat);
             let t = xpos[b.body];
             for &(vi, w) in &b.verts {
-                let local = mat_t_vec(&rb, [self.skin_rest[vi][0] - b.bind_pos[0], self.skin_rest[vi][1] - b.bind_pos[1], self.skin_rest[vi][2] - b.bind_pos[2]]);
+                let local = mat_t_vec(
+                    &rb,
+                    [
+                        self.skin_rest[vi][0] - b.bind_pos[0],
+                        self.skin_rest[vi][1] - b.bind_pos[1],
+                        self.skin_rest[vi][2] - b.bind_pos[2],
+                    ],
+                );
                 let p = mat_vec(&r, local);
                 for d in 0..3 {
                     out[vi][d] += w * (t[d] + p[d]);
@@ -668,10 +897,18 @@ impl FaceSim {
             let (p, normal) = match l {
                 LandmarkSource::Skin { face, weights } => {
                     let [a, b, c] = face.map(|i| verts[i]);
-                    let p = [0, 1, 2].map(|d| weights[0] * a[d] + weights[1] * b[d] + weights[2] * c[d]);
+                    let p = [0, 1, 2]
+                        .map(|d| weights[0] * a[d] + weights[1] * b[d] + weights[2] * c[d]);
                     let e1 = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
                     let e2 = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-                    (p, [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]])
+                    (
+                        p,
+                        [
+                            e1[1] * e2[2] - e1[2] * e2[1],
+                            e1[2] * e2[0] - e1[0] * e2[2],
+                            e1[0] * e2[1] - e1[1] * e2[0],
+                        ],
+                    )
                 }
                 LandmarkSource::Body { body, pos } => {
                     let r = quat_to_mat(xquat[*body]);
@@ -685,7 +922,11 @@ impl FaceSim {
             pixels.push(px);
             visible.push(seen);
         }
-        Landmarks { world_m, pixels, visible }
+        Landmarks {
+            world_m,
+            pixels,
+            visible,
+        }
     }
 
     /// Renders the robot camera's view; returns RGB and depth in metres (rows top to bottom).
@@ -711,8 +952,15 @@ impl FaceSim {
         self.render_with(width, height, false).map(|(img, _)| img)
     }
 
-    fn render_with(&mut self, width: u32, height: u32, depth: bool) -> Result<(RgbImage, Vec<f32>), SimError> {
-        let render_err = |e: mujoco_rs::renderer::RendererError| SimError::Render { message: e.to_string() };
+    fn render_with(
+        &mut self,
+        width: u32,
+        height: u32,
+        depth: bool,
+    ) -> Result<(RgbImage, Vec<f32>), SimError> {
+        let render_err = |e: mujoco_rs::renderer::RendererError| SimError::Render {
+            message: e.to_string(),
+        };
         let mut r = match self.renderer.take() {
             Some((w, h, d, r)) if w == width && h == height && d == depth => r,
             _ => MjRenderer::builder()
@@ -722,21 +970,46 @@ impl FaceSim {
                 .depth(depth)
                 .camera(MjvCamera::new_fixed(self.camera_id))
                 .build(self.data.model())
-                .map_err(|e| SimError::Render { message: format!("{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)") })?,
+                .map_err(|e| SimError::Render {
+                    message: format!(
+                        "{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)"
+                    ),
+                })?,
         };
         if let Some(h) = self.human.as_mut() {
             // The head-model mesh replaces the robot's skin.
             r.opts_mut().flags[mujoco_rs::mujoco_c::mjtVisFlag::mjVIS_SKIN as usize] = 0;
             if std::mem::take(&mut h.dirty) {
-                r.update_mesh_from(self.data.model(), h.mesh_id).map_err(render_err)?;
+                r.update_mesh_from(self.data.model(), h.mesh_id)
+                    .map_err(render_err)?;
             }
         }
         // The renderer needs `&mut data` while it lives in `self`: it is taken out and put back.
-        let result = r.sync_data(&mut self.data).map_err(render_err).and_then(|()| r.render().map_err(render_err)).and_then(|()| {
-            let rgb = r.rgb_flat().ok_or(SimError::Render { message: "no RGB buffer".into() })?.to_vec();
-            let depth = if depth { r.depth_flat().map(|d| d.to_vec()).unwrap_or_default() } else { Vec::new() };
-            Ok((RgbImage { width, height, data: rgb }, depth))
-        });
+        let result = r
+            .sync_data(&mut self.data)
+            .map_err(render_err)
+            .and_then(|()| r.render().map_err(render_err))
+            .and_then(|()| {
+                let rgb = r
+                    .rgb_flat()
+                    .ok_or(SimError::Render {
+                        message: "no RGB buffer".into(),
+                    })?
+                    .to_vec();
+                let depth = if depth {
+                    r.depth_flat().map(|d| d.to_vec()).unwrap_or_default()
+                } else {
+                    Vec::new()
+                };
+                Ok((
+                    RgbImage {
+                        width,
+                        height,
+                        data: rgb,
+                    },
+                    depth,
+                ))
+            });
         self.renderer = Some((width, height, depth, r));
         result
     }
@@ -763,17 +1036,37 @@ struct HumanMesh {
 }
 
 /// The twin joints a [`HumanPose`] drives.
-const HUMAN_JOINTS: [&str; 8] = ["jaw", "eye_l_yaw", "eye_r_yaw", "eye_l_pitch", "eye_r_pitch", "neck_yaw", "neck_pitch", "neck_roll"];
+const HUMAN_JOINTS: [&str; 8] = [
+    "jaw",
+    "eye_l_yaw",
+    "eye_r_yaw",
+    "eye_l_pitch",
+    "eye_r_pitch",
+    "neck_yaw",
+    "neck_pitch",
+    "neck_roll",
+];
 
 /// The MJCF of a human-face scene: the twin's scene (room, camera, lights, eyes, teeth) with a
 /// mesh of the skin's topology in the skull, which [`FaceSim::set_human_face`] reshapes.
 pub fn human_scene_xml(twin_xml: &str) -> Result<String, SimError> {
-    let bad = |m: &str| SimError::ModelMismatch { message: format!("human scene: {m}") };
-    let skin_start = twin_xml.find("<skin name=").ok_or_else(|| bad("no <skin> in the twin model"))?;
+    let bad = |m: &str| SimError::ModelMismatch {
+        message: format!("human scene: {m}"),
+    };
+    let skin_start = twin_xml
+        .find("<skin name=")
+        .ok_or_else(|| bad("no <skin> in the twin model"))?;
     let attr = |name: &str| -> Result<&str, SimError> {
         let key = format!("{name}=\"");
-        let a = twin_xml[skin_start..].find(&key).ok_or_else(|| bad(&format!("skin has no {name}")))? + skin_start + key.len();
-        let b = twin_xml[a..].find('"').ok_or_else(|| bad("unterminated attribute"))? + a;
+        let a = twin_xml[skin_start..]
+            .find(&key)
+            .ok_or_else(|| bad(&format!("skin has no {name}")))?
+            + skin_start
+            + key.len();
+        let b = twin_xml[a..]
+            .find('"')
+            .ok_or_else(|| bad("unterminated attribute"))?
+            + a;
         Ok(&twin_xml[a..b])
     };
     let mesh = format!(
@@ -782,10 +1075,14 @@ pub fn human_scene_xml(twin_xml: &str) -> Result<String, SimError> {
         attr("texcoord")?,
         attr("face")?
     );
-    let asset_end = twin_xml.find("  </asset>").ok_or_else(|| bad("no </asset>"))?;
+    let asset_end = twin_xml
+        .find("  </asset>")
+        .ok_or_else(|| bad("no </asset>"))?;
     let skull = "<body name=\"skull\" pos=\"0 0 0\">";
     let skull_at = twin_xml.find(skull).ok_or_else(|| bad("no skull body"))? + skull.len();
-    let geom = format!("\n      <geom name=\"{HUMAN_MESH}\" type=\"mesh\" mesh=\"{HUMAN_MESH}\" material=\"skin\" contype=\"0\" conaffinity=\"0\" mass=\"0.001\"/>");
+    let geom = format!(
+        "\n      <geom name=\"{HUMAN_MESH}\" type=\"mesh\" mesh=\"{HUMAN_MESH}\" material=\"skin\" contype=\"0\" conaffinity=\"0\" mass=\"0.001\"/>"
+    );
     let mut out = String::with_capacity(twin_xml.len() + mesh.len() + geom.len());
     out.push_str(&twin_xml[..asset_end]);
     out.push_str(&mesh);
@@ -851,14 +1148,24 @@ impl Default for Appearance {
 
 impl Appearance {
     fn validate(&self) -> Result<(), SimError> {
-        let mut all = vec![self.light_yaw_rad, self.light_pitch_rad, self.light_intensity, self.fovy_scale];
+        let mut all = vec![
+            self.light_yaw_rad,
+            self.light_pitch_rad,
+            self.light_intensity,
+            self.fovy_scale,
+        ];
         all.extend(self.light_rgb);
         all.extend(self.skin_rgb);
         all.extend(self.backdrop_rgb.unwrap_or([0.0; 3]));
         all.extend(self.camera_offset_m);
         all.extend(self.camera_rpy_rad);
-        if all.iter().any(|x| !x.is_finite()) || self.light_intensity < 0.0 || !(0.2..=5.0).contains(&self.fovy_scale) {
-            return Err(SimError::BadAppearance { message: format!("{self:?}") });
+        if all.iter().any(|x| !x.is_finite())
+            || self.light_intensity < 0.0
+            || !(0.2..=5.0).contains(&self.fovy_scale)
+        {
+            return Err(SimError::BadAppearance {
+                message: format!("{self:?}"),
+            });
         }
         Ok(())
     }
@@ -883,7 +1190,11 @@ impl NominalLook {
         let backdrop_mat = model.name_to_id(MjtObjBase::mjOBJ_MATERIAL, "backdrop");
         Self {
             light_dir: model.light_dir().to_vec(),
-            light_diffuse: model.light_diffuse().iter().map(|d| d.map(f64::from)).collect(),
+            light_diffuse: model
+                .light_diffuse()
+                .iter()
+                .map(|d| d.map(f64::from))
+                .collect(),
             skin_mat,
             backdrop_mat,
             backdrop_rgba: backdrop_mat.map_or([0.0; 4], |b| model.mat_rgba()[b]),
@@ -908,7 +1219,12 @@ fn quat_from_rpy(rpy: [f64; 3]) -> [f64; 4] {
     let (sr, cr) = r.sin_cos();
     let (sp, cp) = p.sin_cos();
     let (sy, cy) = y.sin_cos();
-    [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+    [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
 }
 
 fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
@@ -927,7 +1243,9 @@ pub fn encode_png(img: &RgbImage) -> Result<Vec<u8>, SimError> {
         let mut enc = png::Encoder::new(&mut out, img.width, img.height);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let err = |e: png::EncodingError| SimError::Render { message: e.to_string() };
+        let err = |e: png::EncodingError| SimError::Render {
+            message: e.to_string(),
+        };
         let mut w = enc.write_header().map_err(err)?;
         w.write_image_data(&img.data).map_err(err)?;
     }

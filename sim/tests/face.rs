@@ -3,7 +3,9 @@
 
 use std::path::PathBuf;
 
-use facetwin_mjcf::actuators::{ACTUATORS, FACIAL_COUNT, Side, actuator_by_name, mirror_of, neutral_command};
+use facetwin_mjcf::actuators::{
+    ACTUATORS, FACIAL_COUNT, Side, actuator_by_name, mirror_of, neutral_command,
+};
 use facetwin_mjcf::landmarks::mirror_index;
 use facetwin_sim::{FaceSim, SettleOptions, SimError};
 use rand::{Rng, SeedableRng};
@@ -13,7 +15,12 @@ fn model_path() -> PathBuf {
 }
 
 fn settled(sim: &mut FaceSim) {
-    let r = sim.settle(&SettleOptions { max_steps: 400, ..SettleOptions::default() }).expect("no divergence");
+    let r = sim
+        .settle(&SettleOptions {
+            max_steps: 400,
+            ..SettleOptions::default()
+        })
+        .expect("no divergence");
     assert!(r.settled, "did not settle: {r:?}");
 }
 
@@ -35,7 +42,9 @@ fn region_left(name: &str) -> Vec<usize> {
         "nasolabial" => vec![35, 52, 53, 54, 12, 13],
         "cheek_raise" => vec![12, 13, 14, 46, 47, 54, 35],
         "chin_raise" => vec![6, 7, 8, 9, 10, 56, 57, 58],
-        "lip_corner_pull" | "lip_corner_depress" | "lip_stretch" | "lip_pucker" => vec![52, 53, 54, 55, 56, 63, 64, 65],
+        "lip_corner_pull" | "lip_corner_depress" | "lip_stretch" | "lip_pucker" => {
+            vec![52, 53, 54, 55, 56, 63, 64, 65]
+        }
         _ => (48..68).collect(),
     }
 }
@@ -60,16 +69,37 @@ fn every_facial_actuator_moves_its_region_and_not_the_far_side() {
             Side::Right => mirror_region(&region_left(spec.name)),
             _ => region_left(spec.name),
         };
-        let near = region.iter().map(|&i| dist(moved[i], rest[i])).fold(0.0, f64::max);
+        let near = region
+            .iter()
+            .map(|&i| dist(moved[i], rest[i]))
+            .fold(0.0, f64::max);
         // Known defect (issue note): the chin linkages sit between the jaw keys, which hold the
         // chin skin; they move their landmarks by well under 2 mm. Checked for motion only.
-        let min_m = if matches!(spec.name, "chin_raise" | "lip_press") { 0.0002 } else { 0.002 };
-        assert!(near >= min_m, "{}: region moved only {:.2} mm", spec.name, near * 1e3);
+        let min_m = if matches!(spec.name, "chin_raise" | "lip_press") {
+            0.0002
+        } else {
+            0.002
+        };
+        assert!(
+            near >= min_m,
+            "{}: region moved only {:.2} mm",
+            spec.name,
+            near * 1e3
+        );
         if spec.side != Side::Midline {
             // The far side: landmarks at least 20 mm across the midline from the actuator's side.
             let sign = if spec.side == Side::Left { 1.0 } else { -1.0 };
-            let far = (0..68).filter(|&i| rest[i][1] * sign < -0.02).map(|i| dist(moved[i], rest[i])).fold(0.0, f64::max);
-            assert!(far < 0.35 * near, "{}: far side moved {:.2} mm vs {:.2} mm near", spec.name, far * 1e3, near * 1e3);
+            let far = (0..68)
+                .filter(|&i| rest[i][1] * sign < -0.02)
+                .map(|i| dist(moved[i], rest[i]))
+                .fold(0.0, f64::max);
+            assert!(
+                far < 0.35 * near,
+                "{}: far side moved {:.2} mm vs {:.2} mm near",
+                spec.name,
+                far * 1e3,
+                near * 1e3
+            );
         }
     }
 }
@@ -94,10 +124,24 @@ fn left_right_pairs_give_mirror_image_displacements() {
         let right = pose(&mut sim, &b);
         for i in 0..68 {
             let j = mirror_index(i);
-            let dl = [left[i][0] - rest[i][0], left[i][1] - rest[i][1], left[i][2] - rest[i][2]];
-            let dr = [right[j][0] - rest[j][0], -(right[j][1] - rest[j][1]), right[j][2] - rest[j][2]];
+            let dl = [
+                left[i][0] - rest[i][0],
+                left[i][1] - rest[i][1],
+                left[i][2] - rest[i][2],
+            ];
+            let dr = [
+                right[j][0] - rest[j][0],
+                -(right[j][1] - rest[j][1]),
+                right[j][2] - rest[j][2],
+            ];
             let err = dist(dl, dr);
-            assert!(err < 0.0005, "{} vs {}: landmark {i} differs by {:.3} mm", spec.name, partner.name, err * 1e3);
+            assert!(
+                err < 0.0005,
+                "{} vs {}: landmark {i} differs by {:.3} mm",
+                spec.name,
+                partner.name,
+                err * 1e3
+            );
         }
     }
 }
@@ -126,7 +170,10 @@ fn eye_and_neck_actuators_turn_their_joints_through_their_range() {
             let target = spec.to_si(end);
             for (j, coef) in *joints {
                 let q = sim.joint_position(j).unwrap();
-                assert!((q - coef * target).abs() < 0.03 * (spec.max_si - spec.min_si) + 0.005, "{act}={end}: joint {j} at {q:.3}, expected {target:.3}");
+                assert!(
+                    (q - coef * target).abs() < 0.03 * (spec.max_si - spec.min_si) + 0.005,
+                    "{act}={end}: joint {j} at {q:.3}, expected {target:.3}"
+                );
             }
         }
     }
@@ -136,8 +183,14 @@ fn eye_and_neck_actuators_turn_their_joints_through_their_range() {
     a[spec.index] = 1.0;
     sim.set_command(&a).unwrap();
     settled(&mut sim);
-    let (l, r) = (sim.joint_position("eye_l_yaw").unwrap(), sim.joint_position("eye_r_yaw").unwrap());
-    assert!((r - l - 2.0 * spec.max_si).abs() < 0.02 && l < 0.0 && r > 0.0, "vergence: l {l:.3} r {r:.3}");
+    let (l, r) = (
+        sim.joint_position("eye_l_yaw").unwrap(),
+        sim.joint_position("eye_r_yaw").unwrap(),
+    );
+    assert!(
+        (r - l - 2.0 * spec.max_si).abs() < 0.02 && l < 0.0 && r > 0.0,
+        "vergence: l {l:.3} r {r:.3}"
+    );
 }
 
 #[test]
@@ -153,7 +206,11 @@ fn same_command_sequence_gives_bit_identical_skin() {
             }
             sim.set_command(&a).unwrap();
             sim.settle(&SettleOptions::default()).unwrap();
-            out.extend(sim.skin_vertices().into_iter().flat_map(|p| p.map(f64::to_bits)));
+            out.extend(
+                sim.skin_vertices()
+                    .into_iter()
+                    .flat_map(|p| p.map(f64::to_bits)),
+            );
         }
         out
     };
@@ -170,8 +227,14 @@ fn two_hundred_random_commands_settle_without_warning_or_divergence() {
             *x = rng.random();
         }
         sim.set_command(&a).unwrap();
-        let r = sim.settle(&SettleOptions::default()).unwrap_or_else(|e| panic!("command {k}: {e}"));
-        assert!(r.settled, "command {k} did not settle in {} steps (speed {:.2e})", r.steps, r.max_speed);
+        let r = sim
+            .settle(&SettleOptions::default())
+            .unwrap_or_else(|e| panic!("command {k}: {e}"));
+        assert!(
+            r.settled,
+            "command {k} did not settle in {} steps (speed {:.2e})",
+            r.steps, r.max_speed
+        );
     }
 }
 
@@ -207,10 +270,15 @@ fn bad_commands_and_missing_files_are_clear_errors() {
     let mut a = neutral_command();
     a[10] = f64::NAN;
     let e = sim.set_command(&a).unwrap_err();
-    assert!(matches!(e, SimError::BadCommand { .. }) && e.to_string().contains("lip_corner_pull_l"), "{e}");
+    assert!(
+        matches!(e, SimError::BadCommand { .. }) && e.to_string().contains("lip_corner_pull_l"),
+        "{e}"
+    );
     a[10] = 1.5;
     assert!(sim.set_command(&a).is_err());
-    let e = FaceSim::load(std::path::Path::new("/nonexistent/face.xml")).err().unwrap();
+    let e = FaceSim::load(std::path::Path::new("/nonexistent/face.xml"))
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("/nonexistent/face.xml"), "{e}");
 }
 
@@ -221,14 +289,21 @@ fn landmarks_project_into_the_image_and_the_face_renders() {
     let lm = sim.landmarks(224, 224);
     assert_eq!(lm.pixels.len(), 70);
     let visible = lm.visible.iter().filter(|&&v| v).count();
-    assert!(visible >= 60, "only {visible} of 70 landmarks visible in the frontal view");
+    assert!(
+        visible >= 60,
+        "only {visible} of 70 landmarks visible in the frontal view"
+    );
     // Subject's right (point 0) appears on the image's left; the chin (8) below the nose tip (30).
     assert!(lm.pixels[0][0] < lm.pixels[16][0] && lm.pixels[8][1] > lm.pixels[30][1]);
     let (img, depth) = sim.render(96, 96).unwrap();
     assert_eq!(img.data.len(), 96 * 96 * 3);
     // The centre pixel is skin (reddish), not the grey backdrop, and nearer than the backdrop.
     let c = (48 * 96 + 48) * 3;
-    assert!(img.data[c] > img.data[c + 2] + 20, "centre pixel {:?}", &img.data[c..c + 3]);
+    assert!(
+        img.data[c] > img.data[c + 2] + 20,
+        "centre pixel {:?}",
+        &img.data[c..c + 3]
+    );
     assert!(depth[48 * 96 + 48] < 0.6);
 }
 
@@ -237,26 +312,56 @@ fn appearance_changes_the_picture_and_the_default_restores_it_exactly() {
     let mut sim = FaceSim::load(&model_path()).unwrap();
     settled(&mut sim);
     // set_appearance recomputes the kinematics of the current state; start from there.
-    sim.set_appearance(&facetwin_sim::Appearance::default()).unwrap();
+    sim.set_appearance(&facetwin_sim::Appearance::default())
+        .unwrap();
     let (nominal, _) = sim.render(96, 96).unwrap();
     let px_nominal = sim.landmarks(96, 96).pixels;
-    let look = facetwin_sim::Appearance { light_intensity: 0.5, backdrop_rgb: Some([0.1, 0.6, 0.1]), ..Default::default() };
+    let look = facetwin_sim::Appearance {
+        light_intensity: 0.5,
+        backdrop_rgb: Some([0.1, 0.6, 0.1]),
+        ..Default::default()
+    };
     sim.set_appearance(&look).unwrap();
     let (dim, _) = sim.render(96, 96).unwrap();
-    let mean = |img: &facetwin_sim::RgbImage| img.data.iter().map(|&b| f64::from(b)).sum::<f64>() / img.data.len() as f64;
-    assert!(mean(&dim) < mean(&nominal) - 5.0, "dimmer: {} vs {}", mean(&dim), mean(&nominal));
-    assert_eq!(sim.landmarks(96, 96).pixels, px_nominal, "lighting does not move landmarks");
+    let mean = |img: &facetwin_sim::RgbImage| {
+        img.data.iter().map(|&b| f64::from(b)).sum::<f64>() / img.data.len() as f64
+    };
+    assert!(
+        mean(&dim) < mean(&nominal) - 5.0,
+        "dimmer: {} vs {}",
+        mean(&dim),
+        mean(&nominal)
+    );
+    assert_eq!(
+        sim.landmarks(96, 96).pixels,
+        px_nominal,
+        "lighting does not move landmarks"
+    );
     // The camera moves 1 cm to its side: the landmarks shift in the image, consistently with the picture.
-    sim.set_appearance(&facetwin_sim::Appearance { camera_offset_m: [0.0, 0.01, 0.0], ..Default::default() }).unwrap();
+    sim.set_appearance(&facetwin_sim::Appearance {
+        camera_offset_m: [0.0, 0.01, 0.0],
+        ..Default::default()
+    })
+    .unwrap();
     let shifted = sim.landmarks(96, 96).pixels;
     let dx = shifted[30][0] - px_nominal[30][0];
     assert!(dx.abs() > 0.5, "nose tip moved {dx} px");
-    sim.set_appearance(&facetwin_sim::Appearance::default()).unwrap();
+    sim.set_appearance(&facetwin_sim::Appearance::default())
+        .unwrap();
     let (back, _) = sim.render(96, 96).unwrap();
-    assert!(back.data == nominal.data, "default look restores the nominal picture");
+    assert!(
+        back.data == nominal.data,
+        "default look restores the nominal picture"
+    );
     assert_eq!(sim.landmarks(96, 96).pixels, px_nominal);
-    let bad = facetwin_sim::Appearance { light_intensity: f64::NAN, ..Default::default() };
-    assert!(matches!(sim.set_appearance(&bad), Err(SimError::BadAppearance { .. })));
+    let bad = facetwin_sim::Appearance {
+        light_intensity: f64::NAN,
+        ..Default::default()
+    };
+    assert!(matches!(
+        sim.set_appearance(&bad),
+        Err(SimError::BadAppearance { .. })
+    ));
 }
 
 #[test]
@@ -266,23 +371,45 @@ fn human_scene_with_the_skins_rest_vertices_looks_like_the_twin_at_rest() {
     twin.set_antialias_samples(0);
     human.set_antialias_samples(0);
     let rest = twin.skin_vertices();
-    human.set_human_face(&rest, &facetwin_sim::HumanPose::default()).unwrap();
+    human
+        .set_human_face(&rest, &facetwin_sim::HumanPose::default())
+        .unwrap();
     let a = twin.render_rgb(96, 96).unwrap();
     let b = human.render_rgb(96, 96).unwrap();
-    let mad = a.data.iter().zip(&b.data).map(|(x, y)| (i32::from(*x) - i32::from(*y)).abs() as f64).sum::<f64>() / a.data.len() as f64;
+    let mad = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| (i32::from(*x) - i32::from(*y)).abs() as f64)
+        .sum::<f64>()
+        / a.data.len() as f64;
     assert!(mad < 4.0, "mean absolute difference {mad} levels");
     // Reshaping moves the picture: push the face 1 cm forward.
     let moved: Vec<[f64; 3]> = rest.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
-    human.set_human_face(&moved, &facetwin_sim::HumanPose::default()).unwrap();
+    human
+        .set_human_face(&moved, &facetwin_sim::HumanPose::default())
+        .unwrap();
     let c = human.render_rgb(96, 96).unwrap();
     assert!(c.data != b.data);
-    assert!(human.set_human_face(&rest[..10], &facetwin_sim::HumanPose::default()).is_err(), "wrong vertex count is an error");
-    assert!(twin.set_human_face(&rest, &facetwin_sim::HumanPose::default()).is_err(), "the twin itself is not a human scene");
+    assert!(
+        human
+            .set_human_face(&rest[..10], &facetwin_sim::HumanPose::default())
+            .is_err(),
+        "wrong vertex count is an error"
+    );
+    assert!(
+        twin.set_human_face(&rest, &facetwin_sim::HumanPose::default())
+            .is_err(),
+        "the twin itself is not a human scene"
+    );
 }
 
 /// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
 /// test process. The compile-time `env!` value would name whichever checkout last built the
 /// test binary when several checkouts share one target dir (cargo then reuses the binary).
 fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")), std::path::PathBuf::from)
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

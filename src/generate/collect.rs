@@ -22,45 +22,91 @@ use super::{GenConfig, RunOptions};
 
 /// Runs the camera command once; returns the image bytes and their format.
 fn capture(cmd: &str) -> Result<(Vec<u8>, &'static str)> {
-    let out = Shell::new("sh").arg("-c").arg(cmd).stdin(Stdio::null()).output().with_context(|| format!("camera command `{cmd}` did not start"))?;
+    let out = Shell::new("sh")
+        .arg("-c")
+        .arg(cmd)
+        .stdin(Stdio::null())
+        .output()
+        .with_context(|| format!("camera command `{cmd}` did not start"))?;
     if !out.status.success() {
-        bail!("camera command `{cmd}` failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr).trim());
+        bail!(
+            "camera command `{cmd}` failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
     }
     let fmt = if out.stdout.starts_with(b"\x89PNG") {
         "png"
     } else if out.stdout.starts_with(&[0xFF, 0xD8]) {
         "jpeg"
     } else {
-        bail!("camera command `{cmd}` wrote {} bytes that are neither PNG nor JPEG", out.stdout.len());
+        bail!(
+            "camera command `{cmd}` wrote {} bytes that are neither PNG nor JPEG",
+            out.stdout.len()
+        );
     };
     Ok((out.stdout, fmt))
 }
 
 /// Width and height from a PNG header (JPEG: the configured size).
 fn png_size(bytes: &[u8]) -> Option<(u32, u32)> {
-    (bytes.len() > 24 && bytes.starts_with(b"\x89PNG")).then(|| (u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]), u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]])))
+    (bytes.len() > 24 && bytes.starts_with(b"\x89PNG")).then(|| {
+        (
+            u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]),
+            u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]),
+        )
+    })
 }
 
-pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, opts: &RunOptions) -> Result<Manifest> {
+pub fn run(
+    bus: Box<dyn FaceBus>,
+    camera_cmd: &str,
+    mut cfg: GenConfig,
+    seed: u64,
+    samples: u64,
+    shard_size: u64,
+    opts: &RunOptions,
+) -> Result<Manifest> {
     if samples == 0 || shard_size == 0 {
         bail!("--samples and --shard-size must be at least 1");
     }
     let vary = cfg.sampler.vary_indices()?;
     if cfg.randomise != super::randomise::RandomiseConfig::default() || cfg.depth || cfg.skin {
-        bail!("--randomise, --depth and --skin are for the twin; a real collection records what the camera sees");
+        bail!(
+            "--randomise, --depth and --skin are for the twin; a real collection records what the camera sees"
+        );
     }
     // Fail before any motion if the camera does not work.
     capture(camera_cmd).context("test picture before the collection")?;
     super::prepare_out_dir(opts)?;
     let backend = bus.describe().backend;
-    let mut safe = Safe::new(bus, SafetyConfig::default()).with_context(|| format!("safety layer on {backend}"))?;
-    let model_hash = facetwin_recordings::fsutil::sha256_hex(safe.calibration().to_json()?.as_bytes());
+    let mut safe = Safe::new(bus, SafetyConfig::default())
+        .with_context(|| format!("safety layer on {backend}"))?;
+    let model_hash =
+        facetwin_recordings::fsutil::sha256_hex(safe.calibration().to_json()?.as_bytes());
     cfg.model = model_hash.clone();
-    let spec = DatasetSpec { config: serde_json::to_value(&cfg)?, seed, model_hashes: vec![model_hash.clone()], total_samples: samples, shard_size };
-    let mut manifest = if facetwin_recordings::manifest::manifest_path(&opts.out).exists() { Manifest::resume(&opts.out, &spec)? } else { Manifest::create(&opts.out, spec)? };
+    let spec = DatasetSpec {
+        config: serde_json::to_value(&cfg)?,
+        seed,
+        model_hashes: vec![model_hash.clone()],
+        total_samples: samples,
+        shard_size,
+    };
+    let mut manifest = if facetwin_recordings::manifest::manifest_path(&opts.out).exists() {
+        Manifest::resume(&opts.out, &spec)?
+    } else {
+        Manifest::create(&opts.out, spec)?
+    };
     let (part, parts) = opts.partition;
-    let todo: Vec<u64> = manifest.missing_shards().into_iter().filter(|k| k % parts == part).collect();
-    let total: u64 = todo.iter().map(|&k| manifest.shard_range(k).end - manifest.shard_range(k).start).sum();
+    let todo: Vec<u64> = manifest
+        .missing_shards()
+        .into_iter()
+        .filter(|k| k % parts == part)
+        .collect();
+    let total: u64 = todo
+        .iter()
+        .map(|&k| manifest.shard_range(k).end - manifest.shard_range(k).start)
+        .sum();
     let bar = indicatif::ProgressBar::new(total);
     let size = cfg.image_size_px;
     let dt = 0.01;
@@ -71,7 +117,15 @@ pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, mut cfg: GenConfig, seed: u6
         for i in manifest.shard_range(k) {
             let (command, status) = match cfg.sampler.strategy {
                 Strategy::Trajectory => {
-                    let a = draw_command(&cfg.sampler, &vary, &mut sample_rng(seed, PURPOSE_WAYPOINT, i / cfg.sampler.trajectory_waypoint_every));
+                    let a = draw_command(
+                        &cfg.sampler,
+                        &vary,
+                        &mut sample_rng(
+                            seed,
+                            PURPOSE_WAYPOINT,
+                            i / cfg.sampler.trajectory_waypoint_every,
+                        ),
+                    );
                     safe.command(&Command::all(&a))?;
                     let steps = (cfg.sampler.trajectory_dt_secs / dt).round().max(1.0) as usize;
                     for _ in 0..steps {
@@ -80,7 +134,11 @@ pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, mut cfg: GenConfig, seed: u6
                     (a, SampleStatus::Ok)
                 }
                 _ => {
-                    let a = draw_command(&cfg.sampler, &vary, &mut sample_rng(seed, PURPOSE_COMMAND, i));
+                    let a = draw_command(
+                        &cfg.sampler,
+                        &vary,
+                        &mut sample_rng(seed, PURPOSE_COMMAND, i),
+                    );
                     if cfg.from_rest {
                         // The robot cannot be reset: it goes back to neutral and waits there.
                         safe.home()?;
@@ -88,7 +146,14 @@ pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, mut cfg: GenConfig, seed: u6
                     }
                     safe.command(&Command::all(&a))?;
                     let settled = run_until_settled(&mut safe, dt, 10.0)?;
-                    (a, if settled { SampleStatus::Ok } else { SampleStatus::NotSettled })
+                    (
+                        a,
+                        if settled {
+                            SampleStatus::Ok
+                        } else {
+                            SampleStatus::NotSettled
+                        },
+                    )
                 }
             };
             let (image, fmt) = capture(camera_cmd)?;
@@ -100,13 +165,24 @@ pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, mut cfg: GenConfig, seed: u6
                 time_ns: (state.time_secs.max(0.0) * 1e9) as u64,
                 status,
                 settle_steps: 0,
-                max_speed: state.actuators.iter().map(|a| a.velocity_si_per_s.abs()).fold(0.0, f64::max),
+                max_speed: state
+                    .actuators
+                    .iter()
+                    .map(|a| a.velocity_si_per_s.abs())
+                    .fold(0.0, f64::max),
                 command: command.to_vec(),
                 positions_si: state.actuators.iter().map(|a| a.position_si).collect(),
                 positions_steps: state.actuators.iter().map(|a| a.position_steps).collect(),
                 image,
                 image_format: fmt.into(),
-                camera: CameraIntrinsics { width_px: wpx, height_px: hpx, fx_px: 0.0, fy_px: 0.0, cx_px: f64::from(wpx) / 2.0, cy_px: f64::from(hpx) / 2.0 },
+                camera: CameraIntrinsics {
+                    width_px: wpx,
+                    height_px: hpx,
+                    fx_px: 0.0,
+                    fy_px: 0.0,
+                    cx_px: f64::from(wpx) / 2.0,
+                    cy_px: f64::from(hpx) / 2.0,
+                },
                 world_from_camera_translation_m: [0.0; 3],
                 world_from_camera_rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
                 landmarks_px: vec![[0.0; 2]; LANDMARK_COUNT],
@@ -126,6 +202,11 @@ pub fn run(bus: Box<dyn FaceBus>, camera_cmd: &str, mut cfg: GenConfig, seed: u6
     bar.finish_and_clear();
     safe.home()?;
     let _ = run_until_settled(&mut safe, dt, 10.0);
-    println!("collected {} of {} samples from {backend} into {} (camera: `{camera_cmd}`)", manifest.finished_samples(), manifest.total_samples, opts.out.display());
+    println!(
+        "collected {} of {} samples from {backend} into {} (camera: `{camera_cmd}`)",
+        manifest.finished_samples(),
+        manifest.total_samples,
+        opts.out.display()
+    );
     Ok(manifest)
 }

@@ -36,13 +36,18 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use facetwin_mjcf::actuators::ACTUATOR_COUNT;
 use facetwin_mjcf::landmarks::LANDMARK_COUNT;
-use facetwin_recordings::{CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus, ShardInfo, StatusCounts};
+use facetwin_recordings::{
+    CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus, ShardInfo, StatusCounts,
+};
 use facetwin_sim::{FaceSim, SettleOptions, SimError};
 use facetwin_twin::{Command, FaceBus, TwinBus, TwinError, TwinState};
 use serde::{Deserialize, Serialize};
 
 use randomise::{RandomiseConfig, SampleLook};
-use sampler::{PURPOSE_COMMAND, PURPOSE_LOOK, PURPOSE_VARIANT, PURPOSE_WAYPOINT, SamplerConfig, Strategy, sample_rng};
+use sampler::{
+    PURPOSE_COMMAND, PURPOSE_LOOK, PURPOSE_VARIANT, PURPOSE_WAYPOINT, SamplerConfig, Strategy,
+    sample_rng,
+};
 
 /// Everything that determines the samples' bytes (stored verbatim in the manifest; `--resume`
 /// and `dataset merge` refuse a mismatch).
@@ -125,14 +130,33 @@ enum Msg {
 pub fn parse_partition(s: Option<&str>) -> Result<(u64, u64)> {
     let Some(s) = s else { return Ok((0, 1)) };
     let (k, n) = match s.split_once('/') {
-        Some((k, n)) => (k.trim().parse::<u64>().with_context(|| format!("--shard {s}: K in K/N is not a number"))?, n.trim().parse::<u64>().with_context(|| format!("--shard {s}: N in K/N is not a number"))?),
+        Some((k, n)) => (
+            k.trim()
+                .parse::<u64>()
+                .with_context(|| format!("--shard {s}: K in K/N is not a number"))?,
+            n.trim()
+                .parse::<u64>()
+                .with_context(|| format!("--shard {s}: N in K/N is not a number"))?,
+        ),
         None => {
-            let n = s.trim().parse::<u64>().with_context(|| format!("--shard {s}: expected K/N or N"))?;
-            let from_env = ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"].iter().find_map(|v| std::env::var(v).ok().map(|x| (*v, x)));
+            let n = s
+                .trim()
+                .parse::<u64>()
+                .with_context(|| format!("--shard {s}: expected K/N or N"))?;
+            let from_env = ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"]
+                .iter()
+                .find_map(|v| std::env::var(v).ok().map(|x| (*v, x)));
             let Some((var, val)) = from_env else {
-                bail!("--shard {s}: no shard index: give K/N, or run under SLURM (SLURM_ARRAY_TASK_ID) or a Kubernetes Indexed Job (JOB_COMPLETION_INDEX)");
+                bail!(
+                    "--shard {s}: no shard index: give K/N, or run under SLURM (SLURM_ARRAY_TASK_ID) or a Kubernetes Indexed Job (JOB_COMPLETION_INDEX)"
+                );
             };
-            (val.trim().parse::<u64>().with_context(|| format!("{var}={val} is not a number"))?, n)
+            (
+                val.trim()
+                    .parse::<u64>()
+                    .with_context(|| format!("{var}={val} is not a number"))?,
+                n,
+            )
         }
     };
     if n == 0 || k >= n {
@@ -142,26 +166,51 @@ pub fn parse_partition(s: Option<&str>) -> Result<(u64, u64)> {
 }
 
 /// Materialises the model instances up front (main thread; workers only load them).
-fn model_instances(src: &ModelSource, cfg: &RandomiseConfig, seed: u64, shards: u64, cache: &Path) -> Result<(String, Vec<ModelInstance>)> {
+fn model_instances(
+    src: &ModelSource,
+    cfg: &RandomiseConfig,
+    seed: u64,
+    shards: u64,
+    cache: &Path,
+) -> Result<(String, Vec<ModelInstance>)> {
     match src {
         ModelSource::Xml(xml) => {
             if cfg.per_shard_model() {
-                bail!("--randomise stiffness/anchors needs a robot description (--description or the embedded one), not a fixed MJCF file (--model)");
+                bail!(
+                    "--randomise stiffness/anchors needs a robot description (--description or the embedded one), not a fixed MJCF file (--model)"
+                );
             }
-            let bytes = std::fs::read(xml).with_context(|| format!("cannot read {}", xml.display()))?;
+            let bytes =
+                std::fs::read(xml).with_context(|| format!("cannot read {}", xml.display()))?;
             let hash = facetwin_recordings::fsutil::sha256_hex(&bytes);
-            Ok((hash.clone(), vec![ModelInstance { xml: xml.clone(), hash, params: BTreeMap::new() }]))
+            Ok((
+                hash.clone(),
+                vec![ModelInstance {
+                    xml: xml.clone(),
+                    hash,
+                    params: BTreeMap::new(),
+                }],
+            ))
         }
         ModelSource::Description(desc) => {
             let nominal = facetwin_mjcf::generate(desc)?.model_hash;
             if !cfg.per_shard_model() {
                 let xml = facetwin_sim::materialise(desc, cache)?;
-                return Ok((nominal.clone(), vec![ModelInstance { xml, hash: nominal, params: BTreeMap::new() }]));
+                return Ok((
+                    nominal.clone(),
+                    vec![ModelInstance {
+                        xml,
+                        hash: nominal,
+                        params: BTreeMap::new(),
+                    }],
+                ));
             }
             let mut out = Vec::new();
             for k in 0..shards {
-                let (d, params) = randomise::draw_variant(cfg, desc, &mut sample_rng(seed, PURPOSE_VARIANT, k));
-                d.validate().with_context(|| format!("randomised model of shard {k}"))?;
+                let (d, params) =
+                    randomise::draw_variant(cfg, desc, &mut sample_rng(seed, PURPOSE_VARIANT, k));
+                d.validate()
+                    .with_context(|| format!("randomised model of shard {k}"))?;
                 let hash = facetwin_mjcf::generate(&d)?.model_hash;
                 let xml = facetwin_sim::materialise(&d, cache)?;
                 out.push(ModelInstance { xml, hash, params });
@@ -173,17 +222,23 @@ fn model_instances(src: &ModelSource, cfg: &RandomiseConfig, seed: u64, shards: 
 
 pub(crate) fn prepare_out_dir(opts: &RunOptions) -> Result<()> {
     let dir = &opts.out;
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output folder {}", dir.display()))?;
     let probe = dir.join(".facetwin-write-probe");
-    std::fs::write(&probe, b"").with_context(|| format!("output folder {} is not writable", dir.display()))?;
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("output folder {} is not writable", dir.display()))?;
     let _ = std::fs::remove_file(&probe);
     let manifest = facetwin_recordings::manifest::manifest_path(dir);
     if manifest.exists() && opts.force {
         for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
             let p = e?.path();
             let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            if name == "manifest.json" || (name.starts_with("shard-") && (name.ends_with(".mcap") || name.ends_with(".tmp"))) {
-                std::fs::remove_file(&p).with_context(|| format!("--force: cannot remove {}", p.display()))?;
+            if name == "manifest.json"
+                || (name.starts_with("shard-")
+                    && (name.ends_with(".mcap") || name.ends_with(".tmp")))
+            {
+                std::fs::remove_file(&p)
+                    .with_context(|| format!("--force: cannot remove {}", p.display()))?;
             }
         }
     } else if manifest.exists() && !opts.resume {
@@ -199,7 +254,14 @@ pub(crate) fn prepare_out_dir(opts: &RunOptions) -> Result<()> {
 }
 
 /// Runs the job. Returns the manifest after the run.
-pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &ModelSource, opts: &RunOptions) -> Result<Manifest> {
+pub fn run(
+    mut cfg: GenConfig,
+    seed: u64,
+    samples: u64,
+    shard_size: u64,
+    src: &ModelSource,
+    opts: &RunOptions,
+) -> Result<Manifest> {
     // Every check before any work.
     if samples == 0 {
         bail!("--samples must be at least 1");
@@ -210,7 +272,9 @@ pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &M
     if !(16..=4096).contains(&cfg.image_size_px) {
         bail!("--size {} px: expected 16..4096", cfg.image_size_px);
     }
-    if cfg.settle_max_steps == 0 || !(cfg.settle_speed_tol.is_finite() && cfg.settle_speed_tol > 0.0) {
+    if cfg.settle_max_steps == 0
+        || !(cfg.settle_speed_tol.is_finite() && cfg.settle_speed_tol > 0.0)
+    {
         bail!("settle budget must be >= 1 step and the speed tolerance > 0");
     }
     let vary = cfg.sampler.vary_indices()?;
@@ -221,30 +285,55 @@ pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &M
     let mut hashes: Vec<String> = models.iter().map(|m| m.hash.clone()).collect();
     hashes.sort();
     hashes.dedup();
-    let spec = DatasetSpec { config: serde_json::to_value(&cfg)?, seed, model_hashes: hashes, total_samples: samples, shard_size };
+    let spec = DatasetSpec {
+        config: serde_json::to_value(&cfg)?,
+        seed,
+        model_hashes: hashes,
+        total_samples: samples,
+        shard_size,
+    };
     let mut manifest = if facetwin_recordings::manifest::manifest_path(&opts.out).exists() {
         Manifest::resume(&opts.out, &spec)?
     } else {
         Manifest::create(&opts.out, spec)?
     };
     let (part, parts) = opts.partition;
-    let todo: Vec<u64> = manifest.missing_shards().into_iter().filter(|k| k % parts == part).collect();
-    let todo_samples: u64 = todo.iter().map(|&k| manifest.shard_range(k).end - manifest.shard_range(k).start).sum();
+    let todo: Vec<u64> = manifest
+        .missing_shards()
+        .into_iter()
+        .filter(|k| k % parts == part)
+        .collect();
+    let todo_samples: u64 = todo
+        .iter()
+        .map(|&k| manifest.shard_range(k).end - manifest.shard_range(k).start)
+        .sum();
     let already = manifest.finished_samples();
     if todo.is_empty() {
-        eprintln!("nothing to do: every shard of this part is finished ({} samples in {})", already, opts.out.display());
+        eprintln!(
+            "nothing to do: every shard of this part is finished ({} samples in {})",
+            already,
+            opts.out.display()
+        );
         return Ok(manifest);
     }
     if already > 0 {
-        eprintln!("resuming: {} samples already finished, {} to go", already, todo_samples);
+        eprintln!(
+            "resuming: {} samples already finished, {} to go",
+            already, todo_samples
+        );
     }
     let workers = opts.workers.clamp(1, todo.len().max(1));
     let rerun = match &opts.rerun {
         Some(sink) => {
             let rec_id = format!("{}-seed{seed}", manifest.dataset_id);
-            let logger = facetwin_recordings::rerun_log::RerunLogger::new("facetwin", &rec_id, sink)?;
+            let logger =
+                facetwin_recordings::rerun_log::RerunLogger::new("facetwin", &rec_id, sink)?;
             let sim = FaceSim::load(&models[0].xml)?;
-            let faces: Vec<[u32; 3]> = sim.skin_faces().iter().map(|f| f.map(|i| i as u32)).collect();
+            let faces: Vec<[u32; 3]> = sim
+                .skin_faces()
+                .iter()
+                .map(|f| f.map(|i| i as u32))
+                .collect();
             logger.log_static(&faces)?;
             Some(logger)
         }
@@ -267,10 +356,18 @@ pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &M
     std::thread::scope(|scope| {
         for _ in 0..workers {
             let tx = tx.clone();
-            let (todo, next, stop, models, cfg, vary, manifest_ro) = (&todo, &next, &stop, &models, &cfg, &vary, manifest.clone());
+            let (todo, next, stop, models, cfg, vary, manifest_ro) =
+                (&todo, &next, &stop, &models, &cfg, &vary, manifest.clone());
             let out = opts.out.clone();
             scope.spawn(move || {
-                let mut worker = Worker { cfg, vary, seed, models, loaded: None, want_skin: want_skin_for_rerun };
+                let mut worker = Worker {
+                    cfg,
+                    vary,
+                    seed,
+                    models,
+                    loaded: None,
+                    want_skin: want_skin_for_rerun,
+                };
                 loop {
                     if stop.load(Ordering::SeqCst) {
                         break;
@@ -300,7 +397,10 @@ pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &M
                     timings.add(&t);
                     bar.inc(1);
                     if counts.diverged + counts.not_settled > 0 {
-                        bar.set_message(format!("{} diverged, {} not settled", counts.diverged, counts.not_settled));
+                        bar.set_message(format!(
+                            "{} diverged, {} not settled",
+                            counts.diverged, counts.not_settled
+                        ));
                     }
                     if let Some(r) = &rerun {
                         if let Err(e) = r.log_sample(&s) {
@@ -311,7 +411,9 @@ pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &M
                 }
                 Msg::ShardDone(info) => {
                     if let Err(e) = manifest.record_shard(&opts.out, info) {
-                        failure.get_or_insert(anyhow::Error::from(e).context("recording a finished shard"));
+                        failure.get_or_insert(
+                            anyhow::Error::from(e).context("recording a finished shard"),
+                        );
                         stop.store(true, Ordering::SeqCst);
                     }
                 }
@@ -327,7 +429,10 @@ pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &M
         r.flush()?;
     }
     if let Some(e) = failure {
-        return Err(e.context(format!("generation stopped; finished shards are kept in {} (run again with --resume)", opts.out.display())));
+        return Err(e.context(format!(
+            "generation stopped; finished shards are kept in {} (run again with --resume)",
+            opts.out.display()
+        )));
     }
     let secs = started.elapsed().as_secs_f64();
     let done = counts.total();
@@ -356,7 +461,11 @@ pub fn run(mut cfg: GenConfig, seed: u64, samples: u64, shard_size: u64, src: &M
         manifest.finished_samples(),
         manifest.total_samples,
         bytes as f64 / (1024.0 * 1024.0),
-        if parts > 1 { format!("part {part} of {parts}; join the parts with `facetwin dataset merge`") } else { "check it with `facetwin dataset verify`".into() }
+        if parts > 1 {
+            format!("part {part} of {parts}; join the parts with `facetwin dataset merge`")
+        } else {
+            "check it with `facetwin dataset verify`".into()
+        }
     );
     Ok(manifest)
 }
@@ -376,11 +485,18 @@ fn is_divergence(e: &TwinError) -> bool {
 
 impl Worker<'_> {
     fn model_of(&self, k: u64) -> &ModelInstance {
-        if self.models.len() == 1 { &self.models[0] } else { &self.models[(k as usize) % self.models.len()] }
+        if self.models.len() == 1 {
+            &self.models[0]
+        } else {
+            &self.models[(k as usize) % self.models.len()]
+        }
     }
 
     fn settle_opts(&self) -> SettleOptions {
-        SettleOptions { max_steps: self.cfg.settle_max_steps, speed_tol: self.cfg.settle_speed_tol }
+        SettleOptions {
+            max_steps: self.cfg.settle_max_steps,
+            speed_tol: self.cfg.settle_speed_tol,
+        }
     }
 
     /// Resets the twin to the settled neutral face (the start of every shard, and the recovery
@@ -389,15 +505,29 @@ impl Worker<'_> {
         // TwinBus::reset homes the steppers; the look stays the last sample's until the next
         // sample sets its own (it does not touch the physics).
         bus.reset()?;
-        let r = bus.settle_at_goals(&SettleOptions { max_steps: opts.max_steps.max(400), ..*opts })?;
+        let r = bus.settle_at_goals(&SettleOptions {
+            max_steps: opts.max_steps.max(400),
+            ..*opts
+        })?;
         if !r.settled {
-            bail!("the neutral face does not settle within {} steps (max speed {:.2e})", r.steps, r.max_speed);
+            bail!(
+                "the neutral face does not settle within {} steps (max speed {:.2e})",
+                r.steps,
+                r.max_speed
+            );
         }
         Ok(())
     }
 
     /// Generates shard `k`; `None` when asked to stop.
-    fn shard(&mut self, manifest: &Manifest, dir: &Path, k: u64, tx: &mpsc::SyncSender<Msg>, stop: &AtomicBool) -> Result<Option<ShardInfo>> {
+    fn shard(
+        &mut self,
+        manifest: &Manifest,
+        dir: &Path,
+        k: u64,
+        tx: &mpsc::SyncSender<Msg>,
+        stop: &AtomicBool,
+    ) -> Result<Option<ShardInfo>> {
         let inst = self.model_of(k).clone();
         if self.loaded.as_ref().is_none_or(|(h, _)| *h != inst.hash) {
             let mut sim = FaceSim::load(&inst.xml)?;
@@ -405,18 +535,35 @@ impl Worker<'_> {
             self.loaded = Some((inst.hash.clone(), TwinBus::new(sim)?));
         }
         let opts = self.settle_opts();
-        let Some((_, bus)) = self.loaded.as_mut() else { bail!("internal: no model loaded") };
+        let Some((_, bus)) = self.loaded.as_mut() else {
+            bail!("internal: no model loaded")
+        };
         Self::reset(bus, &opts)?;
         // Samples settled from rest start from this settled neutral face (module docs).
-        let rest = (self.cfg.from_rest && self.cfg.sampler.strategy != Strategy::Trajectory).then(|| bus.save_state());
+        let rest = (self.cfg.from_rest && self.cfg.sampler.strategy != Strategy::Trajectory)
+            .then(|| bus.save_state());
         let mut writer = manifest.shard_writer(dir, k)?;
         let range = manifest.shard_range(k);
         for i in range {
             if stop.load(Ordering::SeqCst) {
                 return Ok(None);
             }
-            let (mut sample, mut t) = make_sample(self.cfg, self.vary, self.seed, i, &inst, bus, rest.as_ref(), &opts, self.want_skin)?;
-            let skin_for_rerun = if self.want_skin && !self.cfg.skin { sample.skin_vertices_m.take() } else { None };
+            let (mut sample, mut t) = make_sample(
+                self.cfg,
+                self.vary,
+                self.seed,
+                i,
+                &inst,
+                bus,
+                rest.as_ref(),
+                &opts,
+                self.want_skin,
+            )?;
+            let skin_for_rerun = if self.want_skin && !self.cfg.skin {
+                sample.skin_vertices_m.take()
+            } else {
+                None
+            };
             let w0 = Instant::now();
             writer.write(&sample)?;
             t.write = w0.elapsed();
@@ -438,12 +585,23 @@ pub const SAMPLE_SLOT_NS: u64 = 10_000_000_000;
 
 #[allow(clippy::too_many_arguments)]
 /// `rest`: the state each sample starts from (settled from rest), or `None` (sequential).
-fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelInstance, bus: &mut TwinBus, rest: Option<&TwinState>, opts: &SettleOptions, want_skin: bool) -> Result<(Sample, Timings)> {
+fn make_sample(
+    cfg: &GenConfig,
+    vary: &[usize],
+    seed: u64,
+    i: u64,
+    inst: &ModelInstance,
+    bus: &mut TwinBus,
+    rest: Option<&TwinState>,
+    opts: &SettleOptions,
+    want_skin: bool,
+) -> Result<(Sample, Timings)> {
     let mut t = Timings::default();
     if let Some(rest) = rest {
         bus.restore_state(rest)?;
     }
-    let look: SampleLook = randomise::draw_look(&cfg.randomise, &mut sample_rng(seed, PURPOSE_LOOK, i));
+    let look: SampleLook =
+        randomise::draw_look(&cfg.randomise, &mut sample_rng(seed, PURPOSE_LOOK, i));
     bus.sim_mut().set_appearance(&look.appearance)?;
     let t0 = Instant::now();
     let sim_t0 = bus.sim().time_secs();
@@ -451,14 +609,35 @@ fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelI
     let (command, outcome) = match cfg.sampler.strategy {
         Strategy::Trajectory => {
             let w = i / cfg.sampler.trajectory_waypoint_every;
-            let target = sampler::draw_command(&cfg.sampler, vary, &mut sample_rng(seed, PURPOSE_WAYPOINT, w));
-            let r = bus.command(&Command::all(&target)).and_then(|_| bus.step(cfg.sampler.trajectory_dt_secs));
+            let target = sampler::draw_command(
+                &cfg.sampler,
+                vary,
+                &mut sample_rng(seed, PURPOSE_WAYPOINT, w),
+            );
+            let r = bus
+                .command(&Command::all(&target))
+                .and_then(|_| bus.step(cfg.sampler.trajectory_dt_secs));
             (target, r.map(|()| SampleStatus::Ok))
         }
         _ => {
-            let a = sampler::draw_command(&cfg.sampler, vary, &mut sample_rng(seed, PURPOSE_COMMAND, i));
-            let r = bus.command(&Command::all(&a)).and_then(|_| bus.settle_at_goals(opts));
-            (a, r.map(|rep| if rep.settled { SampleStatus::Ok } else { SampleStatus::NotSettled }))
+            let a = sampler::draw_command(
+                &cfg.sampler,
+                vary,
+                &mut sample_rng(seed, PURPOSE_COMMAND, i),
+            );
+            let r = bus
+                .command(&Command::all(&a))
+                .and_then(|_| bus.settle_at_goals(opts));
+            (
+                a,
+                r.map(|rep| {
+                    if rep.settled {
+                        SampleStatus::Ok
+                    } else {
+                        SampleStatus::NotSettled
+                    }
+                }),
+            )
         }
     };
     t.settle = t0.elapsed();
@@ -471,7 +650,17 @@ fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelI
     let status = match outcome {
         Ok(s) => s,
         Err(e) if is_divergence(&e) => {
-            let sample = empty_sample(seed, i, time_ns, settle_steps, command, size, randomisation, &inst.hash, bus);
+            let sample = empty_sample(
+                seed,
+                i,
+                time_ns,
+                settle_steps,
+                command,
+                size,
+                randomisation,
+                &inst.hash,
+                bus,
+            );
             Worker::reset(bus, opts)?;
             return Ok((sample, t));
         }
@@ -479,7 +668,11 @@ fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelI
     };
     let max_speed = bus.sim().max_speed();
     let t1 = Instant::now();
-    let (mut img, depth) = if cfg.depth { bus.sim_mut().render(size, size)? } else { (bus.sim_mut().render_rgb(size, size)?, Vec::new()) };
+    let (mut img, depth) = if cfg.depth {
+        bus.sim_mut().render(size, size)?
+    } else {
+        (bus.sim_mut().render_rgb(size, size)?, Vec::new())
+    };
     t.render = t1.elapsed();
     let t2 = Instant::now();
     let lm = bus.sim().landmarks(size, size);
@@ -487,11 +680,22 @@ fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelI
     let state = bus.state();
     let positions_si: Vec<f64> = state.actuators.iter().map(|a| a.position_si).collect();
     let positions_steps: Vec<i32> = state.actuators.iter().map(|a| a.position_steps).collect();
-    let skin = (cfg.skin || want_skin).then(|| bus.sim().skin_vertices().iter().map(|v| v.map(|x| x as f32)).collect());
+    let skin = (cfg.skin || want_skin).then(|| {
+        bus.sim()
+            .skin_vertices()
+            .iter()
+            .map(|v| v.map(|x| x as f32))
+            .collect()
+    });
     t.observe = t2.elapsed();
     let t3 = Instant::now();
     let mut noise_rng = sample_rng(seed, PURPOSE_LOOK ^ 0xff, i);
-    randomise::degrade(&mut img, look.blur_sigma_px, look.noise_sigma, &mut noise_rng);
+    randomise::degrade(
+        &mut img,
+        look.blur_sigma_px,
+        look.noise_sigma,
+        &mut noise_rng,
+    );
     let (image, image_format) = match look.jpeg_quality {
         Some(q) => (randomise::encode_jpeg(&img, q)?, "jpeg"),
         None => (facetwin_sim::encode_png(&img)?, "png"),
@@ -525,7 +729,17 @@ fn make_sample(cfg: &GenConfig, vary: &[usize], seed: u64, i: u64, inst: &ModelI
 }
 
 #[allow(clippy::too_many_arguments)]
-fn empty_sample(seed: u64, i: u64, time_ns: u64, settle_steps: u32, command: [f64; ACTUATOR_COUNT], size: u32, randomisation: BTreeMap<String, f64>, hash: &str, bus: &TwinBus) -> Sample {
+fn empty_sample(
+    seed: u64,
+    i: u64,
+    time_ns: u64,
+    settle_steps: u32,
+    command: [f64; ACTUATOR_COUNT],
+    size: u32,
+    randomisation: BTreeMap<String, f64>,
+    hash: &str,
+    bus: &TwinBus,
+) -> Sample {
     let cam = bus.sim().camera(size, size);
     let (translation, rotation) = camera_pose_cv(&cam);
     Sample {
@@ -536,8 +750,18 @@ fn empty_sample(seed: u64, i: u64, time_ns: u64, settle_steps: u32, command: [f6
         settle_steps,
         max_speed: f64::NAN,
         command: command.to_vec(),
-        positions_si: bus.state().actuators.iter().map(|a| a.position_si).collect(),
-        positions_steps: bus.state().actuators.iter().map(|a| a.position_steps).collect(),
+        positions_si: bus
+            .state()
+            .actuators
+            .iter()
+            .map(|a| a.position_si)
+            .collect(),
+        positions_steps: bus
+            .state()
+            .actuators
+            .iter()
+            .map(|a| a.position_steps)
+            .collect(),
         image: Vec::new(),
         image_format: "png".into(),
         camera: intrinsics(&cam),
@@ -573,7 +797,8 @@ fn camera_pose_cv(cam: &facetwin_sim::CameraModel) -> ([f64; 3], [f64; 4]) {
 }
 
 fn quat_xyzw_from_mat(m: &[f64; 9]) -> [f64; 4] {
-    let (m00, m01, m02, m10, m11, m12, m20, m21, m22) = (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]);
+    let (m00, m01, m02, m10, m11, m12, m20, m21, m22) =
+        (m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]);
     let tr = m00 + m11 + m22;
     let q = if tr > 0.0 {
         let s = (tr + 1.0).sqrt() * 2.0;
@@ -600,7 +825,12 @@ mod tests {
     fn partition_parsing() {
         assert_eq!(parse_partition(None).unwrap(), (0, 1));
         assert_eq!(parse_partition(Some("2/5")).unwrap(), (2, 5));
-        assert!(parse_partition(Some("5/5")).unwrap_err().to_string().contains("0 <= K < N"));
+        assert!(
+            parse_partition(Some("5/5"))
+                .unwrap_err()
+                .to_string()
+                .contains("0 <= K < N")
+        );
         assert!(parse_partition(Some("a/5")).is_err());
     }
 
@@ -609,6 +839,9 @@ mod tests {
         // 90 degrees about z.
         let q = quat_xyzw_from_mat(&[0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
         let h = std::f64::consts::FRAC_1_SQRT_2;
-        assert!((q[2] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12, "{q:?}");
+        assert!(
+            (q[2] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12,
+            "{q:?}"
+        );
     }
 }

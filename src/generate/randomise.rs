@@ -17,7 +17,17 @@ use serde::{Deserialize, Serialize};
 
 use super::sampler::normal;
 
-pub const KINDS: [&str; 9] = ["lighting", "camera", "albedo", "background", "noise", "blur", "jpeg", "stiffness", "anchors"];
+pub const KINDS: [&str; 9] = [
+    "lighting",
+    "camera",
+    "albedo",
+    "background",
+    "noise",
+    "blur",
+    "jpeg",
+    "stiffness",
+    "anchors",
+];
 
 /// Which randomisations are on (stored in the dataset config).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -40,7 +50,17 @@ impl RandomiseConfig {
         for k in kinds {
             match k.as_str() {
                 "all" => {
-                    c = Self { lighting: true, camera: true, albedo: true, background: true, noise: true, blur: true, jpeg: true, stiffness: true, anchors: true };
+                    c = Self {
+                        lighting: true,
+                        camera: true,
+                        albedo: true,
+                        background: true,
+                        noise: true,
+                        blur: true,
+                        jpeg: true,
+                        stiffness: true,
+                        anchors: true,
+                    };
                 }
                 "lighting" => c.lighting = true,
                 "camera" => c.camera = true,
@@ -51,7 +71,10 @@ impl RandomiseConfig {
                 "jpeg" => c.jpeg = true,
                 "stiffness" => c.stiffness = true,
                 "anchors" => c.anchors = true,
-                other => bail!("--randomise: unknown kind `{other}` (known: all, {})", KINDS.join(", ")),
+                other => bail!(
+                    "--randomise: unknown kind `{other}` (known: all, {})",
+                    KINDS.join(", ")
+                ),
             }
         }
         Ok(c)
@@ -80,10 +103,33 @@ pub fn draw_look(cfg: &RandomiseConfig, rng: &mut ChaCha8Rng) -> SampleLook {
     };
     let p = &mut l.params;
     // Draw every kind's numbers whether on or not, so turning one on does not change another's.
-    let light = [rng.random_range(-0.5..0.5), rng.random_range(-0.3..0.3), rng.random_range(0.6..1.4), rng.random_range(0.9..1.1), rng.random_range(0.9..1.1), rng.random_range(0.9..1.1)];
-    let cam = [normal(rng) * 0.004, normal(rng) * 0.004, normal(rng) * 0.004, normal(rng) * 0.015, normal(rng) * 0.015, normal(rng) * 0.015, rng.random_range(0.95..1.05)];
-    let albedo = [rng.random_range(0.75..1.1), rng.random_range(0.75..1.1), rng.random_range(0.75..1.1)];
-    let bg = [rng.random_range(0.05..0.95), rng.random_range(0.05..0.95), rng.random_range(0.05..0.95)];
+    let light = [
+        rng.random_range(-0.5..0.5),
+        rng.random_range(-0.3..0.3),
+        rng.random_range(0.6..1.4),
+        rng.random_range(0.9..1.1),
+        rng.random_range(0.9..1.1),
+        rng.random_range(0.9..1.1),
+    ];
+    let cam = [
+        normal(rng) * 0.004,
+        normal(rng) * 0.004,
+        normal(rng) * 0.004,
+        normal(rng) * 0.015,
+        normal(rng) * 0.015,
+        normal(rng) * 0.015,
+        rng.random_range(0.95..1.05),
+    ];
+    let albedo = [
+        rng.random_range(0.75..1.1),
+        rng.random_range(0.75..1.1),
+        rng.random_range(0.75..1.1),
+    ];
+    let bg = [
+        rng.random_range(0.05..0.95),
+        rng.random_range(0.05..0.95),
+        rng.random_range(0.05..0.95),
+    ];
     let noise = rng.random_range(0.0..0.03);
     let blur = rng.random_range(0.0..1.2);
     let jpeg = rng.random_range(40..=95u8);
@@ -91,18 +137,38 @@ pub fn draw_look(cfg: &RandomiseConfig, rng: &mut ChaCha8Rng) -> SampleLook {
         l.appearance.light_yaw_rad = put(p, "light_yaw_rad", light[0]);
         l.appearance.light_pitch_rad = put(p, "light_pitch_rad", light[1]);
         l.appearance.light_intensity = put(p, "light_intensity", light[2]);
-        l.appearance.light_rgb = [put(p, "light_r", light[3]), put(p, "light_g", light[4]), put(p, "light_b", light[5])];
+        l.appearance.light_rgb = [
+            put(p, "light_r", light[3]),
+            put(p, "light_g", light[4]),
+            put(p, "light_b", light[5]),
+        ];
     }
     if cfg.camera {
-        l.appearance.camera_offset_m = [put(p, "camera_dx_m", cam[0]), put(p, "camera_dy_m", cam[1]), put(p, "camera_dz_m", cam[2])];
-        l.appearance.camera_rpy_rad = [put(p, "camera_roll_rad", cam[3]), put(p, "camera_pitch_rad", cam[4]), put(p, "camera_yaw_rad", cam[5])];
+        l.appearance.camera_offset_m = [
+            put(p, "camera_dx_m", cam[0]),
+            put(p, "camera_dy_m", cam[1]),
+            put(p, "camera_dz_m", cam[2]),
+        ];
+        l.appearance.camera_rpy_rad = [
+            put(p, "camera_roll_rad", cam[3]),
+            put(p, "camera_pitch_rad", cam[4]),
+            put(p, "camera_yaw_rad", cam[5]),
+        ];
         l.appearance.fovy_scale = put(p, "camera_fovy_scale", cam[6]);
     }
     if cfg.albedo {
-        l.appearance.skin_rgb = [put(p, "skin_r", albedo[0]), put(p, "skin_g", albedo[1]), put(p, "skin_b", albedo[2])];
+        l.appearance.skin_rgb = [
+            put(p, "skin_r", albedo[0]),
+            put(p, "skin_g", albedo[1]),
+            put(p, "skin_b", albedo[2]),
+        ];
     }
     if cfg.background {
-        l.appearance.backdrop_rgb = Some([put(p, "backdrop_r", bg[0]), put(p, "backdrop_g", bg[1]), put(p, "backdrop_b", bg[2])]);
+        l.appearance.backdrop_rgb = Some([
+            put(p, "backdrop_r", bg[0]),
+            put(p, "backdrop_g", bg[1]),
+            put(p, "backdrop_b", bg[2]),
+        ]);
     }
     if cfg.noise {
         l.noise_sigma = put(p, "noise_sigma", noise);
@@ -119,11 +185,19 @@ pub fn draw_look(cfg: &RandomiseConfig, rng: &mut ChaCha8Rng) -> SampleLook {
 
 /// The model instance of one shard: silicone stiffness (scaled with the skin's mass scale, which
 /// keeps the membrane solve conditioned) and anchor pads moved on the skin.
-pub fn draw_variant(cfg: &RandomiseConfig, base: &Description, rng: &mut ChaCha8Rng) -> (Description, BTreeMap<String, f64>) {
+pub fn draw_variant(
+    cfg: &RandomiseConfig,
+    base: &Description,
+    rng: &mut ChaCha8Rng,
+) -> (Description, BTreeMap<String, f64>) {
     let mut d = base.clone();
     let mut p = BTreeMap::new();
     let stiff = rng.random_range(0.7..1.4);
-    let offsets: Vec<[f64; 2]> = d.anchors.iter().map(|_| [normal(rng) * 0.0015, normal(rng) * 0.0015]).collect();
+    let offsets: Vec<[f64; 2]> = d
+        .anchors
+        .iter()
+        .map(|_| [normal(rng) * 0.0015, normal(rng) * 0.0015])
+        .collect();
     if cfg.stiffness {
         d.silicone.young_pa *= stiff;
         d.sim.skin_mass_scale *= stiff;
@@ -145,7 +219,9 @@ pub fn degrade(img: &mut RgbImage, blur_sigma_px: f64, noise_sigma: f64, rng: &m
     let (w, h) = (img.width as usize, img.height as usize);
     if blur_sigma_px > 0.05 {
         let r = (3.0 * blur_sigma_px).ceil() as isize;
-        let kernel: Vec<f64> = (-r..=r).map(|x| (-(x * x) as f64 / (2.0 * blur_sigma_px * blur_sigma_px)).exp()).collect();
+        let kernel: Vec<f64> = (-r..=r)
+            .map(|x| (-(x * x) as f64 / (2.0 * blur_sigma_px * blur_sigma_px)).exp())
+            .collect();
         let sum: f64 = kernel.iter().sum();
         let kernel: Vec<f64> = kernel.iter().map(|k| k / sum).collect();
         let src: Vec<f64> = img.data.iter().map(|&b| f64::from(b)).collect();
@@ -159,7 +235,9 @@ pub fn degrade(img: &mut RgbImage, blur_sigma_px: f64, noise_sigma: f64, rng: &m
     }
     if noise_sigma > 0.0 {
         for b in img.data.iter_mut() {
-            *b = (f64::from(*b) + 255.0 * noise_sigma * normal(rng)).round().clamp(0.0, 255.0) as u8;
+            *b = (f64::from(*b) + 255.0 * noise_sigma * normal(rng))
+                .round()
+                .clamp(0.0, 255.0) as u8;
         }
     }
 }
@@ -167,7 +245,11 @@ pub fn degrade(img: &mut RgbImage, blur_sigma_px: f64, noise_sigma: f64, rng: &m
 /// One 1D pass of a separable blur over an RGB image of `f64` (edges clamped), along x or y.
 fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], along_x: bool) {
     let r = (kernel.len() / 2) as isize;
-    let (len, stride) = if along_x { (w as isize, 1) } else { (h as isize, w) };
+    let (len, stride) = if along_x {
+        (w as isize, 1)
+    } else {
+        (h as isize, w)
+    };
     for y in 0..h {
         for x in 0..w {
             let at = if along_x { x } else { y } as isize;
@@ -200,31 +282,60 @@ mod tests {
 
     #[test]
     fn off_means_nominal_and_nothing_recorded() {
-        let l = draw_look(&RandomiseConfig::default(), &mut sample_rng(3, PURPOSE_LOOK, 5));
+        let l = draw_look(
+            &RandomiseConfig::default(),
+            &mut sample_rng(3, PURPOSE_LOOK, 5),
+        );
         assert_eq!(l.appearance, Appearance::default());
         assert!(l.params.is_empty());
     }
 
     #[test]
     fn turning_one_kind_on_does_not_change_another() {
-        let a = draw_look(&RandomiseConfig { lighting: true, ..Default::default() }, &mut sample_rng(3, PURPOSE_LOOK, 5));
-        let b = draw_look(&RandomiseConfig { lighting: true, camera: true, ..Default::default() }, &mut sample_rng(3, PURPOSE_LOOK, 5));
+        let a = draw_look(
+            &RandomiseConfig {
+                lighting: true,
+                ..Default::default()
+            },
+            &mut sample_rng(3, PURPOSE_LOOK, 5),
+        );
+        let b = draw_look(
+            &RandomiseConfig {
+                lighting: true,
+                camera: true,
+                ..Default::default()
+            },
+            &mut sample_rng(3, PURPOSE_LOOK, 5),
+        );
         assert_eq!(a.params["light_yaw_rad"], b.params["light_yaw_rad"]);
         assert!(b.params.contains_key("camera_dx_m"));
     }
 
     #[test]
     fn unknown_kind_is_a_clear_error() {
-        let e = RandomiseConfig::parse(&["lighting".into(), "fog".into()]).unwrap_err().to_string();
+        let e = RandomiseConfig::parse(&["lighting".into(), "fog".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("fog") && e.contains("lighting"), "{e}");
     }
 
     #[test]
     fn blur_smooths_and_noise_perturbs() {
-        let mut img = RgbImage { width: 8, height: 8, data: (0..192).map(|i| if (i / 3) % 2 == 0 { 0 } else { 255 }).collect() };
+        let mut img = RgbImage {
+            width: 8,
+            height: 8,
+            data: (0..192)
+                .map(|i| if (i / 3) % 2 == 0 { 0 } else { 255 })
+                .collect(),
+        };
         let before = img.data.clone();
         degrade(&mut img, 1.0, 0.0, &mut sample_rng(1, 1, 1));
-        let contrast = |d: &[u8]| d.windows(4).map(|w| (i32::from(w[0]) - i32::from(w[3])).abs()).max().unwrap_or(0);
+        let contrast = |d: &[u8]| {
+            d.windows(4)
+                .map(|w| (i32::from(w[0]) - i32::from(w[3])).abs())
+                .max()
+                .unwrap_or(0)
+        };
         assert!(contrast(&img.data) < contrast(&before));
         let blurred = img.data.clone();
         degrade(&mut img, 0.0, 0.05, &mut sample_rng(1, 1, 1));

@@ -3,7 +3,9 @@
 //! on which worker made it or on what ran before.
 
 use anyhow::{Result, bail};
-use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS, FACIAL_COUNT, actuator_by_name, neutral_command};
+use facetwin_mjcf::actuators::{
+    ACTUATOR_COUNT, ACTUATORS, FACIAL_COUNT, actuator_by_name, neutral_command,
+};
 use facetwin_mjcf::presets::{PRESET_NAMES, preset};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -42,13 +44,23 @@ pub struct SamplerConfig {
 /// The CLI's defaults (`facetwin generate`), also the experiments'.
 impl Default for SamplerConfig {
     fn default() -> Self {
-        Self { strategy: Strategy::Uniform, vary: Self::default_vary(), sparse_max_active: 3, mixture_noise: 0.08, trajectory_waypoint_every: 8, trajectory_dt_secs: 0.08 }
+        Self {
+            strategy: Strategy::Uniform,
+            vary: Self::default_vary(),
+            sparse_max_active: 3,
+            mixture_noise: 0.08,
+            trajectory_waypoint_every: 8,
+            trajectory_dt_secs: 0.08,
+        }
     }
 }
 
 impl SamplerConfig {
     pub fn default_vary() -> Vec<String> {
-        ACTUATORS[..FACIAL_COUNT].iter().map(|a| a.name.to_string()).collect()
+        ACTUATORS[..FACIAL_COUNT]
+            .iter()
+            .map(|a| a.name.to_string())
+            .collect()
     }
 
     /// Resolves and checks the varied actuators; one clear error for a bad name or setting.
@@ -59,7 +71,9 @@ impl SamplerConfig {
         let mut out = Vec::new();
         for name in &self.vary {
             let Some(spec) = actuator_by_name(name) else {
-                bail!("--vary: unknown actuator `{name}` (run `facetwin model check` for the list)");
+                bail!(
+                    "--vary: unknown actuator `{name}` (run `facetwin model check` for the list)"
+                );
             };
             if !out.contains(&spec.index) {
                 out.push(spec.index);
@@ -70,9 +84,14 @@ impl SamplerConfig {
             bail!("--sparse-max-active must be at least 1");
         }
         if !(self.mixture_noise.is_finite() && self.mixture_noise >= 0.0) {
-            bail!("--mixture-noise must be finite and >= 0, got {}", self.mixture_noise);
+            bail!(
+                "--mixture-noise must be finite and >= 0, got {}",
+                self.mixture_noise
+            );
         }
-        if self.trajectory_waypoint_every == 0 || !(self.trajectory_dt_secs.is_finite() && self.trajectory_dt_secs > 0.0) {
+        if self.trajectory_waypoint_every == 0
+            || !(self.trajectory_dt_secs.is_finite() && self.trajectory_dt_secs > 0.0)
+        {
             bail!("trajectory: waypoint period must be >= 1 sample and dt > 0 s");
         }
         Ok(out)
@@ -106,7 +125,11 @@ pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
 
 /// The command of sample `index` for the non-trajectory strategies, or of waypoint `index` for
 /// trajectories (drawn uniformly).
-pub fn draw_command(cfg: &SamplerConfig, vary: &[usize], rng: &mut ChaCha8Rng) -> [f64; ACTUATOR_COUNT] {
+pub fn draw_command(
+    cfg: &SamplerConfig,
+    vary: &[usize],
+    rng: &mut ChaCha8Rng,
+) -> [f64; ACTUATOR_COUNT] {
     let mut a = neutral_command();
     match cfg.strategy {
         Strategy::Uniform | Strategy::Trajectory => {
@@ -129,7 +152,8 @@ pub fn draw_command(cfg: &SamplerConfig, vary: &[usize], rng: &mut ChaCha8Rng) -
             let w: f64 = rng.random();
             let (pa, qa) = (preset(p).unwrap_or(a), preset(q).unwrap_or(a));
             for &i in vary {
-                a[i] = (w * pa[i] + (1.0 - w) * qa[i] + cfg.mixture_noise * normal(rng)).clamp(0.0, 1.0);
+                a[i] = (w * pa[i] + (1.0 - w) * qa[i] + cfg.mixture_noise * normal(rng))
+                    .clamp(0.0, 1.0);
             }
         }
     }
@@ -141,7 +165,14 @@ mod tests {
     use super::*;
 
     fn cfg(strategy: Strategy) -> SamplerConfig {
-        SamplerConfig { strategy, vary: SamplerConfig::default_vary(), sparse_max_active: 3, mixture_noise: 0.05, trajectory_waypoint_every: 10, trajectory_dt_secs: 0.1 }
+        SamplerConfig {
+            strategy,
+            vary: SamplerConfig::default_vary(),
+            sparse_max_active: 3,
+            mixture_noise: 0.05,
+            trajectory_waypoint_every: 10,
+            trajectory_dt_secs: 0.1,
+        }
     }
 
     #[test]
@@ -182,6 +213,11 @@ mod tests {
     fn unknown_actuator_is_named() {
         let mut c = cfg(Strategy::Uniform);
         c.vary = vec!["jaw_open".into(), "nose_wiggle".into()];
-        assert!(c.vary_indices().unwrap_err().to_string().contains("nose_wiggle"));
+        assert!(
+            c.vary_indices()
+                .unwrap_err()
+                .to_string()
+                .contains("nose_wiggle")
+        );
     }
 }

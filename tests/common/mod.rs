@@ -4,7 +4,10 @@ use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 
 /// The emulator process, killed when dropped.
-pub struct Killed(Child, #[allow(dead_code)] BufReader<std::process::ChildStdout>);
+pub struct Killed(
+    Child,
+    #[allow(dead_code)] BufReader<std::process::ChildStdout>,
+);
 impl Drop for Killed {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -24,9 +27,14 @@ pub fn start_emulator(args: &[&str]) -> (Killed, String) {
     let stdout = child.stdout.take().expect("piped stdout");
     let mut line = String::new();
     let mut reader = BufReader::new(stdout);
-    reader.read_line(&mut line).expect("emulator prints its path");
-    let path = line.split_whitespace().last().expect("path on the first line").to_string();
+    reader
+        .read_line(&mut line)
+        .expect("emulator prints its path");
+    let path = line
+        .split_whitespace()
+        .last()
+        .expect("path on the first line")
+        .to_string();
     assert!(path.starts_with("/dev/"), "first line: {line}");
     (Killed(child, reader), path)
 }
-

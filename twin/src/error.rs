@@ -180,4 +180,3 @@ pub fn name_of_id(id: u8) -> &'static str {
         .and_then(|i| facetwin_mjcf::actuators::ACTUATORS.get(i))
         .map_or("?", |a| a.name)
 }
-

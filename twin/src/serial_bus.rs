@@ -464,7 +464,12 @@ impl<P: Port> SerialBus<P> {
         self.tx.clear();
         let data = [value];
         let ids = self.ids;
-        self.encode_sync_write(field.addr, 1, ids.iter().map(|&id| (id, &data[..])), field.name)?;
+        self.encode_sync_write(
+            field.addr,
+            1,
+            ids.iter().map(|&id| (id, &data[..])),
+            field.name,
+        )?;
         self.send()
     }
 
@@ -500,7 +505,11 @@ impl<P: Port> SerialBus<P> {
         what: &str,
     ) -> Result<()> {
         ins::sync_write(&mut self.tx, addr, len, records, &mut self.scratch).map_err(|source| {
-            TwinError::Frame { port: self.port_name(), expected: what.into(), source }
+            TwinError::Frame {
+                port: self.port_name(),
+                expected: what.into(),
+                source,
+            }
         })
     }
 

@@ -19,8 +19,8 @@ use facetwin_sim::{FaceSim, SettleOptions, SettleReport};
 
 use crate::bus::{BusDescription, BusState, Command, CommandReport, FaceBus, MockBus, StopMode};
 use crate::calibration::Calibration;
-use crate::error::Result;
 use crate::emulator::{KinematicActuators, VirtualActuators};
+use crate::error::Result;
 use crate::profile::{ProfileLimits, StepperSample};
 
 /// A saved [`TwinBus`] state ([`TwinBus::save_state`]).
@@ -44,8 +44,16 @@ impl TwinBus {
     /// finds them by feedback as on the real face.
     pub fn new(sim: FaceSim) -> Result<Self> {
         let sim_dt_secs = sim.model().ffi().opt.timestep;
-        let hard_stops = ACTUATORS.iter().map(|s| Some((s.min_si, s.max_si))).collect();
-        let mut bus = Self { steppers: MockBus::new(), sim, sim_dt_secs, hard_stops };
+        let hard_stops = ACTUATORS
+            .iter()
+            .map(|s| Some((s.min_si, s.max_si)))
+            .collect();
+        let mut bus = Self {
+            steppers: MockBus::new(),
+            sim,
+            sim_dt_secs,
+            hard_stops,
+        };
         bus.reset()?;
         Ok(bus)
     }
@@ -89,7 +97,10 @@ impl TwinBus {
     /// whole stepper model's (positions, goals, clock, and also calibration, limits and injected
     /// faults).
     pub fn save_state(&self) -> TwinState {
-        TwinState { sim: self.sim.save_state(), steppers: self.steppers.clone() }
+        TwinState {
+            sim: self.sim.save_state(),
+            steppers: self.steppers.clone(),
+        }
     }
 
     /// Puts back a state saved by [`TwinBus::save_state`] of this bus.
@@ -157,7 +168,13 @@ impl TwinActuators {
     pub fn new(mut sim: FaceSim) -> Result<Self> {
         sim.reset();
         let sim_dt_secs = sim.model().ffi().opt.timestep;
-        Ok(Self { steppers: KinematicActuators::new().with_rated_hard_stops(), sim, sim_dt_secs, time_secs: 0.0, diverged: false })
+        Ok(Self {
+            steppers: KinematicActuators::new().with_rated_hard_stops(),
+            sim,
+            sim_dt_secs,
+            time_secs: 0.0,
+            diverged: false,
+        })
     }
 
     /// The simulation (e.g. to render what the virtual robot looks like).
@@ -183,7 +200,10 @@ impl VirtualActuators for TwinActuators {
         self.steppers.advance(dt_secs);
         self.time_secs += dt_secs;
         let steppers = &self.steppers;
-        let ok = drive(&mut self.sim, |i| f64::from(steppers.sample(i).position_steps) * ACTUATORS[i].si_per_step()).is_ok()
+        let ok = drive(&mut self.sim, |i| {
+            f64::from(steppers.sample(i).position_steps) * ACTUATORS[i].si_per_step()
+        })
+        .is_ok()
             && catch_up(&mut self.sim, self.sim_dt_secs, self.time_secs).is_ok();
         if !ok {
             self.diverged = true;
@@ -204,7 +224,10 @@ impl VirtualActuators for TwinActuators {
 
 impl FaceBus for TwinBus {
     fn describe(&self) -> BusDescription {
-        BusDescription { backend: "twin".into(), ..self.steppers.describe() }
+        BusDescription {
+            backend: "twin".into(),
+            ..self.steppers.describe()
+        }
     }
     fn calibration(&self) -> &Calibration {
         self.steppers.calibration()
@@ -227,7 +250,11 @@ impl FaceBus for TwinBus {
     fn step(&mut self, dt_secs: f64) -> Result<()> {
         self.steppers.step(dt_secs)?;
         self.drive_sim()?;
-        catch_up(&mut self.sim, self.sim_dt_secs, self.steppers.state().time_secs)
+        catch_up(
+            &mut self.sim,
+            self.sim_dt_secs,
+            self.steppers.state().time_secs,
+        )
     }
     fn stop(&mut self, mode: StopMode) -> Result<()> {
         self.steppers.stop(mode)

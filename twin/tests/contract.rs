@@ -412,8 +412,14 @@ contract!(
         emu: None
     }
 );
-contract!(serial_mem_pipe, common::serial_mem_with(common::contract_config()));
-contract!(serial_pty, common::serial_pty_with(common::contract_config()));
+contract!(
+    serial_mem_pipe,
+    common::serial_mem_with(common::contract_config())
+);
+contract!(
+    serial_pty,
+    common::serial_pty_with(common::contract_config())
+);
 #[cfg(feature = "sim")]
 contract!(
     twin,

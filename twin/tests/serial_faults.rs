@@ -14,7 +14,8 @@ const DT: f64 = 0.005;
 
 /// Commands one actuator, runs 100 control cycles, and checks it arrived (within 2e-3).
 fn drive_to<B: FaceBus>(bus: &mut B, name: &str, value: f64) {
-    bus.command(&Command::named(&[(name, value)]).unwrap()).unwrap();
+    bus.command(&Command::named(&[(name, value)]).unwrap())
+        .unwrap();
     for _ in 0..100 {
         bus.step(DT).unwrap();
     }

@@ -16,7 +16,9 @@
 
 use rerun::{EncodedImage, Image, Scalars, SeriesLines, TextDocument, TimeCell};
 
-use super::{ACTUATORS, RerunLogger, bad, log_actuator_series, log_actuators, path2, paths, rerun_err};
+use super::{
+    ACTUATORS, RerunLogger, bad, log_actuator_series, log_actuators, path2, paths, rerun_err,
+};
 use crate::error::Result;
 
 /// The sequence timeline of an imitation run.
@@ -50,9 +52,14 @@ impl RerunLogger {
     pub fn log_imitation_static(&self, expression_names: &[String]) -> Result<()> {
         let rec = self.stream();
         let err = |e| rerun_err("log_imitation_static", e);
-        rec.log_static(paths::README, &TextDocument::from_markdown(README)).map_err(err)?;
+        rec.log_static(paths::README, &TextDocument::from_markdown(README))
+            .map_err(err)?;
         for name in expression_names {
-            rec.log_static(path2(EXPRESSION, name), &SeriesLines::new().with_names([name.clone()])).map_err(err)?;
+            rec.log_static(
+                path2(EXPRESSION, name),
+                &SeriesLines::new().with_names([name.clone()]),
+            )
+            .map_err(err)?;
         }
         log_actuator_series(rec).map_err(err)?;
         let _ = self.expression_names.set(expression_names.to_vec());
@@ -66,32 +73,66 @@ impl RerunLogger {
     /// the twin image is not `width × height × 3` bytes; [`RecordingsError::Rerun`] when the SDK
     /// refuses the data.
     pub fn log_imitation_frame(&self, f: &ImitationFrame) -> Result<()> {
-        let names = self.expression_names.get().map(Vec::as_slice).unwrap_or_default();
+        let names = self
+            .expression_names
+            .get()
+            .map(Vec::as_slice)
+            .unwrap_or_default();
         if f.expression.len() != names.len() {
-            return Err(bad(f.frame, "expression", format!("{} values (log_imitation_static names)", names.len()), f.expression.len()));
+            return Err(bad(
+                f.frame,
+                "expression",
+                format!("{} values (log_imitation_static names)", names.len()),
+                f.expression.len(),
+            ));
         }
         if f.command.len() != ACTUATORS.len() {
-            return Err(bad(f.frame, "command", ACTUATORS.len().to_string(), f.command.len()));
+            return Err(bad(
+                f.frame,
+                "command",
+                ACTUATORS.len().to_string(),
+                f.command.len(),
+            ));
         }
         if !f.positions_si.is_empty() && f.positions_si.len() != ACTUATORS.len() {
-            return Err(bad(f.frame, "positions_si", format!("{} or 0", ACTUATORS.len()), f.positions_si.len()));
+            return Err(bad(
+                f.frame,
+                "positions_si",
+                format!("{} or 0", ACTUATORS.len()),
+                f.positions_si.len(),
+            ));
         }
         if let Some((rgb, w, h)) = f.twin_rgb
             && rgb.len() != w as usize * h as usize * 3
         {
-            return Err(bad(f.frame, "twin_rgb", format!("{w} × {h} × 3 bytes"), rgb.len()));
+            return Err(bad(
+                f.frame,
+                "twin_rgb",
+                format!("{w} × {h} × 3 bytes"),
+                rgb.len(),
+            ));
         }
         let rec = self.stream();
         let err = |e| rerun_err(&format!("frame {}", f.frame), e);
-        let sequence = i64::try_from(f.frame).map_err(|_| bad(f.frame, "frame", "< 2^63", f.frame))?;
+        let sequence =
+            i64::try_from(f.frame).map_err(|_| bad(f.frame, "frame", "< 2^63", f.frame))?;
         rec.set_time(TIMELINE_FRAME, TimeCell::from_sequence(sequence));
-        rec.set_time(super::TIMELINE_SIM_TIME, TimeCell::from_duration_nanos((f.time_secs * 1e9).round() as i64));
-        rec.log(INPUT_IMAGE, &EncodedImage::new(f.input_png.to_vec()).with_media_type(rerun::MediaType::png())).map_err(err)?;
+        rec.set_time(
+            super::TIMELINE_SIM_TIME,
+            TimeCell::from_duration_nanos((f.time_secs * 1e9).round() as i64),
+        );
+        rec.log(
+            INPUT_IMAGE,
+            &EncodedImage::new(f.input_png.to_vec()).with_media_type(rerun::MediaType::png()),
+        )
+        .map_err(err)?;
         if let Some((rgb, w, h)) = f.twin_rgb {
-            rec.log(TWIN_IMAGE, &Image::from_rgb24(rgb.to_vec(), [w, h])).map_err(err)?;
+            rec.log(TWIN_IMAGE, &Image::from_rgb24(rgb.to_vec(), [w, h]))
+                .map_err(err)?;
         }
         for (name, &v) in names.iter().zip(f.expression) {
-            rec.log(path2(EXPRESSION, name), &Scalars::single(v)).map_err(err)?;
+            rec.log(path2(EXPRESSION, name), &Scalars::single(v))
+                .map_err(err)?;
         }
         log_actuators(rec, f.command, f.positions_si).map_err(err)?;
         Ok(())

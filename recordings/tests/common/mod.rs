@@ -66,13 +66,28 @@ pub fn sample(index: u64, with_depth: bool, with_skin: bool) -> Sample {
         positions_steps: (0..32).map(|_| (r.u64() % 8192) as i32 - 4096).collect(),
         image,
         image_format: "png".to_string(),
-        camera: CameraIntrinsics { width_px: w, height_px: h, fx_px: 600.5, fy_px: 601.25, cx_px: 3.5, cy_px: 2.5 },
+        camera: CameraIntrinsics {
+            width_px: w,
+            height_px: h,
+            fx_px: 600.5,
+            fy_px: 601.25,
+            cx_px: 3.5,
+            cy_px: 2.5,
+        },
         world_from_camera_translation_m: [0.01, -0.02, 0.45],
         world_from_camera_rotation_xyzw: [0.0, 1.0, 0.0, 0.0],
-        landmarks_px: (0..70).map(|_| [r.range(0.0, w as f64), r.range(0.0, h as f64)]).collect(),
-        landmarks_world_m: (0..70).map(|_| [r.range(-0.1, 0.1), r.range(-0.1, 0.1), r.range(0.0, 0.1)]).collect(),
+        landmarks_px: (0..70)
+            .map(|_| [r.range(0.0, w as f64), r.range(0.0, h as f64)])
+            .collect(),
+        landmarks_world_m: (0..70)
+            .map(|_| [r.range(-0.1, 0.1), r.range(-0.1, 0.1), r.range(0.0, 0.1)])
+            .collect(),
         landmarks_visible: (0..70).map(|_| !r.u64().is_multiple_of(5)).collect(),
-        skin_vertices_m: with_skin.then(|| (0..50).map(|_| [r.f64() as f32, r.f64() as f32, r.f64() as f32]).collect()),
+        skin_vertices_m: with_skin.then(|| {
+            (0..50)
+                .map(|_| [r.f64() as f32, r.f64() as f32, r.f64() as f32])
+                .collect()
+        }),
         depth_m: with_depth.then(|| (0..w * h).map(|_| r.range(0.3, 0.6) as f32).collect()),
         randomisation,
         model_hash: MODEL_HASH.to_string(),
@@ -85,7 +100,9 @@ pub fn samples(range: std::ops::Range<u64>, with_depth: bool, with_skin: bool) -
 
 /// A fresh, empty scratch folder for one test.
 pub fn scratch(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("facetwin-recordings-tests").join(name);
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("facetwin-recordings-tests")
+        .join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -107,7 +124,14 @@ pub fn spec(total: u64, shard_size: u64) -> DatasetSpec {
 }
 
 /// Creates a dataset in `dir` and writes the listed shards (samples from [`sample`]).
-pub fn make_dataset(dir: &std::path::Path, total: u64, shard_size: u64, shards: &[u64], depth: bool, skin: bool) -> facetwin_recordings::manifest::Manifest {
+pub fn make_dataset(
+    dir: &std::path::Path,
+    total: u64,
+    shard_size: u64,
+    shards: &[u64],
+    depth: bool,
+    skin: bool,
+) -> facetwin_recordings::manifest::Manifest {
     use facetwin_recordings::manifest::Manifest;
     let mut m = Manifest::create(dir, spec(total, shard_size)).unwrap();
     for &k in shards {

@@ -54,7 +54,10 @@ pub struct Rig<B: FaceBus> {
 /// runs its emulator threads beside every other test (the 20 ms default timed out once there).
 /// Timeout behaviour itself is tested in `serial_faults.rs` with the default ([`serial_pty`]).
 pub fn contract_config() -> SerialBusConfig {
-    SerialBusConfig { status_timeout: std::time::Duration::from_millis(250), ..SerialBusConfig::lockstep() }
+    SerialBusConfig {
+        status_timeout: std::time::Duration::from_millis(250),
+        ..SerialBusConfig::lockstep()
+    }
 }
 
 pub fn serial_mem() -> Rig<SerialBus<MemPort>> {
@@ -64,8 +67,7 @@ pub fn serial_mem() -> Rig<SerialBus<MemPort>> {
 pub fn serial_mem_with(cfg: SerialBusConfig) -> Rig<SerialBus<MemPort>> {
     let (host, dev) = mem_pipe();
     let emu = spawn_emulator(dev, actuators(), EmulatorClock::Lockstep);
-    let bus =
-        SerialBus::open(host, cfg).expect("open serial bus over mem pipe");
+    let bus = SerialBus::open(host, cfg).expect("open serial bus over mem pipe");
     Rig {
         bus,
         emu: Some(emu),
@@ -107,5 +109,8 @@ pub fn twin() -> facetwin_twin::TwinBus {
 /// test process. The compile-time `env!` value would name whichever checkout last built the
 /// test binary when several checkouts share one target dir (cargo then reuses the binary).
 fn manifest_dir() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")), std::path::PathBuf::from)
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

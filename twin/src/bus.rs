@@ -4,8 +4,11 @@
 //!
 //! Semantics shared by every backend:
 //! - Commands are *normalised* (`0` = calibrated minimum, `1` = calibrated maximum, through the
-//!   bus's [`Calibration`]); a backend converts them to motor steps. Backends apply any finite value
-//!   as given: range clamping, NaN rejection and the watchdog are the job of [`crate::safety::Safe`].
+//!   bus's [`Calibration`]); a backend converts them to motor steps. Backends refuse NaN (there is no
+//!   step count for it) and apply any other value as given, except that the serial bus clamps every
+//!   goal it writes to the calibrated step range; range clamping with a report, coupling limits and
+//!   the watchdog are the job of [`crate::safety::Safe`]. The mock backend lives in
+//!   [`crate::mock_bus`].
 //! - [`FaceBus::command`] sets goals; they take effect in the next [`FaceBus::step`], which advances
 //!   the bus by one control cycle of `dt_secs` (simulation time on the twin and the mock; on the
 //!   serial bus one sync write + one sync read, with the device's clock).
@@ -18,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::calibration::Calibration;
 use crate::error::{Result, TwinError};
-use crate::profile::{ProfileLimits, StepperBank};
+use crate::profile::ProfileLimits;
 
 /// A normalised command for all actuators or a subset. Targets are `(index, value)`; a later entry
 /// for the same index wins. Construction checks indices and names, not values (see `Safe`).
@@ -96,13 +99,22 @@ impl Command {
     }
 }
 
-/// One value that the safety layer changed to keep it in the calibrated range.
+/// One value that the safety layer changed: to keep it in the calibrated range, or within a
+/// coupling limit ([`crate::coupling`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Clamped {
     pub index: usize,
     pub name: String,
     pub requested: f64,
     pub applied: f64,
+    /// Which rule changed it: [`Clamped::RANGE`], or a coupling rule's description.
+    #[serde(default)]
+    pub rule: String,
+}
+
+impl Clamped {
+    /// The rule of a value clamped to the calibrated range `[0, 1]`.
+    pub const RANGE: &'static str = "calibrated range [0, 1]";
 }
 
 /// What happened to a command.
@@ -332,206 +344,4 @@ pub fn check_limits(limits: &[ProfileLimits]) -> Result<()> {
 /// The rated profile limits of all actuators.
 pub fn rated_limits() -> Vec<ProfileLimits> {
     ACTUATORS.iter().map(ProfileLimits::from_spec).collect()
-}
-
-/// Goal (steps) for a hold: where an actuator at `position_steps` moving at `velocity_steps_per_s`
-/// comes to rest braking at the profile's full deceleration.
-pub fn hold_goal_steps(
-    position_steps: f64,
-    velocity_steps_per_s: f64,
-    limits: ProfileLimits,
-) -> i32 {
-    let l = limits.sanitized();
-    let p = position_steps
-        + velocity_steps_per_s * velocity_steps_per_s.abs() / (2.0 * l.max_accel_steps_per_s2);
-    steps_from_f64(p)
-}
-
-/// Rounds to the nearest step, saturating at the i32 range.
-pub fn steps_from_f64(x: f64) -> i32 {
-    if x.is_nan() {
-        0
-    } else {
-        x.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
-    }
-}
-
-/// A backend for tests of the layers above: an ideal stepper per actuator, following the
-/// trapezoidal profile exactly, with optional hard stops and injectable hardware faults.
-#[derive(Clone, Debug)]
-pub struct MockBus {
-    calibration: Calibration,
-    limits: Vec<ProfileLimits>,
-    bank: StepperBank,
-    time_secs: f64,
-    faults: Vec<Option<u8>>,
-    state: BusState,
-    commands: usize,
-}
-
-impl Default for MockBus {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl MockBus {
-    /// At rest on the nominal neutral pose, nominal calibration, rated limits, no hard stops.
-    pub fn new() -> Self {
-        let calibration = Calibration::nominal();
-        let limits = rated_limits();
-        let start: Vec<i32> = (0..ACTUATOR_COUNT)
-            .map(|i| calibration.neutral_steps(i))
-            .collect();
-        let bank = StepperBank::new(&start, &limits);
-        let mut m = Self {
-            calibration,
-            limits,
-            bank,
-            time_secs: 0.0,
-            faults: vec![None; ACTUATOR_COUNT],
-            state: BusState {
-                time_secs: 0.0,
-                actuators: vec![],
-            },
-            commands: 0,
-        };
-        m.refresh();
-        m
-    }
-
-    /// Mechanical end stops at each actuator's rated range (`min_si..max_si`), like the real face.
-    pub fn with_rated_hard_stops(mut self) -> Self {
-        for s in ACTUATORS.iter() {
-            self.set_hard_stops_si(s.index, Some((s.min_si, s.max_si)));
-        }
-        self
-    }
-
-    /// Sets (or removes) mechanical end stops of actuator `index`, in SI.
-    pub fn set_hard_stops_si(&mut self, index: usize, stops_si: Option<(f64, f64)>) {
-        if let Some(spec) = ACTUATORS.get(index) {
-            let s = spec.si_per_step();
-            self.bank.set_hard_stops(
-                index,
-                stops_si.map(|(a, b)| (steps_from_f64(a / s), steps_from_f64(b / s))),
-            );
-            self.refresh();
-        }
-    }
-
-    /// Makes actuator `index` report hardware error `bits` (0 clears).
-    pub fn inject_hardware_error(&mut self, index: usize, bits: u8) {
-        if let Some(f) = self.faults.get_mut(index) {
-            *f = (bits != 0).then_some(bits);
-        }
-        self.refresh();
-    }
-
-    /// Puts every actuator at rest on its goal at once (see [`StepperBank::jump_to_goals`]).
-    pub fn jump_to_goals(&mut self) {
-        self.bank.jump_to_goals();
-        self.refresh();
-    }
-
-    /// Number of `command` calls received.
-    pub fn commands_received(&self) -> usize {
-        self.commands
-    }
-
-    fn refresh(&mut self) {
-        let actuators = (0..ACTUATOR_COUNT)
-            .map(|i| {
-                let s = self.bank.sample(i);
-                let goal = self
-                    .bank
-                    .profile(i)
-                    .map_or(s.position_steps, |p| p.goal_steps());
-                let mut a = ActuatorState::from_steps(
-                    i,
-                    s.position_steps,
-                    s.velocity_steps_per_s,
-                    goal,
-                    s.moving,
-                    &self.calibration,
-                );
-                a.fault = self.faults[i].map(|bits| ActuatorFault::Hardware { bits });
-                a
-            })
-            .collect();
-        self.state = BusState {
-            time_secs: self.time_secs,
-            actuators,
-        };
-    }
-}
-
-impl FaceBus for MockBus {
-    fn describe(&self) -> BusDescription {
-        BusDescription {
-            backend: "mock".into(),
-            actuators: &ACTUATORS,
-            calibration: self.calibration.clone(),
-            profile_limits: self.limits.clone(),
-        }
-    }
-    fn calibration(&self) -> &Calibration {
-        &self.calibration
-    }
-    fn set_calibration(&mut self, cal: Calibration) -> Result<()> {
-        cal.validate("mock")?;
-        self.calibration = cal;
-        self.refresh();
-        Ok(())
-    }
-    fn profile_limits(&self) -> &[ProfileLimits] {
-        &self.limits
-    }
-    fn set_profile_limits(&mut self, limits: &[ProfileLimits]) -> Result<()> {
-        check_limits(limits)?;
-        for (i, l) in limits.iter().enumerate() {
-            self.bank.set_limits(i, *l);
-        }
-        self.limits = limits.iter().map(|l| l.sanitized()).collect();
-        Ok(())
-    }
-    fn command(&mut self, cmd: &Command) -> Result<CommandReport> {
-        self.commands += 1;
-        for &(i, v) in cmd.targets() {
-            self.bank
-                .set_goal(i, self.calibration.normalised_to_steps(i, v));
-        }
-        Ok(CommandReport::default())
-    }
-    fn state(&self) -> &BusState {
-        &self.state
-    }
-    fn step(&mut self, dt_secs: f64) -> Result<()> {
-        check_dt(dt_secs)?;
-        self.bank.advance(dt_secs);
-        self.time_secs += dt_secs;
-        self.refresh();
-        if let Some((i, ActuatorFault::Hardware { bits })) = self.state.first_fault() {
-            return Err(TwinError::Hardware {
-                id: ACTUATORS[i].node_id(),
-                name: ACTUATORS[i].name,
-                bits,
-            });
-        }
-        Ok(())
-    }
-    fn stop(&mut self, mode: StopMode) -> Result<()> {
-        match mode {
-            StopMode::Hold => {
-                for i in 0..ACTUATOR_COUNT {
-                    if let Some(p) = self.bank.profile(i) {
-                        let g = steps_from_f64(p.stopping_point_steps());
-                        self.bank.set_goal(i, g);
-                    }
-                }
-                Ok(())
-            }
-            StopMode::Neutral => self.home().map(|_| ()),
-        }
-    }
 }

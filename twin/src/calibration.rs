@@ -4,24 +4,42 @@
 //! Normalisation `a = (a_real - min) / (max - min)` comes from that file everywhere: every backend
 //! converts commands and states through its [`Calibration`].
 //!
-//! The procedure ([`calibrate`]) is generic over [`FaceBus`], so the same code calibrates the twin,
-//! the real robot over the serial bus, and the mock. It sweeps at a reduced speed and compares each
-//! sampled position with the trapezoidal profile an unobstructed actuator would follow
-//! ([`StepperProfile`], advanced by the bus's own clock); a following error beyond the tolerance
-//! means the actuator is against a stop. The date is supplied by the caller: library code never
-//! reads the wall clock.
+//! This module is the calibration *data*: the versioned file, its validation and the
+//! normalisation. The sweep that produces one is [`crate::calibrate`] (it drives a `FaceBus`; this
+//! module knows nothing of buses, so the bus and the sweep both import it one way).
+//!
+//! A calibration is only accepted ([`Calibration::validate`]) when every actuator's range lies
+//! within its rated range widened by [`CALIBRATION_MARGIN_FRACTION`] of the rated span on each side
+//! (the most a sweep may go beyond the rating), and its neutral lies strictly inside `[min, max]`
+//! (on an end only where the rated neutral is on that end, e.g. a closed jaw).
 
 use std::path::Path;
 
 use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
 use serde::{Deserialize, Serialize};
 
-use crate::bus::{Command, FaceBus, run_until_settled, steps_from_f64};
 use crate::error::{Result, TwinError};
-use crate::profile::{ProfileLimits, StepperProfile, move_time_secs};
+use crate::steps::steps_from_f64;
 
 /// Version of the calibration file format this crate writes and reads.
 pub const CALIBRATION_FORMAT_VERSION: u32 = 1;
+
+/// How far beyond its rated range (a fraction of the rated span, on each side) a calibrated range
+/// may reach. It is also the largest configured-stop margin a sweep may use.
+pub const CALIBRATION_MARGIN_FRACTION: f64 = 0.1;
+
+/// The widest range a valid calibration may give actuator `spec`, in steps: the rated range
+/// widened by [`CALIBRATION_MARGIN_FRACTION`] of its span on each side (rounded outward).
+pub fn allowed_range_steps(spec: &facetwin_mjcf::actuators::ActuatorSpec) -> (i32, i32) {
+    let s = spec.si_per_step();
+    let m = CALIBRATION_MARGIN_FRACTION * (spec.max_si - spec.min_si);
+    let lo = ((spec.min_si - m) / s).floor();
+    let hi = ((spec.max_si + m) / s).ceil();
+    (
+        steps_from_f64(lo).unwrap_or(i32::MIN),
+        steps_from_f64(hi).unwrap_or(i32::MAX),
+    )
+}
 
 /// How a limit was found.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -62,7 +80,7 @@ pub struct Calibration {
     pub actuators: Vec<ActuatorCalibration>,
 }
 
-fn entry(
+pub(crate) fn entry(
     i: usize,
     min_steps: i32,
     max_steps: i32,
@@ -96,7 +114,7 @@ impl Calibration {
         )
     }
 
-    fn from_si_ranges(
+    pub(crate) fn from_si_ranges(
         robot_id: &str,
         date: &str,
         range: impl Fn(&facetwin_mjcf::actuators::ActuatorSpec) -> (f64, f64),
@@ -109,9 +127,9 @@ impl Calibration {
                 let (lo, hi) = range(spec);
                 entry(
                     spec.index,
-                    steps_from_f64(lo / s),
-                    steps_from_f64(hi / s),
-                    steps_from_f64(spec.neutral_si() / s),
+                    steps_from_f64(lo / s).unwrap_or(0),
+                    steps_from_f64(hi / s).unwrap_or(0),
+                    steps_from_f64(spec.neutral_si() / s).unwrap_or(0),
                     (source, source),
                 )
             })
@@ -148,11 +166,21 @@ impl Calibration {
         let (lo, hi) = (self.min_si(i), self.max_si(i));
         lo + normalised * (hi - lo)
     }
-    /// Normalised command to motor steps (the only place commands become steps).
-    pub fn normalised_to_steps(&self, i: usize, normalised: f64) -> i32 {
-        let Some(c) = self.get(i) else { return 0 };
+    /// Normalised command to motor steps (the only place commands become steps). `None` for NaN
+    /// or an unknown actuator: there is no step count for it.
+    pub fn normalised_to_steps(&self, i: usize, normalised: f64) -> Option<i32> {
+        let c = self.get(i)?;
         let (lo, hi) = (f64::from(c.min_steps), f64::from(c.max_steps));
         steps_from_f64(lo + normalised * (hi - lo))
+    }
+    /// Calibrated range of actuator `i` in steps, `(min, max)`.
+    pub fn range_steps(&self, i: usize) -> Option<(i32, i32)> {
+        self.get(i).map(|c| (c.min_steps, c.max_steps))
+    }
+    /// `steps` clamped to the calibrated range of actuator `i` (unchanged for an unknown actuator).
+    pub fn clamp_steps(&self, i: usize, steps: i32) -> i32 {
+        self.range_steps(i)
+            .map_or(steps, |(lo, hi)| steps.clamp(lo, hi.max(lo)))
     }
     /// Motor steps to normalised.
     pub fn steps_to_normalised(&self, i: usize, steps: i32) -> f64 {
@@ -179,7 +207,9 @@ impl Calibration {
     }
 
     /// Checks version, that there is one entry per actuator in table order with matching names and
-    /// ids, `max > min`, and that SI values agree with the steps.
+    /// ids, `max > min`, that SI values agree with the steps, that `[min, max]` lies within the
+    /// allowed range ([`allowed_range_steps`]) and that neutral lies in `(min, max)` (or on an end
+    /// where the rated neutral is on that end).
     pub fn validate(&self, path: &str) -> Result<()> {
         let bad = |reason: String| TwinError::CalibrationFile {
             path: path.to_owned(),
@@ -212,6 +242,28 @@ impl Calibration {
                 return Err(bad(format!(
                     "{}: max {} <= min {} steps",
                     c.name, c.max_steps, c.min_steps
+                )));
+            }
+            let (lo, hi) = allowed_range_steps(spec);
+            if c.min_steps < lo || c.max_steps > hi {
+                return Err(bad(format!(
+                    "{}: range {}..{} steps is outside the allowed {lo}..{hi} (rated range +/- {} %)",
+                    c.name,
+                    c.min_steps,
+                    c.max_steps,
+                    CALIBRATION_MARGIN_FRACTION * 100.0
+                )));
+            }
+            let at_min_ok = spec.neutral <= 0.0;
+            let at_max_ok = spec.neutral >= 1.0;
+            let below =
+                c.neutral_steps < c.min_steps || (c.neutral_steps == c.min_steps && !at_min_ok);
+            let above =
+                c.neutral_steps > c.max_steps || (c.neutral_steps == c.max_steps && !at_max_ok);
+            if below || above {
+                return Err(bad(format!(
+                    "{}: neutral {} steps does not lie inside min {} .. max {}",
+                    c.name, c.neutral_steps, c.min_steps, c.max_steps
                 )));
             }
             let s = spec.si_per_step();
@@ -274,247 +326,6 @@ impl Calibration {
     }
 }
 
-/// Settings of the calibration sweep.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CalibrationConfig {
-    /// Control cycle used while calibrating (s).
-    pub dt_secs: f64,
-    /// Sweep speed and acceleration as a fraction of the bus's current limits.
-    pub sweep_speed_fraction: f64,
-    /// Configured stops: each actuator's rated range widened by this fraction of its span on each
-    /// side, unless `stops_si` gives one.
-    pub margin_fraction: f64,
-    /// Per-actuator configured stops in SI (32 entries, `None` = from the margin).
-    pub stops_si: Vec<Option<(f64, f64)>>,
-    /// Following error (steps) beyond which the actuator counts as stopped, on top of the
-    /// allowance of two control cycles of travel at the current speed.
-    pub follow_tolerance_steps: f64,
-    /// Limits found by feedback are moved this many steps back toward neutral.
-    pub backoff_steps: i32,
-    /// Actuators to sweep (`None` = all); the others keep the bus's current calibration.
-    pub only: Option<Vec<usize>>,
-}
-
-impl Default for CalibrationConfig {
-    fn default() -> Self {
-        Self {
-            dt_secs: 0.005,
-            sweep_speed_fraction: 0.25,
-            margin_fraction: 0.1,
-            stops_si: vec![None; ACTUATOR_COUNT],
-            follow_tolerance_steps: 4.0,
-            backoff_steps: 0,
-            only: None,
-        }
-    }
-}
-
-/// Runs the calibration on `bus` and installs the result (`bus.set_calibration`). The bus's previous
-/// profile limits are restored and it is left homed at neutral. `robot_id` and `date` go into the
-/// file as given.
-pub fn calibrate<B: FaceBus + ?Sized>(
-    bus: &mut B,
-    cfg: &CalibrationConfig,
-    robot_id: &str,
-    date: &str,
-) -> Result<Calibration> {
-    crate::bus::check_dt(cfg.dt_secs)?;
-    let prev_cal = bus.calibration().clone();
-    let prev_limits = bus.profile_limits().to_vec();
-    let result = sweep_all(bus, cfg, robot_id, date, &prev_cal, &prev_limits);
-    // Always restore speed limits; on failure restore the old calibration too.
-    let restore_limits = bus.set_profile_limits(&prev_limits);
-    match result {
-        Ok(cal) => {
-            restore_limits?;
-            bus.set_calibration(cal.clone())?;
-            bus.home()?;
-            run_until_settled(bus, cfg.dt_secs, 10.0)?;
-            Ok(cal)
-        }
-        Err(e) => {
-            let _ = bus.set_calibration(prev_cal);
-            Err(e)
-        }
-    }
-}
-
-fn sweep_all<B: FaceBus + ?Sized>(
-    bus: &mut B,
-    cfg: &CalibrationConfig,
-    robot_id: &str,
-    date: &str,
-    prev_cal: &Calibration,
-    prev_limits: &[ProfileLimits],
-) -> Result<Calibration> {
-    let dt = cfg.dt_secs;
-    // The sweep calibration: normalised 0..1 spans the configured stops.
-    let mut sweep = Calibration::from_si_ranges(
-        robot_id,
-        date,
-        |spec| {
-            let m = cfg.margin_fraction.max(0.0) * (spec.max_si - spec.min_si);
-            cfg.stops_si
-                .get(spec.index)
-                .copied()
-                .flatten()
-                .unwrap_or((spec.min_si - m, spec.max_si + m))
-        },
-        LimitSource::ConfiguredStop,
-    );
-    sweep.backend = bus.describe().backend;
-    bus.set_calibration(sweep.clone())?;
-
-    // 1. Home to neutral.
-    bus.home()?;
-    let home_time = (0..ACTUATOR_COUNT)
-        .map(|i| {
-            move_time_secs(
-                bus.state().actuators[i].position_steps,
-                sweep.neutral_steps(i),
-                prev_limits[i],
-            )
-        })
-        .fold(0.0, f64::max);
-    if !run_until_settled(bus, dt, home_time * 2.0 + 1.0)? {
-        let (i, a) = bus
-            .state()
-            .actuators
-            .iter()
-            .enumerate()
-            .find(|(_, a)| a.moving)
-            .map_or((0, None), |(i, a)| (i, Some(*a)));
-        return Err(TwinError::NotSettled {
-            name: ACTUATORS[i].name,
-            id: ACTUATORS[i].node_id(),
-            goal_steps: sweep.neutral_steps(i),
-            at_steps: a.map_or(0, |a| a.position_steps),
-            within_secs: home_time * 2.0 + 1.0,
-        });
-    }
-    let neutral: Vec<i32> = bus
-        .state()
-        .actuators
-        .iter()
-        .map(|a| a.position_steps)
-        .collect();
-
-    // 2. Sweep each actuator to each side at reduced speed.
-    let sweep_limits: Vec<ProfileLimits> = prev_limits
-        .iter()
-        .map(|l| l.scaled(cfg.sweep_speed_fraction))
-        .collect();
-    bus.set_profile_limits(&sweep_limits)?;
-    let mut out: Vec<ActuatorCalibration> = prev_cal.actuators.clone();
-    let selected: Vec<usize> = cfg
-        .only
-        .clone()
-        .unwrap_or_else(|| (0..ACTUATOR_COUNT).collect());
-    for &i in &selected {
-        let spec = ACTUATORS.get(i).ok_or(TwinError::BadIndex { index: i })?;
-        let mut found = [(0i32, LimitSource::Nominal); 2];
-        for (side, target) in [0.0, 1.0].into_iter().enumerate() {
-            found[side] = sweep_one(bus, cfg, &sweep, i, neutral[i], target, sweep_limits[i])?;
-            // Back to neutral before the other side.
-            bus.command(&Command::single(
-                i,
-                sweep.steps_to_normalised(i, neutral[i]),
-            )?)?;
-            let back = move_time_secs(found[side].0, neutral[i], sweep_limits[i]) * 2.0 + 1.0;
-            if !run_until_settled(bus, dt, back)? {
-                return Err(TwinError::Calibration {
-                    name: spec.name,
-                    id: spec.node_id(),
-                    reason: "did not return to neutral".into(),
-                });
-            }
-        }
-        let (mut lo, mut hi) = (found[0].0, found[1].0);
-        if found[0].1 == LimitSource::Feedback {
-            lo = (lo + cfg.backoff_steps).min(neutral[i]);
-        }
-        if found[1].1 == LimitSource::Feedback {
-            hi = (hi - cfg.backoff_steps).max(neutral[i]);
-        }
-        if hi <= lo {
-            return Err(TwinError::Calibration {
-                name: spec.name,
-                id: spec.node_id(),
-                reason: format!("no usable range: min {lo} >= max {hi} steps"),
-            });
-        }
-        out[i] = entry(i, lo, hi, neutral[i], (found[0].1, found[1].1));
-    }
-    for (i, e) in out.iter_mut().enumerate() {
-        if !selected.contains(&i) {
-            continue;
-        }
-        e.neutral_steps = neutral[i];
-        e.neutral_si = f64::from(neutral[i]) * ACTUATORS[i].si_per_step();
-    }
-    let cal = Calibration {
-        format_version: CALIBRATION_FORMAT_VERSION,
-        robot_id: robot_id.to_owned(),
-        date: date.to_owned(),
-        backend: sweep.backend.clone(),
-        actuators: out,
-    };
-    cal.validate("<calibration result>")?;
-    Ok(cal)
-}
-
-/// Sweeps actuator `i` from rest at `start` toward normalised `target` of the sweep calibration;
-/// returns where it stopped and why.
-fn sweep_one<B: FaceBus + ?Sized>(
-    bus: &mut B,
-    cfg: &CalibrationConfig,
-    sweep: &Calibration,
-    i: usize,
-    start: i32,
-    target: f64,
-    limits: ProfileLimits,
-) -> Result<(i32, LimitSource)> {
-    let spec = &ACTUATORS[i];
-    let goal = sweep.normalised_to_steps(i, target);
-    let mut model = StepperProfile::new(start, limits);
-    model.set_goal(goal);
-    let bound = model.time_to_goal_secs() * 2.0 + 1.0;
-    let t0 = bus.time_secs();
-    let cmd = Command::single(i, target)?;
-    loop {
-        let before = bus.time_secs();
-        // Re-sent every cycle: the command stream keeps a watchdog above us fed.
-        bus.command(&cmd)?;
-        bus.step(cfg.dt_secs)?;
-        let now = bus.time_secs();
-        model.advance(now - before);
-        let a = bus.state().actuators[i];
-        let expected = model.position_steps();
-        let tol =
-            cfg.follow_tolerance_steps + 2.0 * model.velocity_steps_per_s().abs() * cfg.dt_secs;
-        if (f64::from(a.position_steps) - expected).abs() > tol {
-            // Stop pushing: hold where it is.
-            bus.command(&Command::single(
-                i,
-                sweep.steps_to_normalised(i, a.position_steps),
-            )?)?;
-            return Ok((a.position_steps, LimitSource::Feedback));
-        }
-        if !model.moving() && !a.moving {
-            return Ok((a.position_steps, LimitSource::ConfiguredStop));
-        }
-        if now - t0 > bound {
-            return Err(TwinError::NotSettled {
-                name: spec.name,
-                id: spec.node_id(),
-                goal_steps: goal,
-                at_steps: a.position_steps,
-                within_secs: bound,
-            });
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -529,8 +340,15 @@ mod tests {
             let n = c.neutral_command()[i];
             assert!((n - spec.neutral).abs() < 1e-3, "{}", spec.name);
             assert!((c.to_normalised(i, c.to_si(i, 0.3)) - 0.3).abs() < 1e-12);
-            assert_eq!(c.normalised_to_steps(i, 0.0), c.actuators[i].min_steps);
-            assert_eq!(c.normalised_to_steps(i, 1.0), c.actuators[i].max_steps);
+            assert_eq!(
+                c.normalised_to_steps(i, 0.0),
+                Some(c.actuators[i].min_steps)
+            );
+            assert_eq!(
+                c.normalised_to_steps(i, 1.0),
+                Some(c.actuators[i].max_steps)
+            );
+            assert_eq!(c.normalised_to_steps(i, f64::NAN), None);
         }
     }
 
@@ -551,5 +369,63 @@ mod tests {
         let mut c = Calibration::nominal();
         c.actuators.swap(0, 1);
         assert!(c.validate("x").is_err());
+    }
+
+    fn set_range(c: &mut Calibration, i: usize, min_steps: i32, max_steps: i32, neutral: i32) {
+        let s = ACTUATORS[i].si_per_step();
+        let a = &mut c.actuators[i];
+        (a.min_steps, a.max_steps, a.neutral_steps) = (min_steps, max_steps, neutral);
+        a.min_si = f64::from(min_steps) * s;
+        a.max_si = f64::from(max_steps) * s;
+        a.neutral_si = f64::from(neutral) * s;
+    }
+
+    #[test]
+    fn validation_bounds_the_range_to_rated_plus_margin() {
+        let jaw = crate::bus::rated_limits().len() - 11; // 21: jaw_open
+        assert_eq!(ACTUATORS[jaw].name, "jaw_open");
+        let (lo, hi) = allowed_range_steps(&ACTUATORS[jaw]);
+        let nominal = Calibration::nominal();
+        let n = nominal.actuators[jaw].clone();
+        // The widest allowed range is accepted (the sweep uses it)...
+        let mut c = nominal.clone();
+        set_range(&mut c, jaw, lo, hi, n.neutral_steps);
+        c.validate("x").unwrap();
+        // ...one step beyond it on either side is not.
+        let mut c = nominal.clone();
+        set_range(&mut c, jaw, n.min_steps, hi + 1, n.neutral_steps);
+        let e = c.validate("x").unwrap_err();
+        assert!(
+            e.to_string().contains("jaw_open") && e.to_string().contains("allowed"),
+            "{e}"
+        );
+        let mut c = nominal.clone();
+        set_range(&mut c, jaw, lo - 1, n.max_steps, n.neutral_steps);
+        assert!(c.validate("x").is_err());
+        // A file with a huge range (1e9 steps) is refused.
+        let mut c = nominal;
+        set_range(&mut c, jaw, 0, 1_000_000_000, 0);
+        assert!(c.validate("x").is_err());
+    }
+
+    #[test]
+    fn validation_requires_neutral_inside_the_range() {
+        let pan = 23;
+        assert_eq!(ACTUATORS[pan].name, "eyes_pan");
+        let nominal = Calibration::nominal();
+        let n = nominal.actuators[pan].clone();
+        let mut c = nominal.clone();
+        set_range(&mut c, pan, n.min_steps, n.max_steps, n.max_steps + 10);
+        let e = c.validate("x").unwrap_err();
+        assert!(e.to_string().contains("neutral"), "{e}");
+        // On an end only where the rated neutral is on that end: eyes_pan rests mid-range.
+        let mut c = nominal.clone();
+        set_range(&mut c, pan, n.neutral_steps, n.max_steps, n.neutral_steps);
+        assert!(c.validate("x").is_err());
+        // The jaw rests closed, on its minimum: allowed.
+        let jaw = 21;
+        let j = nominal.actuators[jaw].clone();
+        assert_eq!(j.neutral_steps, j.min_steps);
+        nominal.validate("x").unwrap();
     }
 }

@@ -9,7 +9,22 @@
 //! real time (a stand-in for a real robot).
 //!
 //! [`FaultPlan`] injects the faults a real bus has (corrupted CRC, silent nodes, garbage on the
-//! line, hardware errors, the device dying or hanging mid-cycle) for tests of the host side.
+//! line, hardware errors, a stalled actuator, the device dying or hanging mid-cycle) for tests of
+//! the host side; [`FaultPlan::after_replies`] arms a plan mid-run (e.g. mid-move).
+//!
+//! Safety registers behave as the ROBOTIS e-Manual specifies for the X-series:
+//! - Min/Max Position Limit (52/48, EEPROM; factory default here: the actuator's rated range): a
+//!   goal outside them is refused (Data Limit Error on a unicast write; a sync write record is
+//!   dropped) and the node keeps its previous goal.
+//! - Bus Watchdog (98, RAM, unit 20 ms): while torque is on and the value is 1..=127, a node that
+//!   receives no instruction packet for longer than the set time stops (brakes at its profile's
+//!   deceleration and holds), the register reads -1 (0xFF), and goal writes are refused (Data
+//!   Range Error) until the host writes 0. The emulator's clock-advance packet (`SIM_ADVANCE_US`)
+//!   is the passing of time, not a host instruction: it does not feed the watchdog, so lock-step
+//!   tests can let time pass with the host silent. Each trip is recorded ([`DeviceEvent`]).
+//!
+//! [`Emulator::snapshot`] (and [`EmulatorHandle::snapshot`] for one on a thread) shows what the
+//! device is doing, for tests that check the robot reached its safe state.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -26,6 +41,7 @@ use crate::dxl::instructions::{self as ins, ERROR_ALERT, Instruction, ResultFaul
 use crate::error::Result;
 use crate::port::Port;
 use crate::profile::{ProfileLimits, StepperBank, StepperSample};
+use crate::steps::{hold_goal_steps, steps_from_f64};
 
 /// The actuators behind the emulated nodes. Index `i` is node id `i + 1`. Units: steps, seconds.
 /// Not `Send` by requirement: the MuJoCo-backed [`crate::TwinActuators`] holds a render context and
@@ -85,9 +101,9 @@ impl KinematicActuators {
     pub fn set_hard_stops_si(&mut self, index: usize, stops_si: Option<(f64, f64)>) {
         if let Some(spec) = ACTUATORS.get(index) {
             let s = spec.si_per_step();
-            let st = |x: f64| crate::bus::steps_from_f64(x / s);
-            self.bank
-                .set_hard_stops(index, stops_si.map(|(a, b)| (st(a), st(b))));
+            let st = |x: f64| steps_from_f64(x / s);
+            let stops = stops_si.and_then(|(a, b)| Some((st(a)?, st(b)?)));
+            self.bank.set_hard_stops(index, stops);
         }
     }
 
@@ -144,6 +160,53 @@ pub struct FaultPlan {
     pub die_after_replies: Option<u64>,
     /// Stop answering anything (port stays open) after this many more replies.
     pub hang_after_replies: Option<u64>,
+    /// Nodes whose actuator is jammed: it stops where it is and no longer follows goals (the node
+    /// still answers, reporting where it is).
+    pub stalled: Vec<u8>,
+    /// Replace every reply by line garbage (no valid frame).
+    pub garbage_instead_of_replies: bool,
+    /// `(n, plan)`: after `n` more replies, this plan replaces the current one.
+    pub after_replies: Option<(u64, Box<FaultPlan>)>,
+}
+
+/// Something the emulated device did by itself.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DeviceEvent {
+    /// Node `id`'s Bus Watchdog fired at `at_secs` (emulated time): no instruction for
+    /// `silent_secs`; it brakes to `hold_steps` and holds.
+    BusWatchdog {
+        id: u8,
+        at_secs: f64,
+        silent_secs: f64,
+        hold_steps: i32,
+    },
+}
+
+/// What one emulated node shows.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NodeSnapshot {
+    pub position_steps: i32,
+    pub velocity_steps_per_s: f64,
+    pub moving: bool,
+    pub torque: bool,
+    /// The Bus Watchdog register (0xFF after it fired).
+    pub bus_watchdog: u8,
+    pub goal_steps: i32,
+}
+
+/// What the emulated device shows: its clock, its nodes, what it did by itself.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DeviceSnapshot {
+    pub time_secs: f64,
+    pub nodes: Vec<NodeSnapshot>,
+    pub events: Vec<DeviceEvent>,
+}
+
+impl DeviceSnapshot {
+    /// True when no node moves.
+    pub fn at_rest(&self) -> bool {
+        self.nodes.iter().all(|n| !n.moving)
+    }
 }
 
 /// Counters.
@@ -158,6 +221,7 @@ pub struct EmulatorStats {
 struct Node {
     table: Vec<u8>,
     hw_error: u8,
+    stalled: bool,
 }
 
 fn put(table: &mut [u8], f: Field, bytes: &[u8]) {
@@ -175,8 +239,20 @@ fn overlaps(addr: u16, len: usize, f: Field) -> bool {
     usize::from(addr) < usize::from(f.end()) && usize::from(addr) + len > usize::from(f.addr)
 }
 
+/// Factory position limits of node `i`: the actuator's rated range in steps.
+fn rated_range_steps(i: usize) -> (i32, i32) {
+    ACTUATORS.get(i).map_or((i32::MIN, i32::MAX), |spec| {
+        let s = spec.si_per_step();
+        (
+            steps_from_f64(spec.min_si / s).unwrap_or(i32::MIN),
+            steps_from_f64(spec.max_si / s).unwrap_or(i32::MAX),
+        )
+    })
+}
+
 impl Node {
     fn new(id: u8, rated: ProfileLimits) -> Self {
+        let (lo, hi) = rated_range_steps(usize::from(id).saturating_sub(1));
         let mut table = vec![0u8; ct::TABLE_LEN];
         let (v, a) = rated.to_wire();
         put(
@@ -190,16 +266,31 @@ impl Node {
         put(&mut table, ct::OPERATING_MODE, &[4]);
         put(&mut table, ct::ACCELERATION_LIMIT, &a.to_le_bytes());
         put(&mut table, ct::VELOCITY_LIMIT, &v.to_le_bytes());
-        put(&mut table, ct::MAX_POSITION_LIMIT, &i32::MAX.to_le_bytes());
-        put(&mut table, ct::MIN_POSITION_LIMIT, &i32::MIN.to_le_bytes());
+        put(&mut table, ct::MAX_POSITION_LIMIT, &hi.to_le_bytes());
+        put(&mut table, ct::MIN_POSITION_LIMIT, &lo.to_le_bytes());
         put(&mut table, ct::STATUS_RETURN_LEVEL, &[2]);
         put(&mut table, ct::PRESENT_INPUT_VOLTAGE, &120u16.to_le_bytes());
         put(&mut table, ct::PRESENT_TEMPERATURE, &[30]);
-        Self { table, hw_error: 0 }
+        Self {
+            table,
+            hw_error: 0,
+            stalled: false,
+        }
     }
 
     fn torque(&self) -> bool {
         self.table[usize::from(ct::TORQUE_ENABLE.addr)] != 0
+    }
+
+    fn bus_watchdog(&self) -> u8 {
+        self.table[usize::from(ct::BUS_WATCHDOG.addr)]
+    }
+
+    /// When the armed watchdog fires (emulated µs), given the last instruction's time.
+    fn watchdog_deadline_us(&self, last_instruction_us: u64) -> Option<u64> {
+        let v = self.bus_watchdog();
+        (self.torque() && (1..=127).contains(&v))
+            .then(|| last_instruction_us + u64::from(v) * ct::BUS_WATCHDOG_UNIT_MS * 1000)
     }
 
     fn limits(&self, fallback: ProfileLimits) -> ProfileLimits {
@@ -232,9 +323,11 @@ pub struct Emulator<P: Port, A: VirtualActuators> {
     faults: Arc<Mutex<FaultPlan>>,
     hung: bool,
     stats: EmulatorStats,
+    last_instruction_us: u64,
+    snapshot: Arc<Mutex<DeviceSnapshot>>,
 }
 
-fn lock(f: &Mutex<FaultPlan>) -> MutexGuard<'_, FaultPlan> {
+fn lock<T>(f: &Mutex<T>) -> MutexGuard<'_, T> {
     f.lock().unwrap_or_else(|p| p.into_inner())
 }
 
@@ -262,6 +355,75 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             faults: Arc::new(Mutex::new(FaultPlan::default())),
             hung: false,
             stats: EmulatorStats::default(),
+            last_instruction_us: 0,
+            snapshot: Arc::new(Mutex::new(DeviceSnapshot::default())),
+        }
+    }
+
+    /// What the device shows (updated as it serves), shared.
+    pub fn snapshot(&self) -> Arc<Mutex<DeviceSnapshot>> {
+        self.snapshot.clone()
+    }
+
+    fn publish(&mut self) {
+        let nodes = (0..self.nodes.len())
+            .map(|i| {
+                let s = self.act.sample(i);
+                let t = &self.nodes[i].table;
+                NodeSnapshot {
+                    position_steps: s.position_steps,
+                    velocity_steps_per_s: s.velocity_steps_per_s,
+                    moving: s.moving,
+                    torque: self.nodes[i].torque(),
+                    bus_watchdog: self.nodes[i].bus_watchdog(),
+                    goal_steps: ct::le_i32(t, usize::from(ct::GOAL_POSITION.addr)),
+                }
+            })
+            .collect();
+        let mut snap = lock(&self.snapshot);
+        snap.time_secs = self.time_us as f64 * 1e-6;
+        snap.nodes = nodes;
+    }
+
+    /// The earliest time (µs) an armed bus watchdog fires.
+    fn next_watchdog_us(&self) -> Option<u64> {
+        self.nodes
+            .iter()
+            .filter_map(|n| n.watchdog_deadline_us(self.last_instruction_us))
+            .min()
+    }
+
+    /// Fires every armed watchdog whose time has passed: the node brakes and holds, reads -1.
+    fn fire_watchdogs(&mut self) {
+        for i in 0..self.nodes.len() {
+            let Some(deadline) = self.nodes[i].watchdog_deadline_us(self.last_instruction_us)
+            else {
+                continue;
+            };
+            if self.time_us < deadline {
+                continue;
+            }
+            let s = self.act.sample(i);
+            let l = self.nodes[i].limits(self.rated[i]);
+            let hold = hold_goal_steps(f64::from(s.position_steps), s.velocity_steps_per_s, l)
+                .unwrap_or(s.position_steps);
+            self.act.set_goal(i, hold);
+            put(
+                &mut self.nodes[i].table,
+                ct::GOAL_POSITION,
+                &hold.to_le_bytes(),
+            );
+            put(
+                &mut self.nodes[i].table,
+                ct::BUS_WATCHDOG,
+                &[ct::BUS_WATCHDOG_ERROR],
+            );
+            lock(&self.snapshot).events.push(DeviceEvent::BusWatchdog {
+                id: (i + 1) as u8,
+                at_secs: self.time_us as f64 * 1e-6,
+                silent_secs: (self.time_us - self.last_instruction_us) as f64 * 1e-6,
+                hold_steps: hold,
+            });
         }
     }
 
@@ -287,12 +449,28 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
         self.port.is_some()
     }
 
+    /// Advances the actuators by `dt_us`, stopping on the way at the moment a bus watchdog fires.
     fn advance(&mut self, dt_us: u64) {
-        if dt_us > 0 {
-            self.act.advance(dt_us as f64 * 1e-6);
-            self.time_us += dt_us;
-            self.stats.advances += 1;
+        if dt_us == 0 {
+            return;
         }
+        let mut left = dt_us;
+        while let Some(t) = self.next_watchdog_us()
+            && t <= self.time_us + left
+        {
+            let step = t.saturating_sub(self.time_us);
+            if step > 0 {
+                self.act.advance(step as f64 * 1e-6);
+            }
+            self.time_us += step;
+            left -= step;
+            self.fire_watchdogs();
+        }
+        if left > 0 {
+            self.act.advance(left as f64 * 1e-6);
+            self.time_us += left;
+        }
+        self.stats.advances += 1;
     }
 
     /// Waits up to `timeout` for bytes, then handles every complete packet. Returns `Ok(false)`
@@ -316,6 +494,7 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             self.advance((now - last).as_micros() as u64);
         }
         if n == 0 || self.hung {
+            self.publish();
             return Ok(true);
         }
         self.decoder.push(&self.rx[..n]);
@@ -358,6 +537,7 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
                 Err(_) => self.stats.bad_frames += 1, // never act on a bad frame
             }
         }
+        self.publish();
         Ok(true)
     }
 
@@ -388,7 +568,7 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             ct::MOVING_STATUS,
             &[u8::from(s.moving) << 1 | u8::from(!s.moving)],
         );
-        let v = crate::bus::steps_from_f64(s.velocity_steps_per_s);
+        let v = steps_from_f64(s.velocity_steps_per_s).unwrap_or(0);
         put(t, ct::PRESENT_VELOCITY, &v.to_le_bytes());
         put(t, ct::PRESENT_POSITION, &s.position_steps.to_le_bytes());
         put(t, ct::HARDWARE_ERROR_STATUS, &[hw]);
@@ -404,9 +584,13 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             .index_of(id)
             .map_or(0, |i| self.nodes[i].hw_error | self.act.hardware_error(i));
         let error = fault.map_or(0, ResultFault::code) | if hw != 0 { ERROR_ALERT } else { 0 };
-        if f.garbage_before_replies {
+        if f.garbage_before_replies || f.garbage_instead_of_replies {
             self.tx
                 .extend_from_slice(&[0x00, 0x13, 0xFF, 0xFF, 0xFD, 0x00, 0xFF, 0xFF]);
+        }
+        if f.garbage_instead_of_replies {
+            self.tx.extend_from_slice(&[0x5A; 11]);
+            return Stop::No;
         }
         let start = self.tx.len();
         if ins::status(&mut self.tx, id, error, data).is_err() {
@@ -420,6 +604,14 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             }
         }
         self.stats.replies += 1;
+        if let Some((n, _)) = &mut f.after_replies {
+            *n = n.saturating_sub(1);
+            if *n == 0
+                && let Some((_, next)) = f.after_replies.take()
+            {
+                *f = *next;
+            }
+        }
         let plan = &mut *f;
         for (counter, action) in [
             (&mut plan.die_after_replies, Stop::Die),
@@ -452,8 +644,24 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
                     self.nodes[i].hw_error |= bits;
                 }
             }
+            for sid in std::mem::take(&mut f.stalled) {
+                if let Some(i) = self.index_of(sid) {
+                    // Jammed: it stops dead where it is and follows no goal any more.
+                    self.nodes[i].stalled = true;
+                    let on = self.nodes[i].torque();
+                    self.act.set_torque(i, false);
+                    self.act.set_torque(i, on);
+                }
+            }
         }
         let unicast = id != BROADCAST_ID;
+        let is_advance = matches!(
+            Instruction::parse(instruction, params),
+            Instruction::Write { addr, .. } if addr == ct::SIM_ADVANCE_US.addr
+        );
+        if !is_advance {
+            self.last_instruction_us = self.time_us; // every host instruction feeds the watchdog
+        }
         match Instruction::parse(instruction, params) {
             Instruction::Ping => {
                 for i in self.targets(id) {
@@ -497,7 +705,9 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             Instruction::Reboot => match self.index_of(id) {
                 Some(i) => {
                     let rated = self.rated[i];
+                    let stalled = self.nodes[i].stalled;
                     self.nodes[i] = Node::new(id, rated);
+                    self.nodes[i].stalled = stalled; // a reboot does not free a jammed actuator
                     self.act.set_torque(i, false);
                     self.act.reboot(i);
                     self.reply(id, None, &[])
@@ -516,13 +726,14 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
                 Stop::No
             }
             Instruction::SyncWrite { addr, len, data } => {
-                // All or nothing: a record set that does not fit the table is ignored whole.
+                // All or nothing: a record set that does not fit the table is ignored whole. A
+                // record a node refuses (no status on a sync write) leaves that node unchanged.
                 if !ct::writable(addr, len) {
                     return Stop::No;
                 }
                 for (nid, d) in ins::sync_write_records(data, len) {
                     if let Some(i) = self.index_of(nid) {
-                        self.write(i, addr, d);
+                        let _refused = self.write(i, addr, d);
                     }
                 }
                 Stop::No
@@ -565,7 +776,30 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             return Some(ResultFault::AccessError); // EEPROM is locked while torque is on (X-series rule)
         }
         let a = usize::from(addr);
-        self.nodes[i].table[a..a + data.len()].copy_from_slice(data);
+        // Check the new image before committing it.
+        let mut next = self.nodes[i].table.clone();
+        next[a..a + data.len()].copy_from_slice(data);
+        let wd_error = self.nodes[i].bus_watchdog() == ct::BUS_WATCHDOG_ERROR;
+        if overlaps(addr, data.len(), ct::BUS_WATCHDOG) {
+            let v = next[usize::from(ct::BUS_WATCHDOG.addr)];
+            // 0 clears; 1..=127 arms (not while in error); -1 is the device's to set.
+            if v > 127 || (wd_error && v != 0) {
+                return Some(ResultFault::DataRangeError);
+            }
+        }
+        if overlaps(addr, data.len(), ct::GOAL_POSITION) {
+            let wd_error_after = wd_error && next[usize::from(ct::BUS_WATCHDOG.addr)] != 0;
+            if wd_error_after {
+                return Some(ResultFault::DataRangeError); // goals are read-only after a watchdog trip
+            }
+            let lo = ct::le_i32(&next, usize::from(ct::MIN_POSITION_LIMIT.addr));
+            let hi = ct::le_i32(&next, usize::from(ct::MAX_POSITION_LIMIT.addr));
+            let goal = ct::le_i32(&next, usize::from(ct::GOAL_POSITION.addr));
+            if goal < lo || goal > hi {
+                return Some(ResultFault::DataLimitError);
+            }
+        }
+        self.nodes[i].table = next;
         if overlaps(addr, data.len(), ct::TORQUE_ENABLE) {
             let on = self.nodes[i].torque();
             self.act.set_torque(i, on);
@@ -581,12 +815,8 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
             self.act.set_limits(i, l);
         }
         if overlaps(addr, data.len(), ct::GOAL_POSITION) {
-            let t = &self.nodes[i].table;
-            let lo = ct::le_i32(t, usize::from(ct::MIN_POSITION_LIMIT.addr));
-            let hi = ct::le_i32(t, usize::from(ct::MAX_POSITION_LIMIT.addr));
-            let goal = ct::le_i32(t, usize::from(ct::GOAL_POSITION.addr));
-            let goal = if lo <= hi { goal.clamp(lo, hi) } else { goal };
-            if self.nodes[i].torque() {
+            let goal = ct::le_i32(&self.nodes[i].table, usize::from(ct::GOAL_POSITION.addr));
+            if self.nodes[i].torque() && !self.nodes[i].stalled {
                 self.act.set_goal(i, goal);
             }
         }
@@ -605,6 +835,7 @@ enum Stop {
 pub struct EmulatorHandle {
     stop: Arc<AtomicBool>,
     faults: Arc<Mutex<FaultPlan>>,
+    snapshot: Arc<Mutex<DeviceSnapshot>>,
     thread: Option<JoinHandle<Result<EmulatorStats>>>,
 }
 
@@ -617,6 +848,7 @@ where
     let mut emu = Emulator::new(port, actuators, clock);
     let stop = Arc::new(AtomicBool::new(false));
     let faults = emu.faults();
+    let snapshot = emu.snapshot();
     let s = stop.clone();
     let thread = std::thread::Builder::new()
         .name("facetwin-emulator".into())
@@ -625,6 +857,7 @@ where
     EmulatorHandle {
         stop,
         faults,
+        snapshot,
         thread,
     }
 }
@@ -633,6 +866,10 @@ impl EmulatorHandle {
     /// The fault plan of the running emulator.
     pub fn faults(&self) -> MutexGuard<'_, FaultPlan> {
         lock(&self.faults)
+    }
+    /// What the device shows now.
+    pub fn snapshot(&self) -> DeviceSnapshot {
+        lock(&self.snapshot).clone()
     }
     /// True while the thread runs.
     pub fn running(&self) -> bool {

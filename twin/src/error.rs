@@ -146,6 +146,33 @@ pub enum TwinError {
         at_steps: i32,
         within_secs: f64,
     },
+    /// A coupling rule names no actuator or has an unusable budget.
+    #[error("coupling rule {rule}: {reason}")]
+    BadCoupling { rule: String, reason: String },
+    /// A node's Bus Watchdog fired (the host was silent for longer than it allows): the node
+    /// stopped and refuses goals until the host re-initialises the bus (`reconnect`).
+    #[error(
+        "actuator {name} (id {id}): its bus watchdog fired (no instruction for more than \
+         {timeout_ms} ms); it stopped and refuses goals until the bus is re-initialised"
+    )]
+    BusWatchdog {
+        id: u8,
+        name: &'static str,
+        timeout_ms: u64,
+    },
+    /// The position limits read back from a node are not the ones written from the calibration.
+    #[error(
+        "actuator {name} (id {id}): position limits read back as {got_min}..{got_max} steps, \
+         wrote {expected_min}..{expected_max}"
+    )]
+    PositionLimits {
+        id: u8,
+        name: &'static str,
+        expected_min: i32,
+        expected_max: i32,
+        got_min: i32,
+        got_max: i32,
+    },
     /// The twin's simulation failed (diverged, bad command, render error).
     #[cfg(feature = "sim")]
     #[error("twin simulation: {0}")]

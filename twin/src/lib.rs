@@ -3,8 +3,9 @@
 //! **For:** driving the 32 stepper actuators of the Pengrui face through one trait, [`FaceBus`],
 //! whatever is behind it: the MuJoCo twin (`TwinBus`, feature `sim`, over the `sim` crate), the real robot
 //! over a DYNAMIXEL Protocol 2.0 serial bus ([`SerialBus`]), or a [`MockBus`] for tests. Around that
-//! trait: the [`Safe`] wrapper (NaN rejection, range clamping, speed/acceleration limits, watchdog,
-//! emergency stop), [`calibration`] (sweep, versioned file, normalisation), the trapezoidal stepper
+//! trait: the [`Safe`] wrapper (NaN rejection, range clamping, coupling limits, speed/acceleration
+//! limits, stall detection, watchdog, fault escalation, emergency stop), [`calibration`] (versioned
+//! file, validation, normalisation) and [`calibrate`] (the sweep), the trapezoidal stepper
 //! [`profile`] every backend follows, and the device side of the protocol ([`emulator`]) so the
 //! real-bus code path runs end to end against a virtual robot on a pseudo-terminal.
 //!
@@ -17,9 +18,10 @@
 //! ```text
 //! callers (generate, imitate, calibrate, CLI)
 //!    │ normalised commands, BusState
-//! safety::Safe<B: FaceBus>          NaN, clamp, limits, watchdog, e-stop
+//! safety::Safe<B: FaceBus>          NaN, clamp, coupling, limits, stall, watchdog, e-stop
 //!    │ FaceBus
-//! MockBus │ TwinBus (sim) │ serial_bus::SerialBus<P: Port>     normalised <-> steps, one cycle per step
+//! MockBus │ TwinBus (sim) │ serial_bus::SerialBus<P: Port>     normalised <-> steps, one cycle per step,
+//!                               │                               goals clamped to the calibration, bus watchdog armed
 //!                               │ dxl::instructions   ping/read/write/sync read/sync write/reboot
 //!                               │ dxl::framing        header, length, stuffing, CRC, decoder
 //!                               │ port::Port          mem pipe │ pty │ serial device
@@ -31,27 +33,34 @@
 //! steps appear only in bus code and on the wire ([`dxl::control_table`]).
 
 pub mod bus;
+pub mod calibrate;
 pub mod calibration;
+pub mod coupling;
 pub mod dxl;
 pub mod emulator;
 pub mod error;
+pub mod mock_bus;
 pub mod port;
 pub mod profile;
 pub mod safety;
 pub mod serial_bus;
+pub mod steps;
 #[cfg(feature = "sim")]
 pub mod twin_bus;
 
 pub use bus::{
     ActuatorFault, ActuatorState, BusDescription, BusState, Clamped, Command, CommandReport,
-    FaceBus, MockBus, StopMode,
+    FaceBus, StopMode,
 };
-pub use calibration::{Calibration, CalibrationConfig, calibrate};
+pub use calibrate::{CalibrationConfig, calibrate};
+pub use calibration::Calibration;
+pub use coupling::CouplingLimits;
 pub use emulator::{EmulatorClock, KinematicActuators, VirtualActuators, spawn_emulator};
 pub use error::{Result, TwinError};
+pub use mock_bus::MockBus;
 pub use port::{MemPort, Port, mem_pipe};
 pub use profile::{ProfileLimits, StepperBank, StepperProfile};
-pub use safety::{Safe, SafetyConfig, SafetyEvent};
+pub use safety::{Safe, SafetyConfig, SafetyEvent, StallConfig};
 pub use serial_bus::{SerialBus, SerialBusConfig, SerialClock};
 #[cfg(feature = "sim")]
 pub use twin_bus::{TwinActuators, TwinBus, TwinState};

@@ -9,10 +9,23 @@
 //! Faults are typed ([`TwinError`]) with the node id and what was expected: CRC errors, timeouts,
 //! short frames, garbage, wrong replies, node status errors, hardware errors, the port going away.
 //! Retries only where repeating is harmless: reads, pings, and writes of absolute values (goal
-//! positions, limits); never the clock advance. A goal is only ever computed from a validated
-//! command, never from received bytes, so nothing half-decoded reaches the motors. After
-//! [`TwinError::PortGone`], [`SerialBus::reconnect`] (or [`SerialBus::reconnect_with`]) brings the
-//! bus back without restarting the program.
+//! positions, limits); never the clock advance. After [`TwinError::PortGone`],
+//! [`SerialBus::reconnect`] (or [`SerialBus::reconnect_with`]) brings the bus back without
+//! restarting the program.
+//!
+//! Defence in depth at the wire, below the safety layer:
+//! - every goal written is clamped to the calibrated step range here, whatever it came from: a
+//!   command, a hold computed from received position and velocity, the present positions taken as
+//!   goals at connect. A NaN command is refused.
+//! - the devices' Min/Max Position Limit registers (52/48) are written from the calibration at
+//!   connect and whenever the calibration changes, and verified by reading them back; the nodes
+//!   themselves then refuse goals outside the calibrated range. (They are EEPROM registers, writable
+//!   only with torque off: changing the calibration turns torque off for the two writes.)
+//! - the nodes' Bus Watchdog (98, unit 20 ms) is armed ([`SerialBusConfig::bus_watchdog`]): a host
+//!   that dies or hangs stops the motors after that time. After a silence longer than it, the next
+//!   cycle reads the register back and reports [`TwinError::BusWatchdog`] if a node stopped;
+//!   [`SerialBus::reconnect`] clears it.
+//! - dropping the bus brings the robot to the safe state (hold) before the port closes.
 
 use std::time::{Duration, Instant};
 
@@ -20,7 +33,7 @@ use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
 
 use crate::bus::{
     ActuatorFault, ActuatorState, BusDescription, BusState, Command, CommandReport, FaceBus,
-    StopMode, check_dt, check_limits, hold_goal_steps, rated_limits,
+    StopMode, check_dt, check_limits, rated_limits,
 };
 use crate::calibration::Calibration;
 use crate::dxl::control_table::{self as ct, Field};
@@ -29,6 +42,7 @@ use crate::dxl::instructions::{self as ins, ERROR_ALERT, PingStatus, ResultFault
 use crate::error::{Result, TwinError, name_of_id};
 use crate::port::Port;
 use crate::profile::ProfileLimits;
+use crate::steps::hold_goal_steps;
 
 /// Where the bus's time comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,6 +68,9 @@ pub struct SerialBusConfig {
     pub expected_model: Option<u16>,
     /// After a line error, input is drained until quiet this long, before a retry.
     pub drain_quiet: Duration,
+    /// The nodes' Bus Watchdog: they stop when no instruction arrives for this long (rounded up
+    /// to 20 ms, at most 2.54 s); `None` leaves it off.
+    pub bus_watchdog: Option<Duration>,
 }
 
 impl Default for SerialBusConfig {
@@ -65,11 +82,20 @@ impl Default for SerialBusConfig {
             retries: 2,
             expected_model: Some(ct::PENGRUI_MODEL_NUMBER),
             drain_quiet: Duration::from_millis(2),
+            bus_watchdog: Some(Duration::from_millis(500)),
         }
     }
 }
 
 impl SerialBusConfig {
+    /// The Bus Watchdog register value for [`Self::bus_watchdog`] (0 = off, 1..=127 × 20 ms).
+    pub fn bus_watchdog_register(&self) -> u8 {
+        self.bus_watchdog.map_or(0, |d| {
+            let units = d.as_millis().div_ceil(u128::from(ct::BUS_WATCHDOG_UNIT_MS));
+            units.clamp(1, 127) as u8
+        })
+    }
+
     /// Lock-step with an emulator.
     pub fn lockstep() -> Self {
         Self {
@@ -108,6 +134,7 @@ pub struct SerialBus<P: Port> {
     lockstep_us: u64,
     tick_ms: u64,
     last_tick: Option<u16>,
+    last_send: Option<Instant>,
     stats: SerialStats,
 }
 
@@ -156,6 +183,7 @@ impl<P: Port> SerialBus<P> {
             lockstep_us: 0,
             tick_ms: 0,
             last_tick: None,
+            last_send: None,
             stats: SerialStats::default(),
         };
         bus.init()?;
@@ -180,16 +208,105 @@ impl<P: Port> SerialBus<P> {
                 });
             }
         }
+        // Where the actuators are now: the goals at connect (no jump), clamped to the calibration.
+        self.read_block_with_retries(false)?;
+        for k in 0..ACTUATOR_COUNT {
+            let present = CycleRecord::parse(&self.block[k]).position_steps;
+            self.set_goal(k, present);
+        }
+        // Torque off (EEPROM writes need it) and a tripped bus watchdog cleared, then the limits.
+        self.sync_write_u8(ct::TORQUE_ENABLE, 0)?;
+        self.sync_write_u8(ct::BUS_WATCHDOG, 0)?;
+        self.write_position_limits()?;
         let limits = self.limits.clone();
         self.write_limits(&limits)?;
         self.sync_write_u8(ct::TORQUE_ENABLE, 1)?;
+        self.send_goals_now()?;
+        self.sync_write_u8(ct::BUS_WATCHDOG, self.cfg.bus_watchdog_register())?;
         self.read_block_with_retries(false)?;
-        for k in 0..ACTUATOR_COUNT {
-            self.goals[k] = ct::le_i32(&self.block[k], ct::cycle_offset(ct::PRESENT_POSITION));
-        }
         self.last_tick = None;
         self.update_state();
         self.check_hardware()
+    }
+
+    /// Sets goal `k`, clamped to the calibrated step range: the one place goals are assigned.
+    fn set_goal(&mut self, k: usize, steps: i32) {
+        if let Some(g) = self.goals.get_mut(k) {
+            *g = self.calibration.clamp_steps(k, steps);
+        }
+    }
+
+    /// Writes the Min/Max Position Limit registers of every node from the calibration (torque must
+    /// be off) and reads them back.
+    fn write_position_limits(&mut self) -> Result<()> {
+        let records: Vec<[u8; 8]> = (0..ACTUATOR_COUNT)
+            .map(|k| {
+                let (lo, hi) = self.calibration.range_steps(k).unwrap_or((0, 0));
+                let mut r = [0u8; 8];
+                r[..4].copy_from_slice(&hi.to_le_bytes()); // max at 48
+                r[4..].copy_from_slice(&lo.to_le_bytes()); // min at 52
+                r
+            })
+            .collect();
+        self.tx.clear();
+        let ids = self.ids;
+        self.encode_sync_write(
+            ct::POSITION_LIMITS.addr,
+            ct::POSITION_LIMITS.size,
+            ids.iter().zip(&records).map(|(&id, r)| (id, &r[..])),
+            "position limits",
+        )?;
+        self.send()?;
+        for k in 0..ACTUATOR_COUNT {
+            self.verify_position_limits(k)?;
+        }
+        Ok(())
+    }
+
+    /// Reads node `k`'s position limits back and compares them with the calibration.
+    fn verify_position_limits(&mut self, k: usize) -> Result<()> {
+        let id = self.ids[k];
+        let (lo, hi) = self.calibration.range_steps(k).unwrap_or((0, 0));
+        let got = self.read_field(id, ct::POSITION_LIMITS)?;
+        let (got_max, got_min) = (ct::le_i32(&got, 0), ct::le_i32(&got, 4));
+        if (got_min, got_max) != (lo, hi) {
+            return Err(TwinError::PositionLimits {
+                id,
+                name: name_of_id(id),
+                expected_min: lo,
+                expected_max: hi,
+                got_min,
+                got_max,
+            });
+        }
+        Ok(())
+    }
+
+    /// After a silence longer than the bus watchdog allows, reads every node's Bus Watchdog back:
+    /// a node that stopped is reported (its goals would be refused).
+    fn check_bus_watchdog(&mut self) -> Result<()> {
+        let Some(limit) = self.cfg.bus_watchdog else {
+            return Ok(());
+        };
+        let timeout_ms = u64::from(self.cfg.bus_watchdog_register()) * ct::BUS_WATCHDOG_UNIT_MS;
+        let silent = self
+            .last_send
+            .is_some_and(|t| t.elapsed() + Duration::from_millis(5) >= limit);
+        if !silent {
+            return Ok(());
+        }
+        for k in 0..ACTUATOR_COUNT {
+            let id = self.ids[k];
+            let v = self.read_field(id, ct::BUS_WATCHDOG)?;
+            if v.first().copied() == Some(ct::BUS_WATCHDOG_ERROR) {
+                return Err(TwinError::BusWatchdog {
+                    id,
+                    name: name_of_id(id),
+                    timeout_ms,
+                });
+            }
+        }
+        Ok(())
     }
 
     /// Reopens the same port (a serial device path) and initialises again. Goals become the present
@@ -244,6 +361,7 @@ impl<P: Port> SerialBus<P> {
             self.connected = false;
         }
         r?;
+        self.last_send = Some(Instant::now());
         self.stats.bytes_out += self.tx.len() as u64;
         Ok(())
     }
@@ -451,11 +569,19 @@ impl<P: Port> SerialBus<P> {
         self.expect_status(id, "reboot status")?;
         if let Some(k) = self.ids.iter().position(|&x| x == id) {
             self.hw_bits[k] = 0;
+            // A reboot may restore the node's defaults: limits first (torque is off after it).
+            let (lo, hi) = self.calibration.range_steps(k).unwrap_or((0, 0));
+            let mut lim = hi.to_le_bytes().to_vec();
+            lim.extend_from_slice(&lo.to_le_bytes());
+            self.write_field(id, ct::POSITION_LIMITS, &lim)?;
+            self.verify_position_limits(k)?;
             let (v, a) = self.limits[k].to_wire();
             let mut d = a.to_le_bytes().to_vec();
             d.extend_from_slice(&v.to_le_bytes());
             self.write_field(id, ct::PROFILE_ACCELERATION, &d)?;
+            self.write_field(id, ct::TORQUE_ENABLE, &[1])?;
             self.write_field(id, ct::GOAL_POSITION, &self.goals[k].to_le_bytes())?;
+            return self.write_field(id, ct::BUS_WATCHDOG, &[self.cfg.bus_watchdog_register()]);
         }
         self.write_field(id, ct::TORQUE_ENABLE, &[1])
     }
@@ -611,9 +737,9 @@ impl<P: Port> SerialBus<P> {
 
     fn update_state(&mut self) {
         if self.cfg.clock == SerialClock::Device {
-            let tick = ct::le_u16(&self.block[0], ct::cycle_offset(ct::REALTIME_TICK));
+            let tick = CycleRecord::parse(&self.block[0]).tick_ms;
             if let Some(last) = self.last_tick {
-                self.tick_ms += u64::from((tick + 32768 - last) % 32768);
+                self.tick_ms += tick_delta_ms(last, tick);
             }
             self.last_tick = Some(tick % 32768);
         }
@@ -623,16 +749,13 @@ impl<P: Port> SerialBus<P> {
         };
         let actuators = (0..ACTUATOR_COUNT)
             .map(|k| {
-                let b = &self.block[k];
-                let pos = ct::le_i32(b, ct::cycle_offset(ct::PRESENT_POSITION));
-                let vel = ct::le_i32(b, ct::cycle_offset(ct::PRESENT_VELOCITY));
-                let moving = b[ct::cycle_offset(ct::MOVING)] != 0;
+                let r = CycleRecord::parse(&self.block[k]);
                 let mut a = ActuatorState::from_steps(
                     k,
-                    pos,
-                    f64::from(vel),
+                    r.position_steps,
+                    f64::from(r.velocity_steps_per_s),
                     self.goals[k],
-                    moving,
+                    r.moving,
                     &self.calibration,
                 );
                 a.fault = (self.hw_bits[k] != 0).then_some(ActuatorFault::Hardware {
@@ -650,6 +773,7 @@ impl<P: Port> SerialBus<P> {
     /// One control cycle: sync write of goals (+ clock advance in lock-step) + sync read, in one
     /// port write; then the state is updated.
     pub fn cycle(&mut self, dt_secs: f64) -> Result<()> {
+        self.check_bus_watchdog()?;
         self.tx.clear();
         self.encode_goals()?;
         if self.cfg.clock == SerialClock::Lockstep {
@@ -703,7 +827,20 @@ impl<P: Port> FaceBus for SerialBus<P> {
     }
     fn set_calibration(&mut self, cal: Calibration) -> Result<()> {
         cal.validate(&format!("serial:{}", self.port.name()))?;
+        let ranges_changed =
+            (0..ACTUATOR_COUNT).any(|k| cal.range_steps(k) != self.calibration.range_steps(k));
         self.calibration = cal;
+        for k in 0..ACTUATOR_COUNT {
+            self.set_goal(k, self.goals[k]);
+        }
+        if ranges_changed && self.connected {
+            // EEPROM: torque off for the write and the read-back, then on again with the goals.
+            self.sync_write_u8(ct::TORQUE_ENABLE, 0)?;
+            let written = self.write_position_limits();
+            self.sync_write_u8(ct::TORQUE_ENABLE, 1)?;
+            self.send_goals_now()?;
+            written?;
+        }
         self.update_state_normalised();
         Ok(())
     }
@@ -722,9 +859,19 @@ impl<P: Port> FaceBus for SerialBus<P> {
         let mut goals = self.goals;
         for &(i, v) in cmd.targets() {
             let g = goals.get_mut(i).ok_or(TwinError::BadIndex { index: i })?;
-            *g = self.calibration.normalised_to_steps(i, v);
+            *g =
+                self.calibration
+                    .normalised_to_steps(i, v)
+                    .ok_or_else(|| TwinError::NotFinite {
+                        name: ACTUATORS[i].name,
+                        id: ACTUATORS[i].node_id(),
+                        value: v,
+                    })?;
         }
-        self.goals = goals;
+        for (k, g) in goals.into_iter().enumerate() {
+            self.set_goal(k, g);
+        }
+        let goals = self.goals;
         for (a, g) in self.state.actuators.iter_mut().zip(goals) {
             a.goal_steps = g;
         }
@@ -740,20 +887,35 @@ impl<P: Port> FaceBus for SerialBus<P> {
     fn stop(&mut self, mode: StopMode) -> Result<()> {
         match mode {
             StopMode::Hold => {
-                for (k, a) in self.state.actuators.iter().enumerate() {
-                    let s = ACTUATORS[k].si_per_step();
-                    self.goals[k] = hold_goal_steps(
-                        f64::from(a.position_steps),
-                        a.velocity_si_per_s / s,
-                        self.limits[k],
-                    );
+                // From received position and velocity: clamped like every goal (set_goal).
+                let holds: Vec<i32> = self
+                    .state
+                    .actuators
+                    .iter()
+                    .enumerate()
+                    .map(|(k, a)| {
+                        let s = ACTUATORS[k].si_per_step();
+                        hold_goal_steps(
+                            f64::from(a.position_steps),
+                            a.velocity_si_per_s / s,
+                            self.limits[k],
+                        )
+                        .unwrap_or(a.position_steps)
+                    })
+                    .collect();
+                for (k, g) in holds.into_iter().enumerate() {
+                    self.set_goal(k, g);
                 }
             }
             StopMode::Neutral => {
                 for k in 0..ACTUATOR_COUNT {
-                    self.goals[k] = self.calibration.neutral_steps(k);
+                    self.set_goal(k, self.calibration.neutral_steps(k));
                 }
             }
+        }
+        let goals = self.goals;
+        for (a, g) in self.state.actuators.iter_mut().zip(goals) {
+            a.goal_steps = g;
         }
         // Stopping goes out at once, not at the next cycle.
         self.send_goals_now()
@@ -764,6 +926,46 @@ impl<P: Port> SerialBus<P> {
     fn update_state_normalised(&mut self) {
         for a in self.state.actuators.iter_mut() {
             a.normalised = self.calibration.to_normalised(a.index, a.position_si);
+        }
+    }
+}
+
+impl<P: Port> Drop for SerialBus<P> {
+    /// Brings the robot to the safe state (brake and hold) before the port closes; the armed bus
+    /// watchdog then keeps it stopped. Nothing is reported: there is nobody left to report to.
+    fn drop(&mut self) {
+        if self.connected {
+            let _ = self.stop(StopMode::Hold);
+        }
+    }
+}
+
+/// Milliseconds from Realtime Tick `last` to `tick` (both wrap at 32768; any u16 is accepted:
+/// they come off the wire).
+pub fn tick_delta_ms(last: u16, tick: u16) -> u64 {
+    let (last, tick) = (u32::from(last % 32768), u32::from(tick % 32768));
+    u64::from((tick + 32768 - last) % 32768)
+}
+
+/// What one node's 16-byte cycle-read block says, decoded from received bytes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CycleRecord {
+    pub tick_ms: u16,
+    pub moving: bool,
+    pub velocity_steps_per_s: i32,
+    pub position_steps: i32,
+}
+
+impl CycleRecord {
+    /// Decodes a cycle-read block (any bytes; short input reads as zeros).
+    pub fn parse(block: &[u8]) -> Self {
+        Self {
+            tick_ms: ct::le_u16(block, ct::cycle_offset(ct::REALTIME_TICK)),
+            moving: block
+                .get(ct::cycle_offset(ct::MOVING))
+                .is_some_and(|&b| b != 0),
+            velocity_steps_per_s: ct::le_i32(block, ct::cycle_offset(ct::PRESENT_VELOCITY)),
+            position_steps: ct::le_i32(block, ct::cycle_offset(ct::PRESENT_POSITION)),
         }
     }
 }

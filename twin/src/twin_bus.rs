@@ -17,10 +17,11 @@
 use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
 use facetwin_sim::{FaceSim, SettleOptions, SettleReport};
 
-use crate::bus::{BusDescription, BusState, Command, CommandReport, FaceBus, MockBus, StopMode};
+use crate::bus::{BusDescription, BusState, Command, CommandReport, FaceBus, StopMode};
 use crate::calibration::Calibration;
 use crate::emulator::{KinematicActuators, VirtualActuators};
 use crate::error::Result;
+use crate::mock_bus::MockBus;
 use crate::profile::{ProfileLimits, StepperSample};
 
 /// A saved [`TwinBus`] state ([`TwinBus::save_state`]).

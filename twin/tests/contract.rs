@@ -57,7 +57,7 @@ fn follows_within_profile_time<B: FaceBus>(bus: &mut B) {
         let limits = bus.profile_limits().to_vec();
         let state = bus.state().clone();
         let goals: Vec<i32> = (0..ACTUATOR_COUNT)
-            .map(|i| cal.normalised_to_steps(i, target[i]))
+            .map(|i| cal.normalised_to_steps(i, target[i]).unwrap())
             .collect();
         let t_move = (0..ACTUATOR_COUNT)
             .map(|i| move_time_secs(state.actuators[i].position_steps, goals[i], limits[i]))
@@ -178,30 +178,56 @@ fn nan_and_inf_rejected<B: FaceBus>(bus: &mut B) {
     );
 }
 
+/// The watchdog guards the host going silent, not a move: a traverse longer than the timeout
+/// (0.85 s against 0.5 s) arrives undisturbed; the face goes neutral only once it has rested
+/// without a new command for the timeout.
 fn watchdog_goes_neutral<B: FaceBus>(bus: &mut B) {
-    let cfg = SafetyConfig {
-        watchdog_timeout_secs: Some(0.2),
-        ..SafetyConfig::default()
-    };
-    let mut safe = Safe::new(&mut *bus, cfg).unwrap();
-    safe.command(
-        &Command::named(&[("jaw_open", 0.6), ("eyes_pan", 0.1), ("cheek_raise_l", 0.8)]).unwrap(),
-    )
-    .unwrap();
-    for _ in 0..30 {
-        safe.step(DT).unwrap(); // 0.15 s: within the timeout
+    let mut safe = Safe::new(&mut *bus, SafetyConfig::default()).unwrap();
+    assert_eq!(safe.config().watchdog_timeout_secs, Some(0.5));
+    // A full neck traverse at half the rated profile: 0.85 s.
+    let slow: Vec<_> = safe
+        .profile_limits()
+        .iter()
+        .map(|l| l.scaled(0.5))
+        .collect();
+    safe.set_profile_limits(&slow).unwrap();
+    let pitch = idx("neck_pitch");
+    safe.command(&Command::single(pitch, 0.0).unwrap()).unwrap();
+    assert!(run_until_settled(&mut safe, DT, 5.0).unwrap());
+    let r = safe.command(&Command::single(pitch, 1.0).unwrap()).unwrap();
+    let arrival = r.arrival_secs.unwrap();
+    assert!((arrival - 0.85).abs() < 0.02, "traverse takes {arrival} s");
+    let t0 = safe.time_secs();
+    assert!(run_until_settled(&mut safe, DT, 5.0).unwrap());
+    assert!(safe.events().is_empty(), "{:?}", safe.events());
+    assert!((safe.state().actuators[pitch].normalised - 1.0).abs() < 2e-3);
+    // Now silent: nothing until 0.5 s after the move ended, then neutral.
+    while safe.time_secs() - t0 < arrival + 0.45 {
+        safe.step(DT).unwrap();
     }
-    assert!(!safe.watchdog_tripped());
-    let jaw_goal = safe.state().by_name("jaw_open").unwrap().goal_steps;
-    assert_ne!(jaw_goal, safe.calibration().neutral_steps(idx("jaw_open")));
-    for _ in 0..12 {
-        safe.step(DT).unwrap(); // past 0.2 s without a command
+    assert!(!safe.watchdog_tripped(), "fired early");
+    while safe.time_secs() - t0 < arrival + 0.55 {
+        safe.step(DT).unwrap();
     }
     assert!(safe.watchdog_tripped());
-    assert!(matches!(
-        safe.events().last(),
-        Some(SafetyEvent::WatchdogNeutral { .. })
-    ));
+    match safe.events() {
+        [
+            SafetyEvent::WatchdogNeutral {
+                at_secs,
+                silent_for_secs,
+            },
+        ] => {
+            let after_arrival = at_secs - t0 - arrival;
+            eprintln!(
+                "watchdog fired {after_arrival:.3} s after the move ended (silent {silent_for_secs:.3} s)"
+            );
+            assert!(
+                after_arrival > 0.5 && after_arrival <= 0.5 + 3.0 * DT,
+                "{after_arrival}"
+            );
+        }
+        other => panic!("expected one watchdog event, got {other:?}"),
+    }
     assert!(run_until_settled(&mut safe, DT, 5.0).unwrap());
     let neutral = safe.calibration().neutral_command();
     for a in &safe.state().actuators {
@@ -214,6 +240,70 @@ fn watchdog_goes_neutral<B: FaceBus>(bus: &mut B) {
     safe.command(&Command::named(&[("jaw_open", 0.4)]).unwrap())
         .unwrap();
     assert!(!safe.watchdog_tripped());
+}
+
+/// An actuator held short of its goal (here by the narrow mechanical stop inside its calibrated
+/// range) is a stall of its own: reported, held where it is, and not mistaken for the watchdog.
+fn stall_is_reported_and_held<B: FaceBus>(bus: &mut B) {
+    let mut safe = Safe::new(&mut *bus, SafetyConfig::default()).unwrap();
+    let n = idx(common::NARROW);
+    safe.command(&Command::single(n, 1.0).unwrap()).unwrap(); // the stop is at 0.4 rad < 0.6
+    for _ in 0..100 {
+        safe.step(DT).unwrap();
+    }
+    let stalls: Vec<_> = safe
+        .events()
+        .iter()
+        .filter(|e| matches!(e, SafetyEvent::Stall { .. }))
+        .collect();
+    match stalls.as_slice() {
+        [
+            SafetyEvent::Stall {
+                index,
+                name,
+                goal_normalised,
+                position_normalised,
+                ..
+            },
+        ] => {
+            assert_eq!((*index, *name), (n, common::NARROW));
+            assert!((goal_normalised - 1.0).abs() < 1e-6);
+            assert!(*position_normalised < 0.9);
+        }
+        other => panic!("expected one stall of {}, got {other:?}", common::NARROW),
+    }
+    assert!(
+        !safe
+            .events()
+            .iter()
+            .any(|e| matches!(e, SafetyEvent::WatchdogNeutral { .. })),
+        "{:?}",
+        safe.events()
+    );
+    assert_eq!(safe.stalled(), vec![n]);
+    // Held where it stopped: the goal is no longer beyond the stop.
+    let a = safe.state().actuators[n];
+    assert!((a.goal_steps - a.position_steps).abs() <= 2, "{a:?}");
+    assert!(!a.moving);
+}
+
+/// An antagonistic pair commanded to both be at maximum is scaled to its budget, and reported.
+fn coupling_limits_are_enforced<B: FaceBus>(bus: &mut B) {
+    let mut safe = Safe::new(&mut *bus, SafetyConfig::default()).unwrap();
+    let r = safe
+        .command(&Command::named(&[("brow_lower_l", 1.0), ("brow_inner_raise_l", 1.0)]).unwrap())
+        .unwrap();
+    assert_eq!(r.clamped.len(), 2, "{:?}", r.clamped);
+    assert!(
+        r.clamped.iter().all(|c| c.rule.contains("antagonistic")),
+        "{:?}",
+        r.clamped
+    );
+    assert!(run_until_settled(&mut safe, DT, 5.0).unwrap());
+    let s = safe.state();
+    let sum = s.by_name("brow_lower_l").unwrap().normalised
+        + s.by_name("brow_inner_raise_l").unwrap().normalised;
+    assert!(sum <= 1.0 + 2e-3, "pair at {sum}");
 }
 
 fn emergency_stop_latches<B: FaceBus>(bus: &mut B) {
@@ -385,6 +475,16 @@ macro_rules! contract {
             fn watchdog_goes_neutral() {
                 let mut r = $make;
                 super::watchdog_goes_neutral(&mut r.bus);
+            }
+            #[test]
+            fn stall_is_reported_and_held() {
+                let mut r = $make;
+                super::stall_is_reported_and_held(&mut r.bus);
+            }
+            #[test]
+            fn coupling_limits_are_enforced() {
+                let mut r = $make;
+                super::coupling_limits_are_enforced(&mut r.bus);
             }
             #[test]
             fn emergency_stop_latches() {

@@ -74,6 +74,17 @@ pub const STATUS_RETURN_LEVEL: Field = f("status_return_level", 68, 1, ReadWrite
 /// Bits as on the X-series: 0 input voltage, 2 overheating, 3 encoder (stall / lost steps),
 /// 4 electrical shock, 5 overload.
 pub const HARDWARE_ERROR_STATUS: Field = f("hardware_error_status", 70, 1, Read);
+/// Bus Watchdog (X-series): 0 off (writing 0 also clears a watchdog error), 1..=127 armed in
+/// units of [`BUS_WATCHDOG_UNIT_MS`]; reads [`BUS_WATCHDOG_ERROR`] (-1) after it fired: the node
+/// stopped, and refuses goal writes until the host writes 0.
+pub const BUS_WATCHDOG: Field = f("bus_watchdog", 98, 1, ReadWrite);
+/// Unit of [`BUS_WATCHDOG`], ms.
+pub const BUS_WATCHDOG_UNIT_MS: u64 = 20;
+/// [`BUS_WATCHDOG`] after it fired (-1 as a byte).
+pub const BUS_WATCHDOG_ERROR: u8 = 0xFF;
+/// Max (48) and Min (52) Position Limit as one 8-byte block, for writing and reading both at once.
+/// Not in [`FIELDS`] (it spans two fields).
+pub const POSITION_LIMITS: Field = f("position_limits", 48, 8, ReadWrite);
 /// Trapezoidal profile acceleration, steps/s² (0 = the node's acceleration limit).
 pub const PROFILE_ACCELERATION: Field = f("profile_acceleration", 108, 4, ReadWrite);
 /// Trapezoidal profile velocity, steps/s (0 = the node's velocity limit).
@@ -115,6 +126,7 @@ pub const FIELDS: &[Field] = &[
     LED,
     STATUS_RETURN_LEVEL,
     HARDWARE_ERROR_STATUS,
+    BUS_WATCHDOG,
     PROFILE_ACCELERATION,
     PROFILE_VELOCITY,
     GOAL_POSITION,

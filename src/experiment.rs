@@ -31,7 +31,6 @@ use crate::generate::{GenConfig, ModelSource, RunOptions};
 pub fn variant(base: &Description) -> Description {
     let mut d = base.clone();
     d.silicone.young_pa *= 1.6;
-    d.sim.skin_mass_scale *= 1.6;
     for a in d.anchors.iter_mut() {
         a.uv_m[1] += if a.actuator.ends_with("_r") {
             -0.0015
@@ -53,7 +52,7 @@ fn dataset(desc: &Description, out: &Path, samples: u64, seed: u64, cache: &Path
         skin: false,
         settle_max_steps: 200,
         from_rest: true,
-        settle_speed_tol: facetwin_sim::SettleOptions::default().speed_tol,
+        settle_disp_tol_m: facetwin_sim::SettleOptions::default().disp_tol_m,
         randomise: RandomiseConfig::default(),
         model: String::new(),
     };

@@ -640,7 +640,7 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         skin: g.skin,
         settle_max_steps: g.settle_max_steps,
         from_rest: !g.sequential,
-        settle_speed_tol: SettleOptions::default().speed_tol,
+        settle_disp_tol_m: SettleOptions::default().disp_tol_m,
         randomise: generate::randomise::RandomiseConfig::parse(&g.randomise)?,
         model: String::new(),
     };

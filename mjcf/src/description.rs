@@ -2,8 +2,10 @@
 //!
 //! `mjcf/pengrui.toml` is the checked-in description of the default face and is embedded in the
 //! binary ([`Description::embedded`]). Anchors are given for the robot's left side and the
-//! midline; each `_l` anchor is mirrored (`y → -y`) to make its `_r` partner, so the face stays
-//! symmetric by construction.
+//! midline; each `_l` anchor is mirrored (`y → -y`) to make its `_r` partner unless the
+//! description gives that `_r` anchor itself. A real robot is never exactly symmetric: an explicit
+//! `_r` anchor (its own pad point and pull direction) is how a description says so, and
+//! `--randomise anchors` draws both sides independently.
 
 use std::path::Path;
 
@@ -61,6 +63,24 @@ pub struct Silicone {
     pub damping: f64,
 }
 
+/// The soft tissue between the skin and the skull: an elastic foundation.
+///
+/// A bare membrane tied to the skull at its border is not well posed: compressed, it buckles into
+/// folds, and the fold it ends in depends on the pose before. A real face skin rests on soft
+/// tissue (and an animatronic skin on foam or on the skull shell), which pushes back wherever the
+/// skin leaves its rest place. The twin models that layer as a linear spring from every free skin
+/// vertex to its rest position on the skull: `k = young_pa / thickness_m × (vertex area)`, the
+/// stiffness of a column of the layer under one vertex (Winkler foundation). It is isotropic, so
+/// it also resists the skin sliding over the layer, which a real skin does more freely.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SoftTissue {
+    /// Young's modulus of the layer (Pa): open-cell foam and subcutaneous tissue are 10-50 kPa.
+    pub young_pa: f64,
+    /// Thickness of the layer (m).
+    pub thickness_m: f64,
+}
+
 /// Simulation settings baked into the MJCF.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -74,9 +94,11 @@ pub struct SimSettings {
     pub neck_kp: f64,
     /// Position gain of the jaw hinge (N m/rad); it holds the lower face against the skin.
     pub jaw_kp: f64,
-    /// Mass scaling of the skin flex. The twin settles quasi-statically, so the mass only shapes
-    /// the path to equilibrium; a heavier skin conditions the effective-metric solve better.
-    pub skin_mass_scale: f64,
+    /// Armature (kg) added to each of the skin's translational DOFs. The skin keeps its true mass
+    /// (that is what gravity pulls on); the armature is inertia only, and it conditions the
+    /// discrete integrator's effective-metric solve as a heavier skin would. It shapes the path
+    /// to equilibrium, never the equilibrium itself.
+    pub skin_armature_kg: f64,
 }
 
 /// The camera that watches the face.
@@ -148,10 +170,12 @@ pub struct Description {
     pub robot_id: String,
     pub face: FaceShape,
     pub silicone: Silicone,
+    pub tissue: SoftTissue,
     pub sim: SimSettings,
     pub camera: CameraSpec,
     pub mechanics: Mechanics,
-    /// Anchors of the facial linkages (left side and midline; `_r` ones are mirrored).
+    /// Anchors of the facial linkages: left side and midline, and any `_r` anchor that differs
+    /// from the mirror image of its `_l` partner.
     #[serde(rename = "anchor")]
     pub anchors: Vec<Anchor>,
 }
@@ -216,6 +240,9 @@ impl Description {
         positive("silicone.thickness_m", self.silicone.thickness_m)?;
         positive("silicone.density_kg_m3", self.silicone.density_kg_m3)?;
         positive("sim.timestep_secs", self.sim.timestep_secs)?;
+        positive("tissue.young_pa", self.tissue.young_pa)?;
+        positive("tissue.thickness_m", self.tissue.thickness_m)?;
+        positive("sim.skin_armature_kg", self.sim.skin_armature_kg)?;
         positive("face.physics_spacing_m", self.face.physics_spacing_m)?;
         positive("face.half_width_m", self.face.half_width_m)?;
         positive("camera.fovy_deg", self.camera.fovy_deg)?;
@@ -248,11 +275,31 @@ impl Description {
             let spec = actuator_by_name(&a.actuator).ok_or_else(|| MjcfError::UnknownActuator {
                 name: a.actuator.clone(),
             })?;
-            if !spec.is_facial() || a.actuator.ends_with("_r") || spec.name == "jaw_open" {
+            if !spec.is_facial() || spec.name == "jaw_open" {
                 return Err(MjcfError::Invalid {
                     field: format!("anchor {}", a.actuator),
-                    message: "anchors are given for facial linkages on the left side or midline (the _r side is mirrored; jaw_open is a hinge)".into(),
+                    message: "anchors are given for facial linkages (jaw_open is a hinge)".into(),
                 });
+            }
+            if let Some(stem) = a.actuator.strip_suffix("_r") {
+                let left = format!("{stem}_l");
+                if !self.anchors.iter().any(|l| l.actuator == left) {
+                    return Err(MjcfError::Invalid {
+                        field: format!("anchor {}", a.actuator),
+                        message: format!(
+                            "an _r anchor overrides the mirror image of its _l partner: give `{left}` too"
+                        ),
+                    });
+                }
+                if a.uv_m[0] > 0.0 {
+                    return Err(MjcfError::Invalid {
+                        field: format!("anchor {}", a.actuator),
+                        message: format!(
+                            "a right-side pad lies at y <= 0 (head frame, y = robot's left), got y = {} m",
+                            a.uv_m[0]
+                        ),
+                    });
+                }
             }
             if seen[spec.index] {
                 return Err(MjcfError::Invalid {
@@ -280,7 +327,31 @@ impl Description {
         Ok(())
     }
 
-    /// All 22 linkage anchors (left, midline and the mirrored right ones), in actuator order.
+    /// The same robot with every anchor written out (the `_r` ones no longer mirrored but given),
+    /// so that each side can be changed on its own.
+    pub fn with_explicit_anchors(&self) -> Description {
+        let mut d = self.clone();
+        d.anchors = self.all_anchors();
+        d
+    }
+
+    /// Whether the anchors are the mirror images of each other (no `_r` anchor differs from its
+    /// mirrored `_l` partner).
+    pub fn is_mirror_symmetric(&self) -> bool {
+        let mirrored = Description {
+            anchors: self
+                .anchors
+                .iter()
+                .filter(|a| !a.actuator.ends_with("_r"))
+                .cloned()
+                .collect(),
+            ..self.clone()
+        };
+        mirrored.all_anchors() == self.all_anchors()
+    }
+
+    /// All 22 linkage anchors (left, midline and the right ones, mirrored unless given), in
+    /// actuator order.
     pub fn all_anchors(&self) -> Vec<Anchor> {
         let mut out: Vec<Anchor> = Vec::new();
         for spec in ACTUATORS.iter().take(FACIAL_COUNT) {
@@ -330,6 +401,43 @@ mod tests {
     fn malformed_toml_names_the_file() {
         let err = Description::from_toml_str("robot_id = ", Path::new("broken.toml")).unwrap_err();
         assert!(err.to_string().contains("broken.toml"), "{err}");
+    }
+
+    #[test]
+    fn an_explicit_right_anchor_overrides_the_mirror() {
+        let d = Description::embedded();
+        assert!(d.is_mirror_symmetric());
+        let mut e = d.with_explicit_anchors();
+        assert_eq!(e.all_anchors(), d.all_anchors(), "writing the mirror out changes nothing");
+        let r = e
+            .anchors
+            .iter_mut()
+            .find(|a| a.actuator == "cheek_raise_r")
+            .unwrap();
+        r.uv_m[1] += 0.002;
+        r.pull[1] -= 0.2;
+        e.validate().unwrap();
+        assert!(!e.is_mirror_symmetric());
+        let all = e.all_anchors();
+        let l = all.iter().find(|a| a.actuator == "cheek_raise_l").unwrap();
+        let r = all.iter().find(|a| a.actuator == "cheek_raise_r").unwrap();
+        assert!((r.uv_m[1] - l.uv_m[1] - 0.002).abs() < 1e-12, "{r:?} vs {l:?}");
+        // Survives the TOML round trip.
+        let back = Description::from_toml_str(&e.to_toml().unwrap(), Path::new("x.toml")).unwrap();
+        assert_eq!(back.all_anchors(), all);
+    }
+
+    #[test]
+    fn a_right_anchor_on_the_left_side_is_rejected() {
+        let mut e = Description::embedded().with_explicit_anchors();
+        let r = e
+            .anchors
+            .iter_mut()
+            .find(|a| a.actuator == "cheek_raise_r")
+            .unwrap();
+        r.uv_m[0] = 0.03;
+        let err = e.validate().unwrap_err().to_string();
+        assert!(err.contains("cheek_raise_r") && err.contains("y <= 0"), "{err}");
     }
 
     #[test]

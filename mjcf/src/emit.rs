@@ -18,7 +18,7 @@ use sha2::{Digest, Sha256};
 use crate::actuators::{ACTUATORS, Motion};
 use crate::description::{Description, Lip, Mount};
 use crate::error::MjcfError;
-use crate::face::{FaceMeshes, SlitSide, build_meshes};
+use crate::face::{FaceMeshes, SlitSide, build_meshes_with_pads};
 use crate::landmarks::{LandmarkSet, landmark_set};
 
 /// Base name of the generated files.
@@ -31,6 +31,46 @@ pub const FLEX_NAME: &str = "skin";
 pub const CAMERA_NAME: &str = "face_cam";
 /// The body that carries the face (fixed in the world; the neck moves the room around it).
 pub const SKULL_BODY: &str = "skull";
+/// The body (on the skull, at its frame) that holds the skin flex and gives its vertex joints the
+/// soft-tissue defaults.
+pub const TISSUE_BODY: &str = "tissue";
+/// Impedance of the pad grips and jaw keys (MuJoCo `solimp`): a pad is glued to the skin and its
+/// linkage is rigid, so the bond is nearly hard (MuJoCo's default, 0.9-0.95 over 1 mm, let a gripped
+/// vertex lag its linkage by up to 1.1 mm at full command; this keeps it under 0.2 mm).
+pub const GRIP_SOLIMP: &str = "0.99 0.999 0.0001";
+
+/// Stiffness (N/m) of the soft-tissue spring of one free skin vertex: the layer's `E / h` times
+/// the vertex's share of the skin area (a third of each triangle it belongs to), averaged over the
+/// free vertices (MuJoCo takes one value for the whole class).
+pub fn foundation_stiffness(desc: &Description, meshes: &FaceMeshes, pinned: &[bool]) -> f64 {
+    let phys = &meshes.physics;
+    let mut lumped = vec![0.0; phys.pos.len()];
+    for t in &phys.tris {
+        let a = triangle_area(phys.pos[t[0]], phys.pos[t[1]], phys.pos[t[2]]);
+        for &i in t {
+            lumped[i] += a / 3.0;
+        }
+    }
+    let free: Vec<f64> = lumped
+        .iter()
+        .zip(pinned)
+        .filter(|(_, p)| !**p)
+        .map(|(a, _)| *a)
+        .collect();
+    let mean_area = free.iter().sum::<f64>() / free.len().max(1) as f64;
+    desc.tissue.young_pa / desc.tissue.thickness_m * mean_area
+}
+
+fn triangle_area(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
+    let e1 = sub(b, a);
+    let e2 = sub(c, a);
+    let cr = [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ];
+    0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt()
+}
 
 /// One generated file.
 #[derive(Clone, Debug)]
@@ -254,7 +294,13 @@ fn nearest_vertex(
 /// Generates the MJCF model and its assets from a description.
 pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     desc.validate()?;
-    let meshes = build_meshes(&desc.face);
+    let anchors = desc.all_anchors();
+    let pads: Vec<[f64; 2]> = anchors
+        .iter()
+        .filter(|a| a.lip == Lip::None)
+        .map(|a| a.uv_m)
+        .collect();
+    let meshes = build_meshes_with_pads(&desc.face, &pads);
     let phys = &meshes.physics;
     let nphys = phys.uv.len();
     let s = &desc.face;
@@ -280,7 +326,6 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         gripped[i] = Some(who.to_string());
         Ok(())
     };
-    let anchors = desc.all_anchors();
     let mut anchor_vertex = Vec::new();
     for a in &anchors {
         let side = match a.lip {
@@ -325,7 +370,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     );
     let _ = writeln!(
         w,
-        "  <option integrator=\"discrete\" solver=\"CG\" timestep=\"{}\" gravity=\"0 0 -9.81\">\n    <flag contact=\"disable\"/>\n  </option>",
+        "  <option integrator=\"discrete\" solver=\"Newton\" tolerance=\"1e-3\" timestep=\"{}\" gravity=\"0 0 -9.81\">\n    <flag contact=\"disable\"/>\n  </option>",
         num(sim.timestep_secs)
     );
     let _ = writeln!(
@@ -334,6 +379,14 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     );
     // Assets.
     let tex_name = format!("{MODEL_NAME}_skin.png");
+    // Defaults of the skin's vertex joints (the flexcomp makes them in the `tissue` body).
+    let k_vertex = foundation_stiffness(desc, &meshes, &pinned);
+    let _ = writeln!(
+        w,
+        "  <default>\n    <default class=\"tissue\">\n      <joint stiffness=\"{}\" armature=\"{}\"/>\n    </default>\n  </default>",
+        num(k_vertex),
+        num(sim.skin_armature_kg)
+    );
     let _ = writeln!(w, "  <asset>");
     let _ = writeln!(
         w,
@@ -654,25 +707,20 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let area: f64 = phys
         .tris
         .iter()
-        .map(|t| {
-            let (a, b, c) = (phys.pos[t[0]], phys.pos[t[1]], phys.pos[t[2]]);
-            let e1 = sub(b, a);
-            let e2 = sub(c, a);
-            let cr = [
-                e1[1] * e2[2] - e1[2] * e2[1],
-                e1[2] * e2[0] - e1[0] * e2[2],
-                e1[0] * e2[1] - e1[1] * e2[0],
-            ];
-            0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt()
-        })
+        .map(|t| triangle_area(phys.pos[t[0]], phys.pos[t[1]], phys.pos[t[2]]))
         .sum();
-    let mass = area * sil.thickness_m * sil.density_kg_m3 * sim.skin_mass_scale;
+    // The skin's true mass: gravity pulls on what the silicone weighs.
+    let mass = area * sil.thickness_m * sil.density_kg_m3;
     let points: Vec<String> = phys.pos.iter().map(|&p| v3(p)).collect();
     let elems: Vec<String> = phys
         .tris
         .iter()
         .map(|t| format!("{} {} {}", t[0], t[1], t[2]))
         .collect();
+    // The soft tissue under the skin: the `tissue` class gives every translational DOF of every
+    // free skin vertex a spring to its rest place (a Winkler foundation, see SoftTissue) and the
+    // conditioning armature. Joint stiffness is integrated implicitly by the discrete integrator.
+    let _ = writeln!(w, "            <body name=\"{TISSUE_BODY}\" childclass=\"tissue\">");
     let _ = writeln!(
         w,
         "            <flexcomp name=\"{FLEX_NAME}\" type=\"direct\" dim=\"2\" dof=\"full\" radius=\"0.0008\" mass=\"{}\" group=\"3\" rgba=\"0.9 0.7 0.6 1\"\n              point=\"{}\"\n              element=\"{}\">",
@@ -698,6 +746,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         .collect();
     let _ = writeln!(w, "              <pin id=\"{}\"/>", pins.join(" "));
     let _ = writeln!(w, "            </flexcomp>");
+    let _ = writeln!(w, "            </body>");
     let _ = writeln!(w, "    </body>\n  </worldbody>");
 
     // The render skin, bound to the flex vertex bodies (pinned vertices ride the skull).
@@ -768,14 +817,14 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     for (ai, a) in anchors.iter().enumerate() {
         let _ = writeln!(
             w,
-            "    <connect name=\"grip_{}\" body1=\"{FLEX_NAME}_{}\" body2=\"link_{}\" anchor=\"0 0 0\"/>",
+            "    <connect name=\"grip_{}\" body1=\"{FLEX_NAME}_{}\" body2=\"link_{}\" anchor=\"0 0 0\" solimp=\"{GRIP_SOLIMP}\"/>",
             a.actuator, anchor_vertex[ai], a.actuator
         );
     }
     for (k, &vi) in jaw_vertex.iter().enumerate() {
         let _ = writeln!(
             w,
-            "    <connect name=\"jaw_key_{k}\" body1=\"{FLEX_NAME}_{vi}\" body2=\"jaw\" anchor=\"0 0 0\"/>"
+            "    <connect name=\"jaw_key_{k}\" body1=\"{FLEX_NAME}_{vi}\" body2=\"jaw\" anchor=\"0 0 0\" solimp=\"{GRIP_SOLIMP}\"/>"
         );
     }
     let _ = writeln!(

@@ -374,9 +374,35 @@ pub struct FaceMeshes {
 
 /// Builds the physics and render meshes of a face.
 pub fn build_meshes(shape: &FaceShape) -> FaceMeshes {
+    build_meshes_with_pads(shape, &[])
+}
+
+/// Builds the meshes with the physics vertex nearest each pad point moved onto it, so a linkage
+/// grips the skin where the description puts its pad, not at the nearest grid node: an anchor
+/// offset smaller than the grid spacing then still moves the pad. Only interior vertices off the
+/// mouth slit move (slit vertices keep the lips' edges paired), and only by up to half a cell.
+pub fn build_meshes_with_pads(shape: &FaceShape, pads: &[[f64; 2]]) -> FaceMeshes {
     let du = shape.physics_spacing_m;
     let dv = shape.physics_spacing_m * 0.85;
-    let physics = grid_mesh(shape, du, dv, false, 1.25);
+    let mut physics = grid_mesh(shape, du, dv, false, 1.25);
+    let mut moved = vec![false; physics.uv.len()];
+    for &pad in pads {
+        let nearest = (0..physics.uv.len())
+            .filter(|&i| !physics.border[i] && physics.slit[i] == SlitSide::None && !moved[i])
+            .min_by(|&a, &b| {
+                let da = (physics.uv[a][0] - pad[0]).powi(2) + (physics.uv[a][1] - pad[1]).powi(2);
+                let db = (physics.uv[b][0] - pad[0]).powi(2) + (physics.uv[b][1] - pad[1]).powi(2);
+                da.total_cmp(&db)
+            });
+        if let Some(i) = nearest {
+            let [u, v] = physics.uv[i];
+            if (u - pad[0]).abs() <= 0.5 * du && (v - pad[1]).abs() <= 0.5 * dv {
+                physics.uv[i] = pad;
+                physics.pos[i] = shape.lift(pad[0], pad[1], SlitSide::None);
+                moved[i] = true;
+            }
+        }
+    }
     let n = f64::from(shape.render_subdivision);
     let render = grid_mesh(shape, du / n, dv / n, true, 1.0);
     let binding = render

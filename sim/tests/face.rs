@@ -243,9 +243,6 @@ fn stiffer_silicone_gives_smaller_displacements() {
     let dir = std::env::temp_dir().join(format!("facetwin-stiff-{}", std::process::id()));
     let displacement = |young: f64| {
         let mut d = facetwin_mjcf::Description::embedded();
-        // The effective-metric solve needs the skin's mass to grow with its stiffness (see
-        // mjcf/README.md); equilibria do not depend on it.
-        d.sim.skin_mass_scale *= young / d.silicone.young_pa;
         d.silicone.young_pa = young;
         // A compliant linkage, so that the skin's stiffness shows in how far the anchors get.
         d.sim.linear_kp = 1500.0;

@@ -60,7 +60,7 @@ pub struct GenConfig {
     pub depth: bool,
     pub skin: bool,
     pub settle_max_steps: usize,
-    pub settle_speed_tol: f64,
+    pub settle_disp_tol_m: f64,
     /// Each sample (of the uniform, sparse and mixture strategies) settles from the shard's
     /// settled neutral face (restored, not settled again),
     /// so its face depends on its command alone; `false` (`--sequential`): from the pose of the
@@ -273,7 +273,7 @@ pub fn run(
         bail!("--size {} px: expected 16..4096", cfg.image_size_px);
     }
     if cfg.settle_max_steps == 0
-        || !(cfg.settle_speed_tol.is_finite() && cfg.settle_speed_tol > 0.0)
+        || !(cfg.settle_disp_tol_m.is_finite() && cfg.settle_disp_tol_m > 0.0)
     {
         bail!("settle budget must be >= 1 step and the speed tolerance > 0");
     }
@@ -495,7 +495,7 @@ impl Worker<'_> {
     fn settle_opts(&self) -> SettleOptions {
         SettleOptions {
             max_steps: self.cfg.settle_max_steps,
-            speed_tol: self.cfg.settle_speed_tol,
+            disp_tol_m: self.cfg.settle_disp_tol_m,
         }
     }
 

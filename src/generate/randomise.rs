@@ -183,14 +183,15 @@ pub fn draw_look(cfg: &RandomiseConfig, rng: &mut ChaCha8Rng) -> SampleLook {
     l
 }
 
-/// The model instance of one shard: silicone stiffness (scaled with the skin's mass scale, which
-/// keeps the membrane solve conditioned) and anchor pads moved on the skin.
+/// The model instance of one shard: silicone stiffness and anchor pads moved on the skin, each
+/// pad on its own (the `_r` anchors are written out first, so a randomised robot is asymmetric as
+/// real ones are).
 pub fn draw_variant(
     cfg: &RandomiseConfig,
     base: &Description,
     rng: &mut ChaCha8Rng,
 ) -> (Description, BTreeMap<String, f64>) {
-    let mut d = base.clone();
+    let mut d = base.with_explicit_anchors();
     let mut p = BTreeMap::new();
     let stiff = rng.random_range(0.7..1.4);
     let offsets: Vec<[f64; 2]> = d
@@ -200,7 +201,6 @@ pub fn draw_variant(
         .collect();
     if cfg.stiffness {
         d.silicone.young_pa *= stiff;
-        d.sim.skin_mass_scale *= stiff;
         p.insert("silicone_young_scale".to_string(), stiff);
     }
     if cfg.anchors {

@@ -256,6 +256,12 @@ impl<B: FaceBus> Safe<B> {
     pub fn take_events(&mut self) -> Vec<SafetyEvent> {
         std::mem::take(&mut self.events)
     }
+    /// Feeds the watchdog: the host is alive and deliberately holding the face where it is (e.g.
+    /// while a camera takes a picture). A host that stops calling anything is still caught.
+    pub fn keep_alive(&mut self) {
+        self.quiet_since_secs = self.quiet_since_secs.max(self.inner.time_secs());
+    }
+
     /// Indices of the actuators held after a stall (cleared when commanded again).
     pub fn stalled(&self) -> Vec<usize> {
         (0..self.follow.len())
@@ -457,6 +463,36 @@ impl<B: FaceBus> Safe<B> {
             };
             // The safe state may be unreachable (port gone): then the device watchdog stops it.
             let _ = self.emergency_stop(&reason);
+        }
+    }
+
+    /// Steps until every actuator is at rest *on its goal* (within the stall tolerance), or until
+    /// a stall was reported, or `timeout_secs` of bus time passed. Returns whether all arrived.
+    /// Unlike [`crate::bus::run_until_settled`], an actuator that stopped short of its goal (jammed,
+    /// against a stop) is not taken as settled: the wait lasts until the stall detection decides.
+    pub fn run_until_arrived(&mut self, dt_secs: f64, timeout_secs: f64) -> Result<bool> {
+        let t0 = self.time_secs();
+        let stall = self.cfg.stall.unwrap_or_default();
+        loop {
+            self.step(dt_secs)?;
+            if self.follow.iter().any(|f| f.stalled) {
+                return Ok(false);
+            }
+            let state = self.inner.state();
+            let cal = self.inner.calibration();
+            let on_goal = state.actuators.iter().all(|a| {
+                let span = cal
+                    .range_steps(a.index)
+                    .map_or(1.0, |(lo, hi)| f64::from(hi) - f64::from(lo));
+                (f64::from(a.goal_steps) - f64::from(a.position_steps)).abs()
+                    <= stall.tolerance_normalised * span
+            });
+            if !state.any_moving() && on_goal {
+                return Ok(true);
+            }
+            if self.time_secs() - t0 >= timeout_secs {
+                return Ok(false);
+            }
         }
     }
 

@@ -317,6 +317,13 @@ impl<P: Port> SerialBus<P> {
         self.init()
     }
 
+    /// Initialises again on the same port, without reopening it: clears a tripped bus watchdog
+    /// (after [`TwinError::BusWatchdog`]) and re-arms it, rewrites and verifies the limits. Goals
+    /// become the present positions: the robot holds where it is.
+    pub fn reinit(&mut self) -> Result<()> {
+        self.init()
+    }
+
     /// Replaces the port (e.g. a new pipe to a restarted emulator) and initialises again.
     pub fn reconnect_with(&mut self, port: P) -> Result<()> {
         self.port = port;

@@ -209,4 +209,30 @@ proptest! {
             }
         }
     }
+
+    /// Arbitrary received cycle-read bytes and ticks (any u16, not only < 32768): decoding and the
+    /// tick unwrapping never panic, also in a debug build with overflow checks, and the unwrapped
+    /// step is always below one wrap.
+    #[test]
+    fn received_cycle_bytes_never_panic(
+        block in proptest::collection::vec(any::<u8>(), 0..24),
+        last in any::<u16>(),
+        tick in any::<u16>(),
+    ) {
+        let r = facetwin_twin::serial_bus::CycleRecord::parse(&block);
+        if block.len() >= 16 {
+            prop_assert_eq!(r.tick_ms, u16::from_le_bytes([block[0], block[1]]));
+        }
+        let d = facetwin_twin::serial_bus::tick_delta_ms(last, tick);
+        prop_assert!(d < 32768);
+        prop_assert_eq!(d, (u64::from(tick % 32768) + 32768 - u64::from(last % 32768)) % 32768);
+    }
+}
+
+#[test]
+fn tick_at_or_above_32768_unwraps_without_overflow() {
+    use facetwin_twin::serial_bus::tick_delta_ms;
+    assert_eq!(tick_delta_ms(32767, 0), 1);
+    assert_eq!(tick_delta_ms(40000, 40005), 5);
+    assert_eq!(tick_delta_ms(u16::MAX, 0), 1);
 }

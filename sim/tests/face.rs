@@ -73,13 +73,8 @@ fn every_facial_actuator_moves_its_region_and_not_the_far_side() {
             .iter()
             .map(|&i| dist(moved[i], rest[i]))
             .fold(0.0, f64::max);
-        // Known defect (issue note): the chin linkages sit between the jaw keys, which hold the
-        // chin skin; they move their landmarks by well under 2 mm. Checked for motion only.
-        let min_m = if matches!(spec.name, "chin_raise" | "lip_press") {
-            0.0002
-        } else {
-            0.002
-        };
+        // Every facial actuator, no exemptions: at full command its region moves >= 2 mm.
+        let min_m = 0.002;
         assert!(
             near >= min_m,
             "{}: region moved only {:.2} mm",

@@ -1,0 +1,197 @@
+//! Regression tests of the skin's physics: what makes the twin a credible silicone face rather
+//! than a model that happens to settle. Each test names the defect it guards against.
+//!
+//! - the skin hangs under gravity by what it weighs, not by an inflated conditioning mass;
+//! - a command has one equilibrium: the face it settles to does not depend on the pose before;
+//! - a gripped skin vertex goes where its linkage puts it.
+
+use std::path::{Path, PathBuf};
+
+use facetwin_mjcf::actuators::{ACTUATORS, FACIAL_COUNT, neutral_command};
+use facetwin_sim::{FaceSim, SettleOptions};
+use rand::{Rng, SeedableRng};
+
+fn generated_dir() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(
+            || PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+            PathBuf::from,
+        )
+        .join("../mjcf/generated")
+}
+
+fn model_path() -> PathBuf {
+    generated_dir().join("pengrui.xml")
+}
+
+/// A copy of the generated model with its XML edited by `edit`, in a fresh temporary folder
+/// (the landmark file and texture are copied beside it).
+fn edited_model(tag: &str, edit: impl Fn(&str) -> String) -> (PathBuf, PathBuf) {
+    let dir = std::env::temp_dir().join(format!("facetwin-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    for entry in std::fs::read_dir(generated_dir()).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), dir.join(entry.file_name())).unwrap();
+    }
+    let xml = dir.join("pengrui.xml");
+    let text = std::fs::read_to_string(&xml).unwrap();
+    let edited = edit(&text);
+    assert_ne!(edited, text, "the edit changed nothing");
+    std::fs::write(&xml, edited).unwrap();
+    (dir, xml)
+}
+
+fn settle(sim: &mut FaceSim) {
+    let r = sim
+        .settle(&SettleOptions::default())
+        .expect("no divergence");
+    assert!(r.settled, "did not converge: {r:?}");
+}
+
+fn worst_vertex_distance_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt())
+        .fold(0.0, f64::max)
+}
+
+fn random_facial_command(rng: &mut impl Rng) -> [f64; 32] {
+    let mut a = neutral_command();
+    for x in a.iter_mut().take(FACIAL_COUNT) {
+        *x = rng.random();
+    }
+    a
+}
+
+#[test]
+fn skin_sags_by_its_true_weight_only() {
+    let neutral_face = |xml: &Path| {
+        let mut sim = FaceSim::load(xml).unwrap();
+        settle(&mut sim);
+        sim.skin_vertices()
+    };
+    let with_gravity = neutral_face(&model_path());
+    let (dir, xml) = edited_model("nogravity", |t| {
+        t.replace("gravity=\"0 0 -9.81\"", "gravity=\"0 0 0\"")
+    });
+    let without = neutral_face(&xml);
+    let _ = std::fs::remove_dir_all(&dir);
+    let sag = worst_vertex_distance_m(&with_gravity, &without);
+    // 3 mm silicone on soft tissue sags well under a millimetre; the x300 conditioning mass of
+    // an earlier model made it hang by 18.6 mm at the worst vertex.
+    assert!(sag <= 0.0005, "gravity moves the neutral face by {:.3} mm", sag * 1e3);
+}
+
+#[test]
+fn settled_face_does_not_depend_on_the_pose_before() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    settle(&mut sim);
+    let neutral = sim.save_state();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2026);
+    let mut worst = Vec::new();
+    for k in 0..50 {
+        let a = random_facial_command(&mut rng);
+        let before = random_facial_command(&mut rng);
+        sim.restore_state(&neutral).unwrap();
+        sim.set_command(&a).unwrap();
+        settle(&mut sim);
+        let from_neutral = sim.skin_vertices();
+        sim.restore_state(&neutral).unwrap();
+        sim.set_command(&before).unwrap();
+        settle(&mut sim);
+        sim.set_command(&a).unwrap();
+        let r = sim.settle(&SettleOptions::default()).unwrap();
+        assert!(r.settled, "command {k} after another did not converge: {r:?}");
+        worst.push(worst_vertex_distance_m(&from_neutral, &sim.skin_vertices()));
+    }
+    worst.sort_by(f64::total_cmp);
+    let p90 = worst[(worst.len() * 9) / 10 - 1];
+    assert!(
+        p90 <= 0.0002,
+        "the same command lands {:.3} mm apart (p90 worst vertex; max {:.3} mm) depending on the pose before",
+        p90 * 1e3,
+        worst[worst.len() - 1] * 1e3
+    );
+}
+
+#[test]
+fn gripped_skin_vertex_follows_its_linkage_at_full_command() {
+    let xml = std::fs::read_to_string(model_path()).unwrap();
+    // `<connect name="grip_<actuator>" body1="skin_<i>" body2="link_<actuator>" .../>`
+    let grips: Vec<(String, String, String)> = xml
+        .lines()
+        .filter_map(|l| {
+            let l = l.trim();
+            let rest = l.strip_prefix("<connect name=\"grip_")?;
+            let attr = |key: &str| {
+                let start = l.find(&format!("{key}=\""))? + key.len() + 2;
+                let end = start + l[start..].find('"')?;
+                Some(l[start..end].to_string())
+            };
+            let name = rest.split('"').next()?.to_string();
+            Some((name, attr("body1")?, attr("body2")?))
+        })
+        .collect();
+    assert_eq!(grips.len(), FACIAL_COUNT - 1, "one grip per linkage (jaw_open is a hinge)");
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    settle(&mut sim);
+    let neutral = sim.save_state();
+    for (actuator, vertex_body, link_body) in &grips {
+        let spec = ACTUATORS.iter().find(|a| a.name == actuator).unwrap();
+        let mut a = neutral_command();
+        a[spec.index] = 1.0;
+        sim.restore_state(&neutral).unwrap();
+        sim.set_command(&a).unwrap();
+        settle(&mut sim);
+        let v = sim.body_position(vertex_body).unwrap();
+        let l = sim.body_position(link_body).unwrap();
+        let lag = worst_vertex_distance_m(&[v], &[l]);
+        assert!(
+            lag <= 0.0005,
+            "{actuator}: the gripped vertex lags its linkage by {:.3} mm",
+            lag * 1e3
+        );
+    }
+}
+
+#[test]
+fn a_membrane_without_soft_tissue_is_detected_as_history_dependent() {
+    // The guard above must be able to fail: the same model with the soft-tissue springs removed
+    // (a bare stretch-only membrane, the earlier model's physics) settles the same command to
+    // different faces depending on the pose before.
+    let (dir, xml) = edited_model("notissue", |t| {
+        let start = t.find("<joint stiffness=\"").unwrap();
+        let end = start + t[start..].find("armature").unwrap();
+        format!("{}<joint {}", &t[..start], &t[end..])
+    });
+    let mut sim = FaceSim::load(&xml).unwrap();
+    let opts = SettleOptions {
+        max_steps: 1500,
+        ..SettleOptions::default()
+    };
+    let _ = sim.settle(&opts).unwrap();
+    let neutral = sim.save_state();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut worst = 0.0f64;
+    for _ in 0..6 {
+        let a = random_facial_command(&mut rng);
+        let before = random_facial_command(&mut rng);
+        sim.restore_state(&neutral).unwrap();
+        sim.set_command(&a).unwrap();
+        let _ = sim.settle(&opts).unwrap();
+        let from_neutral = sim.skin_vertices();
+        sim.restore_state(&neutral).unwrap();
+        sim.set_command(&before).unwrap();
+        let _ = sim.settle(&opts).unwrap();
+        sim.set_command(&a).unwrap();
+        let _ = sim.settle(&opts).unwrap();
+        worst = worst.max(worst_vertex_distance_m(&from_neutral, &sim.skin_vertices()));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        worst > 0.001,
+        "without soft tissue the worst history difference is only {:.3} mm",
+        worst * 1e3
+    );
+}

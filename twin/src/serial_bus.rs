@@ -21,8 +21,10 @@
 //!   connect and whenever the calibration changes, and verified by reading them back; the nodes
 //!   themselves then refuse goals outside the calibrated range. (They are EEPROM registers, writable
 //!   only with torque off: changing the calibration turns torque off for the two writes.)
-//! - the nodes' Bus Watchdog (98, unit 20 ms) is armed ([`SerialBusConfig::bus_watchdog`]): a host
-//!   that dies or hangs stops the motors after that time. After a silence longer than it, the next
+//! - the nodes' Bus Watchdog (98, unit 20 ms) is armed ([`SerialBusConfig::bus_watchdog`]) with
+//!   the first control cycle: a host that dies or hangs stops the motors after that time. (Between
+//!   connect and the first cycle the goals are the present positions, so nothing moves; arming
+//!   late lets a program load its models after opening the bus.) After a silence longer than it, the next
 //!   cycle reads the register back and reports [`TwinError::BusWatchdog`] if a node stopped;
 //!   [`SerialBus::reconnect`] clears it.
 //! - dropping the bus brings the robot to the safe state (hold) before the port closes.
@@ -135,6 +137,7 @@ pub struct SerialBus<P: Port> {
     tick_ms: u64,
     last_tick: Option<u16>,
     last_send: Option<Instant>,
+    watchdog_armed: bool,
     stats: SerialStats,
 }
 
@@ -184,6 +187,7 @@ impl<P: Port> SerialBus<P> {
             tick_ms: 0,
             last_tick: None,
             last_send: None,
+            watchdog_armed: false,
             stats: SerialStats::default(),
         };
         bus.init()?;
@@ -222,7 +226,7 @@ impl<P: Port> SerialBus<P> {
         self.write_limits(&limits)?;
         self.sync_write_u8(ct::TORQUE_ENABLE, 1)?;
         self.send_goals_now()?;
-        self.sync_write_u8(ct::BUS_WATCHDOG, self.cfg.bus_watchdog_register())?;
+        self.watchdog_armed = false; // armed by the first cycle
         self.read_block_with_retries(false)?;
         self.last_tick = None;
         self.update_state();
@@ -288,6 +292,11 @@ impl<P: Port> SerialBus<P> {
         let Some(limit) = self.cfg.bus_watchdog else {
             return Ok(());
         };
+        if !self.watchdog_armed {
+            self.sync_write_u8(ct::BUS_WATCHDOG, self.cfg.bus_watchdog_register())?;
+            self.watchdog_armed = true;
+            return Ok(());
+        }
         let timeout_ms = u64::from(self.cfg.bus_watchdog_register()) * ct::BUS_WATCHDOG_UNIT_MS;
         let silent = self
             .last_send
@@ -588,6 +597,9 @@ impl<P: Port> SerialBus<P> {
             self.write_field(id, ct::PROFILE_ACCELERATION, &d)?;
             self.write_field(id, ct::TORQUE_ENABLE, &[1])?;
             self.write_field(id, ct::GOAL_POSITION, &self.goals[k].to_le_bytes())?;
+            if !self.watchdog_armed {
+                return Ok(());
+            }
             return self.write_field(id, ct::BUS_WATCHDOG, &[self.cfg.bus_watchdog_register()]);
         }
         self.write_field(id, ct::TORQUE_ENABLE, &[1])

@@ -223,6 +223,10 @@ fn bus_watchdog_stops_the_motors_when_the_host_goes_silent() {
     // Initialising again clears it, and after the reset the robot is driveable again.
     safe.inner_mut().reinit().unwrap();
     safe.reset_emergency_stop();
+    safe.command(&Command::single(pitch, 0.2).unwrap()).unwrap();
+    assert!(run_until_settled(&mut safe, DT, 3.0).unwrap());
+    assert!((safe.state().actuators[pitch].normalised - 0.2).abs() < 2e-3);
+    // Re-armed by the first cycle after it.
     let (snap, _) = wait_device(&emu, Duration::from_secs(1), |s| {
         s.nodes.iter().all(|n| n.bus_watchdog == 5)
     });
@@ -230,9 +234,6 @@ fn bus_watchdog_stops_the_motors_when_the_host_goes_silent() {
         snap.nodes.iter().all(|n| n.bus_watchdog == 5),
         "re-armed at 5 x 20 ms"
     );
-    safe.command(&Command::single(pitch, 0.2).unwrap()).unwrap();
-    assert!(run_until_settled(&mut safe, DT, 3.0).unwrap());
-    assert!((safe.state().actuators[pitch].normalised - 0.2).abs() < 2e-3);
 }
 
 /// `kill -9` in process: the host vanishes without `Drop` (its port stays open, nothing more is

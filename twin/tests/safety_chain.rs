@@ -528,3 +528,26 @@ fn safe_refuses_a_calibration_beyond_the_rated_range() {
     assert!(e.to_string().contains("jaw_open"), "{e}");
     assert_eq!(safe.calibration(), &Calibration::nominal());
 }
+
+/// The port going away mid-move latches the emergency stop at once (no N-cycle grace).
+#[test]
+fn lost_port_latches_at_once() {
+    let (bus, emu) = rig_with(common::actuators(), EmulatorClock::Lockstep, lockstep(500));
+    let mut safe = Safe::new(bus, SafetyConfig::default()).unwrap();
+    safe.command(&Command::named(&[("neck_pitch", 1.0)]).unwrap())
+        .unwrap();
+    safe.step(DT).unwrap();
+    emu.faults().die_after_replies = Some(5);
+    assert!(matches!(safe.step(DT), Err(TwinError::PortGone { .. })));
+    let reason = safe
+        .emergency_stopped()
+        .expect("latched at the first lost-port error");
+    assert!(reason.contains("is gone"), "{reason}");
+    assert!(matches!(
+        safe.events(),
+        [
+            SafetyEvent::BusFault { consecutive: 1, .. },
+            SafetyEvent::EmergencyStop { .. }
+        ]
+    ));
+}

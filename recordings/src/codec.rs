@@ -125,6 +125,7 @@ fn status_to_pb(s: SampleStatus) -> i32 {
         SampleStatus::Ok => pb::STATUS_OK,
         SampleStatus::Diverged => pb::STATUS_DIVERGED,
         SampleStatus::NotSettled => pb::STATUS_NOT_SETTLED,
+        SampleStatus::Safety => pb::STATUS_SAFETY,
     }
 }
 
@@ -133,6 +134,7 @@ fn status_from_pb(v: i32) -> Option<SampleStatus> {
         pb::STATUS_OK => Some(SampleStatus::Ok),
         pb::STATUS_DIVERGED => Some(SampleStatus::Diverged),
         pb::STATUS_NOT_SETTLED => Some(SampleStatus::NotSettled),
+        pb::STATUS_SAFETY => Some(SampleStatus::Safety),
         _ => None,
     }
 }
@@ -205,6 +207,7 @@ pub fn sample_message(s: &Sample) -> pb::Sample {
         has_image: !s.image.is_empty(),
         has_depth: s.depth_m.is_some(),
         has_skin: s.skin_vertices_m.is_some(),
+        safety_events: s.safety_events.clone(),
     }
 }
 
@@ -409,6 +412,7 @@ pub fn decode_sample_message(path: &Path, data: &[u8]) -> Result<SampleMeta> {
         skin_vertices_m: None,
         depth_m: None,
         randomisation: m.randomisation,
+        safety_events: m.safety_events,
         model_hash: m.model_hash,
     };
     Ok(SampleMeta {

@@ -277,7 +277,7 @@ pub fn export_safetensors(
         "config_hash": m.config_hash,
         "seed": m.seed.to_string(),
         "filter": filter_name(&opts.filter),
-        "status_codes": "0=ok,1=diverged,2=not_settled",
+        "status_codes": "0=ok,1=diverged,2=not_settled,3=safety",
         "images": images,
         "actuators": ACTUATORS.iter().map(|x| x.name).collect::<Vec<_>>().join(","),
         "tensors": sorted_json(&descriptions).to_string(),

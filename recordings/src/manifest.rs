@@ -48,6 +48,8 @@ pub struct StatusCounts {
     pub ok: u64,
     pub diverged: u64,
     pub not_settled: u64,
+    #[serde(default)]
+    pub safety: u64,
 }
 
 impl StatusCounts {
@@ -60,6 +62,7 @@ impl StatusCounts {
             SampleStatus::Ok => self.ok,
             SampleStatus::Diverged => self.diverged,
             SampleStatus::NotSettled => self.not_settled,
+            SampleStatus::Safety => self.safety,
         }
     }
 
@@ -68,17 +71,19 @@ impl StatusCounts {
             SampleStatus::Ok => &mut self.ok,
             SampleStatus::Diverged => &mut self.diverged,
             SampleStatus::NotSettled => &mut self.not_settled,
+            SampleStatus::Safety => &mut self.safety,
         }
     }
 
     pub fn total(&self) -> u64 {
-        self.ok + self.diverged + self.not_settled
+        self.ok + self.diverged + self.not_settled + self.safety
     }
 
     pub fn merge(&mut self, other: &StatusCounts) {
         self.ok += other.ok;
         self.diverged += other.diverged;
         self.not_settled += other.not_settled;
+        self.safety += other.safety;
     }
 }
 

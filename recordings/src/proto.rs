@@ -263,7 +263,7 @@ pub mod foxglove {
 /// }
 ///
 /// message Sample {
-///   enum Status { STATUS_UNSPECIFIED = 0; STATUS_OK = 1; STATUS_DIVERGED = 2; STATUS_NOT_SETTLED = 3; }
+///   enum Status { STATUS_UNSPECIFIED = 0; STATUS_OK = 1; STATUS_DIVERGED = 2; STATUS_NOT_SETTLED = 3; STATUS_SAFETY = 4; }
 ///   uint64 seed = 1;
 ///   uint64 index = 2;
 ///   uint64 time_ns = 3;                  // = MCAP log_time of all the sample's messages
@@ -285,6 +285,7 @@ pub mod foxglove {
 ///   bool has_image = 19;                 // a /camera/image message follows
 ///   bool has_depth = 20;                 // a /camera/depth message follows
 ///   bool has_skin = 21;                  // a /face/skin message follows
+///   repeated string safety_events = 22;  // what the safety layer did (status SAFETY)
 /// }
 /// ```
 ///
@@ -303,6 +304,7 @@ pub mod facetwin {
     pub const STATUS_OK: i32 = 1;
     pub const STATUS_DIVERGED: i32 = 2;
     pub const STATUS_NOT_SETTLED: i32 = 3;
+    pub const STATUS_SAFETY: i32 = 4;
 
     /// `facetwin.CameraIntrinsics`.
     #[derive(Clone, Copy, PartialEq, prost::Message)]
@@ -366,6 +368,8 @@ pub mod facetwin {
         pub has_depth: bool,
         #[prost(bool, tag = "21")]
         pub has_skin: bool,
+        #[prost(string, repeated, tag = "22")]
+        pub safety_events: Vec<String>,
     }
 
     /// How a field appears in the descriptor: name, number, repeated?, type, type name.
@@ -419,6 +423,7 @@ pub mod facetwin {
         ("has_image", 19, false, Type::Bool, ""),
         ("has_depth", 20, false, Type::Bool, ""),
         ("has_skin", 21, false, Type::Bool, ""),
+        ("safety_events", 22, true, Type::String, ""),
     ];
 
     const CAMERA_FIELDS: &[FieldSpec] = &[
@@ -482,6 +487,7 @@ pub mod facetwin {
                 "STATUS_OK",
                 "STATUS_DIVERGED",
                 "STATUS_NOT_SETTLED",
+                "STATUS_SAFETY",
             ]
             .iter()
             .zip(0..)

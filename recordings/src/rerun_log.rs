@@ -364,6 +364,7 @@ impl RerunLogger {
             SampleStatus::Ok => (rerun::TextLogLevel::INFO, 0.0),
             SampleStatus::NotSettled => (rerun::TextLogLevel::WARN, 1.0),
             SampleStatus::Diverged => (rerun::TextLogLevel::ERROR, 2.0),
+            SampleStatus::Safety => (rerun::TextLogLevel::ERROR, 3.0),
         };
         let text = format!(
             "sample {idx}: {} (seed {}, {} settle steps, max speed {:.3e} SI/s, model {})",

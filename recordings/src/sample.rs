@@ -18,13 +18,17 @@ pub enum SampleStatus {
     Diverged,
     /// Did not settle within the step budget; observations are of the last (moving) state.
     NotSettled,
+    /// The safety layer acted during the sample (watchdog, stall, bus fault, emergency stop):
+    /// the face may not show the command; `safety_events` says what happened.
+    Safety,
 }
 
 impl SampleStatus {
-    pub const ALL: [SampleStatus; 3] = [
+    pub const ALL: [SampleStatus; 4] = [
         SampleStatus::Ok,
         SampleStatus::Diverged,
         SampleStatus::NotSettled,
+        SampleStatus::Safety,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -32,6 +36,7 @@ impl SampleStatus {
             SampleStatus::Ok => "ok",
             SampleStatus::Diverged => "diverged",
             SampleStatus::NotSettled => "not_settled",
+            SampleStatus::Safety => "safety",
         }
     }
 
@@ -90,15 +95,20 @@ pub struct Sample {
     pub randomisation: BTreeMap<String, f64>,
     /// SHA-256 (hex) of the MJCF model instance that produced the sample.
     pub model_hash: String,
+    /// What the safety layer did during the sample, one line per event (empty unless the status
+    /// is `safety`).
+    #[serde(default)]
+    pub safety_events: Vec<String>,
 }
 
 impl SampleStatus {
-    /// One-byte code used in exports: 0 ok, 1 diverged, 2 not settled.
+    /// One-byte code used in exports: 0 ok, 1 diverged, 2 not settled, 3 safety.
     pub fn code(self) -> u8 {
         match self {
             SampleStatus::Ok => 0,
             SampleStatus::Diverged => 1,
             SampleStatus::NotSettled => 2,
+            SampleStatus::Safety => 3,
         }
     }
 }

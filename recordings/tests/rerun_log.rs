@@ -122,6 +122,7 @@ fn sample(index: u64, status: SampleStatus) -> Sample {
             1.0 + 0.1 * index as f64,
         )]),
         model_hash: "ab".repeat(32),
+        safety_events: vec![],
     }
 }
 

@@ -30,6 +30,11 @@ fn round_trip_with_and_without_depth_and_skin() {
         for (g, w) in got.iter().zip(&want) {
             assert_eq!(g, w, "sample {} (depth {depth}, skin {skin})", w.index);
         }
+        // Safety samples keep what the safety layer did.
+        assert!(
+            got.iter()
+                .any(|s| s.status == SampleStatus::Safety && s.safety_events.len() == 1)
+        );
         // Diverged samples have no image, and still round-trip.
         assert!(
             got.iter()
@@ -67,7 +72,7 @@ fn status_filter_and_metadata_only_reader() {
         assert_eq!(m.sample, w);
     }
     let not_ok = ds
-        .metadata(StatusFilter::parse("diverged,not_settled").unwrap())
+        .metadata(StatusFilter::parse("diverged,not_settled,safety").unwrap())
         .count();
     assert_eq!(not_ok, 30 - want.len());
 }

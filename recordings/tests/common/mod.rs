@@ -39,6 +39,7 @@ pub fn sample(index: u64, with_depth: bool, with_skin: bool) -> Sample {
     let status = match index % 7 {
         3 => SampleStatus::Diverged,
         5 => SampleStatus::NotSettled,
+        6 => SampleStatus::Safety,
         _ => SampleStatus::Ok,
     };
     let (w, h) = (8u32, 6u32);
@@ -91,6 +92,11 @@ pub fn sample(index: u64, with_depth: bool, with_skin: bool) -> Sample {
         depth_m: with_depth.then(|| (0..w * h).map(|_| r.range(0.3, 0.6) as f32).collect()),
         randomisation,
         model_hash: MODEL_HASH.to_string(),
+        safety_events: if status == SampleStatus::Safety {
+            vec![format!("stall at {index}.000 s: neck_yaw stuck")]
+        } else {
+            vec![]
+        },
     }
 }
 

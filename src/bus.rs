@@ -11,7 +11,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, Result, bail};
 use facetwin_mjcf::actuators::{ACTUATORS, actuator_by_name};
 use facetwin_sim::FaceSim;
-use facetwin_twin::emulator::Emulator;
+use facetwin_twin::emulator::{
+    DeviceEvent, DeviceSnapshot, Emulator, EmulatorStats, FaultPlan, VirtualActuators,
+};
 use facetwin_twin::port::FdPort;
 use facetwin_twin::{
     CalibrationConfig, EmulatorClock, FaceBus, KinematicActuators, MockBus, Safe, SafetyConfig,
@@ -153,11 +155,111 @@ pub fn run_calibrate(
     Ok(())
 }
 
+/// Faults `facetwin emulate` injects, for tests of the host's safety chain. They start after
+/// `--fault-after-replies` replies (0: from the start), e.g. mid-move.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct EmulatorFaults {
+    /// Arm the faults below after this many replies.
+    #[arg(long, default_value_t = 0)]
+    pub fault_after_replies: u64,
+    /// The link drops: the device closes its end of the line.
+    #[arg(long)]
+    pub fault_drop_link: bool,
+    /// Line garbage instead of every reply.
+    #[arg(long)]
+    pub fault_garbage: bool,
+    /// This node raises a hardware error (overheating): its status packets carry the alert bit.
+    #[arg(long, value_name = "ID")]
+    pub fault_alert: Option<u8>,
+    /// This node's actuator jams where it is (the node still answers).
+    #[arg(long, value_name = "ID")]
+    pub fault_stall: Option<u8>,
+    /// This node stops answering.
+    #[arg(long, value_name = "ID")]
+    pub fault_silent: Option<u8>,
+}
+
+impl EmulatorFaults {
+    /// The fault plan these options describe (empty if none).
+    pub fn plan(&self) -> FaultPlan {
+        let faults = FaultPlan {
+            die_after_replies: self.fault_drop_link.then_some(1),
+            garbage_instead_of_replies: self.fault_garbage,
+            hardware_error: self.fault_alert.map(|id| (id, 0x04)).into_iter().collect(),
+            stalled: self.fault_stall.into_iter().collect(),
+            silent: self.fault_silent.into_iter().collect(),
+            ..FaultPlan::default()
+        };
+        if self.fault_after_replies == 0 {
+            faults
+        } else {
+            FaultPlan {
+                after_replies: Some((self.fault_after_replies, Box::new(faults))),
+                ..FaultPlan::default()
+            }
+        }
+    }
+}
+
+/// Prints what the device does by itself (bus watchdog trips, then when every node is at rest
+/// again) as it happens, until `stop`.
+fn print_device_events(snapshot: Arc<std::sync::Mutex<DeviceSnapshot>>, stop: Arc<AtomicBool>) {
+    use std::io::Write;
+    let mut printed = 0;
+    let mut waiting_for_rest = false;
+    while !stop.load(Ordering::SeqCst) {
+        let (events, time_secs, at_rest) = {
+            let s = snapshot.lock().unwrap_or_else(|p| p.into_inner());
+            (s.events.clone(), s.time_secs, s.at_rest())
+        };
+        let mut out = std::io::stdout();
+        for e in events.iter().skip(printed) {
+            let DeviceEvent::BusWatchdog {
+                id,
+                at_secs,
+                silent_secs,
+                hold_steps,
+            } = e;
+            let _ = writeln!(
+                out,
+                "bus watchdog: id {id} stopped at {at_secs:.3} s (no instruction for {silent_secs:.3} s), holding at {hold_steps} steps"
+            );
+            waiting_for_rest = true;
+        }
+        printed = events.len();
+        if waiting_for_rest && at_rest {
+            let _ = writeln!(out, "bus watchdog: all nodes at rest at {time_secs:.3} s");
+            waiting_for_rest = false;
+        }
+        let _ = out.flush();
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+}
+
+/// Serves `emu` with `plan` until `stop` (or the device is gone), printing its device events.
+fn serve_emulator<A: VirtualActuators>(
+    mut emu: Emulator<FdPort, A>,
+    plan: FaultPlan,
+    stop: &AtomicBool,
+) -> Result<EmulatorStats> {
+    *emu.faults().lock().unwrap_or_else(|p| p.into_inner()) = plan;
+    let done = Arc::new(AtomicBool::new(false));
+    let (snap, d) = (emu.snapshot(), done.clone());
+    let printer = std::thread::spawn(move || print_device_events(snap, d));
+    let stats = emu.run_until(stop);
+    // Let the printer show what happened last (a trip right before the end), then stop it.
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    done.store(true, Ordering::SeqCst);
+    let _ = printer.join();
+    Ok(stats?)
+}
+
 /// `facetwin emulate`: the device side of the bus on a pseudo-terminal until Ctrl-C (or `for_secs`).
 pub fn run_emulate(
     sim: Option<FaceSim>,
     clock: EmulatorClock,
     for_secs: Option<f64>,
+    faults: &EmulatorFaults,
 ) -> Result<()> {
     let (master, path) = FdPort::open_pty().context("cannot open a pseudo-terminal")?;
     let stop = Arc::new(AtomicBool::new(false));
@@ -195,14 +297,22 @@ pub fn run_emulate(
         path.display()
     );
     let _ = out.flush();
+    let plan = faults.plan();
     let stats = match sim {
-        Some(sim) => Emulator::new(master, TwinActuators::new(sim)?, clock).run_until(&stop)?,
-        None => Emulator::new(
-            master,
-            KinematicActuators::new().with_rated_hard_stops(),
-            clock,
-        )
-        .run_until(&stop)?,
+        Some(sim) => serve_emulator(
+            Emulator::new(master, TwinActuators::new(sim)?, clock),
+            plan,
+            &stop,
+        )?,
+        None => serve_emulator(
+            Emulator::new(
+                master,
+                KinematicActuators::new().with_rated_hard_stops(),
+                clock,
+            ),
+            plan,
+            &stop,
+        )?,
     };
     let _ = writeln!(
         out,

@@ -13,7 +13,7 @@ use crate::DatasetCmd;
 fn filter(s: Option<&str>) -> Result<StatusFilter> {
     match s {
         None => Ok(StatusFilter::All),
-        Some(s) => StatusFilter::parse(s).with_context(|| format!("status filter `{s}`: expected all, or a comma-separated list of ok, diverged, not_settled")),
+        Some(s) => StatusFilter::parse(s).with_context(|| format!("status filter `{s}`: expected all, or a comma-separated list of ok, diverged, not_settled, safety")),
     }
 }
 

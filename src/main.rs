@@ -110,6 +110,8 @@ enum Cmd {
         /// Stop after this many seconds (default: until Ctrl-C).
         #[arg(long)]
         for_secs: Option<f64>,
+        #[command(flatten)]
+        faults: bus::EmulatorFaults,
     },
     /// The main job: sample commands, drive the twin, settle, observe, write a dataset of MCAP shards (+ Rerun).
     Generate(Box<GenerateArgs>),
@@ -124,7 +126,7 @@ enum Cmd {
         dataset: PathBuf,
         #[command(flatten)]
         rerun: RerunArg,
-        /// Only samples with these statuses (comma-separated: ok, diverged, not_settled).
+        /// Only samples with these statuses (comma-separated: ok, diverged, not_settled, safety).
         #[arg(long)]
         status: Option<String>,
     },
@@ -847,13 +849,14 @@ fn run() -> Result<()> {
             kinematic,
             clock,
             for_secs,
+            faults,
         } => {
             let sim = if kinematic { None } else { Some(load(&model)?) };
             let clock = match clock {
                 EmuClock::Wall => facetwin_twin::EmulatorClock::Wall,
                 EmuClock::Lockstep => facetwin_twin::EmulatorClock::Lockstep,
             };
-            bus::run_emulate(sim, clock, for_secs)?;
+            bus::run_emulate(sim, clock, for_secs, &faults)?;
         }
         Cmd::Generate(g) => run_generate(*g)?,
         Cmd::Dataset { cmd } => dataset::run(cmd)?,

@@ -8,6 +8,13 @@
 //! detector fills them later) and no depth or skin; time stamps are the bus's clock; the dataset's
 //! model hash is the SHA-256 of the bus calibration in use. The same sampler, shards, manifest,
 //! resume and verify apply, so a real collection and a synthetic one are read by the same code.
+//!
+//! Safety: a sample waits until every actuator is at rest *on its goal* (a jammed actuator is a
+//! stall, not a settled sample). A sample during which the safety layer did anything (watchdog,
+//! stall, a failed bus cycle) is stored with status `safety` and the events, never as `ok`. While
+//! the camera runs, the bus keeps cycling (paced to the wall clock), so the devices' bus watchdog
+//! only fires when this process is gone. When the emergency stop latches, the collection stops
+//! with an error that lists what happened; the unfinished shard is not recorded (resume redoes it).
 
 use std::process::{Command as Shell, Stdio};
 
@@ -15,7 +22,7 @@ use anyhow::{Context, Result, bail};
 use facetwin_mjcf::landmarks::LANDMARK_COUNT;
 use facetwin_recordings::{CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus};
 use facetwin_twin::bus::run_until_settled;
-use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig};
+use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, SafetyEvent};
 
 use super::sampler::{PURPOSE_COMMAND, PURPOSE_WAYPOINT, Strategy, draw_command, sample_rng};
 use super::{GenConfig, RunOptions};
@@ -46,6 +53,72 @@ fn capture(cmd: &str) -> Result<(Vec<u8>, &'static str)> {
         );
     };
     Ok((out.stdout, fmt))
+}
+
+/// Runs the camera command while the bus keeps cycling at `dt_secs` of wall time (holding the
+/// face where it is), so the devices' bus watchdog sees a live host.
+fn capture_holding(
+    safe: &mut Safe<Box<dyn FaceBus>>,
+    cmd: &str,
+    dt_secs: f64,
+) -> Result<(Vec<u8>, &'static str)> {
+    let c = cmd.to_owned();
+    let camera = std::thread::spawn(move || capture(&c));
+    while !camera.is_finished() {
+        safe.keep_alive();
+        step_tolerating_transients(safe, dt_secs)?;
+        std::thread::sleep(std::time::Duration::from_secs_f64(dt_secs));
+    }
+    match camera.join() {
+        Ok(r) => r,
+        Err(_) => bail!("camera command `{cmd}` panicked"),
+    }
+}
+
+/// One step; a failed cycle that did not latch the emergency stop is an event of the sample
+/// (already recorded by the safety layer), not the end of the collection.
+fn step_tolerating_transients(safe: &mut Safe<Box<dyn FaceBus>>, dt_secs: f64) -> Result<()> {
+    match safe.step(dt_secs) {
+        Err(e) if safe.emergency_stopped().is_some() => Err(stopped(safe, e)),
+        _ => Ok(()),
+    }
+}
+
+/// Waits (bounded) until every actuator is on its goal, or a stall; transient bus faults are
+/// events of the sample. Returns whether all arrived.
+fn wait_arrived(
+    safe: &mut Safe<Box<dyn FaceBus>>,
+    dt_secs: f64,
+    timeout_secs: f64,
+) -> Result<bool> {
+    let t0 = safe.time_secs();
+    let mut failures = 0u32;
+    loop {
+        let left = timeout_secs - (safe.time_secs() - t0);
+        if left <= 0.0 {
+            return Ok(false);
+        }
+        match safe.run_until_arrived(dt_secs, left) {
+            Ok(arrived) => return Ok(arrived),
+            Err(e) if safe.emergency_stopped().is_some() => return Err(stopped(safe, e)),
+            Err(e) => {
+                failures += 1;
+                if failures > 100 {
+                    return Err(anyhow::Error::new(e).context("the bus keeps failing"));
+                }
+            }
+        }
+    }
+}
+
+/// The error that ends a collection at a latched emergency stop: what happened, in order.
+fn stopped(safe: &Safe<Box<dyn FaceBus>>, e: facetwin_twin::TwinError) -> anyhow::Error {
+    let events: Vec<String> = safe.events().iter().map(SafetyEvent::to_string).collect();
+    anyhow::Error::new(e).context(format!(
+        "emergency stop: the collection stops; no sample of the unfinished shard is stored. \
+         Safety events: {}",
+        events.join("; ")
+    ))
 }
 
 /// Width and height from a PNG header (JPEG: the configured size).
@@ -112,7 +185,8 @@ pub fn run(
     let dt = 0.01;
     for k in todo {
         safe.home()?;
-        run_until_settled(&mut safe, dt, 10.0)?;
+        wait_arrived(&mut safe, dt, 10.0)?;
+        safe.take_events(); // the shard starts from here
         let mut w = manifest.shard_writer(&opts.out, k)?;
         for i in manifest.shard_range(k) {
             let (command, status) = match cfg.sampler.strategy {
@@ -129,7 +203,7 @@ pub fn run(
                     safe.command(&Command::all(&a))?;
                     let steps = (cfg.sampler.trajectory_dt_secs / dt).round().max(1.0) as usize;
                     for _ in 0..steps {
-                        safe.step(dt)?;
+                        step_tolerating_transients(&mut safe, dt)?;
                     }
                     (a, SampleStatus::Ok)
                 }
@@ -142,10 +216,10 @@ pub fn run(
                     if cfg.from_rest {
                         // The robot cannot be reset: it goes back to neutral and waits there.
                         safe.home()?;
-                        run_until_settled(&mut safe, dt, 10.0)?;
+                        wait_arrived(&mut safe, dt, 10.0)?;
                     }
                     safe.command(&Command::all(&a))?;
-                    let settled = run_until_settled(&mut safe, dt, 10.0)?;
+                    let settled = wait_arrived(&mut safe, dt, 10.0)?;
                     (
                         a,
                         if settled {
@@ -156,9 +230,20 @@ pub fn run(
                     )
                 }
             };
-            let (image, fmt) = capture(camera_cmd)?;
-            let (wpx, hpx) = png_size(&image).unwrap_or((size, size));
             let state = safe.state().clone();
+            let (image, fmt) = capture_holding(&mut safe, camera_cmd, dt)?;
+            let (wpx, hpx) = png_size(&image).unwrap_or((size, size));
+            // Anything the safety layer did since the last sample makes this one not `ok`.
+            let safety_events: Vec<String> = safe
+                .take_events()
+                .iter()
+                .map(SafetyEvent::to_string)
+                .collect();
+            let status = if safety_events.is_empty() {
+                status
+            } else {
+                SampleStatus::Safety
+            };
             let sample = Sample {
                 seed,
                 index: i,
@@ -192,6 +277,7 @@ pub fn run(
                 depth_m: None,
                 randomisation: Default::default(),
                 model_hash: model_hash.clone(),
+                safety_events,
             };
             w.write(&sample)?;
             bar.inc(1);

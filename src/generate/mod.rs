@@ -724,6 +724,7 @@ fn make_sample(
         depth_m: cfg.depth.then_some(depth),
         randomisation,
         model_hash: inst.hash.clone(),
+        safety_events: vec![],
     };
     Ok((sample, t))
 }
@@ -774,6 +775,7 @@ fn empty_sample(
         depth_m: None,
         randomisation,
         model_hash: hash.to_string(),
+        safety_events: vec![],
     }
 }
 

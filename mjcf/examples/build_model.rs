@@ -10,7 +10,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some(p) => facetwin_mjcf::Description::from_file(&PathBuf::from(p))?,
         None => facetwin_mjcf::Description::embedded(),
     };
-    let out = PathBuf::from(args.next().unwrap_or_else(|| facetwin_mjcf::GENERATED_DIR.into()));
+    let out = PathBuf::from(
+        args.next()
+            .unwrap_or_else(|| facetwin_mjcf::GENERATED_DIR.into()),
+    );
     let model = facetwin_mjcf::generate(&desc)?;
     model.write_to(&out)?;
     println!(

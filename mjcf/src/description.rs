@@ -21,17 +21,29 @@ pub const EMBEDDED_TOML: &str = include_str!("../pengrui.toml");
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FaceShape {
+    /// Half the face width at the cheekbones (zygion), the widest point of the outline.
     pub half_width_m: f64,
+    /// Top of the mask (the hairline, trichion).
     pub top_m: f64,
+    /// Bottom of the chin (gnathion).
     pub chin_m: f64,
-    /// How much narrower the face gets toward the chin (0 = none).
-    pub chin_narrowing: f64,
+    /// Height (z) of the widest point of the outline (zygion).
+    pub zygion_v_m: f64,
+    /// Half width of the forehead at the top of the mask.
+    pub forehead_half_width_m: f64,
+    /// Half width of the jaw at its angle (gonion) and the height of that angle.
+    pub jaw_half_width_m: f64,
+    pub jaw_angle_v_m: f64,
+    /// Half width of the flat of the chin, where the jaw line meets the chin's round.
+    pub chin_half_width_m: f64,
     /// Depth of the face at its centre.
     pub front_m: f64,
-    /// Centre `(|y|, z)` of the left/right eye opening.
+    /// Centre `(|y|, z)` of the left/right eyeball (the pupil at rest).
     pub eye_centre_m: [f64; 2],
-    /// Half axes `(y, z)` of an eye opening.
+    /// Half length and half height of the palpebral fissure (the eye opening in the skin).
     pub eye_half_axes_m: [f64; 2],
+    /// How far the fissure's centre lies below the pupil (the upper lid covers more of the iris).
+    pub eye_fissure_drop_m: f64,
     pub eye_socket_m: f64,
     pub brow_ridge_m: f64,
     pub nose_height_m: f64,
@@ -245,6 +257,20 @@ impl Description {
         positive("sim.skin_armature_kg", self.sim.skin_armature_kg)?;
         positive("face.physics_spacing_m", self.face.physics_spacing_m)?;
         positive("face.half_width_m", self.face.half_width_m)?;
+        positive(
+            "face.forehead_half_width_m",
+            self.face.forehead_half_width_m,
+        )?;
+        positive("face.jaw_half_width_m", self.face.jaw_half_width_m)?;
+        positive("face.chin_half_width_m", self.face.chin_half_width_m)?;
+        let f = &self.face;
+        if !(f.chin_m < f.jaw_angle_v_m && f.jaw_angle_v_m < f.zygion_v_m && f.zygion_v_m < f.top_m)
+        {
+            return Err(MjcfError::Invalid {
+                field: "face.jaw_angle_v_m".into(),
+                message: "need chin_m < jaw_angle_v_m < zygion_v_m < top_m".into(),
+            });
+        }
         positive("camera.fovy_deg", self.camera.fovy_deg)?;
         if !(0.0..0.5).contains(&self.silicone.poisson) {
             return Err(MjcfError::Invalid {
@@ -408,7 +434,11 @@ mod tests {
         let d = Description::embedded();
         assert!(d.is_mirror_symmetric());
         let mut e = d.with_explicit_anchors();
-        assert_eq!(e.all_anchors(), d.all_anchors(), "writing the mirror out changes nothing");
+        assert_eq!(
+            e.all_anchors(),
+            d.all_anchors(),
+            "writing the mirror out changes nothing"
+        );
         let r = e
             .anchors
             .iter_mut()
@@ -421,7 +451,10 @@ mod tests {
         let all = e.all_anchors();
         let l = all.iter().find(|a| a.actuator == "cheek_raise_l").unwrap();
         let r = all.iter().find(|a| a.actuator == "cheek_raise_r").unwrap();
-        assert!((r.uv_m[1] - l.uv_m[1] - 0.002).abs() < 1e-12, "{r:?} vs {l:?}");
+        assert!(
+            (r.uv_m[1] - l.uv_m[1] - 0.002).abs() < 1e-12,
+            "{r:?} vs {l:?}"
+        );
         // Survives the TOML round trip.
         let back = Description::from_toml_str(&e.to_toml().unwrap(), Path::new("x.toml")).unwrap();
         assert_eq!(back.all_anchors(), all);
@@ -437,7 +470,10 @@ mod tests {
             .unwrap();
         r.uv_m[0] = 0.03;
         let err = e.validate().unwrap_err().to_string();
-        assert!(err.contains("cheek_raise_r") && err.contains("y <= 0"), "{err}");
+        assert!(
+            err.contains("cheek_raise_r") && err.contains("y <= 0"),
+            "{err}"
+        );
     }
 
     #[test]

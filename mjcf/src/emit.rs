@@ -209,13 +209,93 @@ fn lid_mesh(az: f64, el0: f64, el1: f64, r0: f64, r1: f64) -> (Vec<[f64; 3]>, Ve
     (verts, faces)
 }
 
+/// Centre and half axes of the cranium (the hair), head frame.
+/// It lies behind the mask everywhere (its top edge included, within 1.5 mm, so no seam shows)
+/// and well behind the eyeballs: the hair on the mask itself is in the skin texture.
+const CRANIUM_POS_M: [f64; 3] = [-0.025, 0.0, 0.06];
+const CRANIUM_SIZE_M: [f64; 3] = [0.08, 0.077, 0.075];
+/// Height of the hairline at the midline (trichion).
+const HAIRLINE_V_M: f64 = 0.087;
+/// Height of the middle of the ears (from the brow to the nose base).
+const EAR_V_M: f64 = 0.004;
+/// Where the sides of the head end behind the mask (x), and how much they widen toward it.
+const HEAD_SIDES_BACK_M: f64 = -0.035;
+const HEAD_SIDES_FLARE: f64 = 1.04;
+
+fn smoothstep01(x: f64) -> f64 {
+    let t = x.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// Heights (z, above the eye centre) of the highest point of the fissure's upper margin and the
+/// lowest of its lower margin: where the lids rest at the neutral command.
+fn lid_rest_heights(s: &crate::description::FaceShape) -> (f64, f64) {
+    let ecv = s.eye_centre_m[1];
+    let ts = (0..=200).map(|i| -1.0 + 2.0 * f64::from(i) / 200.0);
+    let upper = ts
+        .clone()
+        .map(|t| s.lid_margin(t, true, 1.0)[1])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let lower = ts
+        .map(|t| s.lid_margin(t, false, 1.0)[1])
+        .fold(f64::INFINITY, f64::min);
+    (upper - ecv, lower - ecv)
+}
+
+/// The sides of the head: a band from the mask's outline (at the skin's depth, so it meets the
+/// pinned border exactly) straight back to behind the ears, double-sided.
+fn head_sides_mesh(s: &crate::description::FaceShape) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
+    let n = 160usize;
+    let c = [0.0, 0.5 * (s.top_m + s.chin_m)];
+    let ring: Vec<[f64; 2]> = (0..n)
+        .map(|i| {
+            let ang = std::f64::consts::TAU * i as f64 / n as f64;
+            let dir = [ang.cos(), ang.sin()];
+            let (mut lo, mut hi) = (0.0, 0.3);
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                if s.outline_level(c[0] + dir[0] * mid, c[1] + dir[1] * mid) < 1.0 {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            [c[0] + dir[0] * lo, c[1] + dir[1] * lo]
+        })
+        .collect();
+    let mut verts = Vec::new();
+    for _layer in 0..2 {
+        for p in &ring {
+            verts.push([s.depth(p[0], p[1]), p[0], p[1]]);
+        }
+        for p in &ring {
+            verts.push([HEAD_SIDES_BACK_M, p[0] * HEAD_SIDES_FLARE, p[1]]);
+        }
+    }
+    let mut faces = Vec::new();
+    for i in 0..n {
+        let j = (i + 1) % n;
+        for layer in 0..2 {
+            let o = layer * 2 * n;
+            let (f0, f1, b0, b1) = (o + i, o + j, o + n + i, o + n + j);
+            if layer == 0 {
+                faces.push([f0, b0, b1]);
+                faces.push([f0, b1, f1]);
+            } else {
+                faces.push([f0, b1, b0]);
+                faces.push([f0, f1, b1]);
+            }
+        }
+    }
+    (verts, faces)
+}
+
 /// The skin albedo texture: skin tone with lips, brows and a little colour on the cheeks.
 fn skin_texture(desc: &Description) -> Result<Vec<u8>, MjcfError> {
     let s = &desc.face;
     let size = 256usize;
     let mut rgb = vec![0u8; size * size * 3];
-    let [ecu, ecv] = s.eye_centre_m;
-    let [eau, eav] = s.eye_half_axes_m;
+    let [_, ecv] = s.eye_centre_m;
     for row in 0..size {
         for col in 0..size {
             // Texture (col, row) -> parameter point; row 0 is the top of the face.
@@ -232,27 +312,41 @@ fn skin_texture(desc: &Description) -> Result<Vec<u8>, MjcfError> {
                 - ((v - (ecv - 0.037)) / 0.014).powi(2))
             .exp();
             mix(&mut c, [0.88, 0.58, 0.52], 0.5 * cheek);
-            // Lips.
+            // Lips: the vermilion, between its borders (the same curves the lip landmarks lie
+            // on), softened over half a millimetre.
             let w = s.mouth_half_width_m;
-            let mv = s.mouth_v_m;
-            let up = (u / (w * 0.98)).powi(2) + ((v - (mv + 0.0035)) / 0.0050).powi(2);
-            let lo = (u / (w * 0.9)).powi(2) + ((v - (mv - 0.0045)) / 0.0062).powi(2);
-            let lip = (1.0 - up.min(lo)).clamp(0.0, 0.15) / 0.15;
-            mix(&mut c, [0.70, 0.36, 0.36], lip);
-            // Brows: a band along an arch above each eye.
-            let t = (u.abs() - (ecu - eau * 1.3)) / (2.55 * eau);
-            if (0.0..=1.0).contains(&t) {
-                let arch = 0.004 * (1.0 - (2.0 * (1.0 - t) - 1.2).powi(2)).max(0.0);
-                let centre = ecv + eav + 0.011 + arch;
-                let half = 0.0028 * (1.0 - 0.5 * t);
+            if u.abs() < w {
+                let above = (s.vermilion_upper_v(u) - v) / 0.0005;
+                let below = (v - s.vermilion_lower_v(u)) / 0.0005;
+                let lip = above.min(below).clamp(0.0, 1.0);
+                let corner = ((w - u.abs()) / 0.0015).clamp(0.0, 1.0);
+                mix(&mut c, [0.72, 0.40, 0.40], lip * corner);
+            }
+            // Brows: a band along the brow centre line (where the brow landmarks lie), tapering
+            // outward and fading in at the inner head.
+            if let Some(centre) = s.brow_centre_v(u.abs()) {
+                let (inner, outer) = s.brow_span();
+                let t = (u.abs() - inner) / (outer - inner);
+                let half = 0.0032 * (1.0 - 0.5 * t);
                 let d = ((v - centre) / half).abs();
-                let edge = (1.0 - (t - 0.5).abs() * 2.0).clamp(0.0, 0.2) / 0.2;
+                let edge = (t / 0.12).min((1.0 - t) / 0.1).clamp(0.0, 1.0);
                 mix(
                     &mut c,
-                    [0.30, 0.21, 0.16],
+                    [0.27, 0.19, 0.14],
                     (1.0 - d).clamp(0.0, 0.5) * 2.0 * edge,
                 );
             }
+            // Hair: above the hairline (a slight temporal recession either side of the
+            // midline) and down the temples to the top of the ears, where the cranium's hair
+            // takes over behind the mask's edge.
+            let recess = 0.004 * (-((u.abs() - 0.03) / 0.012).powi(2)).exp();
+            let hairline = HAIRLINE_V_M + recess;
+            let temple = 0.011 * smoothstep01((v - (EAR_V_M + 0.03)) / 0.04);
+            let inset = s.outline_half_width(v) - u.abs();
+            let hair = ((v - hairline) / 0.0015)
+                .max((temple - inset) / 0.0015)
+                .clamp(0.0, 1.0);
+            mix(&mut c, [0.17, 0.12, 0.09], hair);
             let i = (row * size + col) * 3;
             for k in 0..3 {
                 rgb[i + k] = (c[k] * 255.0).round().clamp(0.0, 255.0) as u8;
@@ -418,7 +512,11 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     );
     let _ = writeln!(
         w,
-        "    <material name=\"socket\" rgba=\"0.12 0.08 0.07 1\"/>"
+        "    <material name=\"socket\" rgba=\"0.42 0.24 0.23 1\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <material name=\"hair\" rgba=\"0.17 0.12 0.09 1\" specular=\"0.05\" shininess=\"0.1\"/>"
     );
     let _ = writeln!(
         w,
@@ -430,8 +528,19 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         "    <material name=\"backdrop\" rgba=\"0.55 0.58 0.62 1\"/>"
     );
     let r_eye = mech.eyeball_radius_m;
-    for (name, el0, el1) in [("lid_upper", 0.50f64, 1.75f64), ("lid_lower", -1.75, -0.50)] {
-        let (verts, faces) = lid_mesh(1.25, el0, el1, r_eye + 0.0003, r_eye + 0.0011);
+    // The lids rest on the fissure's margins: at the neutral command (0 rad, the most open) the
+    // upper lid's edge is level with the highest point of the skin's upper margin and the lower
+    // lid's with the lowest of the lower margin, so the skin margin is what the camera sees (and
+    // where the eye landmarks lie) and the lids show only as they close.
+    let (lid_r0, lid_r1) = (r_eye + 0.0003, r_eye + 0.0011);
+    let (upper_z_m, lower_z_m) = lid_rest_heights(s);
+    let el_upper = (upper_z_m / lid_r1).clamp(-1.0, 1.0).asin();
+    let el_lower = (lower_z_m / lid_r1).clamp(-1.0, 1.0).asin();
+    for (name, el0, el1) in [
+        ("lid_upper", el_upper, 1.75f64),
+        ("lid_lower", -1.75, el_lower),
+    ] {
+        let (verts, faces) = lid_mesh(1.45, el0, el1, lid_r0, lid_r1);
         let vs: Vec<String> = verts.iter().map(|&p| v3(p)).collect();
         let fs: Vec<String> = faces
             .iter()
@@ -440,6 +549,20 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         let _ = writeln!(
             w,
             "    <mesh name=\"{name}\" vertex=\"{}\" face=\"{}\"/>",
+            vs.join(" "),
+            fs.join(" ")
+        );
+    }
+    {
+        let (verts, faces) = head_sides_mesh(s);
+        let vs: Vec<String> = verts.iter().map(|&p| v3(p)).collect();
+        let fs: Vec<String> = faces
+            .iter()
+            .map(|f| format!("{} {} {}", f[0], f[1], f[2]))
+            .collect();
+        let _ = writeln!(
+            w,
+            "    <mesh name=\"head_sides\" inertia=\"shell\" vertex=\"{}\" face=\"{}\"/>",
             vs.join(" "),
             fs.join(" ")
         );
@@ -472,10 +595,31 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let nkp = sim.neck_kp;
     let neck_damping = |kp: f64| num(kp * damp_time);
     let skull_base = [0.0, 0.0, -0.09];
+    // The head around the mask: the cranium (short hair: it comes through the top of the mask
+    // at the hairline), the sides of the face from the mask's outline back to the neck (so the
+    // jaw line is the silhouette), and the ears.
     let _ = writeln!(
         w,
-        "      <geom name=\"cranium\" type=\"ellipsoid\" pos=\"-0.035 0 0\" size=\"0.092 0.074 0.112\" material=\"head\"/>"
+        "      <geom name=\"cranium\" type=\"ellipsoid\" pos=\"{}\" size=\"{}\" material=\"hair\"/>",
+        v3(CRANIUM_POS_M),
+        v3(CRANIUM_SIZE_M)
     );
+    let _ = writeln!(
+        w,
+        "      <geom name=\"head_sides\" type=\"mesh\" mesh=\"head_sides\" material=\"head\" contype=\"0\" conaffinity=\"0\"/>"
+    );
+    for (side, sign) in [("l", 1.0), ("r", -1.0)] {
+        let _ = writeln!(
+            w,
+            "      <geom name=\"ear_{side}\" type=\"ellipsoid\" pos=\"{}\" euler=\"0 0 {}\" size=\"0.016 0.0045 0.031\" material=\"head\"/>",
+            v3([
+                -0.012,
+                sign * (s.outline_half_width(EAR_V_M) + 0.006),
+                EAR_V_M
+            ]),
+            num(-sign * 0.35)
+        );
+    }
     let _ = writeln!(
         w,
         "      <body name=\"neck\" pos=\"{}\" gravcomp=\"1\">",
@@ -570,8 +714,8 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let mouth_x = s.depth(0.0, mv);
     let _ = writeln!(
         w,
-        "            <geom name=\"mouth_cavity\" type=\"ellipsoid\" pos=\"{}\" size=\"0.012 {} 0.02\" material=\"cavity\"/>",
-        v3([mouth_x - 0.02, 0.0, mv - 0.004]),
+        "            <geom name=\"mouth_cavity\" type=\"ellipsoid\" pos=\"{}\" size=\"0.012 {} 0.014\" material=\"cavity\"/>",
+        v3([mouth_x - 0.022, 0.0, mv - 0.003]),
         num(s.mouth_half_width_m * 1.05)
     );
     let _ = writeln!(
@@ -609,17 +753,28 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             "              <geom name=\"sclera_{side}\" type=\"sphere\" size=\"{}\" material=\"sclera\"/>",
             num(r_eye)
         );
+        // Iris and pupil: flattened ellipsoids whose rims sit on the eyeball, so no sclera
+        // shows through them (a flat disc inside the sphere's front showed a white ring); the
+        // iris bulges about as much as a cornea.
+        let iris_r = r_eye * 0.48;
+        let iris_x = (r_eye * r_eye - iris_r * iris_r).sqrt();
+        let iris_bulge = r_eye - iris_x + 0.0003;
         let _ = writeln!(
             w,
-            "              <geom name=\"iris_{side}\" type=\"cylinder\" pos=\"{}\" zaxis=\"1 0 0\" size=\"{} 0.0004\" material=\"iris\"/>",
-            v3([r_eye * 0.93, 0.0, 0.0]),
-            num(r_eye * 0.42)
+            "              <geom name=\"iris_{side}\" type=\"ellipsoid\" pos=\"{}\" size=\"{} {} {}\" material=\"iris\"/>",
+            v3([iris_x, 0.0, 0.0]),
+            num(iris_bulge),
+            num(iris_r),
+            num(iris_r)
         );
+        let pupil_r = r_eye * 0.18;
+        let pupil_x = iris_x + iris_bulge * (1.0 - (pupil_r / iris_r).powi(2)).sqrt();
         let _ = writeln!(
             w,
-            "              <geom name=\"pupil_{side}\" type=\"cylinder\" pos=\"{}\" zaxis=\"1 0 0\" size=\"{} 0.0004\" material=\"pupil\"/>",
-            v3([r_eye * 0.955, 0.0, 0.0]),
-            num(r_eye * 0.18)
+            "              <geom name=\"pupil_{side}\" type=\"ellipsoid\" pos=\"{}\" size=\"0.0004 {} {}\" material=\"pupil\"/>",
+            v3([pupil_x, 0.0, 0.0]),
+            num(pupil_r),
+            num(pupil_r)
         );
         let _ = writeln!(w, "            </body>");
         for (lid, axis) in [("upper", "0 1 0"), ("lower", "0 -1 0")] {
@@ -720,7 +875,10 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     // The soft tissue under the skin: the `tissue` class gives every translational DOF of every
     // free skin vertex a spring to its rest place (a Winkler foundation, see SoftTissue) and the
     // conditioning armature. Joint stiffness is integrated implicitly by the discrete integrator.
-    let _ = writeln!(w, "            <body name=\"{TISSUE_BODY}\" childclass=\"tissue\">");
+    let _ = writeln!(
+        w,
+        "            <body name=\"{TISSUE_BODY}\" childclass=\"tissue\">"
+    );
     let _ = writeln!(
         w,
         "            <flexcomp name=\"{FLEX_NAME}\" type=\"direct\" dim=\"2\" dof=\"full\" radius=\"0.0008\" mass=\"{}\" group=\"3\" rgba=\"0.9 0.7 0.6 1\"\n              point=\"{}\"\n              element=\"{}\">",
@@ -919,4 +1077,50 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         render_vertices: render.uv.len(),
         model_hash,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn upper_lids_cover_the_top_of_the_iris_at_neutral() {
+        let d = Description::embedded();
+        let r_eye = d.mechanics.eyeball_radius_m;
+        let iris_r = r_eye * 0.48;
+        let (upper, lower) = lid_rest_heights(&d.face);
+        // Human norm: the upper lid covers 1-2 mm of the iris, the lower one reaches its rim.
+        let covered = iris_r - upper;
+        assert!(
+            (0.001..0.0025).contains(&covered),
+            "upper lid covers {:.2} mm of the iris",
+            covered * 1e3
+        );
+        assert!(lower < -0.7 * iris_r, "lower lid at {:.2} mm", lower * 1e3);
+    }
+
+    #[test]
+    fn cranium_stays_behind_the_eyes_and_the_face() {
+        let d = Description::embedded();
+        let s = &d.face;
+        let inside_cranium = |p: [f64; 3]| {
+            (0..3)
+                .map(|k| ((p[k] - CRANIUM_POS_M[k]) / CRANIUM_SIZE_M[k]).powi(2))
+                .sum::<f64>()
+                < 1.0
+        };
+        let m = crate::face::build_meshes(&s.clone());
+        for (p, uv) in m.render.pos.iter().zip(&m.render.uv) {
+            // Under the hair at the top of the mask the two may meet; nowhere else.
+            if uv[1] < HAIRLINE_V_M - 0.004 {
+                assert!(!inside_cranium(*p), "skin at {uv:?} is inside the cranium");
+            }
+        }
+        let [ecu, ecv] = s.eye_centre_m;
+        let eye_x = s.depth(ecu, ecv) - d.mechanics.eyeball_inset_m;
+        assert!(
+            !inside_cranium([eye_x, ecu, ecv]),
+            "eye centre inside the cranium"
+        );
+    }
 }

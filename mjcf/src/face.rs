@@ -2,9 +2,14 @@
 //!
 //! The skin is a graph surface over the frontal plane of the head frame (x forward out of the face,
 //! y to the robot's left, z up): a point `(u, v) = (y, z)` of the outline lies at depth
-//! `x = depth(u, v)`. The depth is a smooth ellipsoidal base plus features (brow ridge, eye sockets,
-//! nose, cheeks, lips, chin). The outline is a super-ellipse narrowed toward the chin, with two
-//! elliptical eye openings and a mouth slit (a cut whose two edges are separate vertices).
+//! `x = depth(u, v)`. The depth is a smooth ellipsoidal base that turns back toward the outline,
+//! plus features (glabella and nasion, brow ridge, eye sockets, nose and alae, cheeks and
+//! cheekbones, lips, chin). The outline is a human one built from anthropometric widths
+//! (forehead, cheekbones, a straight jaw line from the jaw angle to a rounded chin; see
+//! [`FaceShape::outline_half_width`] and "Face proportions" in `mjcf/README.md`), with two almond
+//! eye openings (the palpebral fissures, whose skin margins are the lid margins at rest) and a
+//! mouth slit (a cut whose two edges are separate vertices). The brow line and the vermilion
+//! border are curves here too, so the texture and the landmarks use the same ones.
 //!
 //! Two meshes are made from the same description, both mirror-symmetric by construction (a grid
 //! with a column at `u = 0` and mirrored cell diagonals):
@@ -67,34 +72,184 @@ fn gauss2(du: f64, dv: f64, su: f64, sv: f64) -> f64 {
     (-(du / su).powi(2) - (dv / sv).powi(2)).exp()
 }
 
+/// Mean of the piecewise-linear function through `nodes` (sorted by abscissa, held constant
+/// outside them) over `[x - half, x + half]`: a box filter that rounds the corners of the polyline
+/// into arcs about `half` long while keeping its straight runs straight.
+fn rounded_polyline(nodes: &[(f64, f64)], x: f64, half: f64) -> f64 {
+    let value = |t: f64| -> f64 {
+        let (first, last) = (nodes[0], nodes[nodes.len() - 1]);
+        if t <= first.0 {
+            return first.1;
+        }
+        if t >= last.0 {
+            return last.1;
+        }
+        for w in nodes.windows(2) {
+            if t <= w[1].0 {
+                let s = (t - w[0].0) / (w[1].0 - w[0].0);
+                return w[0].1 + s * (w[1].1 - w[0].1);
+            }
+        }
+        last.1
+    };
+    // Exact integral of a piecewise-linear function: trapezoids between its breakpoints.
+    let (a, b) = (x - half, x + half);
+    let mut xs = vec![a];
+    xs.extend(nodes.iter().map(|n| n.0).filter(|&t| t > a && t < b));
+    xs.push(b);
+    let area: f64 = xs
+        .windows(2)
+        .map(|w| 0.5 * (w[1] - w[0]) * (value(w[0]) + value(w[1])))
+        .sum();
+    area / (b - a)
+}
+
 impl FaceShape {
-    fn centre_v(&self) -> f64 {
+    pub(crate) fn centre_v(&self) -> f64 {
         0.5 * (self.top_m + self.chin_m)
     }
 
-    fn half_height(&self) -> f64 {
-        0.5 * (self.top_m - self.chin_m)
+    /// Height of the chin's round: below it the outline closes in an elliptical arc.
+    fn chin_round_m(&self) -> f64 {
+        0.6 * self.chin_half_width_m
     }
 
-    /// Implicit outline: < 1 inside the face, 1 on the border.
+    /// Height of the forehead's round at the top of the mask.
+    fn top_round_m(&self) -> f64 {
+        0.45 * self.forehead_half_width_m
+    }
+
+    /// Half width of the outline at height `v` (0 above the top and below the chin).
+    ///
+    /// A polyline through the anthropometric widths (forehead, cheekbones at zygion, the jaw
+    /// angle at gonion, the chin), its corners rounded over 8 mm, so the jaw line from gonion to
+    /// the chin is straight; the chin and the forehead close in elliptical arcs.
+    pub fn outline_half_width(&self, v: f64) -> f64 {
+        if v <= self.chin_m || v >= self.top_m {
+            return 0.0;
+        }
+        let chin_corner = self.chin_m + self.chin_round_m();
+        let top_corner = self.top_m - self.top_round_m();
+        let nodes = [
+            (chin_corner, self.chin_half_width_m),
+            (self.jaw_angle_v_m, self.jaw_half_width_m),
+            (self.zygion_v_m, self.half_width_m),
+            (top_corner, self.forehead_half_width_m),
+        ];
+        let mut w = rounded_polyline(&nodes, v, 0.008);
+        if v < chin_corner {
+            let t = (chin_corner - v) / self.chin_round_m();
+            w *= (1.0 - t * t).max(0.0).sqrt();
+        }
+        if v > top_corner {
+            let t = (v - top_corner) / self.top_round_m();
+            w *= (1.0 - t * t).max(0.0).sqrt();
+        }
+        w
+    }
+
+    /// Implicit outline: < 1 inside the face, 1 on the border, growing outward along every ray
+    /// from the face centre: `(r / R)^2.6`, with `r` the distance from the centre and `R` that of
+    /// the outline along the same ray (found by bisection on [`Self::outline_half_width`]).
     pub fn outline_level(&self, u: f64, v: f64) -> f64 {
         let v0 = self.centre_v();
-        let b = self.half_height();
-        let t = ((v0 - v) / b).max(0.0);
-        let hw = self.half_width_m * (1.0 - self.chin_narrowing * t * t);
-        let p = 2.6;
-        (u.abs() / hw).powf(p) + ((v - v0).abs() / b).powf(p)
+        let (du, dv) = (u.abs(), v - v0);
+        let r = (du * du + dv * dv).sqrt();
+        if r < 1e-12 {
+            return 0.0;
+        }
+        let (eu, ev) = (du / r, dv / r);
+        let inside = |t: f64| eu * t < self.outline_half_width(v0 + ev * t);
+        let (mut lo, mut hi) = (0.0, self.top_m - self.chin_m + self.half_width_m);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if inside(mid) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        (r / lo.max(1e-9)).powf(2.6)
     }
 
-    /// Implicit eye opening: < 1 inside the opening of the eye on side `u.signum()`.
+    /// Centre `(|y|, z)` of the palpebral fissure (below the pupil by the fissure drop).
+    pub fn fissure_centre(&self) -> [f64; 2] {
+        [
+            self.eye_centre_m[0],
+            self.eye_centre_m[1] - self.eye_fissure_drop_m,
+        ]
+    }
+
+    /// Implicit eye opening (the palpebral fissure): < 1 inside the opening of the eye on side
+    /// `u.signum()`, 1 on the lid margins.
+    ///
+    /// An almond: `|dv| = h (1 - t²)^0.7` with `t` the position along the fissure, so the canthi
+    /// are pointed; the upper margin peaks medially and the lower one is deepest laterally, as
+    /// in a human eye.
     pub fn eye_level(&self, u: f64, v: f64) -> f64 {
-        let [cu, cv] = self.eye_centre_m;
+        let [cu, cv] = self.fissure_centre();
         let [au, av] = self.eye_half_axes_m;
-        let du = u.abs() - cu;
+        let t = (u.abs() - cu) / au;
         let dv = v - cv;
-        // Almond shape: a little narrower toward the outer corner.
-        let av_eff = av * (1.0 - 0.25 * (du / au).clamp(-1.0, 1.0).max(0.0));
-        (du / au).powi(2) + (dv / av_eff).powi(2)
+        let tc = t.clamp(-1.0, 1.0);
+        let h = if dv >= 0.0 {
+            av * (1.0 - 0.2 * tc)
+        } else {
+            av * (1.0 + 0.15 * tc)
+        };
+        t * t + (dv.abs() / h).powf(1.0 / 0.7)
+    }
+
+    /// The lid margin of the opening at fissure position `t` in `[-1, 1]` (negative medially):
+    /// the parameter point on the upper (`upper`) or lower margin of the eye on side `sign`.
+    pub fn lid_margin(&self, t: f64, upper: bool, sign: f64) -> [f64; 2] {
+        let [cu, cv] = self.fissure_centre();
+        let [au, av] = self.eye_half_axes_m;
+        let tc = t.clamp(-1.0, 1.0);
+        let h = if upper {
+            av * (1.0 - 0.2 * tc)
+        } else {
+            av * (1.0 + 0.15 * tc)
+        };
+        let dv = h * (1.0 - tc * tc).max(0.0).powf(0.7);
+        [sign * (cu + au * tc), cv + if upper { dv } else { -dv }]
+    }
+
+    /// Centre line of the brow at `|u|` (None off the brow): the brow runs from over the inner
+    /// canthus to past the outer one, arched highest two thirds of the way out.
+    pub fn brow_centre_v(&self, a: f64) -> Option<f64> {
+        let (inner, outer) = self.brow_span();
+        let t = (a - inner) / (outer - inner);
+        if !(0.0..=1.0).contains(&t) {
+            return None;
+        }
+        let arch = 0.004 * (1.0 - ((t - 0.62) / 0.62).powi(2)).max(0.0);
+        Some(self.eye_centre_m[1] + 0.016 + arch - 0.002 * t)
+    }
+
+    /// `(inner, outer)` `|u|` of the brow.
+    pub fn brow_span(&self) -> (f64, f64) {
+        let [cu, _] = self.eye_centre_m;
+        let au = self.eye_half_axes_m[0];
+        (cu - 1.05 * au, cu + 1.3 * au)
+    }
+
+    /// The vermilion border of the upper lip at `u` (its height `v`), with a Cupid's bow: two
+    /// peaks over the philtrum columns and a dip at the midline. Meets the slit at the corners.
+    pub fn vermilion_upper_v(&self, u: f64) -> f64 {
+        let w = self.mouth_half_width_m;
+        let t = (u.abs() / w).min(1.0);
+        let body = 0.0085 * (1.0 - t.powf(1.6)).max(0.0).powf(0.6);
+        let bow =
+            0.0012 * (-((t - 0.2) / 0.1).powi(2)).exp() - 0.0008 * (-(t / 0.08).powi(2)).exp();
+        self.mouth_v_m + body + bow * (1.0 - t)
+    }
+
+    /// The vermilion border of the lower lip at `u` (its height `v`, below the slit).
+    pub fn vermilion_lower_v(&self, u: f64) -> f64 {
+        let w = self.mouth_half_width_m;
+        let t = (u.abs() / w).min(1.0);
+        self.mouth_v_m - 0.0105 * (1.0 - t.powi(2)).max(0.0).powf(0.75)
     }
 
     /// Depth (x, metres, head frame) of the skin surface at `(u, v)`.
@@ -102,38 +257,50 @@ impl FaceShape {
         let s = self;
         let a = u.abs();
         let v0 = s.centre_v();
-        let base_r = 1.0
-            - 0.85 * (a / (s.half_width_m * 1.2)).powi(2)
-            - ((v - v0) / (s.half_height() * 1.35)).powi(2);
+        let hh = 0.5 * (s.top_m - s.chin_m);
+        let base_r =
+            1.0 - 0.85 * (a / (s.half_width_m * 1.2)).powi(2) - ((v - v0) / (hh * 1.35)).powi(2);
         let mut x = s.front_m * base_r.max(0.05).sqrt();
+        // The face turns back toward its outline (temples, the sides of the jaw, under the
+        // chin), so the jaw line reads as an edge in the shading, not only in the silhouette.
+        // More at the sides (temples, cheeks) than under the chin, whose front edge is gnathion.
+        let level = s.outline_level(u, v).min(1.0);
+        let r = (a * a + (v - v0).powi(2)).sqrt().max(1e-9);
+        let sideways = (a / r).powi(2);
+        x -= (0.004 + 0.006 * sideways) * smoothstep(0.35, 1.0, level).powi(2);
         let [ecu, ecv] = s.eye_centre_m;
         let ev = v - ecv;
-        // Brow ridge over both eyes.
-        x += s.brow_ridge_m * gauss2(a - ecu * 0.8, ev - 0.017, 0.03, 0.008);
+        // Brow ridge over both eyes (supraorbital rims, glabella).
+        x += s.brow_ridge_m * gauss2(a - ecu * 0.8, ev - 0.016, 0.03, 0.008);
+        // Glabella, then the dip at the root of the nose (soft-tissue nasion), level with the
+        // upper lid crease.
+        x += 0.0035 * gauss2(u, v - (ecv + 0.02), 0.015, 0.008);
+        x -= 0.003 * gauss2(u, v - (ecv + 0.005), 0.014, 0.006);
         // Eye sockets.
         x -= s.eye_socket_m * gauss2(a - ecu, ev, 0.018, 0.012);
         // Nose: a ridge from the bridge to the tip, then the columella drops back to the lip.
         let tip_v = s.nose_tip_v_m;
         let bridge_v = ecv + 0.004;
         let along = ((bridge_v - v) / (bridge_v - tip_v)).clamp(0.0, 1.0);
-        let below_tip = smoothstep(tip_v, tip_v - 0.014, v);
+        let below_tip = smoothstep(tip_v, tip_v - 0.012, v);
         let height = s.nose_height_m
-            * (0.25 + 0.75 * along.powf(1.4))
+            * (0.12 + 0.88 * along.powf(1.3))
             * (1.0 - below_tip)
-            * smoothstep(bridge_v + 0.012, bridge_v, v);
-        let width = 0.006 + 0.01 * along.powi(2);
+            * smoothstep(bridge_v + 0.008, bridge_v, v);
+        let width = 0.006 + 0.008 * along.powi(2);
         x += height * (-(u / width).powi(2)).exp();
-        // Nostril wings.
-        x += 0.004 * gauss2(a - 0.013, v - (tip_v - 0.006), 0.006, 0.005);
-        // Cheeks.
+        // Nostril wings (alae): their outer flank sets the nose width.
+        x += 0.0045 * gauss2(a - 0.0138, v - (tip_v - 0.006), 0.0055, 0.0045);
+        // Cheeks (malar fat) and cheekbones.
         x += s.cheek_m * gauss2(a - 0.040, v - (ecv - 0.035), 0.02, 0.02);
+        x += 0.003 * gauss2(a - 0.052, v - (s.zygion_v_m - 0.004), 0.012, 0.012);
         // Lips: upper and lower vermilion, a groove at the slit.
         let mv = s.mouth_v_m;
         x += s.lip_m * gauss2(u, v - (mv + 0.005), 0.026, 0.006);
         x += s.lip_m * 0.9 * gauss2(u, v - (mv - 0.006), 0.024, 0.006);
-        x -= 0.002 * gauss2(u, v - (mv - 0.017), 0.02, 0.005);
-        // Chin.
-        x += s.chin_m_height * gauss2(u, v - (s.chin_m + 0.022), 0.02, 0.013);
+        // Mentolabial sulcus, then the chin boss (soft-tissue pogonion).
+        x -= 0.002 * gauss2(u, v - (mv - 0.016), 0.02, 0.005);
+        x += s.chin_m_height * gauss2(u, v - (s.chin_m + 0.014), 0.018, 0.011);
         x
     }
 
@@ -230,7 +397,9 @@ pub fn grid_mesh(shape: &FaceShape, du: f64, dv: f64, snap: bool, eye_scale: f64
         ];
         mesh.tris.push(ids3);
     }
-    // Border: vertices on an edge used by exactly one triangle that is not an eye or slit edge.
+    // Border: the boundary loop that reaches the outline; the eye openings and the mouth slit
+    // are the other boundary loops (told apart by their height, the eyes being far above the
+    // slit). Loops are the connected components of the edges used by exactly one triangle.
     let mut edge_count = std::collections::BTreeMap::new();
     for t in &mesh.tris {
         for e in 0..3 {
@@ -238,33 +407,49 @@ pub fn grid_mesh(shape: &FaceShape, du: f64, dv: f64, snap: bool, eye_scale: f64
             *edge_count.entry((a.min(b), a.max(b))).or_insert(0usize) += 1;
         }
     }
-    let mut boundary = vec![false; mesh.uv.len()];
+    let nv = mesh.uv.len();
+    let mut root: Vec<usize> = (0..nv).collect();
+    fn find(root: &mut [usize], mut i: usize) -> usize {
+        while root[i] != i {
+            root[i] = root[root[i]];
+            i = root[i];
+        }
+        i
+    }
+    let mut boundary = vec![false; nv];
     for (&(a, b), &n) in &edge_count {
         if n == 1 {
             boundary[a] = true;
             boundary[b] = true;
+            let (ra, rb) = (find(&mut root, a), find(&mut root, b));
+            root[ra] = rb;
         }
     }
-    for i in 0..mesh.uv.len() {
+    // The outer loop holds the boundary vertex nearest the outline.
+    let outer = (0..nv)
+        .filter(|&i| boundary[i])
+        .max_by(|&a, &b| {
+            let la = shape.outline_level(mesh.uv[a][0], mesh.uv[a][1]);
+            let lb = shape.outline_level(mesh.uv[b][0], mesh.uv[b][1]);
+            la.total_cmp(&lb)
+        })
+        .map(|i| find(&mut root, i));
+    let eye_floor_v = 0.5 * (shape.mouth_v_m + shape.fissure_centre()[1]);
+    for i in 0..nv {
         if !boundary[i] || mesh.slit[i] != SlitSide::None {
             continue;
         }
         let [u, v] = mesh.uv[i];
-        // Nearer the eye curve than the outline: an eye rim vertex.
-        // The eye openings lie well inside the outline; border vertices lie within a cell of it.
-        let near_eye = shape.outline_level(u, v) < 0.58;
-        if near_eye {
-            if snap {
-                let [cu, cv] = shape.eye_centre_m;
-                let c = [cu * u.signum(), cv];
-                mesh.uv[i] = snap_radial(c, [u, v], |p| shape.eye_level(p[0], p[1]) - eye_scale);
-            }
-        } else {
+        if Some(find(&mut root, i)) == outer {
             mesh.border[i] = true;
             if snap {
                 let c = [0.0, shape.centre_v()];
                 mesh.uv[i] = snap_radial(c, [u, v], |p| shape.outline_level(p[0], p[1]) - 1.0);
             }
+        } else if v > eye_floor_v && snap {
+            let [cu, cv] = shape.fissure_centre();
+            let c = [cu * u.signum(), cv];
+            mesh.uv[i] = snap_radial(c, [u, v], |p| shape.eye_level(p[0], p[1]) - eye_scale);
         }
     }
     mesh.pos = mesh

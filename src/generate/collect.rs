@@ -9,7 +9,8 @@
 //! model hash is the SHA-256 of the bus calibration in use. The same sampler, shards, manifest,
 //! resume and verify apply, so a real collection and a synthetic one are read by the same code.
 //!
-//! Safety: a sample waits until every actuator is at rest *on its goal* (a jammed actuator is a
+//! Safety: the command stored is the one the robot was given (after the safety layer's range and
+//! coupling clamps). A sample waits until every actuator is at rest *on its goal* (a jammed actuator is a
 //! stall, not a settled sample). A sample during which the safety layer did anything (watchdog,
 //! stall, a failed bus cycle) is stored with status `safety` and the events, never as `ok`. While
 //! the camera runs, the bus keeps cycling (paced to the wall clock), so the devices' bus watchdog
@@ -22,7 +23,7 @@ use anyhow::{Context, Result, bail};
 use facetwin_mjcf::landmarks::LANDMARK_COUNT;
 use facetwin_recordings::{CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus};
 use facetwin_twin::bus::run_until_settled;
-use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, SafetyEvent};
+use facetwin_twin::{Command, CommandReport, FaceBus, Safe, SafetyConfig, SafetyEvent};
 
 use super::sampler::{PURPOSE_COMMAND, PURPOSE_WAYPOINT, Strategy, draw_command, sample_rng};
 use super::{GenConfig, RunOptions};
@@ -111,6 +112,16 @@ fn wait_arrived(
     }
 }
 
+/// The command the robot was actually given: the safety layer's clamps (range, coupling limits)
+/// replace the drawn values, so a sample's command is the one its picture shows.
+fn applied(a: &mut [f64], report: CommandReport) {
+    for c in report.clamped {
+        if let Some(v) = a.get_mut(c.index) {
+            *v = c.applied;
+        }
+    }
+}
+
 /// The error that ends a collection at a latched emergency stop: what happened, in order.
 fn stopped(safe: &Safe<Box<dyn FaceBus>>, e: facetwin_twin::TwinError) -> anyhow::Error {
     let events: Vec<String> = safe.events().iter().map(SafetyEvent::to_string).collect();
@@ -191,7 +202,7 @@ pub fn run(
         for i in manifest.shard_range(k) {
             let (command, status) = match cfg.sampler.strategy {
                 Strategy::Trajectory => {
-                    let a = draw_command(
+                    let mut a = draw_command(
                         &cfg.sampler,
                         &vary,
                         &mut sample_rng(
@@ -200,7 +211,8 @@ pub fn run(
                             i / cfg.sampler.trajectory_waypoint_every,
                         ),
                     );
-                    safe.command(&Command::all(&a))?;
+                    let report = safe.command(&Command::all(&a))?;
+                    applied(&mut a, report);
                     let steps = (cfg.sampler.trajectory_dt_secs / dt).round().max(1.0) as usize;
                     for _ in 0..steps {
                         step_tolerating_transients(&mut safe, dt)?;
@@ -208,7 +220,7 @@ pub fn run(
                     (a, SampleStatus::Ok)
                 }
                 _ => {
-                    let a = draw_command(
+                    let mut a = draw_command(
                         &cfg.sampler,
                         &vary,
                         &mut sample_rng(seed, PURPOSE_COMMAND, i),
@@ -218,7 +230,8 @@ pub fn run(
                         safe.home()?;
                         wait_arrived(&mut safe, dt, 10.0)?;
                     }
-                    safe.command(&Command::all(&a))?;
+                    let report = safe.command(&Command::all(&a))?;
+                    applied(&mut a, report);
                     let settled = wait_arrived(&mut safe, dt, 10.0)?;
                     (
                         a,

@@ -111,6 +111,10 @@ pub struct SimSettings {
     /// discrete integrator's effective-metric solve as a heavier skin would. It shapes the path
     /// to equilibrium, never the equilibrium itself.
     pub skin_armature_kg: f64,
+    /// Stiffness (N/m) of a facial linkage's pad across its pull axis. A linkage is a pushrod with
+    /// ball joints: it holds its pad along the pull axis (the stepper, `linear_kp`) and only
+    /// loosely across it.
+    pub linkage_lateral_n_per_m: f64,
 }
 
 /// The camera that watches the face.
@@ -255,6 +259,10 @@ impl Description {
         positive("tissue.young_pa", self.tissue.young_pa)?;
         positive("tissue.thickness_m", self.tissue.thickness_m)?;
         positive("sim.skin_armature_kg", self.sim.skin_armature_kg)?;
+        positive(
+            "sim.linkage_lateral_n_per_m",
+            self.sim.linkage_lateral_n_per_m,
+        )?;
         positive("face.physics_spacing_m", self.face.physics_spacing_m)?;
         positive("face.half_width_m", self.face.half_width_m)?;
         positive(

@@ -61,6 +61,24 @@ pub fn foundation_stiffness(desc: &Description, meshes: &FaceMeshes, pinned: &[b
     desc.tissue.young_pa / desc.tissue.thickness_m * mean_area
 }
 
+/// Two unit vectors perpendicular to the unit vector `d` and to each other.
+fn perpendiculars(d: [f64; 3]) -> [[f64; 3]; 2] {
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let helper = if d[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 0.0, 1.0]
+    };
+    let t = normalise(cross(d, helper));
+    [t, cross(d, t)]
+}
+
 fn triangle_area(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
     let e1 = sub(b, a);
     let e2 = sub(c, a);
@@ -823,6 +841,20 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             v3(dir),
             num(sim.linear_kp * damp_time)
         );
+        // The pushrod's ball joints leave the pad free to swing across the pull axis; the
+        // rod's guide and the silicone around the pad give a small lateral stiffness. Without
+        // this the pad was held in all three directions, so a neighbouring linkage could not
+        // move the skin its pad sits in (lip_stretch moved the mouth corner by 1.0 mm).
+        for (k, axis) in perpendiculars(dir).iter().enumerate() {
+            let _ = writeln!(
+                w,
+                "{indent}  <joint name=\"{}_lateral{k}\" type=\"slide\" axis=\"{}\" stiffness=\"{}\" damping=\"{}\"/>",
+                a.actuator,
+                v3(*axis),
+                num(sim.linkage_lateral_n_per_m),
+                num(sim.linkage_lateral_n_per_m * damp_time)
+            );
+        }
         let _ = writeln!(
             w,
             "{indent}  <geom name=\"pad_{}\" type=\"sphere\" size=\"0.002\" rgba=\"0.9 0.2 0.2 1\" group=\"4\"/>",

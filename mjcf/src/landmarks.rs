@@ -195,11 +195,14 @@ pub fn landmark_params(s: &FaceShape) -> Vec<([f64; 2], SlitSide, String)> {
         ));
     }
     // Inner lips 60-67, on the two edges of the slit.
-    out.push(([-w * 0.92, mv], SlitSide::None, "lip_inner_0".into()));
+    // The inner corners lie on the slit line itself, where a point belongs to both lips: both
+    // are taken on the upper lip, so that left and right are located alike (on `None` the
+    // triangle found depended on a tie, and the corners moved 0.6 mm differently).
+    out.push(([-w * 0.92, mv], SlitSide::Upper, "lip_inner_0".into()));
     for (i, t) in [-0.45, 0.0, 0.45].iter().enumerate() {
         out.push(([t * w, mv], SlitSide::Upper, format!("lip_inner_{}", i + 1)));
     }
-    out.push(([w * 0.92, mv], SlitSide::None, "lip_inner_4".into()));
+    out.push(([w * 0.92, mv], SlitSide::Upper, "lip_inner_4".into()));
     for (i, t) in [0.45, 0.0, -0.45].iter().enumerate() {
         out.push(([t * w, mv], SlitSide::Lower, format!("lip_inner_{}", i + 5)));
     }

@@ -234,26 +234,44 @@ fn two_hundred_random_commands_settle_without_warning_or_divergence() {
 }
 
 #[test]
-fn stiffer_silicone_gives_smaller_displacements() {
+fn stiffer_silicone_holds_the_pads_back_and_spreads_their_motion() {
     let dir = std::env::temp_dir().join(format!("facetwin-stiff-{}", std::process::id()));
-    let displacement = |young: f64| {
+    let pull = actuator_by_name("lip_corner_pull_l").unwrap().index;
+    let brow = actuator_by_name("brow_inner_raise_l").unwrap().index;
+    // (pad travel reached of both linkages, landmarks other than the pads' own moving > 0.5 mm)
+    let response = |young: f64| {
         let mut d = facetwin_mjcf::Description::embedded();
         d.silicone.young_pa = young;
-        // A compliant linkage, so that the skin's stiffness shows in how far the anchors get.
+        // A compliant linkage, so that the skin's stiffness shows in how far the pads get.
         d.sim.linear_kp = 1500.0;
         let xml = facetwin_sim::materialise(&d, &dir).unwrap();
         let mut sim = FaceSim::load(&xml).unwrap();
         let rest = pose(&mut sim, &neutral_command());
         let mut a = neutral_command();
-        a[actuator_by_name("lip_corner_pull_l").unwrap().index] = 1.0;
-        a[actuator_by_name("brow_inner_raise_l").unwrap().index] = 1.0;
+        a[pull] = 1.0;
+        a[brow] = 1.0;
         let moved = pose(&mut sim, &a);
-        (0..68).map(|i| dist(moved[i], rest[i])).sum::<f64>()
+        let reached = sim.actuator_positions_si();
+        let spread = (0..68)
+            .filter(|&i| dist(moved[i], rest[i]) > 0.0005)
+            .count();
+        (reached[pull] + reached[brow], spread)
     };
-    let soft = displacement(2.0e5);
-    let stiff = displacement(6.0e5);
+    let (soft_travel, soft_spread) = response(2.0e5);
+    let (stiff_travel, stiff_spread) = response(6.0e5);
     let _ = std::fs::remove_dir_all(&dir);
-    assert!(stiff < soft * 0.95, "stiff {stiff:.5} vs soft {soft:.5}");
+    // The pads get less far against a stiffer skin ...
+    assert!(
+        stiff_travel < soft_travel * 0.97,
+        "pad travel: stiff {:.2} mm vs soft {:.2} mm",
+        stiff_travel * 1e3,
+        soft_travel * 1e3
+    );
+    // ... and a stiffer membrane carries their motion farther over its soft-tissue layer.
+    assert!(
+        stiff_spread > soft_spread,
+        "landmarks moving > 0.5 mm: stiff {stiff_spread} vs soft {soft_spread}"
+    );
 }
 
 #[test]

@@ -13,10 +13,7 @@ use rand::{Rng, SeedableRng};
 
 fn generated_dir() -> PathBuf {
     std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(
-            || PathBuf::from(env!("CARGO_MANIFEST_DIR")),
-            PathBuf::from,
-        )
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from)
         .join("../mjcf/generated")
 }
 
@@ -52,7 +49,9 @@ fn settle(sim: &mut FaceSim) {
 fn worst_vertex_distance_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     a.iter()
         .zip(b)
-        .map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt())
+        .map(|(p, q)| {
+            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+        })
         .fold(0.0, f64::max)
 }
 
@@ -80,7 +79,11 @@ fn skin_sags_by_its_true_weight_only() {
     let sag = worst_vertex_distance_m(&with_gravity, &without);
     // 3 mm silicone on soft tissue sags well under a millimetre; the x300 conditioning mass of
     // an earlier model made it hang by 18.6 mm at the worst vertex.
-    assert!(sag <= 0.0005, "gravity moves the neutral face by {:.3} mm", sag * 1e3);
+    assert!(
+        sag <= 0.0005,
+        "gravity moves the neutral face by {:.3} mm",
+        sag * 1e3
+    );
 }
 
 #[test]
@@ -102,7 +105,10 @@ fn settled_face_does_not_depend_on_the_pose_before() {
         settle(&mut sim);
         sim.set_command(&a).unwrap();
         let r = sim.settle(&SettleOptions::default()).unwrap();
-        assert!(r.settled, "command {k} after another did not converge: {r:?}");
+        assert!(
+            r.settled,
+            "command {k} after another did not converge: {r:?}"
+        );
         worst.push(worst_vertex_distance_m(&from_neutral, &sim.skin_vertices()));
     }
     worst.sort_by(f64::total_cmp);
@@ -133,7 +139,11 @@ fn gripped_skin_vertex_follows_its_linkage_at_full_command() {
             Some((name, attr("body1")?, attr("body2")?))
         })
         .collect();
-    assert_eq!(grips.len(), FACIAL_COUNT - 1, "one grip per linkage (jaw_open is a hinge)");
+    assert_eq!(
+        grips.len(),
+        FACIAL_COUNT - 1,
+        "one grip per linkage (jaw_open is a hinge)"
+    );
     let mut sim = FaceSim::load(&model_path()).unwrap();
     settle(&mut sim);
     let neutral = sim.save_state();

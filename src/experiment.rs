@@ -52,6 +52,7 @@ fn dataset(desc: &Description, out: &Path, samples: u64, seed: u64, cache: &Path
         skin: false,
         settle_max_steps: 200,
         from_rest: true,
+        warm_start: true,
         settle_disp_tol_m: facetwin_sim::SettleOptions::default().disp_tol_m,
         randomise: RandomiseConfig::default(),
         model: String::new(),

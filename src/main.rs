@@ -320,6 +320,10 @@ struct GenerateArgs {
     /// reference row). The trajectory strategy is always sequential.
     #[arg(long)]
     sequential: bool,
+    /// Settle each sample from the neutral face itself, not from the predicted equilibrium of its
+    /// command (the same face within the settle criterion, about twice the steps).
+    #[arg(long)]
+    no_warm_start: bool,
     /// The face: the twin (default), or `serial:PATH` / `mock` with --camera-cmd for a real collection.
     #[command(flatten)]
     bus: BusArg,
@@ -642,6 +646,7 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         skin: g.skin,
         settle_max_steps: g.settle_max_steps,
         from_rest: !g.sequential,
+        warm_start: !g.no_warm_start,
         settle_disp_tol_m: SettleOptions::default().disp_tol_m,
         randomise: generate::randomise::RandomiseConfig::parse(&g.randomise)?,
         model: String::new(),

@@ -39,7 +39,7 @@ use facetwin_mjcf::landmarks::LANDMARK_COUNT;
 use facetwin_recordings::{
     CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus, ShardInfo, StatusCounts,
 };
-use facetwin_sim::{FaceSim, SettleOptions, SimError};
+use facetwin_sim::{EquilibriumPredictor, FaceSim, SettleOptions, SimError};
 use facetwin_twin::{Command, FaceBus, TwinBus, TwinError, TwinState};
 use serde::{Deserialize, Serialize};
 
@@ -68,6 +68,12 @@ pub struct GenConfig {
     /// existed were sequential, hence the serde default.
     #[serde(default)]
     pub from_rest: bool,
+    /// Samples settled from rest start at the equilibrium an [`EquilibriumPredictor`] predicts
+    /// for their command (fitted once per model and cached beside it): the same face within the
+    /// settle criterion, in about half the steps (`--no-warm-start` to step from the neutral
+    /// face itself). Off for datasets made before this field existed.
+    #[serde(default)]
+    pub warm_start: bool,
     pub randomise: RandomiseConfig,
     /// Hash of the nominal model (or of the given MJCF file; or of the bus calibration for a real
     /// collection). Filled in by [`run`] / [`collect::run`]; callers leave it empty.
@@ -366,6 +372,8 @@ pub fn run(
                     seed,
                     models,
                     loaded: None,
+                    predictor: None,
+                    cache_dir: &opts.cache_dir,
                     want_skin: want_skin_for_rerun,
                 };
                 loop {
@@ -476,6 +484,10 @@ struct Worker<'a> {
     seed: u64,
     models: &'a [ModelInstance],
     loaded: Option<(String, TwinBus)>,
+    /// The warm-start predictor of the loaded model (when the config asks for one).
+    predictor: Option<EquilibriumPredictor>,
+    /// Where fitted predictors are cached (by model hash).
+    cache_dir: &'a Path,
     want_skin: bool,
 }
 
@@ -532,6 +544,19 @@ impl Worker<'_> {
         if self.loaded.as_ref().is_none_or(|(h, _)| *h != inst.hash) {
             let mut sim = FaceSim::load(&inst.xml)?;
             sim.set_antialias_samples(self.cfg.antialias_samples);
+            self.predictor = if self.cfg.warm_start
+                && self.cfg.from_rest
+                && self.cfg.sampler.strategy != Strategy::Trajectory
+            {
+                Some(warm_start_predictor(
+                    &mut sim,
+                    &self.cache_dir.join(format!("{}.xml", inst.hash)),
+                    self.vary,
+                    &self.settle_opts(),
+                )?)
+            } else {
+                None
+            };
             self.loaded = Some((inst.hash.clone(), TwinBus::new(sim)?));
         }
         let opts = self.settle_opts();
@@ -558,6 +583,7 @@ impl Worker<'_> {
                 rest.as_ref(),
                 &opts,
                 self.want_skin,
+                self.predictor.as_ref(),
             )?;
             let skin_for_rerun = if self.want_skin && !self.cfg.skin {
                 sample.skin_vertices_m.take()
@@ -578,6 +604,38 @@ impl Worker<'_> {
     }
 }
 
+/// Settles fitting a warm-start predictor (`EquilibriumPredictor::fit`).
+const WARM_START_SAMPLES: usize = 200;
+
+/// The warm-start predictor of the loaded model for the varied actuators `vary`: read from its
+/// cache file (`stem` + actuators + tolerance), or fitted (a few seconds) and written there
+/// atomically. The file is a pure function of the model (its hash names `stem`) and `vary`, so
+/// workers racing to write it write the same bytes.
+fn warm_start_predictor(
+    sim: &mut FaceSim,
+    stem: &Path,
+    vary: &[usize],
+    opts: &SettleOptions,
+) -> Result<EquilibriumPredictor> {
+    let key: Vec<String> = vary.iter().map(|i| i.to_string()).collect();
+    let tol = format!("{:e}", opts.disp_tol_m);
+    let path = stem.with_extension(format!("equilibrium-{}-{tol}.bin", key.join("_")));
+    if let Some(dir) = path.parent() {
+        let _ = std::fs::create_dir_all(dir);
+    }
+    if let Ok(bytes) = std::fs::read(&path)
+        && let Ok(p) = EquilibriumPredictor::from_bytes(&bytes)
+    {
+        return Ok(p);
+    }
+    let p = EquilibriumPredictor::fit(sim, vary, WARM_START_SAMPLES, 0, opts)?;
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    if std::fs::write(&tmp, p.to_bytes()).is_ok() && std::fs::rename(&tmp, &path).is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    Ok(p)
+}
+
 /// Nanoseconds of simulation time reserved per sample on the log timeline: sample `i` is logged
 /// at `i × SAMPLE_SLOT_NS + (simulation time it took to settle)`, so log times are simulation
 /// time, monotone in the index, and independent of which worker made the sample.
@@ -595,6 +653,7 @@ fn make_sample(
     rest: Option<&TwinState>,
     opts: &SettleOptions,
     want_skin: bool,
+    predictor: Option<&EquilibriumPredictor>,
 ) -> Result<(Sample, Timings)> {
     let mut t = Timings::default();
     if let Some(rest) = rest {
@@ -627,7 +686,10 @@ fn make_sample(
             );
             let r = bus
                 .command(&Command::all(&a))
-                .and_then(|_| bus.settle_at_goals(opts));
+                .and_then(|_| match predictor {
+                    Some(p) => bus.settle_at_goals_warm(opts, p),
+                    None => bus.settle_at_goals(opts),
+                });
             (
                 a,
                 r.map(|rep| {

@@ -15,7 +15,7 @@
 //! steppers on their goals at once and lets the skin settle, skipping the travel time.
 
 use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
-use facetwin_sim::{FaceSim, SettleOptions, SettleReport};
+use facetwin_sim::{EquilibriumPredictor, FaceSim, SettleOptions, SettleReport};
 
 use crate::bus::{BusDescription, BusState, Command, CommandReport, FaceBus, StopMode};
 use crate::calibration::Calibration;
@@ -118,6 +118,25 @@ impl TwinBus {
         self.drive_sim()?;
         let report = self.sim.settle(opts)?;
         // The bus clock catches up with the simulation (the steppers are at rest meanwhile).
+        let lag_secs = self.sim.time_secs() - self.steppers.state().time_secs;
+        if lag_secs > 0.0 {
+            self.steppers.step(lag_secs)?;
+        }
+        Ok(report)
+    }
+
+    /// As [`TwinBus::settle_at_goals`], but the settle starts from the equilibrium `predictor`
+    /// predicts for the goals (when it covers them): the same face, in fewer steps (see
+    /// `facetwin_sim::EquilibriumPredictor`).
+    pub fn settle_at_goals_warm(
+        &mut self,
+        opts: &SettleOptions,
+        predictor: &EquilibriumPredictor,
+    ) -> Result<SettleReport> {
+        self.steppers.jump_to_goals();
+        self.drive_sim()?;
+        self.sim.warm_start(predictor)?;
+        let report = self.sim.settle(opts)?;
         let lag_secs = self.sim.time_secs() - self.steppers.state().time_secs;
         if lag_secs > 0.0 {
             self.steppers.step(lag_secs)?;

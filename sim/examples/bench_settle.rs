@@ -1,0 +1,93 @@
+//! Settle timing of the twin without the CLI, one thread: random facial commands (the 23 facial
+//! actuators uniform in [0, 1], eyes and neck neutral), each settled three ways: from the pose
+//! before (a plain loop), from the settled neutral face (what `generate` does by default), and
+//! from the neutral face warm-started at the predicted equilibrium (`EquilibriumPredictor`).
+//! `cargo run --release -p facetwin-sim --example bench_settle -- [MODEL.xml] [COMMANDS]`
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use facetwin_mjcf::actuators::{FACIAL_COUNT, neutral_command};
+use facetwin_sim::{EquilibriumPredictor, FaceSim, SettleOptions};
+use rand::{Rng, SeedableRng};
+
+struct Figures {
+    ms: Vec<f64>,
+    steps: Vec<usize>,
+    unsettled: usize,
+}
+
+impl Figures {
+    fn print(mut self, what: &str) {
+        let n = self.ms.len();
+        self.ms.sort_by(f64::total_cmp);
+        self.steps.sort_unstable();
+        println!(
+            "settle {what}: median {:.2} ms, p90 {:.2} ms, median steps {}, mean steps {:.2} ({n} commands, {} not settled)",
+            self.ms[n / 2],
+            self.ms[n * 9 / 10],
+            self.steps[n / 2],
+            self.steps.iter().sum::<usize>() as f64 / n as f64,
+            self.unsettled
+        );
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let model = PathBuf::from(
+        args.next()
+            .unwrap_or_else(|| "mjcf/generated/pengrui.xml".into()),
+    );
+    let n: usize = args.next().map_or(Ok(200), |s| s.parse())?;
+    let opts = SettleOptions::default();
+    let mut sim = FaceSim::load(&model)?;
+    let facial: Vec<usize> = (0..FACIAL_COUNT).collect();
+    let t = Instant::now();
+    let predictor = EquilibriumPredictor::fit(&mut sim, &facial, 200, 0, &opts)?;
+    println!(
+        "{}: {} DOFs; predictor fitted on 200 settles in {:.2} s",
+        model.display(),
+        sim.dof_count(),
+        t.elapsed().as_secs_f64()
+    );
+    let neutral = sim.save_state();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let commands: Vec<[f64; 32]> = (0..n)
+        .map(|_| {
+            let mut a = neutral_command();
+            for x in a.iter_mut().take(FACIAL_COUNT) {
+                *x = rng.random::<f64>();
+            }
+            a
+        })
+        .collect();
+    for (what, from_neutral, warm) in [
+        ("from the previous pose", false, false),
+        ("from the settled neutral face", true, false),
+        ("from the neutral face, warm-started", true, true),
+    ] {
+        let mut f = Figures {
+            ms: Vec::new(),
+            steps: Vec::new(),
+            unsettled: 0,
+        };
+        sim.restore_state(&neutral)?;
+        for a in &commands {
+            let t = Instant::now();
+            if from_neutral {
+                sim.restore_state(&neutral)?;
+            }
+            sim.set_command(a)?;
+            if warm {
+                sim.warm_start(&predictor)?;
+            }
+            let r = sim.settle(&opts)?;
+            f.ms.push(t.elapsed().as_secs_f64() * 1e3);
+            f.steps.push(r.steps);
+            f.unsettled += usize::from(!r.settled);
+        }
+        f.print(what);
+    }
+    Ok(())
+}

@@ -1,0 +1,79 @@
+//! The warm start changes where a settle starts, never where it ends: a face settled from the
+//! predicted equilibrium is the face settled from neutral, within the convergence criterion.
+
+use std::path::PathBuf;
+
+use facetwin_mjcf::actuators::{FACIAL_COUNT, neutral_command};
+use facetwin_sim::{EquilibriumPredictor, FaceSim, SettleOptions};
+use rand::{Rng, SeedableRng};
+
+fn model_path() -> PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from)
+        .join("../mjcf/generated/pengrui.xml")
+}
+
+fn worst_m(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| {
+            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn warm_started_settle_lands_on_the_same_face_in_fewer_steps() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let opts = SettleOptions::default();
+    let facial: Vec<usize> = (0..FACIAL_COUNT).collect();
+    let predictor = EquilibriumPredictor::fit(&mut sim, &facial, 120, 1, &opts).unwrap();
+    let neutral = sim.save_state();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+    let (mut cold_steps, mut warm_steps, mut worst) = (0, 0, Vec::new());
+    for _ in 0..30 {
+        let mut a = neutral_command();
+        for x in a.iter_mut().take(FACIAL_COUNT) {
+            *x = rng.random();
+        }
+        sim.restore_state(&neutral).unwrap();
+        sim.set_command(&a).unwrap();
+        let cold = sim.settle(&opts).unwrap();
+        assert!(cold.settled);
+        let cold_face = sim.skin_vertices();
+        sim.restore_state(&neutral).unwrap();
+        sim.set_command(&a).unwrap();
+        assert!(
+            sim.warm_start(&predictor).unwrap(),
+            "a facial command is covered"
+        );
+        let warm = sim.settle(&opts).unwrap();
+        assert!(warm.settled);
+        cold_steps += cold.steps;
+        warm_steps += warm.steps;
+        worst.push(worst_m(&cold_face, &sim.skin_vertices()));
+    }
+    worst.sort_by(f64::total_cmp);
+    let p90 = worst[worst.len() * 9 / 10 - 1];
+    assert!(
+        p90 <= 0.0002,
+        "warm-started faces differ from cold ones by {:.3} mm (p90 worst vertex)",
+        p90 * 1e3
+    );
+    assert!(
+        warm_steps * 4 < cold_steps * 3,
+        "warm start took {warm_steps} steps against {cold_steps} cold"
+    );
+}
+
+#[test]
+fn warm_start_declines_commands_it_was_not_fitted_on() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let brows = [0usize, 1, 2, 3];
+    let predictor =
+        EquilibriumPredictor::fit(&mut sim, &brows, 12, 1, &SettleOptions::default()).unwrap();
+    let mut a = neutral_command();
+    a[10] = 0.5; // lip_corner_pull_l: not among the fitted actuators
+    sim.set_command(&a).unwrap();
+    assert!(!sim.warm_start(&predictor).unwrap());
+}

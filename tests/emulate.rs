@@ -242,7 +242,7 @@ fn test_camera(dir: &std::path::Path) -> String {
 }
 
 /// Replies before an injected fault starts: the opening of the bus and the first sample's move.
-const FAULT_AFTER: &str = "5000";
+const FAULT_AFTER: &str = "1500";
 
 /// `facetwin generate` over the serial bus against `facetwin emulate --kinematic --clock lockstep`
 /// with `faults`; returns the output and every stored sample.
@@ -269,7 +269,7 @@ fn collect_with_fault(
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("real");
     let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
-        .args(["generate", "--samples", "4", "--shard-size", "1"])
+        .args(["generate", "--samples", "6", "--shard-size", "1"])
         .args(["--bus-timeout-ms", "250", "--bus", &format!("serial:{pty}")])
         .args([
             "--bus-clock",
@@ -327,7 +327,7 @@ fn assert_stopped_with(
     for w in want {
         assert!(err.contains(w), "expected {w:?} in: {err}");
     }
-    assert!(samples.len() < 4, "all samples stored despite the fault");
+    assert!(samples.len() < 6, "all samples stored despite the fault");
     assert_ok_samples_are_on_their_commands(samples);
 }
 
@@ -364,10 +364,10 @@ fn fault_node_that_stops_answering_latches_the_emergency_stop() {
 
 #[test]
 fn fault_stalled_node_gives_safety_samples_never_ok() {
-    // neck_yaw (id 29) jams mid-collection; the bus keeps working, so the collection finishes.
-    let (o, samples, _emu) = collect_with_fault("stall", "lockstep", &["--fault-stall", "29"]);
+    // jaw_open (id 22) jams mid-collection; the bus keeps working, so the collection finishes.
+    let (o, samples, _emu) = collect_with_fault("stall", "lockstep", &["--fault-stall", "22"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(samples.len(), 4);
+    assert_eq!(samples.len(), 6);
     assert_ok_samples_are_on_their_commands(&samples);
     let safety: Vec<_> = samples
         .iter()
@@ -378,7 +378,7 @@ fn fault_stalled_node_gives_safety_samples_never_ok() {
         assert!(
             s.safety_events
                 .iter()
-                .any(|e| e.contains("stall") && e.contains("neck_yaw")),
+                .any(|e| e.contains("stall") && e.contains("jaw_open")),
             "{:?}",
             s.safety_events
         );

@@ -314,10 +314,11 @@ struct GenerateArgs {
     /// Settle budget per sample (simulation steps).
     #[arg(long, default_value_t = 200)]
     settle_max_steps: usize,
-    /// Settle each sample from the pose of the one before (as a robot collecting without
-    /// pause does) instead of from the settled neutral face: about 1.5× faster, but the skin's
-    /// pose then depends on the order of the samples, not only on the command (see `eval etm`'s
-    /// reference row). The trajectory strategy is always sequential.
+    /// Settle each sample from the pose of the one before (as a robot collecting without pause
+    /// does) instead of from the settled neutral face. The face reached is the same within the
+    /// settle criterion (the skin has one equilibrium per command), but the bytes then depend on
+    /// the order of the samples; the default is as fast. The trajectory strategy is always
+    /// sequential.
     #[arg(long)]
     sequential: bool,
     /// Settle each sample from the neutral face itself, not from the predicted equilibrium of its

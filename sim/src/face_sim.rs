@@ -1,0 +1,704 @@
+//! The face twin's simulation: [`FaceSim`] loads a generated model, applies normalised
+//! commands, steps and settles, and reads the skin's render vertices and the landmarks (3D,
+//! projected, with visibility); it renders the robot camera's view offscreen (EGL).
+//!
+//! It owns the MuJoCo model and data and calls the helper modules one way: `camera` (the pinhole
+//! model), `appearance` (looks), `human` (human-face scenes),
+//! and `image` (RGB images). None of them knows [`FaceSim`].
+
+use std::path::Path;
+
+use facetwin_mjcf::actuators::{ACTUATOR_COUNT, ACTUATORS};
+use facetwin_mjcf::emit::{CAMERA_NAME, MODEL_NAME};
+use facetwin_mjcf::landmarks::{LandmarkAnchor, LandmarkSet};
+use mujoco_rs::prelude::*;
+use mujoco_rs::renderer::MjRenderer;
+use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
+
+use crate::appearance::{Appearance, NominalLook};
+use crate::camera::CameraModel;
+use crate::error::SimError;
+use crate::human::{HumanMesh, HumanPose, write_human_scene};
+use crate::image::RgbImage;
+
+/// A saved simulation state ([`FaceSim::save_state`]): everything MuJoCo integrates
+/// (`mjSTATE_INTEGRATION`: time, positions, velocities, controls, warm start, ...) and the
+/// command. Appearance (lights, materials, camera) is part of the model and not saved.
+#[derive(Clone, Debug)]
+pub struct SimState {
+    values: Box<[f64]>,
+    steps_total: usize,
+    command: [f64; ACTUATOR_COUNT],
+}
+
+/// Settling parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SettleOptions {
+    /// Largest number of steps before giving up.
+    pub max_steps: usize,
+    /// Convergence: the largest change of any DOF position over one step (m for skin vertices and
+    /// linkages, rad for hinges) of a settled pose. Displacement per step, not speed: with the
+    /// discrete integrator's large steps a slowly creeping skin has a small speed but has not
+    /// arrived. The default, 10 µm per 40 ms step, puts every skin vertex within about 0.1 mm of
+    /// its equilibrium (measured: the same command settled from two histories differs by 0.095 mm
+    /// p90 at the worst vertex).
+    pub disp_tol_m: f64,
+}
+
+impl Default for SettleOptions {
+    fn default() -> Self {
+        SettleOptions {
+            max_steps: 400,
+            disp_tol_m: 1e-5,
+        }
+    }
+}
+
+/// What a settle did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SettleReport {
+    pub settled: bool,
+    pub steps: usize,
+    /// Largest DOF speed at the end.
+    pub max_speed: f64,
+    /// Largest DOF position change over the last step (m or rad).
+    pub last_disp_m: f64,
+}
+
+/// Landmarks of the current pose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Landmarks {
+    /// World-frame positions (m).
+    pub world_m: Vec<[f64; 3]>,
+    /// Pixel coordinates in the robot camera (x right, y down, origin top-left).
+    pub pixels: Vec<[f64; 2]>,
+    /// True where the point faces the camera and lies inside the image.
+    pub visible: Vec<bool>,
+}
+
+/// One bone of the render skin: a body, its bind pose, and the vertices it moves with their weights.
+struct Bone {
+    body: usize,
+    bind_pos: Vector3<f64>,
+    /// Rotation of the bind pose (from the skin's bind quaternion, computed once at load).
+    bind_rot: Rotation3<f64>,
+    verts: Vec<(usize, f64)>,
+}
+
+enum LandmarkSource {
+    Skin { face: [usize; 3], weights: [f64; 3] },
+    Body { body: usize, pos: [f64; 3] },
+}
+
+/// A loaded face twin.
+pub struct FaceSim {
+    data: MjData<Box<MjModel>>,
+    nominal: NominalLook,
+    skin_rest: Vec<[f64; 3]>,
+    skin_faces: Vec<[usize; 3]>,
+    bones: Vec<Bone>,
+    landmarks: Vec<LandmarkSource>,
+    camera_id: usize,
+    renderer: Option<(u32, u32, bool, MjRenderer)>,
+    /// Set when this simulation is a human-face scene ([`FaceSim::load_human_scene`]).
+    human: Option<HumanMesh>,
+    steps_total: usize,
+    warnings_seen: [i32; 8],
+    command: [f64; ACTUATOR_COUNT],
+    /// Scratch: positions before the last step of a settle (kept to avoid an allocation per settle).
+    qpos_prev: Vec<f64>,
+}
+
+/// The rotation of a MuJoCo quaternion (w, x, y, z), taken as unit (MuJoCo normalises them).
+fn rotation_of(q: [f64; 4]) -> Rotation3<f64> {
+    UnitQuaternion::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3])).to_rotation_matrix()
+}
+
+/// Reads the landmark file beside the model `xml` (`<stem>.landmarks.json`); returns it and its path.
+fn read_landmark_set(xml: &Path) -> Result<(LandmarkSet, std::path::PathBuf), SimError> {
+    let stem = xml
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or(MODEL_NAME);
+    let lm_path = xml.with_file_name(format!("{stem}.landmarks.json"));
+    let text = std::fs::read_to_string(&lm_path).map_err(|e| SimError::Landmarks {
+        path: lm_path.clone(),
+        message: e.to_string(),
+    })?;
+    let set: LandmarkSet = serde_json::from_str(&text).map_err(|e| SimError::Landmarks {
+        path: lm_path.clone(),
+        message: e.to_string(),
+    })?;
+    Ok((set, lm_path))
+}
+
+impl FaceSim {
+    /// Loads a generated model and the landmark file beside it (`<stem>.landmarks.json`).
+    pub fn load(xml: &Path) -> Result<Self, SimError> {
+        if !xml.is_file() {
+            return Err(SimError::Load {
+                path: xml.to_path_buf(),
+                message: "no such file".into(),
+            });
+        }
+        let model = MjModel::from_xml(xml).map_err(|e| SimError::Load {
+            path: xml.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let (set, lm_path) = read_landmark_set(xml)?;
+        Self::from_model(Box::new(model), &set, &lm_path)
+    }
+
+    fn from_model(
+        model: Box<MjModel>,
+        set: &LandmarkSet,
+        lm_path: &Path,
+    ) -> Result<Self, SimError> {
+        let m = model.ffi();
+        if m.nu as usize != ACTUATOR_COUNT {
+            return Err(SimError::ModelMismatch {
+                message: format!("expected {ACTUATOR_COUNT} actuators, got {}", m.nu),
+            });
+        }
+        for spec in ACTUATORS.iter() {
+            let id = model.name_to_id(MjtObjBase::mjOBJ_ACTUATOR, spec.name);
+            if id != Some(spec.index) {
+                return Err(SimError::ModelMismatch {
+                    message: format!(
+                        "actuator `{}` should be number {} (got {:?})",
+                        spec.name, spec.index, id
+                    ),
+                });
+            }
+        }
+        let camera_id = model
+            .name_to_id(MjtObjBase::mjOBJ_CAMERA, CAMERA_NAME)
+            .ok_or(SimError::UnknownName {
+                kind: "camera",
+                name: CAMERA_NAME.into(),
+            })?;
+        let skin_id =
+            model
+                .name_to_id(MjtObjBase::mjOBJ_SKIN, &set.skin)
+                .ok_or(SimError::UnknownName {
+                    kind: "skin",
+                    name: set.skin.clone(),
+                })?;
+        let vadr = model.skin_vertadr()[skin_id] as usize;
+        let vnum = model.skin_vertnum()[skin_id] as usize;
+        let fadr = model.skin_faceadr()[skin_id] as usize;
+        let fnum = model.skin_facenum()[skin_id] as usize;
+        let badr = model.skin_boneadr()[skin_id] as usize;
+        let bnum = model.skin_bonenum()[skin_id] as usize;
+        let skin_rest: Vec<[f64; 3]> = model.skin_vert()[vadr..vadr + vnum]
+            .iter()
+            .map(|v| v.map(f64::from))
+            .collect();
+        let skin_faces: Vec<[usize; 3]> = model.skin_face()[fadr..fadr + fnum]
+            .iter()
+            .map(|f| f.map(|i| i as usize))
+            .collect();
+        let mut bones = Vec::with_capacity(bnum);
+        for b in badr..badr + bnum {
+            let adr = model.skin_bonevertadr()[b] as usize;
+            let num = model.skin_bonevertnum()[b] as usize;
+            let verts = (adr..adr + num)
+                .map(|k| {
+                    (
+                        model.skin_bonevertid()[k] as usize,
+                        f64::from(model.skin_bonevertweight()[k]),
+                    )
+                })
+                .collect();
+            bones.push(Bone {
+                body: model.skin_bonebodyid()[b] as usize,
+                bind_pos: Vector3::from(model.skin_bonebindpos()[b].map(f64::from)),
+                bind_rot: rotation_of(model.skin_bonebindquat()[b].map(f64::from)),
+                verts,
+            });
+        }
+        let mut landmarks = Vec::with_capacity(set.landmarks.len());
+        for l in &set.landmarks {
+            landmarks.push(match &l.anchor {
+                LandmarkAnchor::Skin { face, weights } => {
+                    let f = skin_faces.get(*face).ok_or_else(|| SimError::Landmarks {
+                        path: lm_path.to_path_buf(),
+                        message: format!(
+                            "landmark {} refers to face {face}, the skin has {}",
+                            l.index,
+                            skin_faces.len()
+                        ),
+                    })?;
+                    LandmarkSource::Skin {
+                        face: *f,
+                        weights: *weights,
+                    }
+                }
+                LandmarkAnchor::Body { body, pos_m } => LandmarkSource::Body {
+                    body: model.name_to_id(MjtObjBase::mjOBJ_BODY, body).ok_or(
+                        SimError::UnknownName {
+                            kind: "body",
+                            name: body.clone(),
+                        },
+                    )?,
+                    pos: *pos_m,
+                },
+            });
+        }
+        let nominal = NominalLook::read(&model, camera_id);
+        let data = MjData::new(model);
+        let mut sim = FaceSim {
+            data,
+            nominal,
+            skin_rest,
+            skin_faces,
+            bones,
+            landmarks,
+            camera_id,
+            renderer: None,
+            human: None,
+            steps_total: 0,
+            warnings_seen: [0; 8],
+            command: facetwin_mjcf::actuators::neutral_command(),
+            qpos_prev: Vec::new(),
+        };
+        sim.reset();
+        Ok(sim)
+    }
+
+    /// Back to the initial state with the neutral command applied (not yet settled).
+    pub fn reset(&mut self) {
+        self.data.reset();
+        self.steps_total = 0;
+        self.warnings_seen = [0; 8];
+        let neutral = facetwin_mjcf::actuators::neutral_command();
+        // The neutral command is valid by construction of the table.
+        let _ = self.set_command(&neutral);
+        self.data.forward();
+    }
+
+    /// The state to come back to with [`FaceSim::restore_state`] (e.g. the settled neutral face,
+    /// so every sample of a dataset can start from it without settling it again).
+    pub fn save_state(&self) -> SimState {
+        SimState {
+            values: self.data.state(MjtState::mjSTATE_INTEGRATION as u32),
+            steps_total: self.steps_total,
+            command: self.command,
+        }
+    }
+
+    /// Puts back a state saved from this model by [`FaceSim::save_state`]; a state of another
+    /// model (another size) is refused.
+    pub fn restore_state(&mut self, state: &SimState) -> Result<(), SimError> {
+        let spec = MjtState::mjSTATE_INTEGRATION as u32;
+        let expected = self.data.model().state_size(spec);
+        if state.values.len() != expected {
+            return Err(SimError::State {
+                message: format!(
+                    "a state of {} values, this model's has {expected}",
+                    state.values.len()
+                ),
+            });
+        }
+        self.data
+            .set_state(&state.values, spec)
+            .map_err(|e| SimError::State {
+                message: e.to_string(),
+            })?;
+        self.steps_total = state.steps_total;
+        self.command = state.command;
+        self.data.forward();
+        Ok(())
+    }
+
+    /// The MuJoCo model.
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+
+    /// Loads a human-face scene next to the twin model `xml` (written as `<stem>.human.xml`, same
+    /// folder, so the texture and landmark files are shared): the twin's room, camera, lights,
+    /// eyes and teeth with a reshapeable mesh of the skin's topology instead of the skin.
+    pub fn load_human_scene(xml: &Path) -> Result<Self, SimError> {
+        let out = write_human_scene(xml)?;
+        let model = MjModel::from_xml(&out).map_err(|e| SimError::Load {
+            path: out.clone(),
+            message: e.to_string(),
+        })?;
+        let (set, lm_path) = read_landmark_set(xml)?;
+        let mut sim = Self::from_model(Box::new(model), &set, &lm_path)?;
+        let human = HumanMesh::read(sim.model(), sim.skin_rest.len(), sim.skin_faces.len())?;
+        sim.human = Some(human);
+        Ok(sim)
+    }
+
+    /// Reshapes the human face: `vertices_m` in the head (= skull = world) frame, one per skin
+    /// vertex; poses the jaw, eyes and neck joints (no physics is stepped).
+    pub fn set_human_face(
+        &mut self,
+        vertices_m: &[[f64; 3]],
+        pose: &HumanPose,
+    ) -> Result<(), SimError> {
+        let Some(h) = self.human.as_mut() else {
+            return Err(SimError::ModelMismatch {
+                message: "not a human-face scene (use FaceSim::load_human_scene)".into(),
+            });
+        };
+        h.check_vertices(vertices_m)?;
+        // SAFETY: only mesh vertex and normal values and geom positions change (same counts); the
+        // renderer re-uploads the mesh before the next frame.
+        let m = unsafe { self.data.model_mut() };
+        h.write_mesh(m, vertices_m, pose);
+        let qpos = self.data.qpos_mut();
+        for (adr, v) in h.joint_values(pose) {
+            qpos[adr] = v;
+        }
+        self.data.forward();
+        Ok(())
+    }
+
+    /// Applies a look (lights, skin tint, backdrop, camera pose and field of view) relative to the
+    /// model's nominal one; [`Appearance::default`] restores it. Takes effect at the next render,
+    /// [`FaceSim::camera`] and [`FaceSim::landmarks`] (the kinematics are recomputed here).
+    pub fn set_appearance(&mut self, look: &Appearance) -> Result<(), SimError> {
+        // SAFETY: only rendering-side parameters (lights, materials, camera placement) change, with
+        // the same array sizes; MuJoCo reads them afresh in every mj_kinematics / mjv_updateScene.
+        let m = unsafe { self.data.model_mut() };
+        self.nominal.apply(look, m)?;
+        self.data.forward();
+        Ok(())
+    }
+
+    /// Simulation time (s).
+    pub fn time_secs(&self) -> f64 {
+        self.data.ffi().time
+    }
+
+    /// Number of DOFs of the model.
+    pub fn dof_count(&self) -> usize {
+        self.model().ffi().nv as usize
+    }
+
+    /// Number of render skin vertices.
+    pub fn skin_vertex_count(&self) -> usize {
+        self.skin_rest.len()
+    }
+
+    /// Skin triangles (render mesh).
+    pub fn skin_faces(&self) -> &[[usize; 3]] {
+        &self.skin_faces
+    }
+
+    /// Sets the normalised command (32 values in [0, 1]).
+    pub fn set_command(&mut self, normalised: &[f64; ACTUATOR_COUNT]) -> Result<(), SimError> {
+        for (spec, &a) in ACTUATORS.iter().zip(normalised) {
+            if !a.is_finite() || !(0.0..=1.0).contains(&a) {
+                return Err(SimError::BadCommand {
+                    actuator: spec.name.into(),
+                    value: a,
+                });
+            }
+        }
+        let ctrl = self.data.ctrl_mut();
+        for (spec, &a) in ACTUATORS.iter().zip(normalised) {
+            ctrl[spec.index] = spec.to_si(a);
+        }
+        self.command = *normalised;
+        Ok(())
+    }
+
+    /// The last command set.
+    pub fn command(&self) -> &[f64; ACTUATOR_COUNT] {
+        &self.command
+    }
+
+    /// Sets the command of SI actuator targets directly (used by stepper profiles).
+    pub fn set_targets_si(&mut self, si: &[f64; ACTUATOR_COUNT]) -> Result<(), SimError> {
+        let mut a = [0.0; ACTUATOR_COUNT];
+        for (slot, (spec, &x)) in a.iter_mut().zip(ACTUATORS.iter().zip(si)) {
+            *slot = spec.to_normalised(x);
+        }
+        self.set_command(&a)
+    }
+
+    /// Checks MuJoCo's warning counters and the DOF speeds; returns the largest speed.
+    fn check_health(&mut self) -> Result<f64, SimError> {
+        let step = self.steps_total;
+        let time_secs = self.time_secs();
+        let d = self.data.ffi();
+        for (i, w) in d.warning.iter().enumerate().take(8) {
+            // Any change, not only a rise: when MuJoCo resets the data after a bad qacc its counter
+            // restarts at 1, which may equal or undercut what was seen before the reset.
+            if w.number != self.warnings_seen[i] && w.number > 0 {
+                self.warnings_seen[i] = w.number;
+                let reason = match i {
+                    0 => "inertia matrix too close to singular (effective-metric solve failed)",
+                    4 => "bad qpos (NaN or huge); MuJoCo reset the state",
+                    5 => "bad qvel (NaN or huge); MuJoCo reset the state",
+                    6 => "bad qacc (NaN or huge); MuJoCo reset the state",
+                    7 => "bad ctrl",
+                    _ => continue,
+                };
+                return Err(SimError::Diverged {
+                    step,
+                    time_secs,
+                    reason: reason.into(),
+                });
+            }
+        }
+        let mut max_speed = 0.0f64;
+        for (i, &v) in self.data.qvel().iter().enumerate() {
+            if !v.is_finite() || v.abs() > 100.0 {
+                return Err(SimError::Diverged {
+                    step,
+                    time_secs,
+                    reason: format!("DOF {i} speed {v}"),
+                });
+            }
+            max_speed = max_speed.max(v.abs());
+        }
+        Ok(max_speed)
+    }
+
+    /// Advances one time step; returns the largest DOF speed after it.
+    pub fn step(&mut self) -> Result<f64, SimError> {
+        self.data.step();
+        self.steps_total += 1;
+        self.check_health()
+    }
+
+    /// Simulation steps taken since the last reset.
+    pub fn steps_total(&self) -> usize {
+        self.steps_total
+    }
+
+    /// Largest DOF speed.
+    pub fn max_speed(&self) -> f64 {
+        self.data.qvel().iter().fold(0.0f64, |m, v| m.max(v.abs()))
+    }
+
+    /// Steps until converged (no DOF moves more than [`SettleOptions::disp_tol_m`] in a step) or
+    /// out of budget.
+    pub fn settle(&mut self, opts: &SettleOptions) -> Result<SettleReport, SimError> {
+        let mut prev = std::mem::take(&mut self.qpos_prev);
+        prev.clear();
+        prev.extend_from_slice(self.data.qpos());
+        let mut report = SettleReport {
+            settled: false,
+            steps: opts.max_steps,
+            max_speed: 0.0,
+            last_disp_m: f64::INFINITY,
+        };
+        for k in 1..=opts.max_steps {
+            let v = match self.step() {
+                Ok(v) => v,
+                Err(e) => {
+                    self.qpos_prev = prev;
+                    return Err(e);
+                }
+            };
+            let mut disp = 0.0f64;
+            for (p, &q) in prev.iter_mut().zip(self.data.qpos()) {
+                disp = disp.max((q - *p).abs());
+                *p = q;
+            }
+            report.max_speed = v;
+            report.last_disp_m = disp;
+            if disp < opts.disp_tol_m {
+                report.settled = true;
+                report.steps = k;
+                break;
+            }
+        }
+        self.qpos_prev = prev;
+        Ok(report)
+    }
+
+    /// Actuator positions reached, in SI (m or rad): MuJoCo's actuator lengths.
+    pub fn actuator_positions_si(&self) -> [f64; ACTUATOR_COUNT] {
+        let mut out = [0.0; ACTUATOR_COUNT];
+        let len = self.data.actuator_length();
+        out.copy_from_slice(&len[..ACTUATOR_COUNT]);
+        out
+    }
+
+    /// Position (qpos) of a one-DOF joint by name.
+    pub fn joint_position(&self, name: &str) -> Result<f64, SimError> {
+        let id = self
+            .model()
+            .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
+            .ok_or(SimError::UnknownName {
+                kind: "joint",
+                name: name.into(),
+            })?;
+        let adr = self.model().jnt_qposadr()[id] as usize;
+        Ok(self.data.qpos()[adr])
+    }
+
+    /// World position of a body by name.
+    pub fn body_position(&self, name: &str) -> Result<[f64; 3], SimError> {
+        let id = self
+            .model()
+            .name_to_id(MjtObjBase::mjOBJ_BODY, name)
+            .ok_or(SimError::UnknownName {
+                kind: "body",
+                name: name.into(),
+            })?;
+        Ok(self.data.xpos()[id])
+    }
+
+    /// Render-skin vertex positions (world frame, m): linear blend skinning of the flex bodies.
+    /// One allocation (the result); runs per frame.
+    pub fn skin_vertices(&self) -> Vec<[f64; 3]> {
+        let mut out = vec![[0.0; 3]; self.skin_rest.len()];
+        let xpos = self.data.xpos();
+        let xquat = self.data.xquat();
+        for b in &self.bones {
+            let world_from_body = rotation_of(xquat[b.body]);
+            let t = Vector3::from(xpos[b.body]);
+            for &(vi, w) in &b.verts {
+                let local = b
+                    .bind_rot
+                    .inverse_transform_vector(&(Vector3::from(self.skin_rest[vi]) - b.bind_pos));
+                let p = t + world_from_body * local;
+                let o = &mut out[vi];
+                for d in 0..3 {
+                    o[d] += w * p[d];
+                }
+            }
+        }
+        out
+    }
+
+    /// The robot camera's current intrinsics and pose.
+    pub fn camera(&self, width_px: u32, height_px: u32) -> CameraModel {
+        CameraModel::from_fovy(
+            width_px,
+            height_px,
+            self.model().cam_fovy()[self.camera_id],
+            self.data.cam_xpos()[self.camera_id],
+            self.data.cam_xmat()[self.camera_id],
+        )
+    }
+
+    /// Landmarks of the current pose, projected into a `width × height` image of the robot camera.
+    /// A landmark is visible when it faces the camera and lies inside the image
+    /// ([`CameraModel::sees`]).
+    pub fn landmarks(&self, width_px: u32, height_px: u32) -> Landmarks {
+        let verts = self.skin_vertices();
+        let cam = self.camera(width_px, height_px);
+        let xpos = self.data.xpos();
+        let xquat = self.data.xquat();
+        let mut world_m = Vec::with_capacity(self.landmarks.len());
+        let mut pixels = Vec::with_capacity(self.landmarks.len());
+        let mut visible = Vec::with_capacity(self.landmarks.len());
+        for l in &self.landmarks {
+            let (p, normal) = match l {
+                LandmarkSource::Skin { face, weights } => {
+                    let [a, b, c] = face.map(|i| Vector3::from(verts[i]));
+                    let p = a * weights[0] + b * weights[1] + c * weights[2];
+                    (p, (b - a).cross(&(c - a)))
+                }
+                LandmarkSource::Body { body, pos } => {
+                    let o = rotation_of(xquat[*body]) * Vector3::from(*pos);
+                    (Vector3::from(xpos[*body]) + o, o)
+                }
+            };
+            let p: [f64; 3] = p.into();
+            let (px, seen) = cam.sees(p, normal.into());
+            world_m.push(p);
+            pixels.push(px);
+            visible.push(seen);
+        }
+        Landmarks {
+            world_m,
+            pixels,
+            visible,
+        }
+    }
+
+    /// Renders the robot camera's view; returns RGB and depth in metres (rows top to bottom).
+    /// The EGL renderer is made on first use and remade only when the size or depth flag changes.
+    pub fn render(&mut self, width: u32, height: u32) -> Result<(RgbImage, Vec<f32>), SimError> {
+        self.render_with(width, height, true)
+    }
+
+    /// Multisample anti-aliasing of the offscreen buffer (MuJoCo's `offsamples`; 0 = off). On
+    /// llvmpipe the multisample resolve dominates the cost of a small frame: at 224×224 a frame
+    /// takes about 13-17 ms with the model's 4 samples and about 7 ms with none (`facetwin
+    /// generate --antialias`). The renderer is rebuilt on the next render.
+    pub fn set_antialias_samples(&mut self, samples: u32) {
+        let samples = samples.min(16) as i32;
+        if self.data.model_vis().quality.offsamples != samples {
+            self.data.model_vis_mut().quality.offsamples = samples;
+            self.renderer = None;
+        }
+    }
+
+    /// Renders RGB only (no depth read back from the GPU: faster).
+    pub fn render_rgb(&mut self, width: u32, height: u32) -> Result<RgbImage, SimError> {
+        self.render_with(width, height, false).map(|(img, _)| img)
+    }
+
+    fn render_with(
+        &mut self,
+        width: u32,
+        height: u32,
+        depth: bool,
+    ) -> Result<(RgbImage, Vec<f32>), SimError> {
+        let render_err = |e: mujoco_rs::renderer::RendererError| SimError::Render {
+            message: e.to_string(),
+        };
+        let mut r = match self.renderer.take() {
+            Some((w, h, d, r)) if w == width && h == height && d == depth => r,
+            _ => MjRenderer::builder()
+                .width(width)
+                .height(height)
+                .rgb(true)
+                .depth(depth)
+                .camera(MjvCamera::new_fixed(self.camera_id))
+                .build(self.data.model())
+                .map_err(|e| SimError::Render {
+                    message: format!(
+                        "{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)"
+                    ),
+                })?,
+        };
+        if let Some(h) = self.human.as_mut() {
+            // The head-model mesh replaces the robot's skin.
+            r.opts_mut().flags[mujoco_rs::mujoco_c::mjtVisFlag::mjVIS_SKIN as usize] = 0;
+            if std::mem::take(&mut h.dirty) {
+                r.update_mesh_from(self.data.model(), h.mesh_id)
+                    .map_err(render_err)?;
+            }
+        }
+        // The renderer needs `&mut data` while it lives in `self`: it is taken out and put back.
+        let result = r
+            .sync_data(&mut self.data)
+            .map_err(render_err)
+            .and_then(|()| r.render().map_err(render_err))
+            .and_then(|()| {
+                let rgb = r
+                    .rgb_flat()
+                    .ok_or(SimError::Render {
+                        message: "no RGB buffer".into(),
+                    })?
+                    .to_vec();
+                let depth = if depth {
+                    r.depth_flat().map(|d| d.to_vec()).unwrap_or_default()
+                } else {
+                    Vec::new()
+                };
+                Ok((
+                    RgbImage {
+                        width,
+                        height,
+                        data: rgb,
+                    },
+                    depth,
+                ))
+            });
+        self.renderer = Some((width, height, depth, r));
+        result
+    }
+}

@@ -37,6 +37,8 @@ pub enum SimError {
     },
     #[error("cannot restore the simulation state: {message}")]
     State { message: String },
+    #[error("warm start: {message}")]
+    WarmStart { message: String },
     #[error(transparent)]
     Mjcf(#[from] facetwin_mjcf::MjcfError),
 }

@@ -472,6 +472,29 @@ impl FaceSim {
         self.steps_total
     }
 
+    /// Every DOF position (MuJoCo's `qpos`: skin vertices and linkages in m, hinges in rad).
+    pub fn positions(&self) -> &[f64] {
+        self.data.qpos()
+    }
+
+    /// Sets every DOF position and stops every DOF (a warm start: the next settle begins there).
+    pub fn set_positions_at_rest(&mut self, qpos: &[f64]) -> Result<(), SimError> {
+        let n = self.data.qpos().len();
+        if qpos.len() != n || qpos.iter().any(|q| !q.is_finite()) {
+            return Err(SimError::State {
+                message: format!(
+                    "expected {n} finite positions, got {} (finite: {})",
+                    qpos.len(),
+                    qpos.iter().all(|q| q.is_finite())
+                ),
+            });
+        }
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().fill(0.0);
+        self.data.forward();
+        Ok(())
+    }
+
     /// Largest DOF speed.
     pub fn max_speed(&self) -> f64 {
         self.data.qvel().iter().fold(0.0f64, |m, v| m.max(v.abs()))

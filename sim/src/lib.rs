@@ -39,6 +39,7 @@ mod error;
 mod face_sim;
 mod human;
 mod image;
+mod warm_start;
 
 use std::path::{Path, PathBuf};
 
@@ -50,6 +51,7 @@ pub use error::SimError;
 pub use face_sim::{FaceSim, Landmarks, SettleOptions, SettleReport, SimState};
 pub use human::{HUMAN_MESH, HumanPose, human_scene_xml};
 pub use image::{RgbImage, encode_png};
+pub use warm_start::EquilibriumPredictor;
 
 /// Writes the model generated from `desc` into `cache_dir/<hash>/` (if not there yet) and returns
 /// the path of its XML. The folder name is the model hash, so a changed description never reuses

@@ -1,5 +1,5 @@
-//! The robot camera as a pinhole model: projection of world points to pixels, and landmark
-//! visibility (facing the camera, inside the image).
+//! The robot camera as a pinhole model: projection of world points to pixels and the facing /
+//! in-image part of landmark visibility (occlusion by the skin is the `visibility` module's).
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -55,7 +55,8 @@ impl CameraModel {
     }
 
     /// Projects a surface point with outward `normal`; it is visible when it lies in front of the
-    /// camera, inside the image, and on a surface facing the camera.
+    /// camera, inside the image, and on a surface facing the camera. Nothing here checks whether
+    /// another part of the face hides it: [`crate::FaceSim::landmarks`] adds that.
     pub fn sees(&self, p: [f64; 3], normal: [f64; 3]) -> ([f64; 2], bool) {
         let (px, depth) = self.project(p);
         let to_cam = Vector3::from(self.world_from_camera_pos) - Vector3::from(p);

@@ -3,7 +3,7 @@
 //! projected, with visibility); it renders the robot camera's view offscreen (EGL).
 //!
 //! It owns the MuJoCo model and data and calls the helper modules one way: `camera` (the pinhole
-//! model), `appearance` (looks), `human` (human-face scenes),
+//! model), `appearance` (looks), `human` (human-face scenes), `visibility` (occlusion by the skin)
 //! and `image` (RGB images). None of them knows [`FaceSim`].
 
 use std::path::Path;
@@ -20,6 +20,7 @@ use crate::camera::CameraModel;
 use crate::error::SimError;
 use crate::human::{HumanMesh, HumanPose, write_human_scene};
 use crate::image::RgbImage;
+use crate::visibility::SkinOccluder;
 
 /// A saved simulation state ([`FaceSim::save_state`]): everything MuJoCo integrates
 /// (`mjSTATE_INTEGRATION`: time, positions, velocities, controls, warm start, ...) and the
@@ -72,7 +73,7 @@ pub struct Landmarks {
     pub world_m: Vec<[f64; 3]>,
     /// Pixel coordinates in the robot camera (x right, y down, origin top-left).
     pub pixels: Vec<[f64; 2]>,
-    /// True where the point faces the camera and lies inside the image.
+    /// True where the point faces the camera, lies inside the image, and no skin hides it.
     pub visible: Vec<bool>,
 }
 
@@ -605,8 +606,10 @@ impl FaceSim {
     }
 
     /// Landmarks of the current pose, projected into a `width × height` image of the robot camera.
-    /// A landmark is visible when it faces the camera and lies inside the image
-    /// ([`CameraModel::sees`]).
+    /// A landmark is visible when it faces the camera, lies inside the image
+    /// ([`CameraModel::sees`]) and no skin lies between it and the camera centre (a ray-cast
+    /// against the current render skin, see the `visibility` module; mesh and BVH built once per
+    /// call).
     pub fn landmarks(&self, width_px: u32, height_px: u32) -> Landmarks {
         let verts = self.skin_vertices();
         let cam = self.camera(width_px, height_px);
@@ -632,6 +635,15 @@ impl FaceSim {
             world_m.push(p);
             pixels.push(px);
             visible.push(seen);
+        }
+        // Occlusion, only where the cheaper test passed (the mesh is built only if one did).
+        if visible.iter().any(|&v| v) {
+            let occluder = SkinOccluder::new(&verts, &self.skin_faces);
+            for (v, p) in visible.iter_mut().zip(&world_m) {
+                if *v && occluder.hides(cam.world_from_camera_pos, *p) {
+                    *v = false;
+                }
+            }
         }
         Landmarks {
             world_m,

@@ -26,11 +26,16 @@
 //! images come from one renderer and one camera model. Anti-aliasing is optional
 //! ([`FaceSim::set_antialias_samples`]): on llvmpipe the multisample resolve is most of a small frame.
 //!
+//! ## Visibility
+//! A landmark is visible when its surface faces the camera, it lies inside the image, and no skin
+//! lies between it and the camera centre: a ray-cast against the current render skin (parry3d,
+//! module `visibility`), so the nose and brow hide the far eye of a strongly turned head.
+//!
 //! ## Layout
 //! `face_sim` ([`FaceSim`]: load, state, command, step, settle, skin, landmarks, render) uses the
 //! helper modules one way; none of them knows [`FaceSim`] or another helper except `error`:
 //! `camera` ([`CameraModel`]), `appearance` ([`Appearance`]), `human` (human-face scenes),
-//! `image` ([`RgbImage`], [`encode_png`]), `error`
+//! `visibility` (occlusion by the skin), `image` ([`RgbImage`], [`encode_png`]), `error`
 //! ([`SimError`]).
 
 mod appearance;
@@ -39,6 +44,7 @@ mod error;
 mod face_sim;
 mod human;
 mod image;
+mod visibility;
 mod warm_start;
 
 use std::path::{Path, PathBuf};

@@ -418,8 +418,15 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let s = &desc.face;
     let mech = &desc.mechanics;
 
-    // Pins: the border and the nose keys.
-    let mut pinned = phys.border.clone();
+    // Pins: the border and the nose keys. The border below the jaw angle lies on the mandible:
+    // it is tied to the jaw (like the jaw keys), not pinned to the skull, so the chin and the
+    // jaw line follow the jaw as a face's do.
+    let on_mandible: Vec<bool> = (0..nphys)
+        .map(|i| phys.border[i] && phys.uv[i][1] < s.jaw_angle_v_m)
+        .collect();
+    let mut pinned: Vec<bool> = (0..nphys)
+        .map(|i| phys.border[i] && !on_mandible[i])
+        .collect();
     for &k in &mech.skull_keys_uv_m {
         if let Some(i) = nearest_vertex(&meshes, k, SlitSide::None, &vec![false; nphys]) {
             pinned[i] = true;
@@ -438,6 +445,8 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         gripped[i] = Some(who.to_string());
         Ok(())
     };
+    // Vertices a pad may not grip: pinned or tied to the jaw by the border.
+    let held: Vec<bool> = (0..nphys).map(|i| pinned[i] || on_mandible[i]).collect();
     let mut anchor_vertex = Vec::new();
     for a in &anchors {
         let side = match a.lip {
@@ -445,23 +454,26 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             Lip::Upper => SlitSide::Upper,
             Lip::Lower => SlitSide::Lower,
         };
-        let i =
-            nearest_vertex(&meshes, a.uv_m, side, &pinned).ok_or_else(|| MjcfError::Invalid {
-                field: format!("anchor {}", a.actuator),
-                message: "no free skin vertex near the anchor".into(),
-            })?;
+        let i = nearest_vertex(&meshes, a.uv_m, side, &held).ok_or_else(|| MjcfError::Invalid {
+            field: format!("anchor {}", a.actuator),
+            message: "no free skin vertex near the anchor".into(),
+        })?;
         grip(i, &a.actuator)?;
         anchor_vertex.push(i);
     }
     let mut jaw_vertex = Vec::new();
     for (k, &uv) in mech.jaw_keys_uv_m.iter().enumerate() {
-        let i = nearest_vertex(&meshes, uv, SlitSide::None, &pinned).ok_or_else(|| {
+        let i = nearest_vertex(&meshes, uv, SlitSide::None, &held).ok_or_else(|| {
             MjcfError::Invalid {
                 field: format!("mechanics.jaw_keys_uv_m[{k}]"),
                 message: "no free skin vertex".into(),
             }
         })?;
         grip(i, &format!("jaw key {k}"))?;
+        jaw_vertex.push(i);
+    }
+    for i in (0..nphys).filter(|&i| on_mandible[i]) {
+        grip(i, "jaw border")?;
         jaw_vertex.push(i);
     }
 

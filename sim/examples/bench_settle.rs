@@ -89,5 +89,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         f.print(what);
     }
+    // landmarks() = skinning + projections + the occlusion ray-cast (mesh/BVH build, 70 rays).
+    let n = 50;
+    let t = Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(sim.landmarks(224, 224));
+    }
+    let landmarks_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(n);
+    let t = Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(sim.skin_vertices());
+    }
+    let skin_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(n);
+    println!(
+        "landmarks with occlusion-aware visibility: {landmarks_ms:.2} ms per call, of which skinning {skin_ms:.2} ms"
+    );
     Ok(())
 }

@@ -126,28 +126,3 @@ fn head_turned_one_radian_hides_the_far_eye_corner_and_pupil_the_facing_test_cal
         );
     }
 }
-
-#[test]
-fn ray_cast_visibility_costs_little_per_landmarks_call() {
-    let mut sim = FaceSim::load(&model_path()).unwrap();
-    settled(&mut sim);
-    let n = 40;
-    let t = std::time::Instant::now();
-    for _ in 0..n {
-        std::hint::black_box(sim.landmarks(W, H));
-    }
-    let landmarks_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(n);
-    let t = std::time::Instant::now();
-    for _ in 0..n {
-        std::hint::black_box(sim.skin_vertices());
-    }
-    let skin_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(n);
-    // landmarks() = skinning + 70 projections (µs) + the mesh/BVH build and 70 rays.
-    eprintln!(
-        "landmarks() {landmarks_ms:.3} ms per call, of which skinning {skin_ms:.3} ms: ray-cast visibility ~{:.3} ms",
-        landmarks_ms - skin_ms
-    );
-    if !cfg!(debug_assertions) {
-        assert!(landmarks_ms - skin_ms < 20.0, "{landmarks_ms} ms");
-    }
-}

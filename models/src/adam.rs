@@ -255,6 +255,9 @@ mod tests {
 
     #[test]
     fn defaults_match_burn() {
+        let _seed = crate::DEVICE_SEED_LOCK
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         // AdamConfig's fields are private; its serialised form shows them.
         let c = serde_json::to_value(AdamConfig::new()).unwrap();
         assert_eq!(c["beta_1"].as_f64().map(|x| x as f32), Some(BETA_1), "{c}");
@@ -295,6 +298,9 @@ mod tests {
     /// enough that a wrong moment, bias correction or ε would show).
     #[test]
     fn fused_adam_matches_burn_adam() {
+        let _seed = crate::DEVICE_SEED_LOCK
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let device = Device::flex();
         device.seed(5);
         let ad = device.autodiff();
@@ -334,6 +340,9 @@ mod tests {
     /// Parameters keep requiring gradients after a fused step, so training goes on.
     #[test]
     fn fused_step_keeps_parameters_trainable() {
+        let _seed = crate::DEVICE_SEED_LOCK
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let ad = Device::flex().autodiff();
         let mut m = Mlp::new(&[4, 8, 2], &ad);
         let mut opt = FusedAdam::new();

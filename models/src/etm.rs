@@ -404,6 +404,9 @@ mod tests {
     /// whose order could change).
     #[test]
     fn training_is_deterministic() {
+        let _seed = crate::DEVICE_SEED_LOCK
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let (a, e) = data(300);
         let cfg = EtmConfig {
             a_dims: 5,
@@ -428,6 +431,9 @@ mod tests {
     /// same weights (1e-5).
     #[test]
     fn fused_training_matches_burn_adam() {
+        let _seed = crate::DEVICE_SEED_LOCK
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let (a, e) = data(300);
         let device = compute_device();
         let ad = device.clone().autodiff();
@@ -489,6 +495,9 @@ mod tests {
 
     #[test]
     fn the_cpu_device_gets_the_fused_optimiser() {
+        let _seed = crate::DEVICE_SEED_LOCK
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         assert!(matches!(
             TrainOptimizer::for_device(&Device::flex().autodiff()),
             TrainOptimizer::Fused(_)

@@ -27,9 +27,11 @@ use crate::generate::randomise::RandomiseConfig;
 use crate::generate::sampler::SamplerConfig;
 use crate::generate::{GenConfig, ModelSource, RunOptions};
 
-/// The described variant ("real" robot stand-in).
+/// The described variant ("real" robot stand-in): silicone 1.6x stiffer (the skin keeps its true
+/// mass, so this is a stiffer skin, not a rescaled one), left pads 1.5 mm up and right pads
+/// 1.5 mm down (the `_r` anchors are written out, so the right side really moves), camera 1 cm up.
 pub fn variant(base: &Description) -> Description {
-    let mut d = base.clone();
+    let mut d = base.with_explicit_anchors();
     d.silicone.young_pa *= 1.6;
     for a in d.anchors.iter_mut() {
         a.uv_m[1] += if a.actuator.ends_with("_r") {

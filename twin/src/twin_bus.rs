@@ -114,15 +114,7 @@ impl TwinBus {
     /// Puts every stepper on its goal at once and steps the simulation until the skin is at rest
     /// (or out of budget). For dataset generation, where the trajectory does not matter.
     pub fn settle_at_goals(&mut self, opts: &SettleOptions) -> Result<SettleReport> {
-        self.steppers.jump_to_goals();
-        self.drive_sim()?;
-        let report = self.sim.settle(opts)?;
-        // The bus clock catches up with the simulation (the steppers are at rest meanwhile).
-        let lag_secs = self.sim.time_secs() - self.steppers.state().time_secs;
-        if lag_secs > 0.0 {
-            self.steppers.step(lag_secs)?;
-        }
-        Ok(report)
+        self.settle_at_goals_from(opts, None)
     }
 
     /// As [`TwinBus::settle_at_goals`], but the settle starts from the equilibrium `predictor`
@@ -133,10 +125,21 @@ impl TwinBus {
         opts: &SettleOptions,
         predictor: &EquilibriumPredictor,
     ) -> Result<SettleReport> {
+        self.settle_at_goals_from(opts, Some(predictor))
+    }
+
+    fn settle_at_goals_from(
+        &mut self,
+        opts: &SettleOptions,
+        predictor: Option<&EquilibriumPredictor>,
+    ) -> Result<SettleReport> {
         self.steppers.jump_to_goals();
         self.drive_sim()?;
-        self.sim.warm_start(predictor)?;
+        if let Some(p) = predictor {
+            self.sim.warm_start(p)?;
+        }
         let report = self.sim.settle(opts)?;
+        // The bus clock catches up with the simulation (the steppers are at rest meanwhile).
         let lag_secs = self.sim.time_secs() - self.steppers.state().time_secs;
         if lag_secs > 0.0 {
             self.steppers.step(lag_secs)?;

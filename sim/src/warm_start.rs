@@ -11,9 +11,9 @@
 //! The quasi-static response is close to linear in the command: the predictor is a least-squares
 //! fit of every DOF position on the varied commands, their squares and their products with the jaw
 //! (the one large rotation), fitted on settles from the neutral face at a tolerance ten times
-//! tighter than the one it serves. Measured on the default face (`warm_start` bench numbers in the
-//! README): 8.7 steps from the previous pose against 4.9 from the prediction (p50 position error of
-//! the prediction 0.5 mm).
+//! tighter than the one it serves. Measured on the default face (`cargo run --release -p
+//! facetwin-sim --example bench_settle -- mjcf/generated/pengrui.xml 150`): 9.0 steps on average
+//! from the neutral face, 8.2 from the previous pose, 4.8 from the prediction.
 //!
 //! It is a pure function of the model and the fitting seed, so a dataset made with it is as
 //! deterministic as one without. It is not a physical model: it never replaces the settle.

@@ -69,9 +69,10 @@ pub struct GenConfig {
     #[serde(default)]
     pub from_rest: bool,
     /// Samples settled from rest start at the equilibrium an [`EquilibriumPredictor`] predicts
-    /// for their command (fitted once per model and cached beside it): the same face within the
+    /// for their command (fitted once per model and cached by its hash): the same face within the
     /// settle criterion, in about half the steps (`--no-warm-start` to step from the neutral
-    /// face itself). Off for datasets made before this field existed.
+    /// face itself). Used only when one model serves every shard (no `stiffness`/`anchors`
+    /// randomisation). Off for datasets made before this field existed.
     #[serde(default)]
     pub warm_start: bool,
     pub randomise: RandomiseConfig,
@@ -281,7 +282,7 @@ pub fn run(
     if cfg.settle_max_steps == 0
         || !(cfg.settle_disp_tol_m.is_finite() && cfg.settle_disp_tol_m > 0.0)
     {
-        bail!("settle budget must be >= 1 step and the speed tolerance > 0");
+        bail!("settle budget must be >= 1 step and the displacement tolerance > 0");
     }
     let vary = cfg.sampler.vary_indices()?;
     prepare_out_dir(opts)?;
@@ -544,13 +545,18 @@ impl Worker<'_> {
         if self.loaded.as_ref().is_none_or(|(h, _)| *h != inst.hash) {
             let mut sim = FaceSim::load(&inst.xml)?;
             sim.set_antialias_samples(self.cfg.antialias_samples);
+            // A predictor costs 200 settles to fit; it pays only when one model serves every
+            // shard. With per-shard models (`--randomise stiffness|anchors`) each shard would fit
+            // its own for about as many settles as its 100 samples save.
             self.predictor = if self.cfg.warm_start
                 && self.cfg.from_rest
                 && self.cfg.sampler.strategy != Strategy::Trajectory
+                && self.models.len() == 1
             {
                 Some(warm_start_predictor(
                     &mut sim,
-                    &self.cache_dir.join(format!("{}.xml", inst.hash)),
+                    self.cache_dir,
+                    &inst.hash,
                     self.vary,
                     &self.settle_opts(),
                 )?)
@@ -607,22 +613,24 @@ impl Worker<'_> {
 /// Settles fitting a warm-start predictor (`EquilibriumPredictor::fit`).
 const WARM_START_SAMPLES: usize = 200;
 
-/// The warm-start predictor of the loaded model for the varied actuators `vary`: read from its
-/// cache file (`stem` + actuators + tolerance), or fitted (a few seconds) and written there
-/// atomically. The file is a pure function of the model (its hash names `stem`) and `vary`, so
-/// workers racing to write it write the same bytes.
+/// The warm-start predictor of the loaded model (hash `model_hash`) for the varied actuators
+/// `vary`: read from its cache file in `cache_dir`, or fitted (a few seconds) and written there
+/// atomically. The file is a pure function of the model, `vary` and the tolerance, so workers
+/// racing to write it write the same bytes.
 fn warm_start_predictor(
     sim: &mut FaceSim,
-    stem: &Path,
+    cache_dir: &Path,
+    model_hash: &str,
     vary: &[usize],
     opts: &SettleOptions,
 ) -> Result<EquilibriumPredictor> {
     let key: Vec<String> = vary.iter().map(|i| i.to_string()).collect();
-    let tol = format!("{:e}", opts.disp_tol_m);
-    let path = stem.with_extension(format!("equilibrium-{}-{tol}.bin", key.join("_")));
-    if let Some(dir) = path.parent() {
-        let _ = std::fs::create_dir_all(dir);
-    }
+    let path = cache_dir.join(format!(
+        "{model_hash}.equilibrium-{}-{:e}.bin",
+        key.join("_"),
+        opts.disp_tol_m
+    ));
+    let _ = std::fs::create_dir_all(cache_dir);
     if let Ok(bytes) = std::fs::read(&path)
         && let Ok(p) = EquilibriumPredictor::from_bytes(&bytes)
     {

@@ -21,11 +21,13 @@ pub mod flame;
 pub mod head;
 pub mod metrics;
 pub mod npy;
+pub mod split;
 
 pub use embedded::{ACTION_UNITS, au_index, embedded};
 pub use error::{ModelsError, Result};
 pub use fit::{FitOptions, FitResult, Fitter};
 pub use head::{HeadModel, HeadParams, LandmarkEmbedding, Pose};
+pub use split::{Split, split_of};
 
 /// Unit tests that seed burn's device share its one global generator: a test holding this lock
 /// runs alone, so a parallel test cannot reseed the generator between its seeding and its draws

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use facetwin_models::etm::{self, Epoch, EtmConfig, FitOptions};
+use facetwin_models::metrics::mse_mae_f32;
 use serde::{Deserialize, Serialize};
 
 #[derive(Serialize, Deserialize)]
@@ -123,7 +124,7 @@ pub struct EtmArgs {
     pub epochs: usize,
     pub patience: usize,
     pub seed: u64,
-    /// `None`: 1e-3 from scratch, [`crate::experiment::FINETUNE_LR`] when fine-tuning.
+    /// `None`: 1e-3 from scratch, [`etm::FINETUNE_LR`] when fine-tuning.
     pub learning_rate: Option<f64>,
 }
 
@@ -139,7 +140,7 @@ impl EtmArgs {
     }
     fn finetune_opts(&self) -> FitOptions {
         FitOptions {
-            learning_rate: self.learning_rate.unwrap_or(crate::experiment::FINETUNE_LR),
+            learning_rate: self.learning_rate.unwrap_or(etm::FINETUNE_LR),
             ..self.opts()
         }
     }
@@ -308,19 +309,6 @@ pub fn absolute(p: &Path) -> PathBuf {
         .unwrap_or_else(|_| p.to_path_buf())
 }
 
-/// Mean squared and absolute error over all entries.
-pub fn mse_mae(p: &[Vec<f32>], t: &[Vec<f32>]) -> (f64, f64) {
-    let (mut se, mut ae, mut n) = (0.0, 0.0, 0usize);
-    for (a, b) in p.iter().zip(t) {
-        for (x, y) in a.iter().zip(b) {
-            se += f64::from((x - y) * (x - y));
-            ae += f64::from((x - y).abs());
-            n += 1;
-        }
-    }
-    (se / n.max(1) as f64, ae / n.max(1) as f64)
-}
-
 /// The reference row of Table III: the true commands replayed from rest.
 const REPLAY: &str = "true command, replayed from rest (reference)";
 
@@ -455,7 +443,7 @@ pub fn eval(
         closed.push(if k == 0 {
             f64::NAN
         } else {
-            mse_mae(&got, &te_e[..k]).0
+            mse_mae_f32(&got, &te_e[..k]).0
         });
     }
     bar.finish_and_clear();
@@ -467,8 +455,8 @@ pub fn eval(
     );
     let mut json = Vec::new();
     for ((name, pred), cl) in methods.iter().zip(&closed) {
-        let (mse, mae) = mse_mae(pred, &te_a);
-        let (emse, _) = mse_mae(&etm::predict(&inv, pred, false), &te_e);
+        let (mse, mae) = mse_mae_f32(pred, &te_a);
+        let (emse, _) = mse_mae_f32(&etm::predict(&inv, pred, false), &te_e);
         md.push_str(&format!(
             "| {name} | {mse:.4} | {mae:.4} | {emse:.4} | {cl:.4} |\n"
         ));

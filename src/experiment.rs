@@ -14,9 +14,6 @@
 //! at k = 50 (0.0409 against 0.0258 at k = 0) and 3e-5 did not (0.0268); mixing the nominal
 //! data back in (rehearsal) was no better there (0.0270).
 
-/// Learning rate for fine-tuning a twin-pretrained ETM-INV (see the module docs).
-pub const FINETUNE_LR: f64 = 3e-5;
-
 use std::path::Path;
 
 use anyhow::{Context, Result};
@@ -91,7 +88,7 @@ fn pairs(dir: &Path, desc: &Description, cache: &Path) -> Result<(Vec<Vec<f32>>,
 }
 
 fn mse(p: &[Vec<f32>], t: &[Vec<f32>]) -> f64 {
-    crate::etm_cmd::mse_mae(p, t).0
+    facetwin_models::metrics::mse_mae_f32(p, t).0
 }
 
 pub fn sim2real(

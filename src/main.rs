@@ -460,7 +460,7 @@ enum ExperimentCmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Learning rate of the fine-tuning (pretraining and the variant-only models use 1e-3).
-        #[arg(long, default_value_t = experiment::FINETUNE_LR)]
+        #[arg(long, default_value_t = facetwin_models::etm::FINETUNE_LR)]
         finetune_lr: f64,
     },
 }

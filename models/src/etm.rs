@@ -27,6 +27,10 @@ use crate::adam::TrainOptimizer;
 use crate::edm_train::compute_device;
 use crate::error::{ModelsError, Result};
 
+/// Learning rate for fine-tuning a twin-pretrained ETM-INV on a few real samples (against 1e-3
+/// from scratch); `experiment sim2real` documents how it was measured.
+pub const FINETUNE_LR: f64 = 3e-5;
+
 /// A multilayer perceptron with ReLU between layers; `sigmoid_out` squashes the output to (0, 1).
 #[derive(Module, Debug)]
 pub struct Mlp {

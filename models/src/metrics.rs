@@ -71,6 +71,20 @@ pub fn mse_mae(pred: &[Vec<f64>], truth: &[Vec<f64>]) -> (f64, f64) {
     (se / n.max(1) as f64, ae / n.max(1) as f64)
 }
 
+/// [`mse_mae`] on `f32` rows (model outputs), accumulated in `f64`.
+pub fn mse_mae_f32(pred: &[Vec<f32>], truth: &[Vec<f32>]) -> (f64, f64) {
+    let (mut se, mut ae, mut n) = (0.0, 0.0, 0usize);
+    for (a, b) in pred.iter().zip(truth) {
+        for (x, y) in a.iter().zip(b) {
+            let d = f64::from(*x) - f64::from(*y);
+            se += d * d;
+            ae += d.abs();
+            n += 1;
+        }
+    }
+    (se / n.max(1) as f64, ae / n.max(1) as f64)
+}
+
 /// Exact t-SNE to 2D (perplexity, iterations; deterministic for a seed). O(n²) per iteration:
 /// for the few hundred points of an evaluation set.
 pub fn tsne(x: &[Vec<f64>], perplexity: f64, iterations: usize, seed: u64) -> Vec<[f64; 2]> {

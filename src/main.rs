@@ -12,6 +12,7 @@ mod generate;
 mod image;
 mod imitate;
 mod import;
+mod plot;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

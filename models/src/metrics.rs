@@ -85,71 +85,24 @@ pub fn mse_mae_f32(pred: &[Vec<f32>], truth: &[Vec<f32>]) -> (f64, f64) {
     (se / n.max(1) as f64, ae / n.max(1) as f64)
 }
 
-/// Exact t-SNE to 2D (perplexity, iterations; deterministic for a seed). O(n²) per iteration:
-/// for the few hundred points of an evaluation set.
+/// t-SNE to 2D with the `bhtsne` crate: Barnes-Hut (θ = 0.5) on Euclidean distances, the original
+/// algorithm's schedule (early exaggeration 12 for the first 250 epochs, momentum 0.5 then 0.8,
+/// learning rate `max(n / 12 / 4, 50)`), from a start drawn from `seed`, so that the same inputs and
+/// seed give the same embedding to the bit. The fit runs on a one-thread rayon pool: `bhtsne` sums in
+/// parallel, and a parallel float sum's order (so its rounding) depends on how the threads split it
+/// (measured: two parallel runs differ, two one-thread runs are identical).
+///
+/// Replaces a hand-written exact O(n²) t-SNE: on 350 points of 140 dimensions (the evaluation's size,
+/// perplexity 30, 500 epochs) it took 0.27-0.31 s, this 0.30 s (bhtsne's exact gradient 0.42-0.49 s);
+/// Barnes-Hut is O(n log n), so larger sets gain.
+///
+/// The perplexity is clamped to what `n` points allow (`(n - 1) / 3`); fewer than 4 points give zeros.
 pub fn tsne(x: &[Vec<f64>], perplexity: f64, iterations: usize, seed: u64) -> Vec<[f64; 2]> {
     let n = x.len();
-    if n < 3 {
+    if n < 4 {
         return vec![[0.0; 2]; n];
     }
-    let mut d2 = vec![0.0; n * n];
-    for i in 0..n {
-        for j in i + 1..n {
-            let v: f64 = x[i].iter().zip(&x[j]).map(|(a, b)| (a - b).powi(2)).sum();
-            d2[i * n + j] = v;
-            d2[j * n + i] = v;
-        }
-    }
-    // Conditional probabilities with per-point bandwidth found by bisection on the entropy.
-    let target = perplexity.min((n - 1) as f64 / 3.0).ln();
-    let mut p = vec![0.0; n * n];
-    for i in 0..n {
-        let (mut lo, mut hi, mut beta) = (0.0f64, f64::INFINITY, 1.0f64);
-        let scale = d2[i * n..(i + 1) * n]
-            .iter()
-            .copied()
-            .filter(|v| *v > 0.0)
-            .fold(f64::INFINITY, f64::min)
-            .max(1e-12);
-        for _ in 0..64 {
-            let mut sum = 0.0;
-            let mut hsum = 0.0;
-            for j in 0..n {
-                if j != i {
-                    let w = (-beta * d2[i * n + j] / scale).exp();
-                    p[i * n + j] = w;
-                    sum += w;
-                    hsum += w * beta * d2[i * n + j] / scale;
-                }
-            }
-            let sum = sum.max(1e-300);
-            let h = sum.ln() + hsum / sum;
-            for j in 0..n {
-                p[i * n + j] /= sum;
-            }
-            if (h - target).abs() < 1e-5 {
-                break;
-            }
-            if h > target {
-                lo = beta;
-                beta = if hi.is_finite() {
-                    0.5 * (beta + hi)
-                } else {
-                    beta * 2.0
-                };
-            } else {
-                hi = beta;
-                beta = 0.5 * (beta + lo);
-            }
-        }
-    }
-    let mut pj = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            pj[i * n + j] = ((p[i * n + j] + p[j * n + i]) / (2.0 * n as f64)).max(1e-12);
-        }
-    }
-    // Init: small deterministic noise.
+    let perplexity = perplexity.min(((n - 1) / 3) as f64).max(1.0);
     let mut state = seed ^ 0x9E37_79B9_7F4A_7C15;
     let mut rnd = || {
         state = state
@@ -157,48 +110,27 @@ pub fn tsne(x: &[Vec<f64>], perplexity: f64, iterations: usize, seed: u64) -> Ve
             .wrapping_add(1442695040888963407);
         ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     };
-    let mut y: Vec<[f64; 2]> = (0..n).map(|_| [1e-2 * rnd(), 1e-2 * rnd()]).collect();
-    let mut vel = vec![[0.0; 2]; n];
-    let mut gains = vec![[1.0; 2]; n];
-    for it in 0..iterations {
-        let exaggeration = if it < 100 { 12.0 } else { 1.0 };
-        let momentum = if it < 250 { 0.5 } else { 0.8 };
-        let mut num = vec![0.0; n * n];
-        let mut z = 0.0;
-        for i in 0..n {
-            for j in i + 1..n {
-                let dy = [y[i][0] - y[j][0], y[i][1] - y[j][1]];
-                let q = 1.0 / (1.0 + dy[0] * dy[0] + dy[1] * dy[1]);
-                num[i * n + j] = q;
-                num[j * n + i] = q;
-                z += 2.0 * q;
-            }
-        }
-        for i in 0..n {
-            let mut g = [0.0; 2];
-            for j in 0..n {
-                if i != j {
-                    let q = num[i * n + j];
-                    let f = (exaggeration * pj[i * n + j] - q / z) * q;
-                    g[0] += 4.0 * f * (y[i][0] - y[j][0]);
-                    g[1] += 4.0 * f * (y[i][1] - y[j][1]);
-                }
-            }
-            for k in 0..2 {
-                gains[i][k] = if (g[k] > 0.0) != (vel[i][k] > 0.0) {
-                    gains[i][k] + 0.2
-                } else {
-                    (gains[i][k] * 0.8f64).max(0.01)
-                };
-                vel[i][k] = momentum * vel[i][k] - 200.0 * gains[i][k] * g[k];
-            }
-        }
-        for i in 0..n {
-            y[i][0] += vel[i][0];
-            y[i][1] += vel[i][1];
-        }
-    }
-    y
+    let init: Vec<f64> = (0..2 * n).map(|_| 1e-4 * rnd()).collect();
+    let rows: Vec<&[f64]> = x.iter().map(Vec::as_slice).collect();
+    let fit = || {
+        let mut t: bhtsne::tSNE<f64, &[f64]> = bhtsne::tSNE::new(&rows);
+        t.perplexity(perplexity)
+            .epochs(iterations)
+            .initial_embedding(init.clone())
+            .barnes_hut(0.5, |a, b| {
+                a.iter()
+                    .zip(b.iter())
+                    .map(|(p, q)| (p - q) * (p - q))
+                    .sum::<f64>()
+                    .sqrt()
+            });
+        t.embedding()
+    };
+    let y = match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+        Ok(pool) => pool.install(fit),
+        Err(_) => fit(),
+    };
+    y.chunks_exact(2).map(|p| [p[0], p[1]]).collect()
 }
 
 #[cfg(test)]

@@ -102,6 +102,22 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
         }
         _ => None,
     };
+    // Frames of a dataset (`faces from-dataset`) carry their sample index: the EDM then trains on
+    // the project's train split of them only.
+    let sample_index: Vec<u64> = tensor_bytes(&bytes, &header, start, "sample_index")
+        .map(|b| {
+            b.chunks_exact(8)
+                .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+                .collect()
+        })
+        .unwrap_or_default();
+    if !sample_index.is_empty() && sample_index.len() != n {
+        bail!(
+            "{}: {} sample indices for {n} images",
+            path.display(),
+            sample_index.len()
+        );
+    }
     Ok((
         TrainData {
             n,
@@ -110,6 +126,7 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
             landmarks,
             visible,
             truth,
+            sample_index,
         },
         hash,
     ))

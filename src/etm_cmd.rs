@@ -1,15 +1,19 @@
-//! `facetwin train etm-inv|etm`, `facetwin eval etm`: the expression transfer module on a twin
-//! dataset, with targets from the landmark fit (`--target fit`) or from the EDM on each sample's
-//! image (`--target edm --edm MODEL`, the paper's way).
+//! `facetwin train etm-inv|etm`: the expression transfer module on a twin dataset, with targets
+//! from the landmark fit (`--target fit`) or from the EDM on each sample's image (`--target edm
+//! --edm MODEL`, the paper's way). Table III (`eval etm`) is [`crate::table3`].
 //!
-//! `train etm-inv` writes `targets.json` beside the model (m_robot, the (index, a, e) pairs, and
-//! the 20 % test split, by a seeded shuffle), so `train etm` and `eval etm` use the same pairs
-//! and the same held-out samples.
+//! `train etm-inv` writes `targets.json` beside the model (m_robot and the (index, a, e) pairs),
+//! so `train etm` and `eval etm` use the same pairs. Which pair trains, validates or tests is
+//! the project's one split by sample index ([`facetwin_models::split`]): both trainings fit on
+//! the train split, keep the epoch that is best on the validation split, and never see the test
+//! split. `train etm` sweeps λ (the weight of L_rec) and keeps the λ whose ETM has the lowest
+//! validation command error; every swept model is saved under `lambda-<λ>/` for the ablation.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use facetwin_models::etm::{self, Epoch, EtmConfig, FitOptions};
+use facetwin_models::Split;
+use facetwin_models::etm::{self, Epoch, EtmConfig, FitOptions, Pairs};
 use facetwin_models::metrics::mse_mae_f32;
 use serde::{Deserialize, Serialize};
 
@@ -22,19 +26,37 @@ pub struct Targets {
     pub index: Vec<u64>,
     pub a: Vec<Vec<f32>>,
     pub e: Vec<Vec<f32>>,
-    /// Positions (into `index`) of the held-out 20 %.
+    /// Positions (into `index`) of the test split (recomputed from `index` on reading).
     pub test: Vec<usize>,
+    /// Positions (into `index`) of the validation split (recomputed from `index` on reading).
+    #[serde(default)]
+    pub validation: Vec<usize>,
     pub seed: u64,
+}
+
+impl Targets {
+    /// The rows of `v` (one per pair) in `split`.
+    pub fn rows<T: Clone>(&self, v: &[T], split: Split) -> Vec<T> {
+        facetwin_models::split::positions(&self.index, split)
+            .into_iter()
+            .filter_map(|p| v.get(p).cloned())
+            .collect()
+    }
+    /// `[e, m_robot]` rows, the ETM's inputs.
+    pub fn em_rows(&self, e: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        e.iter()
+            .map(|x| {
+                x.iter()
+                    .copied()
+                    .chain(self.m_robot.iter().map(|m| *m as f32))
+                    .collect()
+            })
+            .collect()
+    }
 }
 
 fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|x| *x as f32).collect()
-}
-
-fn split(n: usize, seed: u64) -> Vec<usize> {
-    let mut test: Vec<usize> = etm::permutation(n, seed)[..n / 5].to_vec();
-    test.sort_unstable();
-    test
 }
 
 fn manifest_hash(dir: &Path) -> Result<String> {
@@ -46,29 +68,24 @@ fn manifest_hash(dir: &Path) -> Result<String> {
 
 pub fn read_targets(dir: &Path) -> Result<Targets> {
     let p = dir.join("targets.json");
-    serde_json::from_str(
+    let mut t: Targets = serde_json::from_str(
         &std::fs::read_to_string(&p)
             .with_context(|| format!("cannot read {} (train etm-inv writes it)", p.display()))?,
     )
-    .with_context(|| format!("{}: malformed", p.display()))
+    .with_context(|| format!("{}: malformed", p.display()))?;
+    // Older files held a seeded 20 % shuffle; the split is the index's, always.
+    t.test = facetwin_models::split::positions(&t.index, Split::Test);
+    t.validation = facetwin_models::split::positions(&t.index, Split::Validation);
+    Ok(t)
 }
 
-fn train_rows<T: Clone>(t: &Targets, v: &[T], test: bool) -> Vec<T> {
-    let held: std::collections::BTreeSet<usize> = t.test.iter().copied().collect();
-    v.iter()
-        .enumerate()
-        .filter(|(i, _)| held.contains(i) == test)
-        .map(|(_, x)| x.clone())
-        .collect()
-}
-
-fn cfg_of(t: &Targets, hidden: &[usize]) -> EtmConfig {
+pub fn cfg_of(t: &Targets, hidden: &[usize], lambda_rec: f64) -> EtmConfig {
     EtmConfig {
         a_dims: t.a.first().map_or(23, Vec::len),
         e_dims: t.e.first().map_or(21, Vec::len),
         m_dims: t.m_robot.len(),
         hidden: hidden.to_vec(),
-        lambda_rec: 1.0,
+        lambda_rec,
     }
 }
 
@@ -121,6 +138,8 @@ impl EpochBar {
 
 pub struct EtmArgs {
     pub hidden: Vec<usize>,
+    /// The λ values `train etm` sweeps (the one best on validation is kept).
+    pub lambdas: Vec<f64>,
     pub epochs: usize,
     pub patience: usize,
     pub seed: u64,
@@ -129,7 +148,7 @@ pub struct EtmArgs {
 }
 
 impl EtmArgs {
-    fn opts(&self) -> FitOptions {
+    pub fn opts(&self) -> FitOptions {
         FitOptions {
             epochs: self.epochs,
             batch: 32,
@@ -220,10 +239,22 @@ pub fn train_inv(
         index: ft.rows.iter().map(|r| r.0).collect(),
         a: ft.rows.iter().map(|r| f32s(&r.1)).collect(),
         e: ft.rows.iter().map(|r| f32s(&r.2)).collect(),
-        test: split(ft.rows.len(), args.seed),
+        test: Vec::new(),
+        validation: Vec::new(),
         seed: args.seed,
     };
-    let cfg = cfg_of(&t, &args.hidden);
+    let t = Targets {
+        test: facetwin_models::split::positions(&t.index, Split::Test),
+        validation: facetwin_models::split::positions(&t.index, Split::Validation),
+        ..t
+    };
+    anyhow::ensure!(
+        !t.validation.is_empty() && t.index.len() > t.test.len() + t.validation.len(),
+        "{}: {} ok samples leave no validation or training pairs after the split",
+        dataset.display(),
+        t.index.len()
+    );
+    let cfg = cfg_of(&t, &args.hidden, 1.0);
     let init_model = match init {
         Some(d) => {
             Some(etm::load(d, &cfg.inv_dims()).with_context(|| format!("--init {}", d.display()))?)
@@ -241,10 +272,15 @@ pub fn train_inv(
         opts.learning_rate
     );
     let bar = EpochBar::new("ETM-INV", opts.epochs);
-    let (model, history) = etm::train_inv(
+    let (tr_a, tr_e) = (t.rows(&t.a, Split::Train), t.rows(&t.e, Split::Train));
+    let (va_a, va_e) = (
+        t.rows(&t.a, Split::Validation),
+        t.rows(&t.e, Split::Validation),
+    );
+    let (model, history) = etm::train_inv_val(
         &cfg,
-        &train_rows(&t, &t.a, false),
-        &train_rows(&t, &t.e, false),
+        Pairs { x: &tr_a, y: &tr_e },
+        Pairs { x: &va_a, y: &va_e },
         init_model.as_ref(),
         &opts,
         |e| bar.tick(e),
@@ -256,48 +292,96 @@ pub fn train_inv(
     let config = serde_json::json!({"kind": "etm-inv", "etm": cfg, "train": opts, "target": target, "edm": edm.map(|p| p.display().to_string()), "dataset_manifest_sha256": t.manifest_sha256, "init": init.map(|p| p.display().to_string()), "history": history});
     etm::save(&model, &config, out)?;
     println!(
-        "wrote {} (ETM-INV {:?}, {} training pairs, {} held out)",
+        "wrote {} (ETM-INV {:?}, {} training, {} validation and {} test pairs)",
         out.display(),
         cfg.inv_dims(),
-        t.index.len() - t.test.len(),
+        tr_a.len(),
+        va_a.len(),
         t.test.len()
     );
     Ok(())
 }
 
-fn em_rows(t: &Targets, e: &[Vec<f32>]) -> Vec<Vec<f32>> {
-    e.iter()
-        .map(|x| {
-            x.iter()
-                .copied()
-                .chain(t.m_robot.iter().map(|m| *m as f32))
-                .collect()
-        })
-        .collect()
+/// One ETM of the λ sweep: its validation command MSE decides.
+#[derive(Serialize, Deserialize, Clone, Debug)]
+pub struct SweepEntry {
+    pub lambda_rec: f64,
+    /// Folder of the model, relative to the chosen ETM's folder.
+    pub dir: String,
+    pub validation_command_mse: f64,
+    pub epochs: usize,
 }
 
+/// The folder name of the swept model with this λ.
+pub fn lambda_dir(lambda_rec: f64) -> String {
+    format!("lambda-{lambda_rec}")
+}
+
+/// `train etm`: one ETM per λ in `args.lambdas`, each on the train split and early-stopped on
+/// the validation split; the λ with the lowest validation command MSE is saved in `out` (its
+/// `config.json` records the whole sweep), every one also in `out/lambda-<λ>/`.
 pub fn train_etm(inv_dir: &Path, out: &Path, args: &EtmArgs) -> Result<()> {
     let t = read_targets(inv_dir)?;
-    let cfg = cfg_of(&t, &args.hidden);
-    let inv = etm::load(inv_dir, &cfg.inv_dims())?;
-    let e = train_rows(&t, &t.e, false);
-    let bar = EpochBar::new("ETM", args.epochs);
-    let (model, history) = etm::train_etm(
-        &cfg,
-        &em_rows(&t, &e),
-        &train_rows(&t, &t.a, false),
-        &inv,
-        &args.opts(),
-        |e| bar.tick(e),
-    )?;
-    bar.finish(&history);
-    let config = serde_json::json!({"kind": "etm", "etm": cfg, "train": args.opts(), "target": t.target, "dataset_manifest_sha256": t.manifest_sha256, "inv": absolute(inv_dir).display().to_string(), "history": history});
+    anyhow::ensure!(
+        !args.lambdas.is_empty() && args.lambdas.iter().all(|l| l.is_finite() && *l >= 0.0),
+        "--lambda {:?}: expected one or more values ≥ 0",
+        args.lambdas
+    );
+    let inv = etm::load(inv_dir, &cfg_of(&t, &args.hidden, 1.0).inv_dims())?;
+    let (tr_em, tr_a) = (
+        t.em_rows(&t.rows(&t.e, Split::Train)),
+        t.rows(&t.a, Split::Train),
+    );
+    let (va_em, va_a) = (
+        t.em_rows(&t.rows(&t.e, Split::Validation)),
+        t.rows(&t.a, Split::Validation),
+    );
+    let mut sweep = Vec::new();
+    let mut best: Option<(f64, etm::Mlp, serde_json::Value)> = None;
+    for &lambda in &args.lambdas {
+        let cfg = cfg_of(&t, &args.hidden, lambda);
+        let bar = EpochBar::new("ETM", args.epochs);
+        let (model, history) = etm::train_etm_val(
+            &cfg,
+            Pairs {
+                x: &tr_em,
+                y: &tr_a,
+            },
+            Pairs {
+                x: &va_em,
+                y: &va_a,
+            },
+            &inv,
+            &args.opts(),
+            |e| bar.tick(e),
+        )?;
+        bar.finish(&history);
+        let val_mse = mse_mae_f32(&etm::predict(&model, &va_em, true), &va_a).0;
+        eprintln!("ETM λ = {lambda}: validation command MSE {val_mse:.5}");
+        let config = serde_json::json!({"kind": "etm", "etm": cfg, "train": args.opts(), "target": t.target, "dataset_manifest_sha256": t.manifest_sha256, "inv": absolute(inv_dir).display().to_string(), "history": history, "validation_command_mse": val_mse});
+        etm::save(&model, &config, &out.join(lambda_dir(lambda)))?;
+        sweep.push(SweepEntry {
+            lambda_rec: lambda,
+            dir: lambda_dir(lambda),
+            validation_command_mse: val_mse,
+            epochs: history.len(),
+        });
+        if best.as_ref().is_none_or(|(b, _, _)| val_mse < *b) {
+            best = Some((val_mse, model, config));
+        }
+    }
+    let Some((val_mse, model, mut config)) = best else {
+        bail!("no λ to train");
+    };
+    config["lambda_sweep"] = serde_json::to_value(&sweep)?;
     etm::save(&model, &config, out)?;
     println!(
-        "wrote {} (ETM {:?}, λ = {})",
+        "wrote {} (ETM {:?}, λ = {} chosen on validation: command MSE {:.5}; swept {:?})",
         out.display(),
-        cfg.etm_dims(),
-        cfg.lambda_rec
+        cfg_of(&t, &args.hidden, 1.0).etm_dims(),
+        config["etm"]["lambda_rec"],
+        val_mse,
+        args.lambdas
     );
     Ok(())
 }
@@ -307,201 +391,4 @@ pub fn absolute(p: &Path) -> PathBuf {
     p.canonicalize()
         .or_else(|_| std::env::current_dir().map(|d| d.join(p)))
         .unwrap_or_else(|_| p.to_path_buf())
-}
-
-/// The reference row of Table III: the true commands replayed from rest.
-const REPLAY: &str = "true command, replayed from rest (reference)";
-
-/// Table III: command MSE/MAE on the held-out 20 % for the ETM and the baselines, plus the
-/// expression error of each method's commands through ETM-INV.
-pub fn eval(
-    inv_dir: &Path,
-    etm_dir: &Path,
-    out: &Path,
-    args: &EtmArgs,
-    twin: &mut facetwin_sim::FaceSim,
-    closed_loop: usize,
-) -> Result<()> {
-    let t = read_targets(inv_dir)?;
-    let cfg = cfg_of(&t, &args.hidden);
-    let inv = etm::load(inv_dir, &cfg.inv_dims())?;
-    let etm_model = etm::load(etm_dir, &cfg.etm_dims())
-        .with_context(|| format!("{} (trained with other --hidden sizes?)", etm_dir.display()))?;
-    let (tr_e, tr_a) = (train_rows(&t, &t.e, false), train_rows(&t, &t.a, false));
-    let (te_e, te_a) = (train_rows(&t, &t.e, true), train_rows(&t, &t.a, true));
-    let q = em_rows(&t, &te_e);
-    let mut methods: Vec<(String, Vec<Vec<f32>>)> =
-        vec![("ETM (ours)".into(), etm::predict(&etm_model, &q, true))];
-    let (ri, _) = etm::train_etm(
-        &cfg,
-        &em_rows(&t, &tr_e),
-        &tr_a,
-        &inv,
-        &FitOptions {
-            epochs: 0,
-            ..args.opts()
-        },
-        |_| {},
-    )?;
-    methods.push(("RI (random init)".into(), etm::predict(&ri, &q, true)));
-    let (ri10, _) = etm::train_etm(
-        &cfg,
-        &em_rows(&t, &tr_e),
-        &tr_a,
-        &inv,
-        &FitOptions {
-            epochs: 10,
-            patience: 0,
-            ..args.opts()
-        },
-        |_| {},
-    )?;
-    methods.push((
-        "RI-10 (10 cycles = epochs)".into(),
-        etm::predict(&ri10, &q, true),
-    ));
-    methods.push((
-        "NN (nearest training e)".into(),
-        etm::nearest_neighbour(&tr_e, &tr_a, &te_e),
-    ));
-    // RG+ETM: trained on random representations (the training e's shuffled across samples).
-    let rg_e: Vec<Vec<f32>> = etm::permutation(tr_e.len(), args.seed ^ 0xabc)
-        .into_iter()
-        .map(|i| tr_e[i].clone())
-        .collect();
-    let (rg, _) = etm::train_etm(&cfg, &em_rows(&t, &rg_e), &tr_a, &inv, &args.opts(), |_| {})?;
-    methods.push((
-        "RG+ETM (random representations)".into(),
-        etm::predict(&rg, &q, true),
-    ));
-    // Reference, not a method: the held-out samples' own commands, replayed on the twin from its
-    // rest pose. Its closed-loop error is the floor the others are measured against: the
-    // dataset settled its samples one after another, and the membrane's pose depends on that
-    // history, so even the true command does not give back the target's e exactly.
-    methods.push((REPLAY.into(), te_a.clone()));
-    // Closed loop on the twin: command → settle → landmarks → fit → e, against the target e.
-    let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset))?;
-    let size = ds
-        .metadata(facetwin_recordings::StatusFilter::All)
-        .next()
-        .transpose()?
-        .map_or(224, |m| m.sample.camera.width_px);
-    let head = facetwin_models::embedded();
-    let nf = crate::fit_cmd::NeutralFit::calibrate(
-        &head,
-        twin,
-        size,
-        true,
-        crate::fit_cmd::LAMBDA_SHAPE,
-        crate::fit_cmd::LAMBDA_EXPRESSION,
-    )?;
-    // The closed loop reads e the way the targets were made: the fit, or the EDM.
-    let inv_cfg: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(inv_dir.join("config.json")).context("ETM-INV config.json")?,
-    )?;
-    let edm = match (t.target.as_str(), inv_cfg["edm"].as_str()) {
-        ("edm", Some(dir)) => {
-            Some(crate::edm_cmd::EdmReader::load(Path::new(dir))?.relative_to_twin(twin, size)?)
-        }
-        ("edm", None) => bail!(
-            "{}: target edm but no EDM recorded in its config",
-            inv_dir.display()
-        ),
-        _ => None,
-    };
-    let k = closed_loop.min(te_a.len());
-    let bar = indicatif::ProgressBar::new((k * methods.len()) as u64);
-    let mut closed = Vec::new();
-    let mut first_faces: Vec<facetwin_sim::RgbImage> = Vec::new();
-    for (m, (_, pred)) in methods.iter().enumerate() {
-        let mut got = Vec::with_capacity(k);
-        for (i, a) in pred.iter().take(k).enumerate() {
-            let mut cmd = facetwin_mjcf::actuators::neutral_command();
-            for (slot, x) in cmd.iter_mut().zip(a) {
-                *slot = f64::from(*x).clamp(0.0, 1.0);
-            }
-            twin.reset();
-            twin.set_command(&cmd)?;
-            twin.settle(&facetwin_sim::SettleOptions::default())?;
-            let e = match &edm {
-                None => {
-                    let lm = twin.landmarks(size, size);
-                    nf.representation(&nf.fit(&lm.pixels, &lm.visible, &lm.world_m)?)
-                }
-                Some(reader) => reader
-                    .read(&[twin.render_rgb(size, size)?])?
-                    .into_iter()
-                    .next()
-                    .context("EDM prediction")?,
-            };
-            got.push(e.iter().map(|x| *x as f32).collect::<Vec<f32>>());
-            if m == 0 && i < 4 {
-                first_faces.push(twin.render_rgb(size, size)?);
-            }
-            bar.inc(1);
-        }
-        closed.push(if k == 0 {
-            f64::NAN
-        } else {
-            mse_mae_f32(&got, &te_e[..k]).0
-        });
-    }
-    bar.finish_and_clear();
-    let mut md = format!(
-        "# Table III on {} ({} held-out samples, target `{}`)\n\nCommand errors on all held-out samples; expression errors of each method's commands: through ETM-INV, and in closed loop on the twin (command → settle from rest → landmarks → fit → e, first {k} held-out samples). The last row replays each held-out sample's own command from rest: the floor of the closed-loop column (well above zero for a dataset made with `generate --sequential`, whose skin poses depend on the samples before).\n\n| method | command MSE | command MAE | expression MSE through ETM-INV | closed-loop expression MSE |\n|---|---|---|---|---|\n",
-        t.dataset,
-        te_a.len(),
-        t.target
-    );
-    let mut json = Vec::new();
-    for ((name, pred), cl) in methods.iter().zip(&closed) {
-        let (mse, mae) = mse_mae_f32(pred, &te_a);
-        let (emse, _) = mse_mae_f32(&etm::predict(&inv, pred, false), &te_e);
-        md.push_str(&format!(
-            "| {name} | {mse:.4} | {mae:.4} | {emse:.4} | {cl:.4} |\n"
-        ));
-        json.push(serde_json::json!({"method": name, "command_mse": mse, "command_mae": mae, "expression_mse_via_etm_inv": emse, "closed_loop_expression_mse": cl.is_finite().then_some(*cl), "closed_loop_samples": k}));
-    }
-    // Picture: the target face (the dataset's image of the held-out sample) beside the face the
-    // ETM's command gives the twin.
-    let test_index: std::collections::BTreeSet<u64> = t
-        .test
-        .iter()
-        .take(first_faces.len())
-        .map(|&i| t.index[i])
-        .collect();
-    let mut pairs = Vec::new();
-    for s in ds.samples(facetwin_recordings::StatusFilter::Only(
-        facetwin_recordings::SampleStatus::Ok,
-    )) {
-        let s = s?;
-        if test_index.contains(&s.index) {
-            pairs.push(
-                crate::image::decode(&s.image).with_context(|| format!("sample {}", s.index))?,
-            );
-        }
-    }
-    let mut items = Vec::new();
-    for (target, ours) in pairs.into_iter().zip(first_faces) {
-        items.push((target, Vec::new(), Vec::new()));
-        items.push((ours, Vec::new(), Vec::new()));
-    }
-    if !items.is_empty() {
-        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-        std::fs::write(
-            out.join("closed_loop.png"),
-            facetwin_sim::encode_png(&crate::faces::contact_sheet(&items, 2))?,
-        )
-        .context("cannot write closed_loop.png")?;
-        md.push_str("\n`closed_loop.png`: per row, a held-out sample's face (left) and the twin's face under the ETM's command for its expression (right).\n");
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    std::fs::write(out.join("table3.md"), &md).context("cannot write table3.md")?;
-    std::fs::write(
-        out.join("table3.json"),
-        serde_json::to_string_pretty(&json)?,
-    )
-    .context("cannot write table3.json")?;
-    print!("{md}");
-    Ok(())
 }

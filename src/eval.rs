@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use facetwin_models::metrics::{class_cv, mse_mae, tsne};
+use facetwin_models::metrics::{class_cv, mse_mae, paper_cv, tsne};
 use facetwin_models::{FitOptions, Fitter, embedded};
 use facetwin_recordings::export::read_safetensors_header;
 use facetwin_sim::RgbImage;
@@ -165,6 +165,13 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
         .collect();
     let cv_lm = class_cv(&rep_lm, &class, PROTOTYPES.len());
     let cv_fit = class_cv(&rep_fit, &class, PROTOTYPES.len());
+    let pcv_lm = paper_cv(&rep_lm, &class, PROTOTYPES.len());
+    let pcv_fit = paper_cv(&rep_fit, &class, PROTOTYPES.len());
+    // The trivial predictors of Table II: all zeros (no AU, the mean morphology) and the
+    // generator's prior mean (each AU active with p = 0.3 at U(0, 1): 0.15; morphology 0).
+    let e_zero = vec![vec![0.0; e_dim]; n];
+    let e_mean = vec![vec![0.15; e_dim]; n];
+    let m_zero = vec![vec![0.0; s_dim]; n];
     let (e_mse_fit, e_mae_fit) = mse_mae(&rep_fit, &e_truth);
     let (m_mse_fit, m_mae_fit) = mse_mae(&m_fit, &m_truth);
     let (e_mse_rg, e_mae_rg) = mse_mae(&e_rg, &e_truth);
@@ -178,20 +185,29 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
     let (all_mse_fit, all_mae_fit) = mse_mae(&all(&rep_fit, &m_fit), &all(&e_truth, &m_truth));
     let (all_mse_rg, all_mae_rg) = mse_mae(&all(&e_rg, &m_rg), &all(&e_truth, &m_truth));
 
-    let edm_rows = edm_pred.as_ref().map(|(e, m)| {
+    let table_ii = |e: &[Vec<f64>], m: &[Vec<f64>]| {
         let (em, ea) = mse_mae(e, &e_truth);
         let (mm, ma) = mse_mae(m, &m_truth);
         let (am, aa) = mse_mae(&all(e, m), &all(&e_truth, &m_truth));
+        [em, ea, mm, ma, am, aa]
+    };
+    let zero_row = table_ii(&e_zero, &m_zero);
+    let mean_row = table_ii(&e_mean, &m_zero);
+    let edm_rows = edm_pred.as_ref().map(|(e, m)| {
         (
             class_cv(e, &class, PROTOTYPES.len()),
-            [em, ea, mm, ma, am, aa],
+            table_ii(e, m),
+            paper_cv(e, &class, PROTOTYPES.len()),
         )
     });
     let names: Vec<&str> = PROTOTYPES.iter().map(|p| p.0).collect();
     let mut md = String::new();
     md.push_str(&format!(
         "# Representations on {} ({n} faces, {} morphologies)\n\n",
-        path.display(),
+        dir.file_name().map_or_else(
+            || dir.display().to_string(),
+            |d| d.to_string_lossy().into_owned()
+        ),
         n / PROTOTYPES.len()
     ));
     md.push_str("## Table I: CV per expression class across morphologies (lower is better)\n\n");
@@ -215,22 +231,72 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
         "| head-model landmark fit (e, {e_dim} AUs) | {} |\n",
         row(&cv_fit)
     ));
-    if let Some((cv, _)) = &edm_rows {
+    if let Some((cv, _, _)) = &edm_rows {
         md.push_str(&format!(
             "| EDM (e, {e_dim} AUs, from the image) | {} |\n",
             row(cv)
         ));
     }
+    md.push_str("\nThe paper's CV, 100 · σ / μ per class (RMS within-class standard deviation over the RMS magnitude of the class mean; `paper_cv` in `models/src/metrics.rs`). It needs a representation whose zero means nothing: landmark coordinates about the centroid in inter-ocular units (the mean is the average face) and AU intensities (zero = absent). The neutral class's mean AU vector is near zero, so its CV in AUs is large or undefined (NaN); the measure above does not have that problem, which is why both are given.\n\n");
+    md.push_str(&format!(
+        "| representation | {} |\n|---|{}\n",
+        names.join(" | "),
+        "---|".repeat(names.len())
+    ));
+    md.push_str(&format!(
+        "| landmark-based (68 × 2D, inter-ocular normalised) | {} |\n",
+        row(&pcv_lm)
+    ));
+    md.push_str(&format!(
+        "| head-model landmark fit (e, {e_dim} AUs) | {} |\n",
+        row(&pcv_fit)
+    ));
+    if let Some((_, _, pcv)) = &edm_rows {
+        md.push_str(&format!(
+            "| EDM (e, {e_dim} AUs, from the image) | {} |\n",
+            row(pcv)
+        ));
+    }
     md.push('\n');
     md.push_str("## Table II: error against the true parameters\n\n| method | e MSE | e MAE | m MSE | m MAE | all MSE | all MAE |\n|---|---|---|---|---|---|---|\n");
     md.push_str(&format!("| landmark fit | {e_mse_fit:.4} | {e_mae_fit:.4} | {m_mse_fit:.4} | {m_mae_fit:.4} | {all_mse_fit:.4} | {all_mae_fit:.4} |\n"));
-    if let Some((_, t)) = &edm_rows {
+    if let Some((_, t, _)) = &edm_rows {
         md.push_str(&format!(
             "| EDM | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |\n",
             t[0], t[1], t[2], t[3], t[4], t[5]
         ));
     }
-    md.push_str(&format!("| RG (random generation) | {e_mse_rg:.4} | {e_mae_rg:.4} | {m_mse_rg:.4} | {m_mae_rg:.4} | {all_mse_rg:.4} | {all_mae_rg:.4} |\n\n"));
+    md.push_str(&format!("| RG (random generation) | {e_mse_rg:.4} | {e_mae_rg:.4} | {m_mse_rg:.4} | {m_mae_rg:.4} | {all_mse_rg:.4} | {all_mae_rg:.4} |\n"));
+    for (name, t) in [
+        ("zeros (no AU, mean morphology)", &zero_row),
+        ("prior mean (AUs 0.15, mean morphology)", &mean_row),
+    ] {
+        md.push_str(&format!(
+            "| {name} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |\n",
+            t[0], t[1], t[2], t[3], t[4], t[5]
+        ));
+    }
+    if let Some((_, t, _)) = &edm_rows {
+        let verdict = |ours: f64, zero: f64| {
+            if ours <= 0.5 * zero {
+                "at most half of"
+            } else if ours < zero {
+                "below, but more than half of,"
+            } else {
+                "not below"
+            }
+        };
+        md.push_str(&format!(
+            "\nThe EDM's e MSE {:.4} is {} the zero predictor's {:.4}; its e MAE {:.4} is {} the zero predictor's {:.4}.\n",
+            t[0],
+            verdict(t[0], zero_row[0]),
+            zero_row[0],
+            t[1],
+            verdict(t[1], zero_row[1]),
+            zero_row[1]
+        ));
+    }
+    md.push('\n');
     md.push_str("`tsne.png`: t-SNE (perplexity 30, 500 iterations) of the landmark-based representation (left) and the fit (right); colours: ");
     md.push_str(
         &names
@@ -244,15 +310,19 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
     let md_path = out.join("report.md");
     std::fs::write(&md_path, &md).with_context(|| format!("cannot write {}", md_path.display()))?;
     let json = serde_json::json!({
-        "faces": path.display().to_string(),
+        "faces": dir.file_name().map(|d| d.to_string_lossy().into_owned()),
         "n": n,
         "classes": names,
         "cv_definition": "100 * RMS within-class std / RMS spread of class means",
         "table_i": {"landmark_based": cv_lm, "landmark_fit": cv_fit, "edm": edm_rows.as_ref().map(|r| r.0.clone())},
+        "paper_cv_definition": "100 * RMS within-class std / RMS magnitude of the class mean",
+        "table_i_paper_cv": {"landmark_based": pcv_lm, "landmark_fit": pcv_fit, "edm": edm_rows.as_ref().map(|r| r.2.clone())},
         "edm_table_ii": edm_rows.as_ref().map(|r| serde_json::json!({"e_mse": r.1[0], "e_mae": r.1[1], "m_mse": r.1[2], "m_mae": r.1[3], "all_mse": r.1[4], "all_mae": r.1[5]})),
         "table_ii": {
             "landmark_fit": {"e_mse": e_mse_fit, "e_mae": e_mae_fit, "m_mse": m_mse_fit, "m_mae": m_mae_fit, "all_mse": all_mse_fit, "all_mae": all_mae_fit},
             "rg": {"e_mse": e_mse_rg, "e_mae": e_mae_rg, "m_mse": m_mse_rg, "m_mae": m_mae_rg, "all_mse": all_mse_rg, "all_mae": all_mae_rg},
+            "zeros": {"e_mse": zero_row[0], "e_mae": zero_row[1], "m_mse": zero_row[2], "m_mae": zero_row[3], "all_mse": zero_row[4], "all_mae": zero_row[5]},
+            "prior_mean": {"e_mse": mean_row[0], "e_mae": mean_row[1], "m_mse": mean_row[2], "m_mae": mean_row[3], "all_mse": mean_row[4], "all_mae": mean_row[5]},
         },
     });
     std::fs::write(

@@ -50,17 +50,73 @@ fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
         );
     }
     let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
+    // A relative ETM-INV folder (the checked-in default models) is relative to the ETM's.
     let inv = PathBuf::from(
         v["inv"]
             .as_str()
             .context("ETM config without its ETM-INV folder")?,
     );
+    let inv = if inv.is_relative() { dir.join(inv) } else { inv };
     let m_robot = crate::etm_cmd::read_targets(&inv)?
         .m_robot
         .iter()
         .map(|x| *x as f32)
         .collect();
     Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))
+}
+
+/// The ETM must have been trained on `e` as this EDM reads it (`train etm-inv --target edm --edm
+/// THIS_EDM`, then `train etm`): an ETM trained on landmark-fit targets, or on another EDM's
+/// reading, maps a different representation and makes nearly one face for every input.
+fn check_same_edm(etm_dir: &Path, edm_dir: &Path) -> Result<()> {
+    let read = |p: &Path| -> Result<serde_json::Value> {
+        serde_json::from_str(
+            &std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?,
+        )
+        .with_context(|| format!("{}: malformed", p.display()))
+    };
+    let etm_cfg = read(&etm_dir.join("config.json"))?;
+    let Some(inv) = etm_cfg["inv"].as_str() else {
+        return Ok(());
+    };
+    let inv = Path::new(inv);
+    let inv = if inv.is_relative() {
+        etm_dir.join(inv)
+    } else {
+        inv.to_path_buf()
+    };
+    let inv_cfg = read(&inv.join("config.json"))?;
+    let retrain = format!(
+        "retrain with `facetwin train etm-inv DATASET --target edm --edm {}` and `facetwin train etm`",
+        edm_dir.display()
+    );
+    let trained_edm = match (inv_cfg["target"].as_str(), inv_cfg["edm"].as_str()) {
+        (Some("edm"), Some(dir)) => {
+            let d = Path::new(dir);
+            if d.is_relative() { inv.join(d) } else { d.to_path_buf() }
+        }
+        (target, _) => bail!(
+            "{}: this ETM was trained on `{}` targets, not on e as the EDM {} reads it; {retrain}",
+            etm_dir.display(),
+            target.unwrap_or("?"),
+            edm_dir.display()
+        ),
+    };
+    let hash = |d: &Path| -> Result<String> {
+        let w = d.join("edm.safetensors");
+        Ok(facetwin_recordings::fsutil::sha256_hex(
+            &std::fs::read(&w).with_context(|| format!("cannot read {}", w.display()))?,
+        ))
+    };
+    if hash(&trained_edm)? != hash(edm_dir)? {
+        bail!(
+            "{}: this ETM was trained on e read by the EDM {}, not by {}; {retrain}",
+            etm_dir.display(),
+            trained_edm.display(),
+            edm_dir.display()
+        );
+    }
+    Ok(())
 }
 
 pub enum Target {
@@ -172,6 +228,7 @@ pub fn run(
         );
     }
     let edm = crate::edm_cmd::EdmReader::load(edm_dir)?;
+    check_same_edm(etm_dir, edm_dir)?;
     let (etm_model, etm_cfg, m_robot) = load_etm(etm_dir)?;
     if etm_cfg.e_dims != edm.saved.edm.expr_dims + 1 || etm_cfg.m_dims != m_robot.len() {
         bail!(

@@ -142,6 +142,9 @@ struct FacesWriter {
     preview: Vec<(RgbImage, Vec<[f64; 2]>, Vec<bool>)>,
     /// Per image, when known: expression, shape and the jaw angle (rad).
     truth: Vec<(Vec<f64>, Vec<f64>, f64)>,
+    /// Per image, when it came from a dataset: its sample index (the EDM then trains on the
+    /// project's train split of them only, `facetwin_models::split`).
+    sample_index: Vec<u64>,
 }
 
 impl FacesWriter {
@@ -216,6 +219,18 @@ impl FacesWriter {
                 data: self.blob,
             },
         ];
+        if !self.sample_index.is_empty() && self.sample_index.len() == self.names.len() {
+            tensors.push(TensorData {
+                name: "sample_index".into(),
+                dtype: "U64",
+                shape: vec![n],
+                data: self
+                    .sample_index
+                    .iter()
+                    .flat_map(|i| i.to_le_bytes())
+                    .collect(),
+            });
+        }
         // The true-parameter tensors of `faces generate`'s layout (pose: jaw first, then five
         // zeros), when every image has them.
         if let Some((e0, m0, _)) = self.truth.first()
@@ -370,6 +385,7 @@ pub fn from_dataset(
             &s.landmarks_visible,
             format!("sample {}", s.index),
         )?;
+        w.sample_index.push(s.index);
     }
     if w.names.is_empty() {
         bail!(

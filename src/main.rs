@@ -12,7 +12,9 @@ mod generate;
 mod image;
 mod imitate;
 mod import;
+mod paper;
 mod plot;
+mod table3;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -158,9 +160,11 @@ enum Cmd {
         /// A folder of PNG frames (sorted by name).
         #[arg(long)]
         dir: Option<PathBuf>,
-        #[arg(long, default_value = "edm")]
+        /// The EDM (default: the checked-in `models/default/edm`, trained by `experiment paper`).
+        #[arg(long, default_value = DEFAULT_EDM)]
         edm: PathBuf,
-        #[arg(long, default_value = "etm")]
+        /// The ETM, trained on e as that EDM reads the twin (default: `models/default/etm`).
+        #[arg(long, default_value = DEFAULT_ETM)]
         etm: PathBuf,
         #[arg(long, default_value = "imitated")]
         out: PathBuf,
@@ -408,6 +412,10 @@ struct EtmArg {
     /// Hidden layer sizes of the MLPs (comma-separated).
     #[arg(long, value_delimiter = ',', default_value = "256,256")]
     hidden: Vec<usize>,
+    /// `train etm`: the weights λ of L_rec to sweep (comma-separated); the one with the lowest
+    /// validation command MSE is kept, every one saved under `OUT/lambda-<λ>/` for the ablation.
+    #[arg(long = "lambda", value_delimiter = ',', default_value = "0,0.1,1,10")]
+    lambdas: Vec<f64>,
     /// Maximum epochs (early stopping on the validation loss).
     #[arg(long, default_value_t = 200)]
     epochs: usize,
@@ -426,6 +434,7 @@ impl EtmArg {
     fn args(&self) -> etm_cmd::EtmArgs {
         etm_cmd::EtmArgs {
             hidden: self.hidden.clone(),
+            lambdas: self.lambdas.clone(),
             epochs: self.epochs,
             patience: self.patience,
             seed: self.seed,
@@ -446,8 +455,21 @@ enum EdmCmd {
     },
 }
 
+/// The checked-in default models (`experiment paper` trains them on the embedded twin).
+const DEFAULT_EDM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/default/edm");
+const DEFAULT_ETM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/default/etm");
+
 #[derive(Subcommand)]
 enum ExperimentCmd {
+    /// The paper's Tables I-III, the closed loop, the t-SNE and the imitation example on the
+    /// embedded twin, into DIR (DIR/docs holds the repository's docs/ files); resumes if killed.
+    Paper {
+        #[arg(long, default_value = "paper")]
+        out: PathBuf,
+        /// A minute-long run through every stage (for tests), not the committed figures.
+        #[arg(long)]
+        tiny: bool,
+    },
     /// ETM-INV pretrained on the twin, fine-tuned with k samples of a described variant robot, vs the variant alone.
     Sim2real {
         #[arg(long, default_value = "sim2real")]
@@ -478,8 +500,8 @@ enum EvalCmd {
         etm: PathBuf,
         #[arg(long, default_value = "eval_etm")]
         out: PathBuf,
-        /// Held-out samples to run in closed loop on the twin, per method.
-        #[arg(long, default_value_t = 40)]
+        /// Test samples to run in closed loop on the twin, per method.
+        #[arg(long, default_value_t = 200)]
         closed_loop: usize,
         #[command(flatten)]
         args: EtmArg,
@@ -940,7 +962,7 @@ fn run() -> Result<()> {
                 },
         } => {
             let mut twin = load(&model)?;
-            etm_cmd::eval(&inv, &etm, &out, &args.args(), &mut twin, closed_loop)?
+            table3::eval(&inv, &etm, &out, &args.args(), &mut twin, closed_loop)?
         }
         Cmd::Imitate {
             model,
@@ -988,6 +1010,16 @@ fn run() -> Result<()> {
                     p.display()
                 );
             }
+        }
+        Cmd::Experiment {
+            cmd: ExperimentCmd::Paper { out, tiny },
+        } => {
+            let cfg = if tiny {
+                paper::PaperConfig::tiny()
+            } else {
+                paper::PaperConfig::full()
+            };
+            paper::run(&out, &cfg, &cache_dir())?
         }
         Cmd::Experiment {
             cmd:

@@ -39,6 +39,29 @@ pub struct TrainData {
     pub visible: Vec<f32>,
     /// The true parameters of synthetic faces (`None` for real images).
     pub truth: Option<Truth>,
+    /// Each image's sample index in the dataset it came from (`faces from-dataset`), or empty
+    /// for a face set of its own (`faces generate`, `faces import`). With indices, training
+    /// follows the project's split ([`crate::split`]): train-split frames train, validation-split
+    /// frames validate, and test-split frames are never read, so an EDM trained on a dataset's
+    /// frames has not seen the frames that ETM-INV and Table III test on. Without, a seeded
+    /// `val_fraction` of the set validates (its test data is another set, e.g. the prototypes).
+    pub sample_index: Vec<u64>,
+}
+
+/// The positions of `data`'s training and validation images (see [`TrainData::sample_index`]).
+pub fn train_val_positions(data: &TrainData, opts: &TrainOptions) -> (Vec<usize>, Vec<usize>) {
+    if data.sample_index.len() == data.n && data.n > 0 {
+        let p = |s| crate::split::positions(&data.sample_index, s);
+        return (
+            p(crate::split::Split::Train),
+            p(crate::split::Split::Validation),
+        );
+    }
+    let order = crate::etm::permutation(data.n, opts.seed);
+    let n_val =
+        ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
+    let (val, tr) = order.split_at(n_val);
+    (tr.to_vec(), val.to_vec())
 }
 
 /// True parameters per image: `expression` `N × E`, `shape` `N × S` (the head model's units),
@@ -55,7 +78,8 @@ pub struct TrainOptions {
     pub batch: usize,
     pub learning_rate: f64,
     pub seed: u64,
-    /// Fraction held out for validation (every epoch).
+    /// Fraction held out for validation (every epoch) of a face set without sample indices
+    /// ([`TrainData::sample_index`]); a dataset's frames follow the project's split instead.
     pub val_fraction: f64,
     /// Weight of the supervised loss on the true parameters (module docs); 0 = the paper's
     /// landmark-only training.
@@ -261,10 +285,14 @@ pub fn train_from(
     let lm_valid = DiffLandmarks::new(head, &device);
     // The fused Adam step on the CPU backend, burn's Adam elsewhere (crate::adam).
     let mut optim = crate::adam::TrainOptimizer::for_device(&ad);
-    let order = crate::etm::permutation(data.n, opts.seed);
-    let n_val =
-        ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
-    let (val, tr) = order.split_at(n_val);
+    let (tr, val) = train_val_positions(data, opts);
+    if tr.is_empty() {
+        return Err(ModelsError::BadParams {
+            what: "EDM training images",
+            expected: "at least one in the train split".into(),
+            got: format!("{} images, none in it", data.n),
+        });
+    }
     let mut done = 0;
     for epoch in history.len()..opts.epochs {
         let t0 = Instant::now();

@@ -102,6 +102,13 @@ pub struct FitOptions {
     pub patience: usize,
 }
 
+/// Inputs and their targets, row by row.
+#[derive(Clone, Copy, Debug)]
+pub struct Pairs<'a> {
+    pub x: &'a [Vec<f32>],
+    pub y: &'a [Vec<f32>],
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Epoch {
     pub epoch: usize,
@@ -177,10 +184,12 @@ fn loss(model: &Mlp, x: Tensor<2>, y: Tensor<2>, obj: &Objective, sigmoid: bool)
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn fit_mlp(
     model: Mlp,
     x: &[Vec<f32>],
     y: &[Vec<f32>],
+    val: Option<Pairs>,
     obj: &Objective,
     sigmoid: bool,
     opts: &FitOptions,
@@ -192,6 +201,7 @@ fn fit_mlp(
         model,
         x,
         y,
+        val,
         obj,
         sigmoid,
         opts,
@@ -207,6 +217,7 @@ fn fit_mlp_with(
     mut model: Mlp,
     x: &[Vec<f32>],
     y: &[Vec<f32>],
+    val: Option<Pairs>,
     obj: &Objective,
     sigmoid: bool,
     opts: &FitOptions,
@@ -220,15 +231,33 @@ fn fit_mlp_with(
             got: format!("{} inputs, {} targets", x.len(), y.len()),
         });
     }
-    let idx = permutation(x.len(), opts.seed);
-    let n_val = (x.len() / 10).max(1);
-    let (val, tr) = idx.split_at(n_val);
+    // Without a validation set, 10 % of the training pairs (a seeded draw) stop the training.
+    let (tr, val_x, val_y) = match val {
+        Some(v) => {
+            if v.x.len() != v.y.len() || v.x.is_empty() {
+                return Err(ModelsError::BadParams {
+                    what: "validation pairs",
+                    expected: "at least 1 input with one target each".into(),
+                    got: format!("{} inputs, {} targets", v.x.len(), v.y.len()),
+                });
+            }
+            // Built once: tensors are shared buffers, so each epoch's clone costs nothing.
+            let vx = tensor(v.x.iter().map(Vec::as_slice), device);
+            let vy = tensor(v.y.iter().map(Vec::as_slice), device);
+            ((0..x.len()).collect::<Vec<usize>>(), vx, vy)
+        }
+        None => {
+            let idx = permutation(x.len(), opts.seed);
+            let n_val = (x.len() / 10).max(1);
+            let (val, tr) = idx.split_at(n_val);
+            let vx = tensor(val.iter().map(|&i| x[i].as_slice()), device);
+            let vy = tensor(val.iter().map(|&i| y[i].as_slice()), device);
+            (tr.to_vec(), vx, vy)
+        }
+    };
     let mut best: Option<(f64, Mlp)> = None;
     let mut since_best = 0;
     let mut history = Vec::new();
-    // Built once: tensors are shared buffers, so each epoch's clone costs nothing.
-    let val_x = tensor(val.iter().map(|&i| x[i].as_slice()), device);
-    let val_y = tensor(val.iter().map(|&i| y[i].as_slice()), device);
     for epoch in 0..opts.epochs {
         let ep = permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1));
         let (mut sum, mut k) = (0.0, 0);
@@ -262,11 +291,37 @@ fn fit_mlp_with(
     Ok((best.map_or(model, |(_, m)| m), history))
 }
 
-/// Trains ETM-INV (`a → e`), from `init` (fine-tuning) or from scratch.
+/// Trains ETM-INV (`a → e`), from `init` (fine-tuning) or from scratch, early-stopped on 10 %
+/// of the given pairs. [`train_inv_val`] takes the validation pairs explicitly.
 pub fn train_inv(
     cfg: &EtmConfig,
     a: &[Vec<f32>],
     e: &[Vec<f32>],
+    init: Option<&Mlp>,
+    opts: &FitOptions,
+    on_epoch: impl FnMut(&Epoch),
+) -> Result<(Mlp, Vec<Epoch>)> {
+    train_inv_impl(cfg, a, e, None, init, opts, on_epoch)
+}
+
+/// Trains ETM-INV on all of `train` (`x` = commands, `y` = expressions), keeping the epoch with
+/// the lowest loss on `val` (the project's validation split, [`crate::split`]).
+pub fn train_inv_val(
+    cfg: &EtmConfig,
+    train: Pairs,
+    val: Pairs,
+    init: Option<&Mlp>,
+    opts: &FitOptions,
+    on_epoch: impl FnMut(&Epoch),
+) -> Result<(Mlp, Vec<Epoch>)> {
+    train_inv_impl(cfg, train.x, train.y, Some(val), init, opts, on_epoch)
+}
+
+fn train_inv_impl(
+    cfg: &EtmConfig,
+    a: &[Vec<f32>],
+    e: &[Vec<f32>],
+    val: Option<Pairs>,
     init: Option<&Mlp>,
     opts: &FitOptions,
     on_epoch: impl FnMut(&Epoch),
@@ -278,7 +333,17 @@ pub fn train_inv(
         Some(m) => m.clone().to_device(&ad).train(),
         None => Mlp::new(&cfg.inv_dims(), &ad),
     };
-    let (m, h) = fit_mlp(model, a, e, &Objective::Dec, false, opts, &ad, on_epoch)?;
+    let (m, h) = fit_mlp(
+        model,
+        a,
+        e,
+        val,
+        &Objective::Dec,
+        false,
+        opts,
+        &ad,
+        on_epoch,
+    )?;
     Ok((m.valid(), h))
 }
 
@@ -288,6 +353,32 @@ pub fn train_etm(
     cfg: &EtmConfig,
     em: &[Vec<f32>],
     a: &[Vec<f32>],
+    inv: &Mlp,
+    opts: &FitOptions,
+    on_epoch: impl FnMut(&Epoch),
+) -> Result<(Mlp, Vec<Epoch>)> {
+    train_etm_impl(cfg, em, a, None, inv, opts, on_epoch)
+}
+
+/// [`train_etm`] on all of `train` (`x` = `[e, m]`, `y` = commands), keeping the epoch with the
+/// lowest loss on `val`. The loss includes `λ·L_rec`, so validation losses of different λ are
+/// not comparable: compare λ on a common measure (the command error) instead.
+pub fn train_etm_val(
+    cfg: &EtmConfig,
+    train: Pairs,
+    val: Pairs,
+    inv: &Mlp,
+    opts: &FitOptions,
+    on_epoch: impl FnMut(&Epoch),
+) -> Result<(Mlp, Vec<Epoch>)> {
+    train_etm_impl(cfg, train.x, train.y, Some(val), inv, opts, on_epoch)
+}
+
+fn train_etm_impl(
+    cfg: &EtmConfig,
+    em: &[Vec<f32>],
+    a: &[Vec<f32>],
+    val: Option<Pairs>,
     inv: &Mlp,
     opts: &FitOptions,
     on_epoch: impl FnMut(&Epoch),
@@ -303,7 +394,7 @@ pub fn train_etm(
         e_dims: cfg.e_dims,
         lambda: cfg.lambda_rec,
     };
-    let (m, h) = fit_mlp(model, em, a, &obj, true, opts, &ad, on_epoch)?;
+    let (m, h) = fit_mlp(model, em, a, val, &obj, true, opts, &ad, on_epoch)?;
     Ok((m.valid(), h))
 }
 
@@ -319,19 +410,30 @@ pub fn predict(model: &Mlp, x: &[Vec<f32>], sigmoid: bool) -> Vec<Vec<f32>> {
     (0..n).map(|i| v[i * d..(i + 1) * d].to_vec()).collect()
 }
 
-/// Saves `model` and its JSON `config` into `dir`.
+/// Saves `model` and its JSON `config` into `dir`, replacing a model already there. Both are
+/// written beside their final names and renamed into place (weights first), so a run killed
+/// while saving leaves the previous pair readable.
 pub fn save(model: &Mlp, config: &serde_json::Value, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| ModelsError::io(dir, e))?;
-    let w = dir.join("model.safetensors");
+    let (w, w_tmp) = (
+        dir.join("model.safetensors"),
+        dir.join("model.safetensors.tmp"),
+    );
+    let _ = std::fs::remove_file(&w_tmp);
     model
-        .save_into(&mut SafetensorsStore::from_file(&w))
+        .save_into(&mut SafetensorsStore::from_file(&w_tmp))
         .map_err(|e| ModelsError::Npy {
-            path: w.display().to_string(),
+            path: w_tmp.display().to_string(),
             what: format!("cannot save: {e}"),
         })?;
-    let c = dir.join("config.json");
-    std::fs::write(&c, serde_json::to_string_pretty(config).unwrap_or_default())
-        .map_err(|e| ModelsError::io(&c, e))
+    let (c, c_tmp) = (dir.join("config.json"), dir.join("config.json.tmp"));
+    std::fs::write(
+        &c_tmp,
+        serde_json::to_string_pretty(config).unwrap_or_default(),
+    )
+    .map_err(|e| ModelsError::io(&c_tmp, e))?;
+    std::fs::rename(&w_tmp, &w).map_err(|e| ModelsError::io(&w, e))?;
+    std::fs::rename(&c_tmp, &c).map_err(|e| ModelsError::io(&c, e))
 }
 
 /// Loads an MLP of layer sizes `dims` from a folder written by [`save`].
@@ -457,6 +559,7 @@ mod tests {
                 fresh(&dims),
                 &a,
                 &e,
+                None,
                 &Objective::Dec,
                 false,
                 &opts(3),
@@ -482,6 +585,7 @@ mod tests {
                 fresh(&[3, 32, 32, 5]),
                 &e,
                 &a,
+                None,
                 &obj,
                 true,
                 &opts(2),

@@ -58,6 +58,45 @@ pub fn class_cv(x: &[Vec<f64>], class: &[usize], n_classes: usize) -> Vec<f64> {
         .collect()
 }
 
+/// The paper's CV per class: `100 · σ / μ`, here `100 · sqrt(mean_d σ²_{c,d}) / sqrt(mean_d
+/// μ²_{c,d})`, the RMS spread of class `c` across morphologies in percent of the RMS magnitude
+/// of its mean. It needs a representation whose zero means "nothing" (a ratio scale): landmark
+/// coordinates about the face's centroid in inter-ocular units (the mean is the average face),
+/// action-unit intensities (zero = AU absent). For a class whose mean is near zero (a neutral
+/// face in AUs) it is large or undefined, which is why [`class_cv`] exists beside it.
+pub fn paper_cv(x: &[Vec<f64>], class: &[usize], n_classes: usize) -> Vec<f64> {
+    let d = x.first().map_or(0, Vec::len);
+    (0..n_classes)
+        .map(|c| {
+            let rows: Vec<&Vec<f64>> = x
+                .iter()
+                .zip(class)
+                .filter(|(_, k)| **k == c)
+                .map(|(v, _)| v)
+                .collect();
+            let n = rows.len();
+            if n < 2 || d == 0 {
+                return f64::NAN;
+            }
+            let mean: Vec<f64> = (0..d)
+                .map(|k| rows.iter().map(|r| r[k]).sum::<f64>() / n as f64)
+                .collect();
+            let var = (0..d)
+                .map(|k| {
+                    rows.iter().map(|r| (r[k] - mean[k]).powi(2)).sum::<f64>() / (n - 1) as f64
+                })
+                .sum::<f64>()
+                / d as f64;
+            let mag = (mean.iter().map(|m| m * m).sum::<f64>() / d as f64).sqrt();
+            if mag <= 0.0 {
+                f64::NAN
+            } else {
+                100.0 * var.sqrt() / mag
+            }
+        })
+        .collect()
+}
+
 /// Mean squared and mean absolute error over all entries.
 pub fn mse_mae(pred: &[Vec<f64>], truth: &[Vec<f64>]) -> (f64, f64) {
     let (mut se, mut ae, mut n) = (0.0, 0.0, 0usize);
@@ -179,5 +218,109 @@ mod tests {
             / 20.0;
         assert!(between > 2.0 * within, "between {between}, within {within}");
         assert_eq!(y, tsne(&x, 8.0, 300, 1), "deterministic");
+    }
+}
+
+/// A mean with its 95 % bootstrap confidence interval.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MeanCi {
+    pub mean: f64,
+    pub lo: f64,
+    pub hi: f64,
+    pub n: usize,
+}
+
+impl std::fmt::Display for MeanCi {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let p = f.precision().unwrap_or(4);
+        write!(
+            f,
+            "{:.p$} [{:.p$}, {:.p$}]",
+            self.mean,
+            self.lo,
+            self.hi,
+            p = p
+        )
+    }
+}
+
+/// The mean of `values` with a 95 % percentile-bootstrap interval (`resamples` draws with
+/// replacement, seeded: same inputs, same interval). NaN bounds for an empty input.
+pub fn bootstrap_mean_ci(values: &[f64], resamples: usize, seed: u64) -> MeanCi {
+    let n = values.len();
+    if n == 0 {
+        return MeanCi {
+            mean: f64::NAN,
+            lo: f64::NAN,
+            hi: f64::NAN,
+            n,
+        };
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    let mut s = seed ^ 0x5851_F42D_4C95_7F2D;
+    let mut means: Vec<f64> = (0..resamples.max(1))
+        .map(|_| {
+            let mut sum = 0.0;
+            for _ in 0..n {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                sum += values[((s >> 33) as usize) % n];
+            }
+            sum / n as f64
+        })
+        .collect();
+    means.sort_by(f64::total_cmp);
+    let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
+    MeanCi {
+        mean,
+        lo: at(0.025),
+        hi: at(0.975),
+        n,
+    }
+}
+
+/// Per-row mean squared error of `pred` against `truth` (one value per row).
+pub fn row_mse_f32(pred: &[Vec<f32>], truth: &[Vec<f32>]) -> Vec<f64> {
+    pred.iter()
+        .zip(truth)
+        .map(|(a, b)| {
+            let n = a.len().min(b.len()).max(1);
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| {
+                    let d = f64::from(*x) - f64::from(*y);
+                    d * d
+                })
+                .sum::<f64>()
+                / n as f64
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod bootstrap_tests {
+    use super::*;
+
+    #[test]
+    fn bootstrap_interval_contains_the_mean_and_narrows_with_more_samples() {
+        let mut s = 3u64;
+        let mut draw = |n: usize| -> Vec<f64> {
+            (0..n)
+                .map(|_| {
+                    s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
+                    (s >> 11) as f64 / (1u64 << 53) as f64
+                })
+                .collect()
+        };
+        let small = bootstrap_mean_ci(&draw(20), 1000, 1);
+        let large = bootstrap_mean_ci(&draw(2000), 1000, 1);
+        assert!(small.lo < small.mean && small.mean < small.hi, "{small:?}");
+        assert!(large.lo < 0.5 && 0.5 < large.hi, "{large:?}");
+        assert!(large.hi - large.lo < (small.hi - small.lo) / 4.0);
+        assert_eq!(
+            bootstrap_mean_ci(&[1.0, 2.0], 100, 9),
+            bootstrap_mean_ci(&[1.0, 2.0], 100, 9)
+        );
     }
 }

@@ -77,6 +77,7 @@ fn tiny_data(n: usize, size: usize) -> TrainData {
         landmarks,
         visible: vec![1.0; n * 68],
         truth: None,
+        sample_index: Vec::new(),
     }
 }
 
@@ -209,4 +210,46 @@ fn supervision_from_true_parameters_lowers_the_expression_error() {
         edm_train::train(&cfg, &head, &short, &opts(1.0), |_| {}, |_| {}).is_err(),
         "truth of the wrong length"
     );
+}
+
+/// An EDM trained on a dataset's frames (`faces from-dataset`) reads only the train split for
+/// training and the validation split for validation, never a test-split frame: the frames that
+/// ETM-INV and Table III test on stay unseen (the `--fit-truth` leak of the paper-tables issue).
+#[test]
+fn edm_on_dataset_frames_never_reads_a_test_frame() {
+    use facetwin_models::split::{Split, split_of};
+    let mut data = tiny_data(400, 8);
+    data.sample_index = (5000..5400).collect();
+    let opts = TrainOptions {
+        epochs: 1,
+        batch: 8,
+        learning_rate: 1e-3,
+        seed: 1,
+        val_fraction: 0.5,
+        supervised: 0.0,
+    };
+    let (train, val) = edm_train::train_val_positions(&data, &opts);
+    assert!(
+        train.len() > 240 && val.len() > 20,
+        "{} / {}",
+        train.len(),
+        val.len()
+    );
+    assert!(
+        train
+            .iter()
+            .all(|p| split_of(data.sample_index[*p]) == Split::Train)
+    );
+    assert!(
+        val.iter()
+            .all(|p| split_of(data.sample_index[*p]) == Split::Validation)
+    );
+    let tested = (0..400)
+        .filter(|p| split_of(data.sample_index[*p]) == Split::Test)
+        .count();
+    assert_eq!(train.len() + val.len() + tested, 400);
+    // A face set of its own (no indices) keeps the seeded validation fraction.
+    data.sample_index.clear();
+    let (train, val) = edm_train::train_val_positions(&data, &opts);
+    assert_eq!((train.len(), val.len()), (200, 200));
 }

@@ -1,0 +1,480 @@
+//! `facetwin experiment paper --out DIR`: the paper's tables and pictures, reproduced by one
+//! command on the embedded twin.
+//!
+//! Stages, each in a folder of `DIR` and skipped when its `.done` marker is there (a killed run
+//! resumes where it stopped; delete a stage's folder to redo it):
+//!
+//! 1. `dataset/`: `generate` on the default face (the same renderer settings as every other
+//!    image of the run: no anti-aliasing);
+//! 2. `etm_inv/`, `etm/`, `table3/`: Table III with `e` from the landmark fit (λ swept and chosen
+//!    on validation, the λ = 0 ablation, RI, RI-10, RG+ETM, NN, mean, zeros, closed loop with
+//!    bootstrap intervals);
+//! 3. `faces/`, `edm/`, `prototypes/`, `representations/`: the EDM trained on synthetic human
+//!    faces, then Tables I and II and the t-SNE on prototype expressions of morphologies it never
+//!    saw (another seed);
+//! 4. `etm_inv_edm/`, `etm_edm/`, `table3_edm/`: Table III again with `e` read by that EDM from
+//!    the robot's images (the paper's pipeline, one EDM for human and robot);
+//! 5. `imitate/`: the twin imitating the seven prototype expressions of one unseen human face.
+//!
+//! `DIR/docs/` then holds the files `docs/` of the repository holds, under the same names, and
+//! `DIR/run.json` the configuration, every seed, the commit, the command line and the time of
+//! each stage. Apart from `run.json` (timings) the outputs depend on the configuration alone.
+//! Splits are the project's one split by sample index (`facetwin_models::split`): nothing trains
+//! on a test sample, the EDM included.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use facetwin_mjcf::Description;
+use serde::Serialize;
+
+use crate::generate::randomise::RandomiseConfig;
+use crate::generate::sampler::SamplerConfig;
+use crate::generate::{GenConfig, ModelSource, RunOptions};
+
+/// Sizes of one reproduction.
+#[derive(Clone, Debug, Serialize)]
+pub struct PaperConfig {
+    /// Twin samples for ETM-INV / ETM (Table III).
+    pub robot_samples: u64,
+    /// Image size of the twin's dataset (pixels).
+    pub robot_size_px: u32,
+    /// Closed-loop test samples per method.
+    pub closed_loop: usize,
+    /// Synthetic human faces for the EDM.
+    pub faces: usize,
+    pub faces_size_px: u32,
+    /// Morphologies of the prototype set (7 expressions each).
+    pub prototype_morphologies: usize,
+    pub edm_epochs: usize,
+    pub edm_width: usize,
+    pub edm_size_px: usize,
+    pub edm_supervised: f64,
+    pub edm_lr: f64,
+    pub etm_hidden: Vec<usize>,
+    pub etm_epochs: usize,
+    pub lambdas: Vec<f64>,
+    pub seed: u64,
+    /// Seed of the prototype faces (their morphologies differ from the EDM's training faces').
+    pub prototype_seed: u64,
+}
+
+impl PaperConfig {
+    /// The configuration of the committed `docs/`.
+    pub fn full() -> Self {
+        Self {
+            robot_samples: 1000,
+            robot_size_px: 128,
+            closed_loop: 200,
+            faces: 4000,
+            faces_size_px: 96,
+            prototype_morphologies: 20,
+            edm_epochs: 15,
+            edm_width: 16,
+            edm_size_px: 96,
+            edm_supervised: 3.0,
+            edm_lr: 1e-3,
+            etm_hidden: vec![256, 256],
+            etm_epochs: 200,
+            lambdas: vec![0.0, 0.1, 1.0, 10.0],
+            seed: 0,
+            prototype_seed: 77,
+        }
+    }
+    /// A minute-long run that exercises every stage (the test's).
+    pub fn tiny() -> Self {
+        Self {
+            robot_samples: 80,
+            robot_size_px: 48,
+            closed_loop: 6,
+            faces: 60,
+            faces_size_px: 48,
+            prototype_morphologies: 2,
+            edm_epochs: 1,
+            edm_width: 8,
+            edm_size_px: 32,
+            etm_hidden: vec![16],
+            etm_epochs: 3,
+            lambdas: vec![0.0, 1.0],
+            ..Self::full()
+        }
+    }
+}
+
+/// What `run.json` records.
+#[derive(Serialize)]
+struct RunRecord<'a> {
+    config: &'a PaperConfig,
+    commit: String,
+    command_line: Vec<String>,
+    stages: Vec<(String, f64)>,
+    total_secs: f64,
+}
+
+/// Runs `f` unless `dir/.done` exists, then writes the marker; returns the seconds it took.
+fn stage(dir: &Path, name: &str, f: impl FnOnce(&Path) -> Result<()>) -> Result<f64> {
+    let marker = dir.join(".done");
+    if marker.exists() {
+        eprintln!("[paper] {name}: done before, skipped ({})", dir.display());
+        return Ok(0.0);
+    }
+    eprintln!("[paper] {name} ...");
+    let t0 = Instant::now();
+    // A stage interrupted before its marker starts again from an empty folder.
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
+    }
+    f(dir).with_context(|| format!("stage {name}"))?;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(&marker, b"").with_context(|| format!("cannot write {}", marker.display()))?;
+    let secs = t0.elapsed().as_secs_f64();
+    eprintln!("[paper] {name}: {secs:.0} s");
+    Ok(secs)
+}
+
+/// The commit of the source tree this binary was built from (`unknown` outside a git checkout).
+fn commit() -> String {
+    std::process::Command::new("git")
+        .args(["-C", env!("CARGO_MANIFEST_DIR"), "rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+fn copy(from: &Path, to: &Path) -> Result<()> {
+    std::fs::copy(from, to)
+        .with_context(|| format!("cannot copy {} to {}", from.display(), to.display()))?;
+    Ok(())
+}
+
+/// The first morphology's seven prototype images of a faces folder, as PNG files in `dir`.
+fn prototype_pngs(faces: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    let path = faces.join("faces.safetensors");
+    let (header, start) = facetwin_recordings::export::read_safetensors_header(&path)?;
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let off: Vec<u64> = crate::edm_cmd::tensor_bytes(&bytes, &header, start, "image_offsets")?
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+        .collect();
+    let blob = crate::edm_cmd::tensor_bytes(&bytes, &header, start, "image_bytes")?;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut out = Vec::new();
+    for (k, (name, _, _)) in crate::faces::PROTOTYPES.iter().enumerate() {
+        let (a, b) = match (off.get(k), off.get(k + 1)) {
+            (Some(a), Some(b)) => (*a as usize, *b as usize),
+            _ => bail!("{}: fewer than 7 prototype images", path.display()),
+        };
+        let p = dir.join(format!("{k}_{name}.png"));
+        std::fs::write(&p, blob.get(a..b).context("image outside the file")?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// The models `imitate` uses by default (`models/default/` in the repository): the EDM, the
+/// ETM-INV trained on its reading of the twin's images, and the ETM of the λ chosen on
+/// validation, with the folders they name made relative, and the hash of the twin they were
+/// trained on (`twin.json`; a test fails when the embedded twin changes and they are stale).
+fn write_default_models(
+    edm: &Path,
+    inv: &Path,
+    etm: &Path,
+    out: &Path,
+    desc: &Description,
+) -> Result<()> {
+    if out.exists() {
+        std::fs::remove_dir_all(out).with_context(|| format!("cannot clear {}", out.display()))?;
+    }
+    let (d_edm, d_inv, d_etm) = (out.join("edm"), out.join("etm_inv"), out.join("etm"));
+    for d in [&d_edm, &d_inv, &d_etm] {
+        std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+    }
+    copy(&edm.join("edm.safetensors"), &d_edm.join("edm.safetensors"))?;
+    copy(&edm.join("config.json"), &d_edm.join("config.json"))?;
+    copy(&inv.join("model.safetensors"), &d_inv.join("model.safetensors"))?;
+    copy(&etm.join("model.safetensors"), &d_etm.join("model.safetensors"))?;
+    let rewrite = |from: &Path, to: &Path, edits: &[(&str, serde_json::Value)]| -> Result<()> {
+        let mut v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(from)
+                .with_context(|| format!("cannot read {}", from.display()))?,
+        )?;
+        for (k, x) in edits {
+            v[*k] = x.clone();
+        }
+        std::fs::write(to, serde_json::to_string_pretty(&v)?)
+            .with_context(|| format!("cannot write {}", to.display()))
+    };
+    rewrite(
+        &inv.join("config.json"),
+        &d_inv.join("config.json"),
+        &[("edm", "../edm".into())],
+    )?;
+    rewrite(
+        &inv.join("targets.json"),
+        &d_inv.join("targets.json"),
+        &[("dataset", "dataset".into())],
+    )?;
+    rewrite(
+        &etm.join("config.json"),
+        &d_etm.join("config.json"),
+        &[("inv", "../etm_inv".into())],
+    )?;
+    let hash = facetwin_mjcf::generate(desc)?.model_hash;
+    std::fs::write(
+        out.join("twin.json"),
+        serde_json::to_string_pretty(&serde_json::json!({ "model_hash": hash }))?,
+    )
+    .context("cannot write twin.json")
+}
+
+pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
+    let t0 = Instant::now();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let desc = Description::embedded();
+    let xml = facetwin_sim::materialise(&desc, cache)?;
+    let etm_args = crate::etm_cmd::EtmArgs {
+        hidden: cfg.etm_hidden.clone(),
+        lambdas: cfg.lambdas.clone(),
+        epochs: cfg.etm_epochs,
+        patience: 15,
+        seed: cfg.seed,
+        learning_rate: None,
+    };
+    let mut stages = Vec::new();
+    let mut timed = |name: &str, secs: f64| stages.push((name.to_string(), secs));
+
+    let ds = out.join("dataset");
+    timed(
+        "dataset",
+        stage(&ds, "dataset", |dir| {
+            let gen_cfg = GenConfig {
+                sampler: SamplerConfig::default(),
+                image_size_px: cfg.robot_size_px,
+                antialias_samples: 0,
+                depth: false,
+                skin: false,
+                settle_max_steps: facetwin_sim::SettleOptions::default().max_steps,
+                from_rest: true,
+                warm_start: true,
+                settle_disp_tol_m: facetwin_sim::SettleOptions::default().disp_tol_m,
+                randomise: RandomiseConfig::default(),
+                model: String::new(),
+            };
+            let opts = RunOptions {
+                out: dir.to_path_buf(),
+                workers: std::thread::available_parallelism().map_or(1, |n| n.get()),
+                resume: false,
+                force: false,
+                partition: (0, 1),
+                rerun: None,
+                cache_dir: cache.to_path_buf(),
+            };
+            crate::generate::run(
+                gen_cfg,
+                cfg.seed,
+                cfg.robot_samples,
+                500,
+                &ModelSource::Description(desc.clone()),
+                &opts,
+            )?;
+            Ok(())
+        })?,
+    );
+    let (inv, etm, t3) = (out.join("etm_inv"), out.join("etm"), out.join("table3"));
+    let twin = || facetwin_sim::FaceSim::load(&xml).map_err(anyhow::Error::from);
+    timed(
+        "etm_inv",
+        stage(&inv, "ETM-INV (fit target)", |dir| {
+            crate::etm_cmd::train_inv(&ds, "fit", None, None, dir, &etm_args, &mut twin()?)
+        })?,
+    );
+    timed(
+        "etm",
+        stage(&etm, "ETM (λ sweep)", |dir| {
+            crate::etm_cmd::train_etm(&inv, dir, &etm_args)
+        })?,
+    );
+    timed(
+        "table3",
+        stage(&t3, "Table III (fit target)", |dir| {
+            crate::table3::eval(&inv, &etm, dir, &etm_args, &mut twin()?, cfg.closed_loop)
+        })?,
+    );
+
+    let (faces, edm, protos, reps) = (
+        out.join("faces"),
+        out.join("edm"),
+        out.join("prototypes"),
+        out.join("representations"),
+    );
+    let none = RandomiseConfig::default();
+    timed(
+        "faces",
+        stage(&faces, "synthetic human faces", |dir| {
+            crate::faces::generate(
+                &xml,
+                dir,
+                &crate::faces::FacesOptions {
+                    samples: cfg.faces,
+                    prototypes: None,
+                    seed: cfg.seed,
+                    size: cfg.faces_size_px,
+                    randomise: &none,
+                },
+            )
+        })?,
+    );
+    timed(
+        "edm",
+        stage(&edm, "EDM", |dir| {
+            crate::edm_cmd::train(
+                &faces,
+                dir,
+                &crate::edm_cmd::TrainArgs {
+                    depth: 18,
+                    width: cfg.edm_width,
+                    size: cfg.edm_size_px,
+                    epochs: cfg.edm_epochs,
+                    batch: 32,
+                    lr: cfg.edm_lr,
+                    seed: cfg.seed,
+                    supervised: cfg.edm_supervised,
+                    resume: false,
+                    force: true,
+                },
+            )
+        })?,
+    );
+    timed(
+        "prototypes",
+        stage(&protos, "prototype faces", |dir| {
+            crate::faces::generate(
+                &xml,
+                dir,
+                &crate::faces::FacesOptions {
+                    samples: 0,
+                    prototypes: Some(cfg.prototype_morphologies),
+                    seed: cfg.prototype_seed,
+                    size: cfg.faces_size_px,
+                    randomise: &none,
+                },
+            )
+        })?,
+    );
+    timed(
+        "representations",
+        stage(&reps, "Tables I and II", |dir| {
+            crate::eval::representations(&protos, dir, Some(&edm))
+        })?,
+    );
+
+    let (inv_e, etm_e, t3_e) = (
+        out.join("etm_inv_edm"),
+        out.join("etm_edm"),
+        out.join("table3_edm"),
+    );
+    timed(
+        "etm_inv_edm",
+        stage(&inv_e, "ETM-INV (EDM target)", |dir| {
+            crate::etm_cmd::train_inv(&ds, "edm", Some(&edm), None, dir, &etm_args, &mut twin()?)
+        })?,
+    );
+    timed(
+        "etm_edm",
+        stage(&etm_e, "ETM (EDM target)", |dir| {
+            crate::etm_cmd::train_etm(&inv_e, dir, &etm_args)
+        })?,
+    );
+    timed(
+        "table3_edm",
+        stage(&t3_e, "Table III (EDM target)", |dir| {
+            crate::table3::eval(
+                &inv_e,
+                &etm_e,
+                dir,
+                &etm_args,
+                &mut twin()?,
+                cfg.closed_loop,
+            )
+        })?,
+    );
+    let imi = out.join("imitate");
+    timed(
+        "imitate",
+        stage(&imi, "imitation of an unseen human face", |dir| {
+            let frames = prototype_pngs(&protos, &dir.join("human"))?;
+            let bus = facetwin_twin::TwinBus::new(twin()?)?;
+            crate::imitate::run(
+                &frames,
+                &edm,
+                &etm_e,
+                crate::imitate::Target::Twin(Box::new(bus)),
+                &dir.join("out"),
+                &crate::imitate::Options {
+                    frame_secs: None,
+                    rerun: None,
+                },
+            )
+        })?,
+    );
+
+    write_default_models(&edm, &inv_e, &etm_e, &out.join("default_models"), &desc)?;
+
+    // The repository's docs/ files, under their names.
+    let docs = out.join("docs");
+    std::fs::create_dir_all(&docs).with_context(|| format!("cannot create {}", docs.display()))?;
+    for (from, to) in [
+        (t3.join("table3.md"), "table3_etm.md"),
+        (t3.join("table3.json"), "table3_etm.json"),
+        (t3.join("closed_loop.png"), "closed_loop.png"),
+        (t3_e.join("table3.md"), "table3_etm_edm_target.md"),
+        (t3_e.join("table3.json"), "table3_etm_edm_target.json"),
+        (reps.join("report.md"), "eval_representations.md"),
+        (reps.join("report.json"), "eval_representations.json"),
+        (reps.join("tsne.png"), "tsne_representations.png"),
+        (protos.join("preview.png"), "faces_prototypes.png"),
+    ] {
+        if from.exists() {
+            copy(&from, &docs.join(to))?;
+        }
+    }
+    // The imitation picture: per expression, the human face beside the twin's (`imitate` writes
+    // them as `<frame>_imitated.png`).
+    let mut items = Vec::new();
+    for (k, (name, _, _)) in crate::faces::PROTOTYPES.iter().enumerate() {
+        let p = imi.join("out").join(format!("{k}_{name}_imitated.png"));
+        if p.exists() {
+            let img = crate::image::decode(
+                &std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?,
+            )?;
+            items.push((img, Vec::new(), Vec::new()));
+        }
+    }
+    if !items.is_empty() {
+        std::fs::write(
+            docs.join("imitate_example.png"),
+            facetwin_sim::encode_png(&crate::faces::contact_sheet(&items, 2))?,
+        )
+        .context("cannot write imitate_example.png")?;
+    }
+    let record = RunRecord {
+        config: cfg,
+        commit: commit(),
+        command_line: std::env::args().collect(),
+        stages,
+        total_secs: t0.elapsed().as_secs_f64(),
+    };
+    std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&record)?)
+        .context("cannot write run.json")?;
+    println!(
+        "wrote {} ({:.0} s); the repository's docs/ files are in {}",
+        out.display(),
+        record.total_secs,
+        docs.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,105 @@
+//! `facetwin experiment paper --tiny`: the reproduce command runs every stage on a tiny
+//! configuration and writes the docs' files, well formed, with the rows the paper-tables issue
+//! asks for (the λ = 0 ablation, RG+ETM fed random e, the trivial baselines); a second run in
+//! another folder gives the same tables byte for byte; a rerun in the same folder resumes.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("facetwin-paper-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn paper(out: &Path) -> String {
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .args(["experiment", "paper", "--tiny", "--out"])
+        .arg(out)
+        .output()
+        .expect("run facetwin");
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "paper failed:\n{stderr}");
+    stderr
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
+    let a = tmp("a");
+    paper(&a);
+    let docs = a.join("docs");
+    for png in [
+        "closed_loop.png",
+        "tsne_representations.png",
+        "faces_prototypes.png",
+        "imitate_example.png",
+    ] {
+        let b = std::fs::read(docs.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        assert!(b.starts_with(b"\x89PNG\r\n\x1a\n"), "{png} is not a PNG");
+    }
+    for json in [
+        "table3_etm.json",
+        "table3_etm_edm_target.json",
+        "eval_representations.json",
+    ] {
+        serde_json::from_str::<serde_json::Value>(&read(&docs.join(json)))
+            .unwrap_or_else(|e| panic!("{json}: {e}"));
+    }
+    let t3 = read(&docs.join("table3_etm.md"));
+    for row in [
+        "ETM (ours, λ = ",
+        "ETM λ = 0 (L_com only)",
+        "RG+ETM (random e into our ETM)",
+        "NN (command of the nearest training e)",
+        "mean training command",
+        "zeros (every actuator at 0)",
+        "true command, replayed from rest",
+    ] {
+        assert!(t3.contains(row), "Table III lacks `{row}`:\n{t3}");
+    }
+    assert!(t3.contains("In closed loop our ETM **"), "{t3}");
+    let reps = read(&docs.join("eval_representations.md"));
+    for row in ["zeros (no AU", "prior mean", "The paper's CV", "| EDM |"] {
+        assert!(reps.contains(row), "Tables I/II lack `{row}`:\n{reps}");
+    }
+    // RG+ETM feeds random e at test time: its commands are not the ETM's.
+    let rows: serde_json::Value =
+        serde_json::from_str(&read(&docs.join("table3_etm.json"))).unwrap();
+    let mse = |name: &str| {
+        rows.as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["method"].as_str().unwrap().starts_with(name))
+            .map(|r| r["command_mse"]["mean"].as_f64().unwrap())
+            .unwrap()
+    };
+    assert_ne!(mse("RG+ETM"), mse("ETM (ours"));
+    let run: serde_json::Value = serde_json::from_str(&read(&a.join("run.json"))).unwrap();
+    assert_eq!(run["config"]["seed"], 0);
+    assert!(run["commit"].as_str().is_some_and(|c| !c.is_empty()));
+
+    // Same configuration, another folder: the same tables.
+    let b = tmp("b");
+    paper(&b);
+    for md in [
+        "table3_etm.md",
+        "table3_etm_edm_target.md",
+        "eval_representations.md",
+    ] {
+        assert_eq!(
+            read(&a.join("docs").join(md)),
+            read(&b.join("docs").join(md)),
+            "{md}"
+        );
+    }
+    // A rerun in the same folder skips every finished stage.
+    let again = paper(&a);
+    assert!(!again.contains("Table III (fit target) ..."), "{again}");
+    assert!(again.contains("done before, skipped"), "{again}");
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}

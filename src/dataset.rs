@@ -32,6 +32,17 @@ pub fn run(cmd: DatasetCmd) -> Result<()> {
                 );
             }
         }
+        DatasetCmd::Landmarks { dir, from } => {
+            let r = crate::pts_landmarks::attach(&dir, &from)?;
+            println!(
+                "attached landmarks to {} of {} samples in {} ({} without a .pts file, {} .pts files matched no sample)",
+                r.attached,
+                r.attached + r.without_pts,
+                dir.display(),
+                r.without_pts,
+                r.unused_pts
+            );
+        }
         DatasetCmd::Merge { out, inputs } => {
             let r = facetwin_recordings::merge(&inputs, &out)?;
             println!(

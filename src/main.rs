@@ -9,11 +9,13 @@ mod experiment;
 mod faces;
 mod fit_cmd;
 mod generate;
+mod identify;
 mod image;
 mod imitate;
 mod import;
 mod paper;
 mod plot;
+mod pts_landmarks;
 mod table3;
 
 use std::path::{Path, PathBuf};
@@ -174,6 +176,29 @@ enum Cmd {
         frame_secs: Option<f64>,
         #[command(flatten)]
         rerun: RerunArg,
+    },
+    /// Real2sim: fit a description's physical parameters (anchors, pull directions, silicone, jaw, camera) to a recorded dataset.
+    Identify {
+        /// Dataset of commands and landmarks (the real robot's, or a variant's).
+        dataset: PathBuf,
+        /// The description to start from (default: the embedded one).
+        #[arg(long)]
+        description: Option<PathBuf>,
+        /// Fitted description (TOML); the report goes beside it (`.report.md`, `.report.json`).
+        #[arg(long)]
+        out: PathBuf,
+        /// Fit only these groups (comma-separated: camera, silicone, jaw, anchors, or an anchor's actuator name); default all.
+        #[arg(long, value_delimiter = ',')]
+        params: Vec<String>,
+        /// Levenberg-Marquardt iterations at most.
+        #[arg(long, default_value_t = 6)]
+        iterations: usize,
+        /// Samples to fit at most (outside the test split, which is held out).
+        #[arg(long, default_value_t = 100)]
+        max_fit: usize,
+        /// Simulation worker threads (default: all cores).
+        #[arg(long)]
+        workers: Option<usize>,
     },
     /// Experiments only a twin makes possible.
     Experiment {
@@ -470,21 +495,36 @@ enum ExperimentCmd {
         #[arg(long)]
         tiny: bool,
     },
-    /// ETM-INV pretrained on the twin, fine-tuned with k samples of a described variant robot, vs the variant alone.
+    /// ETM-INV pretrained on the twin (nominal or identified), fine-tuned with k samples of a described variant robot, vs the variant alone; floor and gap.
     Sim2real {
         #[arg(long, default_value = "sim2real")]
         out: PathBuf,
-        /// Nominal twin samples for pretraining.
+        /// The "real" robot's description (default: mjcf/variants/pengrui_real.toml, embedded).
+        #[arg(long)]
+        variant: Option<PathBuf>,
+        /// Twin samples per twin (nominal and identified); a fifth are their test split.
         #[arg(long, default_value_t = 2000)]
         nominal: u64,
-        /// Variant samples (the last 200 are the test set; k goes up to the rest).
-        #[arg(long, default_value_t = 1200)]
-        variant: u64,
+        /// Variant samples; a fifth are the test split, k goes up to the rest.
+        #[arg(long, default_value_t = 1500)]
+        variant_samples: u64,
+        /// Training seeds (mean ± sd over them).
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Learning rate of the fine-tuning (pretraining and the variant-only models use 1e-3).
-        #[arg(long, default_value_t = facetwin_models::etm::FINETUNE_LR)]
-        finetune_lr: f64,
+        /// Numbers of variant training samples.
+        #[arg(long, value_delimiter = ',', default_value = "0,50,200,1000")]
+        k: Vec<usize>,
+        /// Variant samples identify fits.
+        #[arg(long, default_value_t = 50)]
+        identify_k: usize,
+        /// Levenberg-Marquardt iterations of identify at most.
+        #[arg(long, default_value_t = 6)]
+        identify_iterations: usize,
+        /// Image size of the generated datasets (px).
+        #[arg(long, default_value_t = 128)]
+        size: u32,
     },
 }
 
@@ -577,6 +617,13 @@ enum DatasetCmd {
         /// Input dataset folders.
         #[arg(required = true)]
         inputs: Vec<PathBuf>,
+    },
+    /// Attach a detector's landmarks (iBUG 68-point .pts files, one per frame, named by sample index) to a dataset without them.
+    Landmarks {
+        dir: PathBuf,
+        /// Folder of `.pts` files; a file's stem ends in the sample index (e.g. `000012.pts`).
+        #[arg(long = "from")]
+        from: PathBuf,
     },
     /// Export commands, landmarks, status (and images) to a safetensors file for Python.
     Export {
@@ -1025,12 +1072,53 @@ fn run() -> Result<()> {
             cmd:
                 ExperimentCmd::Sim2real {
                     out,
-                    nominal,
                     variant,
+                    nominal,
+                    variant_samples,
+                    seeds,
                     seed,
-                    finetune_lr,
+                    k,
+                    identify_k,
+                    identify_iterations,
+                    size,
                 },
-        } => experiment::sim2real(&out, nominal, variant, seed, finetune_lr, &cache_dir())?,
+        } => experiment::sim2real(
+            &experiment::Settings {
+                out,
+                variant,
+                nominal_samples: nominal,
+                variant_samples,
+                seeds,
+                seed,
+                ks: k,
+                identify_k,
+                identify_iterations,
+                image_size_px: size,
+            },
+            &cache_dir(),
+        )?,
+        Cmd::Identify {
+            dataset,
+            description,
+            out,
+            params,
+            iterations,
+            max_fit,
+            workers,
+        } => {
+            let workers = workers
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            identify::run(
+                &dataset,
+                description.as_deref(),
+                &out,
+                &params,
+                iterations,
+                max_fit,
+                workers,
+                &cache_dir(),
+            )?
+        }
         Cmd::Eval {
             cmd: EvalCmd::Representations { faces, out, edm },
         } => eval::representations(&faces, &out, edm.as_deref())?,
@@ -1047,6 +1135,7 @@ fn run() -> Result<()> {
                     fit_truth,
                 },
         } => {
+            pts_landmarks::ensure_landmarks(&dataset)?;
             let mut twin = if fit_truth { Some(load(&model)?) } else { None };
             import::from_dataset(&dataset, &out, size, twin.as_mut())?
         }
@@ -1096,6 +1185,7 @@ fn run() -> Result<()> {
             lambda_shape,
             lambda_expression,
         } => {
+            pts_landmarks::ensure_landmarks(&dataset)?;
             let mut twin = load(&model)?;
             fit_cmd::run(
                 &dataset,

@@ -1,0 +1,588 @@
+//! `facetwin identify DATASET --description BASE.toml --out FITTED.toml`: real2sim. Fits the
+//! physical parameters of a robot description to a recorded dataset of commands and landmarks,
+//! so that twin simulations of the recorded commands put the landmarks where the camera saw them.
+//!
+//! **What is fitted** ([`params`]): the camera's pose and field of view; per linkage anchor, the
+//! pad's offset on the skin (y, z) and its pull direction (two tilts across it); the silicone's
+//! membrane stiffness and the jaw servo's stiffness (log-scales). The skin is a stretch-only
+//! membrane (`elastic2d="stretch"`): its stiffness is `E·t`, and the thickness on its own only
+//! changes the skin's weight, whose sag is 0.04 mm (mjcf/README.md). So landmarks identify
+//! `E·t`, not `E` and `t` apart: identify writes the product into `silicone.young_pa` and keeps
+//! the base thickness, and the report says so.
+//!
+//! **How** (a choice, justified by cost): Levenberg-Marquardt on the landmark reprojection error
+//! (pixels) of the fit samples, plus a weak prior toward the base (one prior standard deviation
+//! costs as much as 1 px on one landmark coordinate; it only decides directions the data leave
+//! free). The camera's columns of the Jacobian are cheap: reproject the simulated 3D landmarks,
+//! no re-simulation. The 90 physical columns are forward differences, one twin simulation of
+//! every fit sample per column, run on the worker threads and warm-started at the current
+//! equilibrium of each sample (2-4 settle steps instead of 9). A gradient-free method (CMA-ES,
+//! Nelder-Mead) would need hundreds of such simulations per step on 96 parameters; LM needs one
+//! Jacobian and a few trial steps per iteration. Before the first iteration the camera alone is
+//! fitted to the base twin's landmarks (reprojection only), and after every accepted step again.
+//!
+//! **Held out**: of a dataset, the samples of the project's test split ([`Split::Test`]) are
+//! never fitted; the report gives the landmark error before (the base description) and after on
+//! them, in pixels and, where the dataset has 3D landmarks (twin or variant data), in mm.
+//!
+//! **Resume**: after every iteration the state (parameters, damping, costs) is written
+//! atomically to `FITTED.toml.identify.json`; a killed run started again continues from the last
+//! finished iteration (the checkpoint's key names the base description and the fit samples, so a
+//! different problem never resumes from it). Same inputs, same fitted bytes: jobs are
+//! deterministic and gathered in order.
+
+pub mod lm;
+pub mod params;
+pub mod simulate;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use facetwin_mjcf::Description;
+use facetwin_models::split::{Split, split_of};
+use serde::{Deserialize, Serialize};
+
+use params::{CAMERA_PARAMS, CameraPose, Space};
+use simulate::{Job, Recorded, Simulator};
+
+/// Options of one identification.
+#[derive(Clone, Debug)]
+pub struct Options {
+    pub iterations: usize,
+    pub workers: usize,
+    /// Where the checkpoint goes (`None`: no checkpoint, no resume).
+    pub checkpoint: Option<PathBuf>,
+    /// Scratch folder for the candidate models (removed job by job).
+    pub scratch: PathBuf,
+    pub quiet: bool,
+}
+
+/// Landmark error of a description against recorded samples.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct LandmarkError {
+    /// Mean distance over visible landmarks, in pixels of the recorded images.
+    pub mean_px: f64,
+    /// Mean 3D distance (mm) where the samples have recorded 3D landmarks.
+    pub mean_mm: Option<f64>,
+    pub samples: usize,
+}
+
+/// Result of [`identify`].
+pub struct Identified {
+    pub fitted: Description,
+    pub theta: Vec<f64>,
+    pub theta0: Vec<f64>,
+    pub names: Vec<String>,
+    pub fit_cost_px2: Vec<f64>,
+    pub heldout_before: Option<LandmarkError>,
+    pub heldout_after: Option<LandmarkError>,
+    pub fit_before: LandmarkError,
+    pub fit_after: LandmarkError,
+    pub simulations: usize,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Checkpoint {
+    key: String,
+    theta: Vec<f64>,
+    lambda: f64,
+    iteration: usize,
+    costs: Vec<f64>,
+    done: bool,
+}
+
+/// FNV-1a over the base description and the fit samples' indices and landmarks: the
+/// checkpoint belongs to this problem only.
+fn key(space: &Space, fit: &[Recorded]) -> Result<String> {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            h ^= u64::from(*b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    eat(space.base.to_toml()?.as_bytes());
+    for s in fit {
+        eat(&s.index.to_le_bytes());
+        for p in &s.px {
+            eat(&p[0].to_le_bytes());
+            eat(&p[1].to_le_bytes());
+        }
+    }
+    Ok(format!("{h:016x}"))
+}
+
+fn save(path: &Path, c: &Checkpoint) -> Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_vec_pretty(c)?)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// The data residuals (px): per sample and visible landmark, projected minus recorded, x and y.
+fn data_residuals(cam: &CameraPose, world: &[Vec<[f64; 3]>], rec: &[Recorded]) -> Vec<f64> {
+    let mut r = Vec::new();
+    for (w, s) in world.iter().zip(rec) {
+        let (wd, ht) = (f64::from(s.width_px), f64::from(s.height_px));
+        for (l, p) in w.iter().enumerate() {
+            if s.visible.get(l).copied().unwrap_or(false) && l < s.px.len() {
+                let q = cam.project(*p, wd, ht);
+                r.push(q[0] - s.px[l][0]);
+                r.push(q[1] - s.px[l][1]);
+            }
+        }
+    }
+    r
+}
+
+fn prior_residuals(space: &Space, theta: &[f64]) -> Vec<f64> {
+    let theta0 = space.initial();
+    (0..space.len())
+        .filter(|&i| space.active[i])
+        .map(|i| (theta[i] - theta0[i]) / space.step_and_sigma(i).1)
+        .collect()
+}
+
+fn residuals(space: &Space, theta: &[f64], world: &[Vec<[f64; 3]>], rec: &[Recorded]) -> Vec<f64> {
+    let mut r = data_residuals(&space.camera(theta), world, rec);
+    r.extend(prior_residuals(space, theta));
+    r
+}
+
+fn cost(r: &[f64]) -> f64 {
+    r.iter().map(|x| x * x).sum()
+}
+
+/// Mean landmark error of simulated landmarks against the recording.
+pub fn landmark_error(
+    cam: &CameraPose,
+    world: &[Vec<[f64; 3]>],
+    rec: &[Recorded],
+) -> LandmarkError {
+    let (mut px, mut npx, mut mm, mut nmm) = (0.0, 0usize, 0.0, 0usize);
+    for (w, s) in world.iter().zip(rec) {
+        let (wd, ht) = (f64::from(s.width_px), f64::from(s.height_px));
+        for (l, p) in w.iter().enumerate() {
+            if !(s.visible.get(l).copied().unwrap_or(false) && l < s.px.len()) {
+                continue;
+            }
+            let q = cam.project(*p, wd, ht);
+            px += (q[0] - s.px[l][0]).hypot(q[1] - s.px[l][1]);
+            npx += 1;
+            if let Some(rw) = s.world_m.as_ref().and_then(|v| v.get(l)) {
+                let d = [p[0] - rw[0], p[1] - rw[1], p[2] - rw[2]];
+                mm += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() * 1e3;
+                nmm += 1;
+            }
+        }
+    }
+    LandmarkError {
+        mean_px: px / npx.max(1) as f64,
+        mean_mm: (nmm > 0).then(|| mm / nmm as f64),
+        samples: rec.len(),
+    }
+}
+
+/// Camera-only Levenberg-Marquardt on fixed simulated landmarks (reprojection only).
+fn fit_camera(space: &Space, theta: &mut [f64], world: &[Vec<[f64; 3]>], rec: &[Recorded]) {
+    if !space.camera_active() {
+        return;
+    }
+    let mut lambda = 1e-3;
+    let mut r0 = residuals(space, theta, world, rec);
+    let mut c0 = cost(&r0);
+    for _ in 0..60 {
+        let h = 1e-6;
+        let cols: Vec<Vec<f64>> = (0..CAMERA_PARAMS)
+            .map(|i| {
+                let mut t = theta.to_vec();
+                t[i] += h;
+                residuals(space, &t, world, rec)
+                    .iter()
+                    .zip(&r0)
+                    .map(|(a, b)| (a - b) / h)
+                    .collect()
+            })
+            .collect();
+        let mut improved = false;
+        for _ in 0..8 {
+            let Some(d) = lm::step(&cols, &r0, lambda) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let mut t = theta.to_vec();
+            for (x, dx) in t.iter_mut().zip(&d) {
+                *x += dx;
+            }
+            let r = residuals(space, &t, world, rec);
+            let c = cost(&r);
+            if c < c0 {
+                theta.copy_from_slice(&t);
+                improved = c0 - c > 1e-10 * c0;
+                r0 = r;
+                c0 = c;
+                lambda = (lambda / 3.0).max(1e-9);
+                break;
+            }
+            lambda *= 4.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+}
+
+/// Identifies `space`'s parameters from `fit`; scores on `heldout` before and after.
+pub fn identify(
+    space: &Space,
+    fit: &[Recorded],
+    heldout: &[Recorded],
+    opts: &Options,
+) -> Result<Identified> {
+    anyhow::ensure!(!fit.is_empty(), "identify needs at least one sample to fit");
+    let sim = Simulator {
+        workers: opts.workers,
+        scratch: opts.scratch.clone(),
+    };
+    let say = |m: String| {
+        if !opts.quiet {
+            eprintln!("{m}");
+        }
+    };
+    let theta0 = space.initial();
+    let mut simulations = 0usize;
+    let base = sim.run_split(&space.base, fit, None)?;
+    simulations += fit.len();
+    let fit_before = landmark_error(&space.camera(&theta0), &base.world, fit);
+    let k = key(space, fit)?;
+    let resumed = opts
+        .checkpoint
+        .as_ref()
+        .filter(|p| p.exists())
+        .and_then(|p| std::fs::read(p).ok())
+        .and_then(|b| serde_json::from_slice::<Checkpoint>(&b).ok())
+        .filter(|c| c.key == k && c.theta.len() == space.len());
+    let mut ck = match resumed {
+        Some(c) => {
+            say(format!(
+                "identify: resuming after iteration {} (cost {:.1} px²)",
+                c.iteration,
+                c.costs.last().copied().unwrap_or(f64::NAN)
+            ));
+            c
+        }
+        None => {
+            let mut theta = theta0.clone();
+            fit_camera(space, &mut theta, &base.world, fit);
+            let c = cost(&residuals(space, &theta, &base.world, fit));
+            say(format!(
+                "identify: base twin {:.3} px mean on {} fit samples; camera alone {:.3} px",
+                fit_before.mean_px,
+                fit.len(),
+                landmark_error(&space.camera(&theta), &base.world, fit).mean_px
+            ));
+            Checkpoint {
+                key: k,
+                theta,
+                lambda: 1e-2,
+                iteration: 0,
+                costs: vec![c],
+                done: false,
+            }
+        }
+    };
+    if let Some(p) = &opts.checkpoint {
+        save(p, &ck)?;
+    }
+    let phys: Vec<usize> = (CAMERA_PARAMS..space.len())
+        .filter(|&i| space.active[i])
+        .collect();
+    let cam_cols = if space.camera_active() {
+        CAMERA_PARAMS
+    } else {
+        0
+    };
+    let mut current = if ck.iteration == 0 {
+        base
+    } else {
+        simulations += fit.len();
+        sim.run_split(&space.apply(&ck.theta), fit, None)?
+    };
+    while !ck.done && ck.iteration < opts.iterations {
+        let t0 = Instant::now();
+        let theta = ck.theta.clone();
+        let r0 = residuals(space, &theta, &current.world, fit);
+        let c0 = cost(&r0);
+        // Jacobian: camera columns by reprojection, physical ones by forward differences.
+        let mut cols: Vec<Vec<f64>> = Vec::with_capacity(space.len());
+        for i in 0..cam_cols {
+            let h = 1e-6;
+            let mut t = theta.clone();
+            t[i] += h;
+            let r = residuals(space, &t, &current.world, fit);
+            cols.push(r.iter().zip(&r0).map(|(a, b)| (a - b) / h).collect());
+        }
+        let jobs: Vec<Job> = phys
+            .iter()
+            .map(|&i| {
+                let mut t = theta.clone();
+                t[i] += space.step_and_sigma(i).0;
+                Job {
+                    desc: space.apply(&t),
+                    samples: fit,
+                    starts: Some(&current.qpos),
+                }
+            })
+            .collect();
+        let bar = if opts.quiet {
+            indicatif::ProgressBar::hidden()
+        } else {
+            indicatif::ProgressBar::new(jobs.len() as u64)
+        };
+        bar.set_message(format!("iteration {}: Jacobian", ck.iteration + 1));
+        let outs = sim.run(&jobs, &|| bar.inc(1))?;
+        bar.finish_and_clear();
+        simulations += jobs.len() * fit.len();
+        for (&i, o) in phys.iter().zip(&outs) {
+            let h = space.step_and_sigma(i).0;
+            let mut t = theta.clone();
+            t[i] += h;
+            let r = residuals(space, &t, &o.world, fit);
+            cols.push(r.iter().zip(&r0).map(|(a, b)| (a - b) / h).collect());
+        }
+        // Trial steps: accept the first that lowers the cost.
+        let mut accepted = false;
+        for _ in 0..4 {
+            let Some(d) = lm::step(&cols, &r0, ck.lambda) else {
+                ck.lambda *= 10.0;
+                continue;
+            };
+            let mut t = theta.clone();
+            for (&i, di) in (0..cam_cols)
+                .chain(phys.iter().copied())
+                .collect::<Vec<_>>()
+                .iter()
+                .zip(&d)
+            {
+                t[i] += di;
+            }
+            let trial = sim.run_split(&space.apply(&t), fit, Some(&current.qpos));
+            simulations += fit.len();
+            let Ok(trial) = trial else {
+                ck.lambda *= 4.0;
+                continue;
+            };
+            fit_camera(space, &mut t, &trial.world, fit);
+            let c = cost(&residuals(space, &t, &trial.world, fit));
+            if c < c0 {
+                ck.theta = t;
+                ck.lambda = (ck.lambda / 3.0).max(1e-7);
+                current = trial;
+                accepted = true;
+                break;
+            }
+            ck.lambda *= 4.0;
+        }
+        ck.iteration += 1;
+        let c = cost(&residuals(space, &ck.theta, &current.world, fit));
+        let rel = (c0 - c) / c0.max(1e-12);
+        ck.costs.push(c);
+        ck.done = !accepted || rel < 1e-3;
+        say(format!(
+            "identify: iteration {} cost {:.1} -> {:.1} px² ({:.2} px mean), lambda {:.1e}, {:.1} s",
+            ck.iteration,
+            c0,
+            c,
+            landmark_error(&space.camera(&ck.theta), &current.world, fit).mean_px,
+            ck.lambda,
+            t0.elapsed().as_secs_f64()
+        ));
+        if let Some(p) = &opts.checkpoint {
+            save(p, &ck)?;
+        }
+    }
+    let fitted = space.apply(&ck.theta);
+    let fit_after = landmark_error(&space.camera(&ck.theta), &current.world, fit);
+    let (heldout_before, heldout_after) = if heldout.is_empty() {
+        (None, None)
+    } else {
+        let b = sim.run_split(&space.base, heldout, None)?;
+        let a = sim.run_split(&fitted, heldout, None)?;
+        simulations += 2 * heldout.len();
+        (
+            Some(landmark_error(&space.camera(&theta0), &b.world, heldout)),
+            Some(landmark_error(&space.camera(&ck.theta), &a.world, heldout)),
+        )
+    };
+    Ok(Identified {
+        fitted,
+        theta: ck.theta,
+        theta0,
+        names: space.names(),
+        fit_cost_px2: ck.costs,
+        heldout_before,
+        heldout_after,
+        fit_before,
+        fit_after,
+        simulations,
+    })
+}
+
+/// The fit and held-out samples of a dataset: the test split is held out; the rest is fitted,
+/// at most `max_fit` of it (in index order).
+pub fn split_samples(all: Vec<Recorded>, max_fit: usize) -> (Vec<Recorded>, Vec<Recorded>) {
+    let (held, mut fit): (Vec<Recorded>, Vec<Recorded>) = all
+        .into_iter()
+        .partition(|s| split_of(s.index) == Split::Test);
+    fit.truncate(max_fit);
+    (fit, held)
+}
+
+/// The report of an identification: every parameter before and after, the errors, the time.
+pub fn report_md(space: &Space, id: &Identified, wall_secs: f64) -> String {
+    let mut md = String::from("# identify: fitted parameters\n\n");
+    let e = |x: &Option<LandmarkError>| {
+        x.map_or("–".to_string(), |e| {
+            format!(
+                "{:.3} px{}",
+                e.mean_px,
+                e.mean_mm.map_or(String::new(), |m| format!(", {m:.3} mm"))
+            )
+        })
+    };
+    md.push_str(&format!(
+        "Landmark error (mean over visible landmarks), base description → fitted:\n\n| samples | before | after |\n|---|---|---|\n| fitted ({}) | {} | {} |\n| held out ({}) | {} | {} |\n\n",
+        id.fit_before.samples,
+        e(&Some(id.fit_before)),
+        e(&Some(id.fit_after)),
+        id.heldout_before.map_or(0, |h| h.samples),
+        e(&id.heldout_before),
+        e(&id.heldout_after),
+    ));
+    if let (Some(b), Some(a)) = (id.heldout_before, id.heldout_after) {
+        md.push_str(&format!(
+            "Held-out error cut by {:.1} % in px{}.\n\n",
+            100.0 * (1.0 - a.mean_px / b.mean_px),
+            match (b.mean_mm, a.mean_mm) {
+                (Some(x), Some(y)) => format!(" and {:.1} % in mm", 100.0 * (1.0 - y / x)),
+                _ => String::new(),
+            }
+        ));
+    }
+    md.push_str(&format!(
+        "{} LM iterations (cost in px²: {}), {} twin settles, {wall_secs:.0} s wall time.\n\n",
+        id.fit_cost_px2.len().saturating_sub(1),
+        id.fit_cost_px2
+            .iter()
+            .map(|c| format!("{c:.0}"))
+            .collect::<Vec<_>>()
+            .join(" → "),
+        id.simulations
+    ));
+    let (b, f) = (&space.base, &id.fitted);
+    md.push_str("| parameter | before | after |\n|---|---|---|\n");
+    let v3 = |v: [f64; 3]| format!("[{:.4}, {:.4}, {:.4}]", v[0], v[1], v[2]);
+    md.push_str(&format!(
+        "| camera.pos_m | {} | {} |\n| camera.target_m | {} | {} |\n| camera.fovy_deg | {:.3} | {:.3} |\n",
+        v3(b.camera.pos_m),
+        v3(f.camera.pos_m),
+        v3(b.camera.target_m),
+        v3(f.camera.target_m),
+        b.camera.fovy_deg,
+        f.camera.fovy_deg
+    ));
+    md.push_str(&format!(
+        "| silicone E·t (N/m; written as young_pa at the base thickness {} mm) | {:.1} | {:.1} |\n| sim.jaw_kp (N m/rad) | {:.0} | {:.0} |\n",
+        b.silicone.thickness_m * 1e3,
+        b.silicone.young_pa * b.silicone.thickness_m,
+        f.silicone.young_pa * f.silicone.thickness_m,
+        b.sim.jaw_kp,
+        f.sim.jaw_kp
+    ));
+    for (a0, a1) in b.anchors.iter().zip(&f.anchors) {
+        md.push_str(&format!(
+            "| {} uv_m (mm) / pull | [{:.2}, {:.2}] / {} | [{:.2}, {:.2}] / {} (moved {:.2} mm, turned {:.1}°) |\n",
+            a0.actuator,
+            a0.uv_m[0] * 1e3,
+            a0.uv_m[1] * 1e3,
+            v3(params::tilt(a0.pull, 0.0, 0.0)),
+            a1.uv_m[0] * 1e3,
+            a1.uv_m[1] * 1e3,
+            v3(a1.pull),
+            (a1.uv_m[0] - a0.uv_m[0]).hypot(a1.uv_m[1] - a0.uv_m[1]) * 1e3,
+            params::angle_between(a0.pull, a1.pull).to_degrees()
+        ));
+    }
+    md
+}
+
+/// The CLI: reads the dataset, identifies, writes `out` (TOML), `out.report.md` and
+/// `out.report.json`.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    dataset: &Path,
+    base: Option<&Path>,
+    out: &Path,
+    only: &[String],
+    iterations: usize,
+    max_fit: usize,
+    workers: usize,
+    cache: &Path,
+) -> Result<()> {
+    let t0 = Instant::now();
+    let base_desc = match base {
+        Some(p) => Description::from_file(p)?,
+        None => Description::embedded(),
+    };
+    let base_name = base.map_or("the embedded description".to_string(), |p| {
+        p.display().to_string()
+    });
+    let all = simulate::read(dataset)?;
+    let (fit, held) = split_samples(all, max_fit);
+    anyhow::ensure!(
+        !fit.is_empty(),
+        "{}: no samples to fit outside the test split",
+        dataset.display()
+    );
+    let space = Space::new(&base_desc)
+        .only(only)
+        .map_err(|e| anyhow::anyhow!("--params: {e}"))?;
+    eprintln!(
+        "identify: {} parameters from {} samples ({} held out), {} workers",
+        space.active.iter().filter(|&&a| a).count(),
+        fit.len(),
+        held.len(),
+        workers
+    );
+    let opts = Options {
+        iterations,
+        workers,
+        checkpoint: Some(PathBuf::from(format!("{}.identify.json", out.display()))),
+        scratch: cache.join("identify-scratch"),
+        quiet: false,
+    };
+    let id = identify(&space, &fit, &held, &opts)?;
+    let secs = t0.elapsed().as_secs_f64();
+    let toml = format!(
+        "# Identified by `facetwin identify {}` (base: {base_name}).\n{}",
+        dataset.display(),
+        id.fitted.to_toml()?
+    );
+    std::fs::write(out, toml).with_context(|| format!("cannot write {}", out.display()))?;
+    let md = report_md(&space, &id, secs);
+    let rp = PathBuf::from(format!("{}.report.md", out.display()));
+    std::fs::write(&rp, &md).with_context(|| format!("cannot write {}", rp.display()))?;
+    let json = serde_json::json!({
+        "names": id.names, "before": id.theta0, "after": id.theta,
+        "fit_before": id.fit_before, "fit_after": id.fit_after,
+        "heldout_before": id.heldout_before, "heldout_after": id.heldout_after,
+        "cost_px2": id.fit_cost_px2, "simulations": id.simulations, "wall_secs": secs,
+    });
+    let jp = PathBuf::from(format!("{}.report.json", out.display()));
+    std::fs::write(&jp, serde_json::to_string_pretty(&json)?)
+        .with_context(|| format!("cannot write {}", jp.display()))?;
+    print!("{md}");
+    println!("wrote {} and {} ({secs:.0} s)", out.display(), rp.display());
+    Ok(())
+}

@@ -1,0 +1,200 @@
+//! Twin simulations of recorded commands: one job is one candidate description and a list of
+//! recorded samples; the twin settles each sample's actuator positions from its settled neutral
+//! face and returns the landmarks' world positions. Jobs run on worker threads (one model per
+//! job, loaded from a scratch folder that is removed again), and the results come back in job
+//! order whatever the thread timing.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{Context, Result, bail};
+use facetwin_mjcf::{ACTUATOR_COUNT, Description};
+use facetwin_recordings::{Dataset, SampleStatus, StatusFilter};
+use facetwin_sim::{FaceSim, SettleOptions};
+
+/// One recorded sample, as identify uses it.
+#[derive(Clone, Debug)]
+pub struct Recorded {
+    pub index: u64,
+    /// The actuator positions reached (SI), the twin's targets.
+    pub targets_si: [f64; ACTUATOR_COUNT],
+    pub px: Vec<[f64; 2]>,
+    pub visible: Vec<bool>,
+    /// The recorded 3D landmarks (twin or variant datasets; `None` for a real robot's).
+    pub world_m: Option<Vec<[f64; 3]>>,
+    pub width_px: u32,
+    pub height_px: u32,
+}
+
+/// The ok samples of a dataset with any visible landmark; a dataset with none is the error that
+/// says how to attach them.
+pub fn read(dir: &Path) -> Result<Vec<Recorded>> {
+    let ds = Dataset::open(dir)?;
+    let mut out = Vec::new();
+    for meta in ds.metadata(StatusFilter::Only(SampleStatus::Ok)) {
+        let s = meta?.sample;
+        if !s.landmarks_visible.iter().any(|&v| v) {
+            continue;
+        }
+        if s.positions_si.len() < ACTUATOR_COUNT {
+            bail!(
+                "{}: sample {} has {} actuator positions, expected {ACTUATOR_COUNT}",
+                dir.display(),
+                s.index,
+                s.positions_si.len()
+            );
+        }
+        let mut targets_si = [0.0; ACTUATOR_COUNT];
+        targets_si.copy_from_slice(&s.positions_si[..ACTUATOR_COUNT]);
+        let world = s
+            .landmarks_world_m
+            .iter()
+            .any(|p| p.iter().any(|x| *x != 0.0))
+            .then(|| s.landmarks_world_m.clone());
+        out.push(Recorded {
+            index: s.index,
+            targets_si,
+            px: s.landmarks_px.clone(),
+            visible: s.landmarks_visible.clone(),
+            world_m: world,
+            width_px: s.camera.width_px,
+            height_px: s.camera.height_px,
+        });
+    }
+    if out.is_empty() {
+        bail!("{}", crate::pts_landmarks::no_landmarks_message(dir));
+    }
+    Ok(out)
+}
+
+/// Settle criterion of identify's simulations: tighter than `generate`'s 10 µm so that the
+/// finite differences of a 0.5 mm pad offset are not settle noise.
+pub fn settle_options() -> SettleOptions {
+    SettleOptions {
+        max_steps: 300,
+        disp_tol_m: 3e-6,
+    }
+}
+
+/// A job: one candidate description and the samples it simulates, each optionally starting at
+/// a given pose (a nearby candidate's equilibrium: the same equilibrium in fewer steps).
+pub struct Job<'a> {
+    pub desc: Description,
+    pub samples: &'a [Recorded],
+    pub starts: Option<&'a [Vec<f64>]>,
+}
+
+/// What a job returns: per sample, the landmarks' world positions and the settled `qpos`.
+pub struct Outcome {
+    pub world: Vec<Vec<[f64; 3]>>,
+    pub qpos: Vec<Vec<f64>>,
+}
+
+/// Runs jobs on worker threads.
+pub struct Simulator {
+    pub workers: usize,
+    pub scratch: PathBuf,
+}
+
+impl Simulator {
+    fn one(&self, job: &Job, j: usize) -> Result<Outcome> {
+        let dir = self.scratch.join(format!("job-{}-{j}", std::process::id()));
+        let xml = facetwin_sim::materialise(&job.desc, &dir)?;
+        let loaded = FaceSim::load(&xml);
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut sim = loaded?;
+        let opts = settle_options();
+        sim.reset();
+        let r = sim.settle(&SettleOptions {
+            max_steps: 600,
+            ..opts
+        })?;
+        anyhow::ensure!(r.settled, "the candidate's neutral face did not settle");
+        let rest = sim.save_state();
+        let mut out = Outcome {
+            world: Vec::with_capacity(job.samples.len()),
+            qpos: Vec::with_capacity(job.samples.len()),
+        };
+        for (k, s) in job.samples.iter().enumerate() {
+            sim.restore_state(&rest)?;
+            sim.set_targets_si(&s.targets_si)?;
+            if let Some(q) = job.starts.and_then(|st| st.get(k)) {
+                if q.len() == sim.positions().len() {
+                    sim.set_positions_at_rest(q)?;
+                }
+            }
+            sim.settle(&opts)
+                .with_context(|| format!("sample {}", s.index))?;
+            out.world
+                .push(sim.landmarks(s.width_px, s.height_px).world_m);
+            out.qpos.push(sim.positions().to_vec());
+        }
+        Ok(out)
+    }
+
+    /// Every job's outcome, in job order; `on_done` is called once per finished job.
+    pub fn run(&self, jobs: &[Job], on_done: &(dyn Fn() + Sync)) -> Result<Vec<Outcome>> {
+        std::fs::create_dir_all(&self.scratch)
+            .with_context(|| format!("cannot create {}", self.scratch.display()))?;
+        let next = AtomicUsize::new(0);
+        let results: Mutex<Vec<Option<Result<Outcome>>>> =
+            Mutex::new((0..jobs.len()).map(|_| None).collect());
+        std::thread::scope(|s| {
+            for _ in 0..self.workers.clamp(1, jobs.len().max(1)) {
+                s.spawn(|| {
+                    loop {
+                        let j = next.fetch_add(1, Ordering::Relaxed);
+                        if j >= jobs.len() {
+                            break;
+                        }
+                        let r = self.one(&jobs[j], j);
+                        on_done();
+                        if let Ok(mut g) = results.lock() {
+                            g[j] = Some(r);
+                        }
+                    }
+                });
+            }
+        });
+        let results = results
+            .into_inner()
+            .map_err(|_| anyhow::anyhow!("a simulation worker panicked"))?;
+        results
+            .into_iter()
+            .enumerate()
+            .map(|(j, r)| r.unwrap_or_else(|| Err(anyhow::anyhow!("simulation job {j} never ran"))))
+            .collect()
+    }
+
+    /// One description over all `samples`, split across the workers; outcomes joined in order.
+    pub fn run_split(
+        &self,
+        desc: &Description,
+        samples: &[Recorded],
+        starts: Option<&[Vec<f64>]>,
+    ) -> Result<Outcome> {
+        let n = samples.len();
+        let chunk = n.div_ceil(self.workers.max(1)).max(1);
+        let jobs: Vec<Job> = (0..n)
+            .step_by(chunk)
+            .map(|a| {
+                let b = (a + chunk).min(n);
+                Job {
+                    desc: desc.clone(),
+                    samples: &samples[a..b],
+                    starts: starts.map(|s| &s[a..b]),
+                }
+            })
+            .collect();
+        let mut out = Outcome {
+            world: Vec::with_capacity(n),
+            qpos: Vec::with_capacity(n),
+        };
+        for o in self.run(&jobs, &|| {})? {
+            out.world.extend(o.world);
+            out.qpos.extend(o.qpos);
+        }
+        Ok(out)
+    }
+}

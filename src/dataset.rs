@@ -6,9 +6,9 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use facetwin_recordings::rerun_log::{RerunLogger, RerunSink};
-use facetwin_recordings::{Dataset, ExportOptions, ImageExport, StatusFilter};
+use facetwin_recordings::{Dataset, ExportOptions, ImageExport, LeRobotOptions, StatusFilter};
 
-use crate::DatasetCmd;
+use crate::{DatasetCmd, ExportFormat};
 
 fn filter(s: Option<&str>) -> Result<StatusFilter> {
     match s {
@@ -66,8 +66,49 @@ pub fn run(cmd: DatasetCmd) -> Result<()> {
         DatasetCmd::Export {
             dir,
             out,
+            format: ExportFormat::Lerobot,
+            status,
+            ..
+        } => {
+            let ds = Dataset::open(&dir)?;
+            let bar = indicatif::ProgressBar::new(ds.len());
+            let t0 = std::time::Instant::now();
+            let r = facetwin_recordings::export_lerobot(
+                &dir,
+                &out,
+                &LeRobotOptions {
+                    filter: filter(Some(&status))?,
+                    ..LeRobotOptions::default()
+                },
+                |done| bar.set_position(done),
+            )?;
+            bar.finish_and_clear();
+            println!(
+                "wrote {} (LeRobot {}: {} episodes, {} frames, {} data file(s), fps {}, {:.1} MiB, {:.1} s)",
+                r.dir.display(),
+                facetwin_recordings::lerobot::CODEBASE_VERSION,
+                r.episodes,
+                r.frames,
+                r.data_files,
+                r.fps,
+                r.bytes as f64 / 1048576.0,
+                t0.elapsed().as_secs_f64()
+            );
+            println!(
+                "python: from lerobot.datasets.lerobot_dataset import LeRobotDataset; ds = LeRobotDataset(\"facetwin/{}\", root={:?})",
+                r.dir
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                r.dir.display().to_string()
+            );
+        }
+        DatasetCmd::Export {
+            dir,
+            out,
             images,
             status,
+            ..
         } => {
             let images = match images.as_str() {
                 "none" => ImageExport::None,

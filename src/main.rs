@@ -625,18 +625,28 @@ enum DatasetCmd {
         #[arg(long = "from")]
         from: PathBuf,
     },
-    /// Export commands, landmarks, status (and images) to a safetensors file for Python.
+    /// Export commands, landmarks, status (and images) for Python: a safetensors file, or a LeRobot v3.0 dataset folder.
     Export {
         dir: PathBuf,
+        /// The safetensors file, or the LeRobot dataset folder (`--format lerobot`).
         #[arg(long)]
         out: PathBuf,
-        /// Images: none, png-folder (beside the file), blob (inside the file).
+        /// safetensors: one file of tensors; lerobot: a LeRobot v3.0 dataset (parquet, images inside, one episode per shard).
+        #[arg(long, value_enum, default_value = "safetensors")]
+        format: ExportFormat,
+        /// Images (safetensors only): none, png-folder (beside the file), blob (inside the file).
         #[arg(long, default_value = "png-folder")]
         images: String,
         /// Only samples with these statuses (comma-separated).
         #[arg(long, default_value = "ok")]
         status: String,
     },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ExportFormat {
+    Safetensors,
+    Lerobot,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]

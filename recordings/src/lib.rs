@@ -20,6 +20,7 @@ pub mod codec;
 pub mod error;
 pub mod export;
 pub mod fsutil;
+pub mod lerobot;
 pub mod manifest;
 pub mod merge;
 pub mod proto;
@@ -37,6 +38,7 @@ pub use codec::{SampleMeta, Topic};
 pub use export::{
     ExportOptions, ExportReport, ImageExport, TensorData, export_safetensors, write_safetensors,
 };
+pub use lerobot::{LeRobotOptions, LeRobotReport, export_lerobot};
 pub use manifest::{DatasetSpec, Manifest, ShardInfo, StatusCounts};
 pub use merge::{MergeReport, merge};
 pub use reader::{Dataset, StatusFilter};

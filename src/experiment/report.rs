@@ -75,13 +75,7 @@ pub fn distance(d: &Description, truth: &Description) -> Distance {
 }
 
 fn err(e: &Option<LandmarkError>) -> String {
-    e.map_or("–".into(), |e| {
-        format!(
-            "{:.3} px{}",
-            e.mean_px,
-            e.mean_mm.map_or(String::new(), |m| format!(" / {m:.3} mm"))
-        )
-    })
+    e.map_or("–".into(), |e| e.describe())
 }
 
 impl Report<'_> {
@@ -170,8 +164,13 @@ impl Report<'_> {
             md.push_str(&format!(
                 "Held-out error cut by **{:.1} % in px**{} (target ≥ 70 %).\n\n",
                 100.0 * (1.0 - a.mean_px / b.mean_px),
-                match (b.mean_mm, a.mean_mm) {
-                    (Some(x), Some(y)) => format!(" and **{:.1} % in mm**", 100.0 * (1.0 - y / x)),
+                match (b.mean_mm, a.mean_mm, b.mean_mm_across_view, a.mean_mm_across_view) {
+                    (Some(x), Some(y), Some(u), Some(v)) => format!(
+                        " and **{:.1} % in mm** ({:.1} % across the camera's view, what one camera sees)",
+                        100.0 * (1.0 - y / x),
+                        100.0 * (1.0 - v / u)
+                    ),
+                    (Some(x), Some(y), _, _) => format!(" and **{:.1} % in mm**", 100.0 * (1.0 - y / x)),
                     _ => String::new(),
                 }
             ));

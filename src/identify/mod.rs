@@ -65,7 +65,27 @@ pub struct LandmarkError {
     pub mean_px: f64,
     /// Mean 3D distance (mm) where the samples have recorded 3D landmarks.
     pub mean_mm: Option<f64>,
+    /// The same split into the part across the camera's view (the head frame's y and z, which
+    /// one camera sees) and along it (x, depth, which a single view cannot see).
+    #[serde(default)]
+    pub mean_mm_across_view: Option<f64>,
+    #[serde(default)]
+    pub mean_mm_along_view: Option<f64>,
     pub samples: usize,
+}
+
+impl LandmarkError {
+    /// `0.123 px, 0.456 mm (0.100 across the view, 0.400 along it)`.
+    pub fn describe(&self) -> String {
+        let mut s = format!("{:.3} px", self.mean_px);
+        if let Some(m) = self.mean_mm {
+            s.push_str(&format!(", {m:.3} mm"));
+        }
+        if let (Some(a), Some(b)) = (self.mean_mm_across_view, self.mean_mm_along_view) {
+            s.push_str(&format!(" ({a:.3} across the view, {b:.3} along it)"));
+        }
+        s
+    }
 }
 
 /// Result of [`identify`].
@@ -85,7 +105,10 @@ pub struct Identified {
 #[derive(Serialize, Deserialize)]
 struct Checkpoint {
     key: String,
+    /// For reading; the exact values are `theta_bits` (JSON text does not round-trip every f64).
     theta: Vec<f64>,
+    #[serde(default)]
+    theta_bits: Vec<u64>,
     lambda: f64,
     iteration: usize,
     costs: Vec<f64>,
@@ -113,7 +136,8 @@ fn key(space: &Space, fit: &[Recorded]) -> Result<String> {
     Ok(format!("{h:016x}"))
 }
 
-fn save(path: &Path, c: &Checkpoint) -> Result<()> {
+fn save(path: &Path, c: &mut Checkpoint) -> Result<()> {
+    c.theta_bits = c.theta.iter().map(|x| x.to_bits()).collect();
     let tmp = path.with_extension("json.tmp");
     std::fs::write(&tmp, serde_json::to_vec_pretty(c)?)
         .with_context(|| format!("cannot write {}", tmp.display()))?;
@@ -161,6 +185,7 @@ pub fn landmark_error(
     rec: &[Recorded],
 ) -> LandmarkError {
     let (mut px, mut npx, mut mm, mut nmm) = (0.0, 0usize, 0.0, 0usize);
+    let (mut across, mut along) = (0.0, 0.0);
     for (w, s) in world.iter().zip(rec) {
         let (wd, ht) = (f64::from(s.width_px), f64::from(s.height_px));
         for (l, p) in w.iter().enumerate() {
@@ -173,6 +198,8 @@ pub fn landmark_error(
             if let Some(rw) = s.world_m.as_ref().and_then(|v| v.get(l)) {
                 let d = [p[0] - rw[0], p[1] - rw[1], p[2] - rw[2]];
                 mm += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() * 1e3;
+                across += d[1].hypot(d[2]) * 1e3;
+                along += d[0].abs() * 1e3;
                 nmm += 1;
             }
         }
@@ -180,6 +207,8 @@ pub fn landmark_error(
     LandmarkError {
         mean_px: px / npx.max(1) as f64,
         mean_mm: (nmm > 0).then(|| mm / nmm as f64),
+        mean_mm_across_view: (nmm > 0).then(|| across / nmm as f64),
+        mean_mm_along_view: (nmm > 0).then(|| along / nmm as f64),
         samples: rec.len(),
     }
 }
@@ -262,7 +291,13 @@ pub fn identify(
         .filter(|p| p.exists())
         .and_then(|p| std::fs::read(p).ok())
         .and_then(|b| serde_json::from_slice::<Checkpoint>(&b).ok())
-        .filter(|c| c.key == k && c.theta.len() == space.len());
+        .filter(|c| c.key == k && c.theta.len() == space.len())
+        .map(|mut c| {
+            if c.theta_bits.len() == c.theta.len() {
+                c.theta = c.theta_bits.iter().map(|b| f64::from_bits(*b)).collect();
+            }
+            c
+        });
     let mut ck = match resumed {
         Some(c) => {
             say(format!(
@@ -285,6 +320,7 @@ pub fn identify(
             Checkpoint {
                 key: k,
                 theta,
+                theta_bits: Vec::new(),
                 lambda: 1e-2,
                 iteration: 0,
                 costs: vec![c],
@@ -293,7 +329,7 @@ pub fn identify(
         }
     };
     if let Some(p) = &opts.checkpoint {
-        save(p, &ck)?;
+        save(p, &mut ck)?;
     }
     let phys: Vec<usize> = (CAMERA_PARAMS..space.len())
         .filter(|&i| space.active[i])
@@ -399,7 +435,7 @@ pub fn identify(
             t0.elapsed().as_secs_f64()
         ));
         if let Some(p) = &opts.checkpoint {
-            save(p, &ck)?;
+            save(p, &mut ck)?;
         }
     }
     let fitted = space.apply(&ck.theta);
@@ -442,15 +478,7 @@ pub fn split_samples(all: Vec<Recorded>, max_fit: usize) -> (Vec<Recorded>, Vec<
 /// The report of an identification: every parameter before and after, the errors, the time.
 pub fn report_md(space: &Space, id: &Identified, wall_secs: f64) -> String {
     let mut md = String::from("# identify: fitted parameters\n\n");
-    let e = |x: &Option<LandmarkError>| {
-        x.map_or("–".to_string(), |e| {
-            format!(
-                "{:.3} px{}",
-                e.mean_px,
-                e.mean_mm.map_or(String::new(), |m| format!(", {m:.3} mm"))
-            )
-        })
-    };
+    let e = |x: &Option<LandmarkError>| x.map_or("–".to_string(), |e| e.describe());
     md.push_str(&format!(
         "Landmark error (mean over visible landmarks), base description → fitted:\n\n| samples | before | after |\n|---|---|---|\n| fitted ({}) | {} | {} |\n| held out ({}) | {} | {} |\n\n",
         id.fit_before.samples,
@@ -462,10 +490,17 @@ pub fn report_md(space: &Space, id: &Identified, wall_secs: f64) -> String {
     ));
     if let (Some(b), Some(a)) = (id.heldout_before, id.heldout_after) {
         md.push_str(&format!(
-            "Held-out error cut by {:.1} % in px{}.\n\n",
+            "Held-out error cut by {:.1} % in px{}{}.\n\n",
             100.0 * (1.0 - a.mean_px / b.mean_px),
             match (b.mean_mm, a.mean_mm) {
                 (Some(x), Some(y)) => format!(" and {:.1} % in mm", 100.0 * (1.0 - y / x)),
+                _ => String::new(),
+            },
+            match (b.mean_mm_across_view, a.mean_mm_across_view) {
+                (Some(x), Some(y)) => format!(
+                    " ({:.1} % across the camera's view, what one camera sees)",
+                    100.0 * (1.0 - y / x)
+                ),
                 _ => String::new(),
             }
         ));

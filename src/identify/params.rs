@@ -189,11 +189,11 @@ impl Space {
             return (0.0, if i < 3 { 0.01 } else { 0.05 });
         }
         if i >= self.global_start() {
-            return (0.1, 1.0);
+            return (0.1, 3.0);
         }
         match (i - CAMERA_PARAMS) % PER_ANCHOR {
-            0 | 1 => (5e-4, 3e-3),
-            _ => (0.05, 0.3),
+            0 | 1 => (5e-4, 9e-3),
+            _ => (0.05, 0.9),
         }
     }
 

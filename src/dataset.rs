@@ -164,6 +164,14 @@ pub fn view(dir: &Path, sink: &RerunSink, status: Option<&str>) -> Result<()> {
             } else {
                 logger.log_static(&[])?;
             }
+            // The layout's plots: the actuators this dataset varied (log_static sent the default set).
+            let vary: Vec<&str> = m.config["sampler"]["vary"]
+                .as_array()
+                .map(|v| v.iter().filter_map(|x| x.as_str()).collect())
+                .unwrap_or_default();
+            if !vary.is_empty() {
+                logger.send_dataset_blueprint(&vary)?;
+            }
             faces_logged = true;
         }
         logger.log_sample(&s)?;

@@ -63,6 +63,7 @@ use rerun::{
 use crate::error::{RecordingsError, Result};
 use crate::sample::{Sample, SampleStatus};
 
+pub mod blueprint;
 pub mod imitation;
 pub use imitation::{ImitationFrame, TIMELINE_FRAME};
 
@@ -124,6 +125,8 @@ pub struct RerunLogger {
     skin_faces: OnceLock<Vec<[u32; 3]>>,
     /// Expression series names of an imitation run ([`RerunLogger::log_imitation_static`]).
     expression_names: OnceLock<Vec<String>>,
+    /// Whether a depth image was logged (only then does a sample without one clear it).
+    had_depth: std::sync::atomic::AtomicBool,
 }
 
 fn rerun_err(what: &str, e: impl std::fmt::Display) -> RecordingsError {
@@ -181,6 +184,7 @@ impl RerunLogger {
             rec,
             skin_faces: OnceLock::new(),
             expression_names: OnceLock::new(),
+            had_depth: std::sync::atomic::AtomicBool::new(false),
         })
     }
 
@@ -211,6 +215,12 @@ impl RerunLogger {
         rec.log_static(paths::WORLD, &landmark_annotation_context())
             .map_err(err)?;
         log_actuator_series(rec).map_err(err)?;
+        let facial: Vec<&str> = ACTUATORS
+            .iter()
+            .filter(|a| a.is_facial())
+            .map(|a| a.name)
+            .collect();
+        self.send_dataset_blueprint(&facial)?;
         if !skin_faces.is_empty() {
             rec.log_static(
                 paths::SKIN,
@@ -221,6 +231,13 @@ impl RerunLogger {
             let _ = self.skin_faces.set(skin_faces.to_vec());
         }
         Ok(())
+    }
+
+    /// Sends the dataset layout ([`blueprint::dataset_blueprint`]) with plots of the `varied` actuators.
+    /// [`RerunLogger::log_static`] sends it for the 23 facial ones (the default `--vary`); call this after
+    /// it for another set.
+    pub fn send_dataset_blueprint(&self, varied: &[&str]) -> Result<()> {
+        blueprint::send(&self.rec, &blueprint::dataset_blueprint(varied))
     }
 
     /// Logs one sample at `sample = sample.index`, `sim_time = sample.time_ns` (module docs
@@ -319,8 +336,14 @@ impl RerunLogger {
                 )
                 .with_meter(1.0);
                 rec.log(paths::DEPTH, &image).map_err(err)?;
+                self.had_depth
+                    .store(true, std::sync::atomic::Ordering::Relaxed);
             }
-            None => rec.log(paths::DEPTH, &Clear::flat()).map_err(err)?,
+            // Cleared only once a depth image was logged: no empty depth entity in datasets without.
+            None if self.had_depth.load(std::sync::atomic::Ordering::Relaxed) => {
+                rec.log(paths::DEPTH, &Clear::flat()).map_err(err)?
+            }
+            None => {}
         }
 
         // Skin: per-sample positions and normals over the static topology.

@@ -62,6 +62,7 @@ impl RerunLogger {
             .map_err(err)?;
         }
         log_actuator_series(rec).map_err(err)?;
+        super::blueprint::send(rec, &super::blueprint::imitation_blueprint())?;
         let _ = self.expression_names.set(expression_names.to_vec());
         Ok(())
     }

@@ -30,7 +30,7 @@ const COLOURS: [([u8; 3], &str); 7] = [
     ([40, 160, 40], "green"),
 ];
 
-fn tensor_f32(
+pub(crate) fn tensor_f32(
     bytes: &[u8],
     header: &serde_json::Value,
     start: u64,
@@ -56,7 +56,7 @@ fn tensor_f32(
     Ok((shape, v))
 }
 
-fn landmark_representation(px: &[f64]) -> Vec<f64> {
+pub(crate) fn landmark_representation(px: &[f64]) -> Vec<f64> {
     let p: Vec<[f64; 2]> = px.chunks_exact(2).take(68).map(|c| [c[0], c[1]]).collect();
     let c = p
         .iter()

@@ -36,7 +36,7 @@ use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, TwinBus};
 use serde::Serialize;
 
 /// The ETM folder's config and the robot morphology it is conditioned on.
-fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
+pub(crate) fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
     let cfg_path = dir.join("config.json");
     let v: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(&cfg_path)
@@ -56,7 +56,11 @@ fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
             .as_str()
             .context("ETM config without its ETM-INV folder")?,
     );
-    let inv = if inv.is_relative() { dir.join(inv) } else { inv };
+    let inv = if inv.is_relative() {
+        dir.join(inv)
+    } else {
+        inv
+    };
     let m_robot = crate::etm_cmd::read_targets(&inv)?
         .m_robot
         .iter()
@@ -93,7 +97,11 @@ fn check_same_edm(etm_dir: &Path, edm_dir: &Path) -> Result<()> {
     let trained_edm = match (inv_cfg["target"].as_str(), inv_cfg["edm"].as_str()) {
         (Some("edm"), Some(dir)) => {
             let d = Path::new(dir);
-            if d.is_relative() { inv.join(d) } else { d.to_path_buf() }
+            if d.is_relative() {
+                inv.join(d)
+            } else {
+                d.to_path_buf()
+            }
         }
         (target, _) => bail!(
             "{}: this ETM was trained on `{}` targets, not on e as the EDM {} reads it; {retrain}",

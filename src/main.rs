@@ -5,6 +5,7 @@ mod dataset;
 mod edm_cmd;
 mod etm_cmd;
 mod eval;
+mod eval_imitation;
 mod experiment;
 mod faces;
 mod fit_cmd;
@@ -545,6 +546,25 @@ enum EvalCmd {
         closed_loop: usize,
         #[command(flatten)]
         args: EtmArg,
+    },
+    /// Human → robot imitation on a prototype face set no model trained on: expression error,
+    /// recognisability (nearest centroid over e, confusion matrix), morphology independence,
+    /// baselines (NN in landmark space, RG, neutral), a picture grid.
+    Imitation {
+        #[command(flatten)]
+        model: ModelArg,
+        /// Folder of `facetwin faces generate --prototypes M` (other morphologies than the EDM's).
+        #[arg(long)]
+        faces: PathBuf,
+        #[arg(long, default_value = DEFAULT_EDM)]
+        edm: PathBuf,
+        #[arg(long, default_value = DEFAULT_ETM)]
+        etm: PathBuf,
+        /// A twin dataset with landmarks for the NN-in-landmark-space baseline.
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        #[arg(long, default_value = "eval_imitation")]
+        out: PathBuf,
     },
     /// Tables I and II (CV per class, MSE/MAE vs truth, RG baseline) and t-SNE on a prototype face set.
     Representations {
@@ -1128,6 +1148,20 @@ fn run() -> Result<()> {
                 workers,
                 &cache_dir(),
             )?
+        }
+        Cmd::Eval {
+            cmd:
+                EvalCmd::Imitation {
+                    model,
+                    faces,
+                    edm,
+                    etm,
+                    dataset,
+                    out,
+                },
+        } => {
+            let mut twin = load(&model)?;
+            eval_imitation::run(&faces, &edm, &etm, dataset.as_deref(), &mut twin, &out)?
         }
         Cmd::Eval {
             cmd: EvalCmd::Representations { faces, out, edm },

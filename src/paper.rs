@@ -14,7 +14,8 @@
 //!    saw (another seed);
 //! 4. `etm_inv_edm/`, `etm_edm/`, `table3_edm/`: Table III again with `e` read by that EDM from
 //!    the robot's images (the paper's pipeline, one EDM for human and robot);
-//! 5. `imitate/`: the twin imitating the seven prototype expressions of one unseen human face.
+//! 5. `imitate/`: the twin imitating the seven prototype expressions of one unseen human face;
+//!    `eval_imitation/`: the same on every prototype face, measured (`eval imitation`).
 //!
 //! `DIR/docs/` then holds the files `docs/` of the repository holds, under the same names, and
 //! `DIR/run.json` the configuration, every seed, the commit, the command line and the time of
@@ -108,16 +109,19 @@ struct RunRecord<'a> {
     config: &'a PaperConfig,
     commit: String,
     command_line: Vec<String>,
+    /// Seconds per stage (a resumed run keeps the times of the stages it skipped).
     stages: Vec<(String, f64)>,
+    /// The sum of the stages: the run's time on this machine had it not been interrupted.
     total_secs: f64,
 }
 
-/// Runs `f` unless `dir/.done` exists, then writes the marker; returns the seconds it took.
-fn stage(dir: &Path, name: &str, f: impl FnOnce(&Path) -> Result<()>) -> Result<f64> {
+/// Runs `f` unless `dir/.done` exists, then writes the marker; returns the seconds it took
+/// (`None`: skipped).
+fn stage(dir: &Path, name: &str, f: impl FnOnce(&Path) -> Result<()>) -> Result<Option<f64>> {
     let marker = dir.join(".done");
     if marker.exists() {
         eprintln!("[paper] {name}: done before, skipped ({})", dir.display());
-        return Ok(0.0);
+        return Ok(None);
     }
     eprintln!("[paper] {name} ...");
     let t0 = Instant::now();
@@ -130,7 +134,7 @@ fn stage(dir: &Path, name: &str, f: impl FnOnce(&Path) -> Result<()>) -> Result<
     std::fs::write(&marker, b"").with_context(|| format!("cannot write {}", marker.display()))?;
     let secs = t0.elapsed().as_secs_f64();
     eprintln!("[paper] {name}: {secs:.0} s");
-    Ok(secs)
+    Ok(Some(secs))
 }
 
 /// The commit of the source tree this binary was built from (`unknown` outside a git checkout).
@@ -195,8 +199,14 @@ fn write_default_models(
     }
     copy(&edm.join("edm.safetensors"), &d_edm.join("edm.safetensors"))?;
     copy(&edm.join("config.json"), &d_edm.join("config.json"))?;
-    copy(&inv.join("model.safetensors"), &d_inv.join("model.safetensors"))?;
-    copy(&etm.join("model.safetensors"), &d_etm.join("model.safetensors"))?;
+    copy(
+        &inv.join("model.safetensors"),
+        &d_inv.join("model.safetensors"),
+    )?;
+    copy(
+        &etm.join("model.safetensors"),
+        &d_etm.join("model.safetensors"),
+    )?;
     let rewrite = |from: &Path, to: &Path, edits: &[(&str, serde_json::Value)]| -> Result<()> {
         let mut v: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(from)
@@ -232,7 +242,6 @@ fn write_default_models(
 }
 
 pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
-    let t0 = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let desc = Description::embedded();
     let xml = facetwin_sim::materialise(&desc, cache)?;
@@ -244,8 +253,22 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         seed: cfg.seed,
         learning_rate: None,
     };
+    // A resumed run keeps the times its finished stages took before.
+    let before: Vec<(String, f64)> = std::fs::read_to_string(out.join("run.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| serde_json::from_value(v["stages"].clone()).ok())
+        .unwrap_or_default();
     let mut stages = Vec::new();
-    let mut timed = |name: &str, secs: f64| stages.push((name.to_string(), secs));
+    let mut timed = |name: &str, secs: Option<f64>| {
+        let secs = secs.unwrap_or_else(|| {
+            before
+                .iter()
+                .find(|(n, _)| n == name)
+                .map_or(f64::NAN, |(_, s)| *s)
+        });
+        stages.push((name.to_string(), secs));
+    };
 
     let ds = out.join("dataset");
     timed(
@@ -422,6 +445,13 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         })?,
     );
 
+    let evi = out.join("eval_imitation");
+    timed(
+        "eval_imitation",
+        stage(&evi, "imitation of unseen human faces, measured", |dir| {
+            crate::eval_imitation::run(&protos, &edm, &etm_e, Some(&ds), &mut twin()?, dir)
+        })?,
+    );
     write_default_models(&edm, &inv_e, &etm_e, &out.join("default_models"), &desc)?;
 
     // The repository's docs/ files, under their names.
@@ -437,6 +467,9 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         (reps.join("report.json"), "eval_representations.json"),
         (reps.join("tsne.png"), "tsne_representations.png"),
         (protos.join("preview.png"), "faces_prototypes.png"),
+        (evi.join("imitation.md"), "eval_imitation.md"),
+        (evi.join("imitation.json"), "eval_imitation.json"),
+        (evi.join("imitation.png"), "eval_imitation.png"),
     ] {
         if from.exists() {
             copy(&from, &docs.join(to))?;
@@ -461,12 +494,17 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         )
         .context("cannot write imitate_example.png")?;
     }
+    let total_secs = stages
+        .iter()
+        .map(|(_, s)| s)
+        .filter(|s| s.is_finite())
+        .sum();
     let record = RunRecord {
         config: cfg,
         commit: commit(),
         command_line: std::env::args().collect(),
         stages,
-        total_secs: t0.elapsed().as_secs_f64(),
+        total_secs,
     };
     std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&record)?)
         .context("cannot write run.json")?;

@@ -37,6 +37,7 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         "tsne_representations.png",
         "faces_prototypes.png",
         "imitate_example.png",
+        "eval_imitation.png",
     ] {
         let b = std::fs::read(docs.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
         assert!(b.starts_with(b"\x89PNG\r\n\x1a\n"), "{png} is not a PNG");
@@ -45,6 +46,7 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         "table3_etm.json",
         "table3_etm_edm_target.json",
         "eval_representations.json",
+        "eval_imitation.json",
     ] {
         serde_json::from_str::<serde_json::Value>(&read(&docs.join(json)))
             .unwrap_or_else(|e| panic!("{json}: {e}"));
@@ -78,6 +80,16 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
             .unwrap()
     };
     assert_ne!(mse("RG+ETM"), mse("ETM (ours"));
+    let imi = read(&docs.join("eval_imitation.md"));
+    for row in [
+        "EDM → ETM (ours)",
+        "NN in landmark space",
+        "RG (random commands)",
+        "twin at neutral",
+        "Confusion matrix",
+    ] {
+        assert!(imi.contains(row), "eval imitation lacks `{row}`:\n{imi}");
+    }
     let run: serde_json::Value = serde_json::from_str(&read(&a.join("run.json"))).unwrap();
     assert_eq!(run["config"]["seed"], 0);
     assert!(run["commit"].as_str().is_some_and(|c| !c.is_empty()));
@@ -89,6 +101,7 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         "table3_etm.md",
         "table3_etm_edm_target.md",
         "eval_representations.md",
+        "eval_imitation.md",
     ] {
         assert_eq!(
             read(&a.join("docs").join(md)),

@@ -1,0 +1,379 @@
+//! `facetwin eval imitation --faces PROTOS --edm M --etm M --out DIR`: the paper's main
+//! experiment, human → robot, measured on faces no model trained on.
+//!
+//! For every face of a prototype set (`faces generate --prototypes M`: seven expressions on M
+//! morphologies, rendered with the twin's camera and renderer) the EDM reads `e_h`; the ETM maps
+//! `[e_h, m_robot]` to a command; the twin settles under it from rest and is rendered; the same
+//! EDM, relative to the twin's neutral face (as ETM-INV's targets were read), reads the twin's
+//! `e_t`. Reported:
+//!
+//! - **expression error**: MSE of `e_t` against `e_h` (AUs and jaw), and of its AUs against the
+//!   synthetic human's true AUs;
+//! - **recognisability**: a nearest-centroid classifier over `e`, fitted on the human readings
+//!   `e_h` of each class, labels every `e_t`; accuracy over 7 classes and the confusion matrix;
+//! - **morphology independence**: the RMS spread of one expression's commands across
+//!   morphologies against the RMS spread between the expressions' mean commands;
+//! - **baselines**: NN in landmark space (the human's 68 landmarks, centred and in inter-ocular
+//!   units, matched to the nearest robot sample of `--dataset`, whose command is used: the
+//!   landmark-based mapping the paper argues against), RG (uniform random commands) and the twin
+//!   at neutral;
+//! - `imitation.png`: per expression (columns), the human inputs (top rows) and the twin's
+//!   imitations (bottom rows) for the first morphologies.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use facetwin_models::etm;
+use facetwin_recordings::export::read_safetensors_header;
+use facetwin_sim::{FaceSim, RgbImage, SettleOptions};
+
+use crate::faces::PROTOTYPES;
+
+/// Morphologies shown in the picture.
+const PICTURE_MORPHOLOGIES: usize = 3;
+
+/// One method's figures.
+#[derive(serde::Serialize)]
+struct MethodReport {
+    method: String,
+    expression_mse_vs_human_reading: f64,
+    au_mse_vs_truth: f64,
+    accuracy: f64,
+    confusion: Vec<Vec<usize>>,
+    within_expression_command_spread: f64,
+    between_expression_command_spread: f64,
+}
+
+fn sq(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len()).max(1);
+    a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / n as f64
+}
+
+/// RMS spread of `rows` around their mean.
+fn spread(rows: &[&Vec<f64>]) -> f64 {
+    let d = rows.first().map_or(0, |r| r.len());
+    if rows.len() < 2 || d == 0 {
+        return f64::NAN;
+    }
+    let n = rows.len() as f64;
+    let mean: Vec<f64> = (0..d)
+        .map(|k| rows.iter().map(|r| r[k]).sum::<f64>() / n)
+        .collect();
+    (rows.iter().map(|r| sq(r, &mean)).sum::<f64>() / (n - 1.0)).sqrt()
+}
+
+/// Commands per face of one method, then its report.
+#[allow(clippy::too_many_arguments)]
+fn score(
+    name: &str,
+    commands: &[Vec<f64>],
+    class: &[usize],
+    e_human: &[Vec<f64>],
+    e_truth: &[Vec<f64>],
+    twin: &mut FaceSim,
+    reader: &crate::edm_cmd::EdmReader,
+    size: u32,
+    faces: &mut Vec<RgbImage>,
+) -> Result<MethodReport> {
+    let k = PROTOTYPES.len();
+    let mut e_twin = Vec::with_capacity(commands.len());
+    for a in commands {
+        let mut cmd = facetwin_mjcf::actuators::neutral_command();
+        for (slot, x) in cmd.iter_mut().zip(a) {
+            *slot = x.clamp(0.0, 1.0);
+        }
+        twin.reset();
+        twin.set_command(&cmd)?;
+        twin.settle(&SettleOptions::default())?;
+        let img = twin.render_rgb(size, size)?;
+        e_twin.push(
+            reader
+                .read(std::slice::from_ref(&img))?
+                .into_iter()
+                .next()
+                .context("EDM prediction")?,
+        );
+        faces.push(img);
+    }
+    // Nearest centroid over e, fitted on the human readings.
+    let d = e_human.first().map_or(0, Vec::len);
+    let mut centroid = vec![vec![0.0; d]; k];
+    let mut count = vec![0usize; k];
+    for (e, &c) in e_human.iter().zip(class) {
+        count[c] += 1;
+        for (m, x) in centroid[c].iter_mut().zip(e) {
+            *m += x;
+        }
+    }
+    for (m, n) in centroid.iter_mut().zip(&count) {
+        m.iter_mut().for_each(|v| *v /= (*n).max(1) as f64);
+    }
+    let mut confusion = vec![vec![0usize; k]; k];
+    for (e, &c) in e_twin.iter().zip(class) {
+        let guess = (0..k)
+            .min_by(|a, b| sq(e, &centroid[*a]).total_cmp(&sq(e, &centroid[*b])))
+            .unwrap_or(0);
+        confusion[c][guess] += 1;
+    }
+    let correct: usize = (0..k).map(|c| confusion[c][c]).sum();
+    let n = commands.len().max(1) as f64;
+    let within: Vec<f64> = (0..k)
+        .map(|c| {
+            spread(
+                &commands
+                    .iter()
+                    .zip(class)
+                    .filter(|(_, x)| **x == c)
+                    .map(|(a, _)| a)
+                    .collect::<Vec<_>>(),
+            )
+        })
+        .collect();
+    let class_means: Vec<Vec<f64>> = (0..k)
+        .map(|c| {
+            let rows: Vec<&Vec<f64>> = commands
+                .iter()
+                .zip(class)
+                .filter(|(_, x)| **x == c)
+                .map(|(a, _)| a)
+                .collect();
+            let m = rows.len().max(1) as f64;
+            (0..rows.first().map_or(0, |r| r.len()))
+                .map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / m)
+                .collect()
+        })
+        .collect();
+    Ok(MethodReport {
+        method: name.into(),
+        expression_mse_vs_human_reading: e_twin
+            .iter()
+            .zip(e_human)
+            .map(|(a, b)| sq(a, b))
+            .sum::<f64>()
+            / n,
+        au_mse_vs_truth: e_twin
+            .iter()
+            .zip(e_truth)
+            .map(|(a, b)| sq(&a[..b.len().min(a.len())], b))
+            .sum::<f64>()
+            / n,
+        accuracy: correct as f64 / n,
+        confusion,
+        within_expression_command_spread: (within.iter().map(|w| w * w).sum::<f64>() / k as f64)
+            .sqrt(),
+        between_expression_command_spread: spread(&class_means.iter().collect::<Vec<_>>()),
+    })
+}
+
+/// Robot samples of a dataset as (landmark representation, facial command), for the NN baseline.
+fn robot_landmarks(dataset: &Path) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
+    let ds = facetwin_recordings::Dataset::open(dataset)?;
+    let mut out = Vec::new();
+    for m in ds.metadata(facetwin_recordings::StatusFilter::Only(
+        facetwin_recordings::SampleStatus::Ok,
+    )) {
+        let m = m?;
+        let s = &m.sample;
+        if s.landmarks_px.len() < 68 {
+            continue;
+        }
+        let px: Vec<f64> = s
+            .landmarks_px
+            .iter()
+            .take(68)
+            .flat_map(|p| [p[0], p[1]])
+            .collect();
+        out.push((
+            crate::eval::landmark_representation(&px),
+            s.command[..facetwin_mjcf::FACIAL_COUNT].to_vec(),
+        ));
+    }
+    if out.is_empty() {
+        bail!(
+            "{}: no ok sample with landmarks for the NN baseline",
+            dataset.display()
+        );
+    }
+    Ok(out)
+}
+
+pub fn run(
+    faces_dir: &Path,
+    edm_dir: &Path,
+    etm_dir: &Path,
+    dataset: Option<&Path>,
+    twin: &mut FaceSim,
+    out: &Path,
+) -> Result<()> {
+    let path = faces_dir.join("faces.safetensors");
+    let (header, start) = read_safetensors_header(&path)?;
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let (_, class) = crate::eval::tensor_f32(&bytes, &header, start, "class")?;
+    let class: Vec<usize> = class.iter().map(|c| *c as usize).collect();
+    if class.is_empty() || class.iter().any(|c| *c >= PROTOTYPES.len()) {
+        bail!(
+            "{}: not a prototype set; make one with `facetwin faces generate --prototypes 20`",
+            path.display()
+        );
+    }
+    let (eshape, e_true) = crate::eval::tensor_f32(&bytes, &header, start, "expression")?;
+    let (_, lm) = crate::eval::tensor_f32(&bytes, &header, start, "landmarks_px")?;
+    let e_dim = eshape.get(1).copied().unwrap_or(0);
+    let e_truth: Vec<Vec<f64>> = e_true
+        .chunks_exact(e_dim.max(1))
+        .map(<[f64]>::to_vec)
+        .collect();
+    let off: Vec<u64> = crate::edm_cmd::tensor_bytes(&bytes, &header, start, "image_offsets")?
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+        .collect();
+    let blob = crate::edm_cmd::tensor_bytes(&bytes, &header, start, "image_bytes")?;
+    let n = class.len();
+    let mut human = Vec::with_capacity(n);
+    for i in 0..n {
+        let (a, b) = (off[i] as usize, off[i + 1] as usize);
+        human.push(
+            crate::image::decode_png(blob.get(a..b).context("image outside the file")?)
+                .with_context(|| format!("{}: image {i}", path.display()))?,
+        );
+    }
+    // The twin is rendered like the human faces (their size, no anti-aliasing): one image domain.
+    let size = human.first().map_or(128, |i| i.width);
+    let human_reader = crate::edm_cmd::EdmReader::load(edm_dir)?;
+    twin.set_antialias_samples(0);
+    let twin_reader = crate::edm_cmd::EdmReader::load(edm_dir)?.relative_to_twin(twin, size)?;
+    let e_human = human_reader.read(&human)?;
+    let (etm_model, _cfg, m_robot) = crate::imitate::load_etm(etm_dir)?;
+    let q: Vec<Vec<f32>> = e_human
+        .iter()
+        .map(|e| {
+            e.iter()
+                .map(|x| *x as f32)
+                .chain(m_robot.iter().copied())
+                .collect()
+        })
+        .collect();
+    let ours: Vec<Vec<f64>> = etm::predict(&etm_model, &q, true)
+        .into_iter()
+        .map(|a| a.into_iter().map(f64::from).collect())
+        .collect();
+    let mut methods: Vec<(String, Vec<Vec<f64>>)> = vec![("EDM → ETM (ours)".into(), ours)];
+    if let Some(ds) = dataset {
+        let robot = robot_landmarks(ds)?;
+        let nn = (0..n)
+            .map(|i| {
+                let rep = crate::eval::landmark_representation(&lm[i * 140..(i + 1) * 140]);
+                robot
+                    .iter()
+                    .min_by(|a, b| sq(&a.0, &rep).total_cmp(&sq(&b.0, &rep)))
+                    .map(|r| r.1.clone())
+                    .unwrap_or_default()
+            })
+            .collect();
+        methods.push(("NN in landmark space (robot dataset)".into(), nn));
+    }
+    let mut s = 0x9E37_79B9u64;
+    let rg = (0..n)
+        .map(|_| {
+            (0..facetwin_mjcf::FACIAL_COUNT)
+                .map(|_| {
+                    s = s
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (s >> 11) as f64 / (1u64 << 53) as f64
+                })
+                .collect()
+        })
+        .collect();
+    methods.push(("RG (random commands)".into(), rg));
+    let neutral: Vec<f64> =
+        facetwin_mjcf::actuators::neutral_command()[..facetwin_mjcf::FACIAL_COUNT].to_vec();
+    methods.push(("twin at neutral".into(), vec![neutral; n]));
+
+    let bar = indicatif::ProgressBar::new(methods.len() as u64);
+    let mut reports = Vec::new();
+    let mut ours_faces = Vec::new();
+    for (m, (name, commands)) in methods.iter().enumerate() {
+        let mut faces = Vec::new();
+        reports.push(score(
+            name,
+            commands,
+            &class,
+            &e_human,
+            &e_truth,
+            twin,
+            &twin_reader,
+            size,
+            &mut faces,
+        )?);
+        if m == 0 {
+            ours_faces = faces;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let names: Vec<&str> = PROTOTYPES.iter().map(|p| p.0).collect();
+    let mut md = format!(
+        "# Human → robot imitation on {} ({n} faces: {} expressions × {} morphologies no model trained on)\n\nEach human face → EDM → e → ETM → command → the twin, settled from rest → EDM (relative to the twin's neutral face) → e of the imitation. Accuracy: a nearest-centroid classifier over e, fitted on the human readings, labels each imitation (chance {:.0} %). Spreads: RMS of one expression's commands across morphologies (within) and of the expressions' mean commands (between).\n\n| method | e MSE vs the human's reading | AU MSE vs the human's true AUs | accuracy | command spread within / between expressions |\n|---|---|---|---|---|\n",
+        faces_dir.file_name().map_or_else(
+            || faces_dir.display().to_string(),
+            |d| d.to_string_lossy().into_owned()
+        ),
+        PROTOTYPES.len(),
+        n / PROTOTYPES.len(),
+        100.0 / PROTOTYPES.len() as f64
+    );
+    for r in &reports {
+        md.push_str(&format!(
+            "| {} | {:.4} | {:.4} | {:.1} % | {:.3} / {:.3} |\n",
+            r.method,
+            r.expression_mse_vs_human_reading,
+            r.au_mse_vs_truth,
+            100.0 * r.accuracy,
+            r.within_expression_command_spread,
+            r.between_expression_command_spread
+        ));
+    }
+    if let Some(r) = reports.first() {
+        md.push_str(&format!(
+            "\nConfusion matrix of ours (rows: the human's expression, columns: the label of the imitation):\n\n| | {} |\n|---|{}\n",
+            names.join(" | "),
+            "---|".repeat(names.len())
+        ));
+        for (c, row) in r.confusion.iter().enumerate() {
+            md.push_str(&format!(
+                "| {} | {} |\n",
+                names[c],
+                row.iter()
+                    .map(usize::to_string)
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            ));
+        }
+    }
+    md.push_str("\n`imitation.png`: per expression (columns), the human inputs of the first morphologies (top rows) and the twin's imitations (bottom rows).\n");
+    // The picture: rows of 7, humans then twins, for the first morphologies.
+    let morph = (n / PROTOTYPES.len()).min(PICTURE_MORPHOLOGIES);
+    let mut items = Vec::new();
+    for set in [&human, &ours_faces] {
+        for i in 0..morph * PROTOTYPES.len() {
+            if let Some(img) = set.get(i) {
+                items.push((img.clone(), Vec::new(), Vec::new()));
+            }
+        }
+    }
+    std::fs::write(
+        out.join("imitation.png"),
+        facetwin_sim::encode_png(&crate::faces::contact_sheet(&items, PROTOTYPES.len()))?,
+    )
+    .context("cannot write imitation.png")?;
+    std::fs::write(out.join("imitation.md"), &md).context("cannot write imitation.md")?;
+    std::fs::write(
+        out.join("imitation.json"),
+        serde_json::to_string_pretty(&reports)?,
+    )
+    .context("cannot write imitation.json")?;
+    print!("{md}");
+    Ok(())
+}

@@ -1,0 +1,78 @@
+//! The checked-in default models (`models/default/`, written by `experiment paper`): they were
+//! trained on the embedded twin as it is now (a changed twin fails here until they are
+//! retrained), and `facetwin imitate --image face.png` works with them on a fresh clone.
+
+use std::path::Path;
+use std::process::Command;
+
+fn default_dir() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default"))
+}
+
+#[test]
+fn default_models_were_trained_on_the_embedded_twin() {
+    let twin: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(default_dir().join("twin.json"))
+            .expect("models/default/twin.json"),
+    )
+    .expect("twin.json");
+    let now = facetwin_mjcf::generate(&facetwin_mjcf::Description::embedded())
+        .expect("embedded description")
+        .model_hash;
+    assert_eq!(
+        twin["model_hash"].as_str(),
+        Some(now.as_str()),
+        "the embedded twin changed since models/default was trained: rerun \
+         `facetwin experiment paper` and copy its default_models/ into models/default/"
+    );
+}
+
+#[test]
+fn imitate_runs_on_a_human_face_with_the_default_models() {
+    let out = std::env::temp_dir().join(format!("facetwin-default-imitate-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).unwrap();
+    // A human face: the head model rendered by `faces generate --prototypes 1` (happy).
+    let faces = out.join("faces");
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .args([
+            "faces",
+            "generate",
+            "--prototypes",
+            "1",
+            "--size",
+            "96",
+            "--seed",
+            "3",
+            "--out",
+        ])
+        .arg(&faces)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Its second image (happy), cut out of faces.safetensors (PNG bytes at image_offsets).
+    let path = faces.join("faces.safetensors");
+    let (header, start) = facetwin_recordings::export::read_safetensors_header(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let range = |name: &str| {
+        let o = header[name]["data_offsets"].as_array().unwrap();
+        (start + o[0].as_u64().unwrap()) as usize..(start + o[1].as_u64().unwrap()) as usize
+    };
+    let off: Vec<u64> = bytes[range("image_offsets")]
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    let blob = &bytes[range("image_bytes")];
+    let png = out.join("face.png");
+    std::fs::write(&png, &blob[off[1] as usize..off[2] as usize]).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .args(["imitate", "--image"])
+        .arg(&png)
+        .arg("--out")
+        .arg(out.join("imitated"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("imitated").join("face_imitated.png").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}

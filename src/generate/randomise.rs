@@ -214,23 +214,16 @@ pub fn draw_variant(
     (d, p)
 }
 
-/// Gaussian blur (separable, clamped edges), then additive Gaussian noise, in place.
+/// Gaussian blur (`image::imageops::blur`), then additive Gaussian noise, in place.
+///
+/// The blur was a hand-written separable f64 kernel; `image`'s (already in the build through Rerun) gives
+/// the same pixels within one level and is 4-6x faster on 224² RGB (σ 0.5 / 1 / 2 px: 1.9 / 2.0 / 2.4 ms
+/// against 9.7 / 8.1 / 13.6 ms, measured once on this 2-core machine).
 pub fn degrade(img: &mut RgbImage, blur_sigma_px: f64, noise_sigma: f64, rng: &mut ChaCha8Rng) {
-    let (w, h) = (img.width as usize, img.height as usize);
     if blur_sigma_px > 0.05 {
-        let r = (3.0 * blur_sigma_px).ceil() as isize;
-        let kernel: Vec<f64> = (-r..=r)
-            .map(|x| (-(x * x) as f64 / (2.0 * blur_sigma_px * blur_sigma_px)).exp())
-            .collect();
-        let sum: f64 = kernel.iter().sum();
-        let kernel: Vec<f64> = kernel.iter().map(|k| k / sum).collect();
-        let src: Vec<f64> = img.data.iter().map(|&b| f64::from(b)).collect();
-        let mut tmp = vec![0.0; src.len()];
-        let mut out = vec![0.0; src.len()];
-        blur_pass(&src, &mut tmp, w, h, &kernel, true);
-        blur_pass(&tmp, &mut out, w, h, &kernel, false);
-        for (b, v) in img.data.iter_mut().zip(out) {
-            *b = v.round().clamp(0.0, 255.0) as u8;
+        // `from_raw` refuses only a buffer shorter than its size, which no RgbImage maker gives.
+        if let Some(buf) = image::RgbImage::from_raw(img.width, img.height, img.data.clone()) {
+            img.data = image::imageops::blur(&buf, blur_sigma_px as f32).into_raw();
         }
     }
     if noise_sigma > 0.0 {
@@ -238,30 +231,6 @@ pub fn degrade(img: &mut RgbImage, blur_sigma_px: f64, noise_sigma: f64, rng: &m
             *b = (f64::from(*b) + 255.0 * noise_sigma * normal(rng))
                 .round()
                 .clamp(0.0, 255.0) as u8;
-        }
-    }
-}
-
-/// One 1D pass of a separable blur over an RGB image of `f64` (edges clamped), along x or y.
-fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], along_x: bool) {
-    let r = (kernel.len() / 2) as isize;
-    let (len, stride) = if along_x {
-        (w as isize, 1)
-    } else {
-        (h as isize, w)
-    };
-    for y in 0..h {
-        for x in 0..w {
-            let at = if along_x { x } else { y } as isize;
-            for c in 0..3 {
-                let mut acc = 0.0;
-                for (k, kv) in kernel.iter().enumerate() {
-                    let q = (at + k as isize - r).clamp(0, len - 1) as usize;
-                    let base = if along_x { y * w } else { x };
-                    acc += kv * src[(base + q * stride) * 3 + c];
-                }
-                dst[(y * w + x) * 3 + c] = acc;
-            }
         }
     }
 }

@@ -26,8 +26,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::edm::{DiffLandmarks, EDM_LANDMARKS, Edm, EdmConfig, EdmOutput, landmark_loss};
 use crate::error::{ModelsError, Result};
-use crate::etm::scalar;
 use crate::head::HeadModel;
+pub use crate::tensors::compute_device;
+use crate::tensors::scalar;
 
 /// Images and landmarks for training: `images` is `N × 3 × H × W` in `[0, 1]`, `landmarks`
 /// `N × 68 × 2` in image units (pixels / size), `visible` `N × 68` (0 or 1).
@@ -57,7 +58,7 @@ pub fn train_val_positions(data: &TrainData, opts: &TrainOptions) -> (Vec<usize>
             p(crate::split::Split::Validation),
         );
     }
-    let order = crate::etm::permutation(data.n, opts.seed);
+    let order = crate::tensors::permutation(data.n, opts.seed);
     let n_val =
         ((data.n as f64 * opts.val_fraction).round() as usize).min(data.n.saturating_sub(1));
     let (val, tr) = order.split_at(n_val);
@@ -108,13 +109,6 @@ pub struct SavedConfig {
     pub history: Vec<EpochReport>,
 }
 
-/// The device training and inference run on: the first enabled backend in burn's priority order
-/// (GPUs before CPUs; `BURN_DEVICE` overrides), i.e. the flex CPU backend unless facetwin was
-/// built with `--features cuda` or `--features wgpu`.
-pub fn compute_device() -> Device {
-    Device::default()
-}
-
 fn batch(data: &TrainData, idx: &[usize], device: &Device) -> (Tensor<4>, Tensor<3>, Tensor<2>) {
     let px = 3 * data.size * data.size;
     let mut img = Vec::with_capacity(idx.len() * px);
@@ -142,7 +136,7 @@ fn supervised_loss(
     device: &Device,
 ) -> Tensor<1> {
     let rows = |v: &[f32], d: usize| {
-        crate::etm::tensor(idx.iter().map(|&i| &v[i * d..(i + 1) * d]), device)
+        crate::tensors::tensor(idx.iter().map(|&i| &v[i * d..(i + 1) * d]), device)
     };
     let e = (out.expression.clone() - rows(&truth.expression, cfg.expr_dims))
         .powi_scalar(2)
@@ -297,7 +291,7 @@ pub fn train_from(
     for epoch in history.len()..opts.epochs {
         let t0 = Instant::now();
         let ep_order: Vec<usize> =
-            crate::etm::permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1))
+            crate::tensors::permutation(tr.len(), opts.seed.wrapping_add(epoch as u64 + 1))
                 .into_iter()
                 .map(|k| tr[k])
                 .collect();

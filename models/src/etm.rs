@@ -3,8 +3,9 @@
 //!
 //! Training, as the paper: ETM-INV by `L_dec = ‖e − ẽ‖²`; ETM by `L_enc = L_com + λ·L_rec` with
 //! `L_com = ‖a − ã‖²`, `L_rec = ‖e − ETM-INV(ã)‖²` through the frozen ETM-INV, `λ = 1`. Adam,
-//! learning rate 1e-3, batch 32, 80/20 split (the 20 % is the test set of Table III; 10 % of the
-//! 80 % validates each epoch for early stopping). Losses are means over components.
+//! learning rate 1e-3, batch 32. [`train_inv_val`] and [`train_etm_val`] take the validation pairs
+//! (the CLI passes the project's split, [`crate::split`]); without them 10 % of the training
+//! pairs validate each epoch for early stopping. Losses are means over components.
 //!
 //! The Adam step is [`crate::adam`]'s fused one on the CPU backend (the same maths as burn's Adam
 //! with its defaults, one pass per parameter, and subnormal moments flushed to zero: over twice
@@ -24,8 +25,9 @@ use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
 use crate::adam::TrainOptimizer;
-use crate::edm_train::compute_device;
 use crate::error::{ModelsError, Result};
+pub use crate::tensors::permutation;
+use crate::tensors::{compute_device, scalar, tensor};
 
 /// Learning rate for fine-tuning a twin-pretrained ETM-INV on a few real samples (against 1e-3
 /// from scratch); `experiment sim2real` documents how it was measured.
@@ -114,41 +116,6 @@ pub struct Epoch {
     pub epoch: usize,
     pub train_loss: f64,
     pub val_loss: f64,
-}
-
-/// Rows of one length as a `[rows, len]` tensor, copied straight into one buffer.
-pub(crate) fn tensor<'a>(
-    rows: impl ExactSizeIterator<Item = &'a [f32]> + Clone,
-    device: &Device,
-) -> Tensor<2> {
-    let n = rows.len();
-    let d = rows.clone().next().map_or(0, <[f32]>::len);
-    let mut flat = Vec::with_capacity(n * d);
-    rows.for_each(|r| flat.extend_from_slice(r));
-    Tensor::from_data(TensorData::new(flat, [n, d]), device)
-}
-
-/// The value of a one-element tensor (NaN if it cannot be read).
-pub(crate) fn scalar(t: Tensor<1>) -> f64 {
-    t.into_data()
-        .try_to_vec::<f32>()
-        .ok()
-        .and_then(|v| v.first().copied())
-        .map_or(f64::NAN, f64::from)
-}
-
-/// A seeded permutation of `0..n` (Fisher-Yates on an LCG): the one shuffle of this crate and of
-/// the commands that split data, so splits are reproducible from the seed alone.
-pub fn permutation(n: usize, seed: u64) -> Vec<usize> {
-    let mut idx: Vec<usize> = (0..n).collect();
-    let mut s = seed ^ 0xD1B5_4A32_D192_ED03;
-    for i in (1..n).rev() {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        idx.swap(i, ((s >> 33) as usize) % (i + 1));
-    }
-    idx
 }
 
 /// Which loss a training run minimises.

@@ -22,6 +22,7 @@ pub mod head;
 pub mod metrics;
 pub mod npy;
 pub mod split;
+pub mod tensors;
 
 pub use embedded::{ACTION_UNITS, au_index, embedded};
 pub use error::{ModelsError, Result};

@@ -304,15 +304,9 @@ mod bootstrap_tests {
 
     #[test]
     fn bootstrap_interval_contains_the_mean_and_narrows_with_more_samples() {
-        let mut s = 3u64;
-        let mut draw = |n: usize| -> Vec<f64> {
-            (0..n)
-                .map(|_| {
-                    s = s.wrapping_mul(6364136223846793005).wrapping_add(1);
-                    (s >> 11) as f64 / (1u64 << 53) as f64
-                })
-                .collect()
-        };
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut draw = |n: usize| -> Vec<f64> { (0..n).map(|_| rng.random::<f64>()).collect() };
         let small = bootstrap_mean_ci(&draw(20), 1000, 1);
         let large = bootstrap_mean_ci(&draw(2000), 1000, 1);
         assert!(small.lo < small.mean && small.mean < small.hi, "{small:?}");

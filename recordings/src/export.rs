@@ -5,7 +5,13 @@
 //! trivial, safe format (no pickle), and it is easy to write by hand: an 8-byte little-endian
 //! header length, a JSON header (`{"name": {"dtype", "shape", "data_offsets"}, …,
 //! "__metadata__": {str: str}}`, padded with spaces to a multiple of 8 bytes), then the raw
-//! little-endian tensor bytes, contiguous, in header-offset order. No dependency needed.
+//! little-endian tensor bytes, contiguous, in header-offset order.
+//!
+//! Written here rather than with the `safetensors` crate (which the tests use to read our files back),
+//! for two reasons: the crate's `serialize` takes the metadata as a `HashMap`, whose order
+//! differs between map instances, so the same export would not give the same bytes (ours writes the
+//! header with sorted keys); and it needs every tensor in memory at once, while the image blob here is
+//! streamed from a temporary file (an export of 10,000 224² images is about 500 MB).
 //!
 //! Tensors (N = exported samples, in index order, after the status filter):
 //!

@@ -425,6 +425,47 @@ fn export_writes_a_valid_safetensors_file() {
         .filter(|s| s.status == facetwin_recordings::SampleStatus::Ok)
         .count() as u64;
     assert_eq!(r.samples, n_ok);
+    // The `safetensors` crate (what burn and candle read with) parses our file, tensor by tensor.
+    let bytes = fs::read(&out).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let command = st.tensor("command").unwrap();
+    assert_eq!(command.dtype(), safetensors::Dtype::F32);
+    assert_eq!(command.shape(), [n_ok as usize, 32]);
+    let ok: Vec<_> = samples
+        .iter()
+        .filter(|s| s.status == facetwin_recordings::SampleStatus::Ok)
+        .collect();
+    let first: Vec<f32> = command.data()[..32 * 4]
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    assert_eq!(
+        first,
+        ok[0].command.iter().map(|&v| v as f32).collect::<Vec<_>>()
+    );
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    assert_eq!(
+        meta.metadata()
+            .as_ref()
+            .and_then(|m| m.get("filter"))
+            .map(String::as_str),
+        Some("ok")
+    );
+    // Same dataset, same bytes (the header's keys are sorted).
+    let again = out_dir.join("ok-again.safetensors");
+    export_safetensors(
+        &dir,
+        &again,
+        &ExportOptions {
+            filter: StatusFilter::parse("ok").unwrap(),
+            images: ImageExport::Blob,
+        },
+    )
+    .unwrap();
+    assert!(
+        fs::read(&again).unwrap() == bytes,
+        "the export is byte-deterministic"
+    );
     let py = std::process::Command::new("python3")
         .args(["-c", "import sys, safetensors.numpy as s; t = s.load_file(sys.argv[1]); print(t['command'].shape, t['image_bytes'].shape[0] > 0)", out.to_str().unwrap()])
         .output();

@@ -304,7 +304,7 @@ impl Description {
                 message: "image size must be non-zero".into(),
             });
         }
-        let mut seen = vec![false; FACIAL_COUNT];
+        let mut seen = [false; FACIAL_COUNT];
         for a in &self.anchors {
             let spec = actuator_by_name(&a.actuator).ok_or_else(|| MjcfError::UnknownActuator {
                 name: a.actuator.clone(),

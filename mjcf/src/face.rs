@@ -435,6 +435,8 @@ pub fn grid_mesh(shape: &FaceShape, du: f64, dv: f64, snap: bool, eye_scale: f64
         })
         .map(|i| find(&mut root, i));
     let eye_floor_v = 0.5 * (shape.mouth_v_m + shape.fissure_centre()[1]);
+    // `i` indexes five parallel per-vertex arrays and the union-find: a range reads clearest.
+    #[allow(clippy::needless_range_loop)]
     for i in 0..nv {
         if !boundary[i] || mesh.slit[i] != SlitSide::None {
             continue;

@@ -222,13 +222,13 @@ impl<'a> Fitter<'a> {
                 visible.len()
             )));
         }
-        if let Some(l3) = landmarks_3d_m {
-            if l3.len() != n {
-                return Err(ModelsError::Fit(format!(
-                    "expected {n} 3D landmarks, got {}",
-                    l3.len()
-                )));
-            }
+        if let Some(l3) = landmarks_3d_m
+            && l3.len() != n
+        {
+            return Err(ModelsError::Fit(format!(
+                "expected {n} 3D landmarks, got {}",
+                l3.len()
+            )));
         }
         let used: Vec<bool> = (0..n)
             .map(|i| {

@@ -42,6 +42,9 @@ pub enum JointSource {
     Regressor(Vec<Vec<(usize, f64)>>),
 }
 
+/// Posed vertices (m), the landmarks on them (m) and whether each landmark faces the camera.
+pub type VerticesAndLandmarks = (Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<bool>);
+
 /// A morphable head model.
 #[derive(Clone, Debug)]
 pub struct HeadModel {
@@ -249,11 +252,8 @@ impl HeadModel {
         self.vertices_and_landmarks(p).map(|(_, l, has)| (l, has))
     }
 
-    /// Posed vertices and the landmarks on them, from one evaluation of the model.
-    pub fn vertices_and_landmarks(
-        &self,
-        p: &HeadParams,
-    ) -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<bool>)> {
+    /// Posed vertices and the landmarks on them (with their visibility), from one evaluation of the model.
+    pub fn vertices_and_landmarks(&self, p: &HeadParams) -> Result<VerticesAndLandmarks> {
         self.check(p)?;
         let mut v = self.shaped(p);
         let rest = self.joint_rest(&v);

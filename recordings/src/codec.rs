@@ -522,14 +522,14 @@ impl Assembler {
         let path = &self.path;
         let Some(p) = self.pending.as_mut() else {
             return Err(corrupt(
-                &path,
+                path,
                 format!("{} message before any /facetwin/sample", topic.name()),
             ));
         };
         let index = p.meta.sample.index;
         if sequence != p.sequence || log_time != p.meta.sample.time_ns {
             return Err(corrupt(
-                &path,
+                path,
                 format!(
                     "{} message with sequence/log_time {sequence}/{log_time} inside sample {index} ({}/{})",
                     topic.name(),
@@ -541,7 +541,7 @@ impl Assembler {
         let dup = |got: bool| {
             if got {
                 Err(corrupt(
-                    &path,
+                    path,
                     format!("sample {index}: two {} messages", topic.name()),
                 ))
             } else {
@@ -553,7 +553,7 @@ impl Assembler {
                 dup(p.got_image)?;
                 let m = fg::CompressedImage::decode(data).map_err(|e| {
                     corrupt(
-                        &path,
+                        path,
                         format!("sample {index}: foxglove.CompressedImage: {e}"),
                     )
                 })?;
@@ -563,11 +563,11 @@ impl Assembler {
             Topic::Depth => {
                 dup(p.got_depth)?;
                 let m = fg::RawImage::decode(data).map_err(|e| {
-                    corrupt(&path, format!("sample {index}: foxglove.RawImage: {e}"))
+                    corrupt(path, format!("sample {index}: foxglove.RawImage: {e}"))
                 })?;
                 if m.encoding != "32FC1" || m.data.len() % 4 != 0 {
                     return Err(corrupt(
-                        &path,
+                        path,
                         format!(
                             "sample {index}: depth encoding {} with {} bytes, expected 32FC1",
                             m.encoding,
@@ -585,7 +585,7 @@ impl Assembler {
             }
             Topic::Skin => {
                 dup(p.got_skin)?;
-                p.meta.sample.skin_vertices_m = Some(decode_xyz_cloud(&path, index, data)?);
+                p.meta.sample.skin_vertices_m = Some(decode_xyz_cloud(path, index, data)?);
                 p.got_skin = true;
             }
             // Derived views of data already in /facetwin/sample.

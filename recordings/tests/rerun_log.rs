@@ -298,7 +298,8 @@ fn samples_to_rrd_read_back_with_layout_and_timelines() {
     let want_samples: BTreeSet<i64> = samples.iter().map(|s| s.index as i64).collect();
     let want_sim: BTreeSet<i64> = samples.iter().map(|s| s.time_ns as i64).collect();
     for (path, info) in &entities {
-        if info.temporal_rows == 0 {
+        // The blueprint's own entities (viewport, views, panels) live on its `blueprint` timeline.
+        if info.temporal_rows == 0 || info.timelines.contains("blueprint") {
             continue;
         }
         let expected: BTreeSet<String> = [TIMELINE_SAMPLE, TIMELINE_SIM_TIME]
@@ -319,10 +320,15 @@ fn samples_to_rrd_read_back_with_layout_and_timelines() {
     assert_eq!(get("status").sample_times, want_samples);
     assert_eq!(get("status").sim_times, want_sim);
     assert_eq!(get("commands/jaw_open").sample_times, want_samples);
+    // Before the first depth image there is nothing to clear (no empty depth entity in datasets without).
     assert_eq!(
         get("world/camera/depth").sample_times,
-        want_samples,
-        "depth at 2, cleared at 0, 1, 3"
+        want_samples
+            .iter()
+            .copied()
+            .filter(|&i| i >= 2)
+            .collect::<BTreeSet<i64>>(),
+        "depth at 2, cleared at 3"
     );
 }
 

@@ -679,18 +679,34 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
     let mse = |name: &str| {
         t.iter()
             .find(|r| r["method"].as_str().unwrap().starts_with(name))
-            .unwrap()["command_mse"]
+            .unwrap()["command_mse"]["mean"]
             .as_f64()
             .unwrap()
     };
-    assert_eq!(t.len(), 6, "five methods and the replayed true commands");
+    for row in [
+        "ETM (ours",
+        "ETM λ = 0 (L_com only)",
+        "RI (random init)",
+        "RI-10",
+        "RG+ETM",
+        "NN",
+        "mean training command",
+        "zeros",
+        "true command",
+    ] {
+        assert!(
+            t.iter()
+                .any(|r| r["method"].as_str().unwrap().starts_with(row)),
+            "Table III has a `{row}` row"
+        );
+    }
     assert_eq!(
         mse("true command"),
         0.0,
         "the reference row replays the held-out commands themselves"
     );
     assert!(
-        t.iter().all(|r| r["closed_loop_expression_mse"]
+        t.iter().all(|r| r["closed_loop_expression_mse"]["mean"]
             .as_f64()
             .is_some_and(f64::is_finite)),
         "closed-loop errors for every method"
@@ -728,7 +744,47 @@ fn etm_inv_etm_table_iii_and_imitation_on_a_twin_dataset() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // An ETM trained on landmark-fit targets does not map e as the EDM reads it: refused.
     let imitated = d.join("imitated");
+    let o = bin()
+        .arg("imitate")
+        .arg("--image")
+        .arg(faces.join("preview.png"))
+        .arg("--edm")
+        .arg(&edm)
+        .arg("--etm")
+        .arg(&etm)
+        .arg("--out")
+        .arg(&imitated)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("trained on `fit` targets"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // The paper's pipeline: ETM-INV on e as this EDM reads the twin's images, then the ETM.
+    let (inv, etm) = (d.join("inv_edm"), d.join("etm_edm"));
+    let o = bin()
+        .args(["train", "etm-inv", "--target", "edm", "--edm"])
+        .arg(&edm)
+        .arg(&d)
+        .arg("--out")
+        .arg(&inv)
+        .args(small)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = bin()
+        .args(["train", "etm", "--lambda", "1", "--inv"])
+        .arg(&inv)
+        .arg("--out")
+        .arg(&etm)
+        .args(small)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = bin()
         .arg("imitate")
         .arg("--image")
@@ -906,25 +962,47 @@ fn sim2real_experiment_writes_its_table_and_plot() {
             "sim2real",
             "--nominal",
             "150",
-            "--variant",
+            "--variant-samples",
             "260",
+            "--seeds",
+            "1",
+            "--k",
+            "0,50",
+            "--identify-k",
+            "20",
+            "--identify-iterations",
+            "1",
+            "--size",
+            "64",
             "--out",
         ])
         .arg(&d)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rows: Vec<serde_json::Value> =
+    let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("sim2real.json")).unwrap()).unwrap();
+    assert_eq!(v["ks"], serde_json::json!([0, 50]));
+    assert!(v["floor_mse"].is_array() || v["floor_mse"].is_number());
+    let arms: Vec<&str> = v["arms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["arm"].as_str().unwrap())
+        .collect();
     assert_eq!(
-        rows.iter()
-            .map(|r| r["k"].as_u64().unwrap())
-            .collect::<Vec<_>>(),
-        vec![0, 50]
+        arms,
+        [
+            "pretrained + fine-tuned",
+            "variant alone",
+            "identified twin + fine-tuned"
+        ]
     );
-    assert!(
-        rows[0]["variant_only_mse"].is_null() && rows[1]["variant_only_mse"].as_f64().is_some()
-    );
+    // Variant alone has no model at k = 0, a test error at k = 50.
+    let alone = &v["arms"][1]["cells"];
+    assert!(alone[0]["test_mse"].as_array().unwrap().is_empty());
+    assert!(alone[1]["test_mse"][0].as_f64().is_some_and(f64::is_finite));
+    assert!(d.join("identified.toml").exists());
     assert!(d.join("sim2real.png").exists() && d.join("sim2real.md").exists());
     // The variant really is another robot: its model differs from the twin's.
     let a: serde_json::Value =

@@ -14,21 +14,10 @@ use anyhow::{Context, Result, bail};
 use facetwin_models::metrics::{class_cv, mse_mae, paper_cv, tsne};
 use facetwin_models::{FitOptions, Fitter, embedded};
 use facetwin_recordings::export::read_safetensors_header;
-use facetwin_sim::RgbImage;
 use rand::Rng;
 
 use crate::faces::PROTOTYPES;
 use crate::generate::sampler::{normal, sample_rng};
-
-const COLOURS: [([u8; 3], &str); 7] = [
-    ([128, 128, 128], "grey"),
-    ([240, 200, 0], "yellow"),
-    ([40, 90, 220], "blue"),
-    ([0, 190, 200], "cyan"),
-    ([150, 60, 200], "purple"),
-    ([220, 30, 30], "red"),
-    ([40, 160, 40], "green"),
-];
 
 pub(crate) fn tensor_f32(
     bytes: &[u8],
@@ -297,16 +286,10 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
         ));
     }
     md.push('\n');
-    md.push_str("`tsne.png`: t-SNE (perplexity 30, 500 iterations) of the landmark-based representation (left) and the fit (right); colours: ");
-    md.push_str(
-        &names
-            .iter()
-            .zip(COLOURS.iter())
-            .map(|(n, (_, c))| format!("{n} = {c}"))
-            .collect::<Vec<_>>()
-            .join(", "),
-    );
-    md.push_str(".\n");
+    md.push_str(&format!(
+        "`tsne.png`: t-SNE (Barnes-Hut, perplexity 30, 500 iterations) of the landmark-based representation, the fit{}; one colour per expression (legend in the picture).\n",
+        if edm_rows.is_some() { " and the EDM" } else { "" }
+    ));
     let md_path = out.join("report.md");
     std::fs::write(&md_path, &md).with_context(|| format!("cannot write {}", md_path.display()))?;
     let json = serde_json::json!({
@@ -330,61 +313,28 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
         serde_json::to_string_pretty(&json)?,
     )
     .context("cannot write report.json")?;
-    let left = scatter(&tsne(&rep_lm, 30.0, 500, 7), &class, 400);
-    let right = scatter(&tsne(&rep_fit, 30.0, 500, 7), &class, 400);
-    let mut pic = RgbImage {
-        width: 810,
-        height: 400,
-        data: vec![255; 810 * 400 * 3],
-    };
-    for (img, ox) in [(&left, 0usize), (&right, 410usize)] {
-        for y in 0..400usize {
-            let s = y * 400 * 3;
-            let d = (y * 810 + ox) * 3;
-            pic.data[d..d + 1200].copy_from_slice(&img.data[s..s + 1200]);
-        }
+    let mut embedded: Vec<(&str, Vec<[f64; 2]>)> = vec![
+        ("landmark-based", tsne(&rep_lm, 30.0, 500, 7)),
+        ("head-model landmark fit (e)", tsne(&rep_fit, 30.0, 500, 7)),
+    ];
+    if let Some((e, _)) = &edm_pred {
+        embedded.push(("EDM (e from the image)", tsne(e, 30.0, 500, 7)));
     }
+    let panels: Vec<crate::plot::ScatterPanel> = embedded
+        .iter()
+        .map(|(title, points)| crate::plot::ScatterPanel {
+            title: (*title).to_string(),
+            x_label: "t-SNE 1".into(),
+            y_label: "t-SNE 2".into(),
+            points,
+            class: &class,
+        })
+        .collect();
+    let class_names: Vec<String> = names.iter().map(|n| (*n).to_string()).collect();
+    let pic = crate::plot::scatter_panels(&panels, &class_names, 400)?;
     std::fs::write(out.join("tsne.png"), facetwin_sim::encode_png(&pic)?)
         .context("cannot write tsne.png")?;
     print!("{md}");
     println!("wrote {}, report.json, tsne.png", md_path.display());
     Ok(())
-}
-
-fn scatter(y: &[[f64; 2]], class: &[usize], size: usize) -> RgbImage {
-    let mut img = RgbImage {
-        width: size as u32,
-        height: size as u32,
-        data: vec![250; size * size * 3],
-    };
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in y {
-        for k in 0..2 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    let margin = 12.0;
-    for (p, &c) in y.iter().zip(class) {
-        let px =
-            margin + (p[0] - lo[0]) / (hi[0] - lo[0]).max(1e-12) * (size as f64 - 2.0 * margin);
-        let py =
-            margin + (p[1] - lo[1]) / (hi[1] - lo[1]).max(1e-12) * (size as f64 - 2.0 * margin);
-        let colour = COLOURS[c % COLOURS.len()].0;
-        for dy in -2i64..=2 {
-            for dx in -2i64..=2 {
-                let (x, yy) = (px as i64 + dx, py as i64 + dy);
-                if x >= 0
-                    && yy >= 0
-                    && (x as usize) < size
-                    && (yy as usize) < size
-                    && dx * dx + dy * dy <= 5
-                {
-                    let o = (yy as usize * size + x as usize) * 3;
-                    img.data[o..o + 3].copy_from_slice(&colour);
-                }
-            }
-        }
-    }
-    img
 }

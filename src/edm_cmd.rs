@@ -47,6 +47,27 @@ pub fn tensor_bytes<'a>(
         .context("tensor outside the file")
 }
 
+/// The PNG bytes of every image of a faces file read whole (`image_bytes` cut at
+/// `image_offsets`, see `crate::faces`), checked to lie inside the file.
+pub fn face_pngs<'a>(
+    bytes: &'a [u8],
+    header: &serde_json::Value,
+    start: u64,
+) -> Result<Vec<&'a [u8]>> {
+    let off: Vec<usize> = tensor_bytes(bytes, header, start, "image_offsets")?
+        .chunks_exact(8)
+        .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])) as usize)
+        .collect();
+    let blob = tensor_bytes(bytes, header, start, "image_bytes")?;
+    off.windows(2)
+        .enumerate()
+        .map(|(i, w)| {
+            blob.get(w[0]..w[1])
+                .with_context(|| format!("faces file: image {i} outside the file"))
+        })
+        .collect()
+}
+
 /// Loads a faces folder (`faces generate` / `faces import`) as EDM training data at `size`.
 pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
     let path = dir.join("faces.safetensors");
@@ -58,12 +79,8 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();
     let vis = tensor_bytes(&bytes, &header, start, "landmarks_visible")?;
-    let off: Vec<u64> = tensor_bytes(&bytes, &header, start, "image_offsets")?
-        .chunks_exact(8)
-        .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-        .collect();
-    let blob = tensor_bytes(&bytes, &header, start, "image_bytes")?;
-    let n = off.len().saturating_sub(1);
+    let pngs = face_pngs(&bytes, &header, start)?;
+    let n = pngs.len();
     if n == 0 || lm.len() != n * 140 {
         bail!(
             "{}: inconsistent faces file ({n} images, {} landmark values)",
@@ -75,7 +92,7 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
     let mut landmarks = Vec::with_capacity(n * EDM_LANDMARKS * 2);
     let mut visible = Vec::with_capacity(n * EDM_LANDMARKS);
     for i in 0..n {
-        let img = crate::image::decode_png(&blob[off[i] as usize..off[i + 1] as usize])
+        let img = crate::image::decode_png(pngs[i])
             .with_context(|| format!("{}: image {i}", path.display()))?;
         to_chw(&img, size, &mut images);
         for k in 0..EDM_LANDMARKS {

@@ -230,23 +230,19 @@ pub fn train_inv(
             ft.rows.len()
         );
     }
+    let index: Vec<u64> = ft.rows.iter().map(|r| r.0).collect();
     let t = Targets {
         target: target.into(),
         // Absolute, so `eval etm` finds it from any working directory.
         dataset: absolute(dataset).display().to_string(),
         manifest_sha256: manifest_hash(dataset)?,
         m_robot: ft.m_robot.clone(),
-        index: ft.rows.iter().map(|r| r.0).collect(),
         a: ft.rows.iter().map(|r| f32s(&r.1)).collect(),
         e: ft.rows.iter().map(|r| f32s(&r.2)).collect(),
-        test: Vec::new(),
-        validation: Vec::new(),
+        test: facetwin_models::split::positions(&index, Split::Test),
+        validation: facetwin_models::split::positions(&index, Split::Validation),
+        index,
         seed: args.seed,
-    };
-    let t = Targets {
-        test: facetwin_models::split::positions(&t.index, Split::Test),
-        validation: facetwin_models::split::positions(&t.index, Split::Validation),
-        ..t
     };
     anyhow::ensure!(
         !t.validation.is_empty() && t.index.len() > t.test.len() + t.validation.len(),

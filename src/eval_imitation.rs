@@ -223,17 +223,15 @@ pub fn run(
         .chunks_exact(e_dim.max(1))
         .map(<[f64]>::to_vec)
         .collect();
-    let off: Vec<u64> = crate::edm_cmd::tensor_bytes(&bytes, &header, start, "image_offsets")?
-        .chunks_exact(8)
-        .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-        .collect();
-    let blob = crate::edm_cmd::tensor_bytes(&bytes, &header, start, "image_bytes")?;
+    let pngs = crate::edm_cmd::face_pngs(&bytes, &header, start)?;
     let n = class.len();
+    if pngs.len() != n {
+        bail!("{}: {} images for {n} faces", path.display(), pngs.len());
+    }
     let mut human = Vec::with_capacity(n);
-    for i in 0..n {
-        let (a, b) = (off[i] as usize, off[i + 1] as usize);
+    for (i, png) in pngs.iter().enumerate() {
         human.push(
-            crate::image::decode_png(blob.get(a..b).context("image outside the file")?)
+            crate::image::decode_png(png)
                 .with_context(|| format!("{}: image {i}", path.display()))?,
         );
     }

@@ -31,7 +31,6 @@ use facetwin_mjcf::Description;
 use serde::Serialize;
 
 use crate::generate::randomise::RandomiseConfig;
-use crate::generate::sampler::SamplerConfig;
 use crate::generate::{GenConfig, ModelSource, RunOptions};
 
 /// Sizes of one reproduction.
@@ -159,21 +158,15 @@ fn prototype_pngs(faces: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
     let path = faces.join("faces.safetensors");
     let (header, start) = facetwin_recordings::export::read_safetensors_header(&path)?;
     let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let off: Vec<u64> = crate::edm_cmd::tensor_bytes(&bytes, &header, start, "image_offsets")?
-        .chunks_exact(8)
-        .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-        .collect();
-    let blob = crate::edm_cmd::tensor_bytes(&bytes, &header, start, "image_bytes")?;
+    let pngs = crate::edm_cmd::face_pngs(&bytes, &header, start)?;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut out = Vec::new();
     for (k, (name, _, _)) in crate::faces::PROTOTYPES.iter().enumerate() {
-        let (a, b) = match (off.get(k), off.get(k + 1)) {
-            (Some(a), Some(b)) => (*a as usize, *b as usize),
-            _ => bail!("{}: fewer than 7 prototype images", path.display()),
+        let Some(png) = pngs.get(k) else {
+            bail!("{}: fewer than 7 prototype images", path.display());
         };
         let p = dir.join(format!("{k}_{name}.png"));
-        std::fs::write(&p, blob.get(a..b).context("image outside the file")?)
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        std::fs::write(&p, png).with_context(|| format!("cannot write {}", p.display()))?;
         out.push(p);
     }
     Ok(out)
@@ -274,19 +267,10 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     timed(
         "dataset",
         stage(&ds, "dataset", |dir| {
-            let gen_cfg = GenConfig {
-                sampler: SamplerConfig::default(),
-                image_size_px: cfg.robot_size_px,
-                antialias_samples: 0,
-                depth: false,
-                skin: false,
-                settle_max_steps: facetwin_sim::SettleOptions::default().max_steps,
-                from_rest: true,
-                warm_start: true,
-                settle_disp_tol_m: facetwin_sim::SettleOptions::default().disp_tol_m,
-                randomise: RandomiseConfig::default(),
-                model: String::new(),
-            };
+            let gen_cfg = GenConfig::plain(
+                cfg.robot_size_px,
+                facetwin_sim::SettleOptions::default().max_steps,
+            );
             let opts = RunOptions {
                 out: dir.to_path_buf(),
                 workers: std::thread::available_parallelism().map_or(1, |n| n.get()),

@@ -29,8 +29,6 @@ use anyhow::{Context, Result};
 use facetwin_mjcf::Description;
 use facetwin_models::split::Split;
 
-use crate::generate::randomise::RandomiseConfig;
-use crate::generate::sampler::SamplerConfig;
 use crate::generate::{GenConfig, ModelSource, RunOptions};
 use crate::identify;
 use arms::Pairs;
@@ -68,19 +66,7 @@ fn dataset(
     size: u32,
     cache: &Path,
 ) -> Result<()> {
-    let cfg = GenConfig {
-        sampler: SamplerConfig::default(),
-        image_size_px: size,
-        antialias_samples: 0,
-        depth: false,
-        skin: false,
-        settle_max_steps: 200,
-        from_rest: true,
-        warm_start: true,
-        settle_disp_tol_m: facetwin_sim::SettleOptions::default().disp_tol_m,
-        randomise: RandomiseConfig::default(),
-        model: String::new(),
-    };
+    let cfg = GenConfig::plain(size, 200);
     let opts = RunOptions {
         out: out.to_path_buf(),
         workers: std::thread::available_parallelism().map_or(1, |n| n.get()),

@@ -81,6 +81,27 @@ pub struct GenConfig {
     pub model: String,
 }
 
+impl GenConfig {
+    /// The default facial dataset the experiments generate (`experiment paper`, `experiment
+    /// sim2real`): default sampler, no anti-aliasing, no depth or skin, each sample settled from
+    /// rest with the warm start, no randomisation.
+    pub fn plain(image_size_px: u32, settle_max_steps: usize) -> Self {
+        Self {
+            sampler: SamplerConfig::default(),
+            image_size_px,
+            antialias_samples: 0,
+            depth: false,
+            skin: false,
+            settle_max_steps,
+            from_rest: true,
+            warm_start: true,
+            settle_disp_tol_m: facetwin_sim::SettleOptions::default().disp_tol_m,
+            randomise: RandomiseConfig::default(),
+            model: String::new(),
+        }
+    }
+}
+
 /// One MJCF model instance (the nominal face, or a shard's randomised variant).
 #[derive(Clone, Debug)]
 pub struct ModelInstance {

@@ -81,13 +81,13 @@ fn mean_row(rows: &[Vec<f32>]) -> Vec<f32> {
         .collect()
 }
 
-/// Every method's commands for the test split of `t`.
+/// Every method's commands for the test split of `t`, and the λ sweep recorded with the ETM.
 pub fn methods(
     t: &Targets,
     inv_dir: &Path,
     etm_dir: &Path,
     args: &EtmArgs,
-) -> Result<(Vec<Method>, etm::Mlp)> {
+) -> Result<(Vec<Method>, Vec<SweepEntry>)> {
     let cfg = cfg_of(t, &args.hidden, 1.0);
     let inv = etm::load(inv_dir, &cfg.inv_dims())?;
     let etm_model = etm::load(etm_dir, &cfg.etm_dims())
@@ -191,7 +191,7 @@ pub fn methods(
         kind: Kind::Reference,
         commands: te_a,
     });
-    Ok((out, inv))
+    Ok((out, sweep))
 }
 
 #[cfg(test)]

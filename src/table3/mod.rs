@@ -13,7 +13,7 @@ use std::path::Path;
 use anyhow::Result;
 use facetwin_models::Split;
 
-use crate::etm_cmd::{EtmArgs, SweepEntry, read_targets};
+use crate::etm_cmd::{EtmArgs, read_targets};
 
 /// Faces in `closed_loop.png`.
 const PICTURE_FACES: usize = 4;
@@ -27,7 +27,7 @@ pub fn eval(
     closed_loop: usize,
 ) -> Result<()> {
     let t = read_targets(inv_dir)?;
-    let (methods, _inv) = baselines::methods(&t, inv_dir, etm_dir, args)?;
+    let (methods, sweep) = baselines::methods(&t, inv_dir, etm_dir, args)?;
     let (te_e, te_a) = (t.rows(&t.e, Split::Test), t.rows(&t.a, Split::Test));
     let head = facetwin_models::embedded();
     let (reader, size) = closed_loop::reader(&t, inv_dir, twin, &head)?;
@@ -43,10 +43,6 @@ pub fn eval(
     )?;
     let rows = report::rows(&methods, &te_a, &closed);
     let verdict = report::verdict(&methods, &closed);
-    let config: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(etm_dir.join("config.json"))?)?;
-    let sweep: Vec<SweepEntry> =
-        serde_json::from_value(config["lambda_sweep"].clone()).unwrap_or_default();
     let sweep: Vec<(f64, f64)> = sweep
         .iter()
         .map(|s| (s.lambda_rec, s.validation_command_mse))

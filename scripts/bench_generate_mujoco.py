@@ -21,6 +21,8 @@ def worker(args, k, n, q):
     from PIL import Image
 
     m = mujoco.MjModel.from_xml_path(args.model)
+    if args.offsamples is not None:
+        m.vis.quality.offsamples = args.offsamples
     d = mujoco.MjData(m)
     r = mujoco.Renderer(m, args.size, args.size)
     lo, hi = m.actuator_ctrlrange[:23, 0], m.actuator_ctrlrange[:23, 1]
@@ -52,6 +54,8 @@ def main():
     p.add_argument("--disp-tol", type=float, default=1e-5)
     p.add_argument("--max-steps", type=int, default=400)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--offsamples", type=int, default=None,
+                   help="multisamples of the offscreen render (default: the model's, 4)")
     p.add_argument("--out", default="/tmp/facetwin-peer")
     args = p.parse_args()
     os.makedirs(args.out, exist_ok=True)

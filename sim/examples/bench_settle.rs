@@ -1,7 +1,8 @@
 //! Settle timing of the twin without the CLI, one thread: random facial commands (the 23 facial
-//! actuators uniform in [0, 1], eyes and neck neutral), each settled three ways: from the pose
-//! before (a plain loop), from the settled neutral face (what `generate` does by default), and
-//! from the neutral face warm-started at the predicted equilibrium (`EquilibriumPredictor`).
+//! actuators uniform in [0, 1], eyes and neck neutral), each settled four ways: from the pose
+//! before (a plain loop), from the settled neutral face, from the neutral face warm-started at the
+//! predicted equilibrium (`EquilibriumPredictor`; what `generate` does by default), and from the
+//! pose before warm-started at the prediction (what a sequential user of `FaceSim` would do).
 //! `cargo run --release -p facetwin-sim --example bench_settle -- [MODEL.xml] [COMMANDS]`
 
 use std::path::PathBuf;
@@ -66,6 +67,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("from the previous pose", false, false),
         ("from the settled neutral face", true, false),
         ("from the neutral face, warm-started", true, true),
+        ("from the previous pose, warm-started", false, true),
     ] {
         let mut f = Figures {
             ms: Vec::new(),
@@ -75,6 +77,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sim.restore_state(&neutral)?;
         for a in &commands {
             let t = Instant::now();
+            // As `generate` does: restoring and warm-starting only set state, and the settle's
+            // first step recomputes the derived quantities.
+            sim.defer_forward();
             if from_neutral {
                 sim.restore_state(&neutral)?;
             }

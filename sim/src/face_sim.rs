@@ -108,6 +108,11 @@ pub struct FaceSim {
     command: [f64; ACTUATOR_COUNT],
     /// Scratch: positions before the last step of a settle (kept to avoid an allocation per settle).
     qpos_prev: Vec<f64>,
+    /// Set by [`FaceSim::defer_forward`]: mutators mark the derived quantities stale instead of
+    /// recomputing them, until the next step (which recomputes them) or [`FaceSim::sync`].
+    deferring: bool,
+    /// Derived quantities (body poses, actuator lengths, camera) are older than the state.
+    forward_pending: bool,
 }
 
 /// The rotation of a MuJoCo quaternion (w, x, y, z), taken as unit (MuJoCo normalises them).
@@ -262,6 +267,8 @@ impl FaceSim {
             warnings_seen: [0; 8],
             command: facetwin_mjcf::actuators::neutral_command(),
             qpos_prev: Vec::new(),
+            deferring: false,
+            forward_pending: false,
         };
         sim.reset();
         Ok(sim)
@@ -275,7 +282,38 @@ impl FaceSim {
         let neutral = facetwin_mjcf::actuators::neutral_command();
         // The neutral command is valid by construction of the table.
         let _ = self.set_command(&neutral);
+        self.deferring = false;
+        self.forward_pending = false;
         self.data.forward();
+    }
+
+    /// Lets the next state changes skip recomputing the derived quantities (one `mj_forward`,
+    /// as long as a physics step, each) when a step follows anyway: [`FaceSim::restore_state`],
+    /// [`FaceSim::set_appearance`], [`FaceSim::set_positions_at_rest`] and
+    /// [`FaceSim::warm_start`] then only mark them stale. The next [`FaceSim::step`] (and so
+    /// [`FaceSim::settle`]) recomputes them as its first stage and ends the deferral, as does
+    /// [`FaceSim::sync`]. Until then, body poses, landmarks, the camera and renders are those of
+    /// the state before. The state reached is bit-identical either way (`mj_step` begins with
+    /// the same `mj_forward`); `generate` uses it between samples, where it saves three of them.
+    pub fn defer_forward(&mut self) {
+        self.deferring = true;
+    }
+
+    /// Ends a [`FaceSim::defer_forward`]: recomputes the derived quantities if they are stale.
+    pub fn sync(&mut self) {
+        self.deferring = false;
+        if std::mem::take(&mut self.forward_pending) {
+            self.data.forward();
+        }
+    }
+
+    /// `mj_forward`, or only a mark while deferred.
+    fn forward(&mut self) {
+        if self.deferring {
+            self.forward_pending = true;
+        } else {
+            self.data.forward();
+        }
     }
 
     /// The state to come back to with [`FaceSim::restore_state`] (e.g. the settled neutral face,
@@ -308,7 +346,7 @@ impl FaceSim {
             })?;
         self.steps_total = state.steps_total;
         self.command = state.command;
-        self.data.forward();
+        self.forward();
         Ok(())
     }
 
@@ -354,7 +392,7 @@ impl FaceSim {
         for (adr, v) in h.joint_values(pose) {
             qpos[adr] = v;
         }
-        self.data.forward();
+        self.forward();
         Ok(())
     }
 
@@ -366,7 +404,7 @@ impl FaceSim {
         // the same array sizes; MuJoCo reads them afresh in every mj_kinematics / mjv_updateScene.
         let m = unsafe { self.data.model_mut() };
         self.nominal.apply(look, m)?;
-        self.data.forward();
+        self.forward();
         Ok(())
     }
 
@@ -464,6 +502,8 @@ impl FaceSim {
     /// Advances one time step; returns the largest DOF speed after it.
     pub fn step(&mut self) -> Result<f64, SimError> {
         self.data.step();
+        self.deferring = false;
+        self.forward_pending = false;
         self.steps_total += 1;
         self.check_health()
     }
@@ -492,7 +532,7 @@ impl FaceSim {
         }
         self.data.qpos_mut().copy_from_slice(qpos);
         self.data.qvel_mut().fill(0.0);
-        self.data.forward();
+        self.forward();
         Ok(())
     }
 
@@ -540,6 +580,7 @@ impl FaceSim {
 
     /// Actuator positions reached, in SI (m or rad): MuJoCo's actuator lengths.
     pub fn actuator_positions_si(&self) -> [f64; ACTUATOR_COUNT] {
+        debug_assert!(!self.forward_pending, "read while a forward is deferred");
         let mut out = [0.0; ACTUATOR_COUNT];
         let len = self.data.actuator_length();
         out.copy_from_slice(&len[..ACTUATOR_COUNT]);
@@ -561,6 +602,7 @@ impl FaceSim {
 
     /// World position of a body by name.
     pub fn body_position(&self, name: &str) -> Result<[f64; 3], SimError> {
+        debug_assert!(!self.forward_pending, "read while a forward is deferred");
         let id = self
             .model()
             .name_to_id(MjtObjBase::mjOBJ_BODY, name)
@@ -574,6 +616,7 @@ impl FaceSim {
     /// Render-skin vertex positions (world frame, m): linear blend skinning of the flex bodies.
     /// One allocation (the result); runs per frame.
     pub fn skin_vertices(&self) -> Vec<[f64; 3]> {
+        debug_assert!(!self.forward_pending, "read while a forward is deferred");
         let mut out = vec![[0.0; 3]; self.skin_rest.len()];
         let xpos = self.data.xpos();
         let xquat = self.data.xquat();
@@ -596,6 +639,7 @@ impl FaceSim {
 
     /// The robot camera's current intrinsics and pose.
     pub fn camera(&self, width_px: u32, height_px: u32) -> CameraModel {
+        debug_assert!(!self.forward_pending, "read while a forward is deferred");
         CameraModel::from_fovy(
             width_px,
             height_px,
@@ -611,6 +655,7 @@ impl FaceSim {
     /// against the current render skin, see the `visibility` module; mesh and BVH built once per
     /// call).
     pub fn landmarks(&self, width_px: u32, height_px: u32) -> Landmarks {
+        debug_assert!(!self.forward_pending, "read while a forward is deferred");
         let verts = self.skin_vertices();
         let cam = self.camera(width_px, height_px);
         let xpos = self.data.xpos();
@@ -655,6 +700,7 @@ impl FaceSim {
     /// Renders the robot camera's view; returns RGB and depth in metres (rows top to bottom).
     /// The EGL renderer is made on first use and remade only when the size or depth flag changes.
     pub fn render(&mut self, width: u32, height: u32) -> Result<(RgbImage, Vec<f32>), SimError> {
+        self.sync();
         self.render_with(width, height, true)
     }
 
@@ -672,6 +718,7 @@ impl FaceSim {
 
     /// Renders RGB only (no depth read back from the GPU: faster).
     pub fn render_rgb(&mut self, width: u32, height: u32) -> Result<RgbImage, SimError> {
+        self.sync();
         self.render_with(width, height, false).map(|(img, _)| img)
     }
 

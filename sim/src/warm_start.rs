@@ -78,6 +78,7 @@ impl EquilibriumPredictor {
             for &i in varied {
                 a[i] = rng.unit();
             }
+            sim.defer_forward(); // the settle's first step recomputes what restoring would
             sim.restore_state(&neutral)?;
             sim.set_command(&a)?;
             let r = sim.settle(&tight)?;

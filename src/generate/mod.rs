@@ -685,6 +685,9 @@ fn make_sample(
     predictor: Option<&EquilibriumPredictor>,
 ) -> Result<(Sample, Timings)> {
     let mut t = Timings::default();
+    // Restore, look and warm start only set state; the settle's first step recomputes what they
+    // would each recompute (bit-identical, three `mj_forward`s fewer per sample).
+    bus.sim_mut().defer_forward();
     if let Some(rest) = rest {
         bus.restore_state(rest)?;
     }

@@ -117,6 +117,7 @@ impl Simulator {
             qpos: Vec::with_capacity(job.samples.len()),
         };
         for (k, s) in job.samples.iter().enumerate() {
+            sim.defer_forward(); // the settle's first step recomputes what these would
             sim.restore_state(&rest)?;
             sim.set_targets_si(&s.targets_si)?;
             if let Some(q) = job.starts.and_then(|st| st.get(k)) {

@@ -77,3 +77,51 @@ fn warm_start_declines_commands_it_was_not_fitted_on() {
     sim.set_command(&a).unwrap();
     assert!(!sim.warm_start(&predictor).unwrap());
 }
+
+/// `defer_forward` only skips recomputing derived quantities that the next step recomputes: the
+/// settled state is the same to the bit, and a read after `sync` sees the current state.
+#[test]
+fn deferred_forward_settles_to_the_same_bits() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let opts = SettleOptions::default();
+    let facial: Vec<usize> = (0..FACIAL_COUNT).collect();
+    let predictor = EquilibriumPredictor::fit(&mut sim, &facial, 80, 2, &opts).unwrap();
+    sim.settle(&opts).unwrap();
+    let neutral = sim.save_state();
+    sim.restore_state(&neutral).unwrap();
+    let neutral_face = sim.skin_vertices();
+    let mut a = neutral_command();
+    for (k, x) in a.iter_mut().take(FACIAL_COUNT).enumerate() {
+        *x = (k as f64 * 0.37).fract();
+    }
+    let mut run = |defer: bool| {
+        if defer {
+            sim.defer_forward();
+        }
+        sim.restore_state(&neutral).unwrap();
+        sim.set_command(&a).unwrap();
+        sim.warm_start(&predictor).unwrap();
+        let r = sim.settle(&opts).unwrap();
+        (r.steps, sim.positions().to_vec(), sim.skin_vertices())
+    };
+    let plain = run(false);
+    let deferred = run(true);
+    assert_eq!(plain.0, deferred.0, "steps");
+    assert!(
+        plain
+            .1
+            .iter()
+            .zip(&deferred.1)
+            .all(|(p, q)| p.to_bits() == q.to_bits()),
+        "positions differ"
+    );
+    assert!(plain.2 == deferred.2, "skin vertices differ");
+    // Deferred, then synced without a step: the reads are of the restored state, not the settled one.
+    sim.defer_forward();
+    sim.restore_state(&neutral).unwrap();
+    sim.sync();
+    assert!(
+        sim.skin_vertices() == neutral_face,
+        "after sync the skin is not the restored one"
+    );
+}

@@ -6,11 +6,11 @@
 //! reset, settled neutral face. By default each sample then starts again from that face (its
 //! saved state, [`TwinBus::save_state`]), so a sample's face depends on its command alone; with
 //! `--sequential` (and always with the trajectory strategy) each settles from the pose of the one
-//! before, as on a robot collecting without pause. The membrane's pose depends on that history:
-//! on a 1000-sample uniform dataset, replaying held-out commands from rest gave a closed-loop
-//! expression MSE of 0.215 against sequential targets and 0.0004 against these (`facetwin eval
-//! etm`, its reference row). The price: 40.9 against 60.0 samples/s (224 px, 2 workers; settle
-//! 39.1 against 24.2 ms per sample), since a jump from neutral is on average the longer one.
+//! before, as on a robot collecting without pause. The skin rests on soft tissue, so the face a
+//! command reaches no longer depends on that history (on 100 samples the two agree within
+//! 0.015 mm at the worst landmark); settling from rest is the default because a sample then
+//! depends on its index alone and because it starts at the predicted equilibrium
+//! ([`EquilibriumPredictor`], 4.8 steps instead of 8.2: the figures are in README.md, "Speed").
 //! Either way a shard's bytes depend only on `(seed, shard, config)`: not on the
 //! number of workers, not on which process made it, not on wall time.
 //! Workers (threads, one simulation and one EGL context each) take shards from a queue; the main

@@ -300,7 +300,7 @@ pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
         .iter()
         .map(|q| [q[0] * f64::from(img.width), q[1] * f64::from(img.height)])
         .collect();
-    let sheet = crate::faces::contact_sheet(&[(img, px, vec![true; EDM_LANDMARKS])], 1);
+    let sheet = crate::plot::landmark_sheet(&[(img, px, vec![true; EDM_LANDMARKS])], 1)?;
     std::fs::write(overlay, facetwin_sim::encode_png(&sheet)?)
         .with_context(|| format!("cannot write {}", overlay.display()))?;
     println!(

@@ -363,7 +363,7 @@ pub fn run(
     }
     std::fs::write(
         out.join("imitation.png"),
-        facetwin_sim::encode_png(&crate::faces::contact_sheet(&items, PROTOTYPES.len()))?,
+        facetwin_sim::encode_png(&crate::plot::landmark_sheet(&items, PROTOTYPES.len())?)?,
     )
     .context("cannot write imitation.png")?;
     std::fs::write(out.join("imitation.md"), &md).context("cannot write imitation.md")?;

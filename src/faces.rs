@@ -364,7 +364,7 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
     );
     let path = out.join("faces.safetensors");
     let bytes = write_safetensors(&path, &tensors, &meta)?;
-    let sheet = contact_sheet(&preview, 7);
+    let sheet = crate::plot::landmark_sheet(&preview, 7)?;
     let sheet_path = out.join("preview.png");
     std::fs::write(&sheet_path, facetwin_sim::encode_png(&sheet)?)
         .with_context(|| format!("cannot write {}", sheet_path.display()))?;
@@ -413,45 +413,4 @@ fn mouth_offset(model: &HeadModel, shape: &[f64], mouth: &[usize]) -> [f64; 3] {
         }
     }
     o.map(|x| x / mouth.len() as f64)
-}
-
-/// Images side by side, `cols` per row, with landmarks drawn (green visible, red hidden).
-pub fn contact_sheet(items: &[(RgbImage, Vec<[f64; 2]>, Vec<bool>)], cols: usize) -> RgbImage {
-    let Some((first, _, _)) = items.first() else {
-        return RgbImage {
-            width: 1,
-            height: 1,
-            data: vec![255; 3],
-        };
-    };
-    let (w, h) = (first.width as usize, first.height as usize);
-    let rows = items.len().div_ceil(cols);
-    let (sw, sh) = (w * cols.min(items.len()), h * rows);
-    let mut data = vec![255u8; sw * sh * 3];
-    for (k, (img, px, vis)) in items.iter().enumerate() {
-        let (ox, oy) = ((k % cols) * w, (k / cols) * h);
-        for y in 0..h {
-            let src = y * w * 3;
-            let dst = ((oy + y) * sw + ox) * 3;
-            data[dst..dst + w * 3].copy_from_slice(&img.data[src..src + w * 3]);
-        }
-        for (p, v) in px.iter().zip(vis) {
-            let colour = if *v { [40u8, 220, 60] } else { [230u8, 40, 40] };
-            let (cx, cy) = (p[0].round() as i64, p[1].round() as i64);
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let (x, y) = (cx + dx, cy + dy);
-                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
-                        let o = ((oy + y as usize) * sw + ox + x as usize) * 3;
-                        data[o..o + 3].copy_from_slice(&colour);
-                    }
-                }
-            }
-        }
-    }
-    RgbImage {
-        width: sw as u32,
-        height: sh as u32,
-        data,
-    }
 }

@@ -202,13 +202,13 @@ fn spawn_writer() -> (mpsc::Sender<Job>, std::thread::JoinHandle<Result<()>>) {
     let (tx, rx) = mpsc::channel::<Job>();
     let handle = std::thread::spawn(move || -> Result<()> {
         for (path, input, face) in rx {
-            let sheet = crate::faces::contact_sheet(
+            let sheet = crate::plot::landmark_sheet(
                 &[
                     (input, Vec::new(), Vec::new()),
                     (face, Vec::new(), Vec::new()),
                 ],
                 2,
-            );
+            )?;
             std::fs::write(&path, facetwin_sim::encode_png(&sheet)?)
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }

@@ -271,7 +271,7 @@ impl FacesWriter {
         write_safetensors(&path, &tensors, &meta)?;
         std::fs::write(
             out.join("preview.png"),
-            facetwin_sim::encode_png(&crate::faces::contact_sheet(&self.preview, 7))?,
+            facetwin_sim::encode_png(&crate::plot::landmark_sheet(&self.preview, 7)?)?,
         )
         .context("cannot write preview.png")?;
         Ok(path)

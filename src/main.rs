@@ -910,28 +910,16 @@ fn run() -> Result<()> {
         }
         Cmd::Sheet { model, out, size } => {
             let mut sim = load(&model)?;
-            let cols = 3u32;
-            let rows = (PRESET_NAMES.len() as u32).div_ceil(cols);
-            let mut sheet = facetwin_sim::RgbImage {
-                width: size * cols,
-                height: size * rows,
-                data: vec![255; (size * cols * size * rows * 3) as usize],
-            };
-            for (k, name) in PRESET_NAMES.iter().enumerate() {
+            let mut frames = Vec::with_capacity(PRESET_NAMES.len());
+            for name in PRESET_NAMES {
                 sim.reset();
                 settle_or_fail(&mut sim)?;
                 let a = preset(name).context("preset")?;
                 sim.set_command(&a)?;
                 settle_or_fail(&mut sim)?;
-                let img = sim.render_rgb(size, size)?;
-                let (cx, cy) = ((k as u32 % cols) * size, (k as u32 / cols) * size);
-                for y in 0..size {
-                    let src = (y * size * 3) as usize;
-                    let dst = (((cy + y) * sheet.width + cx) * 3) as usize;
-                    sheet.data[dst..dst + (size * 3) as usize]
-                        .copy_from_slice(&img.data[src..src + (size * 3) as usize]);
-                }
+                frames.push((sim.render_rgb(size, size)?, Vec::new(), Vec::new()));
             }
+            let sheet = plot::landmark_sheet(&frames, 3)?;
             write_png(&out, &sheet)?;
             println!("wrote {} ({})", out.display(), PRESET_NAMES.join(", "));
         }

@@ -474,7 +474,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     if !items.is_empty() {
         std::fs::write(
             docs.join("imitate_example.png"),
-            facetwin_sim::encode_png(&crate::faces::contact_sheet(&items, 2))?,
+            facetwin_sim::encode_png(&crate::plot::landmark_sheet(&items, 2)?)?,
         )
         .context("cannot write imitate_example.png")?;
     }

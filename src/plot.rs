@@ -1,5 +1,5 @@
 //! The CLI's figures, drawn with `plotters` (bitmap backend, no system fonts): line charts with optional
-//! error bars or bands, scatter panels with a legend per class, and labelled image grids.
+//! error bars, scatter panels with a legend per class, and contact sheets of images with their landmarks.
 //!
 //! Every figure gets axes, ticks, axis labels, a title and a legend, as a reader of a paper expects. Text is
 //! rasterised with `ab_glyph` from the DejaVu Sans font embedded in the binary (`assets/fonts/`), so a figure
@@ -11,7 +11,6 @@ use facetwin_sim::RgbImage;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 use std::sync::OnceLock;
 
@@ -105,8 +104,6 @@ impl Point {
 pub enum Spread {
     /// Whiskers at each point.
     ErrorBars,
-    /// A translucent band between the lows and the highs.
-    Band,
 }
 
 /// A named line series. Points with a non-finite `y` are left out (a gap, not a zero).
@@ -121,10 +118,6 @@ pub struct Series {
 /// The x axis of a line chart.
 #[derive(Clone, Debug, PartialEq)]
 pub enum XAxis {
-    /// Plain numbers.
-    Linear,
-    /// Log scale (all x must be > 0).
-    Log,
     /// Evenly spaced named positions: a point's `x` is the index into these names (e.g. k = 0, 50, 200, 1000
     /// drawn as equal steps).
     Categories(Vec<String>),
@@ -213,39 +206,6 @@ pub fn line_chart(chart: &LineChart) -> Result<RgbImage> {
             .x_label_area_size(44)
             .y_label_area_size(64);
         match &chart.x_axis {
-            XAxis::Log => {
-                if xlo <= 0.0 {
-                    return Err(anyhow!(
-                        "the chart \"{}\" has x <= 0 on a log axis",
-                        chart.title
-                    ));
-                }
-                let mut c = builder
-                    .build_cartesian_2d((xlo / 1.3..xhi * 1.3).log_scale(), y0..y1)
-                    .map_err(draw_err)?;
-                c.configure_mesh()
-                    .x_desc(&chart.x_label)
-                    .y_desc(&chart.y_label)
-                    .label_style((FONT, 13))
-                    .axis_desc_style((FONT, 15))
-                    .light_line_style(WHITE.mix(0.0))
-                    .draw()
-                    .map_err(draw_err)?;
-                draw_series(&mut c, chart)
-            }
-            XAxis::Linear => {
-                let (a, b) = padded(xlo, xhi);
-                let mut c = builder.build_cartesian_2d(a..b, y0..y1).map_err(draw_err)?;
-                c.configure_mesh()
-                    .x_desc(&chart.x_label)
-                    .y_desc(&chart.y_label)
-                    .label_style((FONT, 13))
-                    .axis_desc_style((FONT, 15))
-                    .light_line_style(WHITE.mix(0.0))
-                    .draw()
-                    .map_err(draw_err)?;
-                draw_series(&mut c, chart)
-            }
             XAxis::Categories(names) => {
                 let n = names.len().max(1);
                 let mut c = builder
@@ -299,16 +259,7 @@ where
             })
             .collect();
         match chart.spread {
-            Spread::Band if spread.len() >= 2 => {
-                let mut poly: Vec<(f64, f64)> = spread.iter().map(|&(x, lo, _)| (x, lo)).collect();
-                poly.extend(spread.iter().rev().map(|&(x, _, hi)| (x, hi)));
-                c.draw_series(std::iter::once(Polygon::new(
-                    poly,
-                    colour.mix(0.18).filled(),
-                )))
-                .map_err(draw_err)?;
-            }
-            _ => {
+            Spread::ErrorBars => {
                 c.draw_series(spread.iter().map(|&(x, lo, hi)| {
                     ErrorBar::new_vertical(x, lo, (lo + hi) / 2.0, hi, colour.stroke_width(1), 8)
                 }))
@@ -429,59 +380,55 @@ pub fn scatter_panels(
     })
 }
 
-/// Images in a grid of `cols` columns, each with its caption underneath, on a white page. All images are
-/// drawn at their own size in cells as large as the largest one. Errors: no image, or an image whose data
-/// does not match its size.
-pub fn image_grid(
-    images: &[(&RgbImage, &str)],
+/// Images side by side, `cols` per row, with their landmarks drawn as 3 × 3 px dots (green visible, red
+/// hidden), each dot clipped to its own image: the contact sheets of `faces`, `import`, `imitate`, `paper` and
+/// `eval imitation`. No gaps or captions, so a sheet of one image is that image with its dots. An empty list
+/// gives a 1 × 1 white image.
+pub fn landmark_sheet(
+    items: &[(RgbImage, Vec<[f64; 2]>, Vec<bool>)],
     cols: usize,
-    title: Option<&str>,
 ) -> Result<RgbImage> {
-    if images.is_empty() || cols == 0 {
-        return Err(anyhow!(
-            "an image grid needs at least one image and one column"
-        ));
-    }
-    for (img, caption) in images {
-        if img.data.len() != img.width as usize * img.height as usize * 3 {
+    let Some((first, _, _)) = items.first() else {
+        return Ok(RgbImage {
+            width: 1,
+            height: 1,
+            data: vec![255; 3],
+        });
+    };
+    let cols = cols.max(1);
+    let (w, h) = (first.width, first.height);
+    for (k, (img, _, _)) in items.iter().enumerate() {
+        if (img.width, img.height) != (w, h) || img.data.len() != w as usize * h as usize * 3 {
             return Err(anyhow!(
-                "image \"{caption}\" has {} bytes, not {}x{}x3",
-                img.data.len(),
+                "contact sheet image {k} is {}x{} with {} bytes; the first is {w}x{h}",
                 img.width,
-                img.height
+                img.height,
+                img.data.len()
             ));
         }
     }
-    let cell_w = images.iter().map(|(i, _)| i.width).max().unwrap_or(1);
-    let cell_h = images.iter().map(|(i, _)| i.height).max().unwrap_or(1);
-    let (gap, caption_h, title_h) = (8u32, 22u32, if title.is_some() { 30u32 } else { 0 });
-    let rows = images.len().div_ceil(cols) as u32;
-    let cols = cols.min(images.len()) as u32;
-    let width = cols * (cell_w + gap) + gap;
-    let height = title_h + rows * (cell_h + caption_h + gap) + gap;
-    canvas(width, height, |root| {
-        if let Some(t) = title {
-            let style =
-                TextStyle::from((FONT, 18).into_font()).pos(Pos::new(HPos::Center, VPos::Center));
-            root.draw_text(t, &style, ((width / 2) as i32, (title_h / 2 + 4) as i32))
+    let rows = items.len().div_ceil(cols) as u32;
+    let (sw, sh) = (w * cols.min(items.len()) as u32, h * rows);
+    canvas(sw, sh, |root| {
+        for (k, (img, px, vis)) in items.iter().enumerate() {
+            let (ox, oy) = ((k % cols) as u32 * w, (k / cols) as u32 * h);
+            let cell = root.clone().shrink((ox, oy), (w, h));
+            let bitmap = BitMapElement::<_>::with_ref((0, 0), (w, h), &img.data)
+                .ok_or_else(|| anyhow!("contact sheet image {k} cannot be drawn"))?;
+            cell.draw(&bitmap).map_err(draw_err)?;
+            for (p, v) in px.iter().zip(vis) {
+                let colour = if *v {
+                    RGBColor(40, 220, 60)
+                } else {
+                    RGBColor(230, 40, 40)
+                };
+                let (cx, cy) = (p[0].round() as i32, p[1].round() as i32);
+                cell.draw(&Rectangle::new(
+                    [(cx - 1, cy - 1), (cx + 2, cy + 2)], // filled: the far corner is exclusive
+                    colour.filled(),
+                ))
                 .map_err(draw_err)?;
-        }
-        for (k, (img, caption)) in images.iter().enumerate() {
-            let (col, row) = ((k as u32) % cols, (k as u32) / cols);
-            let x = gap + col * (cell_w + gap) + (cell_w - img.width) / 2;
-            let y = title_h + gap + row * (cell_h + caption_h + gap);
-            let bitmap = BitMapElement::<_>::with_ref(
-                (x as i32, y as i32),
-                (img.width, img.height),
-                &img.data,
-            )
-            .ok_or_else(|| anyhow!("image \"{caption}\" cannot be drawn"))?;
-            root.draw(&bitmap).map_err(draw_err)?;
-            let style =
-                TextStyle::from((FONT, 14).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
-            let cx = gap + col * (cell_w + gap) + cell_w / 2;
-            root.draw_text(caption, &style, (cx as i32, (y + cell_h + 4) as i32))
-                .map_err(draw_err)?;
+            }
         }
         Ok(())
     })
@@ -549,22 +496,15 @@ mod tests {
         dump(&a, "line");
         let b = line_chart(&chart).unwrap();
         assert_eq!(a.data, b.data, "same inputs, same pixels");
-        let mut band = chart.clone();
-        band.spread = Spread::Band;
-        assert_ne!(
-            line_chart(&band).unwrap().data,
-            a.data,
-            "a band differs from error bars"
-        );
     }
 
     #[test]
-    fn line_chart_refuses_nothing_to_draw_and_log_of_zero() {
+    fn line_chart_refuses_nothing_to_draw() {
         let empty = LineChart::new(
             "t",
             "x",
             "y",
-            XAxis::Linear,
+            XAxis::Categories(vec!["0".into()]),
             vec![Series {
                 label: "s".into(),
                 points: vec![Point::new(0.0, f64::NAN)],
@@ -576,23 +516,6 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("no finite value")
-        );
-        let log = LineChart::new(
-            "t",
-            "x",
-            "y",
-            XAxis::Log,
-            vec![Series {
-                label: "s".into(),
-                points: vec![Point::new(0.0, 1.0), Point::new(10.0, 2.0)],
-                colour: None,
-            }],
-        );
-        assert!(
-            line_chart(&log)
-                .unwrap_err()
-                .to_string()
-                .contains("log axis")
         );
     }
 
@@ -626,26 +549,52 @@ mod tests {
     }
 
     #[test]
-    fn image_grid_places_images_and_captions() {
-        let red = RgbImage {
+    fn landmark_sheet_tiles_images_and_clips_dots_to_their_own_image() {
+        let grey = |v: u8| RgbImage {
             width: 20,
             height: 10,
-            data: [200u8, 0, 0].repeat(200),
+            data: vec![v; 600],
         };
-        let grid = image_grid(&[(&red, "a"), (&red, "b"), (&red, "c")], 2, Some("sheet")).unwrap();
-        dump(&grid, "grid");
-        assert_eq!(grid.width, 2 * 28 + 8);
-        assert_eq!(grid.height, 30 + 2 * (10 + 22 + 8) + 8);
+        // A visible dot in the middle of image 0 and a hidden one on image 1's right edge.
+        let items = vec![
+            (grey(100), vec![[10.0, 5.0]], vec![true]),
+            (grey(150), vec![[19.0, 0.0]], vec![false]),
+            (grey(200), vec![], vec![]),
+        ];
+        let sheet = landmark_sheet(&items, 2).unwrap();
+        dump(&sheet, "sheet");
+        assert_eq!((sheet.width, sheet.height), (40, 20));
+        let px = |x: usize, y: usize| {
+            let o = (y * 40 + x) * 3;
+            [sheet.data[o], sheet.data[o + 1], sheet.data[o + 2]]
+        };
+        assert_eq!(px(10, 5), [40, 220, 60], "visible dot");
         assert_eq!(
-            grid.data.chunks(3).filter(|p| p == &[200, 0, 0]).count(),
-            600,
-            "three 20x10 images, unscaled"
+            sheet.data.chunks(3).filter(|p| p == &[40, 220, 60]).count(),
+            9,
+            "a 3x3 dot"
         );
-        let broken = RgbImage {
-            width: 5,
-            height: 5,
-            data: vec![0; 3],
-        };
-        assert!(image_grid(&[(&broken, "x")], 1, None).is_err());
+        // The hidden dot at (19, 0) of image 1 covers x 18..=19, y 0..=1 there: 4 px, not image 0's.
+        assert_eq!(
+            sheet.data.chunks(3).filter(|p| p == &[230, 40, 40]).count(),
+            4
+        );
+        assert_eq!(
+            px(20, 0),
+            [150, 150, 150],
+            "clipped at the cell's left edge"
+        );
+        assert_eq!(px(5, 15), [200, 200, 200], "third image on the second row");
+        assert_eq!(px(25, 15), [255, 255, 255], "empty cell stays white");
+        let odd = (
+            RgbImage {
+                width: 5,
+                height: 5,
+                data: vec![0; 75],
+            },
+            vec![],
+            vec![],
+        );
+        assert!(landmark_sheet(&[items[0].clone(), odd], 2).is_err());
     }
 }

@@ -139,7 +139,7 @@ pub fn write(
             .collect();
         std::fs::write(
             out.join("closed_loop.png"),
-            facetwin_sim::encode_png(&crate::faces::contact_sheet(&items, 2))?,
+            facetwin_sim::encode_png(&crate::plot::landmark_sheet(&items, 2)?)?,
         )
         .context("cannot write closed_loop.png")?;
     }

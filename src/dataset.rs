@@ -157,21 +157,18 @@ pub fn view(dir: &Path, sink: &RerunSink, status: Option<&str>) -> Result<()> {
     for s in ds.samples(filter(status)?) {
         let s = s?;
         if !faces_logged {
-            // The skin topology is the model's; without recorded skin vertices there is no mesh to show.
-            if s.skin_vertices_m.is_some() {
-                let faces = skin_faces(dir)?;
-                logger.log_static(&faces)?;
-            } else {
-                logger.log_static(&[])?;
-            }
-            // The layout's plots: the actuators this dataset varied (log_static sent the default set).
+            // The layout's plots: the actuators this dataset varied. The skin topology is the
+            // model's; without recorded skin vertices there is no mesh to show.
             let vary: Vec<&str> = m.config["sampler"]["vary"]
                 .as_array()
                 .map(|v| v.iter().filter_map(|x| x.as_str()).collect())
                 .unwrap_or_default();
-            if !vary.is_empty() {
-                logger.send_dataset_blueprint(&vary)?;
-            }
+            let faces = if s.skin_vertices_m.is_some() {
+                skin_faces(dir)?
+            } else {
+                Vec::new()
+            };
+            logger.log_static(&faces, &vary)?;
             faces_logged = true;
         }
         logger.log_sample(&s)?;

@@ -519,6 +519,38 @@ fn shards_open_in_rerun_as_images_cameras_and_points() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// Two workers finish samples of two shards at once; the recording still gets them in `sample`
+/// order, so every chunk's timelines are sorted (`rerun rrd stats`). Needs the Rerun CLI, as above.
+#[test]
+fn recording_from_two_workers_has_sorted_timelines() {
+    let Some(cli) = std::env::var_os("FACETWIN_RERUN_CLI") else {
+        eprintln!("SKIPPED: FACETWIN_RERUN_CLI not set (scripts/test installs the Rerun CLI)");
+        return;
+    };
+    let d = tmp("rerun-order");
+    let rrd = d.with_extension("rrd");
+    generate(&d, &["--workers", "2", "--rerun", rrd.to_str().unwrap()]);
+    let o = Command::new(&cli)
+        .args(["rrd", "stats"])
+        .arg(&rrd)
+        .env("RERUN_ANALYTICS", "off")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let unsorted = text
+        .split("Unsorted timelines")
+        .nth(1)
+        .expect("rrd stats reports unsorted timelines");
+    assert!(
+        unsorted.contains("every timeline on every chunk is sorted"),
+        "unsorted chunks: {}",
+        &unsorted[..unsorted.len().min(2000)]
+    );
+    let _ = std::fs::remove_dir_all(&d);
+    let _ = std::fs::remove_file(&rrd);
+}
+
 #[test]
 fn unsettled_samples_are_recorded_with_their_status_not_dropped() {
     let d = tmp("unsettled");

@@ -25,7 +25,7 @@
 //! |---|---|---|
 //! | `readme` | `TextDocument`: this layout, in short | static |
 //! | `actuators` | `TextDocument`: table index, name, SI unit of the 32 actuators | static |
-//! | `world` | `ViewCoordinates` FLU (x forward, y left, z up: the skull frame) and the landmark `AnnotationContext` (names of the 68 iBUG points + 2 pupils, and the lines joining them) | static |
+//! | `world` | `ViewCoordinates` BRU (the skull frame, x out of the face, y to the face's left, z up, described as a person facing the robot sees it: x toward them, y to their right; see [`world_view_coordinates`]) and the landmark `AnnotationContext` (names of the 68 iBUG points + 2 pupils, and the lines joining them) | static |
 //! | `world/camera` | `Transform3D` world-from-camera (translation m, rotation quaternion) and `Pinhole` (intrinsics in pixels, camera axes RDF = OpenCV: x right, y down, z forward) | every sample |
 //! | `world/camera/image` | `EncodedImage` (the PNG/JPEG bytes as recorded) | samples with an image |
 //! | `world/camera/image/landmarks` | `Points2D`, pixels (origin at the top-left pixel corner); visible landmarks green, hidden ones grey | samples with landmarks |
@@ -194,13 +194,14 @@ impl RerunLogger {
     }
 
     /// Logs the static data, once: the layout readme, the actuator table and series names, the
-    /// world axes, the landmark annotation context and the skin topology (`skin_faces`:
+    /// world axes, the landmark annotation context, the skin topology (`skin_faces`:
     /// triangle indices into the render-skin vertices of [`Sample::skin_vertices_m`]; pass an
-    /// empty slice when the dataset has no skin).
+    /// empty slice when the dataset has no skin) and the layout, with plots of the `varied`
+    /// actuators (the dataset's `sampler.vary`; empty: the 23 facial ones, the default).
     ///
     /// Calling it again logs the static data again (the latest wins in the viewer) but keeps the
     /// first topology for the normals.
-    pub fn log_static(&self, skin_faces: &[[u32; 3]]) -> Result<()> {
+    pub fn log_static(&self, skin_faces: &[[u32; 3]], varied: &[&str]) -> Result<()> {
         let rec = &self.rec;
         let err = |e| rerun_err("log_static", e);
         rec.log_static(paths::README, &TextDocument::from_markdown(README_MARKDOWN))
@@ -210,7 +211,7 @@ impl RerunLogger {
             &TextDocument::from_markdown(actuator_table()),
         )
         .map_err(err)?;
-        rec.log_static(paths::WORLD, &ViewCoordinates::FLU())
+        rec.log_static(paths::WORLD, &world_view_coordinates())
             .map_err(err)?;
         rec.log_static(paths::WORLD, &landmark_annotation_context())
             .map_err(err)?;
@@ -220,7 +221,8 @@ impl RerunLogger {
             .filter(|a| a.is_facial())
             .map(|a| a.name)
             .collect();
-        self.send_dataset_blueprint(&facial)?;
+        let plotted = if varied.is_empty() { &facial } else { varied };
+        blueprint::send(&self.rec, &blueprint::dataset_blueprint(plotted))?;
         if !skin_faces.is_empty() {
             rec.log_static(
                 paths::SKIN,
@@ -231,13 +233,6 @@ impl RerunLogger {
             let _ = self.skin_faces.set(skin_faces.to_vec());
         }
         Ok(())
-    }
-
-    /// Sends the dataset layout ([`blueprint::dataset_blueprint`]) with plots of the `varied` actuators.
-    /// [`RerunLogger::log_static`] sends it for the 23 facial ones (the default `--vary`); call this after
-    /// it for another set.
-    pub fn send_dataset_blueprint(&self, varied: &[&str]) -> Result<()> {
-        blueprint::send(&self.rec, &blueprint::dataset_blueprint(varied))
     }
 
     /// Logs one sample at `sample = sample.index`, `sim_time = sample.time_ns` (module docs
@@ -584,13 +579,23 @@ fn landmark_annotation_context() -> AnnotationContext {
     AnnotationContext::new([class])
 }
 
+/// How the viewer reads the world (skull) frame. The face looks along +x, with its left at +y and up at +z.
+/// Rerun places a 3D view's default eye behind the scene along the frame's "forward" axis, looking forward
+/// (`re_view_spatial`'s eye fallback, 0.36). Labelled FLU, the skull's own forward, the default eye sat
+/// behind the skin and showed the inside of the mask. Labelled as a person facing the robot sees the
+/// frame (x toward them = back, y to their right, z up: BRU), the default eye looks at the face from the
+/// front. The axes and the data are the same, only their labels differ.
+pub fn world_view_coordinates() -> ViewCoordinates {
+    ViewCoordinates::BRU()
+}
+
 const README_MARKDOWN: &str = "# facetwin recording
 
 Timelines: `sample` (sample index) and `sim_time` (simulation time). No wall-clock time.
 
 | entity | what |
 |---|---|
-| `world` | skull frame, x forward, y left, z up (m) |
+| `world` | skull frame, x out of the face, y to the face's left, z up (m); the 3D view looks at the face from the front |
 | `world/camera` | camera pose and pinhole (OpenCV axes) |
 | `world/camera/image` | rendered image |
 | `world/camera/image/landmarks` | 2D landmarks (green visible, grey hidden) |

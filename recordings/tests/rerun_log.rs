@@ -187,7 +187,7 @@ fn samples_to_rrd_read_back_with_layout_and_timelines() {
     let rrd = dir.0.join("run.rrd");
     let logger =
         RerunLogger::new("facetwin_test", "layout-7", &RerunSink::File(rrd.clone())).unwrap();
-    logger.log_static(&FACES).unwrap();
+    logger.log_static(&FACES, &[]).unwrap();
     let samples = [
         sample(0, SampleStatus::Ok),
         sample(1, SampleStatus::NotSettled),
@@ -389,7 +389,7 @@ fn malformed_samples_are_rejected() {
         })
     ));
 
-    logger.log_static(&FACES).unwrap();
+    logger.log_static(&FACES, &[]).unwrap();
     let mut s = sample(0, SampleStatus::Ok);
     s.image_format = "bmp".into();
     assert!(matches!(

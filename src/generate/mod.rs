@@ -24,6 +24,7 @@
 //! with status `diverged` (no image), the twin is reset, and the shard goes on.
 
 pub mod collect;
+mod in_order;
 pub mod randomise;
 pub mod sampler;
 
@@ -362,7 +363,11 @@ pub fn run(
                 .iter()
                 .map(|f| f.map(|i| i as u32))
                 .collect();
-            logger.log_static(&faces)?;
+            let varied: Vec<&str> = vary
+                .iter()
+                .map(|&i| facetwin_mjcf::actuators::ACTUATORS[i].name)
+                .collect();
+            logger.log_static(&faces, &varied)?;
             Some(logger)
         }
         None => None,
@@ -381,6 +386,10 @@ pub fn run(
     let mut timings = Timings::default();
     let mut failure: Option<anyhow::Error> = None;
     let want_skin_for_rerun = rerun.is_some();
+    // Workers finish samples of different shards at the same time; the recording gets them in
+    // index order (sorted timelines in the viewer).
+    let mut in_order =
+        in_order::InOrder::new(todo.iter().flat_map(|&k| manifest.shard_range(k)).collect());
     std::thread::scope(|scope| {
         for _ in 0..workers {
             let tx = tx.clone();
@@ -433,9 +442,12 @@ pub fn run(
                         ));
                     }
                     if let Some(r) = &rerun {
-                        if let Err(e) = r.log_sample(&s) {
-                            failure.get_or_insert(anyhow::Error::from(e).context("rerun logging"));
-                            stop.store(true, Ordering::SeqCst);
+                        for s in in_order.push(s.index, s) {
+                            if let Err(e) = r.log_sample(&s) {
+                                failure
+                                    .get_or_insert(anyhow::Error::from(e).context("rerun logging"));
+                                stop.store(true, Ordering::SeqCst);
+                            }
                         }
                     }
                 }
@@ -456,6 +468,9 @@ pub fn run(
     });
     bar.finish_and_clear();
     if let Some(r) = &rerun {
+        for s in in_order.drain() {
+            r.log_sample(&s)?;
+        }
         r.flush()?;
     }
     if let Some(e) = failure {

@@ -92,7 +92,7 @@ pub fn load_faces(dir: &Path, size: usize) -> Result<(TrainData, String)> {
     let mut landmarks = Vec::with_capacity(n * EDM_LANDMARKS * 2);
     let mut visible = Vec::with_capacity(n * EDM_LANDMARKS);
     for i in 0..n {
-        let img = crate::image::decode_png(pngs[i])
+        let img = crate::image::decode(pngs[i])
             .with_context(|| format!("{}: image {i}", path.display()))?;
         to_chw(&img, size, &mut images);
         for k in 0..EDM_LANDMARKS {
@@ -278,7 +278,7 @@ pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
     let (model, saved) = edm_train::load(model_dir)?;
     let head = embedded();
     let bytes = std::fs::read(image).with_context(|| format!("cannot read {}", image.display()))?;
-    let img = crate::image::decode_png(&bytes)
+    let img = crate::image::decode(&bytes)
         .with_context(|| format!("{}: only PNG images are read here", image.display()))?;
     let mut x = Vec::new();
     to_chw(&img, saved.edm.image_size, &mut x);

@@ -231,8 +231,7 @@ pub fn run(
     let mut human = Vec::with_capacity(n);
     for (i, png) in pngs.iter().enumerate() {
         human.push(
-            crate::image::decode_png(png)
-                .with_context(|| format!("{}: image {i}", path.display()))?,
+            crate::image::decode(png).with_context(|| format!("{}: image {i}", path.display()))?,
         );
     }
     // The twin is rendered like the human faces (their size, no anti-aliasing): one image domain.

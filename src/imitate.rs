@@ -274,7 +274,7 @@ pub fn run(
         let t0 = Instant::now();
         let bytes =
             std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let img = crate::image::decode_png(&bytes)
+        let img = crate::image::decode(&bytes)
             .with_context(|| format!("{}: only PNG frames are read", path.display()))?;
         let t1 = Instant::now();
         let e = edm

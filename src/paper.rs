@@ -136,15 +136,26 @@ fn stage(dir: &Path, name: &str, f: impl FnOnce(&Path) -> Result<()>) -> Result<
     Ok(Some(secs))
 }
 
-/// The commit of the source tree this binary was built from (`unknown` outside a git checkout).
+/// The commit of the source checkout this binary belongs to, with `-dirty` when tracked files differ
+/// from it (`unknown` outside a git checkout or without git).
 fn commit() -> String {
-    std::process::Command::new("git")
-        .args(["-C", env!("CARGO_MANIFEST_DIR"), "rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(["-C", env!("CARGO_MANIFEST_DIR")])
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(head) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty { format!("{head}-dirty") } else { head }
+        }
+        None => "unknown".into(),
+    }
 }
 
 fn copy(from: &Path, to: &Path) -> Result<()> {

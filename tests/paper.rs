@@ -92,7 +92,21 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
     }
     let run: serde_json::Value = serde_json::from_str(&read(&a.join("run.json"))).unwrap();
     assert_eq!(run["config"]["seed"], 0);
-    assert!(run["commit"].as_str().is_some_and(|c| !c.is_empty()));
+    // The commit of this checkout (when the tests run in one, as in CI), not a placeholder.
+    let recorded = run["commit"].as_str().unwrap_or_default();
+    match std::process::Command::new("git")
+        .args(["-C", env!("CARGO_MANIFEST_DIR"), "rev-parse", "HEAD"])
+        .output()
+    {
+        Ok(o) if o.status.success() => {
+            let head = String::from_utf8_lossy(&o.stdout).trim().to_string();
+            assert!(
+                recorded == head || recorded == format!("{head}-dirty"),
+                "run.json records commit {recorded:?}, the checkout is at {head}"
+            );
+        }
+        _ => assert_eq!(recorded, "unknown", "no git checkout here"),
+    }
 
     // Same configuration, another folder: the same tables.
     let b = tmp("b");

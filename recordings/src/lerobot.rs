@@ -402,38 +402,14 @@ fn black_png(width: u32, height: u32) -> Result<Vec<u8>> {
 
 /// Decodes a stored PNG or JPEG image to RGB bytes (for the image statistics).
 fn decode_rgb(bytes: &[u8], index: u64) -> Result<Vec<u8>> {
-    let bad = |what: String| RecordingsError::BadSample {
-        index,
-        what: "image",
-        expected: "a PNG or JPEG file".into(),
-        got: what,
-    };
-    if bytes.starts_with(b"\x89PNG") {
-        let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
-        dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-        let mut r = dec.read_info().map_err(|e| bad(e.to_string()))?;
-        let mut buf = vec![0; r.output_buffer_size()];
-        let info = r.next_frame(&mut buf).map_err(|e| bad(e.to_string()))?;
-        let ch = info.color_type.samples();
-        Ok(buf[..(info.width * info.height) as usize * ch]
-            .chunks_exact(ch)
-            .flat_map(|p| {
-                if ch >= 3 {
-                    [p[0], p[1], p[2]]
-                } else {
-                    [p[0]; 3]
-                }
-            })
-            .collect())
-    } else {
-        let opts = zune_core::options::DecoderOptions::default()
-            .jpeg_set_out_colorspace(zune_core::colorspace::ColorSpace::RGB);
-        let mut dec = zune_jpeg::JpegDecoder::new_with_options(
-            zune_core::bytestream::ZCursor::new(bytes),
-            opts,
-        );
-        dec.decode().map_err(|e| bad(format!("{e:?}")))
-    }
+    crate::image_decode::decode_rgb(bytes)
+        .map(|px| px.data)
+        .map_err(|e| RecordingsError::BadSample {
+            index,
+            what: "image",
+            expected: "a PNG or JPEG file".into(),
+            got: e.to_string(),
+        })
 }
 
 /// The strategy and rate of the dataset from its generator config.

@@ -20,6 +20,7 @@ pub mod codec;
 pub mod error;
 pub mod export;
 pub mod fsutil;
+pub mod image_decode;
 pub mod lerobot;
 pub mod manifest;
 pub mod merge;

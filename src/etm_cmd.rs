@@ -199,7 +199,6 @@ fn edm_targets(
         }
     }
     flush(&mut batch, &mut images)?;
-    drop(flush);
     Ok(crate::fit_cmd::FitTargets {
         m_robot: edm.neutral_shape.clone(),
         rows,

@@ -31,8 +31,11 @@ use rand_chacha::ChaCha8Rng;
 use crate::generate::randomise::{self, RandomiseConfig};
 use crate::generate::sampler::{PURPOSE_LOOK, sample_rng};
 
+/// A prototypical expression: its name, its action units with intensities, and a jaw angle (rad).
+pub type Prototype = (&'static str, &'static [(&'static str, f64)], f64);
+
 /// The seven prototypical expressions as action units (FACS / EMFACS recipes), and a jaw angle.
-pub const PROTOTYPES: [(&str, &[(&str, f64)], f64); 7] = [
+pub const PROTOTYPES: [Prototype; 7] = [
     ("neutral", &[], 0.0),
     ("happy", &[("AU6", 1.0), ("AU12", 1.0), ("AU25", 0.3)], 0.02),
     (

@@ -725,8 +725,8 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
     }
     let src = match (&g.model.model, &g.model.description) {
         (Some(m), _) => generate::ModelSource::Xml(m.clone()),
-        (None, Some(d)) => generate::ModelSource::Description(Description::from_file(d)?),
-        (None, None) => generate::ModelSource::Description(Description::embedded()),
+        (None, Some(d)) => generate::ModelSource::Description(Box::new(Description::from_file(d)?)),
+        (None, None) => generate::ModelSource::Description(Box::new(Description::embedded())),
     };
     let cfg = generate::GenConfig {
         sampler: generate::sampler::SamplerConfig {

@@ -296,7 +296,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 cfg.seed,
                 cfg.robot_samples,
                 500,
-                &ModelSource::Description(desc.clone()),
+                &ModelSource::Description(Box::new(desc.clone())),
                 &opts,
             )?;
             Ok(())

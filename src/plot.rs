@@ -380,14 +380,14 @@ pub fn scatter_panels(
     })
 }
 
+/// One image of a contact sheet with its landmarks (pixels) and whether each is visible.
+pub type SheetItem = (RgbImage, Vec<[f64; 2]>, Vec<bool>);
+
 /// Images side by side, `cols` per row, with their landmarks drawn as 3 × 3 px dots (green visible, red
 /// hidden), each dot clipped to its own image: the contact sheets of `faces`, `import`, `imitate`, `paper` and
 /// `eval imitation`. No gaps or captions, so a sheet of one image is that image with its dots. An empty list
 /// gives a 1 × 1 white image.
-pub fn landmark_sheet(
-    items: &[(RgbImage, Vec<[f64; 2]>, Vec<bool>)],
-    cols: usize,
-) -> Result<RgbImage> {
+pub fn landmark_sheet(items: &[SheetItem], cols: usize) -> Result<RgbImage> {
     let Some((first, _, _)) = items.first() else {
         return Ok(RgbImage {
             width: 1,

@@ -151,10 +151,10 @@ fn sigkill_then_resume_loses_and_duplicates_nothing() {
     // Kill it once at least one shard is finished (or after a while, wherever it is).
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(30) {
-        if let Ok(m) = std::fs::read_to_string(cut.join("manifest.json")) {
-            if m.contains("shard-000001.mcap") {
-                break;
-            }
+        if std::fs::read_to_string(cut.join("manifest.json"))
+            .is_ok_and(|m| m.contains("shard-000001.mcap"))
+        {
+            break;
         }
         std::thread::sleep(Duration::from_millis(5));
     }

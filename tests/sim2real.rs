@@ -116,7 +116,7 @@ fn the_default_variant_is_asymmetric_in_the_generated_mjcf() {
     assert!(!variant.is_mirror_symmetric());
     let nominal = Description::embedded();
     // Negative control: the nominal face's linkages are mirror images.
-    let (p0, a0) = mirror_mismatch(&facetwin_mjcf::generate(&nominal).unwrap().xml());
+    let (p0, a0) = mirror_mismatch(facetwin_mjcf::generate(&nominal).unwrap().xml());
     assert_eq!(p0.len(), 9, "nine left/right linkage pairs");
     assert!(
         p0.iter().all(|d| *d < 1e-3) && a0.iter().all(|d| *d < 1e-3),
@@ -125,7 +125,7 @@ fn the_default_variant_is_asymmetric_in_the_generated_mjcf() {
     // The variant: every pair's pull axes differ (each side tilted 8-12 deg on its own), and the
     // pads of all but the lip-slit ones (lip_pucker: its pad grips the slit's corner vertex
     // whatever its offset) lie apart from their mirror image.
-    let (p, a) = mirror_mismatch(&facetwin_mjcf::generate(&variant).unwrap().xml());
+    let (p, a) = mirror_mismatch(facetwin_mjcf::generate(&variant).unwrap().xml());
     assert_eq!(p.len(), 9);
     assert!(
         p.iter().filter(|d| **d > 0.3).count() >= 8,

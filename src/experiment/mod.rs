@@ -81,7 +81,7 @@ fn dataset(
         seed,
         samples,
         100,
-        &ModelSource::Description(desc.clone()),
+        &ModelSource::Description(Box::new(desc.clone())),
         &opts,
     )?;
     Ok(())

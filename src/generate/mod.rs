@@ -113,7 +113,8 @@ pub struct ModelInstance {
 
 /// Where the model comes from.
 pub enum ModelSource {
-    Description(facetwin_mjcf::Description),
+    /// Boxed: a description is large next to a path.
+    Description(Box<facetwin_mjcf::Description>),
     Xml(PathBuf),
 }
 

@@ -120,10 +120,10 @@ impl Simulator {
             sim.defer_forward(); // the settle's first step recomputes what these would
             sim.restore_state(&rest)?;
             sim.set_targets_si(&s.targets_si)?;
-            if let Some(q) = job.starts.and_then(|st| st.get(k)) {
-                if q.len() == sim.positions().len() {
-                    sim.set_positions_at_rest(q)?;
-                }
+            if let Some(q) = job.starts.and_then(|st| st.get(k))
+                && q.len() == sim.positions().len()
+            {
+                sim.set_positions_at_rest(q)?;
             }
             sim.settle(&opts)
                 .with_context(|| format!("sample {}", s.index))?;

@@ -12,8 +12,9 @@ use crate::etm_cmd::Targets;
 
 /// How the closed loop reads `e` from the twin: the targets' way.
 pub enum Reader<'a> {
-    Fit(crate::fit_cmd::NeutralFit<'a>),
-    Edm(crate::edm_cmd::EdmReader),
+    // Both boxed: the readers are large (0.4 and 1.5 kB) and made once per table.
+    Fit(Box<crate::fit_cmd::NeutralFit<'a>>),
+    Edm(Box<crate::edm_cmd::EdmReader>),
 }
 
 /// The reader for targets `t` (the fit, or the EDM recorded in ETM-INV's config), calibrated
@@ -45,20 +46,22 @@ pub fn reader<'a>(
             } else {
                 Path::new(dir).to_path_buf()
             };
-            Reader::Edm(crate::edm_cmd::EdmReader::load(&dir)?.relative_to_twin(twin, size)?)
+            Reader::Edm(Box::new(
+                crate::edm_cmd::EdmReader::load(&dir)?.relative_to_twin(twin, size)?,
+            ))
         }
         ("edm", None) => bail!(
             "{}: target edm but no EDM recorded in its config",
             inv_dir.display()
         ),
-        _ => Reader::Fit(crate::fit_cmd::NeutralFit::calibrate(
+        _ => Reader::Fit(Box::new(crate::fit_cmd::NeutralFit::calibrate(
             head,
             twin,
             size,
             true,
             crate::fit_cmd::LAMBDA_SHAPE,
             crate::fit_cmd::LAMBDA_EXPRESSION,
-        )?),
+        )?)),
     };
     Ok((r, size))
 }

@@ -6,6 +6,7 @@ Usage: python rerun_screenshot.py CHROMIUM URL OUT.png WAIT_SECS
 import asyncio
 import base64
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -53,6 +54,8 @@ async def main(browser, url, out, wait_secs):
                 f.write(base64.b64decode(shot["data"]))
     finally:
         proc.terminate()
+        proc.wait(timeout=30)
+        shutil.rmtree(profile, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -388,9 +388,12 @@ pub fn run(
     let mut failure: Option<anyhow::Error> = None;
     let want_skin_for_rerun = rerun.is_some();
     // Workers finish samples of different shards at the same time; the recording gets them in
-    // index order (sorted timelines in the viewer).
-    let mut in_order =
-        in_order::InOrder::new(todo.iter().flat_map(|&k| manifest.shard_range(k)).collect());
+    // index order (sorted timelines in the viewer). Without a recording nothing is held.
+    let mut in_order = in_order::InOrder::new(if rerun.is_some() {
+        todo.iter().flat_map(|&k| manifest.shard_range(k)).collect()
+    } else {
+        Vec::new()
+    });
     std::thread::scope(|scope| {
         for _ in 0..workers {
             let tx = tx.clone();
@@ -469,8 +472,12 @@ pub fn run(
     });
     bar.finish_and_clear();
     if let Some(r) = &rerun {
+        // A run cut short still records what it finished; a logging failure is reported below.
         for s in in_order.drain() {
-            r.log_sample(&s)?;
+            if let Err(e) = r.log_sample(&s) {
+                failure.get_or_insert(anyhow::Error::from(e).context("rerun logging"));
+                break;
+            }
         }
         r.flush()?;
     }

@@ -17,6 +17,7 @@ mod import;
 mod paper;
 mod plot;
 mod pts_landmarks;
+mod rasteriser;
 mod table3;
 
 use std::path::{Path, PathBuf};
@@ -846,6 +847,20 @@ fn main() {
 
 fn run() -> Result<()> {
     let cli = Cli::parse();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let render_workers = match &cli.cmd {
+        Cmd::Generate(g) => Some(g.workers.unwrap_or(cores)),
+        Cmd::Experiment { .. } => Some(cores),
+        _ => None,
+    };
+    let user_value = std::env::var(rasteriser::LLVMPIPE_THREADS_VAR).ok();
+    if render_workers
+        .is_some_and(|w| rasteriser::rasterise_in_caller(w, cores, user_value.as_deref()))
+    {
+        // SAFETY: nothing else runs yet (no thread has been started, no renderer made), so no
+        // other thread can read the environment while it changes.
+        unsafe { std::env::set_var(rasteriser::LLVMPIPE_THREADS_VAR, "0") };
+    }
     match cli.cmd {
         Cmd::Model {
             cmd: ModelCmd::Build { description, out },

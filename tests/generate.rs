@@ -117,6 +117,38 @@ fn same_seed_gives_byte_identical_shards_with_one_or_two_workers() {
     }
 }
 
+/// With the workers filling the cores, `generate` has llvmpipe rasterise in the calling thread
+/// (`src/rasteriser.rs`); a user's `LP_NUM_THREADS` wins. Either way the images are the same.
+#[test]
+fn rasteriser_threads_do_not_change_the_dataset() {
+    let run = |out: &Path, lp: Option<&str>| {
+        let mut c = bin();
+        c.args([
+            "generate",
+            "--samples",
+            "6",
+            "--shard-size",
+            "3",
+            "--size",
+            "224",
+        ])
+        .args(["--seed", "9", "--workers", "2", "--out"])
+        .arg(out);
+        match lp {
+            Some(v) => c.env("LP_NUM_THREADS", v),
+            None => c.env_remove("LP_NUM_THREADS"),
+        };
+        let o = c.output().expect("runs");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let (a, b) = (tmp("lp-default"), tmp("lp-4"));
+    run(&a, None);
+    run(&b, Some("4"));
+    let (sa, sb) = (shards(&a), shards(&b));
+    assert_eq!(sa.len(), 2);
+    assert!(sa == sb, "llvmpipe's thread count changed the shards");
+}
+
 #[test]
 fn sigkill_then_resume_loses_and_duplicates_nothing() {
     let reference = tmp("ref");

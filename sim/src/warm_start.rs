@@ -18,11 +18,41 @@
 //! It is a pure function of the model and the fitting seed, so a dataset made with it is as
 //! deterministic as one without. It is not a physical model: it never replaces the settle.
 
+use std::path::Path;
+
 use facetwin_mjcf::actuators::{ACTUATOR_COUNT, actuator_by_name, neutral_command};
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::SimError;
 use crate::face_sim::{FaceSim, SettleOptions};
+
+/// Settles commands `part.0`, `part.0 + part.1`, ... of `commands` on `sim`, each from its settled
+/// neutral face, at a tolerance ten times tighter than `opts`; `None` where a settle did not
+/// converge. Leaves `sim` in the settled neutral state.
+fn settle_each(
+    sim: &mut FaceSim,
+    commands: &[[f64; ACTUATOR_COUNT]],
+    part: (usize, usize),
+    opts: &SettleOptions,
+) -> Result<Vec<Option<Vec<f64>>>, SimError> {
+    let tight = SettleOptions {
+        max_steps: opts.max_steps.max(400),
+        disp_tol_m: opts.disp_tol_m / 10.0,
+    };
+    sim.reset();
+    sim.settle(&tight)?;
+    let neutral = sim.save_state();
+    let mut out = Vec::new();
+    for a in commands.iter().skip(part.0).step_by(part.1.max(1)) {
+        sim.defer_forward(); // the settle's first step recomputes what restoring would
+        sim.restore_state(&neutral)?;
+        sim.set_command(a)?;
+        let r = sim.settle(&tight)?;
+        out.push(r.settled.then(|| sim.positions().to_vec()));
+    }
+    sim.restore_state(&neutral)?;
+    Ok(out)
+}
 
 const MAGIC: &[u8; 8] = b"FTEQPR01";
 
@@ -49,48 +79,113 @@ impl EquilibriumPredictor {
         seed: u64,
         opts: &SettleOptions,
     ) -> Result<Self, SimError> {
-        let tight = SettleOptions {
-            max_steps: opts.max_steps.max(400),
-            disp_tol_m: opts.disp_tol_m / 10.0,
-        };
+        let p = Self::unfitted(varied);
+        let commands = p.commands(samples, seed)?;
+        let settled = settle_each(sim, &commands, (0, 1), opts)?;
+        p.solve(&commands, settled)
+    }
+
+    /// [`EquilibriumPredictor::fit`] with its settles shared among `threads` simulations of the
+    /// model `xml`, each loaded in its own thread. Every settle starts from the settled neutral
+    /// face, so the predictor is the same, bit for bit, whatever the number of threads
+    /// (`sim/tests/warm_start.rs` checks it).
+    pub fn fit_parallel(
+        xml: &Path,
+        threads: usize,
+        varied: &[usize],
+        samples: usize,
+        seed: u64,
+        opts: &SettleOptions,
+    ) -> Result<Self, SimError> {
+        let p = Self::unfitted(varied);
+        let commands = p.commands(samples, seed)?;
+        let threads = threads.clamp(1, samples.max(1));
+        let parts: Vec<Result<Vec<Option<Vec<f64>>>, SimError>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|t| {
+                    let commands = &commands;
+                    scope.spawn(move || {
+                        let mut sim = FaceSim::load(xml)?;
+                        settle_each(&mut sim, commands, (t, threads), opts)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Err(SimError::WarmStart {
+                            message: "a fitting thread panicked".into(),
+                        })
+                    })
+                })
+                .collect()
+        });
+        let parts = parts.into_iter().collect::<Result<Vec<_>, _>>()?;
+        // Thread t settled commands t, t + threads, ...: put them back in order.
+        let mut settled = vec![None; commands.len()];
+        for (t, part) in parts.into_iter().enumerate() {
+            for (k, q) in part.into_iter().enumerate() {
+                settled[t + k * threads] = q;
+            }
+        }
+        p.solve(&commands, settled)
+    }
+
+    fn unfitted(varied: &[usize]) -> Self {
         let jaw = actuator_by_name("jaw_open")
             .and_then(|spec| varied.iter().position(|&i| i == spec.index));
-        let mut p = EquilibriumPredictor {
+        EquilibriumPredictor {
             varied: varied.to_vec(),
             jaw,
             weights: Vec::new(),
             nq: 0,
-        };
-        sim.reset();
-        sim.settle(&tight)?;
-        let neutral = sim.save_state();
-        let nf = p.feature_count();
+        }
+    }
+
+    /// The fitting commands: `samples` draws of the varied actuators from `seed`.
+    fn commands(&self, samples: usize, seed: u64) -> Result<Vec<[f64; ACTUATOR_COUNT]>, SimError> {
+        let nf = self.feature_count();
         if samples < nf {
             return Err(SimError::WarmStart {
                 message: format!("{samples} samples cannot fit {nf} features"),
             });
         }
         let mut rng = SplitMix64(seed);
-        let mut features = Vec::with_capacity(samples * nf);
+        Ok((0..samples)
+            .map(|_| {
+                let mut a = neutral_command();
+                for &i in &self.varied {
+                    a[i] = rng.unit();
+                }
+                a
+            })
+            .collect())
+    }
+
+    /// Least squares of the settled positions (`None`: not settled, left out) on the features.
+    fn solve(
+        mut self,
+        commands: &[[f64; ACTUATOR_COUNT]],
+        settled: Vec<Option<Vec<f64>>>,
+    ) -> Result<Self, SimError> {
+        let nf = self.feature_count();
+        let mut features = Vec::with_capacity(commands.len() * nf);
         let mut targets = Vec::new();
-        for _ in 0..samples {
-            let mut a = neutral_command();
-            for &i in varied {
-                a[i] = rng.unit();
+        let mut nq = 0;
+        for (a, q) in commands.iter().zip(settled) {
+            if let Some(q) = q {
+                features.extend(self.features(a));
+                nq = q.len();
+                targets.extend(q);
             }
-            sim.defer_forward(); // the settle's first step recomputes what restoring would
-            sim.restore_state(&neutral)?;
-            sim.set_command(&a)?;
-            let r = sim.settle(&tight)?;
-            if !r.settled {
-                continue;
-            }
-            features.extend(p.features(&a));
-            targets.extend_from_slice(sim.positions());
         }
-        sim.restore_state(&neutral)?;
-        let nq = sim.positions().len();
         let rows = features.len() / nf;
+        if rows < nf {
+            return Err(SimError::WarmStart {
+                message: format!("only {rows} of {} fitting settles settled", commands.len()),
+            });
+        }
         let f = DMatrix::from_row_slice(rows, nf, &features);
         let q = DMatrix::from_row_slice(rows, nq, &targets);
         // Ridge-regularised normal equations: the features are well scaled (all in [0, 1]).
@@ -102,11 +197,11 @@ impl EquilibriumPredictor {
             message: "the fitting problem is singular".into(),
         })?;
         let w = chol.solve(&(f.transpose() * q));
-        p.weights = (0..nf)
+        self.weights = (0..nf)
             .flat_map(|r| w.row(r).iter().copied().collect::<Vec<_>>())
             .collect();
-        p.nq = nq;
-        Ok(p)
+        self.nq = nq;
+        Ok(self)
     }
 
     fn feature_count(&self) -> usize {

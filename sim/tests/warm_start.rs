@@ -125,3 +125,21 @@ fn deferred_forward_settles_to_the_same_bits() {
         "after sync the skin is not the restored one"
     );
 }
+
+/// `generate` fits its predictor once, its settles shared among the workers: the fit must be the
+/// one a single simulation makes, or datasets would depend on the number of workers.
+#[test]
+fn fit_shared_among_threads_is_the_single_thread_fit() {
+    let brows = [0usize, 1, 2, 3];
+    let opts = SettleOptions::default();
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let one = EquilibriumPredictor::fit(&mut sim, &brows, 13, 4, &opts).unwrap();
+    let three = EquilibriumPredictor::fit_parallel(&model_path(), 3, &brows, 13, 4, &opts).unwrap();
+    assert!(
+        one.to_bytes() == three.to_bytes(),
+        "thread count changed the fit"
+    );
+    let other_seed =
+        EquilibriumPredictor::fit_parallel(&model_path(), 2, &brows, 13, 5, &opts).unwrap();
+    assert!(one.to_bytes() != other_seed.to_bytes());
+}

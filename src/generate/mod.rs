@@ -373,6 +373,28 @@ pub fn run(
         None => None,
     };
 
+    // A predictor costs 200 settles to fit; it pays only when one model serves every shard. With
+    // per-shard models (`--randomise stiffness|anchors`) each shard would fit its own for about as
+    // many settles as its 100 samples save.
+    let settle_opts = SettleOptions {
+        max_steps: cfg.settle_max_steps,
+        disp_tol_m: cfg.settle_disp_tol_m,
+    };
+    let predictor = if cfg.warm_start
+        && cfg.from_rest
+        && cfg.sampler.strategy != Strategy::Trajectory
+        && models.len() == 1
+    {
+        Some(warm_start_predictor(
+            &models[0],
+            &opts.cache_dir,
+            &vary,
+            &settle_opts,
+            workers,
+        )?)
+    } else {
+        None
+    };
     let bar = indicatif::ProgressBar::new(todo_samples);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} samples  {per_sec}  ETA {eta}  {msg}")
@@ -396,8 +418,16 @@ pub fn run(
     std::thread::scope(|scope| {
         for _ in 0..workers {
             let tx = tx.clone();
-            let (todo, next, stop, models, cfg, vary, manifest_ro) =
-                (&todo, &next, &stop, &models, &cfg, &vary, manifest.clone());
+            let (todo, next, stop, models, cfg, vary, manifest_ro, predictor) = (
+                &todo,
+                &next,
+                &stop,
+                &models,
+                &cfg,
+                &vary,
+                manifest.clone(),
+                &predictor,
+            );
             let out = opts.out.clone();
             scope.spawn(move || {
                 let mut worker = Worker {
@@ -406,8 +436,7 @@ pub fn run(
                     seed,
                     models,
                     loaded: None,
-                    predictor: None,
-                    cache_dir: &opts.cache_dir,
+                    predictor: predictor.as_ref(),
                     want_skin: want_skin_for_rerun,
                 };
                 loop {
@@ -528,10 +557,8 @@ struct Worker<'a> {
     seed: u64,
     models: &'a [ModelInstance],
     loaded: Option<(String, TwinBus)>,
-    /// The warm-start predictor of the loaded model (when the config asks for one).
-    predictor: Option<EquilibriumPredictor>,
-    /// Where fitted predictors are cached (by model hash).
-    cache_dir: &'a Path,
+    /// The warm-start predictor of the one model (when the config asks for one).
+    predictor: Option<&'a EquilibriumPredictor>,
     want_skin: bool,
 }
 
@@ -588,24 +615,6 @@ impl Worker<'_> {
         if self.loaded.as_ref().is_none_or(|(h, _)| *h != inst.hash) {
             let mut sim = FaceSim::load(&inst.xml)?;
             sim.set_antialias_samples(self.cfg.antialias_samples);
-            // A predictor costs 200 settles to fit; it pays only when one model serves every
-            // shard. With per-shard models (`--randomise stiffness|anchors`) each shard would fit
-            // its own for about as many settles as its 100 samples save.
-            self.predictor = if self.cfg.warm_start
-                && self.cfg.from_rest
-                && self.cfg.sampler.strategy != Strategy::Trajectory
-                && self.models.len() == 1
-            {
-                Some(warm_start_predictor(
-                    &mut sim,
-                    self.cache_dir,
-                    &inst.hash,
-                    self.vary,
-                    &self.settle_opts(),
-                )?)
-            } else {
-                None
-            };
             self.loaded = Some((inst.hash.clone(), TwinBus::new(sim)?));
         }
         let opts = self.settle_opts();
@@ -632,7 +641,7 @@ impl Worker<'_> {
                 rest.as_ref(),
                 &opts,
                 self.want_skin,
-                self.predictor.as_ref(),
+                self.predictor,
             )?;
             let skin_for_rerun = if self.want_skin && !self.cfg.skin {
                 sample.skin_vertices_m.take()
@@ -656,20 +665,20 @@ impl Worker<'_> {
 /// Settles fitting a warm-start predictor (`EquilibriumPredictor::fit`).
 const WARM_START_SAMPLES: usize = 200;
 
-/// The warm-start predictor of the loaded model (hash `model_hash`) for the varied actuators
-/// `vary`: read from its cache file in `cache_dir`, or fitted (a few seconds) and written there
-/// atomically. The file is a pure function of the model, `vary` and the tolerance, so workers
-/// racing to write it write the same bytes.
+/// The warm-start predictor of the model `inst` for the varied actuators `vary`: read from its
+/// cache file in `cache_dir`, or fitted (its settles shared among `threads`) and written there
+/// atomically. The file is a pure function of the model, `vary` and the tolerance.
 fn warm_start_predictor(
-    sim: &mut FaceSim,
+    inst: &ModelInstance,
     cache_dir: &Path,
-    model_hash: &str,
     vary: &[usize],
     opts: &SettleOptions,
+    threads: usize,
 ) -> Result<EquilibriumPredictor> {
     let key: Vec<String> = vary.iter().map(|i| i.to_string()).collect();
     let path = cache_dir.join(format!(
-        "{model_hash}.equilibrium-{}-{:e}.bin",
+        "{}.equilibrium-{}-{:e}.bin",
+        inst.hash,
         key.join("_"),
         opts.disp_tol_m
     ));
@@ -679,11 +688,15 @@ fn warm_start_predictor(
     {
         return Ok(p);
     }
-    let p = EquilibriumPredictor::fit(sim, vary, WARM_START_SAMPLES, 0, opts)?;
-    // One temporary name per writer: the workers of one process may race here too.
-    static WRITER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let writer = WRITER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let tmp = path.with_extension(format!("tmp{}-{writer}", std::process::id()));
+    eprintln!(
+        "fitting the warm-start predictor of this model: {WARM_START_SAMPLES} settles on {threads} \
+         thread(s), once per model (cached in {})",
+        cache_dir.display()
+    );
+    let p =
+        EquilibriumPredictor::fit_parallel(&inst.xml, threads, vary, WARM_START_SAMPLES, 0, opts)?;
+    // One temporary name per process: several processes (shards of one array job) may race.
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
     if std::fs::write(&tmp, p.to_bytes()).is_ok() && std::fs::rename(&tmp, &path).is_err() {
         let _ = std::fs::remove_file(&tmp);
     }

@@ -390,7 +390,7 @@ pub fn run(
             &opts.cache_dir,
             &vary,
             &settle_opts,
-            workers,
+            opts.workers.max(1),
         )?)
     } else {
         None
@@ -693,8 +693,10 @@ fn warm_start_predictor(
          thread(s), once per model (cached in {})",
         cache_dir.display()
     );
+    let t0 = Instant::now();
     let p =
         EquilibriumPredictor::fit_parallel(&inst.xml, threads, vary, WARM_START_SAMPLES, 0, opts)?;
+    eprintln!("fitted in {:.1} s", t0.elapsed().as_secs_f64());
     // One temporary name per process: several processes (shards of one array job) may race.
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
     if std::fs::write(&tmp, p.to_bytes()).is_ok() && std::fs::rename(&tmp, &path).is_err() {

@@ -47,6 +47,9 @@ struct MethodReport {
     /// the *other* imitations): whether the twin's faces differ by expression at all, whatever
     /// the human's reading.
     separability_among_imitations: f64,
+    /// The EDM's reading of each imitation (per face, in `imitation_faces.json` for ours).
+    #[serde(skip)]
+    e_twin: Vec<Vec<f64>>,
 }
 
 /// RMS spread of one class's rows around their mean (pooled over the `k` classes) and RMS
@@ -170,6 +173,7 @@ fn score(
         within_expression_command_spread: within,
         between_expression_command_spread: between,
         separability_among_imitations: loo_nearest_centroid_accuracy(&e_twin, class, k),
+        e_twin,
     })
 }
 
@@ -406,6 +410,26 @@ pub fn run(
         }))?,
     )
     .context("cannot write imitation.json")?;
+    // Per face, for ours: what the human showed, what the EDM read, what the ETM commanded and
+    // what the EDM read back from the twin (to look at where a single face goes wrong).
+    if let (Some(r), Some((_, commands))) = (reports.first(), methods.first()) {
+        let faces: Vec<serde_json::Value> = (0..n)
+            .map(|i| {
+                serde_json::json!({
+                    "expression": names[class[i]],
+                    "e_true": e_truth[i],
+                    "e_human": e_human[i],
+                    "command": commands[i],
+                    "e_twin": r.e_twin.get(i),
+                })
+            })
+            .collect();
+        std::fs::write(
+            out.join("imitation_faces.json"),
+            serde_json::to_string(&faces)?,
+        )
+        .context("cannot write imitation_faces.json")?;
+    }
     print!("{md}");
     Ok(())
 }

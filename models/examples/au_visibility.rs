@@ -28,6 +28,17 @@ fn main() {
         p.expression[k] = 1.0;
         println!("{name:>6}: {}", rms(&m.landmarks_3d(&p).unwrap().0));
     }
+    let open = facetwin_models::embedded::lid_opening_m(&zero);
+    let mut p = m.zero_params();
+    if let Some(k) = facetwin_models::au_index("AU43") {
+        p.expression[k] = 1.0;
+    }
+    let closed = facetwin_models::embedded::lid_opening_m(&m.landmarks_3d(&p).unwrap().0);
+    println!(
+        "lids: {:.2} mm apart at neutral, {:.2} mm at a full AU43",
+        open * 1e3,
+        closed * 1e3
+    );
     for (k, name) in m.shape_names.iter().enumerate() {
         let mut p = m.zero_params();
         p.shape[k] = 1.0;

@@ -395,9 +395,92 @@ pub fn from_description(desc: &Description) -> HeadModel {
         landmarks,
         shape_sd: vec![1.0; shape_count],
     };
+    calibrate_action_units(&mut model);
     // Unit variances if the landmarks cannot be evaluated (a degenerate description).
     if let Some(sd) = crate::population::calibrate_shape_sd(&model) {
         model.shape_sd = sd;
     }
     model
+}
+
+/// What one unit (a full, maximal action unit) moves the face by: the displacement of the
+/// landmark it moves most, mm, for every AU but AU43, which instead closes the eyes (its lid
+/// landmarks meet). The fields above give each AU its shape; this table gives it its size.
+///
+/// The sizes are round values within the maximal voluntary excursions reported for adults in
+/// facial-movement and facial-palsy grading studies: the brows rise about 10 mm, the mouth
+/// corner travels about 10 mm in a full smile, the upper lid can lift a few millimetres off the
+/// iris, and closing the eyes takes the upper lid across the whole palpebral fissure (about 10 mm
+/// tall, Farkas). Approximate on purpose: they set the scale of "a full AU", which the
+/// prototypes' intensities (`facetwin faces generate --prototypes`) and the EDM's readings are
+/// measured in. AU26 keeps its own size: the jaw's rotation, a joint of the model, opens the
+/// mouth; AU26 is only the soft tissue that follows.
+pub const AU_PEAK_LANDMARK_MM: [(&str, f64); 18] = [
+    ("AU1", 10.0),
+    ("AU2", 10.0),
+    ("AU4", 8.0),
+    ("AU5", 3.0),
+    ("AU6", 5.0),
+    ("AU7", 3.0),
+    ("AU9", 4.0),
+    ("AU10", 5.0),
+    ("AU12", 10.0),
+    ("AU15", 6.0),
+    ("AU16", 5.0),
+    ("AU17", 5.0),
+    ("AU18", 6.0),
+    ("AU20", 7.0),
+    ("AU23", 3.0),
+    ("AU24", 3.0),
+    ("AU25", 5.0),
+    ("AU27", 8.0),
+];
+
+/// Upper and lower lid landmarks (iBUG 68, 0-based) facing each other: 37-41, 38-40 (right
+/// eye), 43-47, 44-46 (left eye).
+pub const LID_PAIRS: [(usize, usize); 4] = [(37, 41), (38, 40), (43, 47), (44, 46)];
+
+/// Mean vertical opening between facing lid landmarks (m).
+pub fn lid_opening_m(landmarks: &[[f64; 3]]) -> f64 {
+    LID_PAIRS
+        .iter()
+        .map(|&(u, l)| landmarks[u][2] - landmarks[l][2])
+        .sum::<f64>()
+        / LID_PAIRS.len() as f64
+}
+
+/// Scales every expression field to its size in [`AU_PEAK_LANDMARK_MM`] (AU43: to close the
+/// eyes). The expression is linear in the landmarks at zero pose, so one measurement per AU sets
+/// its scale. Leaves a field as it is if the landmarks cannot be evaluated.
+fn calibrate_action_units(model: &mut HeadModel) {
+    let Ok((zero, _)) = model.landmarks_3d(&model.zero_params()) else {
+        return;
+    };
+    for k in 0..model.expr_count() {
+        let name = model.expr_names[k].clone();
+        let mut p = model.zero_params();
+        p.expression[k] = 1.0;
+        let Ok((moved, _)) = model.landmarks_3d(&p) else {
+            continue;
+        };
+        let gain = if name == "AU43" {
+            let (open, closed) = (lid_opening_m(&zero), lid_opening_m(&moved));
+            (open - closed > 1e-6).then(|| open / (open - closed))
+        } else {
+            AU_PEAK_LANDMARK_MM
+                .iter()
+                .find(|(au, _)| *au == name)
+                .and_then(|&(_, target_mm)| {
+                    let peak_m = moved
+                        .iter()
+                        .zip(&zero)
+                        .map(|(a, b)| (0..3).map(|d| (a[d] - b[d]).powi(2)).sum::<f64>().sqrt())
+                        .fold(0.0, f64::max);
+                    (peak_m > 1e-9).then(|| target_mm * 1e-3 / peak_m)
+                })
+        };
+        if let Some(g) = gain {
+            model.expr_dirs.column_mut(k).scale_mut(g);
+        }
+    }
 }

@@ -206,3 +206,45 @@ fn fit_ignores_hidden_landmarks_and_refuses_too_few() {
             .contains("usable landmarks")
     );
 }
+
+/// A full action unit is the face's maximal movement: the size in `AU_PEAK_LANDMARK_MM` at the
+/// landmark it moves most (before the calibration AU43 closed a third of the eye, and most AUs
+/// moved the face half as far as a person's face moves).
+#[test]
+fn full_action_units_move_the_face_by_their_stated_size_and_au43_closes_the_eyes() {
+    use facetwin_models::embedded::{AU_PEAK_LANDMARK_MM, lid_opening_m};
+    let m = embedded();
+    let zero = m.landmarks_3d(&m.zero_params()).unwrap().0;
+    let full = |au: &str| {
+        let mut p = m.zero_params();
+        p.expression[au_index(au).unwrap()] = 1.0;
+        m.landmarks_3d(&p).unwrap().0
+    };
+    for (au, target_mm) in AU_PEAK_LANDMARK_MM {
+        let peak_mm = full(au)
+            .iter()
+            .zip(&zero)
+            .map(|(a, b)| dist(*a, *b))
+            .fold(0.0, f64::max)
+            * 1e3;
+        assert!(
+            (peak_mm - target_mm).abs() < 0.01 * target_mm,
+            "{au}: {peak_mm:.2} mm at full intensity, stated {target_mm} mm"
+        );
+    }
+    let open_mm = lid_opening_m(&zero) * 1e3;
+    let closed_mm = lid_opening_m(&full("AU43")) * 1e3;
+    assert!(open_mm > 4.0, "neutral lids {open_mm:.2} mm apart");
+    assert!(
+        closed_mm.abs() < 0.2,
+        "AU43 leaves the lids {closed_mm:.2} mm apart"
+    );
+    // Half an AU43 half closes them (the scale is linear, not clamped).
+    let mut half = m.zero_params();
+    half.expression[au_index("AU43").unwrap()] = 0.5;
+    let half_mm = lid_opening_m(&m.landmarks_3d(&half).unwrap().0) * 1e3;
+    assert!(
+        (half_mm - open_mm / 2.0).abs() < 0.2,
+        "half AU43: {half_mm:.2} mm"
+    );
+}

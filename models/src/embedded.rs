@@ -10,7 +10,9 @@
 //! plus 10 smooth random fields, orthonormalised and scaled to 2 mm RMS per unit, drawn with
 //! standard deviations calibrated to adult anthropometric norms (`population`); an expression
 //! basis of 20 FACS-like action-unit fields (AU1, 2, 4, 5, 6, 7, 9, 10, 12, 15, 16, 17, 18, 20,
-//! 23, 24, 25, 26, 27, 43; unit = a full AU, not orthonormalised, so `e` reads as AU intensities);
+//! 23, 24, 25, 26, 27, 43; unit = a full AU, not orthonormalised, so `e` reads as AU intensities;
+//! each field is scaled to the face's maximal movement, [`AU_PEAK_LANDMARK_MM`], and AU43 closes the
+//! eyes);
 //! FLAME's five joints with the jaw on the twin's hinge and no pose correctives.
 
 use std::f64::consts::PI;

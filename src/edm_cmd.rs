@@ -359,8 +359,9 @@ pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
 }
 
 /// An EDM read as the ETM's representation: AUs relative to a neutral face's, then the jaw angle.
-/// The neutral is zero for human faces ([`EdmReader::load`]) or the EDM's reading of the twin's
-/// settled neutral face ([`EdmReader::relative_to_twin`]).
+/// The neutral is the EDM's mean reading of neutral human faces for human faces
+/// ([`EdmReader::load`]; `edm_calibrate`, zero for an uncalibrated EDM) or its reading of the
+/// twin's settled neutral face ([`EdmReader::relative_to_twin`]).
 pub struct EdmReader {
     model: facetwin_models::edm::Edm,
     pub saved: SavedConfig,
@@ -371,7 +372,18 @@ pub struct EdmReader {
 }
 
 impl EdmReader {
+    /// The EDM in `dir`, reading human faces relative to its calibrated neutral human face
+    /// (`human_neutral.json`, written by `facetwin edm calibrate`) when it has one.
     pub fn load(dir: &Path) -> Result<Self> {
+        let mut r = Self::load_uncalibrated(dir)?;
+        if let Some(n) = crate::edm_calibrate::load(dir, r.saved.edm.expr_dims)? {
+            r.neutral_expression = n.expression;
+        }
+        Ok(r)
+    }
+
+    /// The EDM in `dir` with a zero neutral: its raw readings.
+    pub fn load_uncalibrated(dir: &Path) -> Result<Self> {
         let (model, saved) = edm_train::load(dir)?;
         let e = saved.edm.expr_dims;
         Ok(Self {

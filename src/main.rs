@@ -2,6 +2,7 @@
 
 mod bus;
 mod dataset;
+mod edm_calibrate;
 mod edm_cmd;
 mod etm_cmd;
 mod eval;
@@ -487,6 +488,14 @@ enum EdmCmd {
         model: PathBuf,
         #[arg(long, default_value = "edm_overlay.png")]
         out: PathBuf,
+    },
+    /// Measure the EDM's reading of neutral human faces (the neutral faces of a prototype set no model trained on) and save it beside the weights: human faces are then read relative to it, as the twin's are relative to the twin's neutral face.
+    Calibrate {
+        #[arg(long, default_value = "edm")]
+        model: PathBuf,
+        /// A prototype set (`faces generate --prototypes N`, N morphologies; only its neutral faces are read).
+        #[arg(long)]
+        faces: PathBuf,
     },
 }
 
@@ -1012,6 +1021,19 @@ fn run() -> Result<()> {
         Cmd::Edm {
             cmd: EdmCmd::Infer { image, model, out },
         } => edm_cmd::infer(&image, &model, &out)?,
+        Cmd::Edm {
+            cmd: EdmCmd::Calibrate { model, faces },
+        } => {
+            let n = edm_calibrate::calibrate(&model, &faces)?;
+            let norm = n.expression.iter().map(|x| x * x).sum::<f64>().sqrt();
+            println!(
+                "{}: the EDM reads {} neutral faces of {} as e with norm {norm:.3} (largest standard error {:.3}); human faces are now read relative to it",
+                model.join(edm_calibrate::FILE).display(),
+                n.neutral_faces,
+                faces.display(),
+                n.standard_error.iter().copied().fold(0.0, f64::max)
+            );
+        }
         Cmd::Train {
             cmd:
                 TrainCmd::EtmInv {

@@ -79,6 +79,10 @@ pub struct PaperConfig {
     pub seed: u64,
     /// Seed of the prototype faces (their morphologies differ from the EDM's training faces').
     pub prototype_seed: u64,
+    /// Morphologies whose neutral faces calibrate the EDM's reading of a neutral human face
+    /// (`edm_calibrate`), and their seed (differs from every other face set's).
+    pub calibration_morphologies: usize,
+    pub calibration_prototype_seed: u64,
 }
 
 impl PaperConfig {
@@ -106,6 +110,8 @@ impl PaperConfig {
             lambdas: vec![0.0, 0.1, 1.0, 10.0],
             seed: 0,
             prototype_seed: 77,
+            calibration_morphologies: 30,
+            calibration_prototype_seed: 3,
         }
     }
     /// A minute-long run that exercises every stage (the test's).
@@ -124,6 +130,7 @@ impl PaperConfig {
             etm_epochs: 3,
             etm_human_faces: 40,
             validation_morphologies: 2,
+            calibration_morphologies: 2,
             lambdas: vec![0.0, 1.0],
             ..Self::full()
         }
@@ -293,6 +300,10 @@ fn write_default_models(
     }
     copy(&edm.join("edm.safetensors"), &d_edm.join("edm.safetensors"))?;
     copy(&edm.join("config.json"), &d_edm.join("config.json"))?;
+    let neutral = edm.join(crate::edm_calibrate::FILE);
+    if neutral.exists() {
+        copy(&neutral, &d_edm.join(crate::edm_calibrate::FILE))?;
+    }
     copy(
         &inv.join("model.safetensors"),
         &d_inv.join("model.safetensors"),
@@ -347,12 +358,18 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         seed: cfg.seed,
         learning_rate: None,
     };
-    // A resumed run keeps the times its finished stages took before.
+    // A resumed run keeps the times its finished stages took before (a stage resumed then too
+    // has none: `null`, which must not lose the others').
     let before: Vec<(String, f64)> = std::fs::read_to_string(out.join("run.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| serde_json::from_value(v["stages"].clone()).ok())
-        .unwrap_or_default();
+        .and_then(|v| {
+            serde_json::from_value::<Vec<(String, Option<f64>)>>(v["stages"].clone()).ok()
+        })
+        .unwrap_or_default()
+        .into_iter()
+        .filter_map(|(name, secs)| secs.map(|s| (name, s)))
+        .collect();
     let mut stages = Vec::new();
     let mut timed = |name: &str, secs: Option<f64>| {
         let secs = secs.unwrap_or_else(|| {
@@ -494,6 +511,23 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             crate::eval::representations(&protos, dir, Some(&edm))
         })?,
     );
+    // Human faces are read relative to the EDM's reading of neutral human faces (`edm_calibrate`,
+    // chosen on the validation prototypes; Tables I-II above read the EDM raw). Deterministic and
+    // a second or two, so it is redone on every run, also after a resumed EDM stage.
+    let protos_cal = out.join("prototypes_cal");
+    timed(
+        "prototypes_cal",
+        stage(
+            &protos_cal,
+            "neutral faces calibrating the EDM",
+            face_set(
+                0,
+                Some(cfg.calibration_morphologies),
+                cfg.calibration_prototype_seed,
+            ),
+        )?,
+    );
+    crate::edm_calibrate::calibrate(&edm, &protos_cal)?;
 
     let (inv_e, etm_paired, t3_e) = (
         out.join("etm_inv_edm"),

@@ -51,6 +51,28 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         serde_json::from_str::<serde_json::Value>(&read(&docs.join(json)))
             .unwrap_or_else(|e| panic!("{json}: {e}"));
     }
+    // The EDM reads human faces relative to its reading of the calibration set's neutral faces,
+    // and the default models carry that calibration with the weights.
+    let neutral: serde_json::Value =
+        serde_json::from_str(&read(&a.join("edm").join("human_neutral.json"))).unwrap();
+    assert_eq!(
+        neutral["neutral_faces"], 2,
+        "one neutral face per morphology"
+    );
+    assert_eq!(neutral["expression"].as_array().unwrap().len(), 20);
+    let cal_faces = std::fs::read(a.join("prototypes_cal").join("faces.safetensors")).unwrap();
+    assert_eq!(
+        neutral["faces_sha256"].as_str().unwrap(),
+        facetwin_recordings::fsutil::sha256_hex(&cal_faces)
+    );
+    assert_eq!(
+        read(&a.join("edm").join("human_neutral.json")),
+        read(
+            &a.join("default_models")
+                .join("edm")
+                .join("human_neutral.json")
+        )
+    );
     let t3 = read(&docs.join("table3_etm.md"));
     for row in [
         "ETM (ours, λ = ",
@@ -150,10 +172,21 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
             "{md}"
         );
     }
-    // A rerun in the same folder skips every finished stage.
+    // A rerun in the same folder skips every finished stage, and keeps their recorded times, also
+    // when one of them has none (a stage that was itself resumed records `null`).
+    let mut run_before = run.clone();
+    run_before["stages"][0][1] = serde_json::Value::Null;
+    std::fs::write(a.join("run.json"), run_before.to_string()).unwrap();
     let again = paper(&a);
     assert!(!again.contains("Table III (fit target) ..."), "{again}");
     assert!(again.contains("done before, skipped"), "{again}");
+    let rerun: serde_json::Value = serde_json::from_str(&read(&a.join("run.json"))).unwrap();
+    let stages = rerun["stages"].as_array().unwrap();
+    assert!(stages[0][1].is_null(), "{rerun}");
+    assert!(
+        stages[1..].iter().all(|s| s[1].is_f64()),
+        "the rerun lost the stages' times: {rerun}"
+    );
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
 }

@@ -77,10 +77,13 @@ pub fn calibrate(edm_dir: &Path, faces_dir: &Path) -> Result<HumanNeutral> {
             class.len()
         );
     }
-    // The first prototype is the neutral face (`faces::PROTOTYPES`).
+    let neutral = crate::faces::PROTOTYPES
+        .iter()
+        .position(|p| p.0 == "neutral")
+        .context("no neutral prototype")? as f64;
     let mut images = Vec::new();
     for (i, (png, c)) in pngs.iter().zip(&class).enumerate() {
-        if *c == 0.0 {
+        if *c == neutral {
             images.push(
                 crate::image::decode(png)
                     .with_context(|| format!("{}: image {i}", path.display()))?,

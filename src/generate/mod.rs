@@ -83,6 +83,14 @@ pub struct GenConfig {
 }
 
 impl GenConfig {
+    /// The settle every sample (and the predictor's fit) uses.
+    pub fn settle_opts(&self) -> SettleOptions {
+        SettleOptions {
+            max_steps: self.settle_max_steps,
+            disp_tol_m: self.settle_disp_tol_m,
+        }
+    }
+
     /// The default facial dataset the experiments generate (`experiment paper`, `experiment
     /// sim2real`): default sampler, no anti-aliasing, no depth or skin, each sample settled from
     /// rest with the warm start, no randomisation.
@@ -376,10 +384,6 @@ pub fn run(
     // A predictor costs 200 settles to fit; it pays only when one model serves every shard. With
     // per-shard models (`--randomise stiffness|anchors`) each shard would fit its own for about as
     // many settles as its 100 samples save.
-    let settle_opts = SettleOptions {
-        max_steps: cfg.settle_max_steps,
-        disp_tol_m: cfg.settle_disp_tol_m,
-    };
     let predictor = if cfg.warm_start
         && cfg.from_rest
         && cfg.sampler.strategy != Strategy::Trajectory
@@ -389,7 +393,7 @@ pub fn run(
             &models[0],
             &opts.cache_dir,
             &vary,
-            &settle_opts,
+            &cfg.settle_opts(),
             opts.workers.max(1),
         )?)
     } else {
@@ -576,10 +580,7 @@ impl Worker<'_> {
     }
 
     fn settle_opts(&self) -> SettleOptions {
-        SettleOptions {
-            max_steps: self.cfg.settle_max_steps,
-            disp_tol_m: self.cfg.settle_disp_tol_m,
-        }
+        self.cfg.settle_opts()
     }
 
     /// Resets the twin to the settled neutral face (the start of every shard, and the recovery

@@ -376,7 +376,7 @@ impl EdmReader {
     /// (`human_neutral.json`, written by `facetwin edm calibrate`) when it has one.
     pub fn load(dir: &Path) -> Result<Self> {
         let mut r = Self::load_uncalibrated(dir)?;
-        if let Some(n) = crate::edm_calibrate::load(dir, r.saved.edm.expr_dims)? {
+        if let Some(n) = crate::human_neutral::load(dir, r.saved.edm.expr_dims)? {
             r.neutral_expression = n.expression;
         }
         Ok(r)

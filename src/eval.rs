@@ -10,40 +10,13 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use facetwin_models::metrics::{class_cv, mse_mae, paper_cv, tsne};
 use facetwin_models::{FitOptions, Fitter, embedded};
-use facetwin_recordings::export::read_safetensors_header;
 use rand::Rng;
 
 use crate::faces::PROTOTYPES;
 use crate::generate::sampler::{normal, sample_rng};
-
-pub(crate) fn tensor_f32(
-    bytes: &[u8],
-    header: &serde_json::Value,
-    start: u64,
-    name: &str,
-) -> Result<(Vec<usize>, Vec<f64>)> {
-    let raw = crate::edm_cmd::tensor_bytes(bytes, header, start, name)?;
-    let t = &header[name];
-    let shape: Vec<usize> = t["shape"]
-        .as_array()
-        .context("shape")?
-        .iter()
-        .filter_map(|x| x.as_u64())
-        .map(|x| x as usize)
-        .collect();
-    let v = match t["dtype"].as_str() {
-        Some("F32") => raw
-            .chunks_exact(4)
-            .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
-            .collect(),
-        Some("U8") => raw.iter().map(|&x| f64::from(x)).collect(),
-        other => bail!("tensor `{name}`: dtype {other:?} not expected"),
-    };
-    Ok((shape, v))
-}
 
 pub(crate) fn landmark_representation(px: &[f64]) -> Vec<f64> {
     let p: Vec<[f64; 2]> = px.chunks_exact(2).take(68).map(|c| [c[0], c[1]]).collect();
@@ -64,22 +37,13 @@ pub(crate) fn landmark_representation(px: &[f64]) -> Vec<f64> {
 }
 
 pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()> {
-    let path = dir.join("faces.safetensors");
-    let (header, start) = read_safetensors_header(&path)?;
-    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let (lshape, lm) = tensor_f32(&bytes, &header, start, "landmarks_px")?;
-    let (_, vis) = tensor_f32(&bytes, &header, start, "landmarks_visible")?;
-    let (_, class) = tensor_f32(&bytes, &header, start, "class")?;
-    let (eshape, e_true) = tensor_f32(&bytes, &header, start, "expression")?;
-    let (sshape, m_true) = tensor_f32(&bytes, &header, start, "shape")?;
+    let set = crate::prototype_set::PrototypeSet::open(dir)?;
+    let (lshape, lm) = set.tensor("landmarks_px")?;
+    let (_, vis) = set.tensor("landmarks_visible")?;
+    let (eshape, e_true) = set.tensor("expression")?;
+    let (sshape, m_true) = set.tensor("shape")?;
     let n = lshape[0];
-    let class: Vec<usize> = class.iter().map(|&c| c as usize).collect();
-    if class.iter().any(|&c| c >= PROTOTYPES.len()) {
-        bail!(
-            "{}: not a prototype set (classes missing); make one with `facetwin faces generate --prototypes 50`",
-            path.display()
-        );
-    }
+    let class = set.class.clone();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let model = embedded();
     let fitter = Fitter::new(&model);

@@ -25,7 +25,6 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use facetwin_models::etm;
 use facetwin_models::metrics::{class_means, class_rows, class_sums};
-use facetwin_recordings::export::read_safetensors_header;
 use facetwin_sim::{FaceSim, RgbImage, SettleOptions};
 
 use crate::faces::PROTOTYPES;
@@ -217,35 +216,17 @@ pub fn run(
     twin: &mut FaceSim,
     out: &Path,
 ) -> Result<()> {
-    let path = faces_dir.join("faces.safetensors");
-    let (header, start) = read_safetensors_header(&path)?;
-    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let (_, class) = crate::eval::tensor_f32(&bytes, &header, start, "class")?;
-    let class: Vec<usize> = class.iter().map(|c| *c as usize).collect();
-    if class.is_empty() || class.iter().any(|c| *c >= PROTOTYPES.len()) {
-        bail!(
-            "{}: not a prototype set; make one with `facetwin faces generate --prototypes 20`",
-            path.display()
-        );
-    }
-    let (eshape, e_true) = crate::eval::tensor_f32(&bytes, &header, start, "expression")?;
-    let (_, lm) = crate::eval::tensor_f32(&bytes, &header, start, "landmarks_px")?;
+    let set = crate::prototype_set::PrototypeSet::open(faces_dir)?;
+    let class = set.class.clone();
+    let (eshape, e_true) = set.tensor("expression")?;
+    let (_, lm) = set.tensor("landmarks_px")?;
     let e_dim = eshape.get(1).copied().unwrap_or(0);
     let e_truth: Vec<Vec<f64>> = e_true
         .chunks_exact(e_dim.max(1))
         .map(<[f64]>::to_vec)
         .collect();
-    let pngs = crate::edm_cmd::face_pngs(&bytes, &header, start)?;
     let n = class.len();
-    if pngs.len() != n {
-        bail!("{}: {} images for {n} faces", path.display(), pngs.len());
-    }
-    let mut human = Vec::with_capacity(n);
-    for (i, png) in pngs.iter().enumerate() {
-        human.push(
-            crate::image::decode(png).with_context(|| format!("{}: image {i}", path.display()))?,
-        );
-    }
+    let human = set.images()?;
     // The twin is rendered like the human faces (their size, no anti-aliasing): one image domain.
     let size = human.first().map_or(128, |i| i.width);
     let human_reader = crate::edm_cmd::EdmReader::load(edm_dir)?;

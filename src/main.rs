@@ -11,12 +11,14 @@ mod experiment;
 mod faces;
 mod fit_cmd;
 mod generate;
+mod human_neutral;
 mod identify;
 mod image;
 mod imitate;
 mod import;
 mod paper;
 mod plot;
+mod prototype_set;
 mod pts_landmarks;
 mod rasteriser;
 mod table3;
@@ -1028,7 +1030,7 @@ fn run() -> Result<()> {
             let norm = n.expression.iter().map(|x| x * x).sum::<f64>().sqrt();
             println!(
                 "{}: the EDM reads {} neutral faces of {} as e with norm {norm:.3} (largest standard error {:.3}); human faces are now read relative to it",
-                model.join(edm_calibrate::FILE).display(),
+                model.join(human_neutral::FILE).display(),
                 n.neutral_faces,
                 faces.display(),
                 n.standard_error.iter().copied().fold(0.0, f64::max)

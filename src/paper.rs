@@ -300,9 +300,9 @@ fn write_default_models(
     }
     copy(&edm.join("edm.safetensors"), &d_edm.join("edm.safetensors"))?;
     copy(&edm.join("config.json"), &d_edm.join("config.json"))?;
-    let neutral = edm.join(crate::edm_calibrate::FILE);
+    let neutral = edm.join(crate::human_neutral::FILE);
     if neutral.exists() {
-        copy(&neutral, &d_edm.join(crate::edm_calibrate::FILE))?;
+        copy(&neutral, &d_edm.join(crate::human_neutral::FILE))?;
     }
     copy(
         &inv.join("model.safetensors"),

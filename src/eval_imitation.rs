@@ -176,6 +176,24 @@ fn score(
     })
 }
 
+/// Mean squared distance between paired rows.
+fn mean_sq(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| sq(x, y)).sum::<f64>() / a.len().max(1) as f64
+}
+
+/// Accuracy of labelling each row by its nearest centroid.
+fn nearest_centroid_accuracy(e: &[Vec<f64>], centroid: &[Vec<f64>], class: &[usize]) -> f64 {
+    let correct = e
+        .iter()
+        .zip(class)
+        .filter(|(x, c)| {
+            (0..centroid.len()).min_by(|a, b| sq(x, &centroid[*a]).total_cmp(&sq(x, &centroid[*b])))
+                == Some(**c)
+        })
+        .count();
+    correct as f64 / e.len().max(1) as f64
+}
+
 /// Robot samples of a dataset as (landmark representation, facial command), for the NN baseline.
 fn robot_landmarks(dataset: &Path) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
     let ds = facetwin_recordings::Dataset::open(dataset)?;
@@ -246,6 +264,16 @@ pub fn run(
     let ours: Vec<Vec<f64>> = etm::predict(&etm_model, &q, true)
         .into_iter()
         .map(|a| a.into_iter().map(f64::from).collect())
+        .collect();
+    // What the ETM expects the twin to show for its commands: the frozen ETM-INV's prediction.
+    let inv = crate::imitate::load_etm_inv(etm_dir)?;
+    let ours_f32: Vec<Vec<f32>> = ours
+        .iter()
+        .map(|a| a.iter().map(|x| x.clamp(0.0, 1.0) as f32).collect())
+        .collect();
+    let e_expected: Vec<Vec<f64>> = etm::predict(&inv, &ours_f32, false)
+        .into_iter()
+        .map(|e| e.into_iter().map(f64::from).collect())
         .collect();
     let mut methods: Vec<(String, Vec<Vec<f64>>)> = vec![("EDM → ETM (ours)".into(), ours)];
     if let Some(ds) = dataset {
@@ -346,6 +374,16 @@ pub fn run(
             .collect::<Vec<_>>()
             .join(", ")
     ));
+    let (centroid, _) = class_means(&e_human, &class, PROTOTYPES.len());
+    let expected_accuracy = nearest_centroid_accuracy(&e_expected, &centroid, &class);
+    let expected_mse_vs_human = mean_sq(&e_expected, &e_human);
+    let inv_mse_on_imitations = reports
+        .first()
+        .map_or(f64::NAN, |r| mean_sq(&e_expected, &r.e_twin));
+    md.push_str(&format!(
+        "\n**What the ETM expected.** The frozen ETM-INV's prediction for our commands: e MSE {expected_mse_vs_human:.4} against the human's reading and {:.1} % accuracy under the same classifier, if the twin showed what ETM-INV predicts; ETM-INV's own error on these commands (prediction against the EDM's reading of the twin): e MSE {inv_mse_on_imitations:.4}. An expected accuracy far above the measured one means ETM-INV is wrong where the imitations go; a low one means the ETM cannot reach the human centroids through ETM-INV either.\n",
+        100.0 * expected_accuracy
+    ));
     if let Some(r) = reports.first() {
         md.push_str(&format!(
             "\nConfusion matrix of ours (rows: the human's expression, columns: the label of the imitation):\n\n| | {} |\n|---|{}\n",
@@ -388,6 +426,11 @@ pub fn run(
             "human_true_aus_loo_accuracy": truth_loo,
             "human_landmarks_loo_accuracy": landmark_loo,
             "human_landmarks_spread_within_between": [landmark_within, landmark_between],
+            "ours_expected": {
+                "accuracy": expected_accuracy,
+                "expression_mse_vs_human_reading": expected_mse_vs_human,
+                "etm_inv_mse_on_imitations": inv_mse_on_imitations,
+            },
         }))?,
     )
     .context("cannot write imitation.json")?;
@@ -402,6 +445,7 @@ pub fn run(
                     "e_human": e_human[i],
                     "command": commands[i],
                     "e_twin": r.e_twin.get(i),
+                    "e_expected": e_expected.get(i),
                 })
             })
             .collect();

@@ -37,6 +37,26 @@ use serde::Serialize;
 
 /// The ETM folder's config and the robot morphology it is conditioned on.
 pub(crate) fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
+    let (v, inv) = etm_config_and_inv(dir)?;
+    let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
+    let m_robot = crate::etm_cmd::read_targets(&inv)?
+        .m_robot
+        .iter()
+        .map(|x| *x as f32)
+        .collect();
+    Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))
+}
+
+/// The frozen ETM-INV an ETM was trained through: what the ETM expects its commands to show.
+pub(crate) fn load_etm_inv(etm_dir: &Path) -> Result<etm::Mlp> {
+    let (v, inv) = etm_config_and_inv(etm_dir)?;
+    let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
+    etm::load(&inv, &cfg.inv_dims())
+        .with_context(|| format!("the ETM-INV of {}", etm_dir.display()))
+}
+
+/// An ETM folder's config and its ETM-INV folder.
+fn etm_config_and_inv(dir: &Path) -> Result<(serde_json::Value, PathBuf)> {
     let cfg_path = dir.join("config.json");
     let v: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(&cfg_path)
@@ -49,7 +69,6 @@ pub(crate) fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>
             v["kind"]
         );
     }
-    let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
     // A relative ETM-INV folder (the checked-in default models) is relative to the ETM's.
     let inv = PathBuf::from(
         v["inv"]
@@ -61,12 +80,7 @@ pub(crate) fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>
     } else {
         inv
     };
-    let m_robot = crate::etm_cmd::read_targets(&inv)?
-        .m_robot
-        .iter()
-        .map(|x| *x as f32)
-        .collect();
-    Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))
+    Ok((v, inv))
 }
 
 /// The ETM must have been trained on `e` as this EDM reads it (`train etm-inv --target edm --edm

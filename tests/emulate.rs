@@ -101,7 +101,12 @@ fn calibrate_over_the_serial_bus_against_the_mujoco_twin_in_real_time() {
         .clone();
     assert_eq!(brow["max_source"], "feedback");
     assert!(
-        (brow["max_si"].as_f64().unwrap() - 0.006).abs() < 1e-4,
+        (brow["max_si"].as_f64().unwrap()
+            - facetwin_mjcf::actuators::actuator_by_name("brow_inner_raise_l")
+                .unwrap()
+                .max_si)
+            .abs()
+            < 1e-4,
         "{brow}"
     );
 }

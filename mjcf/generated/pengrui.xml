@@ -538,12 +538,12 @@
     </fixed>
   </tendon>
   <actuator>
-    <position name="brow_inner_raise_l" joint="brow_inner_raise_l" kp="20000" ctrlrange="0 0.006"/>
-    <position name="brow_inner_raise_r" joint="brow_inner_raise_r" kp="20000" ctrlrange="0 0.006"/>
-    <position name="brow_outer_raise_l" joint="brow_outer_raise_l" kp="20000" ctrlrange="0 0.006"/>
-    <position name="brow_outer_raise_r" joint="brow_outer_raise_r" kp="20000" ctrlrange="0 0.006"/>
-    <position name="brow_lower_l" joint="brow_lower_l" kp="20000" ctrlrange="0 0.006"/>
-    <position name="brow_lower_r" joint="brow_lower_r" kp="20000" ctrlrange="0 0.006"/>
+    <position name="brow_inner_raise_l" joint="brow_inner_raise_l" kp="20000" ctrlrange="0 0.012"/>
+    <position name="brow_inner_raise_r" joint="brow_inner_raise_r" kp="20000" ctrlrange="0 0.012"/>
+    <position name="brow_outer_raise_l" joint="brow_outer_raise_l" kp="20000" ctrlrange="0 0.012"/>
+    <position name="brow_outer_raise_r" joint="brow_outer_raise_r" kp="20000" ctrlrange="0 0.012"/>
+    <position name="brow_lower_l" joint="brow_lower_l" kp="20000" ctrlrange="0 0.012"/>
+    <position name="brow_lower_r" joint="brow_lower_r" kp="20000" ctrlrange="0 0.012"/>
     <position name="nasolabial_l" joint="nasolabial_l" kp="20000" ctrlrange="0 0.005"/>
     <position name="nasolabial_r" joint="nasolabial_r" kp="20000" ctrlrange="0 0.005"/>
     <position name="cheek_raise_l" joint="cheek_raise_l" kp="20000" ctrlrange="0 0.008"/>

@@ -182,12 +182,12 @@ use Side::*;
 
 /// The 32 actuators, index = position in the table.
 pub static ACTUATORS: [ActuatorSpec; ACTUATOR_COUNT] = [
-    lin(0, "brow_inner_raise_l", Brows, Left, 0.006),
-    lin(1, "brow_inner_raise_r", Brows, Right, 0.006),
-    lin(2, "brow_outer_raise_l", Brows, Left, 0.006),
-    lin(3, "brow_outer_raise_r", Brows, Right, 0.006),
-    lin(4, "brow_lower_l", Brows, Left, 0.006),
-    lin(5, "brow_lower_r", Brows, Right, 0.006),
+    lin(0, "brow_inner_raise_l", Brows, Left, 0.012),
+    lin(1, "brow_inner_raise_r", Brows, Right, 0.012),
+    lin(2, "brow_outer_raise_l", Brows, Left, 0.012),
+    lin(3, "brow_outer_raise_r", Brows, Right, 0.012),
+    lin(4, "brow_lower_l", Brows, Left, 0.012),
+    lin(5, "brow_lower_r", Brows, Right, 0.012),
     lin(6, "nasolabial_l", Nasolabial, Left, 0.005),
     lin(7, "nasolabial_r", Nasolabial, Right, 0.005),
     lin(8, "cheek_raise_l", Cheeks, Left, 0.008),

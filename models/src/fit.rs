@@ -7,6 +7,9 @@
 //! by both eyes), `s`, `t_u`, `t_v`. Priors: `λ_m‖m‖² + λ_e‖e‖² + λ_p‖jaw, eyes‖²` (the bases
 //! are scaled so one unit is one standard deviation of a shape component or a full AU), which
 //! keep the problem identifiable where the landmarks are not (e.g. shape along the view axis).
+//! AU intensities are bounded to FACS's `[0, 1]` by default (`FitOptions::expression_bounds`,
+//! projected Levenberg-Marquardt): unbounded, a face the head model cannot make exactly (the
+//! twin's) is explained by AUs pulling backwards or at several times a full human movement.
 //!
 //! Jacobian: analytic for shape and expression (landmarks are linear in them through the skinning
 //! of the current pose), numeric (central differences) for the 8 pose angles. Only the 70
@@ -35,6 +38,18 @@ pub struct FitOptions {
     /// Hold the shape at these values (e.g. the robot's own morphology `m_robot`) and fit only
     /// expression, pose and camera.
     pub fixed_shape: Option<Vec<f64>>,
+    /// Bounds on every AU intensity, `[lower, upper]` (`None`: unbounded). FACS intensities run
+    /// from absent (0) to maximal (1, the head model's calibrated full movement): a fit outside
+    /// them explains a face by muscles pulling backwards or several times harder than a human
+    /// can, which is how an unbounded fit reads a face that is not a head-model face (the twin's
+    /// open mouth read as AU15 at 3.3 and AU20 at -2.8).
+    #[serde(default = "default_expression_bounds")]
+    pub expression_bounds: Option<[f64; 2]>,
+}
+
+/// FACS intensities: absent (0) to maximal (1).
+pub fn default_expression_bounds() -> Option<[f64; 2]> {
+    Some([0.0, 1.0])
 }
 
 impl Default for FitOptions {
@@ -47,6 +62,7 @@ impl Default for FitOptions {
             max_iterations: 60,
             tolerance: 1e-12,
             fixed_shape: None,
+            expression_bounds: default_expression_bounds(),
         }
     }
 }
@@ -294,17 +310,43 @@ impl<'a> Fitter<'a> {
             let jt = j.transpose();
             let jtj = &jt * &j;
             let g = &jt * &r;
+            // Bounded AUs (projected Levenberg-Marquardt): an AU at a bound whose gradient
+            // points outwards is held this iteration; every step is projected onto the box.
+            let held: Vec<bool> = (0..np)
+                .map(|d| match opts.expression_bounds {
+                    Some([lo, hi]) if (s..s + e).contains(&d) => {
+                        (theta[d] <= lo && g[d] > 0.0) || (theta[d] >= hi && g[d] < 0.0)
+                    }
+                    _ => false,
+                })
+                .collect();
             let mut improved = false;
             for _ in 0..10 {
                 let mut a = jtj.clone();
+                let mut rhs = -&g;
                 for d in 0..np {
-                    a[(d, d)] += mu * (jtj[(d, d)].max(1e-9));
+                    if held[d] {
+                        for k in 0..np {
+                            a[(d, k)] = 0.0;
+                            a[(k, d)] = 0.0;
+                        }
+                        a[(d, d)] = 1.0;
+                        rhs[d] = 0.0;
+                    } else {
+                        a[(d, d)] += mu * (jtj[(d, d)].max(1e-9));
+                    }
                 }
-                let Some(step) = a.cholesky().map(|ch| ch.solve(&(-&g))) else {
+                let Some(step) = a.cholesky().map(|ch| ch.solve(&rhs)) else {
                     mu *= 10.0;
                     continue;
                 };
-                let cand: Vec<f64> = theta.iter().zip(step.iter()).map(|(t, d)| t + d).collect();
+                let mut cand: Vec<f64> =
+                    theta.iter().zip(step.iter()).map(|(t, d)| t + d).collect();
+                if let Some([lo, hi]) = opts.expression_bounds {
+                    for x in &mut cand[s..s + e] {
+                        *x = x.clamp(lo, hi);
+                    }
+                }
                 let (rc, cc) = cost_of(&cand);
                 if cc < cost {
                     let rel = (cost - cc) / cost.max(1e-300);

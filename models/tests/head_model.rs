@@ -181,6 +181,72 @@ fn fit_reproduces_noise_free_landmarks_exactly() {
     }
 }
 
+/// Guards the FACS box of the fit: a face pulled beyond what AUs in `[0, 1]` can make (here lip
+/// corners stretched to -1.5 of a full AU20 and a smile at 2) must be read inside the box, as the
+/// nearest face a human can make, while the unbounded fit still finds the out-of-box parameters
+/// (so the bound, not a weak fit, is what keeps them in).
+#[test]
+fn bounded_fit_keeps_action_units_between_absent_and_maximal() {
+    let m = embedded();
+    let fitter = Fitter::new(&m);
+    let mut truth = m.zero_params();
+    truth.expression[au_index("AU20").unwrap()] = -1.5;
+    truth.expression[au_index("AU12").unwrap()] = 2.0;
+    truth.expression[au_index("AU1").unwrap()] = 0.6;
+    let (l3, _) = m.landmarks_3d(&truth).unwrap();
+    let px: Vec<[f64; 2]> = l3
+        .iter()
+        .map(|p| project(*p, 1800.0, [112.0, 118.0]))
+        .collect();
+    let vis = vec![true; 70];
+    let opts = FitOptions {
+        lambda_shape: 1e-8,
+        lambda_expression: 1e-8,
+        lambda_pose: 1e-8,
+        ..FitOptions::default()
+    };
+    let bounded = fitter.fit(&px, &vis, Some(&l3), &opts).unwrap();
+    for (k, x) in bounded.params.expression.iter().enumerate() {
+        assert!(
+            (0.0..=1.0).contains(x),
+            "{} = {x} outside [0, 1]",
+            m.expr_names[k]
+        );
+    }
+    // In-box AUs are still read: AU1 at 0.6 and the smile at its maximum.
+    let au = |r: &facetwin_models::fit::FitResult, name: &str| {
+        r.params.expression[au_index(name).unwrap()]
+    };
+    assert!(
+        (au(&bounded, "AU1") - 0.6).abs() < 0.25,
+        "AU1 {}",
+        au(&bounded, "AU1")
+    );
+    assert!(au(&bounded, "AU12") > 0.9, "AU12 {}", au(&bounded, "AU12"));
+    let free = fitter
+        .fit(
+            &px,
+            &vis,
+            Some(&l3),
+            &FitOptions {
+                expression_bounds: None,
+                ..opts
+            },
+        )
+        .unwrap();
+    assert!(
+        (au(&free, "AU20") + 1.5).abs() < 0.05,
+        "unbounded AU20 {}",
+        au(&free, "AU20")
+    );
+    assert!(
+        free.rms_px < bounded.rms_px,
+        "{} vs {}",
+        free.rms_px,
+        bounded.rms_px
+    );
+}
+
 #[test]
 fn fit_ignores_hidden_landmarks_and_refuses_too_few() {
     let m = embedded();

@@ -423,3 +423,39 @@ fn manifest_dir() -> std::path::PathBuf {
         std::path::PathBuf::from,
     )
 }
+
+/// Guards the brows' travel against a human's: an adult raises the brows by about 10 mm at full
+/// AU1+AU2 (the head model's calibrated full AU, `facetwin_models::embedded::AU_PEAK_LANDMARK_MM`).
+/// A 6 mm linkage moved the twin's brow landmarks about a third of that, and a human-trained EDM
+/// then read the twin's brows as barely moving, so no imitation could show surprise, fear or anger.
+#[test]
+fn full_brow_commands_move_the_brows_about_as_far_as_a_human_does() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let neutral = neutral_command();
+    let rest = pose(&mut sim, &neutral);
+    let peak_mm = |names: &[&str], sim: &mut FaceSim| {
+        let mut a = neutral;
+        for n in names {
+            a[actuator_by_name(n).unwrap().index] = 1.0;
+        }
+        sim.reset();
+        pose(sim, &neutral);
+        let moved = pose(sim, &a);
+        (17..=26)
+            .map(|i| dist(moved[i], rest[i]) * 1e3)
+            .fold(0.0, f64::max)
+    };
+    let raise = peak_mm(
+        &[
+            "brow_inner_raise_l",
+            "brow_inner_raise_r",
+            "brow_outer_raise_l",
+            "brow_outer_raise_r",
+        ],
+        &mut sim,
+    );
+    let lower = peak_mm(&["brow_lower_l", "brow_lower_r"], &mut sim);
+    eprintln!("brow landmarks at full command: raise {raise:.1} mm, lower {lower:.1} mm");
+    assert!((5.0..=13.0).contains(&raise), "brow raise {raise:.1} mm");
+    assert!((4.0..=13.0).contains(&lower), "brow lower {lower:.1} mm");
+}

@@ -411,7 +411,8 @@ fn calibration_round_trip<B: FaceBus>(bus: &mut B, tag: &str) {
     );
     let b = &cal.actuators[idx("brow_inner_raise_l")];
     assert_eq!((b.min_steps, b.max_source), (0, LimitSource::Feedback));
-    assert!((b.max_si - 0.006).abs() < 3.0 * ACTUATORS[b.node_id as usize - 1].si_per_step());
+    let spec = &ACTUATORS[b.node_id as usize - 1];
+    assert!((b.max_si - spec.max_si).abs() < 3.0 * spec.si_per_step());
     // Untouched actuators keep the nominal calibration.
     assert_eq!(
         cal.actuators[idx("lip_press")],

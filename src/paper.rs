@@ -21,8 +21,9 @@
 //!    images (the paper's pipeline, one EDM for human and robot). Two ETMs: the paper's, on the
 //!    robot's pairs, and one that also learns `L_rec` on that EDM's readings of 2,000 human faces
 //!    of another seed (unpaired: no command). `eval imitation` on validation prototypes (10
-//!    morphologies of yet another seed) chooses between them by accuracy (`choice.json`); the
-//!    chosen one serves Table III, the imitation and the default models;
+//!    morphologies of yet another seed) chooses between them, and among their swept λ, by
+//!    accuracy (`choice.json`); the chosen one serves Table III, the imitation and the default
+//!    models;
 //! 5. `imitate/`: the twin imitating the seven prototype expressions of one unseen human face;
 //!    `eval_imitation/`: the same on every prototype face, measured (`eval imitation`).
 //!
@@ -142,7 +143,7 @@ impl PaperConfig {
 /// expression error, and the one with the highest accuracy (ties: the lower error against the
 /// human's reading; then the first).
 fn choose_etm(
-    candidates: &[(&str, &PathBuf)],
+    candidates: &[(String, PathBuf)],
     protos_val: &Path,
     edm: &Path,
     dir: &Path,
@@ -584,7 +585,18 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             )?,
         );
         let choice = out.join("etm_choice");
-        let candidates = [("paired", &etm_paired), ("humans", &etm_human)];
+        // Both pipelines at every swept λ: the λ, too, is chosen by the imitation accuracy on
+        // the validation prototypes (the sweep's own criterion, the robot's validation command
+        // MSE, does not measure imitation).
+        let candidates: Vec<(String, PathBuf)> = [("paired", &etm_paired), ("humans", &etm_human)]
+            .into_iter()
+            .flat_map(|(name, dir)| {
+                cfg.lambdas.iter().map(move |l| {
+                    let sub = crate::etm_cmd::lambda_dir(*l);
+                    (format!("{name}/{sub}"), dir.join(sub))
+                })
+            })
+            .collect();
         timed(
             "etm_choice",
             stage(&choice, "ETM chosen on validation prototypes", |dir| {
@@ -592,11 +604,11 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             })?,
         );
         let chosen = read_choice(&choice)?;
-        if chosen == "humans" {
-            etm_human
-        } else {
-            etm_paired.clone()
-        }
+        candidates
+            .iter()
+            .find(|(name, _)| *name == chosen)
+            .map(|(_, dir)| dir.clone())
+            .with_context(|| format!("etm_choice chose `{chosen}`, which is not a candidate"))?
     } else {
         etm_paired.clone()
     };

@@ -133,12 +133,23 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
     let choice: serde_json::Value =
         serde_json::from_str(&read(&docs.join("etm_choice.json"))).unwrap();
     let chosen = choice["chosen"].as_str().unwrap();
-    assert!(chosen == "paired" || chosen == "humans", "{choice}");
-    assert_eq!(
-        choice["validation"].as_array().unwrap().len(),
-        2,
+    assert!(
+        chosen.starts_with("paired/lambda-") || chosen.starts_with("humans/lambda-"),
         "{choice}"
     );
+    // Both pipelines at each of the tiny configuration's two λ, and the chosen one scores best.
+    let validation = choice["validation"].as_array().unwrap();
+    assert_eq!(validation.len(), 4, "{choice}");
+    let best = validation
+        .iter()
+        .map(|v| v["accuracy"].as_f64().unwrap())
+        .fold(f64::MIN, f64::max);
+    let chosen_acc = validation
+        .iter()
+        .find(|v| v["etm"] == chosen)
+        .and_then(|v| v["accuracy"].as_f64())
+        .unwrap();
+    assert_eq!(chosen_acc, best, "{choice}");
     let run: serde_json::Value = serde_json::from_str(&read(&a.join("run.json"))).unwrap();
     assert_eq!(run["config"]["seed"], 0);
     // The commit of this checkout (when the tests run in one, as in CI), not a placeholder.

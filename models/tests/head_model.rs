@@ -103,6 +103,19 @@ fn bad_parameters_are_clear_errors() {
     assert!(m.vertices(&p).is_err());
 }
 
+/// A face's 3D landmarks and their projection by the test camera (1800 px/m, centre 112, 118).
+fn camera_landmarks(
+    m: &facetwin_models::HeadModel,
+    p: &HeadParams,
+) -> (Vec<[f64; 3]>, Vec<[f64; 2]>) {
+    let (l3, _) = m.landmarks_3d(p).unwrap();
+    let px = l3
+        .iter()
+        .map(|q| project(*q, 1800.0, [112.0, 118.0]))
+        .collect();
+    (l3, px)
+}
+
 fn random_params(rng: &mut ChaCha8Rng, m: &facetwin_models::HeadModel) -> HeadParams {
     let mut p = m.zero_params();
     for x in p.shape.iter_mut() {
@@ -137,11 +150,7 @@ fn fit_reproduces_noise_free_landmarks_exactly() {
     };
     for trial in 0..5 {
         let truth = random_params(&mut rng, &m);
-        let (l3, _) = m.landmarks_3d(&truth).unwrap();
-        let px: Vec<[f64; 2]> = l3
-            .iter()
-            .map(|p| project(*p, 1800.0, [112.0, 118.0]))
-            .collect();
+        let (l3, px) = camera_landmarks(&m, &truth);
         let vis = vec![true; 70];
         let r = fitter.fit(&px, &vis, None, &opts).unwrap();
         assert!(
@@ -193,11 +202,7 @@ fn bounded_fit_keeps_action_units_between_absent_and_maximal() {
     truth.expression[au_index("AU20").unwrap()] = -1.5;
     truth.expression[au_index("AU12").unwrap()] = 2.0;
     truth.expression[au_index("AU1").unwrap()] = 0.6;
-    let (l3, _) = m.landmarks_3d(&truth).unwrap();
-    let px: Vec<[f64; 2]> = l3
-        .iter()
-        .map(|p| project(*p, 1800.0, [112.0, 118.0]))
-        .collect();
+    let (l3, px) = camera_landmarks(&m, &truth);
     let vis = vec![true; 70];
     let opts = FitOptions {
         lambda_shape: 1e-8,

@@ -10,7 +10,8 @@
 //!
 //! The quasi-static response is close to linear in the command: the predictor is a least-squares
 //! fit of every DOF position on the varied commands, their squares and their products with the jaw
-//! (the one large rotation), fitted on settles from the neutral face at a tolerance ten times
+//! (the one large rotation) and the products of the brow actuators (their pads pull the same
+//! forehead skin, which buckles under hard pulls), fitted on settles from the neutral face at a tolerance ten times
 //! tighter than the one it serves. Measured on the default face (`cargo run --release -p
 //! facetwin-sim --example bench_settle -- mjcf/generated/pengrui.xml 150`): 9.0 steps on average
 //! from the neutral face, 8.2 from the previous pose, 4.8 from the prediction.
@@ -54,15 +55,33 @@ fn settle_each(
     Ok(out)
 }
 
-const MAGIC: &[u8; 8] = b"FTEQPR01";
+const MAGIC: &[u8; 8] = b"FTEQPR02";
 
 /// Predicts the settled DOF positions of a command (see the module docs).
+/// Every pair of brow actuators among `varied`, as indices into it.
+fn brow_pairs(varied: &[usize]) -> Vec<(usize, usize)> {
+    let brow: Vec<usize> = (0..varied.len())
+        .filter(|&k| {
+            facetwin_mjcf::ACTUATORS
+                .get(varied[k])
+                .is_some_and(|a| a.region == facetwin_mjcf::actuators::Region::Brows)
+        })
+        .collect();
+    brow.iter()
+        .enumerate()
+        .flat_map(|(i, &k)| brow[i + 1..].iter().map(move |&l| (k, l)))
+        .collect()
+}
+
 #[derive(Clone, Debug)]
 pub struct EquilibriumPredictor {
     /// Actuators whose commands the prediction depends on (the others stay at neutral).
     varied: Vec<usize>,
     /// Index into `varied` of the jaw, whose products with the others are features.
     jaw: Option<usize>,
+    /// Pairs of indices into `varied` of brow actuators, whose products are features: brow pads
+    /// pull the same forehead skin, which buckles when they pull hard, so their effects do not add.
+    brow_pairs: Vec<(usize, usize)>,
     /// `features × dofs`, row-major.
     weights: Vec<f64>,
     nq: usize,
@@ -138,6 +157,7 @@ impl EquilibriumPredictor {
         EquilibriumPredictor {
             varied: varied.to_vec(),
             jaw,
+            brow_pairs: brow_pairs(varied),
             weights: Vec::new(),
             nq: 0,
         }
@@ -206,7 +226,7 @@ impl EquilibriumPredictor {
 
     fn feature_count(&self) -> usize {
         let n = self.varied.len();
-        2 * n + 1 + if self.jaw.is_some() { n - 1 } else { 0 }
+        2 * n + 1 + if self.jaw.is_some() { n - 1 } else { 0 } + self.brow_pairs.len()
     }
 
     fn features(&self, a: &[f64; ACTUATOR_COUNT]) -> Vec<f64> {
@@ -223,6 +243,7 @@ impl EquilibriumPredictor {
                     .map(|(_, v)| v * x[j]),
             );
         }
+        f.extend(self.brow_pairs.iter().map(|&(k, l)| x[k] * x[l]));
         f
     }
 
@@ -275,6 +296,7 @@ impl EquilibriumPredictor {
         let jaw = actuator_by_name("jaw_open")
             .and_then(|spec| varied.iter().position(|&i| i == spec.index));
         let mut p = EquilibriumPredictor {
+            brow_pairs: brow_pairs(&varied),
             varied,
             jaw,
             weights: Vec::new(),

@@ -71,7 +71,7 @@ fn warm_start_declines_commands_it_was_not_fitted_on() {
     let mut sim = FaceSim::load(&model_path()).unwrap();
     let brows = [0usize, 1, 2, 3];
     let predictor =
-        EquilibriumPredictor::fit(&mut sim, &brows, 12, 1, &SettleOptions::default()).unwrap();
+        EquilibriumPredictor::fit(&mut sim, &brows, 16, 1, &SettleOptions::default()).unwrap();
     let mut a = neutral_command();
     a[10] = 0.5; // lip_corner_pull_l: not among the fitted actuators
     sim.set_command(&a).unwrap();
@@ -85,7 +85,7 @@ fn deferred_forward_settles_to_the_same_bits() {
     let mut sim = FaceSim::load(&model_path()).unwrap();
     let opts = SettleOptions::default();
     let facial: Vec<usize> = (0..FACIAL_COUNT).collect();
-    let predictor = EquilibriumPredictor::fit(&mut sim, &facial, 80, 2, &opts).unwrap();
+    let predictor = EquilibriumPredictor::fit(&mut sim, &facial, 90, 2, &opts).unwrap();
     sim.settle(&opts).unwrap();
     let neutral = sim.save_state();
     sim.restore_state(&neutral).unwrap();
@@ -133,13 +133,13 @@ fn fit_shared_among_threads_is_the_single_thread_fit() {
     let brows = [0usize, 1, 2, 3];
     let opts = SettleOptions::default();
     let mut sim = FaceSim::load(&model_path()).unwrap();
-    let one = EquilibriumPredictor::fit(&mut sim, &brows, 13, 4, &opts).unwrap();
-    let three = EquilibriumPredictor::fit_parallel(&model_path(), 3, &brows, 13, 4, &opts).unwrap();
+    let one = EquilibriumPredictor::fit(&mut sim, &brows, 17, 4, &opts).unwrap();
+    let three = EquilibriumPredictor::fit_parallel(&model_path(), 3, &brows, 17, 4, &opts).unwrap();
     assert!(
         one.to_bytes() == three.to_bytes(),
         "thread count changed the fit"
     );
     let other_seed =
-        EquilibriumPredictor::fit_parallel(&model_path(), 2, &brows, 13, 5, &opts).unwrap();
+        EquilibriumPredictor::fit_parallel(&model_path(), 2, &brows, 17, 5, &opts).unwrap();
     assert!(one.to_bytes() != other_seed.to_bytes());
 }

@@ -145,29 +145,15 @@ fn score(
     let (centroid, _) = class_means(e_human, class, k);
     let mut confusion = vec![vec![0usize; k]; k];
     for (e, &c) in e_twin.iter().zip(class) {
-        let guess = (0..k)
-            .min_by(|a, b| sq(e, &centroid[*a]).total_cmp(&sq(e, &centroid[*b])))
-            .unwrap_or(0);
-        confusion[c][guess] += 1;
+        confusion[c][nearest(e, &centroid)] += 1;
     }
-    let correct: usize = (0..k).map(|c| confusion[c][c]).sum();
-    let n = commands.len().max(1) as f64;
     let (within, between) = within_between_spread(commands, class, k);
     Ok(MethodReport {
         method: name.into(),
-        expression_mse_vs_human_reading: e_twin
-            .iter()
-            .zip(e_human)
-            .map(|(a, b)| sq(a, b))
-            .sum::<f64>()
-            / n,
-        au_mse_vs_truth: e_twin
-            .iter()
-            .zip(e_truth)
-            .map(|(a, b)| sq(&a[..b.len().min(a.len())], b))
-            .sum::<f64>()
-            / n,
-        accuracy: correct as f64 / n,
+        expression_mse_vs_human_reading: mean_sq(&e_twin, e_human),
+        // `sq` compares the common length: the AUs, since the truth has no jaw entry.
+        au_mse_vs_truth: mean_sq(&e_twin, e_truth),
+        accuracy: nearest_centroid_accuracy(&e_twin, &centroid, class),
         confusion,
         within_expression_command_spread: within,
         between_expression_command_spread: between,
@@ -181,15 +167,19 @@ fn mean_sq(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     a.iter().zip(b).map(|(x, y)| sq(x, y)).sum::<f64>() / a.len().max(1) as f64
 }
 
+/// The class whose centroid is nearest to `e` (the first on ties).
+fn nearest(e: &[f64], centroid: &[Vec<f64>]) -> usize {
+    (0..centroid.len())
+        .min_by(|a, b| sq(e, &centroid[*a]).total_cmp(&sq(e, &centroid[*b])))
+        .unwrap_or(0)
+}
+
 /// Accuracy of labelling each row by its nearest centroid.
 fn nearest_centroid_accuracy(e: &[Vec<f64>], centroid: &[Vec<f64>], class: &[usize]) -> f64 {
     let correct = e
         .iter()
         .zip(class)
-        .filter(|(x, c)| {
-            (0..centroid.len()).min_by(|a, b| sq(x, &centroid[*a]).total_cmp(&sq(x, &centroid[*b])))
-                == Some(**c)
-        })
+        .filter(|(x, c)| nearest(x, centroid) == **c)
         .count();
     correct as f64 / e.len().max(1) as f64
 }

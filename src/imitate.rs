@@ -37,8 +37,7 @@ use serde::Serialize;
 
 /// The ETM folder's config and the robot morphology it is conditioned on.
 pub(crate) fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
-    let (v, inv) = etm_config_and_inv(dir)?;
-    let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
+    let (cfg, inv) = etm_config_and_inv(dir)?;
     let m_robot = crate::etm_cmd::read_targets(&inv)?
         .m_robot
         .iter()
@@ -49,14 +48,13 @@ pub(crate) fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>
 
 /// The frozen ETM-INV an ETM was trained through: what the ETM expects its commands to show.
 pub(crate) fn load_etm_inv(etm_dir: &Path) -> Result<etm::Mlp> {
-    let (v, inv) = etm_config_and_inv(etm_dir)?;
-    let cfg: etm::EtmConfig = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
+    let (cfg, inv) = etm_config_and_inv(etm_dir)?;
     etm::load(&inv, &cfg.inv_dims())
         .with_context(|| format!("the ETM-INV of {}", etm_dir.display()))
 }
 
-/// An ETM folder's config and its ETM-INV folder.
-fn etm_config_and_inv(dir: &Path) -> Result<(serde_json::Value, PathBuf)> {
+/// An ETM folder's sizes and its ETM-INV folder.
+fn etm_config_and_inv(dir: &Path) -> Result<(etm::EtmConfig, PathBuf)> {
     let cfg_path = dir.join("config.json");
     let v: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(&cfg_path)
@@ -80,7 +78,8 @@ fn etm_config_and_inv(dir: &Path) -> Result<(serde_json::Value, PathBuf)> {
     } else {
         inv
     };
-    Ok((v, inv))
+    let cfg = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
+    Ok((cfg, inv))
 }
 
 /// The ETM must have been trained on `e` as this EDM reads it (`train etm-inv --target edm --edm

@@ -9,12 +9,13 @@
 //! within the criterion; `sim/tests/warm_start.rs` measures that against settling from neutral.
 //!
 //! The quasi-static response is close to linear in the command: the predictor is a least-squares
-//! fit of every DOF position on the varied commands, their squares and their products with the jaw
+//! fit of every DOF position on the varied commands, their squares, their products with the jaw
 //! (the one large rotation) and the products of the brow actuators (their pads pull the same
-//! forehead skin, which buckles under hard pulls), fitted on settles from the neutral face at a tolerance ten times
-//! tighter than the one it serves. Measured on the default face (`cargo run --release -p
-//! facetwin-sim --example bench_settle -- mjcf/generated/pengrui.xml 150`): 9.0 steps on average
-//! from the neutral face, 8.2 from the previous pose, 4.8 from the prediction.
+//! forehead skin, which buckles under hard pulls), fitted on settles from the neutral face at a
+//! tolerance ten times tighter than the one it serves. Measured on the default face (`cargo run
+//! --release -p facetwin-sim --example bench_settle -- mjcf/generated/pengrui.xml 150`, 12 mm
+//! brows): 16.7 steps on average from the neutral face, 15.7 from the previous pose, 9.7 from the
+//! prediction (10.5 without the brow products; with 6 mm brows it was 9.0, 8.2 and 4.8).
 //!
 //! It is a pure function of the model and the fitting seed, so a dataset made with it is as
 //! deterministic as one without. It is not a physical model: it never replaces the settle.
@@ -57,7 +58,6 @@ fn settle_each(
 
 const MAGIC: &[u8; 8] = b"FTEQPR02";
 
-/// Predicts the settled DOF positions of a command (see the module docs).
 /// Every pair of brow actuators among `varied`, as indices into it.
 fn brow_pairs(varied: &[usize]) -> Vec<(usize, usize)> {
     let brow: Vec<usize> = (0..varied.len())
@@ -73,6 +73,7 @@ fn brow_pairs(varied: &[usize]) -> Vec<(usize, usize)> {
         .collect()
 }
 
+/// Predicts the settled DOF positions of a command (see the module docs).
 #[derive(Clone, Debug)]
 pub struct EquilibriumPredictor {
     /// Actuators whose commands the prediction depends on (the others stay at neutral).

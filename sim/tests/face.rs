@@ -426,8 +426,9 @@ fn manifest_dir() -> std::path::PathBuf {
 
 /// Guards the brows' travel against a human's: an adult raises the brows by about 10 mm at full
 /// AU1+AU2 (the head model's calibrated full AU, `facetwin_models::embedded::AU_PEAK_LANDMARK_MM`).
-/// A 6 mm linkage moved the twin's brow landmarks about a third of that, and a human-trained EDM
-/// then read the twin's brows as barely moving, so no imitation could show surprise, fear or anger.
+/// A 6 mm linkage moved the twin's brow landmarks 4.2 mm, and a human-trained EDM then read the
+/// twin's brows as barely moving: 3 of 60 surprise, fear and anger test faces were imitated
+/// recognisably (`mjcf/README.md`).
 #[test]
 fn full_brow_commands_move_the_brows_about_as_far_as_a_human_does() {
     let mut sim = FaceSim::load(&model_path()).unwrap();

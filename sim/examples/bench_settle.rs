@@ -2,7 +2,9 @@
 //! actuators uniform in [0, 1], eyes and neck neutral), each settled four ways: from the pose
 //! before (a plain loop), from the settled neutral face, from the neutral face warm-started at the
 //! predicted equilibrium (`EquilibriumPredictor`; what `generate` does by default), and from the
-//! pose before warm-started at the prediction (what a sequential user of `FaceSim` would do).
+//! pose before warm-started at the prediction (what a sequential user of `FaceSim` would do);
+//! each with plain steps (`anderson_memory: 0`, what a plain MuJoCo loop does) and with the
+//! default Anderson-accelerated settle.
 //! `cargo run --release -p facetwin-sim --example bench_settle -- [MODEL.xml] [COMMANDS]`
 
 use std::path::PathBuf;
@@ -63,11 +65,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             a
         })
         .collect();
-    for (what, from_neutral, warm) in [
-        ("from the previous pose", false, false),
-        ("from the settled neutral face", true, false),
-        ("from the neutral face, warm-started", true, true),
-        ("from the previous pose, warm-started", false, true),
+    let plain = SettleOptions {
+        anderson_memory: 0,
+        ..opts
+    };
+    for (what, from_neutral, warm, opts) in [
+        ("from the previous pose, plain steps", false, false, plain),
+        (
+            "from the settled neutral face, plain steps",
+            true,
+            false,
+            plain,
+        ),
+        (
+            "from the neutral face, warm-started, plain steps",
+            true,
+            true,
+            plain,
+        ),
+        (
+            "from the previous pose, warm-started, plain steps",
+            false,
+            true,
+            plain,
+        ),
+        ("from the previous pose", false, false, opts),
+        ("from the settled neutral face", true, false, opts),
+        ("from the neutral face, warm-started", true, true, opts),
+        ("from the previous pose, warm-started", false, true, opts),
     ] {
         let mut f = Figures {
             ms: Vec::new(),

@@ -3,8 +3,8 @@
 //! projected, with visibility); it renders the robot camera's view offscreen (EGL).
 //!
 //! It owns the MuJoCo model and data and calls the helper modules one way: `camera` (the pinhole
-//! model), `appearance` (looks), `human` (human-face scenes), `visibility` (occlusion by the skin)
-//! and `image` (RGB images). None of them knows [`FaceSim`].
+//! model), `appearance` (looks), `human` (human-face scenes), `visibility` (occlusion by the skin),
+//! `anderson` (the settle's mixing) and `image` (RGB images). None of them knows [`FaceSim`].
 
 use std::path::Path;
 
@@ -15,6 +15,7 @@ use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
 
+use crate::anderson::AndersonMixer;
 use crate::appearance::{Appearance, NominalLook};
 use crate::camera::CameraModel;
 use crate::error::SimError;
@@ -44,6 +45,12 @@ pub struct SettleOptions {
     /// its equilibrium (measured: the same command settled from two histories differs by 0.095 mm
     /// p90 at the worst vertex).
     pub disp_tol_m: f64,
+    /// Differences kept by the Anderson acceleration of the settle (see `anderson.rs`); 0 steps
+    /// plainly. With acceleration each step starts at rest from a mixed pose, so the settle is
+    /// quasi-static from its first step (a moving pose is stopped); the settled pose meets the same
+    /// criterion. Default 3: measured on the default face (`bench_settle`), it takes 6.6 instead
+    /// of 9.7 steps from the warm-start prediction and 11.7 instead of 16.7 from neutral.
+    pub anderson_memory: usize,
 }
 
 impl Default for SettleOptions {
@@ -51,6 +58,7 @@ impl Default for SettleOptions {
         SettleOptions {
             max_steps: 400,
             disp_tol_m: 1e-5,
+            anderson_memory: 3,
         }
     }
 }
@@ -542,8 +550,12 @@ impl FaceSim {
     }
 
     /// Steps until converged (no DOF moves more than [`SettleOptions::disp_tol_m`] in a step) or
-    /// out of budget.
+    /// out of budget; Anderson-accelerated unless [`SettleOptions::anderson_memory`] is 0.
     pub fn settle(&mut self, opts: &SettleOptions) -> Result<SettleReport, SimError> {
+        // Mixing needs positions that add like vectors (no quaternions): nq = nv.
+        if opts.anderson_memory > 0 && self.data.qpos().len() == self.data.qvel().len() {
+            return self.settle_accelerated(opts);
+        }
         let mut prev = std::mem::take(&mut self.qpos_prev);
         prev.clear();
         prev.extend_from_slice(self.data.qpos());
@@ -575,6 +587,58 @@ impl FaceSim {
             }
         }
         self.qpos_prev = prev;
+        Ok(report)
+    }
+
+    /// [`FaceSim::settle`] as an Anderson-accelerated fixed-point iteration: each step starts at
+    /// rest from the mixed pose `x`; it has settled when that step moved no DOF more than the
+    /// tolerance (the state is then the one after that step). Where mixing stalls (see
+    /// `anderson.rs`) the rest of the budget is plain steps, with the plain criterion.
+    fn settle_accelerated(&mut self, opts: &SettleOptions) -> Result<SettleReport, SimError> {
+        let mut x = std::mem::take(&mut self.qpos_prev);
+        x.clear();
+        x.extend_from_slice(self.data.qpos());
+        let mut mixer = AndersonMixer::new(opts.anderson_memory);
+        let mut mixing = true;
+        let mut report = SettleReport {
+            settled: false,
+            steps: opts.max_steps,
+            max_speed: 0.0,
+            last_disp_m: f64::INFINITY,
+        };
+        for k in 1..=opts.max_steps {
+            if mixing {
+                if k > 1 {
+                    self.data.qpos_mut().copy_from_slice(&x);
+                }
+                self.data.qvel_mut().fill(0.0);
+            }
+            let v = match self.step() {
+                Ok(v) => v,
+                Err(e) => {
+                    self.qpos_prev = x;
+                    return Err(e);
+                }
+            };
+            let g = self.data.qpos();
+            let disp = g
+                .iter()
+                .zip(&x)
+                .fold(0.0f64, |m, (g, x)| m.max((g - x).abs()));
+            report.max_speed = v;
+            report.last_disp_m = disp;
+            if disp < opts.disp_tol_m {
+                report.settled = true;
+                report.steps = k;
+                break;
+            }
+            if mixing {
+                mixing = mixer.next(&mut x, g);
+            } else {
+                x.copy_from_slice(g);
+            }
+        }
+        self.qpos_prev = x;
         Ok(report)
     }
 

@@ -18,6 +18,13 @@
 //! moved more than [`SettleOptions::disp_tol_m`] over the last step (10 µm by default). The step
 //! budget bounds the work; a pose that does not settle within it is reported as such.
 //!
+//! A settle is a fixed-point iteration (the pose one step after resting at a pose), and by default
+//! it is Anderson-accelerated (module `anderson`, [`SettleOptions::anderson_memory`]): each step
+//! starts at rest from a pose mixed from the last few steps, which finds the slow modes (skin
+//! squeezed near a fold) in a few steps instead of creeping along them. The criterion is the same
+//! (one step from rest moves no DOF more than the tolerance), so the face is the same within it;
+//! 30 % fewer steps on the default face. `anderson_memory: 0` steps plainly.
+//!
 //! ## Looks and human faces
 //! [`FaceSim::set_appearance`] varies lights, skin tint, backdrop and the camera's pose and field of
 //! view relative to the model's nominal look (domain randomisation). [`FaceSim::load_human_scene`]
@@ -35,9 +42,10 @@
 //! `face_sim` ([`FaceSim`]: load, state, command, step, settle, skin, landmarks, render) uses the
 //! helper modules one way; none of them knows [`FaceSim`] or another helper except `error`:
 //! `camera` ([`CameraModel`]), `appearance` ([`Appearance`]), `human` (human-face scenes),
-//! `visibility` (occlusion by the skin), `image` ([`RgbImage`], [`encode_png`]), `error`
-//! ([`SimError`]).
+//! `visibility` (occlusion by the skin), `image` ([`RgbImage`], [`encode_png`]), `anderson` (the
+//! settle's fixed-point mixing; it sees vectors, not MuJoCo), `error` ([`SimError`]).
 
+mod anderson;
 mod appearance;
 mod camera;
 mod error;

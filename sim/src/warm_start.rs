@@ -14,8 +14,9 @@
 //! forehead skin, which buckles under hard pulls), fitted on settles from the neutral face at a
 //! tolerance ten times tighter than the one it serves. Measured on the default face (`cargo run
 //! --release -p facetwin-sim --example bench_settle -- mjcf/generated/pengrui.xml 150`, 12 mm
-//! brows): 16.7 steps on average from the neutral face, 15.7 from the previous pose, 9.7 from the
-//! prediction (10.5 without the brow products; with 6 mm brows it was 9.0, 8.2 and 4.8).
+//! brows), with plain steps: 16.7 steps on average from the neutral face, 15.7 from the previous
+//! pose, 9.7 from the prediction (10.5 without the brow products; with 6 mm brows it was 9.0, 8.2
+//! and 4.8); with the default Anderson-accelerated settle 11.3, 11.0 and 6.8.
 //!
 //! It is a pure function of the model and the fitting seed, so a dataset made with it is as
 //! deterministic as one without. It is not a physical model: it never replaces the settle.
@@ -40,6 +41,7 @@ fn settle_each(
     let tight = SettleOptions {
         max_steps: opts.max_steps.max(400),
         disp_tol_m: opts.disp_tol_m / 10.0,
+        ..*opts
     };
     sim.reset();
     sim.settle(&tight)?;

@@ -122,6 +122,59 @@ fn settled_face_does_not_depend_on_the_pose_before() {
 }
 
 #[test]
+fn accelerated_settle_lands_where_plain_stepping_does() {
+    // Anderson mixing only changes the path to equilibrium: the face it settles to must be the
+    // one plain stepping reaches, within what the tolerance allows (0.2 mm p90 at the worst
+    // vertex, the history criterion).
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    settle(&mut sim);
+    let neutral = sim.save_state();
+    let plain = SettleOptions {
+        anderson_memory: 0,
+        ..SettleOptions::default()
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut worst = Vec::new();
+    let (mut steps_plain, mut steps_mixed) = (0, 0);
+    for k in 0..30 {
+        let a = random_facial_command(&mut rng);
+        let mut faces = Vec::new();
+        for opts in [plain, SettleOptions::default()] {
+            sim.restore_state(&neutral).unwrap();
+            sim.set_command(&a).unwrap();
+            let r = sim.settle(&opts).unwrap();
+            assert!(r.settled, "command {k} did not converge: {r:?} ({opts:?})");
+            if opts.anderson_memory == 0 {
+                steps_plain += r.steps;
+            } else {
+                steps_mixed += r.steps;
+            }
+            faces.push(sim.skin_vertices());
+        }
+        worst.push(worst_vertex_distance_m(&faces[0], &faces[1]));
+    }
+    worst.sort_by(f64::total_cmp);
+    let p90 = worst[(worst.len() * 9) / 10 - 1];
+    eprintln!(
+        "accelerated vs plain: worst vertex p90 {:.4} mm, max {:.4} mm; steps {steps_mixed} vs {steps_plain}",
+        p90 * 1e3,
+        worst[worst.len() - 1] * 1e3
+    );
+    assert!(
+        p90 <= 0.0002 && worst[worst.len() - 1] <= 0.0005,
+        "accelerated and plain settles differ by {:.3} mm p90, {:.3} mm max (worst vertex)",
+        p90 * 1e3,
+        worst[worst.len() - 1] * 1e3
+    );
+    // Not a speed test (that is `bench_settle`): acceleration that stopped accelerating would
+    // leave the step counts equal.
+    assert!(
+        steps_mixed < steps_plain,
+        "{steps_mixed} accelerated steps against {steps_plain} plain"
+    );
+}
+
+#[test]
 fn gripped_skin_vertex_follows_its_linkage_at_full_command() {
     let xml = std::fs::read_to_string(model_path()).unwrap();
     // `<connect name="grip_<actuator>" body1="skin_<i>" body2="link_<actuator>" .../>`

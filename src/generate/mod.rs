@@ -10,7 +10,8 @@
 //! command reaches no longer depends on that history (on 100 samples the two agree within
 //! 0.015 mm at the worst landmark); settling from rest is the default because a sample then
 //! depends on its index alone and because it starts at the predicted equilibrium
-//! ([`EquilibriumPredictor`], 4.8 steps instead of 8.2: the figures are in README.md, "Speed").
+//! ([`EquilibriumPredictor`]; with the default Anderson-accelerated settle, 6.8 steps on average
+//! instead of 11.3 from neutral: the figures are in README.md, "Speed").
 //! Either way a shard's bytes depend only on `(seed, shard, config)`: not on the
 //! number of workers, not on which process made it, not on wall time.
 //! Workers (threads, one simulation and one EGL context each) take shards from a queue; the main
@@ -88,6 +89,7 @@ impl GenConfig {
         SettleOptions {
             max_steps: self.settle_max_steps,
             disp_tol_m: self.settle_disp_tol_m,
+            ..SettleOptions::default()
         }
     }
 

@@ -74,6 +74,7 @@ pub fn settle_options() -> SettleOptions {
     SettleOptions {
         max_steps: 300,
         disp_tol_m: 3e-6,
+        ..SettleOptions::default()
     }
 }
 

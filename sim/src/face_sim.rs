@@ -551,55 +551,20 @@ impl FaceSim {
 
     /// Steps until converged (no DOF moves more than [`SettleOptions::disp_tol_m`] in a step) or
     /// out of budget; Anderson-accelerated unless [`SettleOptions::anderson_memory`] is 0.
+    ///
+    /// Accelerated, each step starts at rest from the mixed pose `x`, and the pose has settled when
+    /// that step moved no DOF more than the tolerance (the state is then the one after that step).
+    /// Where mixing stalls (see `anderson.rs`) the rest of the budget is plain steps, with the plain
+    /// criterion.
     pub fn settle(&mut self, opts: &SettleOptions) -> Result<SettleReport, SimError> {
         // Mixing needs positions that add like vectors (no quaternions): nq = nv.
-        if opts.anderson_memory > 0 && self.data.qpos().len() == self.data.qvel().len() {
-            return self.settle_accelerated(opts);
-        }
-        let mut prev = std::mem::take(&mut self.qpos_prev);
-        prev.clear();
-        prev.extend_from_slice(self.data.qpos());
-        let mut report = SettleReport {
-            settled: false,
-            steps: opts.max_steps,
-            max_speed: 0.0,
-            last_disp_m: f64::INFINITY,
-        };
-        for k in 1..=opts.max_steps {
-            let v = match self.step() {
-                Ok(v) => v,
-                Err(e) => {
-                    self.qpos_prev = prev;
-                    return Err(e);
-                }
-            };
-            let mut disp = 0.0f64;
-            for (p, &q) in prev.iter_mut().zip(self.data.qpos()) {
-                disp = disp.max((q - *p).abs());
-                *p = q;
-            }
-            report.max_speed = v;
-            report.last_disp_m = disp;
-            if disp < opts.disp_tol_m {
-                report.settled = true;
-                report.steps = k;
-                break;
-            }
-        }
-        self.qpos_prev = prev;
-        Ok(report)
-    }
-
-    /// [`FaceSim::settle`] as an Anderson-accelerated fixed-point iteration: each step starts at
-    /// rest from the mixed pose `x`; it has settled when that step moved no DOF more than the
-    /// tolerance (the state is then the one after that step). Where mixing stalls (see
-    /// `anderson.rs`) the rest of the budget is plain steps, with the plain criterion.
-    fn settle_accelerated(&mut self, opts: &SettleOptions) -> Result<SettleReport, SimError> {
+        let mut mixer = (opts.anderson_memory > 0
+            && self.data.qpos().len() == self.data.qvel().len())
+        .then(|| AndersonMixer::new(opts.anderson_memory));
+        // The pose the next step starts from (plain: the pose before it).
         let mut x = std::mem::take(&mut self.qpos_prev);
         x.clear();
         x.extend_from_slice(self.data.qpos());
-        let mut mixer = AndersonMixer::new(opts.anderson_memory);
-        let mut mixing = true;
         let mut report = SettleReport {
             settled: false,
             steps: opts.max_steps,
@@ -607,7 +572,7 @@ impl FaceSim {
             last_disp_m: f64::INFINITY,
         };
         for k in 1..=opts.max_steps {
-            if mixing {
+            if mixer.is_some() {
                 if k > 1 {
                     self.data.qpos_mut().copy_from_slice(&x);
                 }
@@ -632,10 +597,13 @@ impl FaceSim {
                 report.steps = k;
                 break;
             }
-            if mixing {
-                mixing = mixer.next(&mut x, g);
-            } else {
-                x.copy_from_slice(g);
+            match &mut mixer {
+                Some(m) => {
+                    if !m.next(&mut x, g) {
+                        mixer = None;
+                    }
+                }
+                None => x.copy_from_slice(g),
             }
         }
         self.qpos_prev = x;

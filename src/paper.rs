@@ -106,7 +106,7 @@ impl PaperConfig {
             etm_epochs: 200,
             etm_human_faces: 2000,
             etm_faces_seed: 1,
-            validation_morphologies: 10,
+            validation_morphologies: 20,
             validation_prototype_seed: 78,
             lambdas: vec![0.0, 0.1, 1.0, 10.0],
             seed: 0,

@@ -69,12 +69,16 @@ pub fn read(dir: &Path) -> Result<Vec<Recorded>> {
 }
 
 /// Settle criterion of identify's simulations: tighter than `generate`'s 10 µm so that the
-/// finite differences of a 0.5 mm pad offset are not settle noise.
+/// finite differences of a 0.5 mm pad offset are not settle noise. Plain steps, not the default
+/// Anderson-accelerated settle: the mixed path, and so where within the tolerance a settle stops,
+/// jumps with the parameters, which the finite differences read as noise. Measured with
+/// `experiment sim2real`: accelerated, identification cut the held-out landmark error by 78.1 % in
+/// mm (0.034 px left); with plain steps by 92.4 % (0.012 px).
 pub fn settle_options() -> SettleOptions {
     SettleOptions {
         max_steps: 300,
         disp_tol_m: 3e-6,
-        ..SettleOptions::default()
+        anderson_memory: 0,
     }
 }
 

@@ -199,9 +199,9 @@ mod tests {
     #[test]
     fn a_residual_that_never_shrinks_stops_the_mixing_without_throwing_the_iterate_away() {
         // G(x) = x + drift, with a little deterministic noise: no fixed point, the residual
-        // never improves much. The mixer must give up (return false) within memory + STALL_EXTRA + 1
-        // calls,
-        // and never move x further than STEP_CAP residuals from the plain step.
+        // never improves much. The mixer must give up (return false) within
+        // memory + STALL_EXTRA + 1 calls, and never move x further than STEP_CAP residuals from
+        // the plain step.
         let mut mixer = AndersonMixer::new(3);
         let mut x = vec![0.0; 4];
         let mut gave_up_at = None;

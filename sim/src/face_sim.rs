@@ -48,8 +48,8 @@ pub struct SettleOptions {
     /// Differences kept by the Anderson acceleration of the settle (see `anderson.rs`); 0 steps
     /// plainly. With acceleration each step starts at rest from a mixed pose, so the settle is
     /// quasi-static from its first step (a moving pose is stopped); the settled pose meets the same
-    /// criterion. Default 3: measured on the default face (`bench_settle`), it takes 6.6 instead
-    /// of 9.7 steps from the warm-start prediction and 11.7 instead of 16.7 from neutral.
+    /// criterion. Default 3: measured on the default face (`bench_settle`), it takes 6.8 instead
+    /// of 9.7 steps from the warm-start prediction and 11.3 instead of 16.7 from neutral.
     pub anderson_memory: usize,
 }
 

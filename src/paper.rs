@@ -20,8 +20,8 @@
 //!    `etm_choice/`, `table3_edm/`: Table III again with `e` read by that EDM from the robot's
 //!    images (the paper's pipeline, one EDM for human and robot). Two ETMs: the paper's, on the
 //!    robot's pairs, and one that also learns `L_rec` on that EDM's readings of 2,000 human faces
-//!    of another seed (unpaired: no command). `eval imitation` on validation prototypes (10
-//!    morphologies of yet another seed) chooses between them, and among their swept λ, by
+//!    of another seed (unpaired: no command). `eval imitation` on validation prototypes
+//!    (`validation_morphologies` morphologies of yet another seed) chooses between them, and among their swept λ, by
 //!    accuracy (`choice.json`); the chosen one serves Table III, the imitation and the default
 //!    models;
 //! 5. `imitate/`: the twin imitating the seven prototype expressions of one unseen human face;

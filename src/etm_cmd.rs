@@ -32,6 +32,10 @@ pub struct Targets {
     #[serde(default)]
     pub validation: Vec<usize>,
     pub seed: u64,
+    /// How the dataset's frames were rendered, so that the twin renders its images the same way
+    /// wherever they are read against these targets (absent in folders from before it was kept).
+    #[serde(default)]
+    pub observation: Option<crate::observation::Observation>,
 }
 
 impl Targets {
@@ -168,14 +172,29 @@ impl EtmArgs {
 /// ETM pairs with `e` from the EDM on each sample's image (the paper's way): AUs relative to the
 /// EDM's reading of the robot's settled neutral face, then the jaw angle; `m_robot` is the EDM's
 /// morphology of that neutral face.
+/// The EDM reading the twin relative to its neutral face, rendered as `obs` says. With the model's
+/// default anti-aliasing (4 samples) for a dataset rendered without, every target was offset by
+/// the reading's change between the two (about 0.05 in AU5, AU12 and AU25 with the default EDM).
+fn twin_reader(
+    obs: &crate::observation::Observation,
+    edm_dir: &Path,
+    twin: &mut facetwin_sim::FaceSim,
+) -> Result<crate::edm_cmd::EdmReader> {
+    obs.apply(twin);
+    crate::edm_cmd::EdmReader::load(edm_dir)?.relative_to_twin(twin, obs.size_px)
+}
+
 fn edm_targets(
     dataset: &Path,
     edm_dir: &Path,
     twin: &mut facetwin_sim::FaceSim,
 ) -> Result<crate::fit_cmd::FitTargets> {
     let ds = facetwin_recordings::Dataset::open(dataset)?;
-    let edm = crate::edm_cmd::EdmReader::load(edm_dir)?
-        .relative_to_twin(twin, crate::fit_cmd::image_size(&ds)?)?;
+    let edm = twin_reader(
+        &crate::observation::Observation::of_dataset(&ds)?,
+        edm_dir,
+        twin,
+    )?;
     let mut rows = Vec::new();
     let mut batch: Vec<(u64, Vec<f64>)> = Vec::new();
     let mut images = Vec::new();
@@ -242,6 +261,9 @@ pub fn train_inv(
         validation: facetwin_models::split::positions(&index, Split::Validation),
         index,
         seed: args.seed,
+        observation: Some(crate::observation::Observation::of_dataset(
+            &facetwin_recordings::Dataset::open(dataset)?,
+        )?),
     };
     anyhow::ensure!(
         !t.validation.is_empty() && t.index.len() > t.test.len() + t.validation.len(),
@@ -470,4 +492,47 @@ pub fn absolute(p: &Path) -> PathBuf {
     p.canonicalize()
         .or_else(|_| std::env::current_dir().map(|d| d.join(p)))
         .unwrap_or_else(|_| p.to_path_buf())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::twin_reader;
+    use crate::observation::Observation;
+    use std::path::Path;
+
+    /// Guards ETM-INV's EDM targets: the twin's neutral face, rendered as the dataset's frames
+    /// were, reads as no expression. When the reference was rendered with the model's default
+    /// anti-aliasing for a dataset rendered without, the neutral frame read up to 0.09 off.
+    #[test]
+    fn the_neutral_face_reads_as_zero_when_the_dataset_was_rendered_without_antialiasing() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut twin =
+            facetwin_sim::FaceSim::load(&root.join("mjcf/generated/pengrui.xml")).unwrap();
+        let obs = Observation {
+            size_px: 96,
+            antialias_samples: 0,
+        };
+        let reader = twin_reader(&obs, &root.join("models/default/edm"), &mut twin).unwrap();
+        // The dataset's neutral frame: settled from rest, rendered without anti-aliasing.
+        twin.reset();
+        twin.settle(&facetwin_sim::SettleOptions {
+            max_steps: 400,
+            ..Default::default()
+        })
+        .unwrap();
+        let mut read_at = |samples: u32| {
+            twin.set_antialias_samples(samples);
+            let frame = twin.render_rgb(96, 96).unwrap();
+            let e = reader.read(&[frame]).unwrap().remove(0);
+            e[..e.len() - 1].iter().fold(0.0f64, |m, x| m.max(x.abs()))
+        };
+        let worst = read_at(0);
+        assert!(
+            worst < 1e-3,
+            "the neutral frame read {worst} away from zero"
+        );
+        // The model's own setting (4 samples) reads differently: what the offset was.
+        let antialiased = read_at(4);
+        assert!(antialiased > 0.01, "{antialiased}");
+    }
 }

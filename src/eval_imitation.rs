@@ -3,9 +3,11 @@
 //!
 //! For every face of a prototype set (`faces generate --prototypes M`: seven expressions on M
 //! morphologies, rendered with the twin's camera and renderer) the EDM reads `e_h`; the ETM maps
-//! `[e_h, m_robot]` to a command; the twin settles under it from rest and is rendered; the same
-//! EDM, relative to the twin's neutral face (as ETM-INV's targets were read), reads the twin's
-//! `e_t`. Reported:
+//! `[e_h, m_robot]` to a command, refined through the frozen ETM-INV when the ETM folder's
+//! `refine.json` or `--refine-steps` asks ([`crate::transfer`]; the unrefined ETM is then a row
+//! of its own); the twin settles under it from rest and is rendered as ETM-INV's dataset was
+//! ([`crate::observation`]); the same EDM, relative to the twin's neutral face rendered the same
+//! way (as ETM-INV's targets were read), reads the twin's `e_t`. Reported:
 //!
 //! - **expression error**: MSE of `e_t` against `e_h` (AUs and jaw), and of its AUs against the
 //!   synthetic human's true AUs;
@@ -23,7 +25,6 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use facetwin_models::etm;
 use facetwin_models::metrics::{class_means, class_rows, class_sums};
 use facetwin_sim::{FaceSim, RgbImage, SettleOptions};
 
@@ -221,6 +222,7 @@ pub fn run(
     edm_dir: &Path,
     etm_dir: &Path,
     dataset: Option<&Path>,
+    refine_steps: Option<usize>,
     twin: &mut FaceSim,
     out: &Path,
 ) -> Result<()> {
@@ -235,37 +237,38 @@ pub fn run(
         .collect();
     let n = class.len();
     let human = set.images()?;
-    // The twin is rendered like the human faces (their size, no anti-aliasing): one image domain.
-    let size = human.first().map_or(128, |i| i.width);
+    // The twin is observed as in the dataset its ETM-INV learned from (that dataset's image size
+    // and anti-aliasing): the ETM's commands are meant to show what ETM-INV predicts for that
+    // reading. Its faces are shown in the picture at the human faces' size.
+    let picture_px = human.first().map_or(128, |i| i.width);
+    let obs = crate::imitate::etm_observation(etm_dir)?;
+    obs.apply(twin);
+    let size = obs.size_px;
     let human_reader = crate::edm_cmd::EdmReader::load(edm_dir)?;
-    twin.set_antialias_samples(0);
     let twin_reader = crate::edm_cmd::EdmReader::load(edm_dir)?.relative_to_twin(twin, size)?;
     let e_human = human_reader.read(&human)?;
-    let (etm_model, _cfg, m_robot) = crate::imitate::load_etm(etm_dir)?;
-    let q: Vec<Vec<f32>> = e_human
-        .iter()
-        .map(|e| {
-            e.iter()
-                .map(|x| *x as f32)
-                .chain(m_robot.iter().copied())
-                .collect()
-        })
-        .collect();
-    let ours: Vec<Vec<f64>> = etm::predict(&etm_model, &q, true)
-        .into_iter()
-        .map(|a| a.into_iter().map(f64::from).collect())
-        .collect();
+    let transfer = crate::transfer::Transfer::load(etm_dir, refine_steps)?;
+    let to_f64 = |rows: Vec<Vec<f32>>| -> Vec<Vec<f64>> {
+        rows.into_iter()
+            .map(|a| a.into_iter().map(f64::from).collect())
+            .collect()
+    };
+    let ours_f32 = transfer.commands(&e_human);
     // What the ETM expects the twin to show for its commands: the frozen ETM-INV's prediction.
-    let inv = crate::imitate::load_etm_inv(etm_dir)?;
-    let ours_f32: Vec<Vec<f32>> = ours
-        .iter()
-        .map(|a| a.iter().map(|x| x.clamp(0.0, 1.0) as f32).collect())
-        .collect();
-    let e_expected: Vec<Vec<f64>> = etm::predict(&inv, &ours_f32, false)
-        .into_iter()
-        .map(|e| e.into_iter().map(f64::from).collect())
-        .collect();
-    let mut methods: Vec<(String, Vec<Vec<f64>>)> = vec![("EDM → ETM (ours)".into(), ours)];
+    let e_expected = to_f64(transfer.expected(&ours_f32));
+    let ours = to_f64(ours_f32);
+    let steps = transfer.refine.steps;
+    let mut methods: Vec<(String, Vec<Vec<f64>>)> = if steps > 0 {
+        vec![
+            (format!("EDM → ETM, refined ({steps} steps; ours)"), ours),
+            (
+                "EDM → ETM, unrefined".into(),
+                to_f64(transfer.etm_commands(&e_human)),
+            ),
+        ]
+    } else {
+        vec![("EDM → ETM (ours)".into(), ours)]
+    };
     if let Some(ds) = dataset {
         let robot = robot_landmarks(ds)?;
         let nn = (0..n)
@@ -398,7 +401,11 @@ pub fn run(
     for set in [&human, &ours_faces] {
         for i in 0..morph * PROTOTYPES.len() {
             if let Some(img) = set.get(i) {
-                items.push((img.clone(), Vec::new(), Vec::new()));
+                items.push((
+                    crate::image::resize(img, picture_px),
+                    Vec::new(),
+                    Vec::new(),
+                ));
             }
         }
     }

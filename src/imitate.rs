@@ -53,6 +53,26 @@ pub(crate) fn load_etm_inv(etm_dir: &Path) -> Result<etm::Mlp> {
         .with_context(|| format!("the ETM-INV of {}", etm_dir.display()))
 }
 
+/// How the images of the dataset an ETM was trained from were rendered (through its ETM-INV's
+/// targets): the twin's imitations are read after rendering the same way. ETM-INV folders from
+/// before it was recorded fall back to their dataset, if it is still there.
+pub(crate) fn etm_observation(etm_dir: &Path) -> Result<crate::observation::Observation> {
+    let (_, inv) = etm_config_and_inv(etm_dir)?;
+    let t = crate::etm_cmd::read_targets(&inv)?;
+    if let Some(obs) = t.observation {
+        return Ok(obs);
+    }
+    let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset)).with_context(|| {
+        format!(
+            "{}: its targets do not record how their images were rendered and its dataset {} \
+             cannot be opened; retrain it with `facetwin train etm-inv`",
+            inv.display(),
+            t.dataset
+        )
+    })?;
+    crate::observation::Observation::of_dataset(&ds)
+}
+
 /// An ETM folder's sizes and its ETM-INV folder.
 fn etm_config_and_inv(dir: &Path) -> Result<(etm::EtmConfig, PathBuf)> {
     let cfg_path = dir.join("config.json");
@@ -142,6 +162,8 @@ pub struct Options {
     /// `None`: settle on each frame's command; `Some(s)`: run the face `s` seconds per frame.
     pub frame_secs: Option<f64>,
     pub rerun: Option<RerunSink>,
+    /// Refinement steps through ETM-INV (`None`: as the ETM folder's `refine.json` says).
+    pub refine_steps: Option<usize>,
 }
 
 /// The stages of one frame, ms.
@@ -243,7 +265,8 @@ pub fn run(
     }
     let edm = crate::edm_cmd::EdmReader::load(edm_dir)?;
     check_same_edm(etm_dir, edm_dir)?;
-    let (etm_model, etm_cfg, m_robot) = load_etm(etm_dir)?;
+    let transfer = crate::transfer::Transfer::load(etm_dir, opts.refine_steps)?;
+    let (etm_cfg, m_robot) = (&transfer.cfg, transfer.m_robot());
     if etm_cfg.e_dims != edm.saved.edm.expr_dims + 1 || etm_cfg.m_dims != m_robot.len() {
         bail!(
             "the ETM expects e of {} values (+{} morphology); the EDM gives {} AUs + jaw",
@@ -289,9 +312,7 @@ pub fn run(
             .next()
             .context("no EDM prediction")?;
         let t2 = Instant::now();
-        let mut x: Vec<f32> = e.iter().map(|v| *v as f32).collect();
-        x.extend(&m_robot);
-        let a = etm::predict(&etm_model, &[x], true);
+        let a = transfer.commands(std::slice::from_ref(&e));
         let Some(a) = a.first() else {
             bail!("no ETM prediction")
         };

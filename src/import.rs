@@ -362,7 +362,7 @@ pub fn from_dataset(
             f64::from(size) / f64::from(img.width),
             f64::from(size) / f64::from(img.height),
         );
-        let resized = resize(&img, size);
+        let resized = crate::image::resize(&img, size);
         let pts: Vec<[f64; 2]> = s
             .landmarks_px
             .iter()
@@ -406,34 +406,4 @@ pub fn from_dataset(
         path.display()
     );
     Ok(())
-}
-
-/// The whole image, bilinear resize to `size × size`.
-fn resize(img: &RgbImage, size: u32) -> RgbImage {
-    if img.width == size && img.height == size {
-        return img.clone();
-    }
-    let (sx, sy) = (
-        f64::from(img.width) / f64::from(size),
-        f64::from(img.height) / f64::from(size),
-    );
-    let mut out = RgbImage {
-        width: size,
-        height: size,
-        data: vec![0; (size * size * 3) as usize],
-    };
-    for y in 0..size as usize {
-        for x in 0..size as usize {
-            for ch in 0..3 {
-                let v = crate::image::bilinear(
-                    img,
-                    (x as f64 + 0.5) * sx - 0.5,
-                    (y as f64 + 0.5) * sy - 0.5,
-                    ch,
-                );
-                out.data[(y * size as usize + x) * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
-            }
-        }
-    }
-    out
 }

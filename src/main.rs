@@ -16,12 +16,14 @@ mod identify;
 mod image;
 mod imitate;
 mod import;
+mod observation;
 mod paper;
 mod plot;
 mod prototype_set;
 mod pts_landmarks;
 mod rasteriser;
 mod table3;
+mod transfer;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -179,6 +181,10 @@ enum Cmd {
         /// command runs the face for one period, settled or not. Default: settle on each frame.
         #[arg(long)]
         frame_secs: Option<f64>,
+        /// Refinement steps of each command through ETM-INV (default: the ETM folder's
+        /// `refine.json`, none without it; 0 = the ETM alone, the fastest).
+        #[arg(long)]
+        refine_steps: Option<usize>,
         #[command(flatten)]
         rerun: RerunArg,
     },
@@ -583,6 +589,10 @@ enum EvalCmd {
         /// A twin dataset with landmarks for the NN-in-landmark-space baseline.
         #[arg(long)]
         dataset: Option<PathBuf>,
+        /// Refinement steps of each command through ETM-INV (default: the ETM folder's
+        /// `refine.json`, none without it; 0 = the ETM alone).
+        #[arg(long)]
+        refine_steps: Option<usize>,
         #[arg(long, default_value = "eval_imitation")]
         out: PathBuf,
     },
@@ -1092,6 +1102,7 @@ fn run() -> Result<()> {
             out,
             frame_secs,
             rerun,
+            refine_steps,
         } => {
             let frames = match (image, dir) {
                 (Some(i), _) => vec![i],
@@ -1119,6 +1130,7 @@ fn run() -> Result<()> {
                 &imitate::Options {
                     frame_secs,
                     rerun: rerun.sink(),
+                    refine_steps,
                 },
             )?;
             if let Some(p) = &rerun.rerun {
@@ -1198,11 +1210,20 @@ fn run() -> Result<()> {
                     edm,
                     etm,
                     dataset,
+                    refine_steps,
                     out,
                 },
         } => {
             let mut twin = load(&model)?;
-            eval_imitation::run(&faces, &edm, &etm, dataset.as_deref(), &mut twin, &out)?
+            eval_imitation::run(
+                &faces,
+                &edm,
+                &etm,
+                dataset.as_deref(),
+                refine_steps,
+                &mut twin,
+                &out,
+            )?
         }
         Cmd::Eval {
             cmd: EvalCmd::Representations { faces, out, edm },

@@ -5,7 +5,13 @@
 //! resumes where it stopped; delete a stage's folder to redo it):
 //!
 //! 1. `dataset/`: `generate` on the default face (the same renderer settings as every other
-//!    image of the run: no anti-aliasing);
+//!    image of the run: no anti-aliasing), commands drawn with 1 to `robot_max_active` of the 23
+//!    facial actuators active (`--strategy sparse`; the others at neutral): from one-muscle faces
+//!    near neutral, where human expressions lie, to the all-actuator faces of a uniform draw.
+//!    Trained on uniform draws only, ETM-INV extrapolated to the neutral corner of the command
+//!    box and read the neutral command as AU12 0.09 and AU5 0.06; its error on the imitations'
+//!    commands was 0.0007 per component against 0.0002 trained on these draws (validation
+//!    prototypes, the default EDM);
 //! 2. `etm_inv/`, `etm/`, `table3/`: Table III with `e` from the landmark fit (λ swept and chosen
 //!    on validation, the λ = 0 ablation, RI, RI-10, RG+ETM, NN, mean, zeros, closed loop with
 //!    bootstrap intervals);
@@ -24,6 +30,8 @@
 //!    (`validation_morphologies` morphologies of yet another seed) chooses between them, and among their swept λ, by
 //!    accuracy (`choice.json`); the chosen one serves Table III, the imitation and the default
 //!    models;
+//!    `refine_choice/`: the number of refinement steps of the chosen ETM's commands through its
+//!    ETM-INV ([`facetwin_models::refine`]), chosen the same way among `refine_steps` (0 = none);
 //! 5. `imitate/`: the twin imitating the seven prototype expressions of one unseen human face;
 //!    `eval_imitation/`: the same on every prototype face, measured (`eval imitation`).
 //!
@@ -84,6 +92,10 @@ pub struct PaperConfig {
     /// (`edm_calibrate`), and their seed (differs from every other face set's).
     pub calibration_morphologies: usize,
     pub calibration_prototype_seed: u64,
+    /// The twin dataset's commands: 1 to this many of the facial actuators active (sparse).
+    pub robot_max_active: usize,
+    /// Refinement step counts to choose from on the validation prototypes (0 = the ETM alone).
+    pub refine_steps: Vec<usize>,
 }
 
 impl PaperConfig {
@@ -113,6 +125,8 @@ impl PaperConfig {
             prototype_seed: 77,
             calibration_morphologies: 30,
             calibration_prototype_seed: 3,
+            robot_max_active: facetwin_mjcf::FACIAL_COUNT,
+            refine_steps: vec![0, 25, 100],
         }
     }
     /// A minute-long run that exercises every stage (the test's).
@@ -133,6 +147,7 @@ impl PaperConfig {
             validation_morphologies: 2,
             calibration_morphologies: 2,
             lambdas: vec![0.0, 1.0],
+            refine_steps: vec![0, 5],
             ..Self::full()
         }
     }
@@ -152,7 +167,7 @@ fn choose_etm(
     let mut scored = Vec::new();
     for (name, etm) in candidates {
         let d = dir.join(name);
-        crate::eval_imitation::run(protos_val, edm, etm, None, twin, &d)?;
+        crate::eval_imitation::run(protos_val, edm, etm, None, Some(0), twin, &d)?;
         let path = d.join("imitation.json");
         let v: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(&path)
@@ -186,6 +201,72 @@ fn choose_etm(
     .with_context(|| format!("cannot write {}", dir.display()))?;
     eprintln!("[paper] ETM chosen on validation: {best} ({scored:?})");
     Ok(())
+}
+
+/// Runs `eval imitation` on the validation prototypes for the chosen ETM at every step count of
+/// `steps` and writes `choice.json`: each count's accuracy and expression error, and the count
+/// with the highest accuracy (ties: the lower error, then the fewer steps).
+fn choose_refinement(
+    steps: &[usize],
+    etm: &Path,
+    protos_val: &Path,
+    edm: &Path,
+    dir: &Path,
+    twin: &mut facetwin_sim::FaceSim,
+) -> Result<()> {
+    let mut scored = Vec::new();
+    for &n in steps {
+        let d = dir.join(format!("steps-{n}"));
+        crate::eval_imitation::run(protos_val, edm, etm, None, Some(n), twin, &d)?;
+        let path = d.join("imitation.json");
+        let v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read {}", path.display()))?,
+        )?;
+        let ours = &v["methods"][0];
+        scored.push((
+            n,
+            ours["accuracy"].as_f64().context("accuracy")?,
+            ours["expression_mse_vs_human_reading"]
+                .as_f64()
+                .context("expression error")?,
+        ));
+    }
+    let best = scored
+        .iter()
+        .max_by(|a, b| {
+            a.1.total_cmp(&b.1)
+                .then(b.2.total_cmp(&a.2))
+                .then(b.0.cmp(&a.0))
+        })
+        .map(|s| s.0)
+        .context("no refinement step count to choose from")?;
+    let json = serde_json::json!({
+        "chosen_steps": best,
+        "etm": etm.display().to_string(),
+        "criterion": "imitation accuracy on the validation prototypes (ties: lower e error vs the human's reading, then fewer steps)",
+        "validation": scored.iter().map(|(n, a, e)| serde_json::json!({"steps": n, "accuracy": a, "expression_mse_vs_human_reading": e})).collect::<Vec<_>>(),
+    });
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(
+        dir.join("choice.json"),
+        serde_json::to_string_pretty(&json)?,
+    )
+    .with_context(|| format!("cannot write {}", dir.display()))?;
+    eprintln!("[paper] refinement chosen on validation: {best} steps ({scored:?})");
+    Ok(())
+}
+
+fn read_refine_choice(dir: &Path) -> Result<usize> {
+    let path = dir.join("choice.json");
+    let v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?,
+    )?;
+    v["chosen_steps"]
+        .as_u64()
+        .map(|n| n as usize)
+        .with_context(|| format!("{}: no `chosen_steps`", path.display()))
 }
 
 fn read_choice(dir: &Path) -> Result<String> {
@@ -386,10 +467,12 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     timed(
         "dataset",
         stage(&ds, "dataset", |dir| {
-            let gen_cfg = GenConfig::plain(
+            let mut gen_cfg = GenConfig::plain(
                 cfg.robot_size_px,
                 facetwin_sim::SettleOptions::default().max_steps,
             );
+            gen_cfg.sampler.strategy = crate::generate::sampler::Strategy::Sparse;
+            gen_cfg.sampler.sparse_max_active = cfg.robot_max_active;
             let opts = RunOptions {
                 out: dir.to_path_buf(),
                 workers: std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -563,7 +646,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     // The ETM with the humans' readings as unpaired L_rec rows, and the choice between the two
     // on validation prototypes (other morphologies than the test prototypes'): the imitation
     // accuracy decides; the test prototypes only report.
-    let etm_e = if cfg.etm_human_faces > 0 {
+    let (etm_e, refine_steps) = if cfg.etm_human_faces > 0 {
         let etm_human = out.join("etm_edm_human");
         timed(
             "etm_edm_human",
@@ -604,13 +687,36 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             })?,
         );
         let chosen = read_choice(&choice)?;
-        candidates
+        let etm_dir = candidates
             .iter()
             .find(|(name, _)| *name == chosen)
             .map(|(_, dir)| dir.clone())
-            .with_context(|| format!("etm_choice chose `{chosen}`, which is not a candidate"))?
+            .with_context(|| format!("etm_choice chose `{chosen}`, which is not a candidate"))?;
+        let refine_choice = out.join("refine_choice");
+        timed(
+            "refine_choice",
+            stage(
+                &refine_choice,
+                "refinement steps chosen on validation prototypes",
+                |dir| {
+                    choose_refinement(
+                        &cfg.refine_steps,
+                        &etm_dir,
+                        &protos_val,
+                        &edm,
+                        dir,
+                        &mut twin()?,
+                    )
+                },
+            )?,
+        );
+        (etm_dir, read_refine_choice(&refine_choice)?)
     } else {
-        etm_paired.clone()
+        (etm_paired.clone(), 0)
+    };
+    let refine = facetwin_models::refine::RefineOptions {
+        steps: refine_steps,
+        ..Default::default()
     };
     timed(
         "table3_edm",
@@ -640,6 +746,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 &crate::imitate::Options {
                     frame_secs: None,
                     rerun: None,
+                    refine_steps: Some(refine.steps),
                 },
             )
         })?,
@@ -649,10 +756,23 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     timed(
         "eval_imitation",
         stage(&evi, "imitation of unseen human faces, measured", |dir| {
-            crate::eval_imitation::run(&protos, &edm, &etm_e, Some(&ds), &mut twin()?, dir)
+            crate::eval_imitation::run(
+                &protos,
+                &edm,
+                &etm_e,
+                Some(&ds),
+                Some(refine.steps),
+                &mut twin()?,
+                dir,
+            )
         })?,
     );
     write_default_models(&edm, &inv_e, &etm_e, &out.join("default_models"), &desc)?;
+    crate::transfer::write_refinement(
+        &out.join("default_models").join("etm"),
+        &refine,
+        "experiment paper: imitation accuracy on the validation prototypes (refine_choice/choice.json)",
+    )?;
 
     // The repository's docs/ files, under their names.
     let docs = out.join("docs");
@@ -664,6 +784,10 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         (
             out.join("etm_choice").join("choice.json"),
             "etm_choice.json",
+        ),
+        (
+            out.join("refine_choice").join("choice.json"),
+            "refine_choice.json",
         ),
         (t3_e.join("table3.md"), "table3_etm_edm_target.md"),
         (t3_e.join("table3.json"), "table3_etm_edm_target.json"),

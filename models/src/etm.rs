@@ -67,6 +67,39 @@ impl Mlp {
     }
 }
 
+impl Mlp {
+    /// Each layer's weights `[in, out]` (row-major) and bias, for code that runs the network
+    /// outside burn ([`crate::refine`]).
+    pub fn dense_layers(&self) -> Vec<DenseLayer> {
+        self.layers
+            .iter()
+            .map(|l| {
+                let [n_in, n_out] = l.weight.val().dims();
+                let weight: Vec<f32> = l.weight.val().into_data().try_to_vec().unwrap_or_default();
+                let bias = l.bias.as_ref().map_or_else(
+                    || vec![0.0; n_out],
+                    |b| b.val().into_data().try_to_vec().unwrap_or_default(),
+                );
+                DenseLayer {
+                    n_in,
+                    n_out,
+                    weight,
+                    bias,
+                }
+            })
+            .collect()
+    }
+}
+
+/// One linear layer as plain numbers: `y = x · weight + bias`, `weight` `[n_in, n_out]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DenseLayer {
+    pub n_in: usize,
+    pub n_out: usize,
+    pub weight: Vec<f32>,
+    pub bias: Vec<f32>,
+}
+
 /// Sizes and weights (saved in `config.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EtmConfig {

@@ -25,16 +25,11 @@ pub fn reader<'a>(
     twin: &mut FaceSim,
     head: &'a facetwin_models::HeadModel,
 ) -> Result<(Reader<'a>, u32)> {
-    let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset))?;
-    let size = ds
-        .metadata(facetwin_recordings::StatusFilter::All)
-        .next()
-        .transpose()?
-        .map_or(224, |m| m.sample.camera.width_px);
-    let aa = ds.manifest().config["antialias_samples"]
-        .as_u64()
-        .unwrap_or(0) as u32;
-    twin.set_antialias_samples(aa);
+    let obs = crate::observation::Observation::of_dataset(&facetwin_recordings::Dataset::open(
+        Path::new(&t.dataset),
+    )?)?;
+    obs.apply(twin);
+    let size = obs.size_px;
     let inv_cfg: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(inv_dir.join("config.json")).context("ETM-INV config.json")?,
     )?;

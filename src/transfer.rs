@@ -1,0 +1,140 @@
+//! e → command, the way `imitate` and `eval imitation` map a reading to the robot: the ETM, then
+//! (if the ETM folder or the command line asks for it) the refinement of each command through
+//! the ETM's frozen ETM-INV ([`facetwin_models::refine`]).
+//!
+//! The refinement's step count is chosen on the validation prototypes by `experiment paper`,
+//! which writes it beside the chosen ETM as `refine.json`; `--refine-steps N` overrides it and
+//! `--refine-steps 0` maps with the ETM alone.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use facetwin_models::etm::{self, DenseLayer, EtmConfig, Mlp};
+use facetwin_models::refine::{RefineOptions, refine};
+use serde::{Deserialize, Serialize};
+
+/// The file beside an ETM's weights that says how its commands are refined.
+pub const REFINE_FILE: &str = "refine.json";
+
+/// What `refine.json` holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefineRecord {
+    pub steps: usize,
+    pub learning_rate: f64,
+    /// How the step count was chosen (for the reader of the folder).
+    #[serde(default)]
+    pub chosen_by: String,
+}
+
+/// The refinement an ETM folder asks for (none without `refine.json`).
+pub fn read_refinement(etm_dir: &Path) -> Result<RefineOptions> {
+    let path = etm_dir.join(REFINE_FILE);
+    if !path.exists() {
+        return Ok(RefineOptions::default());
+    }
+    let r: RefineRecord = serde_json::from_str(
+        &std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?,
+    )
+    .with_context(|| {
+        format!(
+            "{}: expected {{\"steps\": N, \"learning_rate\": LR}}",
+            path.display()
+        )
+    })?;
+    anyhow::ensure!(
+        r.learning_rate.is_finite() && r.learning_rate > 0.0,
+        "{}: learning_rate {} must be positive",
+        path.display(),
+        r.learning_rate
+    );
+    Ok(RefineOptions {
+        steps: r.steps,
+        learning_rate: r.learning_rate,
+    })
+}
+
+/// Writes `refine.json` into `etm_dir`.
+pub fn write_refinement(etm_dir: &Path, opts: &RefineOptions, chosen_by: &str) -> Result<()> {
+    let r = RefineRecord {
+        steps: opts.steps,
+        learning_rate: opts.learning_rate,
+        chosen_by: chosen_by.into(),
+    };
+    let path = etm_dir.join(REFINE_FILE);
+    std::fs::write(&path, serde_json::to_string_pretty(&r)?)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// A loaded ETM with its ETM-INV and the robot's morphology: readings in, commands out.
+pub struct Transfer {
+    etm: Mlp,
+    inv: Mlp,
+    inv_net: Vec<DenseLayer>,
+    m_robot: Vec<f32>,
+    pub cfg: EtmConfig,
+    pub refine: RefineOptions,
+}
+
+impl Transfer {
+    /// Loads `etm_dir`; `steps` overrides the refinement its folder asks for.
+    pub fn load(etm_dir: &Path, steps: Option<usize>) -> Result<Self> {
+        let (etm, cfg, m_robot) = crate::imitate::load_etm(etm_dir)?;
+        let inv = crate::imitate::load_etm_inv(etm_dir)?;
+        let mut refine = read_refinement(etm_dir)?;
+        if let Some(s) = steps {
+            refine.steps = s;
+        }
+        Ok(Self {
+            inv_net: inv.dense_layers(),
+            etm,
+            inv,
+            m_robot,
+            cfg,
+            refine,
+        })
+    }
+
+    /// The robot's morphology the ETM is conditioned on.
+    pub fn m_robot(&self) -> &[f32] {
+        &self.m_robot
+    }
+
+    /// The ETM's commands for readings `e` (`[AUs, jaw]` rows), in `[0, 1]`, unrefined.
+    pub fn etm_commands(&self, e: &[Vec<f64>]) -> Vec<Vec<f32>> {
+        let q: Vec<Vec<f32>> = e
+            .iter()
+            .map(|row| {
+                row.iter()
+                    .map(|x| *x as f32)
+                    .chain(self.m_robot.iter().copied())
+                    .collect()
+            })
+            .collect();
+        etm::predict(&self.etm, &q, true)
+    }
+
+    /// The commands for readings `e`: the ETM's, refined as [`Transfer::refine`] says.
+    pub fn commands(&self, e: &[Vec<f64>]) -> Vec<Vec<f32>> {
+        let a = self.etm_commands(e);
+        if self.refine.steps == 0 {
+            return a;
+        }
+        a.iter()
+            .zip(e)
+            .map(|(a0, row)| {
+                let target: Vec<f32> = row.iter().map(|x| *x as f32).collect();
+                refine(&self.inv_net, a0, &target, &self.refine)
+            })
+            .collect()
+    }
+
+    /// What the frozen ETM-INV predicts the twin shows for `commands`.
+    pub fn expected(&self, commands: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        let clamped: Vec<Vec<f32>> = commands
+            .iter()
+            .map(|a| a.iter().map(|x| x.clamp(0.0, 1.0)).collect())
+            .collect();
+        etm::predict(&self.inv, &clamped, false)
+    }
+}

@@ -241,7 +241,7 @@ pub fn run(
     // and anti-aliasing): the ETM's commands are meant to show what ETM-INV predicts for that
     // reading. Its faces are shown in the picture at the human faces' size.
     let picture_px = human.first().map_or(128, |i| i.width);
-    let obs = crate::imitate::etm_observation(etm_dir)?;
+    let obs = crate::transfer::etm_observation(etm_dir)?;
     obs.apply(twin);
     let size = obs.size_px;
     let human_reader = crate::edm_cmd::EdmReader::load(edm_dir)?;

@@ -1,4 +1,6 @@
 //! `facetwin imitate`: image → EDM → `e` → ETM → `a` → any `FaceBus` (through the safety layer).
+//! The ETM's command is refined through its frozen ETM-INV when the ETM folder's `refine.json`
+//! (the checked-in default models have one) or `--refine-steps N` asks ([`crate::transfer`]).
 //!
 //! The EDM's expression (20 AUs, the human face's own, zero = neutral) and its jaw angle form the
 //! ETM's input, as the fit's representation does on the twin (AUs relative to the robot's
@@ -16,8 +18,8 @@
 //! loop. On a serial bus the command is sent and the reached state printed.
 //!
 //! Latency is measured per stage and frame and written to `latency.json`. The figure to hold
-//! against a camera's frame period is **image → command** (read + decode, EDM, ETM, the bus
-//! write); the face's own motion and the rendering come after it. `--rerun FILE.rrd` records
+//! against a camera's frame period is **image → command** (read + decode, EDM, ETM and its
+//! refinement, the bus write); the face's own motion and the rendering come after it. `--rerun FILE.rrd` records
 //! each frame (input, expression, commands, positions, the twin's face; layout in
 //! `facetwin_recordings::rerun_log::imitation`), without the latencies, so the recording
 //! depends only on the frames and the models.
@@ -28,79 +30,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use facetwin_mjcf::FACIAL_COUNT;
-use facetwin_models::etm;
 use facetwin_recordings::rerun_log::{ImitationFrame, RerunLogger, RerunSink};
 use facetwin_sim::{RgbImage, SettleOptions};
 use facetwin_twin::bus::run_until_settled;
 use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, TwinBus};
 use serde::Serialize;
-
-/// The ETM folder's config and the robot morphology it is conditioned on.
-pub(crate) fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
-    let (cfg, inv) = etm_config_and_inv(dir)?;
-    let m_robot = crate::etm_cmd::read_targets(&inv)?
-        .m_robot
-        .iter()
-        .map(|x| *x as f32)
-        .collect();
-    Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))
-}
-
-/// The frozen ETM-INV an ETM was trained through: what the ETM expects its commands to show.
-pub(crate) fn load_etm_inv(etm_dir: &Path) -> Result<etm::Mlp> {
-    let (cfg, inv) = etm_config_and_inv(etm_dir)?;
-    etm::load(&inv, &cfg.inv_dims())
-        .with_context(|| format!("the ETM-INV of {}", etm_dir.display()))
-}
-
-/// How the images of the dataset an ETM was trained from were rendered (through its ETM-INV's
-/// targets): the twin's imitations are read after rendering the same way. ETM-INV folders from
-/// before it was recorded fall back to their dataset, if it is still there.
-pub(crate) fn etm_observation(etm_dir: &Path) -> Result<crate::observation::Observation> {
-    let (_, inv) = etm_config_and_inv(etm_dir)?;
-    let t = crate::etm_cmd::read_targets(&inv)?;
-    if let Some(obs) = t.observation {
-        return Ok(obs);
-    }
-    let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset)).with_context(|| {
-        format!(
-            "{}: its targets do not record how their images were rendered and its dataset {} \
-             cannot be opened; retrain it with `facetwin train etm-inv`",
-            inv.display(),
-            t.dataset
-        )
-    })?;
-    crate::observation::Observation::of_dataset(&ds)
-}
-
-/// An ETM folder's sizes and its ETM-INV folder.
-fn etm_config_and_inv(dir: &Path) -> Result<(etm::EtmConfig, PathBuf)> {
-    let cfg_path = dir.join("config.json");
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&cfg_path)
-            .with_context(|| format!("cannot read {}", cfg_path.display()))?,
-    )?;
-    if v["kind"] != "etm" {
-        bail!(
-            "{}: not an ETM (kind {}); train one with `facetwin train etm`",
-            dir.display(),
-            v["kind"]
-        );
-    }
-    // A relative ETM-INV folder (the checked-in default models) is relative to the ETM's.
-    let inv = PathBuf::from(
-        v["inv"]
-            .as_str()
-            .context("ETM config without its ETM-INV folder")?,
-    );
-    let inv = if inv.is_relative() {
-        dir.join(inv)
-    } else {
-        inv
-    };
-    let cfg = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
-    Ok((cfg, inv))
-}
 
 /// The ETM must have been trained on `e` as this EDM reads it (`train etm-inv --target edm --edm
 /// THIS_EDM`, then `train etm`): an ETM trained on landmark-fit targets, or on another EDM's

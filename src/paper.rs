@@ -92,6 +92,8 @@ pub struct PaperConfig {
     /// (`edm_calibrate`), and their seed (differs from every other face set's).
     pub calibration_morphologies: usize,
     pub calibration_prototype_seed: u64,
+    /// Seeds of the EDMs trained, one pipeline each; the validation prototypes choose one.
+    pub edm_seeds: Vec<u64>,
     /// The twin dataset's commands: 1 to this many of the facial actuators active (sparse).
     pub robot_max_active: usize,
     /// Refinement step counts to choose from on the validation prototypes (0 = the ETM alone).
@@ -125,6 +127,7 @@ impl PaperConfig {
             prototype_seed: 77,
             calibration_morphologies: 30,
             calibration_prototype_seed: 3,
+            edm_seeds: vec![0, 1, 2],
             robot_max_active: facetwin_mjcf::FACIAL_COUNT,
             refine_steps: vec![0, 25, 100],
         }
@@ -148,6 +151,7 @@ impl PaperConfig {
             calibration_morphologies: 2,
             lambdas: vec![0.0, 1.0],
             refine_steps: vec![0, 5],
+            edm_seeds: vec![0, 1],
             ..Self::full()
         }
     }
@@ -257,16 +261,80 @@ fn choose_refinement(
     Ok(())
 }
 
-fn read_refine_choice(dir: &Path) -> Result<usize> {
+/// The chosen step count of `dir/choice.json` and its validation accuracy and error.
+fn read_refine_choice(dir: &Path) -> Result<(usize, f64, f64)> {
     let path = dir.join("choice.json");
     let v: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?,
     )?;
-    v["chosen_steps"]
+    let steps = v["chosen_steps"]
         .as_u64()
-        .map(|n| n as usize)
-        .with_context(|| format!("{}: no `chosen_steps`", path.display()))
+        .with_context(|| format!("{}: no `chosen_steps`", path.display()))?;
+    let row = v["validation"]
+        .as_array()
+        .and_then(|rows| rows.iter().find(|r| r["steps"].as_u64() == Some(steps)))
+        .with_context(|| format!("{}: no row for {steps} steps", path.display()))?;
+    Ok((
+        steps as usize,
+        row["accuracy"].as_f64().context("accuracy")?,
+        row["expression_mse_vs_human_reading"]
+            .as_f64()
+            .context("expression error")?,
+    ))
+}
+
+/// One EDM seed's pipeline, with its choices and its validation figures.
+struct Pipeline {
+    seed: u64,
+    base: PathBuf,
+    edm: PathBuf,
+    inv_e: PathBuf,
+    etm_e: PathBuf,
+    etm_name: String,
+    refine_steps: usize,
+    accuracy: f64,
+    error: f64,
+}
+
+/// The pipeline with the highest validation accuracy (ties: the lower error, then the first
+/// seed), recorded in `dir/choice.json` with every seed's figures.
+fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline> {
+    let best = pipelines
+        .iter()
+        .enumerate()
+        .max_by(|(i, a), (j, b)| {
+            a.accuracy
+                .total_cmp(&b.accuracy)
+                .then(b.error.total_cmp(&a.error))
+                .then(j.cmp(i))
+        })
+        .map(|(_, p)| p)
+        .context("no EDM seed to choose from (edm_seeds is empty)")?;
+    let json = serde_json::json!({
+        "chosen_seed": best.seed,
+        "criterion": "imitation accuracy on the validation prototypes of each seed's chosen ETM and refinement (ties: lower e error vs the human's reading, then the first seed)",
+        "validation": pipelines.iter().map(|p| serde_json::json!({
+            "seed": p.seed,
+            "folder": p.base.file_name().map(|n| n.to_string_lossy().into_owned()),
+            "etm": p.etm_name,
+            "refine_steps": p.refine_steps,
+            "accuracy": p.accuracy,
+            "expression_mse_vs_human_reading": p.error,
+        })).collect::<Vec<_>>(),
+    });
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(
+        dir.join("choice.json"),
+        serde_json::to_string_pretty(&json)?,
+    )
+    .with_context(|| format!("cannot write {}", dir.display()))?;
+    eprintln!(
+        "[paper] EDM chosen on validation: seed {} ({:.1} %)",
+        best.seed,
+        100.0 * best.accuracy
+    );
+    Ok(best)
 }
 
 fn read_choice(dir: &Path) -> Result<String> {
@@ -514,9 +582,8 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         })?,
     );
 
-    let (faces, edm, protos, reps) = (
+    let (faces, protos, reps) = (
         out.join("faces"),
-        out.join("edm"),
         out.join("prototypes"),
         out.join("representations"),
     );
@@ -561,27 +628,6 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         edm_sets.push(robot_faces.clone());
     }
     timed(
-        "edm",
-        stage(&edm, "EDM", |dir| {
-            crate::edm_cmd::train(
-                &edm_sets,
-                dir,
-                &crate::edm_cmd::TrainArgs {
-                    depth: 18,
-                    width: cfg.edm_width,
-                    size: cfg.edm_size_px,
-                    epochs: cfg.edm_epochs,
-                    batch: 32,
-                    lr: cfg.edm_lr,
-                    seed: cfg.seed,
-                    supervised: cfg.edm_supervised,
-                    resume: false,
-                    force: true,
-                },
-            )
-        })?,
-    );
-    timed(
         "prototypes",
         stage(
             &protos,
@@ -589,15 +635,9 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             face_set(0, Some(cfg.prototype_morphologies), cfg.prototype_seed),
         )?,
     );
-    timed(
-        "representations",
-        stage(&reps, "Tables I and II", |dir| {
-            crate::eval::representations(&protos, dir, Some(&edm))
-        })?,
-    );
     // Human faces are read relative to the EDM's reading of neutral human faces (`edm_calibrate`,
-    // chosen on the validation prototypes; Tables I-II above read the EDM raw). Deterministic and
-    // a second or two, so it is redone on every run, also after a resumed EDM stage.
+    // chosen on the validation prototypes; Tables I-II read the EDM raw). Deterministic and a
+    // second or two, so it is redone on every run, also after a resumed EDM stage.
     let protos_cal = out.join("prototypes_cal");
     timed(
         "prototypes_cal",
@@ -610,19 +650,6 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 cfg.calibration_prototype_seed,
             ),
         )?,
-    );
-    crate::edm_calibrate::calibrate(&edm, &protos_cal)?;
-
-    let (inv_e, etm_paired, t3_e) = (
-        out.join("etm_inv_edm"),
-        out.join("etm_edm"),
-        out.join("table3_edm"),
-    );
-    timed(
-        "etm_inv_edm",
-        stage(&inv_e, "ETM-INV (EDM target)", |dir| {
-            crate::etm_cmd::train_inv(&ds, "edm", Some(&edm), None, dir, &etm_args, &mut twin()?)
-        })?,
     );
     // Human faces for the ETM's unpaired L_rec: another seed than the EDM's faces and the
     // prototypes, so neither the EDM nor any evaluation has seen them.
@@ -637,42 +664,81 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             )?,
         );
     }
+    // Validation prototypes (other morphologies than the test prototypes'): they choose the ETM,
+    // its λ, the refinement and the EDM by imitation accuracy; the test prototypes only report.
+    let protos_val = out.join("prototypes_val");
     timed(
-        "etm_edm",
-        stage(&etm_paired, "ETM (EDM target)", |dir| {
-            crate::etm_cmd::train_etm(&inv_e, dir, &etm_args, None)
-        })?,
+        "prototypes_val",
+        stage(
+            &protos_val,
+            "validation prototype faces",
+            face_set(
+                0,
+                Some(cfg.validation_morphologies),
+                cfg.validation_prototype_seed,
+            ),
+        )?,
     );
-    // The ETM with the humans' readings as unpaired L_rec rows, and the choice between the two
-    // on validation prototypes (other morphologies than the test prototypes'): the imitation
-    // accuracy decides; the test prototypes only report.
-    let (etm_e, refine_steps) = if cfg.etm_human_faces > 0 {
-        let etm_human = out.join("etm_edm_human");
+    // One EDM per seed, each with its own ETM-INV, ETMs and choices (`edm_seed-<s>/`): retrained
+    // EDMs read the twin differently enough to move the imitation by 30 points, so the EDM, too,
+    // is chosen on the validation prototypes.
+    let mut pipelines = Vec::new();
+    for &seed in &cfg.edm_seeds {
+        let base = out.join(format!("edm_seed-{seed}"));
+        let tag = |name: &str| format!("{name}_seed-{seed}");
+        let edm = base.join("edm");
         timed(
-            "etm_edm_human",
-            stage(&etm_human, "ETM (EDM target) + humans' readings", |dir| {
-                crate::etm_cmd::train_etm(&inv_e, dir, &etm_args, Some(&faces_etm))
+            &tag("edm"),
+            stage(&edm, &format!("EDM (seed {seed})"), |dir| {
+                crate::edm_cmd::train(
+                    &edm_sets,
+                    dir,
+                    &crate::edm_cmd::TrainArgs {
+                        depth: 18,
+                        width: cfg.edm_width,
+                        size: cfg.edm_size_px,
+                        epochs: cfg.edm_epochs,
+                        batch: 32,
+                        lr: cfg.edm_lr,
+                        seed,
+                        supervised: cfg.edm_supervised,
+                        resume: false,
+                        force: true,
+                    },
+                )
             })?,
         );
-        let protos_val = out.join("prototypes_val");
+        crate::edm_calibrate::calibrate(&edm, &protos_cal)?;
+        let (inv_e, etm_paired) = (base.join("etm_inv_edm"), base.join("etm_edm"));
         timed(
-            "prototypes_val",
-            stage(
-                &protos_val,
-                "validation prototype faces",
-                face_set(
-                    0,
-                    Some(cfg.validation_morphologies),
-                    cfg.validation_prototype_seed,
-                ),
-            )?,
+            &tag("etm_inv_edm"),
+            stage(&inv_e, "ETM-INV (EDM target)", |dir| {
+                crate::etm_cmd::train_inv(&ds, "edm", Some(&edm), None, dir, &etm_args, &mut twin()?)
+            })?,
         );
-        let choice = out.join("etm_choice");
-        // Both pipelines at every swept λ: the λ, too, is chosen by the imitation accuracy on
-        // the validation prototypes (the sweep's own criterion, the robot's validation command
-        // MSE, does not measure imitation).
-        let candidates: Vec<(String, PathBuf)> = [("paired", &etm_paired), ("humans", &etm_human)]
-            .into_iter()
+        timed(
+            &tag("etm_edm"),
+            stage(&etm_paired, "ETM (EDM target)", |dir| {
+                crate::etm_cmd::train_etm(&inv_e, dir, &etm_args, None)
+            })?,
+        );
+        // The ETM with the humans' readings as unpaired L_rec rows.
+        let mut pipelines_of_seed = vec![("paired", etm_paired.clone())];
+        if cfg.etm_human_faces > 0 {
+            let etm_human = base.join("etm_edm_human");
+            timed(
+                &tag("etm_edm_human"),
+                stage(&etm_human, "ETM (EDM target) + humans' readings", |dir| {
+                    crate::etm_cmd::train_etm(&inv_e, dir, &etm_args, Some(&faces_etm))
+                })?,
+            );
+            pipelines_of_seed.push(("humans", etm_human));
+        }
+        // Both ETMs at every swept λ: the λ, too, is chosen by the imitation accuracy on the
+        // validation prototypes (the sweep's own criterion, the robot's validation command MSE,
+        // does not measure imitation).
+        let candidates: Vec<(String, PathBuf)> = pipelines_of_seed
+            .iter()
             .flat_map(|(name, dir)| {
                 cfg.lambdas.iter().map(move |l| {
                     let sub = crate::etm_cmd::lambda_dir(*l);
@@ -680,8 +746,9 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 })
             })
             .collect();
+        let choice = base.join("etm_choice");
         timed(
-            "etm_choice",
+            &tag("etm_choice"),
             stage(&choice, "ETM chosen on validation prototypes", |dir| {
                 choose_etm(&candidates, &protos_val, &edm, dir, &mut twin()?)
             })?,
@@ -692,9 +759,9 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             .find(|(name, _)| *name == chosen)
             .map(|(_, dir)| dir.clone())
             .with_context(|| format!("etm_choice chose `{chosen}`, which is not a candidate"))?;
-        let refine_choice = out.join("refine_choice");
+        let refine_choice = base.join("refine_choice");
         timed(
-            "refine_choice",
+            &tag("refine_choice"),
             stage(
                 &refine_choice,
                 "refinement steps chosen on validation prototypes",
@@ -710,10 +777,33 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 },
             )?,
         );
-        (etm_dir, read_refine_choice(&refine_choice)?)
-    } else {
-        (etm_paired.clone(), 0)
-    };
+        let (steps, accuracy, error) = read_refine_choice(&refine_choice)?;
+        pipelines.push(Pipeline {
+            seed,
+            base,
+            edm,
+            inv_e,
+            etm_e: etm_dir,
+            etm_name: chosen,
+            refine_steps: steps,
+            accuracy,
+            error,
+        });
+    }
+    let best = choose_edm(&pipelines, &out.join("edm_choice"))?;
+    let (edm, inv_e, etm_e, refine_steps) = (
+        best.edm.clone(),
+        best.inv_e.clone(),
+        best.etm_e.clone(),
+        best.refine_steps,
+    );
+    let t3_e = out.join("table3_edm");
+    timed(
+        "representations",
+        stage(&reps, "Tables I and II", |dir| {
+            crate::eval::representations(&protos, dir, Some(&edm))
+        })?,
+    );
     let refine = facetwin_models::refine::RefineOptions {
         steps: refine_steps,
         ..Default::default()
@@ -781,14 +871,12 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         (t3.join("table3.md"), "table3_etm.md"),
         (t3.join("table3.json"), "table3_etm.json"),
         (t3.join("closed_loop.png"), "closed_loop.png"),
+        (best.base.join("etm_choice").join("choice.json"), "etm_choice.json"),
         (
-            out.join("etm_choice").join("choice.json"),
-            "etm_choice.json",
-        ),
-        (
-            out.join("refine_choice").join("choice.json"),
+            best.base.join("refine_choice").join("choice.json"),
             "refine_choice.json",
         ),
+        (out.join("edm_choice").join("choice.json"), "edm_choice.json"),
         (t3_e.join("table3.md"), "table3_etm_edm_target.md"),
         (t3_e.join("table3.json"), "table3_etm_edm_target.json"),
         (reps.join("report.md"), "eval_representations.md"),

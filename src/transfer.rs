@@ -5,10 +5,14 @@
 //! The refinement's step count is chosen on the validation prototypes by `experiment paper`,
 //! which writes it beside the chosen ETM as `refine.json`; `--refine-steps N` overrides it and
 //! `--refine-steps 0` maps with the ETM alone.
+//!
+//! Also the one reader of an ETM folder: its config, its ETM-INV (a relative path in the
+//! checked-in default models is relative to the ETM's folder), the robot morphology it is
+//! conditioned on and how its dataset's images were rendered ([`etm_observation`]).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use facetwin_models::etm::{self, DenseLayer, EtmConfig, Mlp};
 use facetwin_models::refine::{RefineOptions, refine};
 use serde::{Deserialize, Serialize};
@@ -79,8 +83,8 @@ pub struct Transfer {
 impl Transfer {
     /// Loads `etm_dir`; `steps` overrides the refinement its folder asks for.
     pub fn load(etm_dir: &Path, steps: Option<usize>) -> Result<Self> {
-        let (etm, cfg, m_robot) = crate::imitate::load_etm(etm_dir)?;
-        let inv = crate::imitate::load_etm_inv(etm_dir)?;
+        let (etm, cfg, m_robot) = load_etm(etm_dir)?;
+        let inv = load_etm_inv(etm_dir)?;
         let mut refine = read_refinement(etm_dir)?;
         if let Some(s) = steps {
             refine.steps = s;
@@ -136,5 +140,102 @@ impl Transfer {
             .map(|a| a.iter().map(|x| x.clamp(0.0, 1.0)).collect())
             .collect();
         etm::predict(&self.inv, &clamped, false)
+    }
+}
+
+/// The ETM folder's config and the robot morphology it is conditioned on.
+fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
+    let (cfg, inv) = etm_config_and_inv(dir)?;
+    let m_robot = crate::etm_cmd::read_targets(&inv)?
+        .m_robot
+        .iter()
+        .map(|x| *x as f32)
+        .collect();
+    Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))
+}
+
+/// The frozen ETM-INV an ETM was trained through: what the ETM expects its commands to show.
+fn load_etm_inv(etm_dir: &Path) -> Result<etm::Mlp> {
+    let (cfg, inv) = etm_config_and_inv(etm_dir)?;
+    etm::load(&inv, &cfg.inv_dims())
+        .with_context(|| format!("the ETM-INV of {}", etm_dir.display()))
+}
+
+/// How the images of the dataset an ETM was trained from were rendered (through its ETM-INV's
+/// targets): the twin's imitations are read after rendering the same way. ETM-INV folders from
+/// before it was recorded fall back to their dataset, if it is still there.
+pub(crate) fn etm_observation(etm_dir: &Path) -> Result<crate::observation::Observation> {
+    let (_, inv) = etm_config_and_inv(etm_dir)?;
+    let t = crate::etm_cmd::read_targets(&inv)?;
+    if let Some(obs) = t.observation {
+        return Ok(obs);
+    }
+    let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset)).with_context(|| {
+        format!(
+            "{}: its targets do not record how their images were rendered and its dataset {} \
+             cannot be opened; retrain it with `facetwin train etm-inv`",
+            inv.display(),
+            t.dataset
+        )
+    })?;
+    crate::observation::Observation::of_dataset(&ds)
+}
+
+/// An ETM folder's sizes and its ETM-INV folder.
+fn etm_config_and_inv(dir: &Path) -> Result<(etm::EtmConfig, PathBuf)> {
+    let cfg_path = dir.join("config.json");
+    let v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&cfg_path)
+            .with_context(|| format!("cannot read {}", cfg_path.display()))?,
+    )?;
+    if v["kind"] != "etm" {
+        bail!(
+            "{}: not an ETM (kind {}); train one with `facetwin train etm`",
+            dir.display(),
+            v["kind"]
+        );
+    }
+    // A relative ETM-INV folder (the checked-in default models) is relative to the ETM's.
+    let inv = PathBuf::from(
+        v["inv"]
+            .as_str()
+            .context("ETM config without its ETM-INV folder")?,
+    );
+    let inv = if inv.is_relative() {
+        dir.join(inv)
+    } else {
+        inv
+    };
+    let cfg = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
+    Ok((cfg, inv))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_folder_without_refine_json_is_not_refined_and_one_with_it_is() {
+        let dir = std::env::temp_dir().join(format!("facetwin-refine-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let _ = std::fs::remove_file(dir.join(REFINE_FILE));
+        assert_eq!(read_refinement(&dir).unwrap().steps, 0);
+        let opts = RefineOptions {
+            steps: 25,
+            learning_rate: 0.03,
+        };
+        write_refinement(&dir, &opts, "test").unwrap();
+        assert_eq!(read_refinement(&dir).unwrap(), opts);
+        // A malformed file is an error that names it, not a silent default.
+        std::fs::write(dir.join(REFINE_FILE), "{\"steps\": -1}").unwrap();
+        let err = format!("{:#}", read_refinement(&dir).unwrap_err());
+        assert!(err.contains(REFINE_FILE), "{err}");
+        std::fs::write(
+            dir.join(REFINE_FILE),
+            "{\"steps\": 3, \"learning_rate\": 0}",
+        )
+        .unwrap();
+        assert!(read_refinement(&dir).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -104,7 +104,8 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
     assert_ne!(mse("RG+ETM"), mse("ETM (ours"));
     let imi = read(&docs.join("eval_imitation.md"));
     for row in [
-        "EDM → ETM (ours)",
+        "EDM → ETM",
+        "ours)",
         "NN in landmark space",
         "RG (random commands)",
         "twin at neutral",
@@ -150,6 +151,32 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         .and_then(|v| v["accuracy"].as_f64())
         .unwrap();
     assert_eq!(chosen_acc, best, "{choice}");
+    // The refinement's step count, too, is chosen on the validation prototypes, and the default
+    // models carry it.
+    let refine: serde_json::Value =
+        serde_json::from_str(&read(&docs.join("refine_choice.json"))).unwrap();
+    let steps = refine["chosen_steps"].as_u64().unwrap();
+    let scored = refine["validation"].as_array().unwrap();
+    assert_eq!(
+        scored.iter().map(|v| v["steps"].as_u64().unwrap()).collect::<Vec<_>>(),
+        vec![0, 5],
+        "{refine}"
+    );
+    let best = scored
+        .iter()
+        .map(|v| v["accuracy"].as_f64().unwrap())
+        .fold(f64::MIN, f64::max);
+    let chosen_acc = scored
+        .iter()
+        .find(|v| v["steps"].as_u64() == Some(steps))
+        .and_then(|v| v["accuracy"].as_f64())
+        .unwrap();
+    assert_eq!(chosen_acc, best, "{refine}");
+    let carried: serde_json::Value = serde_json::from_str(&read(
+        &a.join("default_models").join("etm").join("refine.json"),
+    ))
+    .unwrap();
+    assert_eq!(carried["steps"].as_u64(), Some(steps), "{carried}");
     let run: serde_json::Value = serde_json::from_str(&read(&a.join("run.json"))).unwrap();
     assert_eq!(run["config"]["seed"], 0);
     // The commit of this checkout (when the tests run in one, as in CI), not a placeholder.

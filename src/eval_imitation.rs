@@ -40,6 +40,8 @@ struct MethodReport {
     expression_mse_vs_human_reading: f64,
     au_mse_vs_truth: f64,
     accuracy: f64,
+    /// 95 % Wilson score interval of the accuracy over the faces.
+    accuracy_95: [f64; 2],
     confusion: Vec<Vec<usize>>,
     within_expression_command_spread: f64,
     between_expression_command_spread: f64,
@@ -155,12 +157,29 @@ fn score(
         // `sq` compares the common length: the AUs, since the truth has no jaw entry.
         au_mse_vs_truth: mean_sq(&e_twin, e_truth),
         accuracy: nearest_centroid_accuracy(&e_twin, &centroid, class),
+        accuracy_95: wilson_95(
+            nearest_centroid_accuracy(&e_twin, &centroid, class),
+            e_twin.len(),
+        ),
         confusion,
         within_expression_command_spread: within,
         between_expression_command_spread: between,
         separability_among_imitations: loo_nearest_centroid_accuracy(&e_twin, class, k),
         e_twin,
     })
+}
+
+/// The 95 % Wilson score interval of a proportion `p` over `n` trials: a binomial interval that
+/// stays inside [0, 1] at the few hundred faces of a prototype set. It treats the faces as
+/// independent; faces of one morphology share a head, so it is if anything too narrow.
+fn wilson_95(p: f64, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let (z, n) = (1.959_963_984_540_054_f64, n as f64);
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / (1.0 + z * z / n);
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
 /// Mean squared distance between paired rows.
@@ -326,7 +345,7 @@ pub fn run(
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let names: Vec<&str> = PROTOTYPES.iter().map(|p| p.0).collect();
     let mut md = format!(
-        "# Human → robot imitation on {} ({n} faces: {} expressions × {} morphologies no model trained on)\n\nEach human face → EDM → e → ETM → command → the twin, settled from rest → EDM (relative to the twin's neutral face) → e of the imitation. Accuracy: a nearest-centroid classifier over e, fitted on the human readings, labels each imitation (chance {:.0} %). Spreads: RMS of one expression's commands across morphologies (within) and of the expressions' mean commands (between).\n\n| method | e MSE vs the human's reading | AU MSE vs the human's true AUs | accuracy | command spread within / between expressions |\n|---|---|---|---|---|\n",
+        "# Human → robot imitation on {} ({n} faces: {} expressions × {} morphologies no model trained on)\n\nEach human face → EDM → e → ETM → command (refined through ETM-INV where the row says so) → the twin, settled from rest and rendered as ETM-INV's dataset was → EDM (relative to the twin's neutral face) → e of the imitation. Accuracy: a nearest-centroid classifier over e, fitted on the human readings, labels each imitation (chance {:.0} %). Spreads: RMS of one expression's commands across morphologies (within) and of the expressions' mean commands (between).\n\n| method | e MSE vs the human's reading | AU MSE vs the human's true AUs | accuracy [95 % interval] | command spread within / between expressions |\n|---|---|---|---|---|\n",
         faces_dir.file_name().map_or_else(
             || faces_dir.display().to_string(),
             |d| d.to_string_lossy().into_owned()
@@ -337,11 +356,13 @@ pub fn run(
     );
     for r in &reports {
         md.push_str(&format!(
-            "| {} | {:.4} | {:.4} | {:.1} % | {:.3} / {:.3} |\n",
+            "| {} | {:.4} | {:.4} | {:.1} % [{:.1}, {:.1}] | {:.3} / {:.3} |\n",
             r.method,
             r.expression_mse_vs_human_reading,
             r.au_mse_vs_truth,
             100.0 * r.accuracy,
+            100.0 * r.accuracy_95[0],
+            100.0 * r.accuracy_95[1],
             r.within_expression_command_spread,
             r.between_expression_command_spread
         ));
@@ -458,7 +479,21 @@ pub fn run(
 
 #[cfg(test)]
 mod tests {
-    use super::loo_nearest_centroid_accuracy;
+    use super::{loo_nearest_centroid_accuracy, wilson_95};
+
+    #[test]
+    fn the_accuracy_interval_is_the_wilson_interval_and_stays_in_the_unit_range() {
+        // 95 of 140 (67.9 %): the textbook Wilson interval is [59.7 %, 75.1 %].
+        let [lo, hi] = wilson_95(95.0 / 140.0, 140);
+        assert!(
+            (lo - 0.5972).abs() < 5e-4 && (hi - 0.7505).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        // At the edges it does not leave [0, 1] and does not collapse to a point.
+        let [lo, hi] = wilson_95(1.0, 20);
+        assert!(hi == 1.0 && lo > 0.8 && lo < 0.9, "{lo} {hi}");
+        assert_eq!(wilson_95(0.5, 0), [0.0, 1.0]);
+    }
 
     #[test]
     fn leave_one_out_accuracy_is_full_on_separated_classes_and_low_on_identical_ones() {

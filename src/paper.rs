@@ -15,25 +15,30 @@
 //! 2. `etm_inv/`, `etm/`, `table3/`: Table III with `e` from the landmark fit (λ swept and chosen
 //!    on validation, the λ = 0 ablation, RI, RI-10, RG+ETM, NN, mean, zeros, closed loop with
 //!    bootstrap intervals);
-//! 3. `faces/`, `robot_faces/`, `edm/`, `prototypes/`, `representations/`: the EDM trained on
-//!    synthetic human faces and on the twin dataset's train-split frames (labelled by the
-//!    landmark fit, the robot's morphology held; validation frames validate, test frames are
-//!    never read), then Tables I and II and the t-SNE on prototype expressions of morphologies it
-//!    never saw (another seed). The robot's frames are the domain adaptation: trained on humans
-//!    alone, the EDM read the twin's expressions so weakly that the ETM learned to make one face
-//!    for every input (`docs/eval_imitation.md` says how the imitation separates now);
-//! 4. `etm_inv_edm/`, `etm_edm/`, `faces_etm/`, `etm_edm_human/`, `prototypes_val/`,
-//!    `etm_choice/`, `table3_edm/`: Table III again with `e` read by that EDM from the robot's
-//!    images (the paper's pipeline, one EDM for human and robot). Two ETMs: the paper's, on the
-//!    robot's pairs, and one that also learns `L_rec` on that EDM's readings of 2,000 human faces
-//!    of another seed (unpaired: no command). `eval imitation` on validation prototypes
-//!    (`validation_morphologies` morphologies of yet another seed) chooses between them, and among their swept λ, by
-//!    accuracy (`choice.json`); the chosen one serves Table III, the imitation and the default
-//!    models;
-//!    `refine_choice/`: the number of refinement steps of the chosen ETM's commands through its
-//!    ETM-INV ([`facetwin_models::refine`]), chosen the same way among `refine_steps` (0 = none);
-//! 5. `imitate/`: the twin imitating the seven prototype expressions of one unseen human face;
-//!    `eval_imitation/`: the same on every prototype face, measured (`eval imitation`).
+//! 3. `faces/`, `robot_faces/`, `prototypes/`, `prototypes_cal/`, `faces_etm/`,
+//!    `prototypes_val/`: the face sets. Synthetic human faces and the twin dataset's
+//!    train-split frames (labelled by the landmark fit, the robot's morphology held; validation
+//!    frames validate, test frames are never read) train the EDM; the prototypes (morphologies
+//!    no model saw, another seed) test; neutral faces of a third seed calibrate the EDM's reading
+//!    of a neutral human; 2,000 faces of a fourth train the ETM's unpaired `L_rec`; the
+//!    validation prototypes (`validation_morphologies` morphologies of a fifth) choose. The
+//!    robot's frames are the domain adaptation: trained on humans alone, the EDM read the twin's
+//!    expressions so weakly that the ETM learned to make one face for every input;
+//! 4. per seed of `edm_seeds`, in `edm_seed-<s>/`: `edm/` (the EDM, calibrated), `etm_inv_edm/`
+//!    (ETM-INV on `e` as that EDM reads the robot's images: the paper's pipeline, one EDM for
+//!    human and robot), `etm_edm/` (the ETM on the robot's pairs) and `etm_edm_human/` (one that
+//!    also learns `L_rec` on the EDM's readings of the `faces_etm/` humans, unpaired: no
+//!    command), each at every swept λ; `etm_choice/`: `eval imitation` on the validation
+//!    prototypes chooses among them by accuracy; `refine_choice/`: the number of refinement steps
+//!    of the chosen ETM's commands through its ETM-INV ([`facetwin_models::refine`]), chosen the
+//!    same way among `refine_steps` (0 = none). Retrained EDMs read the twin differently enough
+//!    to move the imitation by 30 points (`docs/rerun_2026-12-15/`), so `edm_choice/` then
+//!    chooses the seed whose pipeline imitates best on the validation prototypes;
+//! 5. with the chosen seed's models: `representations/` (Tables I and II, the t-SNE),
+//!    `table3_edm/` (Table III with the EDM's `e`), `imitate/` (the twin imitating the seven
+//!    prototype expressions of one unseen human face), `eval_imitation/` (the same on every
+//!    prototype face, measured: `eval imitation`) and `default_models/` (what `models/default/`
+//!    holds, with the chosen refinement in `etm/refine.json`).
 //!
 //! `DIR/docs/` then holds the files `docs/` of the repository holds, under the same names, and
 //! `DIR/run.json` the configuration, every seed, the commit, the command line and the time of
@@ -713,7 +718,15 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         timed(
             &tag("etm_inv_edm"),
             stage(&inv_e, "ETM-INV (EDM target)", |dir| {
-                crate::etm_cmd::train_inv(&ds, "edm", Some(&edm), None, dir, &etm_args, &mut twin()?)
+                crate::etm_cmd::train_inv(
+                    &ds,
+                    "edm",
+                    Some(&edm),
+                    None,
+                    dir,
+                    &etm_args,
+                    &mut twin()?,
+                )
             })?,
         );
         timed(
@@ -871,12 +884,18 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         (t3.join("table3.md"), "table3_etm.md"),
         (t3.join("table3.json"), "table3_etm.json"),
         (t3.join("closed_loop.png"), "closed_loop.png"),
-        (best.base.join("etm_choice").join("choice.json"), "etm_choice.json"),
+        (
+            best.base.join("etm_choice").join("choice.json"),
+            "etm_choice.json",
+        ),
         (
             best.base.join("refine_choice").join("choice.json"),
             "refine_choice.json",
         ),
-        (out.join("edm_choice").join("choice.json"), "edm_choice.json"),
+        (
+            out.join("edm_choice").join("choice.json"),
+            "edm_choice.json",
+        ),
         (t3_e.join("table3.md"), "table3_etm_edm_target.md"),
         (t3_e.join("table3.json"), "table3_etm_edm_target.json"),
         (reps.join("report.md"), "eval_representations.md"),

@@ -51,10 +51,30 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         serde_json::from_str::<serde_json::Value>(&read(&docs.join(json)))
             .unwrap_or_else(|e| panic!("{json}: {e}"));
     }
+    // One EDM per seed; the one with the best validation imitation serves everything after.
+    let edm_choice: serde_json::Value =
+        serde_json::from_str(&read(&docs.join("edm_choice.json"))).unwrap();
+    let seeds = edm_choice["validation"].as_array().unwrap();
+    assert_eq!(seeds.len(), 2, "{edm_choice}");
+    let chosen_seed = edm_choice["chosen_seed"].as_u64().unwrap();
+    let best_seed_acc = seeds
+        .iter()
+        .map(|v| v["accuracy"].as_f64().unwrap())
+        .fold(f64::MIN, f64::max);
+    assert_eq!(
+        seeds
+            .iter()
+            .find(|v| v["seed"].as_u64() == Some(chosen_seed))
+            .and_then(|v| v["accuracy"].as_f64()),
+        Some(best_seed_acc),
+        "{edm_choice}"
+    );
+    let seed_dir = a.join(format!("edm_seed-{chosen_seed}"));
+    let edm_dir = seed_dir.join("edm");
     // The EDM reads human faces relative to its reading of the calibration set's neutral faces,
     // and the default models carry that calibration with the weights.
     let neutral: serde_json::Value =
-        serde_json::from_str(&read(&a.join("edm").join("human_neutral.json"))).unwrap();
+        serde_json::from_str(&read(&edm_dir.join("human_neutral.json"))).unwrap();
     assert_eq!(
         neutral["neutral_faces"], 2,
         "one neutral face per morphology"
@@ -66,7 +86,7 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         facetwin_recordings::fsutil::sha256_hex(&cal_faces)
     );
     assert_eq!(
-        read(&a.join("edm").join("human_neutral.json")),
+        read(&edm_dir.join("human_neutral.json")),
         read(
             &a.join("default_models")
                 .join("edm")
@@ -116,8 +136,7 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
     }
     // The EDM learned from the humans and from the twin's train/validation frames, never a test
     // frame (domain adaptation without leaking Table III's test samples).
-    let edm: serde_json::Value =
-        serde_json::from_str(&read(&a.join("edm").join("config.json"))).unwrap();
+    let edm: serde_json::Value = serde_json::from_str(&read(&edm_dir.join("config.json"))).unwrap();
     let sets = edm["data_sets"].as_array().unwrap();
     assert_eq!(sets.len(), 2, "{edm}");
     assert!(sets[1]["path"].as_str().unwrap().ends_with("robot_faces"));
@@ -158,7 +177,10 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
     let steps = refine["chosen_steps"].as_u64().unwrap();
     let scored = refine["validation"].as_array().unwrap();
     assert_eq!(
-        scored.iter().map(|v| v["steps"].as_u64().unwrap()).collect::<Vec<_>>(),
+        scored
+            .iter()
+            .map(|v| v["steps"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
         vec![0, 5],
         "{refine}"
     );

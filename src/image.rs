@@ -18,6 +18,27 @@ pub fn bilinear(img: &RgbImage, sx: f64, sy: f64, c: usize) -> f64 {
         + at(ix1, iy1) * fx * fy
 }
 
+/// A `size × size` image whose pixel `(x, y)` is the bilinear sample of `img` at
+/// `at(x + 0.5, y + 0.5)` (the output pixel's centre, mapped into `img`'s pixel coordinates,
+/// whose centres are at `+0.5`).
+pub fn resample(img: &RgbImage, size: u32, at: impl Fn(f64, f64) -> (f64, f64)) -> RgbImage {
+    let mut out = RgbImage {
+        width: size,
+        height: size,
+        data: vec![0; (size * size * 3) as usize],
+    };
+    for y in 0..size as usize {
+        for x in 0..size as usize {
+            let (sx, sy) = at(x as f64 + 0.5, y as f64 + 0.5);
+            for ch in 0..3 {
+                let v = bilinear(img, sx - 0.5, sy - 0.5, ch);
+                out.data[(y * size as usize + x) * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    out
+}
+
 /// The whole image, bilinear resize to `size × size`.
 pub fn resize(img: &RgbImage, size: u32) -> RgbImage {
     if img.width == size && img.height == size {
@@ -27,25 +48,7 @@ pub fn resize(img: &RgbImage, size: u32) -> RgbImage {
         f64::from(img.width) / f64::from(size),
         f64::from(img.height) / f64::from(size),
     );
-    let mut out = RgbImage {
-        width: size,
-        height: size,
-        data: vec![0; (size * size * 3) as usize],
-    };
-    for y in 0..size as usize {
-        for x in 0..size as usize {
-            for ch in 0..3 {
-                let v = bilinear(
-                    img,
-                    (x as f64 + 0.5) * sx - 0.5,
-                    (y as f64 + 0.5) * sy - 0.5,
-                    ch,
-                );
-                out.data[(y * size as usize + x) * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
-            }
-        }
-    }
-    out
+    resample(img, size, |x, y| (x * sx, y * sy))
 }
 
 /// Decodes a PNG or a JPEG (as datasets store them under `--randomise jpeg`) into RGB

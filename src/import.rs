@@ -86,21 +86,7 @@ fn crop(img: &RgbImage, pts: &[[f64; 2]], size: u32) -> (RgbImage, Vec<[f64; 2]>
     let x0 = c[0] - side / 2.0;
     let y0 = c[1] - side / 2.0;
     let s = side / f64::from(size);
-    let mut out = RgbImage {
-        width: size,
-        height: size,
-        data: vec![0; (size * size * 3) as usize],
-    };
-    for y in 0..size as usize {
-        for x in 0..size as usize {
-            let sx = x0 + (x as f64 + 0.5) * s - 0.5;
-            let sy = y0 + (y as f64 + 0.5) * s - 0.5;
-            for ch in 0..3 {
-                let v = crate::image::bilinear(img, sx, sy, ch);
-                out.data[(y * size as usize + x) * 3 + ch] = v.round().clamp(0.0, 255.0) as u8;
-            }
-        }
-    }
+    let out = crate::image::resample(img, size, |x, y| (x0 + x * s, y0 + y * s));
     let moved = pts
         .iter()
         .map(|p| [(p[0] - x0) / s, (p[1] - y0) / s])

@@ -162,6 +162,38 @@ impl PaperConfig {
     }
 }
 
+/// `eval imitation` of `etm` (refined `steps` steps) on the validation prototypes, into `dir`:
+/// our row's accuracy and its expression error against the human's reading.
+fn validation_score(
+    protos_val: &Path,
+    edm: &Path,
+    etm: &Path,
+    steps: usize,
+    twin: &mut facetwin_sim::FaceSim,
+    dir: &Path,
+) -> Result<(f64, f64)> {
+    crate::eval_imitation::run(protos_val, edm, etm, None, Some(steps), twin, dir)?;
+    let path = dir.join("imitation.json");
+    let v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?,
+    )?;
+    let ours = &v["methods"][0];
+    Ok((
+        ours["accuracy"].as_f64().context("accuracy")?,
+        ours["expression_mse_vs_human_reading"]
+            .as_f64()
+            .context("expression error")?,
+    ))
+}
+
+/// Writes a choice's record as `dir/choice.json`.
+fn write_choice(dir: &Path, json: &serde_json::Value) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::write(dir.join("choice.json"), serde_json::to_string_pretty(json)?)
+        .with_context(|| format!("cannot write {}", dir.display()))
+}
+
 /// Runs `eval imitation` on the validation prototypes for every candidate ETM (without the NN
 /// baseline, which chooses nothing) and writes `choice.json`: each candidate's accuracy and
 /// expression error, and the one with the highest accuracy (ties: the lower error against the
@@ -175,20 +207,7 @@ fn choose_etm(
 ) -> Result<()> {
     let mut scored = Vec::new();
     for (name, etm) in candidates {
-        let d = dir.join(name);
-        crate::eval_imitation::run(protos_val, edm, etm, None, Some(0), twin, &d)?;
-        let path = d.join("imitation.json");
-        let v: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(&path)
-                .with_context(|| format!("cannot read {}", path.display()))?,
-        )?;
-        let ours = &v["methods"][0];
-        let (acc, err) = (
-            ours["accuracy"].as_f64().context("accuracy")?,
-            ours["expression_mse_vs_human_reading"]
-                .as_f64()
-                .context("expression error")?,
-        );
+        let (acc, err) = validation_score(protos_val, edm, etm, 0, twin, &dir.join(name))?;
         scored.push((name.to_string(), acc, err));
     }
     let best = scored
@@ -202,12 +221,7 @@ fn choose_etm(
         "criterion": "imitation accuracy on the validation prototypes (ties: lower e error vs the human's reading)",
         "validation": scored.iter().map(|(n, a, e)| serde_json::json!({"etm": n, "accuracy": a, "expression_mse_vs_human_reading": e})).collect::<Vec<_>>(),
     });
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    std::fs::write(
-        dir.join("choice.json"),
-        serde_json::to_string_pretty(&json)?,
-    )
-    .with_context(|| format!("cannot write {}", dir.display()))?;
+    write_choice(dir, &json)?;
     eprintln!("[paper] ETM chosen on validation: {best} ({scored:?})");
     Ok(())
 }
@@ -225,21 +239,15 @@ fn choose_refinement(
 ) -> Result<()> {
     let mut scored = Vec::new();
     for &n in steps {
-        let d = dir.join(format!("steps-{n}"));
-        crate::eval_imitation::run(protos_val, edm, etm, None, Some(n), twin, &d)?;
-        let path = d.join("imitation.json");
-        let v: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(&path)
-                .with_context(|| format!("cannot read {}", path.display()))?,
-        )?;
-        let ours = &v["methods"][0];
-        scored.push((
+        let (acc, err) = validation_score(
+            protos_val,
+            edm,
+            etm,
             n,
-            ours["accuracy"].as_f64().context("accuracy")?,
-            ours["expression_mse_vs_human_reading"]
-                .as_f64()
-                .context("expression error")?,
-        ));
+            twin,
+            &dir.join(format!("steps-{n}")),
+        )?;
+        scored.push((n, acc, err));
     }
     let best = scored
         .iter()
@@ -256,12 +264,7 @@ fn choose_refinement(
         "criterion": "imitation accuracy on the validation prototypes (ties: lower e error vs the human's reading, then fewer steps)",
         "validation": scored.iter().map(|(n, a, e)| serde_json::json!({"steps": n, "accuracy": a, "expression_mse_vs_human_reading": e})).collect::<Vec<_>>(),
     });
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    std::fs::write(
-        dir.join("choice.json"),
-        serde_json::to_string_pretty(&json)?,
-    )
-    .with_context(|| format!("cannot write {}", dir.display()))?;
+    write_choice(dir, &json)?;
     eprintln!("[paper] refinement chosen on validation: {best} steps ({scored:?})");
     Ok(())
 }
@@ -328,12 +331,7 @@ fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline>
             "expression_mse_vs_human_reading": p.error,
         })).collect::<Vec<_>>(),
     });
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    std::fs::write(
-        dir.join("choice.json"),
-        serde_json::to_string_pretty(&json)?,
-    )
-    .with_context(|| format!("cannot write {}", dir.display()))?;
+    write_choice(dir, &json)?;
     eprintln!(
         "[paper] EDM chosen on validation: seed {} ({:.1} %)",
         best.seed,

@@ -151,16 +151,14 @@ fn score(
         confusion[c][nearest(e, &centroid)] += 1;
     }
     let (within, between) = within_between_spread(commands, class, k);
+    let accuracy = nearest_centroid_accuracy(&e_twin, &centroid, class);
     Ok(MethodReport {
         method: name.into(),
         expression_mse_vs_human_reading: mean_sq(&e_twin, e_human),
         // `sq` compares the common length: the AUs, since the truth has no jaw entry.
         au_mse_vs_truth: mean_sq(&e_twin, e_truth),
-        accuracy: nearest_centroid_accuracy(&e_twin, &centroid, class),
-        accuracy_95: wilson_95(
-            nearest_centroid_accuracy(&e_twin, &centroid, class),
-            e_twin.len(),
-        ),
+        accuracy,
+        accuracy_95: wilson_95(accuracy, e_twin.len()),
         confusion,
         within_expression_command_spread: within,
         between_expression_command_spread: between,
@@ -483,7 +481,7 @@ mod tests {
 
     #[test]
     fn the_accuracy_interval_is_the_wilson_interval_and_stays_in_the_unit_range() {
-        // 95 of 140 (67.9 %): the textbook Wilson interval is [59.7 %, 75.1 %].
+        // 95 of 140 (67.9 %): the Wilson interval is [59.7 %, 75.0 %].
         let [lo, hi] = wilson_95(95.0 / 140.0, 140);
         assert!(
             (lo - 0.5972).abs() < 5e-4 && (hi - 0.7505).abs() < 5e-4,

@@ -135,11 +135,7 @@ fn fit_all(ds: &Dataset, nf: &NeutralFit) -> Result<(Vec<FitRow>, f64)> {
 
 /// The dataset's image size (its first sample's camera).
 pub fn image_size(ds: &Dataset) -> Result<u32> {
-    Ok(ds
-        .metadata(StatusFilter::All)
-        .next()
-        .transpose()?
-        .map_or(224, |m| m.sample.camera.width_px))
+    Ok(crate::observation::Observation::of_dataset(ds)?.size_px)
 }
 
 pub fn run(

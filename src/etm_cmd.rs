@@ -39,6 +39,22 @@ pub struct Targets {
 }
 
 impl Targets {
+    /// How the dataset's frames were rendered: as recorded, or (folders from before it was
+    /// recorded) read from the dataset, which must then still be there.
+    pub fn observation_or_dataset(&self) -> Result<crate::observation::Observation> {
+        if let Some(obs) = self.observation {
+            return Ok(obs);
+        }
+        let ds =
+            facetwin_recordings::Dataset::open(Path::new(&self.dataset)).with_context(|| {
+                format!(
+                    "these targets do not record how their images were rendered and their dataset \
+                 {} cannot be opened; retrain with `facetwin train etm-inv`",
+                    self.dataset
+                )
+            })?;
+        crate::observation::Observation::of_dataset(&ds)
+    }
     /// The rows of `v` (one per pair) in `split`.
     pub fn rows<T: Clone>(&self, v: &[T], split: Split) -> Vec<T> {
         facetwin_models::split::positions(&self.index, split)
@@ -169,12 +185,10 @@ impl EtmArgs {
     }
 }
 
-/// ETM pairs with `e` from the EDM on each sample's image (the paper's way): AUs relative to the
-/// EDM's reading of the robot's settled neutral face, then the jaw angle; `m_robot` is the EDM's
-/// morphology of that neutral face.
 /// The EDM reading the twin relative to its neutral face, rendered as `obs` says. With the model's
 /// default anti-aliasing (4 samples) for a dataset rendered without, every target was offset by
-/// the reading's change between the two (about 0.05 in AU5, AU12 and AU25 with the default EDM).
+/// the reading's change between the two: at 128 px a near-neutral command read AU5 +0.05, AU12
+/// +0.04 and AU25 +0.05 with the EDM checked in before the fix.
 fn twin_reader(
     obs: &crate::observation::Observation,
     edm_dir: &Path,
@@ -184,17 +198,17 @@ fn twin_reader(
     crate::edm_cmd::EdmReader::load(edm_dir)?.relative_to_twin(twin, obs.size_px)
 }
 
+/// ETM pairs with `e` from the EDM on each sample's image (the paper's way): AUs relative to the
+/// EDM's reading of the robot's settled neutral face, rendered as `obs` (the dataset's frames)
+/// says, then the jaw angle; `m_robot` is the EDM's morphology of that neutral face.
 fn edm_targets(
     dataset: &Path,
+    obs: &crate::observation::Observation,
     edm_dir: &Path,
     twin: &mut facetwin_sim::FaceSim,
 ) -> Result<crate::fit_cmd::FitTargets> {
     let ds = facetwin_recordings::Dataset::open(dataset)?;
-    let edm = twin_reader(
-        &crate::observation::Observation::of_dataset(&ds)?,
-        edm_dir,
-        twin,
-    )?;
+    let edm = twin_reader(obs, edm_dir, twin)?;
     let mut rows = Vec::new();
     let mut batch: Vec<(u64, Vec<f64>)> = Vec::new();
     let mut images = Vec::new();
@@ -233,9 +247,11 @@ pub fn train_inv(
     args: &EtmArgs,
     twin: &mut facetwin_sim::FaceSim,
 ) -> Result<()> {
+    let obs =
+        crate::observation::Observation::of_dataset(&facetwin_recordings::Dataset::open(dataset)?)?;
     let ft = match (target, edm) {
         ("fit", _) => crate::fit_cmd::fit_targets(dataset, twin)?,
-        ("edm", Some(dir)) => edm_targets(dataset, dir, twin)?,
+        ("edm", Some(dir)) => edm_targets(dataset, &obs, dir, twin)?,
         ("edm", None) => {
             bail!("--target edm needs --edm MODEL (a folder from `facetwin train edm`)")
         }
@@ -261,9 +277,7 @@ pub fn train_inv(
         validation: facetwin_models::split::positions(&index, Split::Validation),
         index,
         seed: args.seed,
-        observation: Some(crate::observation::Observation::of_dataset(
-            &facetwin_recordings::Dataset::open(dataset)?,
-        )?),
+        observation: Some(obs),
     };
     anyhow::ensure!(
         !t.validation.is_empty() && t.index.len() > t.test.len() + t.validation.len(),
@@ -502,7 +516,8 @@ mod tests {
 
     /// Guards ETM-INV's EDM targets: the twin's neutral face, rendered as the dataset's frames
     /// were, reads as no expression. When the reference was rendered with the model's default
-    /// anti-aliasing for a dataset rendered without, the neutral frame read up to 0.09 off.
+    /// anti-aliasing for a dataset rendered without, the neutral frame read up to 0.09 off (with the
+    /// EDM checked in then).
     #[test]
     fn the_neutral_face_reads_as_zero_when_the_dataset_was_rendered_without_antialiasing() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));

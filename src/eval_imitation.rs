@@ -258,13 +258,19 @@ pub fn run(
     // and anti-aliasing): the ETM's commands are meant to show what ETM-INV predicts for that
     // reading. Its faces are shown in the picture at the human faces' size.
     let picture_px = human.first().map_or(128, |i| i.width);
-    let obs = crate::transfer::etm_observation(etm_dir)?;
+    let transfer = crate::transfer::Transfer::load(etm_dir, refine_steps)?;
+    let obs = transfer.observation.with_context(|| {
+        format!(
+            "{}: its ETM-INV's targets do not record how their images were rendered and their \
+             dataset cannot be opened; retrain it with `facetwin train etm-inv`",
+            etm_dir.display()
+        )
+    })?;
     obs.apply(twin);
     let size = obs.size_px;
     let human_reader = crate::edm_cmd::EdmReader::load(edm_dir)?;
     let twin_reader = crate::edm_cmd::EdmReader::load(edm_dir)?.relative_to_twin(twin, size)?;
     let e_human = human_reader.read(&human)?;
-    let transfer = crate::transfer::Transfer::load(etm_dir, refine_steps)?;
     let to_f64 = |rows: Vec<Vec<f32>>| -> Vec<Vec<f64>> {
         rows.into_iter()
             .map(|a| a.into_iter().map(f64::from).collect())

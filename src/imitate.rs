@@ -19,8 +19,8 @@
 //!
 //! Latency is measured per stage and frame and written to `latency.json`. The figure to hold
 //! against a camera's frame period is **image → command** (read + decode, EDM, ETM and its
-//! refinement, the bus write); the face's own motion and the rendering come after it. `--rerun FILE.rrd` records
-//! each frame (input, expression, commands, positions, the twin's face; layout in
+//! refinement, the bus write); the face's own motion and the rendering come after it.
+//! `--rerun FILE.rrd` records each frame (input, expression, commands, positions, the twin's face; layout in
 //! `facetwin_recordings::rerun_log::imitation`), without the latencies, so the recording
 //! depends only on the frames and the models.
 

@@ -1,8 +1,9 @@
 //! How a twin dataset's frames were observed: the image size and the renderer's anti-aliasing.
 //!
 //! The EDM's reading of an image depends on how it was rendered: at 128 px, MuJoCo's 4-sample
-//! anti-aliasing against none moves the default EDM's reading of the same neutral face by about
-//! 0.05 in AU5, AU12 and AU25. So wherever the twin's images are read against a dataset's (the
+//! anti-aliasing against none moved the reading of a near-neutral face by AU5 +0.05, AU12 +0.04
+//! and AU25 +0.05, and at 96 px its reading of the neutral face by up to 0.09 (the EDM checked
+//! in before the fix; `etm_cmd`'s test). So wherever the twin's images are read against a dataset's (the
 //! neutral reference that makes ETM-INV's targets relative, the closed loop, the imitation's
 //! reading of the twin), the twin renders the way the dataset did. ETM-INV records the
 //! observation it was trained on in its `targets.json`, so a folder of checked-in models

@@ -11,7 +11,7 @@
 //!    Trained on uniform draws only, ETM-INV extrapolated to the neutral corner of the command
 //!    box and read the neutral command as AU12 0.09 and AU5 0.06; its error on the imitations'
 //!    commands was 0.0007 per component against 0.0002 trained on these draws (validation
-//!    prototypes, the default EDM);
+//!    prototypes, with the EDM checked in before this change);
 //! 2. `etm_inv/`, `etm/`, `table3/`: Table III with `e` from the landmark fit (λ swept and chosen
 //!    on validation, the λ = 0 ablation, RI, RI-10, RG+ETM, NN, mean, zeros, closed loop with
 //!    bootstrap intervals);
@@ -187,6 +187,17 @@ fn validation_score(
     ))
 }
 
+/// The position of the best of `(accuracy, expression error)` validation scores: the highest
+/// accuracy, then the lower error, then the first. Every choice of the run (ETM and λ,
+/// refinement, EDM seed) is made by it.
+fn best_by_validation(scores: impl IntoIterator<Item = (f64, f64)>) -> Option<usize> {
+    scores
+        .into_iter()
+        .enumerate()
+        .max_by(|(i, a), (j, b)| a.0.total_cmp(&b.0).then(b.1.total_cmp(&a.1)).then(j.cmp(i)))
+        .map(|(i, _)| i)
+}
+
 /// Writes a choice's record as `dir/choice.json`.
 fn write_choice(dir: &Path, json: &serde_json::Value) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -210,11 +221,8 @@ fn choose_etm(
         let (acc, err) = validation_score(protos_val, edm, etm, 0, twin, &dir.join(name))?;
         scored.push((name.to_string(), acc, err));
     }
-    let best = scored
-        .iter()
-        .enumerate()
-        .max_by(|(i, a), (j, b)| a.1.total_cmp(&b.1).then(b.2.total_cmp(&a.2)).then(j.cmp(i)))
-        .map(|(_, s)| s.0.clone())
+    let best = best_by_validation(scored.iter().map(|s| (s.1, s.2)))
+        .map(|i| scored[i].0.clone())
         .context("no candidate ETM")?;
     let json = serde_json::json!({
         "chosen": best,
@@ -237,8 +245,12 @@ fn choose_refinement(
     dir: &Path,
     twin: &mut facetwin_sim::FaceSim,
 ) -> Result<()> {
+    // Ascending, so that of equal scores the fewest steps win.
+    let mut steps = steps.to_vec();
+    steps.sort_unstable();
+    steps.dedup();
     let mut scored = Vec::new();
-    for &n in steps {
+    for n in steps {
         let (acc, err) = validation_score(
             protos_val,
             edm,
@@ -249,14 +261,8 @@ fn choose_refinement(
         )?;
         scored.push((n, acc, err));
     }
-    let best = scored
-        .iter()
-        .max_by(|a, b| {
-            a.1.total_cmp(&b.1)
-                .then(b.2.total_cmp(&a.2))
-                .then(b.0.cmp(&a.0))
-        })
-        .map(|s| s.0)
+    let best = best_by_validation(scored.iter().map(|s| (s.1, s.2)))
+        .map(|i| scored[i].0)
         .context("no refinement step count to choose from")?;
     let json = serde_json::json!({
         "chosen_steps": best,
@@ -308,16 +314,8 @@ struct Pipeline {
 /// The pipeline with the highest validation accuracy (ties: the lower error, then the first
 /// seed), recorded in `dir/choice.json` with every seed's figures.
 fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline> {
-    let best = pipelines
-        .iter()
-        .enumerate()
-        .max_by(|(i, a), (j, b)| {
-            a.accuracy
-                .total_cmp(&b.accuracy)
-                .then(b.error.total_cmp(&a.error))
-                .then(j.cmp(i))
-        })
-        .map(|(_, p)| p)
+    let best = best_by_validation(pipelines.iter().map(|p| (p.accuracy, p.error)))
+        .map(|i| &pipelines[i])
         .context("no EDM seed to choose from (edm_seeds is empty)")?;
     let json = serde_json::json!({
         "chosen_seed": best.seed,
@@ -948,4 +946,22 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         docs.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::best_by_validation;
+
+    #[test]
+    fn choices_go_to_the_highest_accuracy_then_the_lower_error_then_the_first() {
+        assert_eq!(
+            best_by_validation([(0.5, 0.01), (0.6, 0.02), (0.4, 0.0)]),
+            Some(1)
+        );
+        assert_eq!(
+            best_by_validation([(0.6, 0.02), (0.6, 0.01), (0.6, 0.01)]),
+            Some(1)
+        );
+        assert_eq!(best_by_validation(std::iter::empty()), None);
+    }
 }

@@ -8,14 +8,16 @@
 //!
 //! Also the one reader of an ETM folder: its config, its ETM-INV (a relative path in the
 //! checked-in default models is relative to the ETM's folder), the robot morphology it is
-//! conditioned on and how its dataset's images were rendered ([`etm_observation`]).
+//! conditioned on and how its dataset's images were rendered ([`Transfer::observation`]).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use facetwin_models::etm::{self, DenseLayer, EtmConfig, Mlp};
-use facetwin_models::refine::{RefineOptions, refine};
+use facetwin_models::refine::{RefineOptions, forward, refine};
 use serde::{Deserialize, Serialize};
+
+use crate::observation::Observation;
 
 /// The file beside an ETM's weights that says how its commands are refined.
 pub const REFINE_FILE: &str = "refine.json";
@@ -73,29 +75,38 @@ pub fn write_refinement(etm_dir: &Path, opts: &RefineOptions, chosen_by: &str) -
 /// A loaded ETM with its ETM-INV and the robot's morphology: readings in, commands out.
 pub struct Transfer {
     etm: Mlp,
-    inv: Mlp,
-    inv_net: Vec<DenseLayer>,
+    /// The frozen ETM-INV as plain layers: the refinement and [`Transfer::expected`] run it.
+    inv: Vec<DenseLayer>,
     m_robot: Vec<f32>,
     pub cfg: EtmConfig,
     pub refine: RefineOptions,
+    /// How the images of the dataset behind ETM-INV were rendered: recorded in its targets, or
+    /// read from that dataset for folders from before it was recorded; `None` when neither is
+    /// there (then only `imitate`, which does not read the twin, can use the folder).
+    pub observation: Option<Observation>,
 }
 
 impl Transfer {
-    /// Loads `etm_dir`; `steps` overrides the refinement its folder asks for.
+    /// Loads `etm_dir` (reading its ETM-INV's targets once); `steps` overrides the refinement its
+    /// folder asks for.
     pub fn load(etm_dir: &Path, steps: Option<usize>) -> Result<Self> {
-        let (etm, cfg, m_robot) = load_etm(etm_dir)?;
-        let inv = load_etm_inv(etm_dir)?;
+        let (cfg, inv_dir) = etm_config_and_inv(etm_dir)?;
+        let targets = crate::etm_cmd::read_targets(&inv_dir)?;
+        let etm = etm::load(etm_dir, &cfg.etm_dims())?;
+        let inv = etm::load(&inv_dir, &cfg.inv_dims())
+            .with_context(|| format!("the ETM-INV of {}", etm_dir.display()))?
+            .dense_layers()?;
         let mut refine = read_refinement(etm_dir)?;
         if let Some(s) = steps {
             refine.steps = s;
         }
         Ok(Self {
-            inv_net: inv.dense_layers(),
             etm,
             inv,
-            m_robot,
+            m_robot: targets.m_robot.iter().map(|x| *x as f32).collect(),
             cfg,
             refine,
+            observation: targets.observation_or_dataset().ok(),
         })
     }
 
@@ -128,57 +139,21 @@ impl Transfer {
             .zip(e)
             .map(|(a0, row)| {
                 let target: Vec<f32> = row.iter().map(|x| *x as f32).collect();
-                refine(&self.inv_net, a0, &target, &self.refine)
+                refine(&self.inv, a0, &target, &self.refine)
             })
             .collect()
     }
 
     /// What the frozen ETM-INV predicts the twin shows for `commands`.
     pub fn expected(&self, commands: &[Vec<f32>]) -> Vec<Vec<f32>> {
-        let clamped: Vec<Vec<f32>> = commands
+        commands
             .iter()
-            .map(|a| a.iter().map(|x| x.clamp(0.0, 1.0)).collect())
-            .collect();
-        etm::predict(&self.inv, &clamped, false)
+            .map(|a| {
+                let clamped: Vec<f32> = a.iter().map(|x| x.clamp(0.0, 1.0)).collect();
+                forward(&self.inv, &clamped)
+            })
+            .collect()
     }
-}
-
-/// The ETM folder's config and the robot morphology it is conditioned on.
-fn load_etm(dir: &Path) -> Result<(etm::Mlp, etm::EtmConfig, Vec<f32>)> {
-    let (cfg, inv) = etm_config_and_inv(dir)?;
-    let m_robot = crate::etm_cmd::read_targets(&inv)?
-        .m_robot
-        .iter()
-        .map(|x| *x as f32)
-        .collect();
-    Ok((etm::load(dir, &cfg.etm_dims())?, cfg, m_robot))
-}
-
-/// The frozen ETM-INV an ETM was trained through: what the ETM expects its commands to show.
-fn load_etm_inv(etm_dir: &Path) -> Result<etm::Mlp> {
-    let (cfg, inv) = etm_config_and_inv(etm_dir)?;
-    etm::load(&inv, &cfg.inv_dims())
-        .with_context(|| format!("the ETM-INV of {}", etm_dir.display()))
-}
-
-/// How the images of the dataset an ETM was trained from were rendered (through its ETM-INV's
-/// targets): the twin's imitations are read after rendering the same way. ETM-INV folders from
-/// before it was recorded fall back to their dataset, if it is still there.
-pub(crate) fn etm_observation(etm_dir: &Path) -> Result<crate::observation::Observation> {
-    let (_, inv) = etm_config_and_inv(etm_dir)?;
-    let t = crate::etm_cmd::read_targets(&inv)?;
-    if let Some(obs) = t.observation {
-        return Ok(obs);
-    }
-    let ds = facetwin_recordings::Dataset::open(Path::new(&t.dataset)).with_context(|| {
-        format!(
-            "{}: its targets do not record how their images were rendered and its dataset {} \
-             cannot be opened; retrain it with `facetwin train etm-inv`",
-            inv.display(),
-            t.dataset
-        )
-    })?;
-    crate::observation::Observation::of_dataset(&ds)
 }
 
 /// An ETM folder's sizes and its ETM-INV folder.

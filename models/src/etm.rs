@@ -70,22 +70,30 @@ impl Mlp {
 impl Mlp {
     /// Each layer's weights `[in, out]` (row-major) and bias, for code that runs the network
     /// outside burn ([`crate::refine`]).
-    pub fn dense_layers(&self) -> Vec<DenseLayer> {
+    pub fn dense_layers(&self) -> Result<Vec<DenseLayer>> {
+        let numbers = |what: &'static str, data: burn::tensor::TensorData| {
+            data.try_to_vec::<f32>()
+                .map_err(|e| ModelsError::BadParams {
+                    what,
+                    expected: "f32 values".into(),
+                    got: format!("{e:?}"),
+                })
+        };
         self.layers
             .iter()
             .map(|l| {
                 let [n_in, n_out] = l.weight.val().dims();
-                let weight: Vec<f32> = l.weight.val().into_data().try_to_vec().unwrap_or_default();
-                let bias = l.bias.as_ref().map_or_else(
-                    || vec![0.0; n_out],
-                    |b| b.val().into_data().try_to_vec().unwrap_or_default(),
-                );
-                DenseLayer {
+                let weight = numbers("layer weight", l.weight.val().into_data())?;
+                let bias = match &l.bias {
+                    Some(b) => numbers("layer bias", b.val().into_data())?,
+                    None => vec![0.0; n_out],
+                };
+                Ok(DenseLayer {
                     n_in,
                     n_out,
                     weight,
                     bias,
-                }
+                })
             })
             .collect()
     }

@@ -2,16 +2,18 @@
 //!
 //! The ETM is an amortised inverse: one network answers every `e`, trained on
 //! `L_com + λ·L_rec`. For one input it stops short of the best command ETM-INV knows of. Measured
-//! on the validation prototypes with the default EDM, the ETM's commands left
-//! `‖ETM-INV(a) − e‖²` at 0.0066 per component where a per-face search reached 0.0054, and the
-//! imitations' expected recognisability rose from 61 % to 73 %.
+//! on the 140 validation prototypes with the EDM checked in before the refinement existed, the
+//! ETM's commands left `‖ETM-INV(a) − e‖²` at 0.0066 per component where a per-face search from
+//! seven starts reached 0.0054, and the accuracy ETM-INV predicted for the imitations rose from
+//! 61 % to 72 %.
 //!
 //! [`refine`] starts at the ETM's command and takes Adam steps on `L_rec(a) = ‖ETM-INV(a) − e‖²`
 //! alone, each projected back onto the command box `[0, 1]ⁿ`. It is only as good as ETM-INV
 //! where the steps go: ETM-INV trained on commands that cover the box (`generate --strategy
 //! sparse --sparse-max-active 23`) predicted the twin's refined faces to 0.0002 per component.
-//! The network runs here in plain `f32` loops: a 23-256-256-21 MLP's forward and backward pass
-//! for one command is about 0.2 M multiply-adds, far below burn's per-call overhead.
+//! The network runs here in plain `f32` loops, one command at a time (a 23-256-256-21 MLP's
+//! forward and input-gradient pass is about 0.15 M multiply-adds): 25 steps took 1.9 ms per frame
+//! in `facetwin imitate`, against 0.08 ms for the ETM alone.
 //!
 //! Deterministic: the same weights, start and target give the same bytes.
 
@@ -35,9 +37,9 @@ impl Default for RefineOptions {
     }
 }
 
-/// `‖net(a) − target‖²` and its gradient with respect to `a` (ReLU between layers, linear out).
-pub fn loss_and_gradient(net: &[DenseLayer], a: &[f32], target: &[f32]) -> (f64, Vec<f32>) {
-    // Forward, keeping each layer's pre-activation for the backward pass.
+/// Each layer's pre-activation and the network's output for input `a` (ReLU between layers,
+/// linear out).
+fn forward_layers(net: &[DenseLayer], a: &[f32]) -> (Vec<Vec<f32>>, Vec<f32>) {
     let mut pre: Vec<Vec<f32>> = Vec::with_capacity(net.len());
     let mut x: Vec<f32> = a.to_vec();
     for (k, l) in net.iter().enumerate() {
@@ -57,6 +59,17 @@ pub fn loss_and_gradient(net: &[DenseLayer], a: &[f32], target: &[f32]) -> (f64,
         };
         pre.push(z);
     }
+    (pre, x)
+}
+
+/// The network's output for input `a`.
+pub fn forward(net: &[DenseLayer], a: &[f32]) -> Vec<f32> {
+    forward_layers(net, a).1
+}
+
+/// `‖net(a) − target‖²` and its gradient with respect to `a` (ReLU between layers, linear out).
+pub fn loss_and_gradient(net: &[DenseLayer], a: &[f32], target: &[f32]) -> (f64, Vec<f32>) {
+    let (pre, x) = forward_layers(net, a);
     let mut loss = 0.0f64;
     let mut g: Vec<f32> = x
         .iter()
@@ -182,16 +195,21 @@ mod tests {
 
 #[cfg(test)]
 mod burn_agreement {
-    use super::loss_and_gradient;
+    use super::{forward, loss_and_gradient};
     use crate::etm::{Mlp, predict};
     use crate::tensors::compute_device;
 
     #[test]
     fn the_plain_network_computes_what_burn_computes() {
         let mlp = Mlp::new(&[5, 16, 16, 3], &compute_device());
-        let net = mlp.dense_layers();
+        let net = mlp.dense_layers().unwrap();
         let x = vec![0.1f32, 0.9, 0.4, 0.0, 0.7];
         let y = predict(&mlp, std::slice::from_ref(&x), false).remove(0);
+        let ours = forward(&net, &x);
+        assert_eq!(ours.len(), y.len());
+        for (a, b) in ours.iter().zip(&y) {
+            assert!((a - b).abs() < 1e-5 * b.abs().max(1.0), "{ours:?} vs {y:?}");
+        }
         // With a zero target the loss is the squared norm of the output.
         let (loss, _) = loss_and_gradient(&net, &x, &[0.0; 3]);
         let want: f64 = y.iter().map(|v| f64::from(*v) * f64::from(*v)).sum();

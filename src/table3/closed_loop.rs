@@ -25,9 +25,7 @@ pub fn reader<'a>(
     twin: &mut FaceSim,
     head: &'a facetwin_models::HeadModel,
 ) -> Result<(Reader<'a>, u32)> {
-    let obs = crate::observation::Observation::of_dataset(&facetwin_recordings::Dataset::open(
-        Path::new(&t.dataset),
-    )?)?;
+    let obs = t.observation_or_dataset()?;
     obs.apply(twin);
     let size = obs.size_px;
     let inv_cfg: serde_json::Value = serde_json::from_str(

@@ -323,14 +323,15 @@ pub fn train(faces: &[std::path::PathBuf], out: &Path, a: &TrainArgs) -> Result<
 
 /// `facetwin edm infer IMAGE`: prints e, p, m; writes the reconstruction's landmarks over the image.
 pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
-    let (model, saved) = edm_train::load(model_dir)?;
+    let model = facetwin_models::edm_ensemble::LoadedEdm::load(model_dir)?;
+    let saved = model.saved();
     let head = embedded();
     let bytes = std::fs::read(image).with_context(|| format!("cannot read {}", image.display()))?;
     let img = crate::image::decode(&bytes)
         .with_context(|| format!("{}: only PNG images are read here", image.display()))?;
     let mut x = Vec::new();
     to_chw(&img, saved.edm.image_size, &mut x);
-    let p = edm_train::infer(&model, &saved.edm, &head, &x, 1)?;
+    let p = model.infer(&head, &x, 1)?;
     let Some(p) = p.first() else {
         bail!("no prediction")
     };
@@ -358,12 +359,56 @@ pub fn infer(image: &Path, model_dir: &Path, overlay: &Path) -> Result<()> {
     Ok(())
 }
 
+/// `facetwin edm ensemble MEMBERS --out DIR`: writes the ensemble and loads it once, so a member
+/// that is missing, itself an ensemble or of another representation is refused now, with its
+/// folder named. Returns the number of members.
+pub fn ensemble(members: &[std::path::PathBuf], out: &Path) -> Result<usize> {
+    if out.join("edm.safetensors").exists() {
+        bail!(
+            "{}: holds a single EDM; write the ensemble into another folder",
+            out.display()
+        );
+    }
+    // A calibration belongs to the members it was measured with.
+    let stale = out.join(crate::human_neutral::FILE);
+    if stale.exists() {
+        std::fs::remove_file(&stale)
+            .with_context(|| format!("cannot remove {}", stale.display()))?;
+        eprintln!(
+            "removed {} (the previous members' calibration)",
+            stale.display()
+        );
+    }
+    facetwin_models::edm_ensemble::write_ensemble(out, members)?;
+    let loaded = facetwin_models::edm_ensemble::LoadedEdm::load(out).inspect_err(|_| {
+        let _ = std::fs::remove_file(out.join(facetwin_models::edm_ensemble::ENSEMBLE_FILE));
+    })?;
+    Ok(loaded.len())
+}
+
+/// What makes two EDM folders read alike: the SHA-256 of the weights of a single EDM, or of its
+/// members' weight hashes in order for an ensemble ([`facetwin_models::edm_ensemble`]), so a
+/// copied folder is the same EDM and a retrained one is not.
+pub fn weights_identity(dir: &Path) -> Result<String> {
+    let mut hashes = Vec::new();
+    for m in facetwin_models::edm_ensemble::member_dirs(dir)? {
+        let w = m.join("edm.safetensors");
+        hashes.push(facetwin_recordings::fsutil::sha256_hex(
+            &std::fs::read(&w).with_context(|| format!("cannot read {}", w.display()))?,
+        ));
+    }
+    Ok(match hashes.as_slice() {
+        [one] => one.clone(),
+        many => facetwin_recordings::fsutil::sha256_hex(many.join("\n").as_bytes()),
+    })
+}
+
 /// An EDM read as the ETM's representation: AUs relative to a neutral face's, then the jaw angle.
 /// The neutral is the EDM's mean reading of neutral human faces for human faces
 /// ([`EdmReader::load`]; `edm_calibrate`, zero for an uncalibrated EDM) or its reading of the
 /// twin's settled neutral face ([`EdmReader::relative_to_twin`]).
 pub struct EdmReader {
-    model: facetwin_models::edm::Edm,
+    model: facetwin_models::edm_ensemble::LoadedEdm,
     pub saved: SavedConfig,
     head: facetwin_models::HeadModel,
     neutral_expression: Vec<f64>,
@@ -384,7 +429,8 @@ impl EdmReader {
 
     /// The EDM in `dir` with a zero neutral: its raw readings.
     pub fn load_uncalibrated(dir: &Path) -> Result<Self> {
-        let (model, saved) = edm_train::load(dir)?;
+        let model = facetwin_models::edm_ensemble::LoadedEdm::load(dir)?;
+        let saved = model.saved().clone();
         let e = saved.edm.expr_dims;
         Ok(Self {
             model,
@@ -418,13 +464,7 @@ impl EdmReader {
         for img in images {
             to_chw(img, self.saved.edm.image_size, &mut x);
         }
-        Ok(edm_train::infer(
-            &self.model,
-            &self.saved.edm,
-            &self.head,
-            &x,
-            images.len(),
-        )?)
+        Ok(self.model.infer(&self.head, &x, images.len())?)
     }
 
     /// The representation of each image.

@@ -76,15 +76,9 @@ pub fn representations(dir: &Path, out: &Path, edm: Option<&Path>) -> Result<()>
     // The EDM, when given: e and m straight from the images.
     let edm_pred = match edm {
         Some(model_dir) => {
-            let (model, saved) = facetwin_models::edm_train::load(model_dir)?;
-            let (data, _) = crate::edm_cmd::load_faces(dir, saved.edm.image_size)?;
-            let p = facetwin_models::edm_train::infer(
-                &model,
-                &saved.edm,
-                &embedded(),
-                &data.images,
-                data.n,
-            )?;
+            let model = facetwin_models::edm_ensemble::LoadedEdm::load(model_dir)?;
+            let (data, _) = crate::edm_cmd::load_faces(dir, model.saved().edm.image_size)?;
+            let p = model.infer(&embedded(), &data.images, data.n)?;
             Some((
                 p.iter().map(|x| x.expression.clone()).collect::<Vec<_>>(),
                 p.iter().map(|x| x.shape.clone()).collect::<Vec<_>>(),

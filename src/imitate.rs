@@ -70,12 +70,7 @@ fn check_same_edm(etm_dir: &Path, edm_dir: &Path) -> Result<()> {
             edm_dir.display()
         );
     };
-    let hash = |d: &Path| -> Result<String> {
-        let w = d.join("edm.safetensors");
-        Ok(facetwin_recordings::fsutil::sha256_hex(
-            &std::fs::read(&w).with_context(|| format!("cannot read {}", w.display()))?,
-        ))
-    };
+    let hash = crate::edm_cmd::weights_identity;
     if hash(&trained_edm)? != hash(edm_dir)? {
         bail!(
             "{}: this ETM was trained on e read by the EDM {}, not by {}; {retrain}",

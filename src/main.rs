@@ -497,6 +497,15 @@ enum EdmCmd {
         #[arg(long, default_value = "edm_overlay.png")]
         out: PathBuf,
     },
+    /// Make an ensemble EDM folder: it reads an image as the mean of its members' readings (EDMs trained alike from different seeds). Calibrate it afterwards with `edm calibrate`: members' own calibrations are not used.
+    Ensemble {
+        /// Single EDM folders (`train edm`), all with the same image size and dimensions.
+        #[arg(required = true, num_args = 1..)]
+        members: Vec<PathBuf>,
+        /// The ensemble's folder (gets `ensemble.json`, members named relative to it).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Measure the EDM's reading of neutral human faces (the neutral faces of a prototype set no model trained on) and save it beside the weights: human faces are then read relative to it, as the twin's are relative to the twin's neutral face.
     Calibrate {
         #[arg(long, default_value = "edm")]
@@ -1033,6 +1042,17 @@ fn run() -> Result<()> {
         Cmd::Edm {
             cmd: EdmCmd::Infer { image, model, out },
         } => edm_cmd::infer(&image, &model, &out)?,
+        Cmd::Edm {
+            cmd: EdmCmd::Ensemble { members, out },
+        } => {
+            let n = edm_cmd::ensemble(&members, &out)?;
+            println!(
+                "wrote {} ({n} members); calibrate it with `facetwin edm calibrate --model {} --faces PROTOTYPES`",
+                out.join(facetwin_models::edm_ensemble::ENSEMBLE_FILE)
+                    .display(),
+                out.display()
+            );
+        }
         Cmd::Edm {
             cmd: EdmCmd::Calibrate { model, faces },
         } => {

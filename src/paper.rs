@@ -32,8 +32,11 @@
 //!    prototypes chooses among them by accuracy; `refine_choice/`: the number of refinement steps
 //!    of the chosen ETM's commands through its ETM-INV ([`facetwin_models::refine`]), chosen the
 //!    same way among `refine_steps` (0 = none). Retrained EDMs read the twin differently enough
-//!    to move the imitation by 30 points (`docs/rerun_2026-12-15/`), so `edm_choice/` then
-//!    chooses the seed whose pipeline imitates best on the validation prototypes;
+//!    to move the imitation by 30 points (`docs/rerun_2026-12-15/`), so the seeds' ensemble
+//!    (`edm_ensemble/edm/ensemble.json`: the mean of their readings,
+//!    [`facetwin_models::edm_ensemble`]) gets the same downstream stages, and `edm_choice/` then
+//!    chooses the EDM (a seed or the ensemble) whose pipeline imitates best on the validation
+//!    prototypes;
 //! 5. with the chosen seed's models: `representations/` (Tables I and II, the t-SNE),
 //!    `table3_edm/` (Table III with the EDM's `e`), `imitate/` (the twin imitating the seven
 //!    prototype expressions of one unseen human face), `eval_imitation/` (the same on every
@@ -99,6 +102,9 @@ pub struct PaperConfig {
     pub calibration_prototype_seed: u64,
     /// Seeds of the EDMs trained, one pipeline each; the validation prototypes choose one.
     pub edm_seeds: Vec<u64>,
+    /// Offer the seeds' ensemble (the mean of their readings, `edm_ensemble/`) as one more
+    /// candidate EDM, with its own downstream pipeline (needs two seeds or more).
+    pub edm_ensemble: bool,
     /// The twin dataset's commands: 1 to this many of the facial actuators active (sparse).
     pub robot_max_active: usize,
     /// Refinement step counts to choose from on the validation prototypes (0 = the ETM alone).
@@ -133,6 +139,7 @@ impl PaperConfig {
             calibration_morphologies: 30,
             calibration_prototype_seed: 3,
             edm_seeds: vec![0, 1, 2],
+            edm_ensemble: true,
             robot_max_active: facetwin_mjcf::FACIAL_COUNT,
             refine_steps: vec![0, 25, 100],
         }
@@ -298,9 +305,13 @@ fn read_refine_choice(dir: &Path) -> Result<(usize, f64, f64)> {
     ))
 }
 
-/// One EDM seed's pipeline, with its choices and its validation figures.
+/// One EDM's pipeline (a seed's, or the seeds' ensemble), with its choices and its validation
+/// figures.
 struct Pipeline {
-    seed: u64,
+    /// `seed 1`, `ensemble of seeds 0, 1, 2`.
+    label: String,
+    /// The seed of a single EDM (`None`: the ensemble).
+    seed: Option<u64>,
     base: PathBuf,
     edm: PathBuf,
     inv_e: PathBuf,
@@ -311,18 +322,135 @@ struct Pipeline {
     error: f64,
 }
 
-/// The pipeline with the highest validation accuracy (ties: the lower error, then the first
-/// seed), recorded in `dir/choice.json` with every seed's figures.
+/// What every EDM's downstream stages share.
+struct Downstream<'a> {
+    cfg: &'a PaperConfig,
+    ds: &'a Path,
+    faces_etm: &'a Path,
+    protos_val: &'a Path,
+    protos_cal: &'a Path,
+    etm_args: &'a crate::etm_cmd::EtmArgs,
+    xml: &'a Path,
+}
+
+impl Downstream<'_> {
+    /// The stages after the EDM in `base/edm` (trained, or an ensemble's `ensemble.json`):
+    /// its calibration, `etm_inv_edm/`, `etm_edm/`, `etm_edm_human/`, `etm_choice/` and
+    /// `refine_choice/` (module docs), timed as `<stage>_<tag>`.
+    fn pipeline(
+        &self,
+        label: &str,
+        tag: &str,
+        seed: Option<u64>,
+        base: PathBuf,
+        timed: &mut dyn FnMut(&str, Option<f64>),
+    ) -> Result<Pipeline> {
+        let (cfg, ds, etm_args) = (self.cfg, self.ds, self.etm_args);
+        let twin = || facetwin_sim::FaceSim::load(self.xml).map_err(anyhow::Error::from);
+        let tag = |name: &str| format!("{name}_{tag}");
+        let edm = base.join("edm");
+        crate::edm_calibrate::calibrate(&edm, self.protos_cal)?;
+        let (inv_e, etm_paired) = (base.join("etm_inv_edm"), base.join("etm_edm"));
+        timed(
+            &tag("etm_inv_edm"),
+            stage(&inv_e, &format!("ETM-INV (EDM target, {label})"), |dir| {
+                crate::etm_cmd::train_inv(ds, "edm", Some(&edm), None, dir, etm_args, &mut twin()?)
+            })?,
+        );
+        timed(
+            &tag("etm_edm"),
+            stage(&etm_paired, &format!("ETM (EDM target, {label})"), |dir| {
+                crate::etm_cmd::train_etm(&inv_e, dir, etm_args, None)
+            })?,
+        );
+        // The ETM with the humans' readings as unpaired L_rec rows.
+        let mut etms = vec![("paired", etm_paired.clone())];
+        if cfg.etm_human_faces > 0 {
+            let etm_human = base.join("etm_edm_human");
+            timed(
+                &tag("etm_edm_human"),
+                stage(
+                    &etm_human,
+                    &format!("ETM (EDM target) + humans' readings, {label}"),
+                    |dir| crate::etm_cmd::train_etm(&inv_e, dir, etm_args, Some(self.faces_etm)),
+                )?,
+            );
+            etms.push(("humans", etm_human));
+        }
+        // Both ETMs at every swept λ: the λ, too, is chosen by the imitation accuracy on the
+        // validation prototypes (the sweep's own criterion, the robot's validation command MSE,
+        // does not measure imitation).
+        let candidates: Vec<(String, PathBuf)> = etms
+            .iter()
+            .flat_map(|(name, dir)| {
+                cfg.lambdas.iter().map(move |l| {
+                    let sub = crate::etm_cmd::lambda_dir(*l);
+                    (format!("{name}/{sub}"), dir.join(sub))
+                })
+            })
+            .collect();
+        let choice = base.join("etm_choice");
+        timed(
+            &tag("etm_choice"),
+            stage(&choice, "ETM chosen on validation prototypes", |dir| {
+                choose_etm(&candidates, self.protos_val, &edm, dir, &mut twin()?)
+            })?,
+        );
+        let chosen = read_choice(&choice)?;
+        let etm_dir = candidates
+            .iter()
+            .find(|(name, _)| *name == chosen)
+            .map(|(_, dir)| dir.clone())
+            .with_context(|| format!("etm_choice chose `{chosen}`, which is not a candidate"))?;
+        let refine_choice = base.join("refine_choice");
+        timed(
+            &tag("refine_choice"),
+            stage(
+                &refine_choice,
+                "refinement steps chosen on validation prototypes",
+                |dir| {
+                    choose_refinement(
+                        &cfg.refine_steps,
+                        &etm_dir,
+                        self.protos_val,
+                        &edm,
+                        dir,
+                        &mut twin()?,
+                    )
+                },
+            )?,
+        );
+        let (refine_steps, accuracy, error) = read_refine_choice(&refine_choice)?;
+        Ok(Pipeline {
+            label: label.to_string(),
+            seed,
+            base,
+            edm,
+            inv_e,
+            etm_e: etm_dir,
+            etm_name: chosen,
+            refine_steps,
+            accuracy,
+            error,
+        })
+    }
+}
+
+/// The pipeline with the highest validation accuracy (ties: the lower error, then the first:
+/// seeds before the ensemble), recorded in `dir/choice.json` with every candidate's figures.
 fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline> {
     let best = best_by_validation(pipelines.iter().map(|p| (p.accuracy, p.error)))
         .map(|i| &pipelines[i])
         .context("no EDM seed to choose from (edm_seeds is empty)")?;
+    let folder = |p: &Pipeline| p.base.file_name().map(|n| n.to_string_lossy().into_owned());
     let json = serde_json::json!({
+        "chosen": folder(best),
         "chosen_seed": best.seed,
-        "criterion": "imitation accuracy on the validation prototypes of each seed's chosen ETM and refinement (ties: lower e error vs the human's reading, then the first seed)",
+        "criterion": "imitation accuracy on the validation prototypes of each EDM's chosen ETM and refinement (ties: lower e error vs the human's reading, then the first: seeds before the ensemble)",
         "validation": pipelines.iter().map(|p| serde_json::json!({
+            "edm": p.label,
             "seed": p.seed,
-            "folder": p.base.file_name().map(|n| n.to_string_lossy().into_owned()),
+            "folder": folder(p),
             "etm": p.etm_name,
             "refine_steps": p.refine_steps,
             "accuracy": p.accuracy,
@@ -331,8 +459,8 @@ fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline>
     });
     write_choice(dir, &json)?;
     eprintln!(
-        "[paper] EDM chosen on validation: seed {} ({:.1} %)",
-        best.seed,
+        "[paper] EDM chosen on validation: {} ({:.1} %)",
+        best.label,
         100.0 * best.accuracy
     );
     Ok(best)
@@ -431,7 +559,8 @@ fn prototype_pngs(faces: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// The models `imitate` uses by default (`models/default/` in the repository): the EDM, the
+/// The models `imitate` uses by default (`models/default/` in the repository): the EDM (an
+/// ensemble with its members copied inside), the
 /// ETM-INV trained on its reading of the twin's images, and the ETM of the λ chosen on
 /// validation, with the folders they name made relative, and the hash of the twin they were
 /// trained on (`twin.json`; a test fails when the embedded twin changes and they are stale).
@@ -449,8 +578,26 @@ fn write_default_models(
     for d in [&d_edm, &d_inv, &d_etm] {
         std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
     }
-    copy(&edm.join("edm.safetensors"), &d_edm.join("edm.safetensors"))?;
-    copy(&edm.join("config.json"), &d_edm.join("config.json"))?;
+    // A single EDM's files, or an ensemble's members, each in `member-<k>/`.
+    let members = facetwin_models::edm_ensemble::member_dirs(edm)?;
+    if edm
+        .join(facetwin_models::edm_ensemble::ENSEMBLE_FILE)
+        .exists()
+    {
+        let mut copied = Vec::new();
+        for (k, m) in members.iter().enumerate() {
+            let d = d_edm.join(format!("member-{k}"));
+            std::fs::create_dir_all(&d)
+                .with_context(|| format!("cannot create {}", d.display()))?;
+            copy(&m.join("edm.safetensors"), &d.join("edm.safetensors"))?;
+            copy(&m.join("config.json"), &d.join("config.json"))?;
+            copied.push(d);
+        }
+        facetwin_models::edm_ensemble::write_ensemble(&d_edm, &copied)?;
+    } else {
+        copy(&edm.join("edm.safetensors"), &d_edm.join("edm.safetensors"))?;
+        copy(&edm.join("config.json"), &d_edm.join("config.json"))?;
+    }
     let neutral = edm.join(crate::human_neutral::FILE);
     if neutral.exists() {
         copy(&neutral, &d_edm.join(crate::human_neutral::FILE))?;
@@ -682,14 +829,23 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     );
     // One EDM per seed, each with its own ETM-INV, ETMs and choices (`edm_seed-<s>/`): retrained
     // EDMs read the twin differently enough to move the imitation by 30 points, so the EDM, too,
-    // is chosen on the validation prototypes.
+    // is chosen on the validation prototypes; the seeds' mean (`edm_ensemble/`) is one more
+    // candidate.
+    let shared = Downstream {
+        cfg,
+        ds: &ds,
+        faces_etm: &faces_etm,
+        protos_val: &protos_val,
+        protos_cal: &protos_cal,
+        etm_args: &etm_args,
+        xml: &xml,
+    };
     let mut pipelines = Vec::new();
     for &seed in &cfg.edm_seeds {
         let base = out.join(format!("edm_seed-{seed}"));
-        let tag = |name: &str| format!("{name}_seed-{seed}");
         let edm = base.join("edm");
         timed(
-            &tag("edm"),
+            &format!("edm_seed-{seed}"),
             stage(&edm, &format!("EDM (seed {seed})"), |dir| {
                 crate::edm_cmd::train(
                     &edm_sets,
@@ -709,95 +865,31 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 )
             })?,
         );
-        crate::edm_calibrate::calibrate(&edm, &protos_cal)?;
-        let (inv_e, etm_paired) = (base.join("etm_inv_edm"), base.join("etm_edm"));
-        timed(
-            &tag("etm_inv_edm"),
-            stage(&inv_e, "ETM-INV (EDM target)", |dir| {
-                crate::etm_cmd::train_inv(
-                    &ds,
-                    "edm",
-                    Some(&edm),
-                    None,
-                    dir,
-                    &etm_args,
-                    &mut twin()?,
-                )
-            })?,
-        );
-        timed(
-            &tag("etm_edm"),
-            stage(&etm_paired, "ETM (EDM target)", |dir| {
-                crate::etm_cmd::train_etm(&inv_e, dir, &etm_args, None)
-            })?,
-        );
-        // The ETM with the humans' readings as unpaired L_rec rows.
-        let mut pipelines_of_seed = vec![("paired", etm_paired.clone())];
-        if cfg.etm_human_faces > 0 {
-            let etm_human = base.join("etm_edm_human");
-            timed(
-                &tag("etm_edm_human"),
-                stage(&etm_human, "ETM (EDM target) + humans' readings", |dir| {
-                    crate::etm_cmd::train_etm(&inv_e, dir, &etm_args, Some(&faces_etm))
-                })?,
-            );
-            pipelines_of_seed.push(("humans", etm_human));
-        }
-        // Both ETMs at every swept λ: the λ, too, is chosen by the imitation accuracy on the
-        // validation prototypes (the sweep's own criterion, the robot's validation command MSE,
-        // does not measure imitation).
-        let candidates: Vec<(String, PathBuf)> = pipelines_of_seed
-            .iter()
-            .flat_map(|(name, dir)| {
-                cfg.lambdas.iter().map(move |l| {
-                    let sub = crate::etm_cmd::lambda_dir(*l);
-                    (format!("{name}/{sub}"), dir.join(sub))
-                })
-            })
-            .collect();
-        let choice = base.join("etm_choice");
-        timed(
-            &tag("etm_choice"),
-            stage(&choice, "ETM chosen on validation prototypes", |dir| {
-                choose_etm(&candidates, &protos_val, &edm, dir, &mut twin()?)
-            })?,
-        );
-        let chosen = read_choice(&choice)?;
-        let etm_dir = candidates
-            .iter()
-            .find(|(name, _)| *name == chosen)
-            .map(|(_, dir)| dir.clone())
-            .with_context(|| format!("etm_choice chose `{chosen}`, which is not a candidate"))?;
-        let refine_choice = base.join("refine_choice");
-        timed(
-            &tag("refine_choice"),
-            stage(
-                &refine_choice,
-                "refinement steps chosen on validation prototypes",
-                |dir| {
-                    choose_refinement(
-                        &cfg.refine_steps,
-                        &etm_dir,
-                        &protos_val,
-                        &edm,
-                        dir,
-                        &mut twin()?,
-                    )
-                },
-            )?,
-        );
-        let (steps, accuracy, error) = read_refine_choice(&refine_choice)?;
-        pipelines.push(Pipeline {
-            seed,
+        pipelines.push(shared.pipeline(
+            &format!("seed {seed}"),
+            &format!("seed-{seed}"),
+            Some(seed),
             base,
-            edm,
-            inv_e,
-            etm_e: etm_dir,
-            etm_name: chosen,
-            refine_steps: steps,
-            accuracy,
-            error,
-        });
+            &mut timed,
+        )?);
+    }
+    if cfg.edm_ensemble && cfg.edm_seeds.len() > 1 {
+        let base = out.join("edm_ensemble");
+        let members: Vec<PathBuf> = cfg
+            .edm_seeds
+            .iter()
+            .map(|s| out.join(format!("edm_seed-{s}")).join("edm"))
+            .collect();
+        // Rewritten on every run (a file, instantly): the members' folders are the stages.
+        facetwin_models::edm_ensemble::write_ensemble(&base.join("edm"), &members)?;
+        let seeds: Vec<String> = cfg.edm_seeds.iter().map(u64::to_string).collect();
+        pipelines.push(shared.pipeline(
+            &format!("ensemble of seeds {}", seeds.join(", ")),
+            "ensemble",
+            None,
+            base,
+            &mut timed,
+        )?);
     }
     let best = choose_edm(&pipelines, &out.join("edm_choice"))?;
     let (edm, inv_e, etm_e, refine_steps) = (

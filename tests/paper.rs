@@ -51,26 +51,57 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         serde_json::from_str::<serde_json::Value>(&read(&docs.join(json)))
             .unwrap_or_else(|e| panic!("{json}: {e}"));
     }
-    // One EDM per seed; the one with the best validation imitation serves everything after.
+    // One EDM per seed and their ensemble; the one with the best validation imitation serves
+    // everything after.
     let edm_choice: serde_json::Value =
         serde_json::from_str(&read(&docs.join("edm_choice.json"))).unwrap();
-    let seeds = edm_choice["validation"].as_array().unwrap();
-    assert_eq!(seeds.len(), 2, "{edm_choice}");
-    let chosen_seed = edm_choice["chosen_seed"].as_u64().unwrap();
-    let best_seed_acc = seeds
+    let candidates = edm_choice["validation"].as_array().unwrap();
+    let folders: Vec<&str> = candidates
+        .iter()
+        .map(|v| v["folder"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        folders,
+        ["edm_seed-0", "edm_seed-1", "edm_ensemble"],
+        "{edm_choice}"
+    );
+    let chosen = edm_choice["chosen"].as_str().unwrap();
+    let best_acc = candidates
         .iter()
         .map(|v| v["accuracy"].as_f64().unwrap())
         .fold(f64::MIN, f64::max);
     assert_eq!(
-        seeds
+        candidates
             .iter()
-            .find(|v| v["seed"].as_u64() == Some(chosen_seed))
+            .find(|v| v["folder"].as_str() == Some(chosen))
             .and_then(|v| v["accuracy"].as_f64()),
-        Some(best_seed_acc),
+        Some(best_acc),
         "{edm_choice}"
     );
-    let seed_dir = a.join(format!("edm_seed-{chosen_seed}"));
-    let edm_dir = seed_dir.join("edm");
+    // The ensemble reads through its members, named relative to it, and the default models
+    // carry whichever EDM was chosen, members included.
+    let ensemble: serde_json::Value = serde_json::from_str(&read(
+        &a.join("edm_ensemble").join("edm").join("ensemble.json"),
+    ))
+    .unwrap();
+    assert_eq!(
+        ensemble["members"],
+        serde_json::json!(["../../edm_seed-0/edm", "../../edm_seed-1/edm"])
+    );
+    let default_edm = a.join("default_models").join("edm");
+    if chosen == "edm_ensemble" {
+        for k in 0..2 {
+            assert!(
+                default_edm
+                    .join(format!("member-{k}"))
+                    .join("edm.safetensors")
+                    .exists()
+            );
+        }
+    } else {
+        assert!(default_edm.join("edm.safetensors").exists());
+    }
+    let edm_dir = a.join(chosen).join("edm");
     // The EDM reads human faces relative to its reading of the calibration set's neutral faces,
     // and the default models carry that calibration with the weights.
     let neutral: serde_json::Value =
@@ -136,7 +167,8 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
     }
     // The EDM learned from the humans and from the twin's train/validation frames, never a test
     // frame (domain adaptation without leaking Table III's test samples).
-    let edm: serde_json::Value = serde_json::from_str(&read(&edm_dir.join("config.json"))).unwrap();
+    let edm: serde_json::Value =
+        serde_json::from_str(&read(&a.join("edm_seed-0").join("edm").join("config.json"))).unwrap();
     let sets = edm["data_sets"].as_array().unwrap();
     assert_eq!(sets.len(), 2, "{edm}");
     assert!(sets[1]["path"].as_str().unwrap().ends_with("robot_faces"));

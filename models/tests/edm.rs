@@ -302,3 +302,83 @@ fn joined_training_sets_keep_each_sets_split_and_refuse_half_truth() {
         Err(err) => assert!(err.to_string().contains("set 1"), "{err}"),
     }
 }
+
+#[test]
+fn an_ensemble_reads_the_mean_of_its_members_and_refuses_a_mismatched_member() {
+    use facetwin_models::edm::Edm;
+    use facetwin_models::edm_ensemble::{LoadedEdm, write_ensemble};
+    let head = embedded();
+    let cfg = |image_size| EdmConfig {
+        depth: 18,
+        width: 8,
+        image_size,
+        expr_dims: 20,
+        shape_dims: 20,
+        lambda_expression: 1e-3,
+        lambda_shape: 1e-3,
+        lambda_jaw: 1e-3,
+    };
+    let root = std::env::temp_dir().join(format!("facetwin-edm-ens-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let device = Device::flex();
+    let save = |name: &str, seed: u64, image_size: usize| {
+        device.seed(seed);
+        let c = cfg(image_size);
+        let model = Edm::new(&c, &device);
+        let saved = SavedConfig {
+            edm: c,
+            train: TrainOptions {
+                epochs: 0,
+                batch: 1,
+                learning_rate: 0.0,
+                seed,
+                val_fraction: 0.0,
+                supervised: 0.0,
+            },
+            data_sha256: "test".into(),
+            data_sets: Vec::new(),
+            head_model: head.name.clone(),
+            history: Vec::new(),
+        };
+        let dir = root.join(name);
+        edm_train::save(&model, &saved, &dir).unwrap();
+        dir
+    };
+    let (a, b) = (save("a", 1, 32), save("b", 2, 32));
+    let ens = root.join("ens");
+    write_ensemble(&ens, &[a.clone(), b.clone()]).unwrap();
+    let images = &tiny_data(2, 32).images;
+    let read = |d: &std::path::Path| LoadedEdm::load(d).unwrap().infer(&head, images, 2).unwrap();
+    let (pa, pb, pe) = (read(&a), read(&b), read(&ens));
+    assert_ne!(
+        pa[0].expression, pb[0].expression,
+        "two seeds, two networks"
+    );
+    for i in 0..2 {
+        for k in 0..20 {
+            let mean = 0.5 * (pa[i].expression[k] + pb[i].expression[k]);
+            assert!(
+                (pe[i].expression[k] - mean).abs() < 1e-9,
+                "e[{k}] of image {i}"
+            );
+        }
+        let mean_x = 0.5 * (pa[i].landmarks[30][0] + pb[i].landmarks[30][0]);
+        assert!((pe[i].landmarks[30][0] - mean_x).abs() < 1e-9);
+        assert!((pe[i].pose[3] - 0.5 * (pa[i].pose[3] + pb[i].pose[3])).abs() < 1e-9);
+    }
+    // Moved together, the ensemble still finds its members (they are named relative to it).
+    let moved = std::env::temp_dir().join(format!("facetwin-edm-ens-moved-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&moved);
+    std::fs::rename(&root, &moved).unwrap();
+    assert_eq!(read(&moved.join("ens"))[1].expression, pe[1].expression);
+    // A member of another image size reads another representation: refused, named.
+    let c = save("c", 3, 48);
+    write_ensemble(&ens, &[moved.join("a"), c.clone()]).unwrap();
+    let e = LoadedEdm::load(&ens).err().unwrap().to_string();
+    assert!(
+        e.contains("48 px") && e.contains(&c.display().to_string()),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+    let _ = std::fs::remove_dir_all(&moved);
+}

@@ -51,7 +51,15 @@ pub fn member_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
             got: "none".into(),
         });
     }
-    let members: Vec<PathBuf> = f.members.iter().map(|m| dir.join(m)).collect();
+    // Resolved where they exist, so errors name the member's own folder, not `ens/../x`.
+    let members: Vec<PathBuf> = f
+        .members
+        .iter()
+        .map(|m| {
+            let p = dir.join(m);
+            p.canonicalize().unwrap_or(p)
+        })
+        .collect();
     for m in &members {
         if m.join(ENSEMBLE_FILE).exists() {
             return Err(ModelsError::BadParams {

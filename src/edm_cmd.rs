@@ -485,3 +485,59 @@ impl EdmReader {
             .collect())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("facetwin-edmcmd-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn an_ensembles_identity_follows_its_members_weights_not_its_folder() {
+        let root = tmp("identity");
+        for (name, bytes) in [("a", b"weights a"), ("b", b"weights b")] {
+            std::fs::create_dir_all(root.join(name)).unwrap();
+            std::fs::write(root.join(name).join("edm.safetensors"), bytes).unwrap();
+        }
+        let (a, b) = (root.join("a"), root.join("b"));
+        let write = |dir: &str, members: &[std::path::PathBuf]| {
+            facetwin_models::edm_ensemble::write_ensemble(&root.join(dir), members).unwrap();
+            weights_identity(&root.join(dir)).unwrap()
+        };
+        let ab = write("ab", &[a.clone(), b.clone()]);
+        assert_eq!(ab, write("ab_again", &[a.clone(), b.clone()]));
+        assert_ne!(ab, write("ba", &[b.clone(), a.clone()]));
+        let single = weights_identity(&a).unwrap();
+        assert_eq!(
+            single,
+            facetwin_recordings::fsutil::sha256_hex(b"weights a")
+        );
+        assert_ne!(
+            single,
+            write("a_alone_is_not_an_ensemble_of_two", &[a.clone(), a.clone()])
+        );
+        // Retraining a member changes the ensemble.
+        std::fs::write(b.join("edm.safetensors"), b"weights b, retrained").unwrap();
+        assert_ne!(ab, weights_identity(&root.join("ab")).unwrap());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn an_ensemble_is_not_written_over_a_single_edm() {
+        let root = tmp("over");
+        std::fs::write(root.join("edm.safetensors"), b"x").unwrap();
+        let e = ensemble(&[root.clone()], &root).unwrap_err().to_string();
+        assert!(e.contains("holds a single EDM"), "{e}");
+        assert!(
+            !root
+                .join(facetwin_models::edm_ensemble::ENSEMBLE_FILE)
+                .exists()
+        );
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+}

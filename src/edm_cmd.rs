@@ -531,7 +531,9 @@ mod tests {
     fn an_ensemble_is_not_written_over_a_single_edm() {
         let root = tmp("over");
         std::fs::write(root.join("edm.safetensors"), b"x").unwrap();
-        let e = ensemble(&[root.clone()], &root).unwrap_err().to_string();
+        let e = ensemble(std::slice::from_ref(&root), &root)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("holds a single EDM"), "{e}");
         assert!(
             !root

@@ -369,7 +369,12 @@ pub fn ensemble(members: &[std::path::PathBuf], out: &Path) -> Result<usize> {
             out.display()
         );
     }
-    // A calibration belongs to the members it was measured with.
+    facetwin_models::edm_ensemble::write_ensemble(out, members)?;
+    let loaded = facetwin_models::edm_ensemble::LoadedEdm::load(out).inspect_err(|_| {
+        let _ = std::fs::remove_file(out.join(facetwin_models::edm_ensemble::ENSEMBLE_FILE));
+    })?;
+    // A calibration belongs to the members it was measured with (removed only once the new
+    // members are known to load).
     let stale = out.join(crate::human_neutral::FILE);
     if stale.exists() {
         std::fs::remove_file(&stale)
@@ -379,10 +384,6 @@ pub fn ensemble(members: &[std::path::PathBuf], out: &Path) -> Result<usize> {
             stale.display()
         );
     }
-    facetwin_models::edm_ensemble::write_ensemble(out, members)?;
-    let loaded = facetwin_models::edm_ensemble::LoadedEdm::load(out).inspect_err(|_| {
-        let _ = std::fs::remove_file(out.join(facetwin_models::edm_ensemble::ENSEMBLE_FILE));
-    })?;
     Ok(loaded.len())
 }
 
@@ -524,6 +525,16 @@ mod tests {
         // Retraining a member changes the ensemble.
         std::fs::write(b.join("edm.safetensors"), b"weights b, retrained").unwrap();
         assert_ne!(ab, weights_identity(&root.join("ab")).unwrap());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn a_refused_ensemble_keeps_the_folders_calibration() {
+        let root = tmp("keep");
+        let calibration = root.join(crate::human_neutral::FILE);
+        std::fs::write(&calibration, b"{}").unwrap();
+        assert!(ensemble(&[root.join("missing")], &root).is_err());
+        assert!(calibration.exists());
         std::fs::remove_dir_all(&root).unwrap();
     }
 

@@ -645,6 +645,9 @@ fn write_default_models(
 }
 
 pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
+    // The checkout as this invocation starts, when it matches the binary just built; read at the
+    // end it would name whatever was committed while the run went on.
+    let started_at_commit = commit();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let desc = Description::embedded();
     let xml = facetwin_sim::materialise(&desc, cache)?;
@@ -1024,7 +1027,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         .sum();
     let record = RunRecord {
         config: cfg,
-        commit: commit(),
+        commit: started_at_commit,
         command_line: std::env::args().collect(),
         stages,
         total_secs,

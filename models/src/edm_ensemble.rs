@@ -117,22 +117,20 @@ pub struct LoadedEdm {
 impl LoadedEdm {
     /// Loads `dir` ([`member_dirs`]), checking that the members read one representation.
     pub fn load(dir: &Path) -> Result<Self> {
-        let mut members = Vec::new();
+        let key = |c: &crate::edm::EdmConfig| {
+            format!("{} px, e {}, m {}", c.image_size, c.expr_dims, c.shape_dims)
+        };
+        let mut members: Vec<(Edm, SavedConfig)> = Vec::new();
         for m in member_dirs(dir)? {
             let (model, saved) = edm_train::load(&m)?;
-            if let Some((_, first)) = members.first() {
-                let first: &SavedConfig = first;
-                let (a, b) = (&first.edm, &saved.edm);
-                let key = |c: &crate::edm::EdmConfig| {
-                    format!("{} px, e {}, m {}", c.image_size, c.expr_dims, c.shape_dims)
-                };
-                if key(a) != key(b) {
-                    return Err(ModelsError::BadParams {
-                        what: "EDM ensemble member",
-                        expected: key(a),
-                        got: format!("{} ({})", key(b), m.display()),
-                    });
-                }
+            if let Some((_, first)) = members.first()
+                && key(&first.edm) != key(&saved.edm)
+            {
+                return Err(ModelsError::BadParams {
+                    what: "EDM ensemble member",
+                    expected: key(&first.edm),
+                    got: format!("{} ({})", key(&saved.edm), m.display()),
+                });
             }
             members.push((model, saved));
         }
@@ -157,41 +155,33 @@ impl LoadedEdm {
 
     /// The mean of the members' predictions ([`edm_train::infer`]) for `images`.
     pub fn infer(&self, head: &HeadModel, images: &[f32], n: usize) -> Result<Vec<Prediction>> {
-        let mut sum: Option<Vec<Prediction>> = None;
+        let mut out: Vec<Prediction> = Vec::new();
         for (model, saved) in &self.members {
             let p = edm_train::infer(model, &saved.edm, head, images, n)?;
-            sum = Some(match sum {
-                None => p,
-                Some(mut acc) => {
-                    for (a, b) in acc.iter_mut().zip(&p) {
-                        add(&mut a.expression, &b.expression);
-                        add(&mut a.pose, &b.pose);
-                        add(&mut a.shape, &b.shape);
-                        for (x, y) in a.landmarks.iter_mut().zip(&b.landmarks) {
-                            x[0] += y[0];
-                            x[1] += y[1];
-                        }
-                    }
-                    acc
+            if out.is_empty() {
+                out = p;
+                continue;
+            }
+            for (a, b) in out.iter_mut().zip(&p) {
+                add(&mut a.expression, &b.expression);
+                add(&mut a.pose, &b.pose);
+                add(&mut a.shape, &b.shape);
+                for (x, y) in a.landmarks.iter_mut().zip(&b.landmarks) {
+                    x[0] += y[0];
+                    x[1] += y[1];
                 }
-            });
+            }
         }
+        // Dividing by 1 is exact: a single EDM reads as itself.
         let k = self.members.len() as f64;
-        let mut out = sum.unwrap_or_default();
-        if self.members.len() > 1 {
-            for p in &mut out {
-                for v in p
-                    .expression
-                    .iter_mut()
-                    .chain(p.pose.iter_mut())
-                    .chain(p.shape.iter_mut())
-                {
-                    *v /= k;
-                }
-                for q in &mut p.landmarks {
-                    q[0] /= k;
-                    q[1] /= k;
-                }
+        for p in &mut out {
+            let values = p
+                .expression
+                .iter_mut()
+                .chain(&mut p.pose)
+                .chain(&mut p.shape);
+            for v in values.chain(p.landmarks.iter_mut().flatten()) {
+                *v /= k;
             }
         }
         Ok(out)

@@ -255,9 +255,6 @@ mod tests {
 
     #[test]
     fn defaults_match_burn() {
-        let _seed = crate::DEVICE_SEED_LOCK
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
         // AdamConfig's fields are private; its serialised form shows them.
         let c = serde_json::to_value(AdamConfig::new()).unwrap();
         assert_eq!(c["beta_1"].as_f64().map(|x| x as f32), Some(BETA_1), "{c}");
@@ -298,13 +295,8 @@ mod tests {
     /// enough that a wrong moment, bias correction or ε would show).
     #[test]
     fn fused_adam_matches_burn_adam() {
-        let _seed = crate::DEVICE_SEED_LOCK
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let device = Device::flex();
-        device.seed(5);
-        let ad = device.autodiff();
-        let start = Mlp::new(&[5, 16, 16, 3], &ad);
+        let ad = Device::flex().autodiff();
+        let start = Mlp::seeded(&[5, 16, 16, 3], 5, &ad);
         let init = weights(&start);
         let (mut a, mut b) = (start.clone(), start);
         let mut fused = FusedAdam::new();
@@ -340,9 +332,6 @@ mod tests {
     /// Parameters keep requiring gradients after a fused step, so training goes on.
     #[test]
     fn fused_step_keeps_parameters_trainable() {
-        let _seed = crate::DEVICE_SEED_LOCK
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let ad = Device::flex().autodiff();
         let mut m = Mlp::new(&[4, 8, 2], &ad);
         let mut opt = FusedAdam::new();

@@ -27,6 +27,7 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::head::{HeadModel, LandmarkEmbedding};
+use crate::tensors::with_device_rng;
 
 /// Architecture and loss settings (saved as `config.json` beside the weights).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -161,7 +162,19 @@ pub struct EdmOutput {
 }
 
 impl Edm {
+    /// A network of `cfg`'s shape with burn's default initialisation, drawn from the device's
+    /// generator wherever it stands (under its lock, so a seeded draw elsewhere is not disturbed).
     pub fn new(cfg: &EdmConfig, device: &Device) -> Self {
+        with_device_rng(device, None, || Self::init_lazily(cfg, device))
+    }
+
+    /// A network whose initial weights depend only on `seed` (seeded and drawn under one lock).
+    pub fn seeded(cfg: &EdmConfig, seed: u64, device: &Device) -> Self {
+        with_device_rng(device, Some(seed), || Self::init_lazily(cfg, device))
+    }
+
+    /// The network with its parameters still undrawn (burn draws each at its first use).
+    pub(crate) fn init_lazily(cfg: &EdmConfig, device: &Device) -> Self {
         let (blocks, bottleneck) = match cfg.depth {
             34 => ([3, 4, 6, 3], false),
             50 => ([3, 4, 6, 3], true),

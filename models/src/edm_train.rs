@@ -373,11 +373,10 @@ pub fn train_from(
         Some(t)
     };
     let device = compute_device();
-    device.seed(opts.seed);
     let ad = device.clone().autodiff();
     let (mut model, mut history) = match start {
         Some(c) => (c.model.to_device(&ad).train(), c.history),
-        None => (Edm::new(cfg, &ad), Vec::new()),
+        None => (Edm::seeded(cfg, opts.seed, &ad), Vec::new()),
     };
     let lm = DiffLandmarks::new(head, &ad);
     let lm_valid = DiffLandmarks::new(head, &device);

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::adam::TrainOptimizer;
 use crate::error::{ModelsError, Result};
 pub use crate::tensors::permutation;
-use crate::tensors::{compute_device, scalar, tensor};
+use crate::tensors::{compute_device, scalar, tensor, with_device_rng};
 
 /// Learning rate for fine-tuning a twin-pretrained ETM-INV on a few real samples (against 1e-3
 /// from scratch); `experiment sim2real` documents how it was measured.
@@ -41,7 +41,20 @@ pub struct Mlp {
 }
 
 impl Mlp {
+    /// An MLP of layer sizes `dims` with burn's default initialisation, drawn from the device's
+    /// generator wherever it stands (under its lock, so a seeded draw elsewhere is not disturbed).
     pub fn new(dims: &[usize], device: &Device) -> Self {
+        with_device_rng(device, None, || Self::init_lazily(dims, device))
+    }
+
+    /// An MLP whose initial weights depend only on `seed` (the device's generator is seeded and
+    /// drawn from under one lock, so other threads cannot interleave).
+    pub fn seeded(dims: &[usize], seed: u64, device: &Device) -> Self {
+        with_device_rng(device, Some(seed), || Self::init_lazily(dims, device))
+    }
+
+    /// The MLP with its parameters still undrawn (burn draws each at its first use).
+    fn init_lazily(dims: &[usize], device: &Device) -> Self {
         Self {
             layers: dims
                 .windows(2)
@@ -373,12 +386,10 @@ fn train_inv_impl(
     opts: &FitOptions,
     on_epoch: impl FnMut(&Epoch),
 ) -> Result<(Mlp, Vec<Epoch>)> {
-    let device = compute_device();
-    device.seed(opts.seed);
-    let ad = device.autodiff();
+    let ad = compute_device().autodiff();
     let model = match init {
         Some(m) => m.clone().to_device(&ad).train(),
-        None => Mlp::new(&cfg.inv_dims(), &ad),
+        None => Mlp::seeded(&cfg.inv_dims(), opts.seed, &ad),
     };
     let (m, h) = fit_mlp(
         model,
@@ -465,12 +476,10 @@ fn train_etm_impl(
     opts: &FitOptions,
     on_epoch: impl FnMut(&Epoch),
 ) -> Result<(Mlp, Vec<Epoch>)> {
-    let device = compute_device();
-    device.seed(opts.seed);
-    let ad = device.autodiff();
+    let ad = compute_device().autodiff();
     // Frozen: on the autodiff device so gradients flow through it to the ETM, never stepped.
     let inv_ad = inv.clone().to_device(&ad).no_grad();
-    let model = Mlp::new(&cfg.etm_dims(), &ad);
+    let model = Mlp::seeded(&cfg.etm_dims(), opts.seed, &ad);
     let obj = Objective::Enc {
         inv: &inv_ad,
         e_dims: cfg.e_dims,
@@ -593,9 +602,6 @@ mod tests {
     /// whose order could change).
     #[test]
     fn training_is_deterministic() {
-        let _seed = crate::DEVICE_SEED_LOCK
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let (a, e) = data(300);
         let cfg = EtmConfig {
             a_dims: 5,
@@ -616,20 +622,114 @@ mod tests {
         assert_eq!(predict(&t1, &e, true), predict(&t2, &e, true));
     }
 
+    /// The eager draws of [`Mlp::seeded`] and [`Edm::seeded`](crate::edm::Edm::seeded) give the
+    /// weights burn's lazy draws at the first forward pass gave, so models trained before the
+    /// eager draws existed are reproduced by the same seed.
+    #[test]
+    fn eager_initialisation_draws_what_the_lazy_first_forward_drew() {
+        let ad = compute_device().autodiff();
+        let (a, _) = data(20);
+        let dims = [5, 32, 32, 3];
+        let mut lazy = Vec::new();
+        let _ = crate::tensors::with_device_rng(&ad, Some(4), || {
+            let m = Mlp::init_lazily(&dims, &ad);
+            lazy = predict(&m.clone().valid(), &a, false);
+            m
+        });
+        assert_eq!(
+            predict(&Mlp::seeded(&dims, 4, &ad).valid(), &a, false),
+            lazy
+        );
+
+        let cfg = crate::edm::EdmConfig {
+            depth: 18,
+            width: 8,
+            image_size: 32,
+            expr_dims: 5,
+            shape_dims: 5,
+            lambda_expression: 1e-3,
+            lambda_shape: 1e-3,
+            lambda_jaw: 1e-3,
+        };
+        let image = || {
+            let v: Vec<f32> = (0..3 * 32 * 32).map(|i| (i % 7) as f32 / 7.0).collect();
+            Tensor::<4>::from_data(TensorData::new(v, [1, 3, 32, 32]), &ad)
+        };
+        let expression = |m: &crate::edm::Edm| {
+            m.forward(image(), &cfg)
+                .expression
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap()
+        };
+        let mut lazy = Vec::new();
+        let _ = crate::tensors::with_device_rng(&ad, Some(9), || {
+            let m = crate::edm::Edm::init_lazily(&cfg, &ad);
+            lazy = expression(&m);
+            m
+        });
+        assert_eq!(expression(&crate::edm::Edm::seeded(&cfg, 9, &ad)), lazy);
+    }
+
+    /// Regression: burn's generator is global, and a model built on another thread between a
+    /// seeding and the draws after it used to change the seeded weights (`training_is_deterministic`
+    /// failed in CI beside `the_plain_network_computes_what_burn_computes`).
+    #[test]
+    fn seeded_models_and_training_ignore_models_built_on_other_threads() {
+        let (a, e) = data(200);
+        let cfg = EtmConfig {
+            a_dims: 5,
+            e_dims: 3,
+            m_dims: 0,
+            hidden: vec![16],
+            lambda_rec: 1.0,
+        };
+        let dims = [5, 64, 64, 3];
+        let device = compute_device();
+        let alone = predict(&Mlp::seeded(&dims, 7, &device), &a, false);
+        let trained_alone = train_inv(&cfg, &a, &e, None, &opts(1), |_| {}).unwrap().0;
+        use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+        let (stop, built) = (AtomicBool::new(false), AtomicUsize::new(0));
+        // Stops the other thread however this one leaves the scope (a failed assertion too).
+        struct StopOnDrop<'a>(&'a AtomicBool);
+        impl Drop for StopOnDrop<'_> {
+            fn drop(&mut self) {
+                self.0.store(true, Ordering::Relaxed);
+            }
+        }
+        std::thread::scope(|s| {
+            let _stop_on_drop = StopOnDrop(&stop);
+            s.spawn(|| {
+                while !stop.load(Ordering::Relaxed) {
+                    let _ = Mlp::new(&dims, &compute_device());
+                    built.fetch_add(1, Ordering::Relaxed);
+                    // The lock is not fair: let the seeded builds in between.
+                    std::thread::yield_now();
+                }
+            });
+            while built.load(Ordering::Relaxed) == 0 {
+                std::thread::yield_now();
+            }
+            for round in 0..20 {
+                let m = Mlp::seeded(&dims, 7, &device);
+                assert_eq!(predict(&m, &a, false), alone, "round {round}");
+            }
+            let trained = train_inv(&cfg, &a, &e, None, &opts(1), |_| {}).unwrap().0;
+            assert_eq!(
+                predict(&trained, &a, false),
+                predict(&trained_alone, &a, false)
+            );
+        });
+    }
+
     /// Whole training runs (both objectives) with the fused Adam and with burn's Adam end at the
     /// same weights (1e-5).
     #[test]
     fn fused_training_matches_burn_adam() {
-        let _seed = crate::DEVICE_SEED_LOCK
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let (a, e) = data(300);
         let device = compute_device();
         let ad = device.clone().autodiff();
-        let fresh = |dims: &[usize]| {
-            device.seed(11);
-            Mlp::new(dims, &ad)
-        };
+        let fresh = |dims: &[usize]| Mlp::seeded(dims, 11, &ad);
         let close = |p: &[Vec<f32>], q: &[Vec<f32>]| {
             for (x, y) in p.iter().flatten().zip(q.iter().flatten()) {
                 assert!((x - y).abs() <= 1e-5, "fused {x} vs burn {y}");
@@ -687,9 +787,6 @@ mod tests {
 
     #[test]
     fn the_cpu_device_gets_the_fused_optimiser() {
-        let _seed = crate::DEVICE_SEED_LOCK
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
         assert!(matches!(
             TrainOptimizer::for_device(&Device::flex().autodiff()),
             TrainOptimizer::Fused(_)

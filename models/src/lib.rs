@@ -32,9 +32,3 @@ pub use error::{ModelsError, Result};
 pub use fit::{FitOptions, FitResult, Fitter};
 pub use head::{HeadModel, HeadParams, LandmarkEmbedding, Pose};
 pub use split::{Split, split_of};
-
-/// Unit tests that seed burn's device share its one global generator: a test holding this lock
-/// runs alone, so a parallel test cannot reseed the generator between its seeding and its draws
-/// (`fused_training_matches_burn_adam` failed 1 run in 3 under `cargo test` without it).
-#[cfg(test)]
-pub(crate) static DEVICE_SEED_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());

@@ -1,4 +1,5 @@
-//! The backend plumbing every model shares: the compute device, rows ↔ tensors, the one seeded
+//! The backend plumbing every model shares: the compute device, the lock around burn's global
+//! random generator (seeded initialisation), rows ↔ tensors, the one seeded
 //! shuffle. Its own file so the ETM and the EDM training use it without importing each other.
 
 use burn::prelude::*;
@@ -8,6 +9,42 @@ use burn::prelude::*;
 /// built with `--features cuda` or `--features wgpu`.
 pub fn compute_device() -> Device {
     Device::default()
+}
+
+/// burn's devices share one global random generator, which `Device::seed` resets and every
+/// parameter initialisation draws from. Seeding and drawing are only reproducible if no other
+/// thread seeds or draws in between, so every draw in this crate happens under this lock.
+static DEVICE_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Touches every float parameter, so that burn's lazy initialisation (which otherwise draws
+/// from the generator at a parameter's first use, e.g. the first forward pass) happens now.
+struct Materialise;
+
+impl burn::module::ModuleVisitor for Materialise {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        let _ = param.val();
+    }
+}
+
+/// Builds a module with `init` and draws all its random initial parameters, holding the
+/// generator's lock and after seeding the generator with `seed` when one is given. Two threads
+/// that each seed and build a model therefore get the weights they would get alone. The
+/// parameters are drawn in the module's field order, which for our networks is the order their
+/// forward pass first reads them in (so the weights equal those of the lazy first-use draws).
+pub(crate) fn with_device_rng<M: burn::module::Module>(
+    device: &Device,
+    seed: Option<u64>,
+    init: impl FnOnce() -> M,
+) -> M {
+    let _guard = DEVICE_RNG
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some(seed) = seed {
+        device.seed(seed);
+    }
+    let module = init();
+    module.visit(&mut Materialise);
+    module
 }
 
 /// Rows of one length as a `[rows, len]` tensor, copied straight into one buffer.

@@ -322,9 +322,8 @@ fn an_ensemble_reads_the_mean_of_its_members_and_refuses_a_mismatched_member() {
     let _ = std::fs::remove_dir_all(&root);
     let device = Device::flex();
     let save = |name: &str, seed: u64, image_size: usize| {
-        device.seed(seed);
         let c = cfg(image_size);
-        let model = Edm::new(&c, &device);
+        let model = Edm::seeded(&c, seed, &device);
         let saved = SavedConfig {
             edm: c,
             train: TrainOptions {

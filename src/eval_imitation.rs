@@ -4,7 +4,8 @@
 //! For every face of a prototype set (`faces generate --prototypes M`: seven expressions on M
 //! morphologies, rendered with the twin's camera and renderer) the EDM reads `e_h`; the ETM maps
 //! `[e_h, m_robot]` to a command, refined through the frozen ETM-INV when the ETM folder's
-//! `refine.json` or `--refine-steps` asks ([`crate::transfer`]; the unrefined ETM is then a row
+//! `refine.json` or `--refine-steps` asks, for the reading times the folder's or
+//! `--expression-gain`'s gain ([`crate::transfer`]; the unrefined ETM is then a row
 //! of its own); the twin settles under it from rest and is rendered as ETM-INV's dataset was
 //! ([`crate::observation`]); the same EDM, relative to the twin's neutral face rendered the same
 //! way (as ETM-INV's targets were read), reads the twin's `e_t`. Reported:
@@ -239,7 +240,7 @@ pub fn run(
     edm_dir: &Path,
     etm_dir: &Path,
     dataset: Option<&Path>,
-    refine_steps: Option<usize>,
+    mapping: crate::transfer::MappingOverride,
     twin: &mut FaceSim,
     out: &Path,
 ) -> Result<()> {
@@ -258,7 +259,7 @@ pub fn run(
     // and anti-aliasing): the ETM's commands are meant to show what ETM-INV predicts for that
     // reading. Its faces are shown in the picture at the human faces' size.
     let picture_px = human.first().map_or(128, |i| i.width);
-    let transfer = crate::transfer::Transfer::load(etm_dir, refine_steps)?;
+    let transfer = crate::transfer::Transfer::load(etm_dir, mapping)?;
     let obs = transfer.observation.with_context(|| {
         format!(
             "{}: its ETM-INV's targets do not record how their images were rendered and their \
@@ -281,16 +282,22 @@ pub fn run(
     let e_expected = to_f64(transfer.expected(&ours_f32));
     let ours = to_f64(ours_f32);
     let steps = transfer.refine.steps;
+    let gain = transfer.expression_gain;
+    let etm = if gain == 1.0 {
+        "EDM → ETM".to_string()
+    } else {
+        format!("EDM → ×{gain} → ETM")
+    };
     let mut methods: Vec<(String, Vec<Vec<f64>>)> = if steps > 0 {
         vec![
-            (format!("EDM → ETM, refined ({steps} steps; ours)"), ours),
+            (format!("{etm}, refined ({steps} steps; ours)"), ours),
             (
-                "EDM → ETM, unrefined".into(),
+                format!("{etm}, unrefined"),
                 to_f64(transfer.etm_commands(&e_human)),
             ),
         ]
     } else {
-        vec![("EDM → ETM (ours)".into(), ours)]
+        vec![(format!("{etm} (ours)"), ours)]
     };
     if let Some(ds) = dataset {
         let robot = robot_landmarks(ds)?;
@@ -349,7 +356,7 @@ pub fn run(
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let names: Vec<&str> = PROTOTYPES.iter().map(|p| p.0).collect();
     let mut md = format!(
-        "# Human → robot imitation on {} ({n} faces: {} expressions × {} morphologies no model trained on)\n\nEach human face → EDM → e → ETM → command (refined through ETM-INV where the row says so) → the twin, settled from rest and rendered as ETM-INV's dataset was → EDM (relative to the twin's neutral face) → e of the imitation. Accuracy: a nearest-centroid classifier over e, fitted on the human readings, labels each imitation (chance {:.0} %). Spreads: RMS of one expression's commands across morphologies (within) and of the expressions' mean commands (between).\n\n| method | e MSE vs the human's reading | AU MSE vs the human's true AUs | accuracy [95 % interval] | command spread within / between expressions |\n|---|---|---|---|---|\n",
+        "# Human → robot imitation on {} ({n} faces: {} expressions × {} morphologies no model trained on)\n\nEach human face → EDM → e → ETM (asked for e × the expression gain where the row shows one) → command (refined through ETM-INV where the row says so) → the twin, settled from rest and rendered as ETM-INV's dataset was → EDM (relative to the twin's neutral face) → e of the imitation. Accuracy: a nearest-centroid classifier over e, fitted on the human readings, labels each imitation (chance {:.0} %). Spreads: RMS of one expression's commands across morphologies (within) and of the expressions' mean commands (between).\n\n| method | e MSE vs the human's reading | AU MSE vs the human's true AUs | accuracy [95 % interval] | command spread within / between expressions |\n|---|---|---|---|---|\n",
         faces_dir.file_name().map_or_else(
             || faces_dir.display().to_string(),
             |d| d.to_string_lossy().into_owned()
@@ -444,6 +451,8 @@ pub fn run(
         out.join("imitation.json"),
         serde_json::to_string_pretty(&serde_json::json!({
             "methods": reports,
+            "refine_steps": steps,
+            "expression_gain": gain,
             "human_readings_loo_accuracy": human_loo,
             "human_true_aus_loo_accuracy": truth_loo,
             "human_landmarks_loo_accuracy": landmark_loo,

@@ -91,8 +91,8 @@ pub struct Options {
     /// `None`: settle on each frame's command; `Some(s)`: run the face `s` seconds per frame.
     pub frame_secs: Option<f64>,
     pub rerun: Option<RerunSink>,
-    /// Refinement steps through ETM-INV (`None`: as the ETM folder's `refine.json` says).
-    pub refine_steps: Option<usize>,
+    /// Refinement steps and expression gain (`None`: as the ETM folder's `refine.json` says).
+    pub mapping: crate::transfer::MappingOverride,
 }
 
 /// The stages of one frame, ms.
@@ -194,7 +194,7 @@ pub fn run(
     }
     let edm = crate::edm_cmd::EdmReader::load(edm_dir)?;
     check_same_edm(etm_dir, edm_dir)?;
-    let transfer = crate::transfer::Transfer::load(etm_dir, opts.refine_steps)?;
+    let transfer = crate::transfer::Transfer::load(etm_dir, opts.mapping)?;
     let (etm_cfg, m_robot) = (&transfer.cfg, transfer.m_robot());
     if etm_cfg.e_dims != edm.saved.edm.expr_dims + 1 || etm_cfg.m_dims != m_robot.len() {
         bail!(

@@ -16,6 +16,7 @@ mod identify;
 mod image;
 mod imitate;
 mod import;
+mod mapping_choice;
 mod observation;
 mod paper;
 mod plot;
@@ -185,6 +186,10 @@ enum Cmd {
         /// `refine.json`, none without it; 0 = the ETM alone, the fastest).
         #[arg(long)]
         refine_steps: Option<usize>,
+        /// Ask the ETM for the reading times this (default: the ETM folder's `refine.json`, 1
+        /// without it): the robot's expressions are weaker than a human's.
+        #[arg(long)]
+        expression_gain: Option<f64>,
         #[command(flatten)]
         rerun: RerunArg,
     },
@@ -602,7 +607,35 @@ enum EvalCmd {
         /// `refine.json`, none without it; 0 = the ETM alone).
         #[arg(long)]
         refine_steps: Option<usize>,
+        /// Ask the ETM for the human's reading times this (default: the ETM folder's
+        /// `refine.json`, 1 without it); the imitation is still judged against the reading.
+        #[arg(long)]
+        expression_gain: Option<f64>,
         #[arg(long, default_value = "eval_imitation")]
+        out: PathBuf,
+    },
+    /// Choose an ETM's refinement steps and expression gain on VALIDATION prototypes (never the test ones): `eval imitation` at every pair, the most accurate wins.
+    ChooseMapping {
+        #[command(flatten)]
+        model: ModelArg,
+        /// Validation prototypes (`facetwin faces generate --prototypes M`), of other
+        /// morphologies than the test prototypes and the EDM's training faces.
+        #[arg(long)]
+        faces: PathBuf,
+        #[arg(long, default_value = DEFAULT_EDM)]
+        edm: PathBuf,
+        #[arg(long, default_value = DEFAULT_ETM)]
+        etm: PathBuf,
+        /// Refinement step counts to try.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![0usize, 25, 100])]
+        steps: Vec<usize>,
+        /// Expression gains to try (1 = the reading as it is).
+        #[arg(long, value_delimiter = ',', default_values_t = vec![1.0f64, 1.5, 2.0])]
+        gains: Vec<f64>,
+        /// Record the choice in the ETM folder's `refine.json` (what `imitate` follows).
+        #[arg(long)]
+        write: bool,
+        #[arg(long, default_value = "mapping_choice")]
         out: PathBuf,
     },
     /// Tables I and II (CV per class, MSE/MAE vs truth, RG baseline) and t-SNE on a prototype face set.
@@ -1123,6 +1156,7 @@ fn run() -> Result<()> {
             frame_secs,
             rerun,
             refine_steps,
+            expression_gain,
         } => {
             let frames = match (image, dir) {
                 (Some(i), _) => vec![i],
@@ -1150,7 +1184,10 @@ fn run() -> Result<()> {
                 &imitate::Options {
                     frame_secs,
                     rerun: rerun.sink(),
-                    refine_steps,
+                    mapping: transfer::MappingOverride {
+                        refine_steps,
+                        expression_gain,
+                    },
                 },
             )?;
             if let Some(p) = &rerun.rerun {
@@ -1231,6 +1268,7 @@ fn run() -> Result<()> {
                     etm,
                     dataset,
                     refine_steps,
+                    expression_gain,
                     out,
                 },
         } => {
@@ -1240,10 +1278,52 @@ fn run() -> Result<()> {
                 &edm,
                 &etm,
                 dataset.as_deref(),
-                refine_steps,
+                transfer::MappingOverride {
+                    refine_steps,
+                    expression_gain,
+                },
                 &mut twin,
                 &out,
             )?
+        }
+        Cmd::Eval {
+            cmd:
+                EvalCmd::ChooseMapping {
+                    model,
+                    faces,
+                    edm,
+                    etm,
+                    steps,
+                    gains,
+                    write,
+                    out,
+                },
+        } => {
+            let mut twin = load(&model)?;
+            let c = mapping_choice::choose_mapping(
+                &steps, &gains, &etm, &faces, &edm, &out, &mut twin,
+            )?;
+            println!(
+                "chosen on {}: {} refinement steps, expression gain {} ({:.1} % accuracy, e MSE {:.4}); every candidate in {}",
+                faces.display(),
+                c.steps,
+                c.expression_gain,
+                100.0 * c.accuracy,
+                c.error,
+                out.join("choice.json").display()
+            );
+            if write {
+                mapping_choice::write_into_etm(
+                    &etm,
+                    &c,
+                    &format!(
+                        "facetwin eval choose-mapping on {} (imitation accuracy; {})",
+                        faces.display(),
+                        out.join("choice.json").display()
+                    ),
+                )?;
+                println!("wrote {}", etm.join(transfer::REFINE_FILE).display());
+            }
         }
         Cmd::Eval {
             cmd: EvalCmd::Representations { faces, out, edm },

@@ -30,8 +30,9 @@
 //!    also learns `L_rec` on the EDM's readings of the `faces_etm/` humans, unpaired: no
 //!    command), each at every swept λ; `etm_choice/`: `eval imitation` on the validation
 //!    prototypes chooses among them by accuracy; `refine_choice/`: the number of refinement steps
-//!    of the chosen ETM's commands through its ETM-INV ([`facetwin_models::refine`]), chosen the
-//!    same way among `refine_steps` (0 = none). Retrained EDMs read the twin differently enough
+//!    of the chosen ETM's commands through its ETM-INV ([`facetwin_models::refine`]) and the
+//!    expression gain (the ETM asked for `g · e`, [`crate::transfer`]), chosen the same way
+//!    among `refine_steps` × `expression_gains` ([`crate::mapping_choice`]). Retrained EDMs read the twin differently enough
 //!    to move the imitation by 30 points (`docs/rerun_2026-12-15/`), so the seeds' ensemble
 //!    (`edm_ensemble/edm/ensemble.json`: the mean of their readings,
 //!    [`facetwin_models::edm_ensemble`]) gets the same downstream stages, and `edm_choice/` then
@@ -41,7 +42,7 @@
 //!    `table3_edm/` (Table III with the EDM's `e`), `imitate/` (the twin imitating the seven
 //!    prototype expressions of one unseen human face), `eval_imitation/` (the same on every
 //!    prototype face, measured: `eval imitation`) and `default_models/` (what `models/default/`
-//!    holds, with the chosen refinement in `etm/refine.json`).
+//!    holds, with the chosen refinement and gain in `etm/refine.json`).
 //!
 //! `DIR/docs/` then holds the files `docs/` of the repository holds, under the same names, and
 //! `DIR/run.json` the configuration, every seed, the commit, the command line and the time of
@@ -58,6 +59,11 @@ use serde::Serialize;
 
 use crate::generate::randomise::RandomiseConfig;
 use crate::generate::{GenConfig, ModelSource, RunOptions};
+use crate::mapping_choice::{
+    MappingChoice, best_by_validation, choose_mapping, read_mapping_choice, validation_score,
+    write_choice,
+};
+use crate::transfer::MappingOverride;
 
 /// Sizes of one reproduction.
 #[derive(Clone, Debug, Serialize)]
@@ -109,6 +115,8 @@ pub struct PaperConfig {
     pub robot_max_active: usize,
     /// Refinement step counts to choose from on the validation prototypes (0 = the ETM alone).
     pub refine_steps: Vec<usize>,
+    /// Expression gains to choose from with them (1 = the reading as it is; `crate::transfer`).
+    pub expression_gains: Vec<f64>,
 }
 
 impl PaperConfig {
@@ -142,6 +150,7 @@ impl PaperConfig {
             edm_ensemble: true,
             robot_max_active: facetwin_mjcf::FACIAL_COUNT,
             refine_steps: vec![0, 25, 100],
+            expression_gains: vec![1.0, 1.5, 2.0],
         }
     }
     /// A minute-long run that exercises every stage (the test's).
@@ -163,53 +172,11 @@ impl PaperConfig {
             calibration_morphologies: 2,
             lambdas: vec![0.0, 1.0],
             refine_steps: vec![0, 5],
+            expression_gains: vec![1.0, 2.0],
             edm_seeds: vec![0, 1],
             ..Self::full()
         }
     }
-}
-
-/// `eval imitation` of `etm` (refined `steps` steps) on the validation prototypes, into `dir`:
-/// our row's accuracy and its expression error against the human's reading.
-fn validation_score(
-    protos_val: &Path,
-    edm: &Path,
-    etm: &Path,
-    steps: usize,
-    twin: &mut facetwin_sim::FaceSim,
-    dir: &Path,
-) -> Result<(f64, f64)> {
-    crate::eval_imitation::run(protos_val, edm, etm, None, Some(steps), twin, dir)?;
-    let path = dir.join("imitation.json");
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?,
-    )?;
-    let ours = &v["methods"][0];
-    Ok((
-        ours["accuracy"].as_f64().context("accuracy")?,
-        ours["expression_mse_vs_human_reading"]
-            .as_f64()
-            .context("expression error")?,
-    ))
-}
-
-/// The position of the best of `(accuracy, expression error)` validation scores: the highest
-/// accuracy, then the lower error, then the first. Every choice of the run (ETM and λ,
-/// refinement, EDM seed) is made by it.
-fn best_by_validation(scores: impl IntoIterator<Item = (f64, f64)>) -> Option<usize> {
-    scores
-        .into_iter()
-        .enumerate()
-        .max_by(|(i, a), (j, b)| a.0.total_cmp(&b.0).then(b.1.total_cmp(&a.1)).then(j.cmp(i)))
-        .map(|(i, _)| i)
-}
-
-/// Writes a choice's record as `dir/choice.json`.
-fn write_choice(dir: &Path, json: &serde_json::Value) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    std::fs::write(dir.join("choice.json"), serde_json::to_string_pretty(json)?)
-        .with_context(|| format!("cannot write {}", dir.display()))
 }
 
 /// Runs `eval imitation` on the validation prototypes for every candidate ETM (without the NN
@@ -225,7 +192,12 @@ fn choose_etm(
 ) -> Result<()> {
     let mut scored = Vec::new();
     for (name, etm) in candidates {
-        let (acc, err) = validation_score(protos_val, edm, etm, 0, twin, &dir.join(name))?;
+        // Each candidate as it is, unrefined: the refinement and the gain are chosen after it.
+        let mapping = MappingOverride {
+            refine_steps: Some(0),
+            expression_gain: Some(1.0),
+        };
+        let (acc, err) = validation_score(protos_val, edm, etm, mapping, twin, &dir.join(name))?;
         scored.push((name.to_string(), acc, err));
     }
     let best = best_by_validation(scored.iter().map(|s| (s.1, s.2)))
@@ -241,70 +213,6 @@ fn choose_etm(
     Ok(())
 }
 
-/// Runs `eval imitation` on the validation prototypes for the chosen ETM at every step count of
-/// `steps` and writes `choice.json`: each count's accuracy and expression error, and the count
-/// with the highest accuracy (ties: the lower error, then the fewer steps).
-fn choose_refinement(
-    steps: &[usize],
-    etm: &Path,
-    protos_val: &Path,
-    edm: &Path,
-    dir: &Path,
-    twin: &mut facetwin_sim::FaceSim,
-) -> Result<()> {
-    // Ascending, so that of equal scores the fewest steps win.
-    let mut steps = steps.to_vec();
-    steps.sort_unstable();
-    steps.dedup();
-    let mut scored = Vec::new();
-    for n in steps {
-        let (acc, err) = validation_score(
-            protos_val,
-            edm,
-            etm,
-            n,
-            twin,
-            &dir.join(format!("steps-{n}")),
-        )?;
-        scored.push((n, acc, err));
-    }
-    let best = best_by_validation(scored.iter().map(|s| (s.1, s.2)))
-        .map(|i| scored[i].0)
-        .context("no refinement step count to choose from")?;
-    let json = serde_json::json!({
-        "chosen_steps": best,
-        "etm": etm.display().to_string(),
-        "criterion": "imitation accuracy on the validation prototypes (ties: lower e error vs the human's reading, then fewer steps)",
-        "validation": scored.iter().map(|(n, a, e)| serde_json::json!({"steps": n, "accuracy": a, "expression_mse_vs_human_reading": e})).collect::<Vec<_>>(),
-    });
-    write_choice(dir, &json)?;
-    eprintln!("[paper] refinement chosen on validation: {best} steps ({scored:?})");
-    Ok(())
-}
-
-/// The chosen step count of `dir/choice.json` and its validation accuracy and error.
-fn read_refine_choice(dir: &Path) -> Result<(usize, f64, f64)> {
-    let path = dir.join("choice.json");
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?,
-    )?;
-    let steps = v["chosen_steps"]
-        .as_u64()
-        .with_context(|| format!("{}: no `chosen_steps`", path.display()))?;
-    let row = v["validation"]
-        .as_array()
-        .and_then(|rows| rows.iter().find(|r| r["steps"].as_u64() == Some(steps)))
-        .with_context(|| format!("{}: no row for {steps} steps", path.display()))?;
-    Ok((
-        steps as usize,
-        row["accuracy"].as_f64().context("accuracy")?,
-        row["expression_mse_vs_human_reading"]
-            .as_f64()
-            .context("expression error")?,
-    ))
-}
-
 /// One EDM's pipeline (a seed's, or the seeds' ensemble), with its choices and its validation
 /// figures.
 struct Pipeline {
@@ -318,6 +226,7 @@ struct Pipeline {
     etm_e: PathBuf,
     etm_name: String,
     refine_steps: usize,
+    expression_gain: f64,
     accuracy: f64,
     error: f64,
 }
@@ -407,20 +316,33 @@ impl Downstream<'_> {
             &tag("refine_choice"),
             stage(
                 &refine_choice,
-                "refinement steps chosen on validation prototypes",
+                "refinement steps and expression gain chosen on validation prototypes",
                 |dir| {
-                    choose_refinement(
+                    let c = choose_mapping(
                         &cfg.refine_steps,
+                        &cfg.expression_gains,
                         &etm_dir,
                         self.protos_val,
                         &edm,
                         dir,
                         &mut twin()?,
-                    )
+                    )?;
+                    eprintln!(
+                        "[paper] mapping chosen on validation ({label}): {} steps, gain {} ({:.1} %)",
+                        c.steps,
+                        c.expression_gain,
+                        100.0 * c.accuracy
+                    );
+                    Ok(())
                 },
             )?,
         );
-        let (refine_steps, accuracy, error) = read_refine_choice(&refine_choice)?;
+        let MappingChoice {
+            steps: refine_steps,
+            expression_gain,
+            accuracy,
+            error,
+        } = read_mapping_choice(&refine_choice)?;
         Ok(Pipeline {
             label: label.to_string(),
             seed,
@@ -430,6 +352,7 @@ impl Downstream<'_> {
             etm_e: etm_dir,
             etm_name: chosen,
             refine_steps,
+            expression_gain,
             accuracy,
             error,
         })
@@ -453,6 +376,7 @@ fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline>
             "folder": folder(p),
             "etm": p.etm_name,
             "refine_steps": p.refine_steps,
+            "expression_gain": p.expression_gain,
             "accuracy": p.accuracy,
             "expression_mse_vs_human_reading": p.error,
         })).collect::<Vec<_>>(),
@@ -895,12 +819,11 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         )?);
     }
     let best = choose_edm(&pipelines, &out.join("edm_choice"))?;
-    let (edm, inv_e, etm_e, refine_steps) = (
-        best.edm.clone(),
-        best.inv_e.clone(),
-        best.etm_e.clone(),
-        best.refine_steps,
-    );
+    let (edm, inv_e, etm_e) = (best.edm.clone(), best.inv_e.clone(), best.etm_e.clone());
+    let mapping = MappingOverride {
+        refine_steps: Some(best.refine_steps),
+        expression_gain: Some(best.expression_gain),
+    };
     let t3_e = out.join("table3_edm");
     timed(
         "representations",
@@ -908,10 +831,6 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             crate::eval::representations(&protos, dir, Some(&edm))
         })?,
     );
-    let refine = facetwin_models::refine::RefineOptions {
-        steps: refine_steps,
-        ..Default::default()
-    };
     timed(
         "table3_edm",
         stage(&t3_e, "Table III (EDM target)", |dir| {
@@ -940,7 +859,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 &crate::imitate::Options {
                     frame_secs: None,
                     rerun: None,
-                    refine_steps: Some(refine.steps),
+                    mapping,
                 },
             )
         })?,
@@ -950,21 +869,13 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     timed(
         "eval_imitation",
         stage(&evi, "imitation of unseen human faces, measured", |dir| {
-            crate::eval_imitation::run(
-                &protos,
-                &edm,
-                &etm_e,
-                Some(&ds),
-                Some(refine.steps),
-                &mut twin()?,
-                dir,
-            )
+            crate::eval_imitation::run(&protos, &edm, &etm_e, Some(&ds), mapping, &mut twin()?, dir)
         })?,
     );
     write_default_models(&edm, &inv_e, &etm_e, &out.join("default_models"), &desc)?;
-    crate::transfer::write_refinement(
+    crate::mapping_choice::write_into_etm(
         &out.join("default_models").join("etm"),
-        &refine,
+        &read_mapping_choice(&best.base.join("refine_choice"))?,
         "experiment paper: imitation accuracy on the validation prototypes (refine_choice/choice.json)",
     )?;
 
@@ -1041,22 +952,4 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         docs.display()
     );
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::best_by_validation;
-
-    #[test]
-    fn choices_go_to_the_highest_accuracy_then_the_lower_error_then_the_first() {
-        assert_eq!(
-            best_by_validation([(0.5, 0.01), (0.6, 0.02), (0.4, 0.0)]),
-            Some(1)
-        );
-        assert_eq!(
-            best_by_validation([(0.6, 0.02), (0.6, 0.01), (0.6, 0.01)]),
-            Some(1)
-        );
-        assert_eq!(best_by_validation(std::iter::empty()), None);
-    }
 }

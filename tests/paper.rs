@@ -202,18 +202,22 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         .and_then(|v| v["accuracy"].as_f64())
         .unwrap();
     assert_eq!(chosen_acc, best, "{choice}");
-    // The refinement's step count, too, is chosen on the validation prototypes, and the default
-    // models carry it.
+    // The refinement's step count and the expression gain, too, are chosen on the validation
+    // prototypes (every pair of the grid scored), and the default models carry them.
     let refine: serde_json::Value =
         serde_json::from_str(&read(&docs.join("refine_choice.json"))).unwrap();
     let steps = refine["chosen_steps"].as_u64().unwrap();
+    let gain = refine["chosen_gain"].as_f64().unwrap();
     let scored = refine["validation"].as_array().unwrap();
     assert_eq!(
         scored
             .iter()
-            .map(|v| v["steps"].as_u64().unwrap())
+            .map(|v| (
+                v["steps"].as_u64().unwrap(),
+                v["expression_gain"].as_f64().unwrap()
+            ))
             .collect::<Vec<_>>(),
-        vec![0, 5],
+        vec![(0, 1.0), (0, 2.0), (5, 1.0), (5, 2.0)],
         "{refine}"
     );
     let best = scored
@@ -222,7 +226,7 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         .fold(f64::MIN, f64::max);
     let chosen_acc = scored
         .iter()
-        .find(|v| v["steps"].as_u64() == Some(steps))
+        .find(|v| v["steps"].as_u64() == Some(steps) && v["expression_gain"].as_f64() == Some(gain))
         .and_then(|v| v["accuracy"].as_f64())
         .unwrap();
     assert_eq!(chosen_acc, best, "{refine}");
@@ -231,6 +235,20 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
     ))
     .unwrap();
     assert_eq!(carried["steps"].as_u64(), Some(steps), "{carried}");
+    assert_eq!(carried["expression_gain"].as_f64(), Some(gain), "{carried}");
+    // The final evaluation ran with the chosen gain.
+    let evaluated: serde_json::Value =
+        serde_json::from_str(&read(&docs.join("eval_imitation.json"))).unwrap();
+    assert_eq!(
+        evaluated["expression_gain"].as_f64(),
+        Some(gain),
+        "{evaluated}"
+    );
+    assert_eq!(
+        evaluated["refine_steps"].as_u64(),
+        Some(steps),
+        "{evaluated}"
+    );
     let run: serde_json::Value = serde_json::from_str(&read(&a.join("run.json"))).unwrap();
     assert_eq!(run["config"]["seed"], 0);
     // The commit of this checkout (when the tests run in one, as in CI), not a placeholder.

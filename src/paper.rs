@@ -225,10 +225,9 @@ struct Pipeline {
     inv_e: PathBuf,
     etm_e: PathBuf,
     etm_name: String,
-    refine_steps: usize,
-    expression_gain: f64,
-    accuracy: f64,
-    error: f64,
+    /// Its refinement steps and gain, with the validation accuracy and error they scored (the
+    /// pipeline's figures: every choice before them was made at steps 0, gain 1).
+    mapping: MappingChoice,
 }
 
 /// What every EDM's downstream stages share.
@@ -337,12 +336,7 @@ impl Downstream<'_> {
                 },
             )?,
         );
-        let MappingChoice {
-            steps: refine_steps,
-            expression_gain,
-            accuracy,
-            error,
-        } = read_mapping_choice(&refine_choice)?;
+        let mapping = read_mapping_choice(&refine_choice)?;
         Ok(Pipeline {
             label: label.to_string(),
             seed,
@@ -351,10 +345,7 @@ impl Downstream<'_> {
             inv_e,
             etm_e: etm_dir,
             etm_name: chosen,
-            refine_steps,
-            expression_gain,
-            accuracy,
-            error,
+            mapping,
         })
     }
 }
@@ -362,9 +353,13 @@ impl Downstream<'_> {
 /// The pipeline with the highest validation accuracy (ties: the lower error, then the first:
 /// seeds before the ensemble), recorded in `dir/choice.json` with every candidate's figures.
 fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline> {
-    let best = best_by_validation(pipelines.iter().map(|p| (p.accuracy, p.error)))
-        .map(|i| &pipelines[i])
-        .context("no EDM seed to choose from (edm_seeds is empty)")?;
+    let best = best_by_validation(
+        pipelines
+            .iter()
+            .map(|p| (p.mapping.accuracy, p.mapping.error)),
+    )
+    .map(|i| &pipelines[i])
+    .context("no EDM seed to choose from (edm_seeds is empty)")?;
     let folder = |p: &Pipeline| p.base.file_name().map(|n| n.to_string_lossy().into_owned());
     let json = serde_json::json!({
         "chosen": folder(best),
@@ -375,17 +370,17 @@ fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline>
             "seed": p.seed,
             "folder": folder(p),
             "etm": p.etm_name,
-            "refine_steps": p.refine_steps,
-            "expression_gain": p.expression_gain,
-            "accuracy": p.accuracy,
-            "expression_mse_vs_human_reading": p.error,
+            "refine_steps": p.mapping.steps,
+            "expression_gain": p.mapping.expression_gain,
+            "accuracy": p.mapping.accuracy,
+            "expression_mse_vs_human_reading": p.mapping.error,
         })).collect::<Vec<_>>(),
     });
     write_choice(dir, &json)?;
     eprintln!(
         "[paper] EDM chosen on validation: {} ({:.1} %)",
         best.label,
-        100.0 * best.accuracy
+        100.0 * best.mapping.accuracy
     );
     Ok(best)
 }
@@ -821,8 +816,8 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     let best = choose_edm(&pipelines, &out.join("edm_choice"))?;
     let (edm, inv_e, etm_e) = (best.edm.clone(), best.inv_e.clone(), best.etm_e.clone());
     let mapping = MappingOverride {
-        refine_steps: Some(best.refine_steps),
-        expression_gain: Some(best.expression_gain),
+        refine_steps: Some(best.mapping.steps),
+        expression_gain: Some(best.mapping.expression_gain),
     };
     let t3_e = out.join("table3_edm");
     timed(
@@ -875,7 +870,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
     write_default_models(&edm, &inv_e, &etm_e, &out.join("default_models"), &desc)?;
     crate::mapping_choice::write_into_etm(
         &out.join("default_models").join("etm"),
-        &read_mapping_choice(&best.base.join("refine_choice"))?,
+        &best.mapping,
         "experiment paper: imitation accuracy on the validation prototypes (refine_choice/choice.json)",
     )?;
 

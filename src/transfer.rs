@@ -56,8 +56,8 @@ pub struct MappingOverride {
     pub expression_gain: Option<f64>,
 }
 
-/// The largest expression gain accepted: beyond it every reading would ask for the commands'
-/// box faces, and the ETM would only ever see inputs far outside its training.
+/// The largest expression gain accepted: a guard against a mistyped value, not a measured limit
+/// (the largest gain measured, 3, already imitated worse than 2 on the validation prototypes).
 pub const MAX_EXPRESSION_GAIN: f64 = 5.0;
 
 /// Refuses a gain that is not a finite number in `(0, MAX_EXPRESSION_GAIN]`; `what` names where

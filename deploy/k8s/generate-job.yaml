@@ -20,7 +20,7 @@ spec:
       restartPolicy: Never
       containers:
         - name: generate
-          image: facetwin:latest   # an image with target/release/facetwin and scripts/setup run in it
+          image: facetwin:latest   # deploy/image/Containerfile, built by deploy/image/build; push it and name it here
           command: ["/bin/sh", "-c"]
           args:
             - |

@@ -32,7 +32,22 @@ pub fn run(cmd: DatasetCmd) -> Result<()> {
                 );
             }
         }
-        DatasetCmd::Landmarks { dir, from } => {
+        DatasetCmd::Landmarks { dir, from, detect } => {
+            let from = match from {
+                Some(f) if !detect => f,
+                _ => {
+                    let detector = crate::detect_cmd::open_detector(0)?;
+                    let d = crate::detect_cmd::detect_dataset(&detector, &dir, None)?;
+                    println!(
+                        "dlib's detector found a face in {} of {} frames ({} without: {:?})",
+                        d.found,
+                        d.found + d.without_face.len() as u64,
+                        d.without_face.len(),
+                        d.without_face
+                    );
+                    d.pts_dir
+                }
+            };
             let r = crate::pts_landmarks::attach(&dir, &from)?;
             println!(
                 "attached landmarks to {} of {} samples in {} ({} without a .pts file, {} .pts files matched no sample)",

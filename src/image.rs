@@ -61,3 +61,10 @@ pub fn decode(bytes: &[u8]) -> Result<RgbImage> {
         data: px.data,
     })
 }
+
+/// Reads and decodes a PNG or JPEG file; errors name the file.
+pub fn read(path: &std::path::Path) -> Result<RgbImage> {
+    use anyhow::Context;
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    decode(&bytes).with_context(|| format!("{}: not a PNG or JPEG picture", path.display()))
+}

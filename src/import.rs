@@ -15,62 +15,15 @@
 //! ```
 //!
 //! A VGGFace2-style tree (`DIR/<identity>/<image>.jpg` with `.pts` beside each) works too: the
-//! folder is searched recursively, in sorted path order. Images without a `.pts` are skipped and
-//! counted. The two pupil landmarks (68, 69) are marked not visible.
+//! folder is searched recursively, in sorted path order. An image without a `.pts` gets its landmarks
+//! from dlib's 68-point detector (facetwin-instruments; the largest face); one in which the detector
+//! finds no face is named on stderr and counted. The two pupil landmarks (68, 69) are marked not visible.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use facetwin_recordings::{TensorData, write_safetensors};
 use facetwin_sim::RgbImage;
-
-/// Parses an iBUG `.pts` file.
-pub fn parse_pts(text: &str, path: &Path) -> Result<Vec<[f64; 2]>> {
-    let n: usize = text
-        .lines()
-        .find_map(|l| {
-            l.trim()
-                .strip_prefix("n_points:")
-                .map(|v| v.trim().to_string())
-        })
-        .with_context(|| format!("{}: no `n_points:` line", path.display()))?
-        .parse()
-        .with_context(|| format!("{}: bad n_points", path.display()))?;
-    let body = text
-        .split_once('{')
-        .and_then(|(_, b)| b.split_once('}'))
-        .map(|(b, _)| b)
-        .with_context(|| format!("{}: no {{ ... }} block", path.display()))?;
-    let pts: Vec<[f64; 2]> = body
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .map(|l| {
-            let v: Vec<f64> = l
-                .split_whitespace()
-                .filter_map(|x| x.parse().ok())
-                .collect();
-            if v.len() == 2 && v.iter().all(|x| x.is_finite()) {
-                Ok([v[0], v[1]])
-            } else {
-                bail!("{}: bad point line `{l}`", path.display())
-            }
-        })
-        .collect::<Result<_>>()?;
-    if pts.len() != n || n != 68 {
-        bail!(
-            "{}: expected 68 points (n_points {n}), got {}",
-            path.display(),
-            pts.len()
-        );
-    }
-    Ok(pts)
-}
-
-fn decode(path: &Path) -> Result<RgbImage> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    crate::image::decode(&bytes).with_context(|| path.display().to_string())
-}
 
 /// Square crop around the landmarks (30 % margin), bilinear resize to `size`.
 fn crop(img: &RgbImage, pts: &[[f64; 2]], size: u32) -> (RgbImage, Vec<[f64; 2]>) {
@@ -269,14 +222,31 @@ pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
     images_in(dir, &mut files)?;
     let mut w = FacesWriter::default();
     let mut skipped = 0;
+    let mut detected = 0;
+    let mut detector = None;
     for f in &files {
         let pts_path = f.with_extension("pts");
-        let Ok(text) = std::fs::read_to_string(&pts_path) else {
-            skipped += 1;
-            continue;
+        let img = crate::image::read(f)?;
+        let pts = match std::fs::read_to_string(&pts_path) {
+            Ok(text) => facetwin_instruments::pts::parse(&text, &pts_path)?,
+            Err(_) => {
+                if detector.is_none() {
+                    detector = Some(crate::detect_cmd::open_detector(0)?);
+                }
+                let Some(d) = detector.as_ref() else { continue };
+                match crate::detect_cmd::faces_in(d, &img)?.into_iter().next() {
+                    Some(face) => {
+                        detected += 1;
+                        face.points_px
+                    }
+                    None => {
+                        eprintln!("{}: no .pts beside it and no face found", f.display());
+                        skipped += 1;
+                        continue;
+                    }
+                }
+            }
         };
-        let pts = parse_pts(&text, &pts_path)?;
-        let img = decode(f)?;
         let (cropped, moved) = crop(&img, &pts, size);
         w.push(
             cropped,
@@ -287,7 +257,7 @@ pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
     }
     if w.names.is_empty() {
         bail!(
-            "{}: no image with a .pts landmark file beside it ({} images seen)",
+            "{}: no image with a .pts landmark file beside it or a face the detector finds ({} images seen)",
             dir.display(),
             files.len()
         );
@@ -295,7 +265,7 @@ pub fn import(dir: &Path, out: &Path, size: u32) -> Result<()> {
     let n = w.names.len();
     let path = w.finish(out, dir, "none (real images: landmarks only)", size)?;
     println!(
-        "imported {n} images from {} into {} ({skipped} without a .pts skipped)",
+        "imported {n} images from {} into {} ({detected} landmarked by dlib's detector, {skipped} without a face skipped)",
         dir.display(),
         path.display()
     );

@@ -2,11 +2,14 @@
 
 mod bus;
 mod dataset;
+mod detect_cmd;
 mod edm_calibrate;
 mod edm_cmd;
 mod etm_cmd;
 mod eval;
+mod eval_expressions;
 mod eval_imitation;
+mod eval_perceived;
 mod experiment;
 mod faces;
 mod fit_cmd;
@@ -16,6 +19,7 @@ mod identify;
 mod image;
 mod imitate;
 mod import;
+mod judge_cmd;
 mod mapping_choice;
 mod observation;
 mod paper;
@@ -226,6 +230,10 @@ enum Cmd {
         #[command(subcommand)]
         cmd: EvalCmd,
     },
+    /// dlib's 68-point face landmarks of pictures or of a dataset's frames, as iBUG `.pts` files.
+    Detect(detect_cmd::DetectCmd),
+    /// The FER-2013 expression classifier on the faces of pictures: 7 probabilities per face.
+    Judge(judge_cmd::JudgeCmd),
     /// Fit the embedded head model to every ok sample's landmarks: (e, p, m) per sample as JSON lines.
     Fit {
         #[command(flatten)]
@@ -571,6 +579,20 @@ enum ExperimentCmd {
 
 #[derive(Subcommand)]
 enum EvalCmd {
+    /// Each facial actuator at full command as dlib's landmark detector sees it, against the detector's noise floor.
+    Perceived {
+        #[command(flatten)]
+        model: ModelArg,
+        #[command(flatten)]
+        cmd: eval_perceived::EvalPerceivedCmd,
+    },
+    /// The expression presets and a random-command sweep as the FER-2013 classifier reads them.
+    Expressions {
+        #[command(flatten)]
+        model: ModelArg,
+        #[command(flatten)]
+        cmd: eval_expressions::EvalExpressionsCmd,
+    },
     /// Table III: command MSE/MAE on the held-out 20 % for the ETM and the RI, RI-10, NN and RG+ETM baselines.
     Etm {
         #[command(flatten)]
@@ -714,8 +736,15 @@ enum DatasetCmd {
     Landmarks {
         dir: PathBuf,
         /// Folder of `.pts` files; a file's stem ends in the sample index (e.g. `000012.pts`).
-        #[arg(long = "from")]
-        from: PathBuf,
+        #[arg(
+            long = "from",
+            required_unless_present = "detect",
+            conflicts_with = "detect"
+        )]
+        from: Option<PathBuf>,
+        /// Run dlib's 68-point detector on the frames (`.pts` files into `DIR.pts/`) and attach its landmarks.
+        #[arg(long)]
+        detect: bool,
     },
     /// Export commands, landmarks, status (and images) for Python: a safetensors file, or a LeRobot v3.0 dataset folder.
     Export {
@@ -1328,6 +1357,18 @@ fn run() -> Result<()> {
         Cmd::Eval {
             cmd: EvalCmd::Representations { faces, out, edm },
         } => eval::representations(&faces, &out, edm.as_deref())?,
+        Cmd::Eval {
+            cmd: EvalCmd::Perceived { model, cmd },
+        } => {
+            cmd.run(load(&model)?)?;
+        }
+        Cmd::Eval {
+            cmd: EvalCmd::Expressions { model, cmd },
+        } => {
+            cmd.run(load(&model)?)?;
+        }
+        Cmd::Detect(cmd) => cmd.run()?,
+        Cmd::Judge(cmd) => cmd.run()?,
         Cmd::Faces {
             cmd: FacesCmd::Import { dir, out, size },
         } => import::import(&dir, &out, size)?,

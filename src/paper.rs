@@ -42,7 +42,11 @@
 //!    `table3_edm/` (Table III with the EDM's `e`), `imitate/` (the twin imitating the seven
 //!    prototype expressions of one unseen human face), `eval_imitation/` (the same on every
 //!    prototype face, measured: `eval imitation`) and `default_models/` (what `models/default/`
-//!    holds, with the chosen refinement and gain in `etm/refine.json`).
+//!    holds, with the chosen refinement and gain in `etm/refine.json`);
+//! 6. the face judged from outside, by instruments nothing above trained on or chose with
+//!    (`facetwin-instruments`): `eval_perceived/` (each facial actuator as dlib's landmark detector
+//!    sees it) and `eval_expressions/` (the presets and `expression_sweep` random commands as the
+//!    FER-2013 classifier reads them).
 //!
 //! `DIR/docs/` then holds the files `docs/` of the repository holds, under the same names, and
 //! `DIR/run.json` the configuration, every seed, the commit, the command line and the time of
@@ -117,6 +121,8 @@ pub struct PaperConfig {
     pub refine_steps: Vec<usize>,
     /// Expression gains to choose from with them (1 = the reading as it is; `crate::transfer`).
     pub expression_gains: Vec<f64>,
+    /// Random commands of `eval expressions`' sweep (the judge from outside; it chooses nothing).
+    pub expression_sweep: usize,
 }
 
 impl PaperConfig {
@@ -151,6 +157,7 @@ impl PaperConfig {
             robot_max_active: facetwin_mjcf::FACIAL_COUNT,
             refine_steps: vec![0, 25, 100],
             expression_gains: vec![1.0, 1.5, 2.0],
+            expression_sweep: 500,
         }
     }
     /// A minute-long run that exercises every stage (the test's).
@@ -174,6 +181,7 @@ impl PaperConfig {
             refine_steps: vec![0, 5],
             expression_gains: vec![1.0, 2.0],
             edm_seeds: vec![0, 1],
+            expression_sweep: 2,
             ..Self::full()
         }
     }
@@ -867,6 +875,35 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
             crate::eval_imitation::run(&protos, &edm, &etm_e, Some(&ds), mapping, &mut twin()?, dir)
         })?,
     );
+    // The face judged from outside (facetwin-instruments): nothing above trained on or chose by these.
+    let perceived = out.join("eval_perceived");
+    timed(
+        "eval_perceived",
+        stage(
+            &perceived,
+            "the actuators as a landmark detector sees them",
+            |dir| {
+                let opts = facetwin_judging::perceived::PerceivedOptions::default();
+                crate::eval_perceived::run(&mut twin()?, &opts, dir).map(|_| ())
+            },
+        )?,
+    );
+    let expressions = out.join("eval_expressions");
+    timed(
+        "eval_expressions",
+        stage(
+            &expressions,
+            "the expressions as a classifier of real faces reads them",
+            |dir| {
+                let opts = facetwin_judging::expressions::ExpressionOptions {
+                    sweep: cfg.expression_sweep,
+                    seed: cfg.seed,
+                    ..Default::default()
+                };
+                crate::eval_expressions::run(&mut twin()?, &opts, dir).map(|_| ())
+            },
+        )?,
+    );
     write_default_models(&edm, &inv_e, &etm_e, &out.join("default_models"), &desc)?;
     crate::mapping_choice::write_into_etm(
         &out.join("default_models").join("etm"),
@@ -902,6 +939,21 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         (evi.join("imitation.md"), "eval_imitation.md"),
         (evi.join("imitation.json"), "eval_imitation.json"),
         (evi.join("imitation.png"), "eval_imitation.png"),
+        (perceived.join("eval_perceived.md"), "eval_perceived.md"),
+        (perceived.join("eval_perceived.json"), "eval_perceived.json"),
+        (perceived.join("eval_perceived.png"), "eval_perceived.png"),
+        (
+            expressions.join("eval_expressions.md"),
+            "eval_expressions.md",
+        ),
+        (
+            expressions.join("eval_expressions.json"),
+            "eval_expressions.json",
+        ),
+        (
+            expressions.join("eval_expressions.png"),
+            "eval_expressions.png",
+        ),
     ] {
         if from.exists() {
             copy(&from, &docs.join(to))?;

@@ -434,6 +434,74 @@ pub fn landmark_sheet(items: &[SheetItem], cols: usize) -> Result<RgbImage> {
     })
 }
 
+/// One image of a captioned sheet, its landmark dots (pixels, with colours) and its caption lines.
+pub struct CaptionedItem {
+    pub image: RgbImage,
+    pub dots: Vec<([f64; 2], RGBColor)>,
+    pub caption: Vec<String>,
+}
+
+/// Images side by side, `cols` per row, each with its dots (3 × 3 px) and its caption lines under it
+/// (14 px text): the pictures of `eval perceived` and `eval expressions`, where a reader has to know
+/// which face is which. All images must have the first one's size.
+pub fn captioned_sheet(items: &[CaptionedItem], cols: usize) -> Result<RgbImage> {
+    let Some(first) = items.first() else {
+        return Ok(RgbImage {
+            width: 1,
+            height: 1,
+            data: vec![255; 3],
+        });
+    };
+    let cols = cols.max(1);
+    let (w, h) = (first.image.width, first.image.height);
+    let lines = items.iter().map(|i| i.caption.len()).max().unwrap_or(0) as u32;
+    let line_px = 16u32;
+    let cell_h = h + lines * line_px + 4;
+    for (k, it) in items.iter().enumerate() {
+        let img = &it.image;
+        if (img.width, img.height) != (w, h) || img.data.len() != w as usize * h as usize * 3 {
+            return Err(anyhow!(
+                "sheet image {k} is {}x{} with {} bytes; the first is {w}x{h}",
+                img.width,
+                img.height,
+                img.data.len()
+            ));
+        }
+    }
+    let rows = items.len().div_ceil(cols) as u32;
+    let (sw, sh) = (w * cols.min(items.len()) as u32, cell_h * rows);
+    canvas(sw, sh, |root| {
+        let font = (FONT, 14).into_font().color(&BLACK);
+        for (k, it) in items.iter().enumerate() {
+            let (ox, oy) = ((k % cols) as u32 * w, (k / cols) as u32 * cell_h);
+            let cell = root.clone().shrink((ox, oy), (w, cell_h));
+            let bitmap = BitMapElement::<_>::with_ref((0, 0), (w, h), &it.image.data)
+                .ok_or_else(|| anyhow!("sheet image {k} cannot be drawn"))?;
+            cell.draw(&bitmap).map_err(draw_err)?;
+            for (p, colour) in &it.dots {
+                let (cx, cy) = (p[0].round() as i32, p[1].round() as i32);
+                if cx < 0 || cy < 0 || cx >= w as i32 || cy >= h as i32 {
+                    continue;
+                }
+                cell.draw(&Rectangle::new(
+                    [(cx - 1, cy - 1), (cx + 2, cy + 2)],
+                    colour.filled(),
+                ))
+                .map_err(draw_err)?;
+            }
+            for (l, text) in it.caption.iter().enumerate() {
+                cell.draw(&Text::new(
+                    text.clone(),
+                    (4, (h + 2 + l as u32 * line_px) as i32),
+                    font.clone(),
+                ))
+                .map_err(draw_err)?;
+            }
+        }
+        Ok(())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

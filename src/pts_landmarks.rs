@@ -92,7 +92,7 @@ pub fn attach(dir: &Path, pts_dir: &Path) -> Result<AttachReport> {
     for (i, p) in &files {
         let text =
             std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-        points.insert(*i, crate::import::parse_pts(&text, p)?);
+        points.insert(*i, facetwin_instruments::pts::parse(&text, p)?);
     }
     let name = dir
         .file_name()

@@ -185,7 +185,13 @@ fn a_folder_of_real_images_with_pts_files_imports_into_the_faces_format() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("1 without a .pts skipped"));
+    // c.png has no .pts: the detector is asked, finds no face in the gradient, and says so.
+    assert!(String::from_utf8_lossy(&o.stdout).contains("1 without a face skipped"));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("c.png: no .pts beside it and no face found"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let file = out.join("faces.safetensors");
     let (shape, lm) = tensor(&file, "landmarks_px");
     assert_eq!(shape, vec![2, 70, 2]);

@@ -62,10 +62,11 @@ impl Detector {
                 why: "no such file".into(),
             });
         }
-        let shapes = LandmarkPredictor::open(path).map_err(|why| InstrumentsError::ShapePredictor {
-            path: path.to_path_buf(),
-            why,
-        })?;
+        let shapes =
+            LandmarkPredictor::open(path).map_err(|why| InstrumentsError::ShapePredictor {
+                path: path.to_path_buf(),
+                why,
+            })?;
         Ok(Self {
             faces: FaceDetector::new(),
             shapes,
@@ -92,7 +93,10 @@ impl Detector {
         };
         let k = 1i64 << self.upsample;
         if k > 1 {
-            m = m.resize(rgb.width_px as usize * k as usize, rgb.height_px as usize * k as usize);
+            m = m.resize(
+                rgb.width_px as usize * k as usize,
+                rgb.height_px as usize * k as usize,
+            );
         }
         let scale = k as f64;
         let mut out: Vec<DetectedFace> = self
@@ -105,8 +109,9 @@ impl Detector {
                     .iter()
                     .map(|p| [(p.x() as f64 + 0.5) / scale, (p.y() as f64 + 0.5) / scale])
                     .collect();
-                let (l, t) = (r.left as i64, r.top as i64);
-                let (rr, b) = (r.right as i64, r.bottom as i64);
+                // dlib's coordinates are `long`, 64-bit on the platforms we build for.
+                let (l, t) = (r.left, r.top);
+                let (rr, b) = (r.right, r.bottom);
                 DetectedFace {
                     face_box: FaceBox {
                         x: l.div_euclid(k),

@@ -83,11 +83,14 @@ pub struct Reading {
 impl Reading {
     /// The most probable class and its probability.
     pub fn top(&self) -> (&'static str, f32) {
-        let (i, p) = self
-            .probabilities
-            .iter()
-            .enumerate()
-            .fold((6, f32::NEG_INFINITY), |b, (i, &p)| if p > b.1 { (i, p) } else { b });
+        let (i, p) =
+            self.probabilities
+                .iter()
+                .enumerate()
+                .fold(
+                    (6, f32::NEG_INFINITY),
+                    |b, (i, &p)| if p > b.1 { (i, p) } else { b },
+                );
         (EXPRESSIONS[i], p)
     }
 
@@ -151,9 +154,7 @@ impl Judge {
                 }
             }
         }
-        Ok(Reading {
-            probabilities: sum,
-        })
+        Ok(Reading { probabilities: sum })
     }
 
     /// Grey conversion as `fer` does it (OpenCV's BGR → grey of the same pixels).

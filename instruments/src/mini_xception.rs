@@ -273,8 +273,7 @@ impl Weights<'_> {
         &mut self,
         layer: &str,
         k: usize,
-        cin: usize,
-        cout: usize,
+        [cin, cout]: [usize; 2],
         stride: usize,
         padding: Padding,
         bias: bool,
@@ -358,9 +357,9 @@ impl MiniXception {
             source_name,
             tensors,
         };
-        let conv1 = w.conv("conv2d_1", 3, 1, 8, 1, Padding::Valid, false)?;
+        let conv1 = w.conv("conv2d_1", 3, [1, 8], 1, Padding::Valid, false)?;
         let norm1 = w.norm("batch_normalization_1", 8)?;
-        let conv2 = w.conv("conv2d_2", 3, 8, 8, 1, Padding::Valid, false)?;
+        let conv2 = w.conv("conv2d_2", 3, [8, 8], 1, Padding::Valid, false)?;
         let norm2 = w.norm("batch_normalization_2", 8)?;
         let mut blocks = Vec::new();
         let mut cin = 8;
@@ -371,12 +370,12 @@ impl MiniXception {
                 norm_a: w.norm(names[1], cout)?,
                 sep_b: w.separable(names[2], cout, cout)?,
                 norm_b: w.norm(names[3], cout)?,
-                shortcut: w.conv(names[4], 1, cin, cout, 2, Padding::Same, false)?,
+                shortcut: w.conv(names[4], 1, [cin, cout], 2, Padding::Same, false)?,
                 norm_shortcut: w.norm(names[5], cout)?,
             });
             cin = cout;
         }
-        let head = w.conv("conv2d_7", 3, cin, 7, 1, Padding::Same, true)?;
+        let head = w.conv("conv2d_7", 3, [cin, 7], 1, Padding::Same, true)?;
         if let Some(extra) = w.tensors.keys().next() {
             return Err(w.err(format!("unexpected tensor `{extra}`")));
         }

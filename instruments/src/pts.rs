@@ -14,7 +14,11 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<[f64; 2]>> {
     };
     let n: usize = text
         .lines()
-        .find_map(|l| l.trim().strip_prefix("n_points:").map(|v| v.trim().to_string()))
+        .find_map(|l| {
+            l.trim()
+                .strip_prefix("n_points:")
+                .map(|v| v.trim().to_string())
+        })
         .ok_or_else(|| bad("no `n_points:` line".into()))?
         .parse()
         .map_err(|_| bad("bad n_points".into()))?;
@@ -25,7 +29,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<[f64; 2]>> {
         .ok_or_else(|| bad("no { ... } block".into()))?;
     let mut pts = Vec::new();
     for l in body.lines().map(str::trim).filter(|l| !l.is_empty()) {
-        let v: Vec<f64> = l.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+        let v: Vec<f64> = l
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
         if v.len() != 2 || !v.iter().all(|x| x.is_finite()) {
             return Err(bad(format!("bad point line `{l}`")));
         }
@@ -75,7 +82,9 @@ mod tests {
     #[test]
     fn a_short_file_is_refused_with_its_count() {
         let pts: Vec<[f64; 2]> = (0..5).map(|i| [i as f64, 0.0]).collect();
-        let e = parse(&format(&pts), Path::new("x.pts")).unwrap_err().to_string();
+        let e = parse(&format(&pts), Path::new("x.pts"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("x.pts") && e.contains("got 5"), "{e}");
     }
 }

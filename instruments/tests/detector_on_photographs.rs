@@ -40,15 +40,23 @@ fn assert_points_on_the_face(f: &DetectedFace, what: &str) {
     let mouth = mean(&p[48..68]);
     let chin = p[8];
     assert!(right_eye[0] < left_eye[0], "{what}: eyes swapped");
-    assert!(right_eye[1].max(left_eye[1]) < nose_tip[1], "{what}: eyes below the nose");
+    assert!(
+        right_eye[1].max(left_eye[1]) < nose_tip[1],
+        "{what}: eyes below the nose"
+    );
     assert!(nose_tip[1] < mouth[1], "{what}: nose below the mouth");
     assert!(mouth[1] < chin[1], "{what}: mouth below the chin");
     assert!(
         nose_tip[0] > right_eye[0] && nose_tip[0] < left_eye[0],
         "{what}: nose not between the eyes"
     );
-    let eye_dist = ((left_eye[0] - right_eye[0]).powi(2) + (left_eye[1] - right_eye[1]).powi(2)).sqrt();
-    assert!(eye_dist > 0.25 * b.width as f64, "{what}: eyes {eye_dist:.1} px apart in a {} px box", b.width);
+    let eye_dist =
+        ((left_eye[0] - right_eye[0]).powi(2) + (left_eye[1] - right_eye[1]).powi(2)).sqrt();
+    assert!(
+        eye_dist > 0.25 * b.width as f64,
+        "{what}: eyes {eye_dist:.1} px apart in a {} px box",
+        b.width
+    );
 }
 
 #[test]
@@ -78,7 +86,11 @@ fn dlibs_box_maps_onto_the_box_fers_haar_cascade_draws() {
     // people-3's middle face: dlib (567, 376, 216) and fer's Haar cascade (551, 339, 251)
     // (tests/data/fer_reference.json). The mapped box lies within a few pixels of Haar's.
     let (faces, _) = detect("people-3.jpg");
-    let b = faces.iter().find(|f| (f.face_box.x - 567).abs() < 8).unwrap().face_box;
+    let b = faces
+        .iter()
+        .find(|f| (f.face_box.x - 567).abs() < 8)
+        .unwrap()
+        .face_box;
     let h = b.haar_equivalent_of_dlib();
     let haar = [551i64, 339, 251, 251];
     for (got, want) in [h.x, h.y, h.width, h.height].iter().zip(haar) {
@@ -101,8 +113,14 @@ fn a_picture_without_a_face_gives_no_face() {
 
 #[test]
 fn a_missing_model_file_names_the_file_and_the_fix() {
-    let e = Detector::open(std::path::Path::new("/nonexistent/sp68.dat")).err().unwrap().to_string();
-    assert!(e.contains("/nonexistent/sp68.dat") && e.contains("libdlib-data"), "{e}");
+    let e = Detector::open(std::path::Path::new("/nonexistent/sp68.dat"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("/nonexistent/sp68.dat") && e.contains("libdlib-data"),
+        "{e}"
+    );
 }
 
 #[test]

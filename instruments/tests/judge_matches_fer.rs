@@ -27,7 +27,10 @@ fn reference() -> Reference {
 }
 
 fn max_diff(a: &[f32; 7], b: &[f32; 7]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -45,7 +48,13 @@ fn the_net_gives_the_packages_probabilities_on_its_crops() {
         let crop: [u8; 4096] = f.crop64.as_slice().try_into().unwrap();
         let got = judge.judge_crop(&crop).probabilities;
         let d = max_diff(&got, &f.probabilities);
-        assert!(d < 1e-3, "{} {:?}: {got:?} vs {:?}", f.photo, f.box_xywh, f.probabilities);
+        assert!(
+            d < 1e-3,
+            "{} {:?}: {got:?} vs {:?}",
+            f.photo,
+            f.box_xywh,
+            f.probabilities
+        );
     }
 }
 
@@ -63,7 +72,12 @@ fn the_crop_of_a_box_is_the_packages_crop() {
         }
         let g = gray.as_ref().unwrap();
         let [x, y, width, height] = f.box_xywh;
-        let b = FaceBox { x, y, width, height };
+        let b = FaceBox {
+            x,
+            y,
+            width,
+            height,
+        };
         let crop = fer_crop(g, b).unwrap();
         // JPEG decoders may differ by a grey level here and there (zune-jpeg vs libjpeg-turbo).
         let off: Vec<i32> = crop
@@ -73,8 +87,17 @@ fn the_crop_of_a_box_is_the_packages_crop() {
             .collect();
         let worst = off.iter().map(|d| d.abs()).max().unwrap();
         let mean = off.iter().map(|d| d.abs()).sum::<i32>() as f64 / off.len() as f64;
-        assert!(worst <= 2 && mean < 0.2, "{} {b:?}: worst {worst}, mean {mean}", f.photo);
+        assert!(
+            worst <= 2 && mean < 0.2,
+            "{} {b:?}: worst {worst}, mean {mean}",
+            f.photo
+        );
         let got = judge.judge(g, b).unwrap().probabilities;
-        assert!(max_diff(&got, &f.probabilities) < 5e-3, "{} {b:?}: {got:?} vs {:?}", f.photo, f.probabilities);
+        assert!(
+            max_diff(&got, &f.probabilities) < 5e-3,
+            "{} {b:?}: {got:?} vs {:?}",
+            f.photo,
+            f.probabilities
+        );
     }
 }

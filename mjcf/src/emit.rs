@@ -9,6 +9,7 @@
 //! skin flex, the eyes and lids, the linkage bodies of the upper face and the `jaw` (hinge), which
 //! carries the linkages of the lower lip and chin. Every facial linkage is a slide joint driven by a
 //! position actuator (a held stepper) whose pad is tied to one skin vertex by a `connect` equality.
+//! Which vertices are pinned, keyed and gripped is decided by the [`Rig`]; this module only writes it.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -16,10 +17,11 @@ use std::path::Path;
 use sha2::{Digest, Sha256};
 
 use crate::actuators::{ACTUATORS, Motion};
-use crate::description::{Description, Lip, Mount};
+use crate::description::{Description, Mount};
 use crate::error::MjcfError;
-use crate::face::{FaceMeshes, SlitSide, build_meshes_with_pads};
+use crate::geom::{normalise, sub, triangle_area};
 use crate::landmarks::{LandmarkSet, landmark_set};
+use crate::rig::Rig;
 
 /// Base name of the generated files.
 pub const MODEL_NAME: &str = "pengrui";
@@ -39,28 +41,6 @@ pub const TISSUE_BODY: &str = "tissue";
 /// vertex lag its linkage by up to 1.1 mm at full command; this keeps it under 0.2 mm).
 pub const GRIP_SOLIMP: &str = "0.99 0.999 0.0001";
 
-/// Stiffness (N/m) of the soft-tissue spring of one free skin vertex: the layer's `E / h` times
-/// the vertex's share of the skin area (a third of each triangle it belongs to), averaged over the
-/// free vertices (MuJoCo takes one value for the whole class).
-pub fn foundation_stiffness(desc: &Description, meshes: &FaceMeshes, pinned: &[bool]) -> f64 {
-    let phys = &meshes.physics;
-    let mut lumped = vec![0.0; phys.pos.len()];
-    for t in &phys.tris {
-        let a = triangle_area(phys.pos[t[0]], phys.pos[t[1]], phys.pos[t[2]]);
-        for &i in t {
-            lumped[i] += a / 3.0;
-        }
-    }
-    let free: Vec<f64> = lumped
-        .iter()
-        .zip(pinned)
-        .filter(|(_, p)| !**p)
-        .map(|(a, _)| *a)
-        .collect();
-    let mean_area = free.iter().sum::<f64>() / free.len().max(1) as f64;
-    desc.tissue.young_pa / desc.tissue.thickness_m * mean_area
-}
-
 /// Two unit vectors perpendicular to the unit vector `d` and to each other.
 fn perpendiculars(d: [f64; 3]) -> [[f64; 3]; 2] {
     let cross = |a: [f64; 3], b: [f64; 3]| {
@@ -77,17 +57,6 @@ fn perpendiculars(d: [f64; 3]) -> [[f64; 3]; 2] {
     };
     let t = normalise(cross(d, helper));
     [t, cross(d, t)]
-}
-
-fn triangle_area(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> f64 {
-    let e1 = sub(b, a);
-    let e2 = sub(c, a);
-    let cr = [
-        e1[1] * e2[2] - e1[2] * e2[1],
-        e1[2] * e2[0] - e1[0] * e2[2],
-        e1[0] * e2[1] - e1[1] * e2[0],
-    ];
-    0.5 * (cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]).sqrt()
 }
 
 /// One generated file.
@@ -151,15 +120,6 @@ fn num(x: f64) -> String {
 
 fn v3(p: [f64; 3]) -> String {
     format!("{} {} {}", num(p[0]), num(p[1]), num(p[2]))
-}
-
-fn normalise(p: [f64; 3]) -> [f64; 3] {
-    let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-    [p[0] / n, p[1] / n, p[2] / n]
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
 /// A closed thin shell over a band of a sphere (for eyelids): azimuth ±`az` about z, elevation
@@ -386,96 +346,22 @@ fn skin_texture(desc: &Description) -> Result<Vec<u8>, MjcfError> {
     Ok(out)
 }
 
-/// Nearest physics vertex to a parameter point on the given slit side, not pinned.
-fn nearest_vertex(
-    meshes: &FaceMeshes,
-    uv: [f64; 2],
-    side: SlitSide,
-    pinned: &[bool],
-) -> Option<usize> {
-    let m = &meshes.physics;
-    (0..m.uv.len())
-        .filter(|&i| !pinned[i] && (side == SlitSide::None || m.slit[i] == side))
-        .min_by(|&a, &b| {
-            let da = (m.uv[a][0] - uv[0]).powi(2) + (m.uv[a][1] - uv[1]).powi(2);
-            let db = (m.uv[b][0] - uv[0]).powi(2) + (m.uv[b][1] - uv[1]).powi(2);
-            da.total_cmp(&db)
-        })
-}
-
 /// Generates the MJCF model and its assets from a description.
 pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
-    desc.validate()?;
-    let anchors = desc.all_anchors();
-    let pads: Vec<[f64; 2]> = anchors
-        .iter()
-        .filter(|a| a.lip == Lip::None)
-        .map(|a| a.uv_m)
-        .collect();
-    let meshes = build_meshes_with_pads(&desc.face, &pads);
+    let rig = Rig::build(desc)?;
+    let Rig {
+        anchors,
+        meshes,
+        pinned,
+        anchor_vertex,
+        jaw_vertex,
+        k_vertex,
+        ..
+    } = &rig;
     let phys = &meshes.physics;
     let nphys = phys.uv.len();
     let s = &desc.face;
     let mech = &desc.mechanics;
-
-    // Pins: the border and the nose keys. The border below the jaw angle lies on the mandible:
-    // it is tied to the jaw (like the jaw keys), not pinned to the skull, so the chin and the
-    // jaw line follow the jaw as a face's do.
-    let on_mandible: Vec<bool> = (0..nphys)
-        .map(|i| phys.border[i] && phys.uv[i][1] < s.jaw_angle_v_m)
-        .collect();
-    let mut pinned: Vec<bool> = (0..nphys)
-        .map(|i| phys.border[i] && !on_mandible[i])
-        .collect();
-    for &k in &mech.skull_keys_uv_m {
-        if let Some(i) = nearest_vertex(&meshes, k, SlitSide::None, &vec![false; nphys]) {
-            pinned[i] = true;
-        }
-    }
-    // Anchors and jaw keys grip distinct free vertices.
-    let mut gripped: Vec<Option<String>> = vec![None; nphys];
-    let mut grip = |i: usize, who: &str| -> Result<(), MjcfError> {
-        if let Some(first) = &gripped[i] {
-            return Err(MjcfError::AnchorClash {
-                first: first.clone(),
-                second: who.to_string(),
-                vertex: i,
-            });
-        }
-        gripped[i] = Some(who.to_string());
-        Ok(())
-    };
-    // Vertices a pad may not grip: pinned or tied to the jaw by the border.
-    let held: Vec<bool> = (0..nphys).map(|i| pinned[i] || on_mandible[i]).collect();
-    let mut anchor_vertex = Vec::new();
-    for a in &anchors {
-        let side = match a.lip {
-            Lip::None => SlitSide::None,
-            Lip::Upper => SlitSide::Upper,
-            Lip::Lower => SlitSide::Lower,
-        };
-        let i = nearest_vertex(&meshes, a.uv_m, side, &held).ok_or_else(|| MjcfError::Invalid {
-            field: format!("anchor {}", a.actuator),
-            message: "no free skin vertex near the anchor".into(),
-        })?;
-        grip(i, &a.actuator)?;
-        anchor_vertex.push(i);
-    }
-    let mut jaw_vertex = Vec::new();
-    for (k, &uv) in mech.jaw_keys_uv_m.iter().enumerate() {
-        let i = nearest_vertex(&meshes, uv, SlitSide::None, &held).ok_or_else(|| {
-            MjcfError::Invalid {
-                field: format!("mechanics.jaw_keys_uv_m[{k}]"),
-                message: "no free skin vertex".into(),
-            }
-        })?;
-        grip(i, &format!("jaw key {k}"))?;
-        jaw_vertex.push(i);
-    }
-    for i in (0..nphys).filter(|&i| on_mandible[i]) {
-        grip(i, "jaw border")?;
-        jaw_vertex.push(i);
-    }
 
     let mut x = String::new();
     let w = &mut x;
@@ -504,11 +390,10 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     // Assets.
     let tex_name = format!("{MODEL_NAME}_skin.png");
     // Defaults of the skin's vertex joints (the flexcomp makes them in the `tissue` body).
-    let k_vertex = foundation_stiffness(desc, &meshes, &pinned);
     let _ = writeln!(
         w,
         "  <default>\n    <default class=\"tissue\">\n      <joint stiffness=\"{}\" armature=\"{}\"/>\n    </default>\n  </default>",
-        num(k_vertex),
+        num(*k_vertex),
         num(sim.skin_armature_kg)
     );
     let _ = writeln!(w, "  <asset>");

@@ -4,7 +4,8 @@
 //! 32-actuator map ([`actuators`]), the parametric description of the face read from TOML
 //! ([`description`]: skin shape, silicone, anchors and pull directions, linkage ratios and stepper
 //! limits, eyes, jaw, neck, camera), the skin meshes built from it ([`face`]), the 68+2 landmark
-//! scheme on that skin ([`landmarks`]) and the generator that writes MJCF XML plus assets
+//! scheme on that skin ([`landmarks`]), the rig that decides how the skin is held and driven
+//! ([`rig`]: pins, keys, grips) and the generator that writes MJCF XML plus assets
 //! ([`emit`]). The default model is generated into `mjcf/generated/` and checked in.
 //!
 //! What it is not for: it never links MuJoCo (loading, stepping and rendering live in
@@ -15,8 +16,10 @@ pub mod description;
 pub mod emit;
 pub mod error;
 pub mod face;
+mod geom;
 pub mod landmarks;
 pub mod presets;
+pub mod rig;
 
 pub use actuators::{ACTUATOR_COUNT, ACTUATORS, ActuatorSpec, FACIAL_COUNT, actuator_by_name};
 pub use description::Description;

@@ -1,0 +1,159 @@
+//! The rig: how the skin is held and driven, as a typed structure (no XML).
+//!
+//! From the description it decides which physics vertices of the skin are pinned to the skull
+//! (the border above the jaw angle and the nose keys), which ride the mandible (the border below the
+//! jaw angle and the jaw keys), and which vertex each facial linkage grips. A vertex is gripped by at
+//! most one linkage or key: two claims on one vertex are an [`MjcfError::AnchorClash`]. The MJCF
+//! writer ([`crate::emit`]) only prints what the rig decided.
+
+use crate::description::{Anchor, Description, Lip};
+use crate::error::MjcfError;
+use crate::face::{FaceMeshes, SlitSide, build_meshes_with_pads};
+use crate::geom::triangle_area;
+
+/// The skin's topology of holds, decided from a description.
+#[derive(Clone, Debug)]
+pub struct Rig {
+    /// Every facial anchor (mirrored sides explicit), in the order of the description.
+    pub anchors: Vec<Anchor>,
+    /// The physics and render meshes of the skin (pads moved onto their anchor points).
+    pub meshes: FaceMeshes,
+    /// Physics vertices pinned to the skull.
+    pub pinned: Vec<bool>,
+    /// Physics vertices on the border below the jaw angle (tied to the jaw).
+    pub on_mandible: Vec<bool>,
+    /// The physics vertex each anchor's linkage grips (index as `anchors`).
+    pub anchor_vertex: Vec<usize>,
+    /// Physics vertices tied to the jaw: the jaw keys, then the mandible border.
+    pub jaw_vertex: Vec<usize>,
+    /// Stiffness (N/m) of each free vertex's soft-tissue spring (see [`foundation_stiffness`]).
+    pub k_vertex: f64,
+}
+
+impl Rig {
+    /// Decides the rig of a (validated) description.
+    pub fn build(desc: &Description) -> Result<Rig, MjcfError> {
+        desc.validate()?;
+        let anchors = desc.all_anchors();
+        let pads: Vec<[f64; 2]> = anchors
+            .iter()
+            .filter(|a| a.lip == Lip::None)
+            .map(|a| a.uv_m)
+            .collect();
+        let meshes = build_meshes_with_pads(&desc.face, &pads);
+        let phys = &meshes.physics;
+        let nphys = phys.uv.len();
+        let s = &desc.face;
+        let mech = &desc.mechanics;
+
+        // Pins: the border and the nose keys. The border below the jaw angle lies on the mandible:
+        // it is tied to the jaw (like the jaw keys), not pinned to the skull, so the chin and the
+        // jaw line follow the jaw as a face's do.
+        let on_mandible: Vec<bool> = (0..nphys)
+            .map(|i| phys.border[i] && phys.uv[i][1] < s.jaw_angle_v_m)
+            .collect();
+        let mut pinned: Vec<bool> = (0..nphys)
+            .map(|i| phys.border[i] && !on_mandible[i])
+            .collect();
+        for &k in &mech.skull_keys_uv_m {
+            if let Some(i) = nearest_vertex(&meshes, k, SlitSide::None, &vec![false; nphys]) {
+                pinned[i] = true;
+            }
+        }
+        // Anchors and jaw keys grip distinct free vertices.
+        let mut gripped: Vec<Option<String>> = vec![None; nphys];
+        let mut grip = |i: usize, who: &str| -> Result<(), MjcfError> {
+            if let Some(first) = &gripped[i] {
+                return Err(MjcfError::AnchorClash {
+                    first: first.clone(),
+                    second: who.to_string(),
+                    vertex: i,
+                });
+            }
+            gripped[i] = Some(who.to_string());
+            Ok(())
+        };
+        // Vertices a pad may not grip: pinned or tied to the jaw by the border.
+        let held: Vec<bool> = (0..nphys).map(|i| pinned[i] || on_mandible[i]).collect();
+        let mut anchor_vertex = Vec::new();
+        for a in &anchors {
+            let side = match a.lip {
+                Lip::None => SlitSide::None,
+                Lip::Upper => SlitSide::Upper,
+                Lip::Lower => SlitSide::Lower,
+            };
+            let i =
+                nearest_vertex(&meshes, a.uv_m, side, &held).ok_or_else(|| MjcfError::Invalid {
+                    field: format!("anchor {}", a.actuator),
+                    message: "no free skin vertex near the anchor".into(),
+                })?;
+            grip(i, &a.actuator)?;
+            anchor_vertex.push(i);
+        }
+        let mut jaw_vertex = Vec::new();
+        for (k, &uv) in mech.jaw_keys_uv_m.iter().enumerate() {
+            let i = nearest_vertex(&meshes, uv, SlitSide::None, &held).ok_or_else(|| {
+                MjcfError::Invalid {
+                    field: format!("mechanics.jaw_keys_uv_m[{k}]"),
+                    message: "no free skin vertex".into(),
+                }
+            })?;
+            grip(i, &format!("jaw key {k}"))?;
+            jaw_vertex.push(i);
+        }
+        for i in (0..nphys).filter(|&i| on_mandible[i]) {
+            grip(i, "jaw border")?;
+            jaw_vertex.push(i);
+        }
+
+        let k_vertex = foundation_stiffness(desc, &meshes, &pinned);
+        Ok(Rig {
+            anchors,
+            meshes,
+            pinned,
+            on_mandible,
+            anchor_vertex,
+            jaw_vertex,
+            k_vertex,
+        })
+    }
+}
+
+/// Stiffness (N/m) of the soft-tissue spring of one free skin vertex: the layer's `E / h` times
+/// the vertex's share of the skin area (a third of each triangle it belongs to), averaged over the
+/// free vertices (MuJoCo takes one value for the whole class).
+pub fn foundation_stiffness(desc: &Description, meshes: &FaceMeshes, pinned: &[bool]) -> f64 {
+    let phys = &meshes.physics;
+    let mut lumped = vec![0.0; phys.pos.len()];
+    for t in &phys.tris {
+        let a = triangle_area(phys.pos[t[0]], phys.pos[t[1]], phys.pos[t[2]]);
+        for &i in t {
+            lumped[i] += a / 3.0;
+        }
+    }
+    let free: Vec<f64> = lumped
+        .iter()
+        .zip(pinned)
+        .filter(|(_, p)| !**p)
+        .map(|(a, _)| *a)
+        .collect();
+    let mean_area = free.iter().sum::<f64>() / free.len().max(1) as f64;
+    desc.tissue.young_pa / desc.tissue.thickness_m * mean_area
+}
+
+/// Nearest physics vertex to a parameter point on the given slit side, not pinned.
+fn nearest_vertex(
+    meshes: &FaceMeshes,
+    uv: [f64; 2],
+    side: SlitSide,
+    pinned: &[bool],
+) -> Option<usize> {
+    let m = &meshes.physics;
+    (0..m.uv.len())
+        .filter(|&i| !pinned[i] && (side == SlitSide::None || m.slit[i] == side))
+        .min_by(|&a, &b| {
+            let da = (m.uv[a][0] - uv[0]).powi(2) + (m.uv[a][1] - uv[1]).powi(2);
+            let db = (m.uv[b][0] - uv[0]).powi(2) + (m.uv[b][1] - uv[1]).powi(2);
+            da.total_cmp(&db)
+        })
+}

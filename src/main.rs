@@ -73,7 +73,7 @@ enum Cmd {
     Pose {
         #[command(flatten)]
         model: ModelArg,
-        /// Expression preset to start from (neutral, smile, surprise, jaw_open, brows_lowered, gaze_left).
+        /// Expression preset to start from (neutral, happy, sad, surprise, fear, anger, disgust, smile, jaw_open, brows_lowered, gaze_left).
         #[arg(long, default_value = "neutral")]
         preset: String,
         /// Actuator values on top of the preset, e.g. `--set jaw_open=0.5` (normalised 0..1).
@@ -94,6 +94,9 @@ enum Cmd {
         out: PathBuf,
         #[arg(long, default_value_t = 256)]
         size: u32,
+        /// Also every left and midline facial actuator alone at full command, after the presets.
+        #[arg(long)]
+        actuators: bool,
     },
     /// Find each actuator's usable range (home, sweep until feedback stops following or a configured stop) and write a calibration file.
     Calibrate {
@@ -1023,20 +1026,44 @@ fn run() -> Result<()> {
             write_png(&out, &img)?;
             println!("wrote {}", out.display());
         }
-        Cmd::Sheet { model, out, size } => {
+        Cmd::Sheet {
+            model,
+            out,
+            size,
+            actuators,
+        } => {
             let mut sim = load(&model)?;
-            let mut frames = Vec::with_capacity(PRESET_NAMES.len());
-            for name in PRESET_NAMES {
+            let mut items: Vec<(String, [f64; facetwin_mjcf::ACTUATOR_COUNT])> = PRESET_NAMES
+                .iter()
+                .map(|n| Ok((n.to_string(), preset(n).context("preset")?)))
+                .collect::<Result<_>>()?;
+            if actuators {
+                for spec in facetwin_mjcf::ACTUATORS
+                    .iter()
+                    .take(facetwin_mjcf::FACIAL_COUNT)
+                    .filter(|s| !s.name.ends_with("_r"))
+                {
+                    let mut a = facetwin_mjcf::actuators::neutral_command();
+                    a[spec.index] = 1.0;
+                    items.push((format!("{} = 1", spec.name), a));
+                }
+            }
+            let mut frames = Vec::with_capacity(items.len());
+            for (name, a) in &items {
                 sim.reset();
                 settle_or_fail(&mut sim)?;
-                let a = preset(name).context("preset")?;
-                sim.set_command(&a)?;
+                sim.set_command(a)?;
                 settle_or_fail(&mut sim)?;
-                frames.push((sim.render_rgb(size, size)?, Vec::new(), Vec::new()));
+                frames.push(plot::CaptionedItem {
+                    image: sim.render_rgb(size, size)?,
+                    dots: Vec::new(),
+                    caption: vec![name.clone()],
+                });
             }
-            let sheet = plot::landmark_sheet(&frames, 3)?;
+            let sheet = plot::captioned_sheet(&frames, 4)?;
             write_png(&out, &sheet)?;
-            println!("wrote {} ({})", out.display(), PRESET_NAMES.join(", "));
+            let names: Vec<&str> = items.iter().map(|i| i.0.as_str()).collect();
+            println!("wrote {} ({})", out.display(), names.join(", "));
         }
         Cmd::Calibrate {
             model,

@@ -7,7 +7,9 @@ use facetwin_instruments::judge::fer_crop;
 use facetwin_instruments::{Detector, Gray, Judge, RgbView};
 
 fn photo(name: &str) -> (u32, u32, Vec<u8>) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name);
     let bytes = std::fs::read(&path).expect("test photograph");
     let opts = zune_core::options::DecoderOptions::default()
         .jpeg_set_out_colorspace(zune_core::colorspace::ColorSpace::RGB);

@@ -61,6 +61,11 @@ pub struct FaceShape {
     pub physics_spacing_m: f64,
     /// Render mesh = physics grid subdivided this many times per cell edge.
     pub render_subdivision: u32,
+    /// Whether the render skin follows the physics vertices smoothly (a cubic interpolation of
+    /// their displacements, see `smooth_binding`) instead of linearly per physics triangle. Only
+    /// the drawing between physics vertices changes.
+    #[serde(default)]
+    pub smooth_render: bool,
 }
 
 /// The silicone skin material.
@@ -73,6 +78,12 @@ pub struct Silicone {
     pub density_kg_m3: f64,
     /// Edge damping of the flex (N s/m).
     pub damping: f64,
+    /// Whether the skin resists bending as well as stretching (MuJoCo `elastic2d="both"`): a
+    /// silicone sheet of `thickness_m` has bending stiffness `E t³ / 12(1-ν²)`, which spreads a pad's
+    /// pull over a length `(D/k)^¼` of the skin on its foundation and keeps a compressed region from
+    /// folding two ways. `false` is a stretch-only membrane.
+    #[serde(default)]
+    pub bending: bool,
 }
 
 /// The soft tissue between the skin and the skull: an elastic foundation.
@@ -115,6 +126,12 @@ pub struct SimSettings {
     /// ball joints: it holds its pad along the pull axis (the stepper, `linear_kp`) and only
     /// loosely across it.
     pub linkage_lateral_n_per_m: f64,
+    /// Stiffness (N/m) of the compliant coupler between a facial linkage and its pad, along the
+    /// pull axis. The stepper holds its rod where it is commanded (`linear_kp`); the coupler in series
+    /// lets the pad give a little under the skin's load, so an idle pad yields to its neighbours
+    /// instead of locking their skin. Absent: the pad sits rigidly on the rod.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coupler_n_per_m: Option<f64>,
 }
 
 /// The camera that watches the face.
@@ -160,6 +177,9 @@ pub struct Anchor {
     pub mount: Mount,
     #[serde(default)]
     pub lip: Lip,
+    /// Radius (m) of this anchor's pad, if it differs from `mechanics.pad_radius_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pad_radius_m: Option<f64>,
 }
 
 /// Eyes, jaw and neck geometry.
@@ -177,6 +197,10 @@ pub struct Mechanics {
     pub skull_keys_uv_m: Vec<[f64; 2]>,
     /// Neck base position in the world frame.
     pub neck_base_m: [f64; 3],
+    /// Radius (m) of an anchor pad, measured along the skin: every free skin vertex within it is
+    /// held by the pad (a pad moulded into the silicone is a patch, not a point). 0 grips one vertex.
+    #[serde(default)]
+    pub pad_radius_m: f64,
 }
 
 /// The whole robot description.
@@ -276,6 +300,18 @@ impl Description {
             "sim.linkage_lateral_n_per_m",
             self.sim.linkage_lateral_n_per_m,
         )?;
+        if let Some(k) = self.sim.coupler_n_per_m {
+            positive("sim.coupler_n_per_m", k)?;
+        }
+        if !(self.mechanics.pad_radius_m.is_finite() && self.mechanics.pad_radius_m >= 0.0) {
+            return Err(MjcfError::Invalid {
+                field: "mechanics.pad_radius_m".into(),
+                message: format!(
+                    "expected a radius >= 0 m, got {}",
+                    self.mechanics.pad_radius_m
+                ),
+            });
+        }
         positive("face.physics_spacing_m", self.face.physics_spacing_m)?;
         positive("face.half_width_m", self.face.half_width_m)?;
         positive(
@@ -355,6 +391,14 @@ impl Description {
                 });
             }
             seen[spec.index] = true;
+            if let Some(r) = a.pad_radius_m {
+                if !(r.is_finite() && r >= 0.0) {
+                    return Err(MjcfError::Invalid {
+                        field: format!("anchor {}.pad_radius_m", a.actuator),
+                        message: format!("expected a radius >= 0 m, got {r}"),
+                    });
+                }
+            }
             if a.pull.iter().map(|x| x * x).sum::<f64>() < 1e-12 {
                 return Err(MjcfError::Invalid {
                     field: format!("anchor {}", a.actuator),
@@ -416,6 +460,7 @@ impl Description {
                         pull: [a.pull[0], -a.pull[1], a.pull[2]],
                         mount: a.mount,
                         lip: a.lip,
+                        pad_radius_m: a.pad_radius_m,
                     });
                 }
             }

@@ -355,6 +355,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         pinned,
         anchor_vertex,
         jaw_vertex,
+        pad_vertices,
         k_vertex,
         ..
     } = &rig;
@@ -738,6 +739,30 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             v3(dir),
             num(sim.linear_kp * damp_time)
         );
+        // The compliant coupler between the rod and its pad (see `SimSettings::coupler_n_per_m`):
+        // the pad is a body of its own on a spring along the pull axis.
+        let pad_indent = if let Some(kc) = sim.coupler_n_per_m {
+            let _ = writeln!(
+                w,
+                "{indent}  <body name=\"pad_{}\" pos=\"0 0 0\">",
+                a.actuator
+            );
+            let _ = writeln!(
+                w,
+                "{indent}    <inertial pos=\"0 0 0\" mass=\"0.002\" diaginertia=\"1e-7 1e-7 1e-7\"/>"
+            );
+            let _ = writeln!(
+                w,
+                "{indent}    <joint name=\"{}_coupler\" type=\"slide\" axis=\"{}\" stiffness=\"{}\" damping=\"{}\"/>",
+                a.actuator,
+                v3(dir),
+                num(kc),
+                num(kc * damp_time)
+            );
+            format!("{indent}  ")
+        } else {
+            indent.to_string()
+        };
         // The pushrod's ball joints leave the pad free to swing across the pull axis; the
         // rod's guide and the silicone around the pad give a small lateral stiffness. Without
         // this the pad was held in all three directions, so a neighbouring linkage could not
@@ -745,7 +770,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         for (k, axis) in perpendiculars(dir).iter().enumerate() {
             let _ = writeln!(
                 w,
-                "{indent}  <joint name=\"{}_lateral{k}\" type=\"slide\" axis=\"{}\" stiffness=\"{}\" damping=\"{}\"/>",
+                "{pad_indent}  <joint name=\"{}_lateral{k}\" type=\"slide\" axis=\"{}\" stiffness=\"{}\" damping=\"{}\"/>",
                 a.actuator,
                 v3(*axis),
                 num(sim.linkage_lateral_n_per_m),
@@ -754,9 +779,12 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         }
         let _ = writeln!(
             w,
-            "{indent}  <geom name=\"pad_{}\" type=\"sphere\" size=\"0.002\" rgba=\"0.9 0.2 0.2 1\" group=\"4\"/>",
+            "{pad_indent}  <geom name=\"pad_{}\" type=\"sphere\" size=\"0.002\" rgba=\"0.9 0.2 0.2 1\" group=\"4\"/>",
             a.actuator
         );
+        if sim.coupler_n_per_m.is_some() {
+            let _ = writeln!(w, "{indent}  </body>");
+        }
         let _ = writeln!(w, "{indent}</body>");
     };
     for (ai, a) in anchors.iter().enumerate() {
@@ -818,10 +846,11 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let _ = writeln!(w, "              <edge damping=\"{}\"/>", num(sil.damping));
     let _ = writeln!(
         w,
-        "              <elasticity young=\"{}\" poisson=\"{}\" thickness=\"{}\" elastic2d=\"stretch\"/>",
+        "              <elasticity young=\"{}\" poisson=\"{}\" thickness=\"{}\" elastic2d=\"{}\"/>",
         num(sil.young_pa),
         num(sil.poisson),
-        num(sil.thickness_m)
+        num(sil.thickness_m),
+        if sil.bending { "both" } else { "stretch" }
     );
     let _ = writeln!(
         w,
@@ -902,11 +931,24 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     // Equalities: anchor pads, jaw keys, yoked joints.
     let _ = writeln!(w, "  <equality>");
     for (ai, a) in anchors.iter().enumerate() {
+        let holder = if sim.coupler_n_per_m.is_some() {
+            format!("pad_{}", a.actuator)
+        } else {
+            format!("link_{}", a.actuator)
+        };
         let _ = writeln!(
             w,
-            "    <connect name=\"grip_{}\" body1=\"{FLEX_NAME}_{}\" body2=\"link_{}\" anchor=\"0 0 0\" solimp=\"{GRIP_SOLIMP}\"/>",
-            a.actuator, anchor_vertex[ai], a.actuator
+            "    <connect name=\"grip_{}\" body1=\"{FLEX_NAME}_{}\" body2=\"{holder}\" anchor=\"0 0 0\" solimp=\"{GRIP_SOLIMP}\"/>",
+            a.actuator, anchor_vertex[ai]
         );
+        // The rest of the pad's patch: each vertex held where it sits relative to the pad.
+        for (k, v) in pad_vertices[ai].iter().enumerate() {
+            let _ = writeln!(
+                w,
+                "    <connect name=\"pad_{}_{k}\" body1=\"{FLEX_NAME}_{v}\" body2=\"{holder}\" anchor=\"0 0 0\" solimp=\"{GRIP_SOLIMP}\"/>",
+                a.actuator
+            );
+        }
     }
     for (k, &vi) in jaw_vertex.iter().enumerate() {
         let _ = writeln!(

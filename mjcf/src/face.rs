@@ -550,6 +550,27 @@ impl FaceMesh {
     }
 }
 
+/// Barycentric weights of every render vertex in its physics triangle (piecewise linear).
+fn linear_binding(physics: &FaceMesh, render: &FaceMesh) -> Vec<Vec<(usize, f64)>> {
+    render
+        .uv
+        .iter()
+        .zip(&render.slit)
+        .map(|(&uv, &side)| {
+            let p = physics.locate(uv, side);
+            let t = physics.tris[p.tri];
+            let mut pairs: Vec<(usize, f64)> = t
+                .iter()
+                .zip(p.weights)
+                .filter(|(_, w)| *w > 1e-9)
+                .map(|(&i, w)| (i, w))
+                .collect();
+            pairs.sort_by_key(|&(i, _)| i);
+            pairs
+        })
+        .collect()
+}
+
 /// Both meshes of the face and the binding of the render mesh to the physics mesh.
 #[derive(Clone, Debug)]
 pub struct FaceMeshes {
@@ -592,23 +613,11 @@ pub fn build_meshes_with_pads(shape: &FaceShape, pads: &[[f64; 2]]) -> FaceMeshe
     }
     let n = f64::from(shape.render_subdivision);
     let render = grid_mesh(shape, du / n, dv / n, true, 1.0);
-    let binding = render
-        .uv
-        .iter()
-        .zip(&render.slit)
-        .map(|(&uv, &side)| {
-            let p = physics.locate(uv, side);
-            let t = physics.tris[p.tri];
-            let mut pairs: Vec<(usize, f64)> = t
-                .iter()
-                .zip(p.weights)
-                .filter(|(_, w)| *w > 1e-9)
-                .map(|(&i, w)| (i, w))
-                .collect();
-            pairs.sort_by_key(|&(i, _)| i);
-            pairs
-        })
-        .collect();
+    let binding = if shape.smooth_render {
+        crate::smooth_binding::smooth_binding(&physics, &render)
+    } else {
+        linear_binding(&physics, &render)
+    };
     FaceMeshes {
         physics,
         render,

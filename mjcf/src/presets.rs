@@ -1,12 +1,22 @@
 //! Named expression presets: normalised commands on top of the neutral pose.
+//!
+//! The seven basic expressions come from their FACS action units through the actuator map
+//! ([`crate::facs`]); the others are single gestures kept for the contact sheet and for sampling.
 
 use crate::actuators::{ACTUATOR_COUNT, actuator_by_name, neutral_command};
+use crate::facs::{basic_expression, expression_command};
 
-/// The preset names, in the order of the README's contact sheet.
-pub const PRESET_NAMES: [&str; 6] = [
+/// The preset names, in the order of the README's contact sheet: the seven basic expressions,
+/// then gestures.
+pub const PRESET_NAMES: [&str; 11] = [
     "neutral",
-    "smile",
+    "happy",
+    "sad",
     "surprise",
+    "fear",
+    "anger",
+    "disgust",
+    "smile",
     "jaw_open",
     "brows_lowered",
     "gaze_left",
@@ -14,8 +24,10 @@ pub const PRESET_NAMES: [&str; 6] = [
 
 /// The command of a preset, or `None` for an unknown name.
 pub fn preset(name: &str) -> Option<[f64; ACTUATOR_COUNT]> {
+    if let Some(e) = basic_expression(name) {
+        return Some(expression_command(e));
+    }
     let pairs: &[(&str, f64)] = match name {
-        "neutral" => &[],
         "smile" => &[
             ("lip_corner_pull_l", 0.95),
             ("lip_corner_pull_r", 0.95),
@@ -25,14 +37,6 @@ pub fn preset(name: &str) -> Option<[f64; ACTUATOR_COUNT]> {
             ("nasolabial_r", 0.4),
             ("jaw_open", 0.15),
             ("lower_lids", 0.5),
-        ],
-        "surprise" => &[
-            ("brow_inner_raise_l", 1.0),
-            ("brow_inner_raise_r", 1.0),
-            ("brow_outer_raise_l", 1.0),
-            ("brow_outer_raise_r", 1.0),
-            ("jaw_open", 0.7),
-            ("lower_lip_depress", 0.5),
         ],
         "jaw_open" => &[("jaw_open", 1.0)],
         "brows_lowered" => &[

@@ -9,7 +9,10 @@
 use crate::description::{Anchor, Description, Lip};
 use crate::error::MjcfError;
 use crate::face::{FaceMeshes, SlitSide, build_meshes_with_pads};
-use crate::geom::triangle_area;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use crate::geom::{dist, triangle_area};
 
 /// The skin's topology of holds, decided from a description.
 #[derive(Clone, Debug)]
@@ -26,6 +29,9 @@ pub struct Rig {
     pub anchor_vertex: Vec<usize>,
     /// Physics vertices tied to the jaw: the jaw keys, then the mandible border.
     pub jaw_vertex: Vec<usize>,
+    /// The further vertices each anchor's pad holds besides `anchor_vertex` (index as `anchors`):
+    /// the free vertices within the pad's radius along the skin, each given to the nearest pad.
+    pub pad_vertices: Vec<Vec<usize>>,
     /// Stiffness (N/m) of each free vertex's soft-tissue spring (see [`foundation_stiffness`]).
     pub k_vertex: f64,
 }
@@ -106,6 +112,14 @@ impl Rig {
             jaw_vertex.push(i);
         }
 
+        let radii: Vec<f64> = anchors
+            .iter()
+            .map(|a| a.pad_radius_m.unwrap_or(mech.pad_radius_m))
+            .collect();
+        let taken: Vec<bool> = (0..nphys)
+            .map(|i| held[i] || gripped[i].is_some())
+            .collect();
+        let pad_vertices = pad_patches(&meshes, &anchor_vertex, &radii, &taken);
         let k_vertex = foundation_stiffness(desc, &meshes, &pinned);
         Ok(Rig {
             anchors,
@@ -114,6 +128,7 @@ impl Rig {
             on_mandible,
             anchor_vertex,
             jaw_vertex,
+            pad_vertices,
             k_vertex,
         })
     }
@@ -156,4 +171,66 @@ fn nearest_vertex(
             let db = (m.uv[b][0] - uv[0]).powi(2) + (m.uv[b][1] - uv[1]).powi(2);
             da.total_cmp(&db)
         })
+}
+
+/// The patch of skin each pad holds: a multi-source Dijkstra over the physics mesh's edges from
+/// every pad's centre vertex, so a vertex within reach of two pads goes to the nearer (ties to the
+/// lower anchor index). Paths do not cross `taken` vertices (pinned, keyed, or another pad's
+/// centre), which are never added; a pad's reach is its own radius.
+fn pad_patches(
+    meshes: &FaceMeshes,
+    centres: &[usize],
+    radii: &[f64],
+    taken: &[bool],
+) -> Vec<Vec<usize>> {
+    let phys = &meshes.physics;
+    let n = phys.pos.len();
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for t in &phys.tris {
+        for k in 0..3 {
+            let (p, q) = (t[k], t[(k + 1) % 3]);
+            adj[p].push(q);
+            adj[q].push(p);
+        }
+    }
+    for list in &mut adj {
+        list.sort_unstable();
+        list.dedup();
+    }
+    let mut best = vec![f64::INFINITY; n];
+    let mut owner: Vec<Option<usize>> = vec![None; n];
+    // Distances are non-negative, so their bit patterns order as the numbers do.
+    let mut heap = BinaryHeap::new();
+    for (ai, &c) in centres.iter().enumerate() {
+        best[c] = 0.0;
+        owner[c] = Some(ai);
+        heap.push(Reverse((0u64, ai, c)));
+    }
+    while let Some(Reverse((bits, ai, v))) = heap.pop() {
+        let d = f64::from_bits(bits);
+        if d > best[v] || owner[v] != Some(ai) {
+            continue;
+        }
+        for &w in &adj[v] {
+            if taken[w] {
+                continue;
+            }
+            let nd = d + dist(phys.pos[v], phys.pos[w]);
+            let better = nd < best[w] || (nd == best[w] && owner[w].is_some_and(|o| ai < o));
+            if nd <= radii[ai] && better {
+                best[w] = nd;
+                owner[w] = Some(ai);
+                heap.push(Reverse((nd.to_bits(), ai, w)));
+            }
+        }
+    }
+    let mut patches = vec![Vec::new(); centres.len()];
+    for (v, o) in owner.iter().enumerate() {
+        if let Some(ai) = *o {
+            if v != centres[ai] {
+                patches[ai].push(v);
+            }
+        }
+    }
+    patches
 }

@@ -238,7 +238,7 @@ fn stiffer_silicone_holds_the_pads_back_and_spreads_their_motion() {
     let dir = std::env::temp_dir().join(format!("facetwin-stiff-{}", std::process::id()));
     let pull = actuator_by_name("lip_corner_pull_l").unwrap().index;
     let brow = actuator_by_name("brow_inner_raise_l").unwrap().index;
-    // (pad travel reached of both linkages, landmarks other than the pads' own moving > 0.5 mm)
+    // (pad travel reached of both linkages, render skin vertices moving > 0.5 mm)
     let response = |young: f64| {
         let mut d = facetwin_mjcf::Description::embedded();
         d.silicone.young_pa = young;
@@ -246,14 +246,18 @@ fn stiffer_silicone_holds_the_pads_back_and_spreads_their_motion() {
         d.sim.linear_kp = 1500.0;
         let xml = facetwin_sim::materialise(&d, &dir).unwrap();
         let mut sim = FaceSim::load(&xml).unwrap();
-        let rest = pose(&mut sim, &neutral_command());
+        pose(&mut sim, &neutral_command());
+        let rest = sim.skin_vertices();
         let mut a = neutral_command();
         a[pull] = 1.0;
         a[brow] = 1.0;
-        let moved = pose(&mut sim, &a);
+        pose(&mut sim, &a);
+        let moved = sim.skin_vertices();
         let reached = sim.actuator_positions_si();
-        let spread = (0..68)
-            .filter(|&i| dist(moved[i], rest[i]) > 0.0005)
+        let spread = rest
+            .iter()
+            .zip(&moved)
+            .filter(|(r, m)| dist(**m, **r) > 0.0005)
             .count();
         (reached[pull] + reached[brow], spread)
     };
@@ -270,7 +274,7 @@ fn stiffer_silicone_holds_the_pads_back_and_spreads_their_motion() {
     // ... and a stiffer membrane carries their motion farther over its soft-tissue layer.
     assert!(
         stiff_spread > soft_spread,
-        "landmarks moving > 0.5 mm: stiff {stiff_spread} vs soft {soft_spread}"
+        "render skin vertices moving > 0.5 mm: stiff {stiff_spread} vs soft {soft_spread}"
     );
 }
 

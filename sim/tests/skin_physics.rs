@@ -3,7 +3,7 @@
 //!
 //! - the skin hangs under gravity by what it weighs, not by an inflated conditioning mass;
 //! - a command has one equilibrium: the face it settles to does not depend on the pose before;
-//! - a gripped skin vertex goes where its linkage puts it.
+//! - every skin vertex a pad holds goes where its linkage puts the pad.
 
 use std::path::{Path, PathBuf};
 
@@ -77,6 +77,7 @@ fn skin_sags_by_its_true_weight_only() {
     let without = neutral_face(&xml);
     let _ = std::fs::remove_dir_all(&dir);
     let sag = worst_vertex_distance_m(&with_gravity, &without);
+    eprintln!("gravity sag: {:.3} mm at the worst vertex", sag * 1e3);
     // 3 mm silicone on soft tissue sags well under a millimetre; the x300 conditioning mass of
     // an earlier model made it hang by 18.6 mm at the worst vertex.
     assert!(
@@ -113,11 +114,19 @@ fn settled_face_does_not_depend_on_the_pose_before() {
     }
     worst.sort_by(f64::total_cmp);
     let p90 = worst[(worst.len() * 9) / 10 - 1];
+    let max = worst[worst.len() - 1];
+    eprintln!(
+        "history over 50 commands: p90 {:.4} mm, max {:.4} mm (worst vertex)",
+        p90 * 1e3,
+        max * 1e3
+    );
+    // p90 alone let one command in fifty fold the forehead two ways (5 mm apart): the worst
+    // case is guarded too.
     assert!(
-        p90 <= 0.0002,
+        p90 <= 0.0002 && max <= 0.0005,
         "the same command lands {:.3} mm apart (p90 worst vertex; max {:.3} mm) depending on the pose before",
         p90 * 1e3,
-        worst[worst.len() - 1] * 1e3
+        max * 1e3
     );
 }
 
@@ -174,59 +183,106 @@ fn accelerated_settle_lands_where_plain_stepping_does() {
     );
 }
 
-#[test]
-fn gripped_skin_vertex_follows_its_linkage_at_full_command() {
-    let xml = std::fs::read_to_string(model_path()).unwrap();
-    // `<connect name="grip_<actuator>" body1="skin_<i>" body2="link_<actuator>" .../>`
-    let grips: Vec<(String, String, String)> = xml
-        .lines()
+/// `(actuator, vertex body, holder body)` of every `connect` that ties skin to a linkage's pad:
+/// `grip_<actuator>` (the pad's centre) and `pad_<actuator>_<k>` (the rest of its patch).
+fn pad_connects(xml: &str) -> Vec<(String, String, String, bool)> {
+    xml.lines()
         .filter_map(|l| {
             let l = l.trim();
-            let rest = l.strip_prefix("<connect name=\"grip_")?;
             let attr = |key: &str| {
                 let start = l.find(&format!("{key}=\""))? + key.len() + 2;
                 let end = start + l[start..].find('"')?;
                 Some(l[start..end].to_string())
             };
-            let name = rest.split('"').next()?.to_string();
-            Some((name, attr("body1")?, attr("body2")?))
+            let name = attr("name")?;
+            if !l.starts_with("<connect ") {
+                return None;
+            }
+            let (actuator, centre) = if let Some(a) = name.strip_prefix("grip_") {
+                (a.to_string(), true)
+            } else {
+                let rest = name.strip_prefix("pad_")?;
+                (rest.rsplit_once('_')?.0.to_string(), false)
+            };
+            Some((actuator, attr("body1")?, attr("body2")?, centre))
         })
-        .collect();
+        .collect()
+}
+
+#[test]
+fn every_pad_holds_a_patch_of_skin_that_follows_it_at_full_command() {
+    let xml = std::fs::read_to_string(model_path()).unwrap();
+    let connects = pad_connects(&xml);
+    let centres = connects.iter().filter(|c| c.3).count();
     assert_eq!(
-        grips.len(),
+        centres,
         FACIAL_COUNT - 1,
         "one grip per linkage (jaw_open is a hinge)"
     );
     let mut sim = FaceSim::load(&model_path()).unwrap();
     settle(&mut sim);
     let neutral = sim.save_state();
-    for (actuator, vertex_body, link_body) in &grips {
-        let spec = ACTUATORS.iter().find(|a| a.name == actuator).unwrap();
+    // Where each held vertex sits relative to its pad at the neutral face.
+    let offset = |sim: &FaceSim, vertex_body: &str, holder: &str| {
+        let v = sim.body_position(vertex_body).unwrap();
+        let h = sim.body_position(holder).unwrap();
+        [v[0] - h[0], v[1] - h[1], v[2] - h[2]]
+    };
+    let rest: Vec<[f64; 3]> = connects.iter().map(|c| offset(&sim, &c.1, &c.2)).collect();
+    let mut worst_lag = 0.0f64;
+    let mut held = 0;
+    for spec in ACTUATORS
+        .iter()
+        .take(FACIAL_COUNT)
+        .filter(|a| a.name != "jaw_open")
+    {
+        let mine: Vec<_> = connects
+            .iter()
+            .zip(&rest)
+            .filter(|(c, _)| c.0 == spec.name)
+            .collect();
+        // A pad moulded into the silicone is a patch, not a point: it holds its centre vertex and
+        // at least one more.
+        assert!(
+            mine.len() >= 2,
+            "{}: the pad holds {} skin vertex",
+            spec.name,
+            mine.len()
+        );
         let mut a = neutral_command();
         a[spec.index] = 1.0;
         sim.restore_state(&neutral).unwrap();
         sim.set_command(&a).unwrap();
         settle(&mut sim);
-        let v = sim.body_position(vertex_body).unwrap();
-        let l = sim.body_position(link_body).unwrap();
-        let lag = worst_vertex_distance_m(&[v], &[l]);
-        assert!(
-            lag <= 0.0005,
-            "{actuator}: the gripped vertex lags its linkage by {:.3} mm",
-            lag * 1e3
-        );
+        for ((_, vertex_body, holder, _), rest) in &mine {
+            let lag = worst_vertex_distance_m(&[offset(&sim, vertex_body, holder)], &[**rest]);
+            worst_lag = worst_lag.max(lag);
+            held += 1;
+            assert!(
+                lag <= 0.0005,
+                "{}: skin vertex {vertex_body} lags its pad by {:.3} mm",
+                spec.name,
+                lag * 1e3
+            );
+        }
     }
+    eprintln!(
+        "pads: {held} held skin vertices over {centres} linkages; worst lag {:.3} mm",
+        worst_lag * 1e3
+    );
 }
 
 #[test]
 fn a_membrane_without_soft_tissue_is_detected_as_history_dependent() {
-    // The guard above must be able to fail: the same model with the soft-tissue springs removed
-    // (a bare stretch-only membrane, the earlier model's physics) settles the same command to
-    // different faces depending on the pose before.
+    // The guard above must be able to fail: the same model with the soft-tissue springs and the
+    // bending stiffness removed (a bare stretch-only membrane, an earlier model's physics) settles
+    // the same command to different faces depending on the pose before. (Either one alone keeps
+    // the face well posed with pads of today's size.)
     let (dir, xml) = edited_model("notissue", |t| {
         let start = t.find("<joint stiffness=\"").unwrap();
         let end = start + t[start..].find("armature").unwrap();
         format!("{}<joint {}", &t[..start], &t[end..])
+            .replace("elastic2d=\"both\"", "elastic2d=\"stretch\"")
     });
     let mut sim = FaceSim::load(&xml).unwrap();
     let opts = SettleOptions {

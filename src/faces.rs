@@ -180,6 +180,9 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
     if opts.samples == 0 && opts.prototypes.is_none() {
         bail!("--samples must be at least 1");
     }
+    if opts.prototypes == Some(0) {
+        bail!("--prototypes needs at least 1 morphology");
+    }
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output folder {}", out.display()))?;
     let model = embedded();

@@ -204,6 +204,20 @@ pub fn run(
             edm.saved.edm.expr_dims
         );
     }
+    // Every input must at least be a picture before anything is written.
+    for path in images {
+        let mut head = [0u8; 8];
+        let n = std::fs::File::open(path)
+            .and_then(|mut f| std::io::Read::read(&mut f, &mut head))
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let picture = head[..n].starts_with(b"\x89PNG") || head[..n].starts_with(&[0xff, 0xd8]);
+        if !picture {
+            bail!(
+                "{}: not a PNG or JPEG picture ({n} bytes read)",
+                path.display()
+            );
+        }
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let logger = match &opts.rerun {
         Some(sink) => {

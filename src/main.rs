@@ -259,9 +259,9 @@ enum Cmd {
     Bench {
         #[command(flatten)]
         model: ModelArg,
-        /// Random commands to settle.
-        #[arg(long, default_value_t = 100)]
-        commands: usize,
+        /// Random commands to settle (at least 1).
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+        commands: u64,
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
@@ -935,13 +935,59 @@ fn write_png(path: &Path, img: &facetwin_sim::RgbImage) -> Result<()> {
 
 fn main() {
     if let Err(e) = run() {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", error_line(&e));
         std::process::exit(1);
     }
 }
 
+/// The error and its causes on one line, `a: b: c`, leaving out a cause whose text the message
+/// before it already ends with (a library error that prints its source, e.g. `path: <os error>`,
+/// would otherwise show the OS error twice).
+fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line.replace('\n', " ")
+}
+
+/// The command line, or one line on stderr and exit code 2 for a bad one (clap's own error is
+/// several lines with a usage block; `--help` and `--version` print as usual).
+fn parse_cli() -> Cli {
+    use clap::error::ErrorKind;
+    match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) => {
+            e.exit()
+        }
+        Err(e) => {
+            let text = e.to_string();
+            let first = text
+                .lines()
+                .map(str::trim)
+                .find(|l| !l.is_empty())
+                .unwrap_or("bad command line");
+            let first = first.strip_prefix("error: ").unwrap_or(first);
+            let message = if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                "a subcommand is required".to_string()
+            } else {
+                first.to_string()
+            };
+            eprintln!("error: {message} (see `facetwin --help`)");
+            std::process::exit(2);
+        }
+    }
+}
+
 fn run() -> Result<()> {
-    let cli = Cli::parse();
+    let cli = parse_cli();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let render_workers = match &cli.cmd {
         Cmd::Generate(g) => Some(g.workers.unwrap_or(cores)),
@@ -1475,6 +1521,7 @@ fn run() -> Result<()> {
             commands,
             seed,
         } => {
+            let commands = usize::try_from(commands).context("--commands")?;
             let mut sim = load(&model)?;
             settle_or_fail(&mut sim)?;
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

@@ -127,13 +127,13 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
         s.nominal_samples >= 50 && s.variant_samples >= 100,
         "sim2real needs at least 100 variant samples (a fifth are the test split) and 50 nominal ones"
     );
-    std::fs::create_dir_all(&s.out)
-        .with_context(|| format!("cannot create {}", s.out.display()))?;
     let nominal = Description::embedded();
     let real = match &s.variant {
         Some(p) => Description::from_file(p)?,
         None => default_variant()?,
     };
+    std::fs::create_dir_all(&s.out)
+        .with_context(|| format!("cannot create {}", s.out.display()))?;
     let mut times: Vec<(String, f64)> = Vec::new();
     let mut lap = Instant::now();
     let mut tick = |what: &str, times: &mut Vec<(String, f64)>| {

@@ -113,7 +113,7 @@ pub enum TwinError {
         got: u16,
     },
     /// The port went away (device unplugged, emulator killed, pipe closed).
-    #[error("port {port} is gone ({reason}); call reconnect()")]
+    #[error("port {port} is gone ({reason}): is the device connected, and is the path right?")]
     PortGone { port: String, reason: String },
     /// Other I/O failure on a port or file.
     #[error("I/O on {path}: {source}")]

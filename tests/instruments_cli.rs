@@ -116,8 +116,10 @@ fn dataset_landmarks_detect_attaches_the_detectors_points_to_twin_frames() {
             "generate",
             "--samples",
             "3",
+            // The robot camera's 448 px: at 224 px dlib puts the mouth on the nose in 2 of these 3
+            // open-mouth frames (docs/face-mechanism.md, "Known defects").
             "--size",
-            "224",
+            "448",
             "--seed",
             "4",
             "--vary",

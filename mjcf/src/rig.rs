@@ -226,11 +226,91 @@ fn pad_patches(
     }
     let mut patches = vec![Vec::new(); centres.len()];
     for (v, o) in owner.iter().enumerate() {
-        if let Some(ai) = *o {
-            if v != centres[ai] {
-                patches[ai].push(v);
-            }
+        if let Some(ai) = *o
+            && v != centres[ai]
+        {
+            patches[ai].push(v);
         }
     }
     patches
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rig_with_radius(r: f64) -> Rig {
+        let mut d = Description::embedded();
+        d.mechanics.pad_radius_m = r;
+        Rig::build(&d).unwrap()
+    }
+
+    #[test]
+    fn a_pad_of_radius_zero_grips_one_vertex_and_a_wider_pad_a_patch() {
+        let point = rig_with_radius(0.0);
+        assert!(point.pad_vertices.iter().all(Vec::is_empty));
+        let wide = rig_with_radius(0.010);
+        let held: usize = wide.pad_vertices.iter().map(Vec::len).sum();
+        assert!(
+            held >= wide.anchors.len(),
+            "{held} extra vertices on {} pads",
+            wide.anchors.len()
+        );
+        // Wider pads hold more.
+        let wider: usize = rig_with_radius(0.014)
+            .pad_vertices
+            .iter()
+            .map(Vec::len)
+            .sum();
+        assert!(wider > held, "{wider} vs {held}");
+    }
+
+    #[test]
+    fn patches_are_disjoint_within_reach_and_never_take_held_vertices() {
+        let rig = rig_with_radius(0.012);
+        let phys = &rig.meshes.physics;
+        let mut owner = vec![None; phys.pos.len()];
+        for (ai, patch) in rig.pad_vertices.iter().enumerate() {
+            for &v in patch {
+                assert!(owner[v].is_none(), "vertex {v} on two pads");
+                owner[v] = Some(ai);
+                assert!(
+                    !rig.pinned[v] && !rig.on_mandible[v],
+                    "vertex {v} is held by the skull or jaw"
+                );
+                assert!(!rig.jaw_vertex.contains(&v), "vertex {v} is a jaw key");
+                assert!(
+                    !rig.anchor_vertex.contains(&v),
+                    "vertex {v} is a pad centre"
+                );
+                // Along the skin, within the radius, so also within it in a straight line.
+                let c = rig.anchor_vertex[ai];
+                assert!(dist(phys.pos[v], phys.pos[c]) <= 0.012 + 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn a_vertex_in_reach_of_two_pads_goes_to_the_nearer() {
+        let rig = rig_with_radius(0.016);
+        let phys = &rig.meshes.physics;
+        for (ai, patch) in rig.pad_vertices.iter().enumerate() {
+            for &v in patch {
+                let mine = dist(phys.pos[v], phys.pos[rig.anchor_vertex[ai]]);
+                for (bj, &c) in rig.anchor_vertex.iter().enumerate() {
+                    // Straight-line distance bounds the distance along the skin from below, so a
+                    // centre much nearer in a straight line than this pad is along the skin
+                    // would have won.
+                    if bj != ai && rig.anchors[bj].lip == rig.anchors[ai].lip {
+                        assert!(
+                            dist(phys.pos[v], phys.pos[c]) > 0.5 * mine,
+                            "vertex {v}: pad {} at {mine} m, pad {} nearer",
+                            rig.anchors[ai].actuator,
+                            rig.anchors[bj].actuator
+                        );
+                    }
+                }
+            }
+        }
+    }
 }

@@ -314,3 +314,38 @@ fn a_membrane_without_soft_tissue_is_detected_as_history_dependent() {
         worst * 1e3
     );
 }
+
+#[test]
+fn an_idle_pad_yields_to_its_neighbour_through_its_coupler_while_its_rod_holds() {
+    // The compliant coupler: with the inner brow raised hard, the idle brow lowerer's rod stays
+    // where its stepper holds it, and its pad is pulled along a little by the skin between them.
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    settle(&mut sim);
+    let rest_pad = sim.body_position("pad_brow_lower_l").unwrap();
+    let rest_rod = sim.joint_position("brow_lower_l").unwrap();
+    let mut a = neutral_command();
+    for n in ["brow_inner_raise_l", "brow_outer_raise_l"] {
+        a[ACTUATORS.iter().position(|s| s.name == n).unwrap()] = 1.0;
+    }
+    sim.set_command(&a).unwrap();
+    settle(&mut sim);
+    let pad = sim.body_position("pad_brow_lower_l").unwrap();
+    let yielded = worst_vertex_distance_m(&[pad], &[rest_pad]);
+    let rod = (sim.joint_position("brow_lower_l").unwrap() - rest_rod).abs();
+    eprintln!(
+        "idle brow_lower_l: pad moved {:.3} mm, rod {:.3} mm",
+        yielded * 1e3,
+        rod * 1e3
+    );
+    assert!(
+        yielded > 0.0002,
+        "the idle pad locked its skin: moved {:.4} mm",
+        yielded * 1e3
+    );
+    assert!(
+        rod < 0.5 * yielded,
+        "the rod gave {:.3} mm, the pad {:.3} mm: the compliance is in the wrong place",
+        rod * 1e3,
+        yielded * 1e3
+    );
+}

@@ -391,13 +391,13 @@ impl Description {
                 });
             }
             seen[spec.index] = true;
-            if let Some(r) = a.pad_radius_m {
-                if !(r.is_finite() && r >= 0.0) {
-                    return Err(MjcfError::Invalid {
-                        field: format!("anchor {}.pad_radius_m", a.actuator),
-                        message: format!("expected a radius >= 0 m, got {r}"),
-                    });
-                }
+            if let Some(r) = a.pad_radius_m
+                && !(r.is_finite() && r >= 0.0)
+            {
+                return Err(MjcfError::Invalid {
+                    field: format!("anchor {}.pad_radius_m", a.actuator),
+                    message: format!("expected a radius >= 0 m, got {r}"),
+                });
             }
             if a.pull.iter().map(|x| x * x).sum::<f64>() < 1e-12 {
                 return Err(MjcfError::Invalid {

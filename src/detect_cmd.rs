@@ -87,15 +87,7 @@ impl DetectCmd {
                 target.display()
             );
         }
-        if !missing.is_empty() {
-            bail!(
-                "no face found in {} of {} pictures: {}",
-                missing.len(),
-                self.images.len(),
-                missing.join(", ")
-            );
-        }
-        Ok(())
+        crate::image::all_had_a_face(&missing, self.images.len())
     }
 }
 

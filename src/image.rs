@@ -68,3 +68,16 @@ pub fn read(path: &std::path::Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     decode(&bytes).with_context(|| format!("{}: not a PNG or JPEG picture", path.display()))
 }
+
+/// `Ok` when every picture had a face; otherwise one error naming the pictures without one
+/// (`detect` and `judge` report each picture, then fail once at the end).
+pub fn all_had_a_face(missing: &[String], pictures: usize) -> Result<()> {
+    if missing.is_empty() {
+        return Ok(());
+    }
+    anyhow::bail!(
+        "no face found in {} of {pictures} pictures: {}",
+        missing.len(),
+        missing.join(", ")
+    )
+}

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use facetwin_instruments::{EXPRESSIONS, Gray, Judge, RgbView};
 use serde::Serialize;
 
@@ -77,14 +77,6 @@ impl JudgeCmd {
                 println!("{:<32} {:>4} {p}  {}", r.image, r.face, r.top);
             }
         }
-        if !missing.is_empty() {
-            bail!(
-                "no face found in {} of {} pictures: {}",
-                missing.len(),
-                self.images.len(),
-                missing.join(", ")
-            );
-        }
-        Ok(())
+        crate::image::all_had_a_face(&missing, self.images.len())
     }
 }

@@ -20,6 +20,10 @@
 //!   units, matched to the nearest robot sample of `--dataset`, whose command is used: the
 //!   landmark-based mapping the paper argues against), RG (uniform random commands) and the twin
 //!   at neutral;
+//! - **judged from outside**: the FER-2013 classifier of real photographs
+//!   ([`facetwin_judging::faces`]) reads the human inputs (its ceiling on these faces) and each
+//!   method's imitations, the twin rendered at the human pictures' size; accuracy with an interval
+//!   over identities, and confusion matrices. Nothing here trains on it or chooses by it;
 //! - `imitation.png`: per expression (columns), the human inputs (top rows) and the twin's
 //!   imitations (bottom rows) for the first morphologies.
 
@@ -50,6 +54,9 @@ struct MethodReport {
     /// the *other* imitations): whether the twin's faces differ by expression at all, whatever
     /// the human's reading.
     separability_among_imitations: f64,
+    /// The imitations judged from outside: the FER-2013 classifier of real photographs
+    /// (`facetwin-judging`), which nothing in the pipeline trained on, chose by or refined against.
+    judged_by_fer: facetwin_judging::faces::JudgedSet,
     /// The EDM's reading of each imitation (per face, in `imitation_faces.json` for ours).
     #[serde(skip)]
     e_twin: Vec<Vec<f64>>,
@@ -123,10 +130,12 @@ fn score(
     twin: &mut FaceSim,
     reader: &crate::edm_cmd::EdmReader,
     size: u32,
+    fer: &FerJudging,
     faces: &mut Vec<RgbImage>,
 ) -> Result<MethodReport> {
     let k = PROTOTYPES.len();
     let mut e_twin = Vec::with_capacity(commands.len());
+    let mut fer_readings = Vec::with_capacity(commands.len());
     for a in commands {
         let mut cmd = facetwin_mjcf::actuators::neutral_command();
         for (slot, x) in cmd.iter_mut().zip(a) {
@@ -136,6 +145,13 @@ fn score(
         twin.set_command(&cmd)?;
         twin.settle(&SettleOptions::default())?;
         let img = twin.render_rgb(size, size)?;
+        // The judge sees the imitation at the human pictures' size: one pipeline for both.
+        let seen = if fer.picture_px == size {
+            img.clone()
+        } else {
+            twin.render_rgb(fer.picture_px, fer.picture_px)?
+        };
+        fer_readings.push(fer.judge.read(seen.width, seen.height, &seen.data)?);
         e_twin.push(
             reader
                 .read(std::slice::from_ref(&img))?
@@ -164,8 +180,103 @@ fn score(
         within_expression_command_spread: within,
         between_expression_command_spread: between,
         separability_among_imitations: loo_nearest_centroid_accuracy(&e_twin, class, k),
+        judged_by_fer: facetwin_judging::faces::score(
+            &fer_readings,
+            &fer.truth,
+            &fer.identity,
+            FER_BOOTSTRAP_SEED,
+        )?,
         e_twin,
     })
+}
+
+/// Seed of the identity bootstrap of the judge's accuracy.
+const FER_BOOTSTRAP_SEED: u64 = 31;
+
+/// The outside judge, the faces' true classes in its label order, and who each face is.
+struct FerJudging {
+    judge: facetwin_judging::faces::FaceJudge,
+    /// Size of the human pictures, px: the judge sees the twin at this size too.
+    picture_px: u32,
+    truth: Vec<usize>,
+    identity: Vec<usize>,
+}
+
+/// The judge's class of each prototype expression, by name (`anger` is its `angry`).
+fn judge_classes(class: &[usize]) -> Result<Vec<usize>> {
+    class
+        .iter()
+        .map(|&c| {
+            let name = PROTOTYPES.get(c).map_or("?", |p| p.0);
+            facetwin_judging::expressions::expected_class(name)
+                .and_then(facetwin_instruments::judge::expression_index)
+                .with_context(|| format!("prototype class {c} ({name}) is not one of the judge's"))
+        })
+        .collect()
+}
+
+/// Which identity (head shape) each face has: faces with the same shape coefficients share one.
+fn identities(shape: &[f64], faces: usize) -> Vec<usize> {
+    let d = shape.len() / faces.max(1);
+    let mut seen: Vec<&[f64]> = Vec::new();
+    (0..faces)
+        .map(|i| {
+            let row = &shape[i * d..(i + 1) * d];
+            match seen.iter().position(|r| *r == row) {
+                Some(j) => j,
+                None => {
+                    seen.push(row);
+                    seen.len() - 1
+                }
+            }
+        })
+        .collect()
+}
+
+/// The judge's table: accuracy on the humans (its ceiling) and on each method's imitations.
+fn fer_markdown(human: &facetwin_judging::faces::JudgedSet, reports: &[MethodReport]) -> String {
+    let row = |name: &str, j: &facetwin_judging::faces::JudgedSet| {
+        format!(
+            "| {name} | {:.1} % [{:.1}, {:.1}] | {:.3} | {} |\n",
+            100.0 * j.accuracy,
+            100.0 * j.accuracy_95[0],
+            100.0 * j.accuracy_95[1],
+            j.mean_p_own,
+            j.without_face
+        )
+    };
+    let mut md = format!(
+        "\n## Judged from outside\n\nThe same faces read by the FER-2013 expression classifier of real photographs (`facetwin-judging`, mean over 9 shifted crops of dlib's box): nothing in the pipeline trained on it, and no choice above was made by it. Its accuracy on the human inputs is its ceiling on these faces. Intervals: 95 % percentile bootstrap over the {} identities (a face's seven expressions share its head). Chance {:.1} %.\n\n| faces | judge's accuracy [95 %] | mean p(own class) | no face found |\n|---|---|---|---|\n",
+        human.identities,
+        100.0 / human.labels.len() as f64
+    );
+    md.push_str(&row("the human inputs (ceiling)", human));
+    for r in reports {
+        md.push_str(&row(&r.method, &r.judged_by_fer));
+    }
+    let confusion = |title: &str, j: &facetwin_judging::faces::JudgedSet| {
+        let mut t = format!(
+            "\n{title} (rows: the true expression, columns: the judge's top class):\n\n| | {} | no face |\n|---|{}---|\n",
+            j.labels.join(" | "),
+            "---|".repeat(j.labels.len())
+        );
+        for (c, row) in j.confusion.iter().enumerate() {
+            t.push_str(&format!(
+                "| {} | {} |\n",
+                j.labels[c],
+                row.iter()
+                    .map(usize::to_string)
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            ));
+        }
+        t
+    };
+    md.push_str(&confusion("The judge on the human inputs", human));
+    if let Some(r) = reports.first() {
+        md.push_str(&confusion("The judge on our imitations", &r.judged_by_fer));
+    }
+    md
 }
 
 /// The 95 % Wilson score interval of a proportion `p` over `n` trials: a binomial interval that
@@ -248,6 +359,7 @@ pub fn run(
     let class = set.class.clone();
     let (eshape, e_true) = set.tensor("expression")?;
     let (_, lm) = set.tensor("landmarks_px")?;
+    let (_, shape) = set.tensor("shape")?;
     let e_dim = eshape.get(1).copied().unwrap_or(0);
     let e_truth: Vec<Vec<f64>> = e_true
         .chunks_exact(e_dim.max(1))
@@ -255,6 +367,21 @@ pub fn run(
         .collect();
     let n = class.len();
     let human = set.images()?;
+    let fer = FerJudging {
+        judge: facetwin_judging::faces::FaceJudge::open_default()?,
+        picture_px: human.first().map_or(96, |i| i.width),
+        truth: judge_classes(&class)?,
+        identity: identities(&shape, n),
+    };
+    let human_fer = facetwin_judging::faces::score(
+        &human
+            .iter()
+            .map(|i| fer.judge.read(i.width, i.height, &i.data))
+            .collect::<std::result::Result<Vec<_>, _>>()?,
+        &fer.truth,
+        &fer.identity,
+        FER_BOOTSTRAP_SEED,
+    )?;
     // The twin is observed as in the dataset its ETM-INV learned from (that dataset's image size
     // and anti-aliasing): the ETM's commands are meant to show what ETM-INV predicts for that
     // reading. Its faces are shown in the picture at the human faces' size.
@@ -345,6 +472,7 @@ pub fn run(
             twin,
             &twin_reader,
             size,
+            &fer,
             &mut faces,
         )?);
         if m == 0 {
@@ -426,6 +554,7 @@ pub fn run(
             ));
         }
     }
+    md.push_str(&fer_markdown(&human_fer, &reports));
     md.push_str("\n`imitation.png`: per expression (columns), the human inputs of the first morphologies (top rows) and the twin's imitations (bottom rows).\n");
     // The picture: rows of 7, humans then twins, for the first morphologies.
     let morph = (n / PROTOTYPES.len()).min(PICTURE_MORPHOLOGIES);
@@ -453,6 +582,7 @@ pub fn run(
             "methods": reports,
             "refine_steps": steps,
             "expression_gain": gain,
+            "human_judged_by_fer": human_fer,
             "human_readings_loo_accuracy": human_loo,
             "human_true_aus_loo_accuracy": truth_loo,
             "human_landmarks_loo_accuracy": landmark_loo,

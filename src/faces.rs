@@ -171,6 +171,22 @@ pub struct FacesOptions<'a> {
     pub randomise: &'a RandomiseConfig,
 }
 
+/// The head model's mean face, neutral and facing the camera, rendered as [`generate`] renders
+/// its faces (default look): the framing around which every training face varies.
+pub fn render_mean_neutral(twin_xml: &Path, size_px: u32) -> Result<RgbImage> {
+    let model = embedded();
+    let p = model.zero_params();
+    let (verts, _, _) = model.vertices_and_landmarks(&p)?;
+    let pose = HumanPose {
+        mouth_offset_m: mouth_offset(&model, &p.shape, &mouth_vertices(&model)),
+        ..HumanPose::default()
+    };
+    let mut sim = FaceSim::load_human_scene(twin_xml)?;
+    sim.set_antialias_samples(0);
+    sim.set_human_face(&verts, &pose)?;
+    Ok(sim.render_rgb(size_px, size_px)?)
+}
+
 pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> {
     if opts.randomise.per_shard_model() {
         bail!(

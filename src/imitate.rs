@@ -17,6 +17,11 @@
 //! face are written side by side as `<frame>_imitated.png` by a writer thread, off the frame
 //! loop. On a serial bus the command is sent and the reached state printed.
 //!
+//! A photograph is first framed as the EDM's training faces were (`--crop detect`, the default;
+//! [`crate::face_crop`]): dlib's detector finds the face, and the picture is warped so that its
+//! landmarks sit where they sit on the head model's mean face. The picture written beside the
+//! twin's face is that crop, what the EDM saw. `--crop none` reads the picture as it is.
+//!
 //! Latency is measured per stage and frame and written to `latency.json`. The figure to hold
 //! against a camera's frame period is **image → command** (read + decode, EDM, ETM and its
 //! refinement, the bus write); the face's own motion and the rendering come after it.
@@ -93,6 +98,32 @@ pub struct Options {
     pub rerun: Option<RerunSink>,
     /// Refinement steps and expression gain (`None`: as the ETM folder's `refine.json` says).
     pub mapping: crate::transfer::MappingOverride,
+    /// Frame each picture as the EDM's training faces were ([`crate::face_crop`]), with the
+    /// training faces of this twin (its MJCF), or (`None`) read each picture as it is.
+    pub crop_for_twin: Option<PathBuf>,
+    /// Read the input and the twin's face with the outside expression judge
+    /// ([`facetwin_judging::faces`]), printed per frame and written to `judged.json`.
+    pub judge: bool,
+}
+
+/// The outside judge's reading of one frame: the picture the EDM read, and the twin's face.
+#[derive(Serialize)]
+struct JudgedFrame {
+    frame: String,
+    labels: [&'static str; 7],
+    /// `None` where the detector found no face.
+    input: Option<[f32; 7]>,
+    twin: Option<[f32; 7]>,
+}
+
+fn top_name(p: &Option<[f32; 7]>) -> String {
+    match p {
+        Some(p) => {
+            let t = facetwin_judging::faces::top_class(p);
+            format!("{} {:.2}", facetwin_instruments::EXPRESSIONS[t], p[t])
+        }
+        None => "no face found".into(),
+    }
 }
 
 /// The stages of one frame, ms.
@@ -183,7 +214,7 @@ pub fn run(
     opts: &Options,
 ) -> Result<()> {
     if images.is_empty() {
-        bail!("no input images (--image FILE or --dir DIR with PNG files)");
+        bail!("no input images (--image FILE or --dir DIR with PNG or JPEG files)");
     }
     if let Some(s) = opts.frame_secs
         && !(s.is_finite() && s > 0.0 && s <= 10.0)
@@ -218,6 +249,37 @@ pub fn run(
             );
         }
     }
+    // One detector and judge for the crop and the judge's readings.
+    let face_judge = if opts.crop_for_twin.is_some() || opts.judge {
+        Some(facetwin_judging::faces::FaceJudge::open_default()?)
+    } else {
+        None
+    };
+    let crop = match (&opts.crop_for_twin, &face_judge) {
+        (Some(xml), Some(det)) => {
+            let framing = crate::face_crop::Framing::of_training_faces(
+                xml,
+                u32::try_from(edm.saved.edm.image_size).unwrap_or(u32::MAX),
+                det,
+            )?;
+            Some((framing, det))
+        }
+        _ => None,
+    };
+    // A picture without a face fails before anything is written; the first frame's crop is kept.
+    let mut first_crop = match (&crop, images.first()) {
+        (Some((framing, det)), Some(path)) => {
+            let bytes =
+                std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+            let img = crate::image::decode(&bytes).with_context(|| {
+                format!("{}: only PNG and JPEG frames are read", path.display())
+            })?;
+            Some(framing.crop(&img, det, &path.display().to_string())?)
+        }
+        _ => None,
+    };
+    let judge = face_judge.as_ref().filter(|_| opts.judge);
+    let mut judged = Vec::new();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let logger = match &opts.rerun {
         Some(sink) => {
@@ -247,7 +309,12 @@ pub fn run(
         let bytes =
             std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
         let img = crate::image::decode(&bytes)
-            .with_context(|| format!("{}: only PNG frames are read", path.display()))?;
+            .with_context(|| format!("{}: only PNG and JPEG frames are read", path.display()))?;
+        let img = match (&crop, first_crop.take()) {
+            (Some(_), Some(cropped)) => cropped,
+            (Some((framing, det)), None) => framing.crop(&img, det, &path.display().to_string())?,
+            (None, _) => img,
+        };
         let t1 = Instant::now();
         let e = edm
             .read(std::slice::from_ref(&img))?
@@ -317,6 +384,20 @@ pub fn run(
             Some(face) => {
                 let o = out.join(format!("{stem}_imitated.png"));
                 println!("{}: {} (settled: {settled})", path.display(), o.display());
+                if let Some(j) = judge {
+                    let f = JudgedFrame {
+                        frame: stem.clone(),
+                        labels: facetwin_instruments::EXPRESSIONS,
+                        input: j.read(img.width, img.height, &img.data)?,
+                        twin: j.read(face.width, face.height, &face.data)?,
+                    };
+                    println!(
+                        "  the expression judge reads the input as {}, the twin as {}",
+                        top_name(&f.input),
+                        top_name(&f.twin)
+                    );
+                    judged.push(f);
+                }
                 if writer.send((o, img, face)).is_err() {
                     break; // the writer stopped on an error: `join` below reports it
                 }
@@ -344,6 +425,11 @@ pub fn run(
         .map_err(|_| anyhow::anyhow!("the picture writer panicked"))??;
     if let Some(l) = &logger {
         l.flush()?;
+    }
+    if judge.is_some() {
+        let path = out.join("judged.json");
+        std::fs::write(&path, serde_json::to_string_pretty(&judged)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     report_latency(&frames, out)?;
     Ok(())
@@ -403,12 +489,18 @@ fn report_latency(frames: &[Stages], out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The PNG files of a folder, sorted (a frame sequence).
+/// The PNG and JPEG files of a folder, sorted (a frame sequence).
 pub fn frames_in(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("cannot list {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
+        .filter(|p| {
+            p.extension().is_some_and(|e| {
+                ["png", "jpg", "jpeg"]
+                    .iter()
+                    .any(|x| e.eq_ignore_ascii_case(x))
+            })
+        })
         .collect();
     v.sort();
     Ok(v)

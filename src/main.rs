@@ -11,6 +11,7 @@ mod eval_expressions;
 mod eval_imitation;
 mod eval_perceived;
 mod experiment;
+mod face_crop;
 mod faces;
 mod fit_cmd;
 mod generate;
@@ -60,6 +61,13 @@ struct ModelArg {
     /// Robot description (TOML) to generate the model from instead of the embedded one.
     #[arg(long, conflicts_with = "model")]
     description: Option<PathBuf>,
+}
+
+/// `imitate --crop`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum CropArg {
+    Detect,
+    None,
 }
 
 #[derive(Subcommand)]
@@ -171,10 +179,10 @@ enum Cmd {
         model: ModelArg,
         #[command(flatten)]
         bus: BusArg,
-        /// One PNG image.
+        /// One PNG or JPEG picture (a photograph: see `--crop`).
         #[arg(long, conflicts_with = "dir")]
         image: Option<PathBuf>,
-        /// A folder of PNG frames (sorted by name).
+        /// A folder of PNG or JPEG frames (sorted by name).
         #[arg(long)]
         dir: Option<PathBuf>,
         /// The EDM (default: the checked-in `models/default/edm`, trained by `experiment paper`).
@@ -197,6 +205,16 @@ enum Cmd {
         /// without it): the robot's expressions are weaker than a human's.
         #[arg(long)]
         expression_gain: Option<f64>,
+        /// How each picture is framed for the EDM: `detect` finds the face with dlib's detector
+        /// and frames it as the EDM's training faces were (for photographs); `none` reads the
+        /// picture as it is (for renders already framed by the twin's camera).
+        #[arg(long, value_enum, default_value_t = CropArg::Detect)]
+        crop: CropArg,
+        /// Read the input (as the EDM saw it) and the twin's face with the expression judge of
+        /// real photographs (FER-2013), which nothing in the pipeline trained on: printed per
+        /// frame and written to `judged.json` (twin only).
+        #[arg(long)]
+        judge: bool,
         #[command(flatten)]
         rerun: RerunArg,
     },
@@ -1259,6 +1277,8 @@ fn run() -> Result<()> {
             rerun,
             refine_steps,
             expression_gain,
+            crop,
+            judge,
         } => {
             let frames = match (image, dir) {
                 (Some(i), _) => vec![i],
@@ -1290,6 +1310,11 @@ fn run() -> Result<()> {
                         refine_steps,
                         expression_gain,
                     },
+                    crop_for_twin: match crop {
+                        CropArg::Detect => Some(model_xml(&model)?),
+                        CropArg::None => None,
+                    },
+                    judge,
                 },
             )?;
             if let Some(p) = &rerun.rerun {

@@ -863,6 +863,9 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                     frame_secs: None,
                     rerun: None,
                     mapping,
+                    // The frames are prototype faces, framed as the training faces already.
+                    crop_for_twin: None,
+                    judge: false,
                 },
             )
         })?,

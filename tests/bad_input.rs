@@ -20,6 +20,16 @@ impl Scratch {
         std::fs::write(dir.join("garbage.png"), b"\x89PNG not really").unwrap();
         std::fs::write(dir.join("garbage.json"), "{ not json").unwrap();
         std::fs::write(dir.join("model.xml"), "<mujoco><worldbody>").unwrap();
+        // A real picture with no face in it: flat grey.
+        let mut blank = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut blank, 64, 64);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut w = enc.write_header().unwrap();
+            w.write_image_data(&[128u8; 64 * 64 * 3]).unwrap();
+        }
+        std::fs::write(dir.join("blank.png"), blank).unwrap();
         Self { dir }
     }
 
@@ -396,6 +406,17 @@ fn every_subcommand_refuses_bad_input_with_one_line_and_writes_nothing() {
                 "imitate".into(),
                 "--image".into(),
                 s.path("empty.png"),
+                "--out".into(),
+                o("i"),
+            ],
+            Some(out("i")),
+        ),
+        (
+            // A picture, but no face in it for the detector to frame.
+            vec![
+                "imitate".into(),
+                "--image".into(),
+                s.path("blank.png"),
                 "--out".into(),
                 o("i"),
             ],

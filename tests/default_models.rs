@@ -76,3 +76,51 @@ fn imitate_runs_on_a_human_face_with_the_default_models() {
     assert!(out.join("imitated").join("face_imitated.png").exists());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn imitate_frames_a_photograph_and_the_judge_reads_the_person_and_the_twin() {
+    // A real photograph (a laughing person, MIT-licensed test data of the instruments): the
+    // detector finds the face, the picture is framed as the EDM's training faces, and the
+    // outside judge reads both the crop and the twin's imitation.
+    let out = std::env::temp_dir().join(format!("facetwin-photo-imitate-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let photo = Path::new(env!("CARGO_MANIFEST_DIR")).join("instruments/tests/data/people-3.jpg");
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .args(["imitate", "--judge", "--image"])
+        .arg(&photo)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let judged: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("judged.json")).unwrap()).unwrap();
+    let frame = &judged[0];
+    let labels: Vec<&str> = frame["labels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l.as_str().unwrap())
+        .collect();
+    let p = |who: &str| -> Vec<f64> {
+        frame[who]
+            .as_array()
+            .unwrap_or_else(|| panic!("no face found in the {who}"))
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    // The crop still shows the person laughing: framing kept the face whole.
+    let input = p("input");
+    let happy = labels.iter().position(|&l| l == "happy").unwrap();
+    assert!(input[happy] > 0.5, "the crop reads {input:?}");
+    assert_eq!(p("twin").len(), 7);
+    // The picture beside the twin is the crop at the EDM's input size: the two halves are equal.
+    let png = std::fs::read(out.join("people-3_imitated.png")).unwrap();
+    let info = png::Decoder::new(std::io::Cursor::new(png))
+        .read_info()
+        .unwrap();
+    let (w, h) = (info.info().width, info.info().height);
+    assert_eq!(w, 2 * h, "{w}×{h}");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -120,3 +120,25 @@ fn bad_options_are_refused_with_their_values() {
         .to_string();
     assert!(e.contains("positive") && e.contains('0'), "{e}");
 }
+
+#[test]
+fn the_judge_finds_and_reads_the_twin_in_a_96_px_picture() {
+    // `eval imitation` shows the judge 96 px pictures (the prototype faces' size). The detector
+    // finds the face there, and a smile's top class is the one a 448 px render gets.
+    let fj = facetwin_judging::faces::FaceJudge::open_default().unwrap();
+    let mut s = sim();
+    let cmd = facetwin_mjcf::presets::preset("happy").unwrap();
+    s.reset();
+    s.set_command(&cmd).unwrap();
+    assert!(s.settle(&Default::default()).unwrap().settled);
+    let small = s.render_rgb(96, 96).unwrap();
+    let large = s.render_rgb(448, 448).unwrap();
+    let p_small = fj
+        .read(96, 96, &small.data)
+        .unwrap()
+        .expect("face found at 96 px");
+    let p_large = fj.read(448, 448, &large.data).unwrap().expect("face found");
+    let top = facetwin_judging::faces::top_class;
+    assert_eq!(facetwin_instruments::EXPRESSIONS[top(&p_large)], "happy");
+    assert!(p_small[3] > 0.3, "happy at 96 px: {p_small:?}");
+}

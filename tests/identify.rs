@@ -175,3 +175,94 @@ fn identify_on_a_dataset_without_landmarks_says_how_to_add_them() {
         );
     }
 }
+
+#[test]
+fn a_killed_identify_resumes_from_its_last_iteration_to_the_same_fit() {
+    // A variant, 30 samples; identify once without a break, then again into another file,
+    // killed (SIGKILL, nothing flushed) once its checkpoint holds a finished iteration and the
+    // next one has begun, and started again: the fitted description is the same bytes.
+    let dir = tmp("killed");
+    let vpath = dir.join("variant.toml");
+    std::fs::write(&vpath, variant().to_toml().unwrap()).unwrap();
+    let data = dir.join("data");
+    run(bin()
+        .arg("generate")
+        .args(["--samples", "30", "--size", "128", "--seed", "5"])
+        .arg("--description")
+        .arg(&vpath)
+        .arg("--out")
+        .arg(&data));
+    let whole = dir.join("whole.toml");
+    identify(&data, &whole);
+    let killed = dir.join("killed.toml");
+    let checkpoint = dir.join("killed.toml.identify.json");
+    let mut child = bin()
+        .arg("identify")
+        .arg(&data)
+        .args([
+            "--params",
+            &format!("camera,{ANCHOR}"),
+            "--iterations",
+            "4",
+            "--workers",
+            "2",
+        ])
+        .arg("--out")
+        .arg(&killed)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut at_kill = None;
+    for _ in 0..6000 {
+        let state: Option<serde_json::Value> = std::fs::read(&checkpoint)
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok());
+        if let Some(s) = state
+            && s["iteration"].as_u64().unwrap_or(0) >= 1
+            && s["done"] == false
+        {
+            // Into the next iteration's simulations, then kill.
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            at_kill = Some(s["iteration"].as_u64().unwrap());
+            break;
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "identify finished before it could be killed mid-run"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let at_kill = at_kill.expect("the checkpoint never recorded a finished iteration");
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!killed.exists(), "a killed run left a fitted description");
+    // Started again: it says where it resumes (a restart from scratch would give the same bytes
+    // too, only slower), and ends on the same fit.
+    let o = bin()
+        .arg("identify")
+        .arg(&data)
+        .args([
+            "--params",
+            &format!("camera,{ANCHOR}"),
+            "--iterations",
+            "4",
+            "--workers",
+            "2",
+        ])
+        .arg("--out")
+        .arg(&killed)
+        .output()
+        .unwrap();
+    let printed = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{printed}");
+    assert!(
+        printed.contains(&format!("resuming after iteration {at_kill}")),
+        "{printed}"
+    );
+    assert_eq!(
+        std::fs::read(&killed).unwrap(),
+        std::fs::read(&whole).unwrap(),
+        "killed after iteration {at_kill} and resumed: {printed}"
+    );
+}

@@ -113,6 +113,46 @@ struct Checkpoint {
     iteration: usize,
     costs: Vec<f64>,
     done: bool,
+    /// The fit samples' settled state at `theta`, exact (`f64::to_bits`): the next iteration's
+    /// simulations start from it, so a resumed run takes the very steps an unbroken one does.
+    #[serde(default)]
+    state_qpos_bits: Vec<Vec<u64>>,
+    #[serde(default)]
+    state_world_bits: Vec<Vec<[u64; 3]>>,
+}
+
+impl Checkpoint {
+    /// Records the settled state the next iteration starts from.
+    fn keep_state(&mut self, s: &simulate::Outcome) {
+        self.state_qpos_bits = s
+            .qpos
+            .iter()
+            .map(|q| q.iter().map(|x| x.to_bits()).collect())
+            .collect();
+        self.state_world_bits = s
+            .world
+            .iter()
+            .map(|w| w.iter().map(|p| p.map(f64::to_bits)).collect())
+            .collect();
+    }
+
+    /// The recorded state, if it is one of `samples` samples.
+    fn state(&self, samples: usize) -> Option<simulate::Outcome> {
+        (self.state_qpos_bits.len() == samples && self.state_world_bits.len() == samples).then(
+            || simulate::Outcome {
+                qpos: self
+                    .state_qpos_bits
+                    .iter()
+                    .map(|q| q.iter().map(|b| f64::from_bits(*b)).collect())
+                    .collect(),
+                world: self
+                    .state_world_bits
+                    .iter()
+                    .map(|w| w.iter().map(|p| p.map(f64::from_bits)).collect())
+                    .collect(),
+            },
+        )
+    }
 }
 
 /// FNV-1a over the base description and the fit samples' indices and landmarks: the
@@ -325,6 +365,8 @@ pub fn identify(
                 iteration: 0,
                 costs: vec![c],
                 done: false,
+                state_qpos_bits: Vec::new(),
+                state_world_bits: Vec::new(),
             }
         }
     };
@@ -341,7 +383,11 @@ pub fn identify(
     };
     let mut current = if ck.iteration == 0 {
         base
+    } else if let Some(state) = ck.state(fit.len()) {
+        state
     } else {
+        // A checkpoint without the state (an older one): settle from rest, close to but not
+        // bit for bit where an unbroken run would have been.
         simulations += fit.len();
         sim.run_split(&space.apply(&ck.theta), fit, None)?
     };
@@ -435,6 +481,7 @@ pub fn identify(
             t0.elapsed().as_secs_f64()
         ));
         if let Some(p) = &opts.checkpoint {
+            ck.keep_state(&current);
             save(p, &mut ck)?;
         }
     }

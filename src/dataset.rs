@@ -48,7 +48,7 @@ pub fn run(cmd: DatasetCmd) -> Result<()> {
                     d.pts_dir
                 }
             };
-            let r = crate::pts_landmarks::attach(&dir, &from)?;
+            let r = facetwin_collect::pts_landmarks::attach(&dir, &from)?;
             println!(
                 "attached landmarks to {} of {} samples in {} ({} without a .pts file, {} .pts files matched no sample)",
                 r.attached,

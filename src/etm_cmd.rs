@@ -35,13 +35,13 @@ pub struct Targets {
     /// How the dataset's frames were rendered, so that the twin renders its images the same way
     /// wherever they are read against these targets (absent in folders from before it was kept).
     #[serde(default)]
-    pub observation: Option<crate::observation::Observation>,
+    pub observation: Option<facetwin_collect::observation::Observation>,
 }
 
 impl Targets {
     /// How the dataset's frames were rendered: as recorded, or (folders from before it was
     /// recorded) read from the dataset, which must then still be there.
-    pub fn observation_or_dataset(&self) -> Result<crate::observation::Observation> {
+    pub fn observation_or_dataset(&self) -> Result<facetwin_collect::observation::Observation> {
         if let Some(obs) = self.observation {
             return Ok(obs);
         }
@@ -53,7 +53,7 @@ impl Targets {
                     self.dataset
                 )
             })?;
-        crate::observation::Observation::of_dataset(&ds)
+        Ok(facetwin_collect::observation::Observation::of_dataset(&ds)?)
     }
     /// The rows of `v` (one per pair) in `split`.
     pub fn rows<T: Clone>(&self, v: &[T], split: Split) -> Vec<T> {
@@ -190,7 +190,7 @@ impl EtmArgs {
 /// the reading's change between the two: at 128 px a near-neutral command read AU5 +0.05, AU12
 /// +0.04 and AU25 +0.05 with the EDM checked in before the fix.
 fn twin_reader(
-    obs: &crate::observation::Observation,
+    obs: &facetwin_collect::observation::Observation,
     edm_dir: &Path,
     twin: &mut facetwin_sim::FaceSim,
 ) -> Result<crate::edm_cmd::EdmReader> {
@@ -203,7 +203,7 @@ fn twin_reader(
 /// says, then the jaw angle; `m_robot` is the EDM's morphology of that neutral face.
 fn edm_targets(
     dataset: &Path,
-    obs: &crate::observation::Observation,
+    obs: &facetwin_collect::observation::Observation,
     edm_dir: &Path,
     twin: &mut facetwin_sim::FaceSim,
 ) -> Result<crate::fit_cmd::FitTargets> {
@@ -247,8 +247,9 @@ pub fn train_inv(
     args: &EtmArgs,
     twin: &mut facetwin_sim::FaceSim,
 ) -> Result<()> {
-    let obs =
-        crate::observation::Observation::of_dataset(&facetwin_recordings::Dataset::open(dataset)?)?;
+    let obs = facetwin_collect::observation::Observation::of_dataset(
+        &facetwin_recordings::Dataset::open(dataset)?,
+    )?;
     let ft = match (target, edm) {
         ("fit", _) => crate::fit_cmd::fit_targets(dataset, twin)?,
         ("edm", Some(dir)) => edm_targets(dataset, &obs, dir, twin)?,
@@ -511,7 +512,7 @@ pub fn absolute(p: &Path) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::twin_reader;
-    use crate::observation::Observation;
+    use facetwin_collect::observation::Observation;
     use std::path::Path;
 
     /// Guards ETM-INV's EDM targets: the twin's neutral face, rendered as the dataset's frames

@@ -16,7 +16,7 @@ use facetwin_models::{FitOptions, Fitter, embedded};
 use rand::Rng;
 
 use crate::faces::PROTOTYPES;
-use crate::generate::sampler::{normal, sample_rng};
+use facetwin_collect::generate::sampler::{normal, sample_rng};
 
 pub(crate) fn landmark_representation(px: &[f64]) -> Vec<f64> {
     let p: Vec<[f64; 2]> = px.chunks_exact(2).take(68).map(|c| [c[0], c[1]]).collect();

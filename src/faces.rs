@@ -28,8 +28,8 @@ use facetwin_sim::{FaceSim, HumanPose, RgbImage};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::generate::randomise::{self, RandomiseConfig};
-use crate::generate::sampler::{PURPOSE_LOOK, sample_rng};
+use facetwin_collect::generate::randomise::{self, RandomiseConfig};
+use facetwin_collect::generate::sampler::{PURPOSE_LOOK, sample_rng};
 
 /// A prototypical expression: its name, its action units with intensities, and a jaw angle (rad).
 pub type Prototype = (&'static str, &'static [(&'static str, f64)], f64);
@@ -95,7 +95,7 @@ struct Face {
 fn random_face(model: &HeadModel, rng: &mut ChaCha8Rng) -> Face {
     let mut p = model.zero_params();
     for (x, sd) in p.shape.iter_mut().zip(&model.shape_sd) {
-        *x = sd * crate::generate::sampler::normal(rng).clamp(-2.5, 2.5);
+        *x = sd * facetwin_collect::generate::sampler::normal(rng).clamp(-2.5, 2.5);
     }
     for x in p.expression.iter_mut() {
         *x = if rng.random_bool(0.3) {
@@ -133,7 +133,7 @@ fn prototype_faces(model: &HeadModel, morphologies: usize, seed: u64) -> Result<
         let shape: Vec<f64> = model
             .shape_sd
             .iter()
-            .map(|sd| sd * crate::generate::sampler::normal(&mut rng).clamp(-2.5, 2.5))
+            .map(|sd| sd * facetwin_collect::generate::sampler::normal(&mut rng).clamp(-2.5, 2.5))
             .collect();
         for (c, (_, aus, jaw)) in PROTOTYPES.iter().enumerate() {
             let mut p = model.zero_params();

@@ -135,7 +135,7 @@ fn fit_all(ds: &Dataset, nf: &NeutralFit) -> Result<(Vec<FitRow>, f64)> {
 
 /// The dataset's image size (its first sample's camera).
 pub fn image_size(ds: &Dataset) -> Result<u32> {
-    Ok(crate::observation::Observation::of_dataset(ds)?.size_px)
+    Ok(facetwin_collect::observation::Observation::of_dataset(ds)?.size_px)
 }
 
 pub fn run(

@@ -13,20 +13,15 @@ mod eval_perceived;
 mod experiment;
 mod faces;
 mod fit_cmd;
-mod generate;
 mod human_neutral;
-mod identify;
 mod image;
 mod imitate;
 mod import;
 mod judge_cmd;
 mod mapping_choice;
-mod observation;
 mod paper;
 mod plot;
 mod prototype_set;
-mod pts_landmarks;
-mod rasteriser;
 mod table3;
 mod transfer;
 
@@ -35,9 +30,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use facetwin_collect::{generate, identify, pts_landmarks, rasteriser};
 use facetwin_mjcf::actuators::{ACTUATORS, actuator_by_name};
 use facetwin_mjcf::presets::{PRESET_NAMES, preset};
 use facetwin_mjcf::{Description, GENERATED_DIR};
+use facetwin_models::split::{Split, split_of};
 use facetwin_sim::{FaceSim, SettleOptions, encode_png};
 use rand::{Rng, SeedableRng};
 
@@ -308,6 +305,43 @@ impl RerunArg {
     }
 }
 
+/// `--strategy`: the command line's names of [`generate::sampler::Strategy`] (the library has no clap).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum StrategyArg {
+    /// Uniform in `[0,1]` for every varied actuator.
+    Uniform,
+    /// A few varied actuators active (uniform), the rest neutral: like single expressions.
+    Sparse,
+    /// A random mixture of two expression presets plus Gaussian noise.
+    Mixture,
+    /// Smooth sequences: random waypoints reached through the stepper profile, observed at a fixed
+    /// rate while moving (like the paper's real-robot collection).
+    Trajectory,
+}
+
+impl From<generate::sampler::Strategy> for StrategyArg {
+    fn from(s: generate::sampler::Strategy) -> Self {
+        use generate::sampler::Strategy as S;
+        match s {
+            S::Uniform => Self::Uniform,
+            S::Sparse => Self::Sparse,
+            S::Mixture => Self::Mixture,
+            S::Trajectory => Self::Trajectory,
+        }
+    }
+}
+
+impl From<StrategyArg> for generate::sampler::Strategy {
+    fn from(s: StrategyArg) -> Self {
+        match s {
+            StrategyArg::Uniform => Self::Uniform,
+            StrategyArg::Sparse => Self::Sparse,
+            StrategyArg::Mixture => Self::Mixture,
+            StrategyArg::Trajectory => Self::Trajectory,
+        }
+    }
+}
+
 #[derive(clap::Args)]
 struct GenerateArgs {
     #[command(flatten)]
@@ -330,8 +364,8 @@ struct GenerateArgs {
     #[arg(long, conflicts_with = "resume")]
     force: bool,
     /// How commands are drawn.
-    #[arg(long, value_enum, default_value_t = generate::sampler::SamplerConfig::default().strategy)]
-    strategy: generate::sampler::Strategy,
+    #[arg(long, value_enum, default_value_t = StrategyArg::from(generate::sampler::SamplerConfig::default().strategy))]
+    strategy: StrategyArg,
     /// Actuators that vary (comma-separated names; default: the 23 facial ones, eyes and neck at neutral).
     #[arg(long, value_delimiter = ',')]
     vary: Vec<String>,
@@ -834,7 +868,7 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
     };
     let cfg = generate::GenConfig {
         sampler: generate::sampler::SamplerConfig {
-            strategy: g.strategy,
+            strategy: g.strategy.into(),
             vary: if g.vary.is_empty() {
                 generate::sampler::SamplerConfig::default_vary()
             } else {
@@ -1350,16 +1384,17 @@ fn run() -> Result<()> {
         } => {
             let workers = workers
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            identify::run(
-                &dataset,
-                description.as_deref(),
-                &out,
-                &params,
+            identify::run(&identify::RunOptions {
+                dataset,
+                base: description,
+                out,
+                only: params,
                 iterations,
                 max_fit,
                 workers,
-                &cache_dir(),
-            )?
+                cache: cache_dir(),
+                held_out: |i| split_of(i) == Split::Test,
+            })?
         }
         Cmd::Eval {
             cmd:

@@ -61,13 +61,13 @@ use anyhow::{Context, Result, bail};
 use facetwin_mjcf::Description;
 use serde::Serialize;
 
-use crate::generate::randomise::RandomiseConfig;
-use crate::generate::{GenConfig, ModelSource, RunOptions};
 use crate::mapping_choice::{
     MappingChoice, best_by_validation, choose_mapping, read_mapping_choice, validation_score,
     write_choice,
 };
 use crate::transfer::MappingOverride;
+use facetwin_collect::generate::randomise::RandomiseConfig;
+use facetwin_collect::generate::{GenConfig, ModelSource, RunOptions};
 
 /// Sizes of one reproduction.
 #[derive(Clone, Debug, Serialize)]
@@ -617,7 +617,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 cfg.robot_size_px,
                 facetwin_sim::SettleOptions::default().max_steps,
             );
-            gen_cfg.sampler.strategy = crate::generate::sampler::Strategy::Sparse;
+            gen_cfg.sampler.strategy = facetwin_collect::generate::sampler::Strategy::Sparse;
             gen_cfg.sampler.sparse_max_active = cfg.robot_max_active;
             let opts = RunOptions {
                 out: dir.to_path_buf(),
@@ -628,7 +628,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 rerun: None,
                 cache_dir: cache.to_path_buf(),
             };
-            crate::generate::run(
+            facetwin_collect::generate::run(
                 gen_cfg,
                 cfg.seed,
                 cfg.robot_samples,

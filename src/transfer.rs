@@ -25,7 +25,7 @@ use facetwin_models::etm::{self, DenseLayer, EtmConfig, Mlp};
 use facetwin_models::refine::{RefineOptions, forward, refine};
 use serde::{Deserialize, Serialize};
 
-use crate::observation::Observation;
+use facetwin_collect::observation::Observation;
 
 /// The file beside an ETM's weights that says how its commands are refined.
 pub const REFINE_FILE: &str = "refine.json";

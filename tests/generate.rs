@@ -118,7 +118,7 @@ fn same_seed_gives_byte_identical_shards_with_one_or_two_workers() {
 }
 
 /// With the workers filling the cores, `generate` has llvmpipe rasterise in the calling thread
-/// (`src/rasteriser.rs`); a user's `LP_NUM_THREADS` wins. Either way the images are the same.
+/// (`collect/src/rasteriser.rs`); a user's `LP_NUM_THREADS` wins. Either way the images are the same.
 #[test]
 fn rasteriser_threads_do_not_change_the_dataset() {
     let run = |out: &Path, lp: Option<&str>| {

@@ -29,9 +29,9 @@ use anyhow::{Context, Result};
 use facetwin_mjcf::Description;
 use facetwin_models::split::Split;
 
-use crate::generate::{GenConfig, ModelSource, RunOptions};
-use crate::identify;
 use arms::Pairs;
+use facetwin_collect::generate::{GenConfig, ModelSource, RunOptions};
+use facetwin_collect::identify;
 
 /// The default variant (the text of `mjcf/variants/pengrui_real.toml`).
 pub const DEFAULT_VARIANT_TOML: &str = include_str!("../../mjcf/variants/pengrui_real.toml");
@@ -76,7 +76,7 @@ fn dataset(
         rerun: None,
         cache_dir: cache.to_path_buf(),
     };
-    crate::generate::run(
+    facetwin_collect::generate::run(
         cfg,
         seed,
         samples,

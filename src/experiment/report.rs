@@ -6,9 +6,9 @@ use anyhow::Result;
 use facetwin_mjcf::Description;
 
 use super::{Cell, mean_sd};
-use crate::identify::params::{CameraPose, Space, angle_between};
-use crate::identify::{Identified, LandmarkError};
 use crate::plot::{LineChart, Point, Series, XAxis, line_chart};
+use facetwin_collect::identify::params::{CameraPose, Space, angle_between};
+use facetwin_collect::identify::{Identified, LandmarkError};
 
 pub struct Report<'a> {
     pub variant_name: String,

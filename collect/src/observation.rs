@@ -9,9 +9,10 @@
 //! observation it was trained on in its `targets.json`, so a folder of checked-in models
 //! carries it without its dataset.
 
-use anyhow::Result;
 use facetwin_recordings::{Dataset, StatusFilter};
 use serde::{Deserialize, Serialize};
+
+use crate::error::Result;
 
 /// Image size and anti-aliasing of a dataset's frames.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -11,6 +11,8 @@
 use facetwin_mjcf::Description;
 use facetwin_mjcf::description::CameraSpec;
 
+use crate::error::{CollectError, Result};
+
 pub const CAMERA_PARAMS: usize = 6;
 pub const PER_ANCHOR: usize = 4;
 pub const GLOBAL_PARAMS: usize = 2;
@@ -110,7 +112,7 @@ impl Space {
 
     /// Fits only the named groups: `camera`, `silicone`, `jaw`, `anchors` (all 22) or an anchor's
     /// actuator name (e.g. `cheek_raise_l`). Unknown names are an error that lists the known ones.
-    pub fn only(mut self, groups: &[String]) -> Result<Self, String> {
+    pub fn only(mut self, groups: &[String]) -> Result<Self> {
         if groups.is_empty() {
             return Ok(self);
         }
@@ -125,10 +127,10 @@ impl Space {
                 a => match self.anchors.iter().position(|x| x == a) {
                     Some(k) => CAMERA_PARAMS + PER_ANCHOR * k..CAMERA_PARAMS + PER_ANCHOR * (k + 1),
                     None => {
-                        return Err(format!(
-                            "unknown parameter group `{a}`: expected camera, silicone, jaw, anchors or an anchor's actuator ({})",
-                            self.anchors.join(", ")
-                        ));
+                        return Err(CollectError::UnknownParameterGroup {
+                            group: a.to_string(),
+                            anchors: self.anchors.join(", "),
+                        });
                     }
                 },
             };
@@ -141,8 +143,14 @@ impl Space {
         self.active[..CAMERA_PARAMS].iter().any(|&a| a)
     }
 
+    /// Number of parameters (active or not).
     pub fn len(&self) -> usize {
         CAMERA_PARAMS + PER_ANCHOR * self.anchors.len() + GLOBAL_PARAMS
+    }
+
+    /// Never true: the camera's parameters are always there.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 
     /// The base description's vector.

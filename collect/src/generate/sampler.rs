@@ -2,7 +2,6 @@
 //! trajectories, of `(seed, shard, waypoint)`), through [`sample_rng`], so a sample never depends
 //! on which worker made it or on what ran before.
 
-use anyhow::{Result, bail};
 use facetwin_mjcf::actuators::{
     ACTUATOR_COUNT, ACTUATORS, FACIAL_COUNT, actuator_by_name, neutral_command,
 };
@@ -11,8 +10,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::error::{CollectError, Result};
+
 /// How commands are drawn.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Strategy {
     /// Uniform in `[0,1]` for every varied actuator.
@@ -66,14 +67,12 @@ impl SamplerConfig {
     /// Resolves and checks the varied actuators; one clear error for a bad name or setting.
     pub fn vary_indices(&self) -> Result<Vec<usize>> {
         if self.vary.is_empty() {
-            bail!("--vary: no actuators to vary");
+            return Err(CollectError::NoActuatorsToVary);
         }
         let mut out = Vec::new();
         for name in &self.vary {
             let Some(spec) = actuator_by_name(name) else {
-                bail!(
-                    "--vary: unknown actuator `{name}` (run `facetwin model check` for the list)"
-                );
+                return Err(CollectError::UnknownActuator { name: name.clone() });
             };
             if !out.contains(&spec.index) {
                 out.push(spec.index);
@@ -81,18 +80,19 @@ impl SamplerConfig {
         }
         out.sort_unstable();
         if self.sparse_max_active == 0 {
-            bail!("--sparse-max-active must be at least 1");
+            return Err(CollectError::AtLeastOne {
+                option: "--sparse-max-active",
+            });
         }
         if !(self.mixture_noise.is_finite() && self.mixture_noise >= 0.0) {
-            bail!(
-                "--mixture-noise must be finite and >= 0, got {}",
-                self.mixture_noise
-            );
+            return Err(CollectError::MixtureNoise {
+                got: self.mixture_noise,
+            });
         }
         if self.trajectory_waypoint_every == 0
             || !(self.trajectory_dt_secs.is_finite() && self.trajectory_dt_secs > 0.0)
         {
-            bail!("trajectory: waypoint period must be >= 1 sample and dt > 0 s");
+            return Err(CollectError::TrajectoryTiming);
         }
         Ok(out)
     }

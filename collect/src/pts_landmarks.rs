@@ -16,19 +16,11 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
 use facetwin_recordings::{Dataset, Manifest, StatusFilter};
 
-/// The one error line for a dataset without landmarks.
-pub fn no_landmarks_message(dir: &Path) -> String {
-    format!(
-        "{}: the dataset has no landmarks (a real collection stores none); attach a detector's iBUG 68-point .pts files, one per frame named by sample index, with `facetwin dataset landmarks {} --from PTS_DIR`",
-        dir.display(),
-        dir.display()
-    )
-}
+use crate::error::{CollectError, Result};
 
-/// Fails with [`no_landmarks_message`] when no sample of the dataset has a visible landmark.
+/// Fails with [`CollectError::NoLandmarks`] when no sample of the dataset has a visible landmark.
 pub fn ensure_landmarks(dir: &Path) -> Result<()> {
     let ds = Dataset::open(dir)?;
     for meta in ds.metadata(StatusFilter::All) {
@@ -36,16 +28,17 @@ pub fn ensure_landmarks(dir: &Path) -> Result<()> {
             return Ok(());
         }
     }
-    bail!("{}", no_landmarks_message(dir))
+    Err(CollectError::NoLandmarks {
+        dir: dir.to_path_buf(),
+    })
 }
 
 /// The `.pts` files of a folder by the sample index their stem ends in.
 fn pts_files(dir: &Path) -> Result<BTreeMap<u64, PathBuf>> {
     let mut out = BTreeMap::new();
-    let entries =
-        std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?;
+    let entries = std::fs::read_dir(dir).map_err(CollectError::io("cannot read", dir))?;
     for e in entries {
-        let p = e?.path();
+        let p = e.map_err(CollectError::io("cannot read", dir))?.path();
         if p.extension().and_then(|x| x.to_str()) != Some("pts") {
             continue;
         }
@@ -59,17 +52,14 @@ fn pts_files(dir: &Path) -> Result<BTreeMap<u64, PathBuf>> {
             .rev()
             .collect();
         let Ok(i) = digits.parse::<u64>() else {
-            bail!(
-                "{}: the file name has no sample index (expected trailing digits, e.g. 000012.pts)",
-                p.display()
-            );
+            return Err(CollectError::PtsWithoutIndex { path: p });
         };
         if let Some(prev) = out.insert(i, p.clone()) {
-            bail!(
-                "two .pts files for sample {i}: {} and {}",
-                prev.display(),
-                p.display()
-            );
+            return Err(CollectError::PtsTwice {
+                index: i,
+                first: prev,
+                second: p,
+            });
         }
     }
     Ok(out)
@@ -86,12 +76,13 @@ pub fn attach(dir: &Path, pts_dir: &Path) -> Result<AttachReport> {
     let ds = Dataset::open(dir)?;
     let files = pts_files(pts_dir)?;
     if files.is_empty() {
-        bail!("{}: no .pts files", pts_dir.display());
+        return Err(CollectError::NoPtsFiles {
+            dir: pts_dir.to_path_buf(),
+        });
     }
     let mut points = BTreeMap::new();
     for (i, p) in &files {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+        let text = std::fs::read_to_string(p).map_err(CollectError::io("cannot read", p))?;
         points.insert(*i, facetwin_instruments::pts::parse(&text, p)?);
     }
     let name = dir
@@ -149,18 +140,20 @@ pub fn attach(dir: &Path, pts_dir: &Path) -> Result<AttachReport> {
     report.unused_pts = points.len() - used;
     let check = facetwin_recordings::verify::verify(&tmp)?;
     if !check.is_ok() {
-        bail!(
-            "the rewritten dataset in {} does not verify:\n{check}",
-            tmp.display()
-        );
+        return Err(CollectError::RewrittenDoesNotVerify {
+            dir: tmp,
+            report: check.to_string(),
+        });
     }
     // Swap: DIR → DIR.landmarks-old, tmp → DIR, then remove the old one.
     let old_dir = dir.with_file_name(format!("{name}.landmarks-old"));
     let _ = std::fs::remove_dir_all(&old_dir);
-    std::fs::rename(dir, &old_dir).with_context(|| format!("cannot move {}", dir.display()))?;
-    std::fs::rename(&tmp, dir)
-        .with_context(|| format!("cannot move {} to {}", tmp.display(), dir.display()))?;
-    std::fs::remove_dir_all(&old_dir)
-        .with_context(|| format!("cannot remove {}", old_dir.display()))?;
+    std::fs::rename(dir, &old_dir).map_err(CollectError::io("cannot move", dir))?;
+    std::fs::rename(&tmp, dir).map_err(|source| CollectError::Move {
+        from: tmp.clone(),
+        to: dir.to_path_buf(),
+        source,
+    })?;
+    std::fs::remove_dir_all(&old_dir).map_err(CollectError::io("cannot remove", &old_dir))?;
     Ok(report)
 }

@@ -21,7 +21,8 @@
 //! Jacobian and a few trial steps per iteration. Before the first iteration the camera alone is
 //! fitted to the base twin's landmarks (reprojection only), and after every accepted step again.
 //!
-//! **Held out**: of a dataset, the samples of the project's test split ([`Split::Test`]) are
+//! **Held out**: of a dataset, the samples of the project's test split (`facetwin_models::split`,
+//! passed in as [`RunOptions::held_out`] so that this crate does not link the learning crate) are
 //! never fitted; the report gives the landmark error before (the base description) and after on
 //! them, in pixels and, where the dataset has 3D landmarks (twin or variant data), in mm.
 //!
@@ -38,10 +39,10 @@ pub mod simulate;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
 use facetwin_mjcf::Description;
-use facetwin_models::split::{Split, split_of};
 use serde::{Deserialize, Serialize};
+
+use crate::error::{CollectError, Result};
 
 use params::{CAMERA_PARAMS, CameraPose, Space};
 use simulate::{Job, Recorded, Simulator};
@@ -140,8 +141,8 @@ fn save(path: &Path, c: &mut Checkpoint) -> Result<()> {
     c.theta_bits = c.theta.iter().map(|x| x.to_bits()).collect();
     let tmp = path.with_extension("json.tmp");
     std::fs::write(&tmp, serde_json::to_vec_pretty(c)?)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+        .map_err(CollectError::io("cannot write", &tmp))?;
+    std::fs::rename(&tmp, path).map_err(CollectError::io("cannot write", path))
 }
 
 /// The data residuals (px): per sample and visible landmark, projected minus recorded, x and y.
@@ -269,7 +270,9 @@ pub fn identify(
     heldout: &[Recorded],
     opts: &Options,
 ) -> Result<Identified> {
-    anyhow::ensure!(!fit.is_empty(), "identify needs at least one sample to fit");
+    if fit.is_empty() {
+        return Err(CollectError::NothingToFit);
+    }
     let sim = Simulator {
         workers: opts.workers,
         scratch: opts.scratch.clone(),
@@ -465,12 +468,16 @@ pub fn identify(
     })
 }
 
-/// The fit and held-out samples of a dataset: the test split is held out; the rest is fitted,
-/// at most `max_fit` of it (in index order).
-pub fn split_samples(all: Vec<Recorded>, max_fit: usize) -> (Vec<Recorded>, Vec<Recorded>) {
-    let (held, mut fit): (Vec<Recorded>, Vec<Recorded>) = all
-        .into_iter()
-        .partition(|s| split_of(s.index) == Split::Test);
+/// The fit and held-out samples of a dataset: the samples whose index `held_out` names (the
+/// project's test split) are held out; the rest is fitted, at most `max_fit` of it (in index
+/// order).
+pub fn split_samples(
+    all: Vec<Recorded>,
+    max_fit: usize,
+    held_out: fn(u64) -> bool,
+) -> (Vec<Recorded>, Vec<Recorded>) {
+    let (held, mut fit): (Vec<Recorded>, Vec<Recorded>) =
+        all.into_iter().partition(|s| held_out(s.index));
     fit.truncate(max_fit);
     (fit, held)
 }
@@ -552,19 +559,31 @@ pub fn report_md(space: &Space, id: &Identified, wall_secs: f64) -> String {
     md
 }
 
-/// The CLI: reads the dataset, identifies, writes `out` (TOML), `out.report.md` and
-/// `out.report.json`.
-#[allow(clippy::too_many_arguments)]
-pub fn run(
-    dataset: &Path,
-    base: Option<&Path>,
-    out: &Path,
-    only: &[String],
-    iterations: usize,
-    max_fit: usize,
-    workers: usize,
-    cache: &Path,
-) -> Result<()> {
+/// What `facetwin identify` asks for.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// The recorded dataset.
+    pub dataset: PathBuf,
+    /// The base description (`None`: the embedded one).
+    pub base: Option<PathBuf>,
+    /// The fitted description's file; the report and checkpoint go beside it.
+    pub out: PathBuf,
+    /// Parameter groups to fit (empty: all; see [`params::Space::only`]).
+    pub only: Vec<String>,
+    pub iterations: usize,
+    /// At most this many fit samples (in index order).
+    pub max_fit: usize,
+    pub workers: usize,
+    /// The cache folder (its `identify-scratch/` holds the candidate models).
+    pub cache: PathBuf,
+    /// Whether a sample index is held out (the project's test split).
+    pub held_out: fn(u64) -> bool,
+}
+
+/// Reads the dataset, identifies, writes `out` (TOML), `out.report.md` and `out.report.json`.
+pub fn run(o: &RunOptions) -> Result<()> {
+    let (dataset, out, workers) = (o.dataset.as_path(), o.out.as_path(), o.workers);
+    let base = o.base.as_deref();
     let t0 = Instant::now();
     let base_desc = match base {
         Some(p) => Description::from_file(p)?,
@@ -574,15 +593,13 @@ pub fn run(
         p.display().to_string()
     });
     let all = simulate::read(dataset)?;
-    let (fit, held) = split_samples(all, max_fit);
-    anyhow::ensure!(
-        !fit.is_empty(),
-        "{}: no samples to fit outside the test split",
-        dataset.display()
-    );
-    let space = Space::new(&base_desc)
-        .only(only)
-        .map_err(|e| anyhow::anyhow!("--params: {e}"))?;
+    let (fit, held) = split_samples(all, o.max_fit, o.held_out);
+    if fit.is_empty() {
+        return Err(CollectError::NoFitSamples {
+            dataset: dataset.to_path_buf(),
+        });
+    }
+    let space = Space::new(&base_desc).only(&o.only)?;
     eprintln!(
         "identify: {} parameters from {} samples ({} held out), {} workers",
         space.active.iter().filter(|&&a| a).count(),
@@ -591,10 +608,10 @@ pub fn run(
         workers
     );
     let opts = Options {
-        iterations,
+        iterations: o.iterations,
         workers,
         checkpoint: Some(PathBuf::from(format!("{}.identify.json", out.display()))),
-        scratch: cache.join("identify-scratch"),
+        scratch: o.cache.join("identify-scratch"),
         quiet: false,
     };
     let id = identify(&space, &fit, &held, &opts)?;
@@ -604,10 +621,10 @@ pub fn run(
         dataset.display(),
         id.fitted.to_toml()?
     );
-    std::fs::write(out, toml).with_context(|| format!("cannot write {}", out.display()))?;
+    std::fs::write(out, toml).map_err(CollectError::io("cannot write", out))?;
     let md = report_md(&space, &id, secs);
     let rp = PathBuf::from(format!("{}.report.md", out.display()));
-    std::fs::write(&rp, &md).with_context(|| format!("cannot write {}", rp.display()))?;
+    std::fs::write(&rp, &md).map_err(CollectError::io("cannot write", &rp))?;
     let json = serde_json::json!({
         "names": id.names, "before": id.theta0, "after": id.theta,
         "fit_before": id.fit_before, "fit_after": id.fit_after,
@@ -616,7 +633,7 @@ pub fn run(
     });
     let jp = PathBuf::from(format!("{}.report.json", out.display()));
     std::fs::write(&jp, serde_json::to_string_pretty(&json)?)
-        .with_context(|| format!("cannot write {}", jp.display()))?;
+        .map_err(CollectError::io("cannot write", &jp))?;
     print!("{md}");
     println!("wrote {} and {} ({secs:.0} s)", out.display(), rp.display());
     Ok(())

@@ -35,7 +35,6 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
 use facetwin_mjcf::actuators::ACTUATOR_COUNT;
 use facetwin_mjcf::landmarks::LANDMARK_COUNT;
 use facetwin_recordings::{
@@ -45,6 +44,7 @@ use facetwin_sim::{EquilibriumPredictor, FaceSim, SettleOptions, SimError};
 use facetwin_twin::{Command, FaceBus, TwinBus, TwinError, TwinState};
 use serde::{Deserialize, Serialize};
 
+use crate::error::{CollectError, Result};
 use randomise::{RandomiseConfig, SampleLook};
 use sampler::{
     PURPOSE_COMMAND, PURPOSE_LOOK, PURPOSE_VARIANT, PURPOSE_WAYPOINT, SamplerConfig, Strategy,
@@ -163,7 +163,7 @@ impl Timings {
 enum Msg {
     Sample(Box<Sample>, Timings),
     ShardDone(ShardInfo),
-    Failed(anyhow::Error),
+    Failed(CollectError),
 }
 
 /// Parses `--shard K/N` or `--shard N` (index from the cluster's environment).
@@ -173,34 +173,52 @@ pub fn parse_partition(s: Option<&str>) -> Result<(u64, u64)> {
         Some((k, n)) => (
             k.trim()
                 .parse::<u64>()
-                .with_context(|| format!("--shard {s}: K in K/N is not a number"))?,
+                .map_err(|source| CollectError::ShardNotANumber {
+                    arg: s.to_string(),
+                    what: "K in K/N is not a number",
+                    source,
+                })?,
             n.trim()
                 .parse::<u64>()
-                .with_context(|| format!("--shard {s}: N in K/N is not a number"))?,
+                .map_err(|source| CollectError::ShardNotANumber {
+                    arg: s.to_string(),
+                    what: "N in K/N is not a number",
+                    source,
+                })?,
         ),
         None => {
             let n = s
                 .trim()
                 .parse::<u64>()
-                .with_context(|| format!("--shard {s}: expected K/N or N"))?;
+                .map_err(|source| CollectError::ShardNotANumber {
+                    arg: s.to_string(),
+                    what: "expected K/N or N",
+                    source,
+                })?;
             let from_env = ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"]
                 .iter()
                 .find_map(|v| std::env::var(v).ok().map(|x| (*v, x)));
             let Some((var, val)) = from_env else {
-                bail!(
-                    "--shard {s}: no shard index: give K/N, or run under SLURM (SLURM_ARRAY_TASK_ID) or a Kubernetes Indexed Job (JOB_COMPLETION_INDEX)"
-                );
+                return Err(CollectError::NoShardIndex { arg: s.to_string() });
             };
             (
                 val.trim()
                     .parse::<u64>()
-                    .with_context(|| format!("{var}={val} is not a number"))?,
+                    .map_err(|source| CollectError::ShardIndexNotANumber {
+                        var,
+                        value: val.clone(),
+                        source,
+                    })?,
                 n,
             )
         }
     };
     if n == 0 || k >= n {
-        bail!("--shard {s}: need 0 <= K < N, got K={k}, N={n}");
+        return Err(CollectError::BadPartition {
+            arg: s.to_string(),
+            k,
+            n,
+        });
     }
     Ok((k, n))
 }
@@ -216,12 +234,9 @@ fn model_instances(
     match src {
         ModelSource::Xml(xml) => {
             if cfg.per_shard_model() {
-                bail!(
-                    "--randomise stiffness/anchors needs a robot description (--description or the embedded one), not a fixed MJCF file (--model)"
-                );
+                return Err(CollectError::PerShardModelNeedsDescription);
             }
-            let bytes =
-                std::fs::read(xml).with_context(|| format!("cannot read {}", xml.display()))?;
+            let bytes = std::fs::read(xml).map_err(CollectError::io("cannot read", xml))?;
             let hash = facetwin_recordings::fsutil::sha256_hex(&bytes);
             Ok((
                 hash.clone(),
@@ -250,7 +265,7 @@ fn model_instances(
                 let (d, params) =
                     randomise::draw_variant(cfg, desc, &mut sample_rng(seed, PURPOSE_VARIANT, k));
                 d.validate()
-                    .with_context(|| format!("randomised model of shard {k}"))?;
+                    .map_err(|source| CollectError::RandomisedModel { shard: k, source })?;
                 let (xml, hash) = facetwin_sim::materialise_hashed(&d, cache)?;
                 out.push(ModelInstance { xml, hash, params });
             }
@@ -261,33 +276,32 @@ fn model_instances(
 
 pub(crate) fn prepare_out_dir(opts: &RunOptions) -> Result<()> {
     let dir = &opts.out;
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("cannot create output folder {}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(CollectError::io("cannot create output folder", dir))?;
     let probe = dir.join(".facetwin-write-probe");
-    std::fs::write(&probe, b"")
-        .with_context(|| format!("output folder {} is not writable", dir.display()))?;
+    std::fs::write(&probe, b"").map_err(|source| CollectError::NotWritable {
+        path: dir.clone(),
+        source,
+    })?;
     let _ = std::fs::remove_file(&probe);
     let manifest = facetwin_recordings::manifest::manifest_path(dir);
     if manifest.exists() && opts.force {
-        for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
-            let p = e?.path();
+        for e in std::fs::read_dir(dir).map_err(CollectError::io("cannot list", dir))? {
+            let p = e.map_err(CollectError::io("cannot list", dir))?.path();
             let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
             if name == "manifest.json"
                 || (name.starts_with("shard-")
                     && (name.ends_with(".mcap") || name.ends_with(".tmp")))
             {
-                std::fs::remove_file(&p)
-                    .with_context(|| format!("--force: cannot remove {}", p.display()))?;
+                std::fs::remove_file(&p).map_err(CollectError::io("--force: cannot remove", &p))?;
             }
         }
     } else if manifest.exists() && !opts.resume {
         let m = Manifest::open(dir)?;
-        bail!(
-            "{} already holds a dataset ({} of {} shards finished): use --resume to complete it, or --force to delete it and start over",
-            dir.display(),
-            m.shards.len(),
-            m.shard_count()
-        );
+        return Err(CollectError::AlreadyHoldsDataset {
+            dir: dir.clone(),
+            finished_shards: m.shards.len(),
+            total_shards: m.shard_count(),
+        });
     }
     Ok(())
 }
@@ -303,18 +317,24 @@ pub fn run(
 ) -> Result<Manifest> {
     // Every check before any work.
     if samples == 0 {
-        bail!("--samples must be at least 1");
+        return Err(CollectError::AtLeastOne {
+            option: "--samples",
+        });
     }
     if shard_size == 0 {
-        bail!("--shard-size must be at least 1");
+        return Err(CollectError::AtLeastOne {
+            option: "--shard-size",
+        });
     }
     if !(16..=4096).contains(&cfg.image_size_px) {
-        bail!("--size {} px: expected 16..4096", cfg.image_size_px);
+        return Err(CollectError::ImageSize {
+            got_px: cfg.image_size_px,
+        });
     }
     if cfg.settle_max_steps == 0
         || !(cfg.settle_disp_tol_m.is_finite() && cfg.settle_disp_tol_m > 0.0)
     {
-        bail!("settle budget must be >= 1 step and the displacement tolerance > 0");
+        return Err(CollectError::SettleBudget);
     }
     let vary = cfg.sampler.vary_indices()?;
     prepare_out_dir(opts)?;
@@ -412,7 +432,7 @@ pub fn run(
     let (tx, rx) = mpsc::sync_channel::<Msg>(256);
     let mut counts = StatusCounts::default();
     let mut timings = Timings::default();
-    let mut failure: Option<anyhow::Error> = None;
+    let mut failure: Option<CollectError> = None;
     let want_skin_for_rerun = rerun.is_some();
     // Workers finish samples of different shards at the same time; the recording gets them in
     // index order (sorted timelines in the viewer). Without a recording nothing is held.
@@ -459,7 +479,10 @@ pub fn run(
                         }
                         Ok(None) => break,
                         Err(e) => {
-                            let _ = tx.send(Msg::Failed(e.context(format!("shard {k}"))));
+                            let _ = tx.send(Msg::Failed(CollectError::Shard {
+                                shard: k,
+                                source: Box::new(e),
+                            }));
                             break;
                         }
                     }
@@ -482,8 +505,7 @@ pub fn run(
                     if let Some(r) = &rerun {
                         for s in in_order.push(s.index, s) {
                             if let Err(e) = r.log_sample(&s) {
-                                failure
-                                    .get_or_insert(anyhow::Error::from(e).context("rerun logging"));
+                                failure.get_or_insert(CollectError::RerunLogging(e));
                                 stop.store(true, Ordering::SeqCst);
                             }
                         }
@@ -491,9 +513,7 @@ pub fn run(
                 }
                 Msg::ShardDone(info) => {
                     if let Err(e) = manifest.record_shard(&opts.out, info) {
-                        failure.get_or_insert(
-                            anyhow::Error::from(e).context("recording a finished shard"),
-                        );
+                        failure.get_or_insert(CollectError::RecordShard(e));
                         stop.store(true, Ordering::SeqCst);
                     }
                 }
@@ -509,17 +529,17 @@ pub fn run(
         // A run cut short still records what it finished; a logging failure is reported below.
         for s in in_order.drain() {
             if let Err(e) = r.log_sample(&s) {
-                failure.get_or_insert(anyhow::Error::from(e).context("rerun logging"));
+                failure.get_or_insert(CollectError::RerunLogging(e));
                 break;
             }
         }
         r.flush()?;
     }
     if let Some(e) = failure {
-        return Err(e.context(format!(
-            "generation stopped; finished shards are kept in {} (run again with --resume)",
-            opts.out.display()
-        )));
+        return Err(CollectError::GenerationStopped {
+            out: opts.out.clone(),
+            source: Box::new(e),
+        });
     }
     let secs = started.elapsed().as_secs_f64();
     let done = counts.total();
@@ -596,11 +616,10 @@ impl Worker<'_> {
             ..*opts
         })?;
         if !r.settled {
-            bail!(
-                "the neutral face does not settle within {} steps (max speed {:.2e})",
-                r.steps,
-                r.max_speed
-            );
+            return Err(CollectError::NeutralNotSettled {
+                steps: r.steps,
+                max_speed: r.max_speed,
+            });
         }
         Ok(())
     }
@@ -615,14 +634,15 @@ impl Worker<'_> {
         stop: &AtomicBool,
     ) -> Result<Option<ShardInfo>> {
         let inst = self.model_of(k).clone();
-        if self.loaded.as_ref().is_none_or(|(h, _)| *h != inst.hash) {
-            let mut sim = FaceSim::load(&inst.xml)?;
-            sim.set_antialias_samples(self.cfg.antialias_samples);
-            self.loaded = Some((inst.hash.clone(), TwinBus::new(sim)?));
-        }
         let opts = self.settle_opts();
-        let Some((_, bus)) = self.loaded.as_mut() else {
-            bail!("internal: no model loaded")
+        let antialias_samples = self.cfg.antialias_samples;
+        let bus = match &mut self.loaded {
+            Some((hash, bus)) if *hash == inst.hash => bus,
+            slot => {
+                let mut sim = FaceSim::load(&inst.xml)?;
+                sim.set_antialias_samples(antialias_samples);
+                &mut slot.insert((inst.hash.clone(), TwinBus::new(sim)?)).1
+            }
         };
         Self::reset(bus, &opts)?;
         // Samples settled from rest start from this settled neutral face (module docs).

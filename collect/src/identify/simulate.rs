@@ -8,10 +8,11 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use anyhow::{Context, Result, bail};
 use facetwin_mjcf::{ACTUATOR_COUNT, Description};
 use facetwin_recordings::{Dataset, SampleStatus, StatusFilter};
 use facetwin_sim::{FaceSim, SettleOptions};
+
+use crate::error::{CollectError, Result};
 
 /// One recorded sample, as identify uses it.
 #[derive(Clone, Debug)]
@@ -38,12 +39,12 @@ pub fn read(dir: &Path) -> Result<Vec<Recorded>> {
             continue;
         }
         if s.positions_si.len() < ACTUATOR_COUNT {
-            bail!(
-                "{}: sample {} has {} actuator positions, expected {ACTUATOR_COUNT}",
-                dir.display(),
-                s.index,
-                s.positions_si.len()
-            );
+            return Err(CollectError::ActuatorPositions {
+                dir: dir.to_path_buf(),
+                index: s.index,
+                got: s.positions_si.len(),
+                expected: ACTUATOR_COUNT,
+            });
         }
         let mut targets_si = [0.0; ACTUATOR_COUNT];
         targets_si.copy_from_slice(&s.positions_si[..ACTUATOR_COUNT]);
@@ -63,7 +64,9 @@ pub fn read(dir: &Path) -> Result<Vec<Recorded>> {
         });
     }
     if out.is_empty() {
-        bail!("{}", crate::pts_landmarks::no_landmarks_message(dir));
+        return Err(CollectError::NoLandmarks {
+            dir: dir.to_path_buf(),
+        });
     }
     Ok(out)
 }
@@ -115,7 +118,9 @@ impl Simulator {
             max_steps: 600,
             ..opts
         })?;
-        anyhow::ensure!(r.settled, "the candidate's neutral face did not settle");
+        if !r.settled {
+            return Err(CollectError::CandidateNeutralNotSettled);
+        }
         let rest = sim.save_state();
         let mut out = Outcome {
             world: Vec::with_capacity(job.samples.len()),
@@ -131,7 +136,10 @@ impl Simulator {
                 sim.set_positions_at_rest(q)?;
             }
             sim.settle(&opts)
-                .with_context(|| format!("sample {}", s.index))?;
+                .map_err(|source| CollectError::SimulateSample {
+                    index: s.index,
+                    source,
+                })?;
             out.world
                 .push(sim.landmarks(s.width_px, s.height_px).world_m);
             out.qpos.push(sim.positions().to_vec());
@@ -142,7 +150,7 @@ impl Simulator {
     /// Every job's outcome, in job order; `on_done` is called once per finished job.
     pub fn run(&self, jobs: &[Job], on_done: &(dyn Fn() + Sync)) -> Result<Vec<Outcome>> {
         std::fs::create_dir_all(&self.scratch)
-            .with_context(|| format!("cannot create {}", self.scratch.display()))?;
+            .map_err(CollectError::io("cannot create", &self.scratch))?;
         let next = AtomicUsize::new(0);
         let results: Mutex<Vec<Option<Result<Outcome>>>> =
             Mutex::new((0..jobs.len()).map(|_| None).collect());
@@ -165,11 +173,11 @@ impl Simulator {
         });
         let results = results
             .into_inner()
-            .map_err(|_| anyhow::anyhow!("a simulation worker panicked"))?;
+            .map_err(|_| CollectError::SimulationWorkerPanicked)?;
         results
             .into_iter()
             .enumerate()
-            .map(|(j, r)| r.unwrap_or_else(|| Err(anyhow::anyhow!("simulation job {j} never ran"))))
+            .map(|(j, r)| r.unwrap_or(Err(CollectError::SimulationJobNeverRan { job: j })))
             .collect()
     }
 

@@ -19,7 +19,6 @@
 
 use std::process::{Command as Shell, Stdio};
 
-use anyhow::{Context, Result, bail};
 use facetwin_mjcf::landmarks::LANDMARK_COUNT;
 use facetwin_recordings::{CameraIntrinsics, DatasetSpec, Manifest, Sample, SampleStatus};
 use facetwin_twin::bus::run_until_settled;
@@ -27,6 +26,7 @@ use facetwin_twin::{Command, CommandReport, FaceBus, Safe, SafetyConfig, SafetyE
 
 use super::sampler::{PURPOSE_COMMAND, PURPOSE_WAYPOINT, Strategy, draw_command, sample_rng};
 use super::{GenConfig, RunOptions};
+use crate::error::{CollectError, Result};
 
 /// Runs the camera command once; returns the image bytes and their format.
 fn capture(cmd: &str) -> Result<(Vec<u8>, &'static str)> {
@@ -35,23 +35,26 @@ fn capture(cmd: &str) -> Result<(Vec<u8>, &'static str)> {
         .arg(cmd)
         .stdin(Stdio::null())
         .output()
-        .with_context(|| format!("camera command `{cmd}` did not start"))?;
+        .map_err(|source| CollectError::CameraDidNotStart {
+            cmd: cmd.to_string(),
+            source,
+        })?;
     if !out.status.success() {
-        bail!(
-            "camera command `{cmd}` failed ({}): {}",
-            out.status,
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
+        return Err(CollectError::CameraFailed {
+            cmd: cmd.to_string(),
+            status: out.status.to_string(),
+            stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
+        });
     }
     let fmt = if out.stdout.starts_with(b"\x89PNG") {
         "png"
     } else if out.stdout.starts_with(&[0xFF, 0xD8]) {
         "jpeg"
     } else {
-        bail!(
-            "camera command `{cmd}` wrote {} bytes that are neither PNG nor JPEG",
-            out.stdout.len()
-        );
+        return Err(CollectError::CameraNotAnImage {
+            cmd: cmd.to_string(),
+            got_bytes: out.stdout.len(),
+        });
     };
     Ok((out.stdout, fmt))
 }
@@ -72,7 +75,9 @@ fn capture_holding(
     }
     match camera.join() {
         Ok(r) => r,
-        Err(_) => bail!("camera command `{cmd}` panicked"),
+        Err(_) => Err(CollectError::CameraPanicked {
+            cmd: cmd.to_string(),
+        }),
     }
 }
 
@@ -105,7 +110,7 @@ fn wait_arrived(
             Err(e) => {
                 failures += 1;
                 if failures > 100 {
-                    return Err(anyhow::Error::new(e).context("the bus keeps failing"));
+                    return Err(CollectError::BusKeepsFailing(e));
                 }
             }
         }
@@ -123,13 +128,12 @@ fn applied(a: &mut [f64], report: CommandReport) {
 }
 
 /// The error that ends a collection at a latched emergency stop: what happened, in order.
-fn stopped(safe: &Safe<Box<dyn FaceBus>>, e: facetwin_twin::TwinError) -> anyhow::Error {
+fn stopped(safe: &Safe<Box<dyn FaceBus>>, e: facetwin_twin::TwinError) -> CollectError {
     let events: Vec<String> = safe.events().iter().map(SafetyEvent::to_string).collect();
-    anyhow::Error::new(e).context(format!(
-        "emergency stop: the collection stops; no sample of the unfinished shard is stored. \
-         Safety events: {}",
-        events.join("; ")
-    ))
+    CollectError::EmergencyStop {
+        events: events.join("; "),
+        source: e,
+    }
 }
 
 /// Width and height from a PNG header (JPEG: the configured size).
@@ -152,20 +156,23 @@ pub fn run(
     opts: &RunOptions,
 ) -> Result<Manifest> {
     if samples == 0 || shard_size == 0 {
-        bail!("--samples and --shard-size must be at least 1");
+        return Err(CollectError::AtLeastOne {
+            option: "--samples and --shard-size",
+        });
     }
     let vary = cfg.sampler.vary_indices()?;
     if cfg.randomise != super::randomise::RandomiseConfig::default() || cfg.depth || cfg.skin {
-        bail!(
-            "--randomise, --depth and --skin are for the twin; a real collection records what the camera sees"
-        );
+        return Err(CollectError::TwinOnlyOptions);
     }
     // Fail before any motion if the camera does not work.
-    capture(camera_cmd).context("test picture before the collection")?;
+    capture(camera_cmd).map_err(|e| CollectError::TestPicture(Box::new(e)))?;
     super::prepare_out_dir(opts)?;
     let backend = bus.describe().backend;
-    let mut safe = Safe::new(bus, SafetyConfig::default())
-        .with_context(|| format!("safety layer on {backend}"))?;
+    let mut safe =
+        Safe::new(bus, SafetyConfig::default()).map_err(|source| CollectError::SafetyLayer {
+            backend: backend.clone(),
+            source,
+        })?;
     let model_hash =
         facetwin_recordings::fsutil::sha256_hex(safe.calibration().to_json()?.as_bytes());
     cfg.model = model_hash.clone();

@@ -8,7 +8,6 @@
 
 use std::collections::BTreeMap;
 
-use anyhow::{Result, bail};
 use facetwin_mjcf::Description;
 use facetwin_sim::{Appearance, RgbImage};
 use rand::Rng;
@@ -16,6 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::sampler::normal;
+use crate::error::{CollectError, Result};
 
 pub const KINDS: [&str; 9] = [
     "lighting",
@@ -71,10 +71,12 @@ impl RandomiseConfig {
                 "jpeg" => c.jpeg = true,
                 "stiffness" => c.stiffness = true,
                 "anchors" => c.anchors = true,
-                other => bail!(
-                    "--randomise: unknown kind `{other}` (known: all, {})",
-                    KINDS.join(", ")
-                ),
+                other => {
+                    return Err(CollectError::UnknownRandomiseKind {
+                        kind: other.to_string(),
+                        known: KINDS.join(", "),
+                    });
+                }
             }
         }
         Ok(c)
@@ -239,7 +241,12 @@ pub fn degrade(img: &mut RgbImage, blur_sigma_px: f64, noise_sigma: f64, rng: &m
 pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>> {
     let mut out = Vec::new();
     let enc = jpeg_encoder::Encoder::new(&mut out, quality);
-    let (w, h) = (u16::try_from(img.width)?, u16::try_from(img.height)?);
+    let too_large = || CollectError::JpegTooLarge {
+        width_px: img.width,
+        height_px: img.height,
+    };
+    let w = u16::try_from(img.width).map_err(|_| too_large())?;
+    let h = u16::try_from(img.height).map_err(|_| too_large())?;
     enc.encode(&img.data, w, h, jpeg_encoder::ColorType::Rgb)?;
     Ok(out)
 }

@@ -21,8 +21,10 @@ pub enum CollectError {
     Sim(#[from] SimError),
     #[error(transparent)]
     Twin(#[from] TwinError),
+    /// Boxed, as in the variants below that carry one: the recordings' and the twin's errors are
+    /// large, and every `Result` of this crate would carry their size.
     #[error(transparent)]
-    Recordings(#[from] RecordingsError),
+    Recordings(Box<RecordingsError>),
     #[error(transparent)]
     Mjcf(#[from] MjcfError),
     #[error(transparent)]
@@ -125,9 +127,9 @@ pub enum CollectError {
         source: Box<CollectError>,
     },
     #[error("rerun logging")]
-    RerunLogging(#[source] RecordingsError),
+    RerunLogging(#[source] Box<RecordingsError>),
     #[error("recording a finished shard")]
-    RecordShard(#[source] RecordingsError),
+    RecordShard(#[source] Box<RecordingsError>),
     #[error(
         "generation stopped; finished shards are kept in {} (run again with --resume)",
         out.display()
@@ -164,7 +166,7 @@ pub enum CollectError {
     SafetyLayer {
         backend: String,
         #[source]
-        source: TwinError,
+        source: Box<TwinError>,
     },
     #[error("the bus keeps failing")]
     BusKeepsFailing(#[source] TwinError),
@@ -175,7 +177,7 @@ pub enum CollectError {
     EmergencyStop {
         events: String,
         #[source]
-        source: TwinError,
+        source: Box<TwinError>,
     },
 
     #[error(
@@ -227,6 +229,12 @@ pub enum CollectError {
     SimulationWorkerPanicked,
     #[error("simulation job {job} never ran")]
     SimulationJobNeverRan { job: usize },
+}
+
+impl From<RecordingsError> for CollectError {
+    fn from(e: RecordingsError) -> Self {
+        Self::Recordings(Box::new(e))
+    }
 }
 
 impl CollectError {

@@ -47,7 +47,7 @@ fn options(out: &Path, workers: usize, resume: bool) -> RunOptions {
     }
 }
 
-fn run(out: &Path, seed: u64, workers: usize, resume: bool) -> Result<Manifest, CollectError> {
+fn run(out: &Path, seed: u64, workers: usize, resume: bool) -> facetwin_collect::Result<Manifest> {
     let src = ModelSource::Description(Box::new(Description::embedded()));
     generate::run(
         config(),

@@ -132,7 +132,7 @@ fn stopped(safe: &Safe<Box<dyn FaceBus>>, e: facetwin_twin::TwinError) -> Collec
     let events: Vec<String> = safe.events().iter().map(SafetyEvent::to_string).collect();
     CollectError::EmergencyStop {
         events: events.join("; "),
-        source: e,
+        source: Box::new(e),
     }
 }
 
@@ -171,7 +171,7 @@ pub fn run(
     let mut safe =
         Safe::new(bus, SafetyConfig::default()).map_err(|source| CollectError::SafetyLayer {
             backend: backend.clone(),
-            source,
+            source: Box::new(source),
         })?;
     let model_hash =
         facetwin_recordings::fsutil::sha256_hex(safe.calibration().to_json()?.as_bytes());

@@ -505,7 +505,7 @@ pub fn run(
                     if let Some(r) = &rerun {
                         for s in in_order.push(s.index, s) {
                             if let Err(e) = r.log_sample(&s) {
-                                failure.get_or_insert(CollectError::RerunLogging(e));
+                                failure.get_or_insert(CollectError::RerunLogging(Box::new(e)));
                                 stop.store(true, Ordering::SeqCst);
                             }
                         }
@@ -513,7 +513,7 @@ pub fn run(
                 }
                 Msg::ShardDone(info) => {
                     if let Err(e) = manifest.record_shard(&opts.out, info) {
-                        failure.get_or_insert(CollectError::RecordShard(e));
+                        failure.get_or_insert(CollectError::RecordShard(Box::new(e)));
                         stop.store(true, Ordering::SeqCst);
                     }
                 }
@@ -529,7 +529,7 @@ pub fn run(
         // A run cut short still records what it finished; a logging failure is reported below.
         for s in in_order.drain() {
             if let Err(e) = r.log_sample(&s) {
-                failure.get_or_insert(CollectError::RerunLogging(e));
+                failure.get_or_insert(CollectError::RerunLogging(Box::new(e)));
                 break;
             }
         }

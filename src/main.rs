@@ -2,6 +2,7 @@
 
 mod bus;
 mod dataset;
+mod default_models;
 mod detect_cmd;
 mod edm_calibrate;
 mod edm_cmd;
@@ -182,12 +183,8 @@ enum Cmd {
         /// A folder of PNG or JPEG frames (sorted by name).
         #[arg(long)]
         dir: Option<PathBuf>,
-        /// The EDM (default: the checked-in `models/default/edm`, trained by `experiment paper`).
-        #[arg(long, default_value = DEFAULT_EDM)]
-        edm: PathBuf,
-        /// The ETM, trained on e as that EDM reads the twin (default: `models/default/etm`).
-        #[arg(long, default_value = DEFAULT_ETM)]
-        etm: PathBuf,
+        #[command(flatten)]
+        models: default_models::ModelsArg,
         #[arg(long, default_value = "imitated")]
         out: PathBuf,
         /// Treat the frames as a video with this period (s, e.g. 0.0333 for 30 fps): each frame's
@@ -584,10 +581,6 @@ enum EdmCmd {
     },
 }
 
-/// The checked-in default models (`experiment paper` trains them on the embedded twin).
-const DEFAULT_EDM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/default/edm");
-const DEFAULT_ETM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models/default/etm");
-
 #[derive(Subcommand)]
 enum ExperimentCmd {
     /// The paper's Tables I-III, the closed loop, the t-SNE and the imitation example on the
@@ -673,10 +666,8 @@ enum EvalCmd {
         /// Folder of `facetwin faces generate --prototypes M` (other morphologies than the EDM's).
         #[arg(long)]
         faces: PathBuf,
-        #[arg(long, default_value = DEFAULT_EDM)]
-        edm: PathBuf,
-        #[arg(long, default_value = DEFAULT_ETM)]
-        etm: PathBuf,
+        #[command(flatten)]
+        models: default_models::ModelsArg,
         /// A twin dataset with landmarks for the NN-in-landmark-space baseline.
         #[arg(long)]
         dataset: Option<PathBuf>,
@@ -699,10 +690,8 @@ enum EvalCmd {
         /// morphologies than the test prototypes and the EDM's training faces.
         #[arg(long)]
         faces: PathBuf,
-        #[arg(long, default_value = DEFAULT_EDM)]
-        edm: PathBuf,
-        #[arg(long, default_value = DEFAULT_ETM)]
-        etm: PathBuf,
+        #[command(flatten)]
+        models: default_models::ModelsArg,
         /// Refinement step counts to try.
         #[arg(long, value_delimiter = ',', default_values_t = vec![0usize, 25, 100])]
         steps: Vec<usize>,
@@ -1304,8 +1293,7 @@ fn run() -> Result<()> {
             bus: b,
             image,
             dir,
-            edm,
-            etm,
+            models,
             out,
             frame_secs,
             rerun,
@@ -1314,6 +1302,7 @@ fn run() -> Result<()> {
             crop,
             judge,
         } => {
+            let (edm, etm) = models.resolve()?;
             let frames = match (image, dir) {
                 (Some(i), _) => vec![i],
                 (None, Some(d)) => imitate::frames_in(&d)?,
@@ -1426,14 +1415,14 @@ fn run() -> Result<()> {
                 EvalCmd::Imitation {
                     model,
                     faces,
-                    edm,
-                    etm,
+                    models,
                     dataset,
                     refine_steps,
                     expression_gain,
                     out,
                 },
         } => {
+            let (edm, etm) = models.resolve()?;
             let mut twin = load(&model)?;
             eval_imitation::run(
                 &faces,
@@ -1453,14 +1442,14 @@ fn run() -> Result<()> {
                 EvalCmd::ChooseMapping {
                     model,
                     faces,
-                    edm,
-                    etm,
+                    models,
                     steps,
                     gains,
                     write,
                     out,
                 },
         } => {
+            let (edm, etm) = models.resolve()?;
             let mut twin = load(&model)?;
             let c = mapping_choice::choose_mapping(
                 &steps, &gains, &etm, &faces, &edm, &out, &mut twin,

@@ -124,3 +124,55 @@ fn imitate_frames_a_photograph_and_the_judge_reads_the_person_and_the_twin() {
     assert_eq!(w, 2 * h, "{w}×{h}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn the_default_models_are_found_at_run_time_through_the_environment() {
+    // FACETWIN_MODELS comes first: set to a folder without the models it is an error that names
+    // it (no silent fallback to the source tree); set to a copy of models/default it is used.
+    let out = std::env::temp_dir().join(format!("facetwin-models-env-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(out.join("empty")).unwrap();
+    let photo = Path::new(env!("CARGO_MANIFEST_DIR")).join("instruments/tests/data/people-1.jpg");
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .env("FACETWIN_MODELS", out.join("empty"))
+        .args(["imitate", "--image"])
+        .arg(&photo)
+        .arg("--out")
+        .arg(out.join("a"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("FACETWIN_MODELS"),
+        "{err}"
+    );
+    assert!(!out.join("a").exists());
+    let copy = out.join("copy");
+    for sub in ["edm", "etm", "etm_inv"] {
+        copy_dir(&default_dir().join(sub), &copy.join(sub));
+    }
+    // The ETM names its ETM-INV by a relative path, which the copy keeps.
+    let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
+        .env("FACETWIN_MODELS", &copy)
+        .args(["imitate", "--image"])
+        .arg(&photo)
+        .arg("--out")
+        .arg(out.join("b"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("b").join("people-1_imitated.png").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &to.join(e.file_name()));
+        } else {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}

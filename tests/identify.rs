@@ -52,9 +52,10 @@ fn pad_z(d: &Description) -> f64 {
         .uv_m[1]
 }
 
-fn identify(data: &Path, out: &Path) -> String {
-    run(bin()
-        .arg("identify")
+/// `identify` fitting the camera and the one anchor, 4 iterations at most.
+fn identify_cmd(data: &Path, out: &Path) -> Command {
+    let mut c = bin();
+    c.arg("identify")
         .arg(data)
         .args([
             "--params",
@@ -65,7 +66,12 @@ fn identify(data: &Path, out: &Path) -> String {
             "2",
         ])
         .arg("--out")
-        .arg(out))
+        .arg(out);
+    c
+}
+
+fn identify(data: &Path, out: &Path) -> String {
+    run(&mut identify_cmd(data, out))
 }
 
 #[test]
@@ -196,19 +202,7 @@ fn a_killed_identify_resumes_from_its_last_iteration_to_the_same_fit() {
     identify(&data, &whole);
     let killed = dir.join("killed.toml");
     let checkpoint = dir.join("killed.toml.identify.json");
-    let mut child = bin()
-        .arg("identify")
-        .arg(&data)
-        .args([
-            "--params",
-            &format!("camera,{ANCHOR}"),
-            "--iterations",
-            "4",
-            "--workers",
-            "2",
-        ])
-        .arg("--out")
-        .arg(&killed)
+    let mut child = identify_cmd(&data, &killed)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -239,21 +233,7 @@ fn a_killed_identify_resumes_from_its_last_iteration_to_the_same_fit() {
     assert!(!killed.exists(), "a killed run left a fitted description");
     // Started again: it says where it resumes (a restart from scratch would give the same bytes
     // too, only slower), and ends on the same fit.
-    let o = bin()
-        .arg("identify")
-        .arg(&data)
-        .args([
-            "--params",
-            &format!("camera,{ANCHOR}"),
-            "--iterations",
-            "4",
-            "--workers",
-            "2",
-        ])
-        .arg("--out")
-        .arg(&killed)
-        .output()
-        .unwrap();
+    let o = identify_cmd(&data, &killed).output().unwrap();
     let printed = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "{printed}");
     assert!(

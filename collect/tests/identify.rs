@@ -58,3 +58,52 @@ fn parameter_groups_select_their_parameters_and_an_unknown_one_is_named() {
         Ok(_) => panic!("an unknown parameter group was accepted"),
     }
 }
+
+#[test]
+fn one_refused_description_fails_only_its_own_simulation() {
+    // The Jacobian's finite differences run as one batch. A step that puts two pads on one skin
+    // vertex is refused by the generator; that must fail its own job only, so identify can take
+    // that parameter's step backward instead of stopping.
+    use facetwin_collect::identify::simulate::{Job, Simulator};
+    let ok = Description::embedded().with_explicit_anchors();
+    // The clash an out-of-family fit ran into: the mouth corner's two pads on one vertex.
+    let mut clash = ok.clone();
+    let at =
+        |d: &Description, name: &str| d.anchors.iter().position(|a| a.actuator == name).unwrap();
+    let uv = clash.anchors[at(&ok, "lip_corner_pull_l")].uv_m;
+    let depress = at(&ok, "lip_corner_depress_l");
+    clash.anchors[depress].uv_m = uv;
+    let samples = vec![recorded(0)];
+    let scratch =
+        std::env::temp_dir().join(format!("facetwin-collect-each-{}", std::process::id()));
+    let sim = Simulator {
+        workers: 2,
+        scratch: scratch.clone(),
+    };
+    let jobs = vec![
+        Job {
+            desc: ok.clone(),
+            samples: &samples,
+            starts: None,
+        },
+        Job {
+            desc: clash,
+            samples: &samples,
+            starts: None,
+        },
+        Job {
+            desc: ok,
+            samples: &samples,
+            starts: None,
+        },
+    ];
+    let each = sim.run_each(&jobs, &|| {}).unwrap();
+    assert!(each[0].is_ok() && each[2].is_ok());
+    match &each[1] {
+        Err(e) => assert!(e.to_string().contains("grip the same skin vertex"), "{e}"),
+        Ok(_) => panic!("two pads on one skin vertex were simulated"),
+    }
+    // The batch as a whole still fails on it, for callers that need every job.
+    assert!(sim.run(&jobs, &|| {}).is_err());
+    let _ = std::fs::remove_dir_all(&scratch);
+}

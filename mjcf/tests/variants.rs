@@ -7,7 +7,9 @@ use std::path::Path;
 use facetwin_mjcf::Description;
 
 fn variant(name: &str) -> Description {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("variants").join(name);
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("variants")
+        .join(name);
     Description::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 

@@ -426,15 +426,59 @@ pub fn identify(
             indicatif::ProgressBar::new(jobs.len() as u64)
         };
         bar.set_message(format!("iteration {}: Jacobian", ck.iteration + 1));
-        let outs = sim.run(&jobs, &|| bar.inc(1))?;
+        let outs = sim.run_each(&jobs, &|| bar.inc(1))?;
         bar.finish_and_clear();
         simulations += jobs.len() * fit.len();
-        for (&i, o) in phys.iter().zip(&outs) {
+        // A forward step the generator refuses (it would put two pads on one skin vertex) or
+        // that does not settle is taken backward instead. A parameter that can move neither way
+        // gets a zero column: the step leaves it where it is this iteration.
+        let refused: Vec<usize> = (0..outs.len()).filter(|&k| outs[k].is_err()).collect();
+        let back_jobs: Vec<Job> = refused
+            .iter()
+            .map(|&k| {
+                let mut t = theta.clone();
+                t[phys[k]] -= space.step_and_sigma(phys[k]).0;
+                Job {
+                    desc: space.apply(&t),
+                    samples: fit,
+                    starts: Some(&current.qpos),
+                }
+            })
+            .collect();
+        let back = sim.run_each(&back_jobs, &|| {})?;
+        simulations += back_jobs.len() * fit.len();
+        let names = space.names();
+        for (k, (&i, o)) in phys.iter().zip(&outs).enumerate() {
             let h = space.step_and_sigma(i).0;
-            let mut t = theta.clone();
-            t[i] += h;
-            let r = residuals(space, &t, &o.world, fit);
-            cols.push(r.iter().zip(&r0).map(|(a, b)| (a - b) / h).collect());
+            let (sign, world) = match o {
+                Ok(o) => (1.0, Some(&o.world)),
+                Err(forward) => {
+                    let b = refused
+                        .iter()
+                        .position(|&x| x == k)
+                        .and_then(|j| back.get(j));
+                    match b {
+                        Some(Ok(o)) => (-1.0, Some(&o.world)),
+                        _ => {
+                            say(format!(
+                                "identify: {} cannot move either way this iteration ({forward}); held",
+                                names.get(i).map_or("?", String::as_str)
+                            ));
+                            (1.0, None)
+                        }
+                    }
+                }
+            };
+            let col = match world {
+                Some(w) => {
+                    let mut t = theta.clone();
+                    t[i] += sign * h;
+                    let r = residuals(space, &t, w, fit);
+                    r.iter().zip(&r0).map(|(a, b)| sign * (a - b) / h).collect()
+                }
+                None => vec![0.0; r0.len()],
+            };
+            cols.push(col);
         }
         // Trial steps: accept the first that lowers the cost.
         let mut accepted = false;

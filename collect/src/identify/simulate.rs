@@ -149,6 +149,17 @@ impl Simulator {
 
     /// Every job's outcome, in job order; `on_done` is called once per finished job.
     pub fn run(&self, jobs: &[Job], on_done: &(dyn Fn() + Sync)) -> Result<Vec<Outcome>> {
+        self.run_each(jobs, on_done)?.into_iter().collect()
+    }
+
+    /// Runs jobs on worker threads and keeps each job's own outcome: one job's failure (a
+    /// description the generator refuses, a pose that does not settle) does not fail the others.
+    /// The outer error is the runner's own (scratch folder, a worker that panicked).
+    pub fn run_each(
+        &self,
+        jobs: &[Job],
+        on_done: &(dyn Fn() + Sync),
+    ) -> Result<Vec<Result<Outcome>>> {
         std::fs::create_dir_all(&self.scratch)
             .map_err(CollectError::io("cannot create", &self.scratch))?;
         let next = AtomicUsize::new(0);
@@ -174,11 +185,11 @@ impl Simulator {
         let results = results
             .into_inner()
             .map_err(|_| CollectError::SimulationWorkerPanicked)?;
-        results
+        Ok(results
             .into_iter()
             .enumerate()
             .map(|(j, r)| r.unwrap_or(Err(CollectError::SimulationJobNeverRan { job: j })))
-            .collect()
+            .collect())
     }
 
     /// One description over all `samples`, split across the workers; outcomes joined in order.

@@ -2,13 +2,13 @@
 //! `facetwin-recordings` that print what a user needs and fail with a non-zero exit when
 //! something is wrong.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use facetwin_recordings::rerun_log::{RerunLogger, RerunSink};
 use facetwin_recordings::{Dataset, ExportOptions, ImageExport, LeRobotOptions, StatusFilter};
 
-use crate::{DatasetCmd, ExportFormat};
+use clap::Subcommand;
 
 fn filter(s: Option<&str>) -> Result<StatusFilter> {
     match s {
@@ -205,13 +205,67 @@ pub fn view(dir: &Path, sink: &RerunSink, status: Option<&str>) -> Result<()> {
 
 /// Skin triangles of the embedded face (the datasets' topology).
 fn skin_faces(dir: &Path) -> Result<Vec<[u32; 3]>> {
-    let xml =
-        facetwin_sim::materialise(&facetwin_mjcf::Description::embedded(), &crate::cache_dir())
-            .with_context(|| format!("model for the skin mesh of {}", dir.display()))?;
+    let xml = facetwin_sim::materialise(
+        &facetwin_mjcf::Description::embedded(),
+        &crate::cache::cache_dir(),
+    )
+    .with_context(|| format!("model for the skin mesh of {}", dir.display()))?;
     let sim = facetwin_sim::FaceSim::load(&xml)?;
     Ok(sim
         .skin_faces()
         .iter()
         .map(|f| f.map(|i| i as u32))
         .collect())
+}
+
+/// `facetwin dataset …`: its subcommands and their arguments.
+#[derive(Subcommand)]
+pub enum DatasetCmd {
+    /// Read every shard back; check counts, checksums and indices against the manifest.
+    Verify { dir: PathBuf },
+    /// Join the folders of several `--shard K/N` runs into one dataset.
+    Merge {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Input dataset folders.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+    },
+    /// Attach a detector's landmarks (iBUG 68-point .pts files, one per frame, named by sample index) to a dataset without them.
+    Landmarks {
+        dir: PathBuf,
+        /// Folder of `.pts` files; a file's stem ends in the sample index (e.g. `000012.pts`).
+        #[arg(
+            long = "from",
+            required_unless_present = "detect",
+            conflicts_with = "detect"
+        )]
+        from: Option<PathBuf>,
+        /// Run dlib's 68-point detector on the frames (`.pts` files into `DIR.pts/`) and attach its landmarks.
+        #[arg(long)]
+        detect: bool,
+    },
+    /// Export commands, landmarks, status (and images) for Python: a safetensors file, or a LeRobot v3.0 dataset folder.
+    Export {
+        dir: PathBuf,
+        /// The safetensors file, or the LeRobot dataset folder (`--format lerobot`).
+        #[arg(long)]
+        out: PathBuf,
+        /// safetensors: one file of tensors; lerobot: a LeRobot v3.0 dataset (parquet, images inside, one episode per shard).
+        #[arg(long, value_enum, default_value = "safetensors")]
+        format: ExportFormat,
+        /// Images (safetensors only): none, png-folder (beside the file), blob (inside the file).
+        #[arg(long, default_value = "png-folder")]
+        images: String,
+        /// Only samples with these statuses (comma-separated).
+        #[arg(long, default_value = "ok")]
+        status: String,
+    },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExportFormat {
+    Safetensors,
+    Lerobot,
 }

@@ -1,6 +1,7 @@
 //! `facetwin`: the command-line front end of the Pengrui face twin.
 
 mod bus;
+mod cache;
 mod dataset;
 mod default_models;
 mod detect_cmd;
@@ -144,7 +145,7 @@ enum Cmd {
     /// Check, join and export datasets.
     Dataset {
         #[command(subcommand)]
-        cmd: DatasetCmd,
+        cmd: dataset::DatasetCmd,
     },
     /// Turn a dataset into a Rerun recording (.rrd), or stream it to a viewer.
     View {
@@ -763,57 +764,6 @@ enum FacesCmd {
     },
 }
 
-#[derive(Subcommand)]
-enum DatasetCmd {
-    /// Read every shard back; check counts, checksums and indices against the manifest.
-    Verify { dir: PathBuf },
-    /// Join the folders of several `--shard K/N` runs into one dataset.
-    Merge {
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Input dataset folders.
-        #[arg(required = true)]
-        inputs: Vec<PathBuf>,
-    },
-    /// Attach a detector's landmarks (iBUG 68-point .pts files, one per frame, named by sample index) to a dataset without them.
-    Landmarks {
-        dir: PathBuf,
-        /// Folder of `.pts` files; a file's stem ends in the sample index (e.g. `000012.pts`).
-        #[arg(
-            long = "from",
-            required_unless_present = "detect",
-            conflicts_with = "detect"
-        )]
-        from: Option<PathBuf>,
-        /// Run dlib's 68-point detector on the frames (`.pts` files into `DIR.pts/`) and attach its landmarks.
-        #[arg(long)]
-        detect: bool,
-    },
-    /// Export commands, landmarks, status (and images) for Python: a safetensors file, or a LeRobot v3.0 dataset folder.
-    Export {
-        dir: PathBuf,
-        /// The safetensors file, or the LeRobot dataset folder (`--format lerobot`).
-        #[arg(long)]
-        out: PathBuf,
-        /// safetensors: one file of tensors; lerobot: a LeRobot v3.0 dataset (parquet, images inside, one episode per shard).
-        #[arg(long, value_enum, default_value = "safetensors")]
-        format: ExportFormat,
-        /// Images (safetensors only): none, png-folder (beside the file), blob (inside the file).
-        #[arg(long, default_value = "png-folder")]
-        images: String,
-        /// Only samples with these statuses (comma-separated).
-        #[arg(long, default_value = "ok")]
-        status: String,
-    },
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum ExportFormat {
-    Safetensors,
-    Lerobot,
-}
-
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum EmuClock {
     Wall,
@@ -838,21 +788,13 @@ enum ModelCmd {
     },
 }
 
-fn cache_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("FACETWIN_CACHE") {
-        return PathBuf::from(d);
-    }
-    let home = std::env::var_os("HOME")
-        .map(PathBuf::from)
-        .unwrap_or_else(std::env::temp_dir);
-    home.join(".cache").join("facetwin").join("models")
-}
-
 fn model_xml(arg: &ModelArg) -> Result<PathBuf> {
     Ok(match (&arg.model, &arg.description) {
         (Some(m), _) => m.clone(),
-        (None, Some(d)) => facetwin_sim::materialise(&Description::from_file(d)?, &cache_dir())?,
-        (None, None) => facetwin_sim::materialise(&Description::embedded(), &cache_dir())?,
+        (None, Some(d)) => {
+            facetwin_sim::materialise(&Description::from_file(d)?, &cache::cache_dir())?
+        }
+        (None, None) => facetwin_sim::materialise(&Description::embedded(), &cache::cache_dir())?,
     })
 }
 
@@ -910,7 +852,7 @@ fn run_generate(g: GenerateArgs) -> Result<()> {
         force: g.force,
         partition: generate::parse_partition(g.shard.as_deref())?,
         rerun: g.rerun.sink(),
-        cache_dir: cache_dir(),
+        cache_dir: cache::cache_dir(),
     };
     if let (Some(cmd), true) = (&g.camera_cmd, spec != bus::BusSpec::Twin) {
         let face = bus::open_bus(
@@ -1356,7 +1298,7 @@ fn run() -> Result<()> {
             } else {
                 paper::PaperConfig::full()
             };
-            paper::run(&out, &cfg, &cache_dir())?
+            paper::run(&out, &cfg, &cache::cache_dir())?
         }
         Cmd::Experiment {
             cmd:
@@ -1385,7 +1327,7 @@ fn run() -> Result<()> {
                 identify_iterations,
                 image_size_px: size,
             },
-            &cache_dir(),
+            &cache::cache_dir(),
         )?,
         Cmd::Identify {
             dataset,
@@ -1406,7 +1348,7 @@ fn run() -> Result<()> {
                 iterations,
                 max_fit,
                 workers,
-                cache: cache_dir(),
+                cache: cache::cache_dir(),
                 held_out: |i| split_of(i) == Split::Test,
             })?
         }

@@ -19,17 +19,6 @@ fn tmp(tag: &str) -> PathBuf {
     d
 }
 
-/// The CLI's model cache (the generated model and its warm-start predictor are shared with it).
-fn cache_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("FACETWIN_CACHE") {
-        return PathBuf::from(d);
-    }
-    let home = std::env::var_os("HOME")
-        .map(PathBuf::from)
-        .unwrap_or_else(std::env::temp_dir);
-    home.join(".cache").join("facetwin").join("models")
-}
-
 /// What `facetwin generate --size 64` asks for by default.
 fn config() -> GenConfig {
     GenConfig::plain(IMAGE_SIZE_PX, 200)
@@ -43,7 +32,7 @@ fn options(out: &Path, workers: usize, resume: bool) -> RunOptions {
         force: false,
         partition: (0, 1),
         rerun: None,
-        cache_dir: cache_dir(),
+        cache_dir: facetwin_sim::default_cache_dir(),
     }
 }
 

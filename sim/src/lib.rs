@@ -67,6 +67,18 @@ pub use human::{HUMAN_MESH, HumanPose, human_scene_xml};
 pub use image::{RgbImage, encode_png};
 pub use warm_start::EquilibriumPredictor;
 
+/// The default cache folder of [`materialise`]: `$FACETWIN_CACHE`, or `~/.cache/facetwin/models`
+/// (the system's temporary folder where there is no `HOME`).
+pub fn default_cache_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("FACETWIN_CACHE") {
+        return PathBuf::from(d);
+    }
+    let home = std::env::var_os("HOME")
+        .map(PathBuf::from)
+        .unwrap_or_else(std::env::temp_dir);
+    home.join(".cache").join("facetwin").join("models")
+}
+
 /// Writes the model generated from `desc` into `cache_dir/<hash>/` (if not there yet) and returns
 /// the path of its XML. The folder name is the model hash, so a changed description never reuses
 /// a stale model.

@@ -25,6 +25,7 @@ use facetwin_twin::bus::run_until_settled;
 use facetwin_twin::{Command, CommandReport, FaceBus, Safe, SafetyConfig, SafetyEvent};
 
 use super::sampler::{PURPOSE_COMMAND, PURPOSE_WAYPOINT, Strategy, draw_command, sample_rng};
+use super::shard_plan;
 use super::{GenConfig, RunOptions};
 use crate::error::{CollectError, Result};
 
@@ -183,21 +184,11 @@ pub fn run(
         total_samples: samples,
         shard_size,
     };
-    let mut manifest = if facetwin_recordings::manifest::manifest_path(&opts.out).exists() {
-        Manifest::resume(&opts.out, &spec)?
-    } else {
-        Manifest::create(&opts.out, spec)?
-    };
-    let (part, parts) = opts.partition;
-    let todo: Vec<u64> = manifest
-        .missing_shards()
-        .into_iter()
-        .filter(|k| k % parts == part)
-        .collect();
-    let total: u64 = todo
-        .iter()
-        .map(|&k| manifest.shard_range(k).end - manifest.shard_range(k).start)
-        .sum();
+    let shard_plan::ShardPlan {
+        mut manifest,
+        todo,
+        todo_samples: total,
+    } = shard_plan::plan(&opts.out, spec, opts.partition)?;
     let bar = indicatif::ProgressBar::new(total);
     let size = cfg.image_size_px;
     let dt = 0.01;

@@ -28,6 +28,7 @@ pub mod collect;
 mod in_order;
 pub mod randomise;
 pub mod sampler;
+mod shard_plan;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -351,21 +352,12 @@ pub fn run(
         total_samples: samples,
         shard_size,
     };
-    let mut manifest = if facetwin_recordings::manifest::manifest_path(&opts.out).exists() {
-        Manifest::resume(&opts.out, &spec)?
-    } else {
-        Manifest::create(&opts.out, spec)?
-    };
     let (part, parts) = opts.partition;
-    let todo: Vec<u64> = manifest
-        .missing_shards()
-        .into_iter()
-        .filter(|k| k % parts == part)
-        .collect();
-    let todo_samples: u64 = todo
-        .iter()
-        .map(|&k| manifest.shard_range(k).end - manifest.shard_range(k).start)
-        .sum();
+    let shard_plan::ShardPlan {
+        mut manifest,
+        todo,
+        todo_samples,
+    } = shard_plan::plan(&opts.out, spec, opts.partition)?;
     let already = manifest.finished_samples();
     if todo.is_empty() {
         eprintln!(

@@ -235,6 +235,10 @@ enum Cmd {
         /// Simulation worker threads (default: all cores).
         #[arg(long)]
         workers: Option<usize>,
+        /// Which landmarks to compare: the dataset's and the twin's exact ones, or the 68-point
+        /// detector's on the dataset's frames and on the twin's renders alike (a real robot's).
+        #[arg(long, value_enum, default_value_t = LandmarksArg::Exact)]
+        landmarks: LandmarksArg,
     },
     /// Experiments only a twin makes possible.
     Experiment {
@@ -623,7 +627,31 @@ enum ExperimentCmd {
         /// Image size of the generated datasets (px).
         #[arg(long, default_value_t = 128)]
         size: u32,
+        /// The variant's labels: its exact landmarks, or the 68-point detector's on its frames
+        /// (what a real collection has), for identify and for the fine-tuning and test targets.
+        #[arg(long, value_enum, default_value_t = LandmarksArg::Exact)]
+        landmarks: LandmarksArg,
+        /// Vary the variant's frames in look as a real camera's would (e.g. `lighting,albedo`;
+        /// the kinds of `generate --randomise`); the nominal twin's stay plain.
+        #[arg(long, value_delimiter = ',')]
+        variant_randomise: Vec<String>,
     },
+}
+
+/// `--landmarks`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum LandmarksArg {
+    Exact,
+    Detector,
+}
+
+impl From<LandmarksArg> for identify::detector_space::LandmarkSpace {
+    fn from(a: LandmarksArg) -> Self {
+        match a {
+            LandmarksArg::Exact => Self::Exact,
+            LandmarksArg::Detector => Self::Detector,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -1313,6 +1341,8 @@ fn run() -> Result<()> {
                     identify_k,
                     identify_iterations,
                     size,
+                    landmarks,
+                    variant_randomise,
                 },
         } => experiment::sim2real(
             &experiment::Settings {
@@ -1326,6 +1356,8 @@ fn run() -> Result<()> {
                 identify_k,
                 identify_iterations,
                 image_size_px: size,
+                landmarks: landmarks.into(),
+                variant_randomise: generate::randomise::RandomiseConfig::parse(&variant_randomise)?,
             },
             &cache::cache_dir(),
         )?,
@@ -1337,6 +1369,7 @@ fn run() -> Result<()> {
             iterations,
             max_fit,
             workers,
+            landmarks,
         } => {
             let workers = workers
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -1350,6 +1383,7 @@ fn run() -> Result<()> {
                 workers,
                 cache: cache::cache_dir(),
                 held_out: |i| split_of(i) == Split::Test,
+                landmarks: landmarks.into(),
             })?
         }
         Cmd::Eval {

@@ -30,8 +30,10 @@ use facetwin_mjcf::Description;
 use facetwin_models::split::Split;
 
 use arms::Pairs;
+use facetwin_collect::generate::randomise::RandomiseConfig;
 use facetwin_collect::generate::{GenConfig, ModelSource, RunOptions};
 use facetwin_collect::identify;
+use facetwin_collect::identify::detector_space::LandmarkSpace;
 
 /// The default variant (the text of `mjcf/variants/pengrui_real.toml`).
 pub const DEFAULT_VARIANT_TOML: &str = include_str!("../../mjcf/variants/pengrui_real.toml");
@@ -56,6 +58,45 @@ pub struct Settings {
     pub identify_k: usize,
     pub identify_iterations: usize,
     pub image_size_px: u32,
+    /// The variant's labels ([`LandmarkSpace`]).
+    pub landmarks: LandmarkSpace,
+    /// How the variant's frames vary in look (lighting, skin albedo, ...), as a real robot's
+    /// camera frames differ from the twin's renders; the nominal twin's stay plain.
+    pub variant_randomise: RandomiseConfig,
+}
+
+/// A copy of the variant's dataset labelled by the detector, as a real collection's would be
+/// (`OUT/variant-detected/`, made once; a rerun finds it). Frames without a face keep no
+/// visible landmark.
+fn detector_labelled(variant: &Path, size_px: u32) -> Result<PathBuf> {
+    let out = variant.with_file_name("variant-detected");
+    let done = out.join(".labelled");
+    if done.exists() {
+        return Ok(out);
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    for e in
+        std::fs::read_dir(variant).with_context(|| format!("cannot read {}", variant.display()))?
+    {
+        let p = e?.path();
+        if p.is_file() {
+            let to = out.join(p.file_name().unwrap_or_default());
+            std::fs::copy(&p, &to)
+                .with_context(|| format!("cannot copy {} to {}", p.display(), to.display()))?;
+        }
+    }
+    let det = identify::detector_space::open_for(size_px)?;
+    let pts = variant.with_file_name("variant-detected.pts");
+    let r = crate::detect_cmd::detect_dataset(&det, &out, Some(&pts))?;
+    eprintln!(
+        "variant labelled by the detector: {} frames with a face, {} without",
+        r.found,
+        r.without_face.len()
+    );
+    facetwin_collect::pts_landmarks::attach(&out, &pts)?;
+    std::fs::write(&done, b"").with_context(|| format!("cannot write {}", done.display()))?;
+    Ok(out)
 }
 
 fn dataset(
@@ -64,9 +105,11 @@ fn dataset(
     samples: u64,
     seed: u64,
     size: u32,
+    randomise: &RandomiseConfig,
     cache: &Path,
 ) -> Result<()> {
-    let cfg = GenConfig::plain(size, 200);
+    let mut cfg = GenConfig::plain(size, 200);
+    cfg.randomise = randomise.clone();
     let opts = RunOptions {
         out: out.to_path_buf(),
         workers: std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -98,6 +141,18 @@ fn pairs(dir: &Path, desc: &Description, cache: &Path) -> Result<Pairs> {
         a: t.rows.iter().map(|r| f(&r.1)).collect(),
         e: t.rows.iter().map(|r| f(&r.2)).collect(),
     })
+}
+
+/// The names of the randomisations `cfg` turns on, in the config's order.
+fn randomised_kinds(cfg: &RandomiseConfig) -> Vec<String> {
+    match serde_json::to_value(cfg) {
+        Ok(serde_json::Value::Object(m)) => m
+            .into_iter()
+            .filter(|(_, v)| v.as_bool() == Some(true))
+            .map(|(k, _)| k)
+            .collect(),
+        _ => Vec::new(),
+    }
 }
 
 /// Mean and sample standard deviation.
@@ -147,6 +202,7 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
         s.nominal_samples,
         s.seed,
         s.image_size_px,
+        &RandomiseConfig::default(),
         cache,
     )?;
     eprintln!("variant (\"real\" robot) dataset ...");
@@ -156,11 +212,16 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
         s.variant_samples,
         s.seed + 1,
         s.image_size_px,
+        &s.variant_randomise,
         cache,
     )?;
     tick("generate nominal + variant", &mut times);
+    let labelled = match s.landmarks {
+        LandmarkSpace::Exact => s.out.join("variant"),
+        LandmarkSpace::Detector => detector_labelled(&s.out.join("variant"), s.image_size_px)?,
+    };
     let nom = pairs(&s.out.join("nominal"), &nominal, cache)?;
-    let var = pairs(&s.out.join("variant"), &real, cache)?;
+    let var = pairs(&labelled, &real, cache)?;
     tick("landmark fits", &mut times);
     let nom_train = nom.select(&nom.pool());
     let nom_test = nom.select(&nom.positions(Split::Test));
@@ -175,7 +236,13 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
         s.identify_k.min(pool.len())
     );
     let t_id = Instant::now();
-    let recorded = identify::simulate::read(&s.out.join("variant"))?;
+    // In the detector's space, the labelled copy's 2D landmarks are the detector's (its 3D ones
+    // stay the exact ones, for the mm error), and frames without a face are left out.
+    let recorded = identify::simulate::read(&labelled)?;
+    let antialias_samples = facetwin_collect::observation::Observation::of_dataset(
+        &facetwin_recordings::Dataset::open(&s.out.join("variant"))?,
+    )?
+    .antialias_samples;
     let id_fit_idx: Vec<u64> = pool[..s.identify_k.min(pool.len())]
         .iter()
         .map(|&p| var.index[p])
@@ -203,6 +270,8 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
             checkpoint: Some(s.out.join("identified.toml.identify.json")),
             scratch: cache.join("identify-scratch"),
             quiet: false,
+            landmarks: s.landmarks,
+            antialias_samples,
         },
     )?;
     let id_secs = t_id.elapsed().as_secs_f64();
@@ -220,6 +289,7 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
         s.nominal_samples,
         s.seed,
         s.image_size_px,
+        &RandomiseConfig::default(),
         cache,
     )?;
     let idt = pairs(&s.out.join("identified"), &id.fitted, cache)?;
@@ -284,6 +354,8 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
             .map_or("mjcf/variants/pengrui_real.toml".into(), |p| {
                 p.display().to_string()
             }),
+        landmarks: s.landmarks,
+        variant_look: randomised_kinds(&s.variant_randomise),
         nominal_train: nom_train.len(),
         nominal_test: nom_test.len(),
         variant_test: var_test.len(),

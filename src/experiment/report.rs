@@ -12,6 +12,10 @@ use facetwin_collect::identify::{Identified, LandmarkError};
 
 pub struct Report<'a> {
     pub variant_name: String,
+    /// How the variant's samples are labelled (its exact landmarks or the detector's).
+    pub landmarks: facetwin_collect::identify::detector_space::LandmarkSpace,
+    /// What the variant's frames vary in (`generate --randomise` kinds; empty: plain renders).
+    pub variant_look: Vec<String>,
     pub nominal_train: usize,
     pub nominal_test: usize,
     pub variant_test: usize,
@@ -40,6 +44,10 @@ pub struct Distance {
     pub pull_deg: f64,
     pub membrane_ratio: f64,
     pub jaw_kp_ratio: f64,
+    /// The soft tissue's foundation stiffness `E/t`, ratio to the truth's.
+    pub foundation_ratio: f64,
+    /// The couplers' stiffness, ratio to the truth's (NaN when either has rigid pads).
+    pub coupler_ratio: f64,
     pub camera_pos_mm: f64,
     pub camera_axis_deg: f64,
     pub fovy_deg: f64,
@@ -68,6 +76,12 @@ pub fn distance(d: &Description, truth: &Description) -> Distance {
         membrane_ratio: (d.silicone.young_pa * d.silicone.thickness_m)
             / (truth.silicone.young_pa * truth.silicone.thickness_m),
         jaw_kp_ratio: d.sim.jaw_kp / truth.sim.jaw_kp,
+        foundation_ratio: (d.tissue.young_pa / d.tissue.thickness_m)
+            / (truth.tissue.young_pa / truth.tissue.thickness_m),
+        coupler_ratio: match (d.sim.coupler_n_per_m, truth.sim.coupler_n_per_m) {
+            (Some(a), Some(b)) => a / b,
+            _ => f64::NAN,
+        },
         camera_pos_mm: (dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]).sqrt() * 1e3,
         camera_axis_deg: angle_between(c.forward(), ct.forward()).to_degrees(),
         fovy_deg: (d.camera.fovy_deg - truth.camera.fovy_deg).abs(),
@@ -87,9 +101,22 @@ impl Report<'_> {
     pub fn markdown(&self) -> String {
         let mut md = format!(
             "# Sim-to-real: ETM-INV expression MSE, mean ± sd over {} seeds\n\n\
-             \"Real\" robot: `{}`. Pretraining: {} twin samples (train + validation split); floor on the twin's {} test samples; every other number on the variant's {} test samples, which never train or select anything. Learning rates are chosen per arm, k and seed on the validation part of the k samples (fine-tuning from {:?}, from scratch {:?}); epochs by early stopping inside the training part.\n\n",
+             \"Real\" robot: `{}`{}. Pretraining: {} twin samples (train + validation split); floor on the twin's {} test samples; every other number on the variant's {} test samples, which never train or select anything. Learning rates are chosen per arm, k and seed on the validation part of the k samples (fine-tuning from {:?}, from scratch {:?}); epochs by early stopping inside the training part.\n\n",
             self.seeds,
             self.variant_name,
+            if self.variant_look.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    ", its frames varied in {} as a real camera's are",
+                    self.variant_look.join(", ")
+                )
+            } + match self.landmarks {
+                facetwin_collect::identify::detector_space::LandmarkSpace::Exact =>
+                    ", labelled by its exact landmarks (vertex projections)",
+                facetwin_collect::identify::detector_space::LandmarkSpace::Detector =>
+                    ", labelled as a real collection would be: the 68-point detector on its frames, for identify (the twin's renders detected alike) and for the fine-tuning and test targets; the twin's pretraining data keeps its exact landmarks",
+            },
             self.nominal_train,
             self.nominal_test,
             self.variant_test,
@@ -178,7 +205,7 @@ impl Report<'_> {
         let before = distance(&self.space.base, self.truth);
         let after = distance(&id.fitted, self.truth);
         md.push_str(&format!(
-            "Distance to the variant's true parameters (the variant is a description, so they are known):\n\n| parameter | nominal | identified |\n|---|---|---|\n| pad position, mean over 22 (mm) | {:.2} | {:.2} |\n| pull direction, mean over 22 (°) | {:.1} | {:.1} |\n| silicone membrane stiffness E·t, ratio to true | {:.3} | {:.3} |\n| jaw servo stiffness, ratio to true | {:.3} | {:.3} |\n| camera position (mm) | {:.2} | {:.2} |\n| camera view axis (°) | {:.2} | {:.2} |\n| camera fovy (°) | {:.3} | {:.3} |\n\nidentify fits the skin's in-plane stiffness E·t only. The skin also bends, with a stiffness E·t³, so its thickness alone does change the face; identify does not fit it, nor the soft tissue under the skin, the couplers or the face's shape, and a variant that differs in them (`mjcf/variants/pengrui_out_of_family.toml`) is fitted only by moving the parameters identify does fit: compare the distances above.\n",
+            "Distance to the variant's true parameters (the variant is a description, so they are known):\n\n| parameter | nominal | identified |\n|---|---|---|\n| pad position, mean over 22 (mm) | {:.2} | {:.2} |\n| pull direction, mean over 22 (°) | {:.1} | {:.1} |\n| silicone membrane stiffness E·t, ratio to true | {:.3} | {:.3} |\n| jaw servo stiffness, ratio to true | {:.3} | {:.3} |\n| soft tissue foundation stiffness E/t, ratio to true | {:.3} | {:.3} |\n| coupler stiffness, ratio to true | {:.3} | {:.3} |\n| camera position (mm) | {:.2} | {:.2} |\n| camera view axis (°) | {:.2} | {:.2} |\n| camera fovy (°) | {:.3} | {:.3} |\n\nidentify fits the skin's in-plane stiffness E·t, the soft tissue's foundation stiffness E/t and the couplers' stiffness, each as one scale. The skin also bends, with a stiffness E·t³, so its thickness alone does change the face; identify does not fit it, nor the face's shape, and a variant that differs in them (`mjcf/variants/pengrui_out_of_family.toml`) is fitted only by moving the parameters identify does fit: compare the distances above.\n",
             before.anchor_offset_mm,
             after.anchor_offset_mm,
             before.pull_deg,
@@ -187,6 +214,10 @@ impl Report<'_> {
             after.membrane_ratio,
             before.jaw_kp_ratio,
             after.jaw_kp_ratio,
+            before.foundation_ratio,
+            after.foundation_ratio,
+            before.coupler_ratio,
+            after.coupler_ratio,
             before.camera_pos_mm,
             after.camera_pos_mm,
             before.camera_axis_deg,
@@ -200,6 +231,8 @@ impl Report<'_> {
     pub fn json(&self) -> serde_json::Value {
         serde_json::json!({
             "variant": self.variant_name,
+            "landmarks": self.landmarks,
+            "variant_look": self.variant_look,
             "seeds": self.seeds,
             "ks": self.ks,
             "floor_mse": self.floor,

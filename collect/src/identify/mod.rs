@@ -4,11 +4,14 @@
 //!
 //! **What is fitted** ([`params`]): the camera's pose and field of view; per linkage anchor, the
 //! pad's offset on the skin (y, z) and its pull direction (two tilts across it); the silicone's
-//! membrane stiffness and the jaw servo's stiffness (log-scales). The skin is a stretch-only
-//! membrane (`elastic2d="stretch"`): its stiffness is `E·t`, and the thickness on its own only
-//! changes the skin's weight, whose sag is 0.04 mm (mjcf/README.md). So landmarks identify
-//! `E·t`, not `E` and `t` apart: identify writes the product into `silicone.young_pa` and keeps
-//! the base thickness, and the report says so.
+//! membrane stiffness, the jaw servo's stiffness, the soft tissue's foundation stiffness and the
+//! couplers' stiffness (log-scales; the last two because a real robot's tissue and couplers are
+//! not the description's, and the identifiability report says whether the landmarks see them).
+//! The skin stretches and bends
+//! (`elastic2d="both"`): its membrane stiffness goes as `E·t` and its bending as `E·t³`. Identify
+//! scales `E` at the base thickness (one log-scale), so stretch and bending move together; telling
+//! them apart would need the thickness as a parameter of its own, which the landmarks barely see
+//! (the identifiability section of the report says how much each direction is seen).
 //!
 //! **How** (a choice, justified by cost): Levenberg-Marquardt on the landmark reprojection error
 //! (pixels) of the fit samples, plus a weak prior toward the base (one prior standard deviation
@@ -32,6 +35,8 @@
 //! different problem never resumes from it). Same inputs, same fitted bytes: jobs are
 //! deterministic and gathered in order.
 
+pub mod detector_space;
+pub mod identifiability;
 pub mod lm;
 pub mod params;
 pub mod simulate;
@@ -44,8 +49,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{CollectError, Result};
 
+use detector_space::{GapReport, LandmarkSpace};
+use facetwin_instruments::Detector;
 use params::{CAMERA_PARAMS, CameraPose, Space};
-use simulate::{Job, Recorded, Simulator};
+use simulate::{Job, Outcome, Recorded, Simulator};
 
 /// Options of one identification.
 #[derive(Clone, Debug)]
@@ -57,6 +64,11 @@ pub struct Options {
     /// Scratch folder for the candidate models (removed job by job).
     pub scratch: PathBuf,
     pub quiet: bool,
+    /// Which landmarks are compared ([`detector_space`]).
+    pub landmarks: LandmarkSpace,
+    /// The dataset's anti-aliasing ([`crate::observation::Observation`]): the twin's renders
+    /// for the detector are made the way the robot's frames were.
+    pub antialias_samples: u32,
 }
 
 /// Landmark error of a description against recorded samples.
@@ -101,6 +113,12 @@ pub struct Identified {
     pub fit_before: LandmarkError,
     pub fit_after: LandmarkError,
     pub simulations: usize,
+    /// What the landmarks pin down, from the last iteration's Jacobian (`None` when no
+    /// iteration ran in this process, e.g. a finished run resumed).
+    pub identifiability: Option<identifiability::Identifiability>,
+    pub landmarks: LandmarkSpace,
+    /// In the detector's space: how far the detector's points sit from the twin's exact ones.
+    pub label_gap: Option<GapReport>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -141,6 +159,7 @@ impl Checkpoint {
     fn state(&self, samples: usize) -> Option<simulate::Outcome> {
         (self.state_qpos_bits.len() == samples && self.state_world_bits.len() == samples).then(
             || simulate::Outcome {
+                images: Vec::new(),
                 qpos: self
                     .state_qpos_bits
                     .iter()
@@ -303,7 +322,27 @@ fn fit_camera(space: &Space, theta: &mut [f64], world: &[Vec<[f64; 3]>], rec: &[
     }
 }
 
-/// Identifies `space`'s parameters from `fit`; scores on `heldout` before and after.
+/// The landmark error of a simulated outcome: in the detector's space (`det`), its pixels are the
+/// twin's rendered and detected points against the recorded ones; the mm (exact 3D landmarks,
+/// where recorded) are the same either way. Also returns the detected points.
+fn scored(
+    cam: &CameraPose,
+    out: &Outcome,
+    rec: &[Recorded],
+    det: Option<&Detector>,
+) -> Result<(LandmarkError, Option<Vec<Option<Vec<[f64; 2]>>>>)> {
+    let mut e = landmark_error(cam, &out.world, rec);
+    let Some(det) = det else {
+        return Ok((e, None));
+    };
+    let twin = detector_space::detect_renders(det, &out.images)?;
+    e.mean_px = detector_space::detector_error_px(rec, &twin).unwrap_or(f64::NAN);
+    Ok((e, Some(twin)))
+}
+
+/// Identifies `space`'s parameters from `fit`; scores on `heldout` before and after. In the
+/// detector's space ([`Options::landmarks`]) the samples' landmarks must be the detector's
+/// ([`detector_space::relabel`]).
 pub fn identify(
     space: &Space,
     fit: &[Recorded],
@@ -313,6 +352,12 @@ pub fn identify(
     if fit.is_empty() {
         return Err(CollectError::NothingToFit);
     }
+    let detector = match opts.landmarks {
+        LandmarkSpace::Detector => Some(detector_space::open_for(fit[0].width_px)?),
+        LandmarkSpace::Exact => None,
+    };
+    let render = detector.as_ref().map(|_| opts.antialias_samples);
+    let fit_recorded = fit;
     let sim = Simulator {
         workers: opts.workers,
         scratch: opts.scratch.clone(),
@@ -324,9 +369,50 @@ pub fn identify(
     };
     let theta0 = space.initial();
     let mut simulations = 0usize;
-    let base = sim.run_split(&space.base, fit, None)?;
+    let base = sim.run_split_rendered(&space.base, fit, None, render)?;
     simulations += fit.len();
-    let fit_before = landmark_error(&space.camera(&theta0), &base.world, fit);
+    let (fit_before, base_detected) =
+        scored(&space.camera(&theta0), &base, fit, detector.as_ref())?;
+    // In the detector's space the fit compares exact projections with the recorded points moved
+    // by the twin's own label gap (detector_space's docs).
+    let shifted;
+    let mut label_gap = None;
+    let fit: &[Recorded] = match (&detector, &base_detected) {
+        (Some(det), Some(twin)) => {
+            let exact = detector_space::exact_px(&space.camera(&theta0), &base.world, fit);
+            let commands = detector_space::label_gap(twin, &exact);
+            if commands.samples == 0 {
+                return Err(CollectError::TwinFaceNotDetected);
+            }
+            let mut neutral_sample = fit[0].clone();
+            for (t, a) in neutral_sample
+                .targets_si
+                .iter_mut()
+                .zip(facetwin_mjcf::actuators::ACTUATORS.iter())
+            {
+                *t = a.neutral_si();
+            }
+            let neutral_sample = [neutral_sample];
+            let n = sim.run_split_rendered(&space.base, &neutral_sample, None, render)?;
+            simulations += 1;
+            let neutral = detector_space::label_gap(
+                &detector_space::detect_renders(det, &n.images)?,
+                &detector_space::exact_px(&space.camera(&theta0), &n.world, &neutral_sample),
+            );
+            say(format!(
+                "identify: detector space; the detector sits {:.2} px from the twin's exact landmarks at neutral, {:.2} px (p90 {:.2}) across the {} fit commands",
+                neutral.mean_px, commands.mean_px, commands.p90_px, commands.samples
+            ));
+            label_gap = Some(GapReport {
+                neutral,
+                commands,
+                fitted_commands: None,
+            });
+            shifted = detector_space::shift_targets(fit, twin, &exact);
+            &shifted
+        }
+        _ => fit,
+    };
     let k = key(space, fit)?;
     let resumed = opts
         .checkpoint
@@ -355,7 +441,7 @@ pub fn identify(
             fit_camera(space, &mut theta, &base.world, fit);
             let c = cost(&residuals(space, &theta, &base.world, fit));
             say(format!(
-                "identify: base twin {:.3} px mean on {} fit samples; camera alone {:.3} px",
+                "identify: base twin {:.3} px mean on {} fit samples; camera alone {:.3} px (exact projections)",
                 fit_before.mean_px,
                 fit.len(),
                 landmark_error(&space.camera(&theta), &base.world, fit).mean_px
@@ -394,6 +480,7 @@ pub fn identify(
         simulations += fit.len();
         sim.run_split(&space.apply(&ck.theta), fit, None)?
     };
+    let mut analysis = None;
     while !ck.done && ck.iteration < opts.iterations {
         let t0 = Instant::now();
         let theta = ck.theta.clone();
@@ -417,6 +504,7 @@ pub fn identify(
                     desc: space.apply(&t),
                     samples: fit,
                     starts: Some(&current.qpos),
+                    render_antialias: None,
                 }
             })
             .collect();
@@ -442,6 +530,7 @@ pub fn identify(
                     desc: space.apply(&t),
                     samples: fit,
                     starts: Some(&current.qpos),
+                    render_antialias: None,
                 }
             })
             .collect();
@@ -480,6 +569,19 @@ pub fn identify(
             };
             cols.push(col);
         }
+        let columns: Vec<usize> = (0..cam_cols).chain(phys.iter().copied()).collect();
+        analysis = Some(identifiability::analyse(
+            &cols,
+            r0.len() - prior_residuals(space, &theta).len(),
+            &columns
+                .iter()
+                .map(|&i| space.step_and_sigma(i).1)
+                .collect::<Vec<_>>(),
+            &columns
+                .iter()
+                .map(|&i| names.get(i).cloned().unwrap_or_default())
+                .collect::<Vec<_>>(),
+        ));
         // Trial steps: accept the first that lowers the cost.
         let mut accepted = false;
         for _ in 0..4 {
@@ -488,12 +590,7 @@ pub fn identify(
                 continue;
             };
             let mut t = theta.clone();
-            for (&i, di) in (0..cam_cols)
-                .chain(phys.iter().copied())
-                .collect::<Vec<_>>()
-                .iter()
-                .zip(&d)
-            {
+            for (&i, di) in columns.iter().zip(&d) {
                 t[i] += di;
             }
             let trial = sim.run_split(&space.apply(&t), fit, Some(&current.qpos));
@@ -533,16 +630,29 @@ pub fn identify(
         }
     }
     let fitted = space.apply(&ck.theta);
-    let fit_after = landmark_error(&space.camera(&ck.theta), &current.world, fit);
+    let fit_after = match &detector {
+        None => landmark_error(&space.camera(&ck.theta), &current.world, fit),
+        Some(det) => {
+            let a = sim.run_split_rendered(&fitted, fit_recorded, None, render)?;
+            simulations += fit.len();
+            let (e, twin) = scored(&space.camera(&ck.theta), &a, fit_recorded, Some(det))?;
+            if let (Some(g), Some(twin)) = (label_gap.as_mut(), twin) {
+                let exact =
+                    detector_space::exact_px(&space.camera(&ck.theta), &a.world, fit_recorded);
+                g.fitted_commands = Some(detector_space::label_gap(&twin, &exact));
+            }
+            e
+        }
+    };
     let (heldout_before, heldout_after) = if heldout.is_empty() {
         (None, None)
     } else {
-        let b = sim.run_split(&space.base, heldout, None)?;
-        let a = sim.run_split(&fitted, heldout, None)?;
+        let b = sim.run_split_rendered(&space.base, heldout, None, render)?;
+        let a = sim.run_split_rendered(&fitted, heldout, None, render)?;
         simulations += 2 * heldout.len();
         (
-            Some(landmark_error(&space.camera(&theta0), &b.world, heldout)),
-            Some(landmark_error(&space.camera(&ck.theta), &a.world, heldout)),
+            Some(scored(&space.camera(&theta0), &b, heldout, detector.as_ref())?.0),
+            Some(scored(&space.camera(&ck.theta), &a, heldout, detector.as_ref())?.0),
         )
     };
     Ok(Identified {
@@ -556,6 +666,9 @@ pub fn identify(
         fit_before,
         fit_after,
         simulations,
+        identifiability: analysis,
+        landmarks: opts.landmarks,
+        label_gap,
     })
 }
 
@@ -576,6 +689,12 @@ pub fn split_samples(
 /// The report of an identification: every parameter before and after, the errors, the time.
 pub fn report_md(space: &Space, id: &Identified, wall_secs: f64) -> String {
     let mut md = String::from("# identify: fitted parameters\n\n");
+    if id.landmarks == LandmarkSpace::Detector {
+        md.push_str(
+            "Landmarks: **the detector's** (68 iBUG points) on the recorded frames and on the twin's renders \
+             alike; pixel errors below are between detected points, mm errors between exact 3D landmarks.\n\n",
+        );
+    }
     let e = |x: &Option<LandmarkError>| x.map_or("–".to_string(), |e| e.describe());
     md.push_str(&format!(
         "Landmark error (mean over visible landmarks), base description → fitted:\n\n| samples | before | after |\n|---|---|---|\n| fitted ({}) | {} | {} |\n| held out ({}) | {} | {} |\n\n",
@@ -633,6 +752,17 @@ pub fn report_md(space: &Space, id: &Identified, wall_secs: f64) -> String {
         b.sim.jaw_kp,
         f.sim.jaw_kp
     ));
+    md.push_str(&format!(
+        "| tissue E/t, foundation stiffness (Pa/m; written as young_pa at the base thickness {} mm) | {:.3e} | {:.3e} |\n",
+        b.tissue.thickness_m * 1e3,
+        b.tissue.young_pa / b.tissue.thickness_m,
+        f.tissue.young_pa / f.tissue.thickness_m,
+    ));
+    if let (Some(k0), Some(k1)) = (b.sim.coupler_n_per_m, f.sim.coupler_n_per_m) {
+        md.push_str(&format!(
+            "| sim.coupler_n_per_m (N/m) | {k0:.0} | {k1:.0} |\n"
+        ));
+    }
     for (a0, a1) in b.anchors.iter().zip(&f.anchors) {
         md.push_str(&format!(
             "| {} uv_m (mm) / pull | [{:.2}, {:.2}] / {} | [{:.2}, {:.2}] / {} (moved {:.2} mm, turned {:.1}°) |\n",
@@ -646,6 +776,14 @@ pub fn report_md(space: &Space, id: &Identified, wall_secs: f64) -> String {
             (a1.uv_m[0] - a0.uv_m[0]).hypot(a1.uv_m[1] - a0.uv_m[1]) * 1e3,
             params::angle_between(a0.pull, a1.pull).to_degrees()
         ));
+    }
+    if let Some(g) = &id.label_gap {
+        md.push('\n');
+        md.push_str(&g.markdown());
+    }
+    if let Some(a) = &id.identifiability {
+        md.push('\n');
+        md.push_str(&identifiability::report_md(a));
     }
     md
 }
@@ -669,6 +807,8 @@ pub struct RunOptions {
     pub cache: PathBuf,
     /// Whether a sample index is held out (the project's test split).
     pub held_out: fn(u64) -> bool,
+    /// Which landmarks are compared ([`detector_space`]).
+    pub landmarks: LandmarkSpace,
 }
 
 /// Reads the dataset, identifies, writes `out` (TOML), `out.report.md` and `out.report.json`.
@@ -683,7 +823,26 @@ pub fn run(o: &RunOptions) -> Result<()> {
     let base_name = base.map_or("the embedded description".to_string(), |p| {
         p.display().to_string()
     });
-    let all = simulate::read(dataset)?;
+    let mut all = match o.landmarks {
+        LandmarkSpace::Exact => simulate::read(dataset)?,
+        LandmarkSpace::Detector => simulate::read_frames(dataset)?,
+    };
+    if o.landmarks == LandmarkSpace::Detector {
+        let size = all.first().map_or(0, |r| r.width_px);
+        let (relabelled, missed) =
+            detector_space::relabel(dataset, &detector_space::open_for(size)?, all)?;
+        if !missed.is_empty() {
+            eprintln!(
+                "identify: the detector finds no face in {} of the dataset's frames (samples {:?}); they are left out",
+                missed.len(),
+                &missed[..missed.len().min(10)]
+            );
+        }
+        all = relabelled;
+    }
+    let antialias_samples =
+        crate::observation::Observation::of_dataset(&facetwin_recordings::Dataset::open(dataset)?)?
+            .antialias_samples;
     let (fit, held) = split_samples(all, o.max_fit, o.held_out);
     if fit.is_empty() {
         return Err(CollectError::NoFitSamples {
@@ -704,6 +863,8 @@ pub fn run(o: &RunOptions) -> Result<()> {
         checkpoint: Some(PathBuf::from(format!("{}.identify.json", out.display()))),
         scratch: o.cache.join("identify-scratch"),
         quiet: false,
+        landmarks: o.landmarks,
+        antialias_samples,
     };
     let id = identify(&space, &fit, &held, &opts)?;
     let secs = t0.elapsed().as_secs_f64();
@@ -721,6 +882,8 @@ pub fn run(o: &RunOptions) -> Result<()> {
         "fit_before": id.fit_before, "fit_after": id.fit_after,
         "heldout_before": id.heldout_before, "heldout_after": id.heldout_after,
         "cost_px2": id.fit_cost_px2, "simulations": id.simulations, "wall_secs": secs,
+        "identifiability": id.identifiability,
+        "landmarks": id.landmarks, "label_gap": id.label_gap,
     });
     let jp = PathBuf::from(format!("{}.report.json", out.display()));
     std::fs::write(&jp, serde_json::to_string_pretty(&json)?)

@@ -4,9 +4,12 @@
 //! Layout (`theta`): the camera first (position x, y, z in m; the view axis' yaw and pitch in
 //! rad; the vertical field of view in rad), then four per anchor in actuator order (the pad's
 //! offset along y and z in m; the pull direction's tilt in rad about two axes across it), then
-//! two global log-scales: the silicone's membrane stiffness `E·t` (written into
-//! `silicone.young_pa`, thickness held: see the module docs of `identify`) and the jaw servo's
-//! stiffness (`sim.jaw_kp`). The base description is `theta = camera of the base, 0 elsewhere`.
+//! four global log-scales: the silicone's stiffness (written into `silicone.young_pa`, thickness
+//! held: see the module docs of `identify`), the jaw servo's stiffness (`sim.jaw_kp`), the soft
+//! tissue's foundation stiffness (`tissue.young_pa`, its thickness held: the foundation's spring
+//! per vertex goes as `E/t`, so the landmarks can only see that ratio) and the couplers' stiffness
+//! (`sim.coupler_n_per_m`; a description without couplers has rigid pads, and the scale does
+//! nothing). The base description is `theta = camera of the base, 0 elsewhere`.
 
 use facetwin_mjcf::Description;
 use facetwin_mjcf::description::CameraSpec;
@@ -15,7 +18,7 @@ use crate::error::{CollectError, Result};
 
 pub const CAMERA_PARAMS: usize = 6;
 pub const PER_ANCHOR: usize = 4;
-pub const GLOBAL_PARAMS: usize = 2;
+pub const GLOBAL_PARAMS: usize = 4;
 
 /// The camera as the fit sees it: position, view-axis angles and field of view; the distance to
 /// the target (which does not change the image) is kept from the base.
@@ -110,7 +113,7 @@ impl Space {
         }
     }
 
-    /// Fits only the named groups: `camera`, `silicone`, `jaw`, `anchors` (all 22) or an anchor's
+    /// Fits only the named groups: `camera`, `silicone`, `jaw`, `tissue`, `couplers`, `anchors` (all 22) or an anchor's
     /// actuator name (e.g. `cheek_raise_l`). Unknown names are an error that lists the known ones.
     pub fn only(mut self, groups: &[String]) -> Result<Self> {
         if groups.is_empty() {
@@ -123,6 +126,8 @@ impl Space {
                 "camera" => 0..CAMERA_PARAMS,
                 "silicone" => g..g + 1,
                 "jaw" => g + 1..g + 2,
+                "tissue" => g + 2..g + 3,
+                "couplers" => g + 3..g + 4,
                 "anchors" => CAMERA_PARAMS..g,
                 a => match self.anchors.iter().position(|x| x == a) {
                     Some(k) => CAMERA_PARAMS + PER_ANCHOR * k..CAMERA_PARAMS + PER_ANCHOR * (k + 1),
@@ -160,7 +165,7 @@ impl Space {
         t
     }
 
-    /// Index of the membrane-stiffness log-scale (the jaw's is the next one).
+    /// Index of the silicone-stiffness log-scale (the jaw's, the tissue's and the couplers' follow).
     pub fn global_start(&self) -> usize {
         CAMERA_PARAMS + PER_ANCHOR * self.anchors.len()
     }
@@ -184,6 +189,8 @@ impl Space {
         }
         n.push("silicone.log_membrane_scale".into());
         n.push("sim.log_jaw_kp_scale".into());
+        n.push("tissue.log_foundation_scale".into());
+        n.push("sim.log_coupler_scale".into());
         n
     }
 
@@ -229,6 +236,10 @@ impl Space {
         let g = self.global_start();
         d.silicone.young_pa *= theta[g].exp();
         d.sim.jaw_kp *= theta[g + 1].exp();
+        d.tissue.young_pa *= theta[g + 2].exp();
+        if let Some(k) = d.sim.coupler_n_per_m.as_mut() {
+            *k *= theta[g + 3].exp();
+        }
         d
     }
 }

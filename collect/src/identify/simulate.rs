@@ -31,11 +31,21 @@ pub struct Recorded {
 /// The ok samples of a dataset with any visible landmark; a dataset with none is the error that
 /// says how to attach them.
 pub fn read(dir: &Path) -> Result<Vec<Recorded>> {
+    read_with(dir, true)
+}
+
+/// Every settled sample of `dir`, with landmarks or without (a real collection's frames, which a
+/// detector labels: [`super::detector_space::relabel`]).
+pub fn read_frames(dir: &Path) -> Result<Vec<Recorded>> {
+    read_with(dir, false)
+}
+
+fn read_with(dir: &Path, require_landmarks: bool) -> Result<Vec<Recorded>> {
     let ds = Dataset::open(dir)?;
     let mut out = Vec::new();
     for meta in ds.metadata(StatusFilter::Only(SampleStatus::Ok)) {
         let s = meta?.sample;
-        if !s.landmarks_visible.iter().any(|&v| v) {
+        if require_landmarks && !s.landmarks_visible.iter().any(|&v| v) {
             continue;
         }
         if s.positions_si.len() < ACTUATOR_COUNT {
@@ -91,12 +101,17 @@ pub struct Job<'a> {
     pub desc: Description,
     pub samples: &'a [Recorded],
     pub starts: Option<&'a [Vec<f64>]>,
+    /// Also render each settled sample at its recorded size, with this many anti-aliasing
+    /// samples (`None`: no render).
+    pub render_antialias: Option<u32>,
 }
 
 /// What a job returns: per sample, the landmarks' world positions and the settled `qpos`.
 pub struct Outcome {
     pub world: Vec<Vec<[f64; 3]>>,
     pub qpos: Vec<Vec<f64>>,
+    /// Per sample, the twin's render (only for a job with `render_antialias`).
+    pub images: Vec<facetwin_sim::RgbImage>,
 }
 
 /// Runs jobs on worker threads.
@@ -112,6 +127,9 @@ impl Simulator {
         let loaded = FaceSim::load(&xml);
         let _ = std::fs::remove_dir_all(&dir);
         let mut sim = loaded?;
+        if let Some(aa) = job.render_antialias {
+            sim.set_antialias_samples(aa);
+        }
         let opts = settle_options();
         sim.reset();
         let r = sim.settle(&SettleOptions {
@@ -125,6 +143,7 @@ impl Simulator {
         let mut out = Outcome {
             world: Vec::with_capacity(job.samples.len()),
             qpos: Vec::with_capacity(job.samples.len()),
+            images: Vec::new(),
         };
         for (k, s) in job.samples.iter().enumerate() {
             sim.defer_forward(); // the settle's first step recomputes what these would
@@ -143,6 +162,9 @@ impl Simulator {
             out.world
                 .push(sim.landmarks(s.width_px, s.height_px).world_m);
             out.qpos.push(sim.positions().to_vec());
+            if job.render_antialias.is_some() {
+                out.images.push(sim.render_rgb(s.width_px, s.height_px)?);
+            }
         }
         Ok(out)
     }
@@ -199,6 +221,17 @@ impl Simulator {
         samples: &[Recorded],
         starts: Option<&[Vec<f64>]>,
     ) -> Result<Outcome> {
+        self.run_split_rendered(desc, samples, starts, None)
+    }
+
+    /// [`Simulator::run_split`], rendering each sample too when `render_antialias` is set.
+    pub fn run_split_rendered(
+        &self,
+        desc: &Description,
+        samples: &[Recorded],
+        starts: Option<&[Vec<f64>]>,
+        render_antialias: Option<u32>,
+    ) -> Result<Outcome> {
         let n = samples.len();
         let chunk = n.div_ceil(self.workers.max(1)).max(1);
         let jobs: Vec<Job> = (0..n)
@@ -209,16 +242,19 @@ impl Simulator {
                     desc: desc.clone(),
                     samples: &samples[a..b],
                     starts: starts.map(|s| &s[a..b]),
+                    render_antialias,
                 }
             })
             .collect();
         let mut out = Outcome {
             world: Vec::with_capacity(n),
             qpos: Vec::with_capacity(n),
+            images: Vec::new(),
         };
         for o in self.run(&jobs, &|| {})? {
             out.world.extend(o.world);
             out.qpos.extend(o.qpos);
+            out.images.extend(o.images);
         }
         Ok(out)
     }

@@ -40,10 +40,8 @@ pub fn member_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
         return Ok(vec![dir.to_path_buf()]);
     }
     let text = std::fs::read_to_string(&file).map_err(|e| ModelsError::io(&file, e))?;
-    let f: EnsembleFile = serde_json::from_str(&text).map_err(|e| ModelsError::Npy {
-        path: file.display().to_string(),
-        what: format!("not an EDM ensemble: {e}"),
-    })?;
+    let f: EnsembleFile = serde_json::from_str(&text)
+        .map_err(|e| ModelsError::storage(&file, format!("not an EDM ensemble: {e}")))?;
     if f.members.is_empty() {
         return Err(ModelsError::BadParams {
             what: "EDM ensemble members",
@@ -84,10 +82,8 @@ pub fn write_ensemble(dir: &Path, members: &[PathBuf]) -> Result<()> {
     }
     let f = EnsembleFile { members: names };
     let path = dir.join(ENSEMBLE_FILE);
-    let text = serde_json::to_string_pretty(&f).map_err(|e| ModelsError::Npy {
-        path: path.display().to_string(),
-        what: e.to_string(),
-    })?;
+    let text =
+        serde_json::to_string_pretty(&f).map_err(|e| ModelsError::storage(&path, e.to_string()))?;
     std::fs::write(&path, text).map_err(|e| ModelsError::io(&path, e))
 }
 

@@ -465,15 +465,12 @@ pub fn save(model: &Edm, saved: &SavedConfig, dir: &Path) -> Result<()> {
     let (weights, weights_tmp) = (dir.join("edm.safetensors"), dir.join("edm.safetensors.tmp"));
     let _ = std::fs::remove_file(&weights_tmp);
     let mut store = SafetensorsStore::from_file(&weights_tmp);
-    model.save_into(&mut store).map_err(|e| ModelsError::Npy {
-        path: weights_tmp.display().to_string(),
-        what: format!("cannot save weights: {e}"),
-    })?;
+    model
+        .save_into(&mut store)
+        .map_err(|e| ModelsError::storage(&weights_tmp, format!("cannot save weights: {e}")))?;
     let (cfg, cfg_tmp) = (dir.join("config.json"), dir.join("config.json.tmp"));
-    let text = serde_json::to_string_pretty(saved).map_err(|e| ModelsError::Npy {
-        path: cfg.display().to_string(),
-        what: e.to_string(),
-    })?;
+    let text = serde_json::to_string_pretty(saved)
+        .map_err(|e| ModelsError::storage(&cfg, format!("cannot write an EDM config: {e}")))?;
     std::fs::write(&cfg_tmp, text).map_err(|e| ModelsError::io(&cfg_tmp, e))?;
     std::fs::rename(&weights_tmp, &weights).map_err(|e| ModelsError::io(&weights, e))?;
     std::fs::rename(&cfg_tmp, &cfg).map_err(|e| ModelsError::io(&cfg, e))?;
@@ -484,19 +481,16 @@ pub fn save(model: &Edm, saved: &SavedConfig, dir: &Path) -> Result<()> {
 pub fn load(dir: &Path) -> Result<(Edm, SavedConfig)> {
     let cfg_path = dir.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| ModelsError::io(&cfg_path, e))?;
-    let saved: SavedConfig = serde_json::from_str(&text).map_err(|e| ModelsError::Npy {
-        path: cfg_path.display().to_string(),
-        what: format!("not an EDM config: {e}"),
-    })?;
+    let saved: SavedConfig = serde_json::from_str(&text)
+        .map_err(|e| ModelsError::storage(&cfg_path, format!("not an EDM config: {e}")))?;
     check_depth(&saved.edm)?;
     let device = compute_device();
     let mut model = Edm::new(&saved.edm, &device);
     let weights = dir.join("edm.safetensors");
     let mut store = SafetensorsStore::from_file(&weights);
-    model.load_from(&mut store).map_err(|e| ModelsError::Npy {
-        path: weights.display().to_string(),
-        what: format!("cannot load weights: {e}"),
-    })?;
+    model
+        .load_from(&mut store)
+        .map_err(|e| ModelsError::storage(&weights, format!("cannot load weights: {e}")))?;
     Ok((model, saved))
 }
 

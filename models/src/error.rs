@@ -33,9 +33,20 @@ pub enum ModelsError {
     /// Fitting inputs that cannot be fitted (too few visible landmarks, ...).
     #[error("landmark fit: {0}")]
     Fit(String),
+    /// A model folder's or face set's file that cannot be read, parsed or written as what it
+    /// should be (wrong kind, missing key, bad weights, ...): the file and what went wrong.
+    #[error("{}: {what}", path.display())]
+    Storage { path: PathBuf, what: String },
 }
 
 impl ModelsError {
+    /// A [`ModelsError::Storage`] about `path`.
+    pub fn storage(path: impl Into<PathBuf>, what: impl Into<String>) -> Self {
+        ModelsError::Storage {
+            path: path.into(),
+            what: what.into(),
+        }
+    }
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         ModelsError::Io {
             path: path.into(),

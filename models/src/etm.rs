@@ -147,7 +147,7 @@ impl EtmConfig {
     }
 }
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FitOptions {
     /// Maximum epochs (one epoch = one pass over the training split = one "cycle").
     pub epochs: usize,
@@ -165,7 +165,7 @@ pub struct Pairs<'a> {
     pub y: &'a [Vec<f32>],
 }
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Epoch {
     pub epoch: usize,
     pub train_loss: f64,
@@ -502,7 +502,8 @@ pub fn predict(model: &Mlp, x: &[Vec<f32>], sigmoid: bool) -> Vec<Vec<f32>> {
     (0..n).map(|i| v[i * d..(i + 1) * d].to_vec()).collect()
 }
 
-/// Saves `model` and its JSON `config` into `dir`, replacing a model already there. Both are
+/// Saves `model` and its JSON `config` into `dir`, replacing a model already there (the
+/// pipeline's ETM and ETM-INV folders go through [`crate::artefacts`], which builds `config`). Both are
 /// written beside their final names and renamed into place (weights first), so a run killed
 /// while saving leaves the previous pair readable.
 pub fn save(model: &Mlp, config: &serde_json::Value, dir: &Path) -> Result<()> {
@@ -514,16 +515,11 @@ pub fn save(model: &Mlp, config: &serde_json::Value, dir: &Path) -> Result<()> {
     let _ = std::fs::remove_file(&w_tmp);
     model
         .save_into(&mut SafetensorsStore::from_file(&w_tmp))
-        .map_err(|e| ModelsError::Npy {
-            path: w_tmp.display().to_string(),
-            what: format!("cannot save: {e}"),
-        })?;
+        .map_err(|e| ModelsError::storage(&w_tmp, format!("cannot save: {e}")))?;
     let (c, c_tmp) = (dir.join("config.json"), dir.join("config.json.tmp"));
-    std::fs::write(
-        &c_tmp,
-        serde_json::to_string_pretty(config).unwrap_or_default(),
-    )
-    .map_err(|e| ModelsError::io(&c_tmp, e))?;
+    let text = serde_json::to_string_pretty(config)
+        .map_err(|e| ModelsError::storage(&c, e.to_string()))?;
+    std::fs::write(&c_tmp, text).map_err(|e| ModelsError::io(&c_tmp, e))?;
     std::fs::rename(&w_tmp, &w).map_err(|e| ModelsError::io(&w, e))?;
     std::fs::rename(&c_tmp, &c).map_err(|e| ModelsError::io(&c, e))
 }
@@ -533,10 +529,7 @@ pub fn load(dir: &Path, dims: &[usize]) -> Result<Mlp> {
     let mut m = Mlp::new(dims, &compute_device());
     let w = dir.join("model.safetensors");
     m.load_from(&mut SafetensorsStore::from_file(&w))
-        .map_err(|e| ModelsError::Npy {
-            path: w.display().to_string(),
-            what: format!("cannot load: {e}"),
-        })?;
+        .map_err(|e| ModelsError::storage(&w, format!("cannot load: {e}")))?;
     Ok(m)
 }
 

@@ -13,6 +13,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use facetwin_models::Split;
+use facetwin_models::artefacts::etm_folder::lambda_dir;
+use facetwin_models::artefacts::{
+    EtmFolderConfig, EtmInvConfig, EtmInvFolder, HumanFaces, SweepEntry, Target,
+};
 use facetwin_models::etm::{self, Epoch, EtmConfig, FitOptions, Pairs};
 use facetwin_models::metrics::mse_mae_f32;
 use serde::{Deserialize, Serialize};
@@ -250,13 +254,15 @@ pub fn train_inv(
     let obs = facetwin_collect::observation::Observation::of_dataset(
         &facetwin_recordings::Dataset::open(dataset)?,
     )?;
-    let ft = match (target, edm) {
-        ("fit", _) => crate::fit_cmd::fit_targets(dataset, twin)?,
-        ("edm", Some(dir)) => edm_targets(dataset, &obs, dir, twin)?,
-        ("edm", None) => {
+    let Some(target_kind) = Target::from_name(target) else {
+        bail!("--target {target}: expected `fit` or `edm`");
+    };
+    let ft = match (target_kind, edm) {
+        (Target::Fit, _) => crate::fit_cmd::fit_targets(dataset, twin)?,
+        (Target::Edm, Some(dir)) => edm_targets(dataset, &obs, dir, twin)?,
+        (Target::Edm, None) => {
             bail!("--target edm needs --edm MODEL (a folder from `facetwin train edm`)")
         }
-        (other, _) => bail!("--target {other}: expected `fit` or `edm`"),
     };
     if ft.rows.len() < 10 {
         bail!(
@@ -321,8 +327,16 @@ pub fn train_inv(
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("targets.json"), serde_json::to_string(&t)?)
         .context("cannot write targets.json")?;
-    let config = serde_json::json!({"kind": "etm-inv", "etm": cfg, "train": opts, "target": target, "edm": edm.map(|p| p.display().to_string()), "dataset_manifest_sha256": t.manifest_sha256, "init": init.map(|p| p.display().to_string()), "history": history});
-    etm::save(&model, &config, out)?;
+    let config = EtmInvConfig {
+        etm: cfg.clone(),
+        train: opts,
+        target: target_kind,
+        edm: edm.map(|p| p.display().to_string()),
+        dataset_manifest_sha256: t.manifest_sha256.clone(),
+        init: init.map(|p| p.display().to_string()),
+        history,
+    };
+    config.save(&model, out)?;
     println!(
         "wrote {} (ETM-INV {:?}, {} training, {} validation and {} test pairs)",
         out.display(),
@@ -332,40 +346,6 @@ pub fn train_inv(
         t.test.len()
     );
     Ok(())
-}
-
-/// One ETM of the λ sweep: its validation command MSE decides.
-#[derive(Serialize, Deserialize, Clone, Debug)]
-pub struct SweepEntry {
-    pub lambda_rec: f64,
-    /// Folder of the model, relative to the chosen ETM's folder.
-    pub dir: String,
-    pub validation_command_mse: f64,
-    pub epochs: usize,
-}
-
-/// The folder name of the swept model with this λ.
-pub fn lambda_dir(lambda_rec: f64) -> String {
-    format!("lambda-{lambda_rec}")
-}
-
-/// `train etm`: one ETM per λ in `args.lambdas`, each on the train split and early-stopped on
-/// the validation split; the λ with the lowest validation command MSE is saved in `out` (its
-/// `config.json` records the whole sweep), every one also in `out/lambda-<λ>/`.
-/// The EDM an ETM-INV's targets were read with (`None` for fit targets); a relative folder (the
-/// checked-in default models) is relative to the ETM-INV's.
-pub fn inv_edm(inv_dir: &Path) -> Result<Option<PathBuf>> {
-    let path = inv_dir.join("config.json");
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?,
-    )
-    .with_context(|| format!("{}: not JSON", path.display()))?;
-    Ok(match (v["target"].as_str(), v["edm"].as_str()) {
-        (Some("edm"), Some(d)) if Path::new(d).is_relative() => Some(inv_dir.join(d)),
-        (Some("edm"), Some(d)) => Some(PathBuf::from(d)),
-        _ => None,
-    })
 }
 
 /// The EDM's readings of every face of `faces` (a `faces generate` folder), as unpaired ETM
@@ -417,17 +397,25 @@ pub fn train_etm(
         "--lambda {:?}: expected one or more values ≥ 0",
         args.lambdas
     );
+    let Some(target) = Target::from_name(&t.target) else {
+        bail!(
+            "{}: targets of an unknown kind `{}` (expected `fit` or `edm`)",
+            inv_dir.join("targets.json").display(),
+            t.target
+        );
+    };
     let inv = etm::load(inv_dir, &cfg_of(&t, &args.hidden, 1.0).inv_dims())?;
     let (unpaired, human_record) = match human_faces {
         Some(faces) => {
-            let Some(edm) = inv_edm(inv_dir)? else {
+            let inv_folder = EtmInvFolder::read(inv_dir)?;
+            let Some(edm) = inv_folder.targets_edm() else {
                 bail!(
                     "--human-faces: {} was trained on `{}` targets; the humans' readings need an ETM-INV trained with `--target edm`",
                     inv_dir.display(),
                     t.target
                 );
             };
-            let rows = human_rows(faces, &edm, &t.m_robot)?;
+            let rows = human_rows(faces, edm, &t.m_robot)?;
             eprintln!(
                 "{} human faces of {} as unpaired L_rec rows (read by {})",
                 rows.len(),
@@ -438,10 +426,14 @@ pub fn train_etm(
                 &std::fs::read(faces.join("faces.safetensors"))
                     .with_context(|| format!("cannot read {}", faces.display()))?,
             );
-            let record = serde_json::json!({"path": absolute(faces).display().to_string(), "sha256": sha, "faces": rows.len()});
-            (rows, record)
+            let record = HumanFaces {
+                path: absolute(faces).display().to_string(),
+                sha256: sha,
+                faces: rows.len(),
+            };
+            (rows, Some(record))
         }
-        None => (Vec::new(), serde_json::Value::Null),
+        None => (Vec::new(), None),
     };
     let (tr_em, tr_a) = (
         t.em_rows(&t.rows(&t.e, Split::Train)),
@@ -452,7 +444,7 @@ pub fn train_etm(
         t.rows(&t.a, Split::Validation),
     );
     let mut sweep = Vec::new();
-    let mut best: Option<(f64, etm::Mlp, serde_json::Value)> = None;
+    let mut best: Option<(f64, etm::Mlp, EtmFolderConfig)> = None;
     for &lambda in &args.lambdas {
         let cfg = cfg_of(&t, &args.hidden, lambda);
         let bar = EpochBar::new("ETM", args.epochs);
@@ -474,13 +466,23 @@ pub fn train_etm(
         bar.finish(&history);
         let val_mse = mse_mae_f32(&etm::predict(&model, &va_em, true), &va_a).0;
         eprintln!("ETM λ = {lambda}: validation command MSE {val_mse:.5}");
-        let config = serde_json::json!({"kind": "etm", "etm": cfg, "train": args.opts(), "target": t.target, "dataset_manifest_sha256": t.manifest_sha256, "inv": absolute(inv_dir).display().to_string(), "history": history, "validation_command_mse": val_mse, "human_faces": human_record});
-        etm::save(&model, &config, &out.join(lambda_dir(lambda)))?;
+        let config = EtmFolderConfig {
+            etm: cfg,
+            train: args.opts(),
+            target,
+            dataset_manifest_sha256: t.manifest_sha256.clone(),
+            inv: absolute(inv_dir).display().to_string(),
+            history,
+            validation_command_mse: val_mse,
+            human_faces: human_record.clone(),
+            lambda_sweep: None,
+        };
+        config.save(&model, &out.join(lambda_dir(lambda)))?;
         sweep.push(SweepEntry {
             lambda_rec: lambda,
             dir: lambda_dir(lambda),
             validation_command_mse: val_mse,
-            epochs: history.len(),
+            epochs: config.history.len(),
         });
         if best.as_ref().is_none_or(|(b, _, _)| val_mse < *b) {
             best = Some((val_mse, model, config));
@@ -489,13 +491,13 @@ pub fn train_etm(
     let Some((val_mse, model, mut config)) = best else {
         bail!("no λ to train");
     };
-    config["lambda_sweep"] = serde_json::to_value(&sweep)?;
-    etm::save(&model, &config, out)?;
+    config.lambda_sweep = Some(sweep);
+    config.save(&model, out)?;
     println!(
-        "wrote {} (ETM {:?}, λ = {} chosen on validation: command MSE {:.5}; swept {:?})",
+        "wrote {} (ETM {:?}, λ = {:?} chosen on validation: command MSE {:.5}; swept {:?})",
         out.display(),
         cfg_of(&t, &args.hidden, 1.0).etm_dims(),
-        config["etm"]["lambda_rec"],
+        config.etm.lambda_rec,
         val_mse,
         args.lambdas
     );

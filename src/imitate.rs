@@ -35,6 +35,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use facetwin_mjcf::FACIAL_COUNT;
+use facetwin_models::artefacts::EtmFolder;
 use facetwin_recordings::rerun_log::{ImitationFrame, RerunLogger, RerunSink};
 use facetwin_sim::{RgbImage, SettleOptions};
 use facetwin_twin::bus::run_until_settled;
@@ -45,38 +46,21 @@ use serde::Serialize;
 /// THIS_EDM`, then `train etm`): an ETM trained on landmark-fit targets, or on another EDM's
 /// reading, maps a different representation and makes nearly one face for every input.
 fn check_same_edm(etm_dir: &Path, edm_dir: &Path) -> Result<()> {
-    let read = |p: &Path| -> Result<serde_json::Value> {
-        serde_json::from_str(
-            &std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?,
-        )
-        .with_context(|| format!("{}: malformed", p.display()))
-    };
-    let etm_cfg = read(&etm_dir.join("config.json"))?;
-    let Some(inv) = etm_cfg["inv"].as_str() else {
-        return Ok(());
-    };
-    let inv = Path::new(inv);
-    let inv = if inv.is_relative() {
-        etm_dir.join(inv)
-    } else {
-        inv.to_path_buf()
-    };
+    let inv = EtmFolder::read(etm_dir)?.inv()?;
     let retrain = format!(
         "retrain with `facetwin train etm-inv DATASET --target edm --edm {}` and `facetwin train etm`",
         edm_dir.display()
     );
-    let Some(trained_edm) = crate::etm_cmd::inv_edm(&inv)? else {
+    let Some(trained_edm) = inv.targets_edm() else {
         bail!(
             "{}: this ETM was trained on `{}` targets, not on e as the EDM {} reads it; {retrain}",
             etm_dir.display(),
-            read(&inv.join("config.json"))?["target"]
-                .as_str()
-                .unwrap_or("?"),
+            inv.config.target.name(),
             edm_dir.display()
         );
     };
     let hash = crate::edm_cmd::weights_identity;
-    if hash(&trained_edm)? != hash(edm_dir)? {
+    if hash(trained_edm)? != hash(edm_dir)? {
         bail!(
             "{}: this ETM was trained on e read by the EDM {}, not by {}; {retrain}",
             etm_dir.display(),

@@ -59,6 +59,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use facetwin_mjcf::Description;
+use facetwin_models::artefacts::{EtmFolder, EtmInvFolder};
 use serde::Serialize;
 
 use crate::mapping_choice::{
@@ -300,7 +301,7 @@ impl Downstream<'_> {
             .iter()
             .flat_map(|(name, dir)| {
                 cfg.lambdas.iter().map(move |l| {
-                    let sub = crate::etm_cmd::lambda_dir(*l);
+                    let sub = facetwin_models::artefacts::etm_folder::lambda_dir(*l);
                     (format!("{name}/{sub}"), dir.join(sub))
                 })
             })
@@ -548,21 +549,17 @@ fn write_default_models(
         std::fs::write(to, serde_json::to_string_pretty(&v)?)
             .with_context(|| format!("cannot write {}", to.display()))
     };
-    rewrite(
-        &inv.join("config.json"),
-        &d_inv.join("config.json"),
-        &[("edm", "../edm".into())],
-    )?;
+    let mut inv_config = EtmInvFolder::read(inv)?.config;
+    inv_config.edm = Some("../edm".into());
+    inv_config.write_config(&d_inv)?;
     rewrite(
         &inv.join("targets.json"),
         &d_inv.join("targets.json"),
         &[("dataset", "dataset".into())],
     )?;
-    rewrite(
-        &etm.join("config.json"),
-        &d_etm.join("config.json"),
-        &[("inv", "../etm_inv".into())],
-    )?;
+    let mut etm_config = EtmFolder::read(etm)?.config;
+    etm_config.inv = "../etm_inv".into();
+    etm_config.write_config(&d_etm)?;
     let hash = facetwin_mjcf::generate(desc)?.model_hash;
     std::fs::write(
         out.join("twin.json"),

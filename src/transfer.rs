@@ -14,13 +14,15 @@
 //! and lets the safety layer's limits and the actuators' travel cap it. The imitation is still
 //! judged against the human's reading itself, not `g · e` (`eval imitation`).
 //!
-//! Also the one reader of an ETM folder: its config, its ETM-INV (a relative path in the
-//! checked-in default models is relative to the ETM's folder), the robot morphology it is
-//! conditioned on and how its dataset's images were rendered ([`Transfer::observation`]).
+//! Also loads an ETM folder for mapping: its config and ETM-INV through
+//! [`facetwin_models::artefacts::EtmFolder`] (which resolves a relative ETM-INV folder), the
+//! robot morphology it is conditioned on and how its dataset's images were rendered
+//! ([`Transfer::observation`]).
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
+use facetwin_models::artefacts::EtmFolder;
 use facetwin_models::etm::{self, DenseLayer, EtmConfig, Mlp};
 use facetwin_models::refine::{RefineOptions, forward, refine};
 use serde::{Deserialize, Serialize};
@@ -223,33 +225,15 @@ impl Transfer {
     }
 }
 
-/// An ETM folder's sizes and its ETM-INV folder.
-fn etm_config_and_inv(dir: &Path) -> Result<(etm::EtmConfig, PathBuf)> {
-    let cfg_path = dir.join("config.json");
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&cfg_path)
-            .with_context(|| format!("cannot read {}", cfg_path.display()))?,
-    )?;
-    if v["kind"] != "etm" {
-        bail!(
-            "{}: not an ETM (kind {}); train one with `facetwin train etm`",
-            dir.display(),
-            v["kind"]
-        );
-    }
-    // A relative ETM-INV folder (the checked-in default models) is relative to the ETM's.
-    let inv = PathBuf::from(
-        v["inv"]
-            .as_str()
-            .context("ETM config without its ETM-INV folder")?,
-    );
-    let inv = if inv.is_relative() {
-        dir.join(inv)
-    } else {
-        inv
-    };
-    let cfg = serde_json::from_value(v["etm"].clone()).context("ETM config")?;
-    Ok((cfg, inv))
+/// An ETM folder's sizes and its ETM-INV folder (as [`EtmFolder::read`] resolves it).
+fn etm_config_and_inv(dir: &Path) -> Result<(EtmConfig, PathBuf)> {
+    let folder = EtmFolder::read(dir).with_context(|| {
+        format!(
+            "{}: not an ETM; train one with `facetwin train etm`",
+            dir.display()
+        )
+    })?;
+    Ok((folder.config.etm, folder.inv_dir))
 }
 
 #[cfg(test)]

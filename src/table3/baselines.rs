@@ -8,9 +8,10 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use facetwin_models::Split;
+use facetwin_models::artefacts::{EtmFolder, SweepEntry};
 use facetwin_models::etm::{self, FitOptions, Pairs};
 
-use crate::etm_cmd::{EtmArgs, SweepEntry, Targets, cfg_of};
+use crate::etm_cmd::{EtmArgs, Targets, cfg_of};
 
 /// What a row of the table is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -99,22 +100,15 @@ pub fn methods(
     );
     let (te_e, te_a) = (t.rows(&t.e, Split::Test), t.rows(&t.a, Split::Test));
     let q = t.em_rows(&te_e);
-    let config: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(etm_dir.join("config.json"))
-            .with_context(|| format!("{}: no config.json", etm_dir.display()))?,
-    )
-    .with_context(|| format!("{}: malformed config.json", etm_dir.display()))?;
-    let chosen = config["etm"]["lambda_rec"].as_f64().unwrap_or(1.0);
+    let folder = EtmFolder::read(etm_dir)?;
+    let chosen = folder.config.etm.lambda_rec;
     let mut out = vec![Method {
         name: format!("ETM (ours, λ = {chosen} chosen on validation)"),
         kind: Kind::Ours,
         commands: etm::predict(&etm_model, &q, true),
     }];
-    let sweep: Vec<SweepEntry> =
-        serde_json::from_value(config["lambda_sweep"].clone()).unwrap_or_default();
-    for s in &sweep {
-        let dir = etm_dir.join(&s.dir);
-        let m = etm::load(&dir, &cfg.etm_dims())
+    for (s, dir) in &folder.sweep {
+        let m = etm::load(dir, &cfg.etm_dims())
             .with_context(|| format!("λ sweep model {}", dir.display()))?;
         let what = if s.lambda_rec == 0.0 {
             " (L_com only)"
@@ -191,6 +185,7 @@ pub fn methods(
         kind: Kind::Reference,
         commands: te_a,
     });
+    let sweep = folder.sweep.into_iter().map(|(s, _)| s).collect();
     Ok((out, sweep))
 }
 

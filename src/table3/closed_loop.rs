@@ -28,21 +28,12 @@ pub fn reader<'a>(
     let obs = t.observation_or_dataset()?;
     obs.apply(twin);
     let size = obs.size_px;
-    let inv_cfg: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(inv_dir.join("config.json")).context("ETM-INV config.json")?,
-    )?;
-    let r = match (t.target.as_str(), inv_cfg["edm"].as_str()) {
-        ("edm", Some(dir)) => {
-            // A relative EDM folder (the checked-in default models) is relative to ETM-INV's.
-            let dir = if Path::new(dir).is_relative() {
-                inv_dir.join(dir)
-            } else {
-                Path::new(dir).to_path_buf()
-            };
-            Reader::Edm(Box::new(
-                crate::edm_cmd::EdmReader::load(&dir)?.relative_to_twin(twin, size)?,
-            ))
-        }
+    // The EDM folder as the ETM-INV records it, resolved (relative in the default models).
+    let inv = facetwin_models::artefacts::EtmInvFolder::read(inv_dir)?;
+    let r = match (t.target.as_str(), &inv.edm_dir) {
+        ("edm", Some(dir)) => Reader::Edm(Box::new(
+            crate::edm_cmd::EdmReader::load(dir)?.relative_to_twin(twin, size)?,
+        )),
         ("edm", None) => bail!(
             "{}: target edm but no EDM recorded in its config",
             inv_dir.display()

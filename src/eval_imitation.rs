@@ -346,6 +346,17 @@ fn robot_landmarks(dataset: &Path) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
     Ok(out)
 }
 
+/// Our row's figures of an `eval imitation` run (the first of `imitation.json`'s `methods`), for
+/// the commands that choose by them without reading the files back.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OursScore {
+    /// Nearest-centroid accuracy of the imitations.
+    pub accuracy: f64,
+    /// MSE of the twin's reading against the human's.
+    pub expression_mse_vs_human_reading: f64,
+}
+
+/// `facetwin eval imitation` (module docs): writes the reports into `out`.
 pub fn run(
     faces_dir: &Path,
     edm_dir: &Path,
@@ -355,6 +366,19 @@ pub fn run(
     twin: &mut FaceSim,
     out: &Path,
 ) -> Result<()> {
+    run_scored(faces_dir, edm_dir, etm_dir, dataset, mapping, twin, out).map(|_| ())
+}
+
+/// [`run`], returning our row's figures as `imitation.json` records them.
+pub fn run_scored(
+    faces_dir: &Path,
+    edm_dir: &Path,
+    etm_dir: &Path,
+    dataset: Option<&Path>,
+    mapping: crate::transfer::MappingOverride,
+    twin: &mut FaceSim,
+    out: &Path,
+) -> Result<OursScore> {
     let set = crate::prototype_set::PrototypeSet::open(faces_dir)?;
     let class = set.class.clone();
     let (eshape, e_true) = set.tensor("expression")?;
@@ -617,7 +641,13 @@ pub fn run(
         .context("cannot write imitation_faces.json")?;
     }
     print!("{md}");
-    Ok(())
+    let ours = reports
+        .first()
+        .context("eval imitation: no method was scored")?;
+    Ok(OursScore {
+        accuracy: ours.accuracy,
+        expression_mse_vs_human_reading: ours.expression_mse_vs_human_reading,
+    })
 }
 
 #[cfg(test)]

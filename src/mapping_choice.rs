@@ -13,6 +13,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use facetwin_models::refine::RefineOptions;
+use serde::{Deserialize, Serialize};
 
 use crate::transfer::{MappingOverride, check_gain};
 
@@ -26,19 +27,8 @@ pub fn validation_score(
     twin: &mut facetwin_sim::FaceSim,
     dir: &Path,
 ) -> Result<(f64, f64)> {
-    crate::eval_imitation::run(protos_val, edm, etm, None, mapping, twin, dir)?;
-    let path = dir.join("imitation.json");
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?,
-    )?;
-    let ours = &v["methods"][0];
-    Ok((
-        ours["accuracy"].as_f64().context("accuracy")?,
-        ours["expression_mse_vs_human_reading"]
-            .as_f64()
-            .context("expression error")?,
-    ))
+    let ours = crate::eval_imitation::run_scored(protos_val, edm, etm, None, mapping, twin, dir)?;
+    Ok((ours.accuracy, ours.expression_mse_vs_human_reading))
 }
 
 /// The position of the best of `(accuracy, expression error)` validation scores: the highest
@@ -66,6 +56,39 @@ pub struct MappingChoice {
     pub expression_gain: f64,
     pub accuracy: f64,
     pub error: f64,
+}
+
+/// One candidate's row of a mapping's `choice.json`.
+#[derive(Debug, Serialize, Deserialize)]
+struct CandidateRow {
+    steps: usize,
+    /// Absent in a file written before gains were chosen: 1.
+    #[serde(default = "unit_gain")]
+    expression_gain: f64,
+    accuracy: f64,
+    expression_mse_vs_human_reading: f64,
+}
+
+/// A mapping's `choice.json` ([`choose_mapping`] writes it, [`read_mapping_choice`] reads it);
+/// written through a [`serde_json::Value`], so its keys are sorted.
+#[derive(Debug, Serialize, Deserialize)]
+struct MappingChoiceFile {
+    chosen_steps: usize,
+    /// Absent in a file written before gains were chosen: 1.
+    #[serde(default = "unit_gain")]
+    chosen_gain: f64,
+    #[serde(default)]
+    etm: String,
+    #[serde(default)]
+    validation_prototypes: String,
+    #[serde(default)]
+    criterion: String,
+    #[serde(default)]
+    validation: Vec<CandidateRow>,
+}
+
+fn unit_gain() -> f64 {
+    1.0
 }
 
 /// The candidates in the order ties are broken in: fewer steps first, then smaller gains.
@@ -123,43 +146,39 @@ pub fn choose_mapping(
     let best = best_by_validation(scored.iter().map(|s| (s.accuracy, s.error)))
         .map(|i| scored[i])
         .context("no candidate mapping")?;
-    let json = serde_json::json!({
-        "chosen_steps": best.steps,
-        "chosen_gain": best.expression_gain,
-        "etm": etm.display().to_string(),
-        "validation_prototypes": protos_val.display().to_string(),
-        "criterion": "imitation accuracy on the validation prototypes (ties: lower e error vs the human's reading, then fewer steps, then the smaller gain)",
-        "validation": scored.iter().map(|s| serde_json::json!({
-            "steps": s.steps,
-            "expression_gain": s.expression_gain,
-            "accuracy": s.accuracy,
-            "expression_mse_vs_human_reading": s.error,
-        })).collect::<Vec<_>>(),
-    });
-    write_choice(dir, &json)?;
+    let file = MappingChoiceFile {
+        chosen_steps: best.steps,
+        chosen_gain: best.expression_gain,
+        etm: etm.display().to_string(),
+        validation_prototypes: protos_val.display().to_string(),
+        criterion: "imitation accuracy on the validation prototypes (ties: lower e error vs the human's reading, then fewer steps, then the smaller gain)".into(),
+        validation: scored
+            .iter()
+            .map(|s| CandidateRow {
+                steps: s.steps,
+                expression_gain: s.expression_gain,
+                accuracy: s.accuracy,
+                expression_mse_vs_human_reading: s.error,
+            })
+            .collect(),
+    };
+    write_choice(dir, &serde_json::to_value(&file)?)?;
     Ok(best)
 }
 
 /// The chosen mapping of `dir/choice.json` (one written before gains were chosen: gain 1).
 pub fn read_mapping_choice(dir: &Path) -> Result<MappingChoice> {
     let path = dir.join("choice.json");
-    let v: serde_json::Value = serde_json::from_str(
+    let v: MappingChoiceFile = serde_json::from_str(
         &std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?,
     )
-    .with_context(|| format!("{}: not JSON", path.display()))?;
-    let steps = v["chosen_steps"]
-        .as_u64()
-        .with_context(|| format!("{}: no `chosen_steps`", path.display()))?;
-    let gain = v["chosen_gain"].as_f64().unwrap_or(1.0);
-    let row = v["validation"]
-        .as_array()
-        .and_then(|rows| {
-            rows.iter().find(|r| {
-                r["steps"].as_u64() == Some(steps)
-                    && r["expression_gain"].as_f64().unwrap_or(1.0) == gain
-            })
-        })
+    .with_context(|| format!("{}: not a mapping choice", path.display()))?;
+    let (steps, gain) = (v.chosen_steps, v.chosen_gain);
+    let row = v
+        .validation
+        .iter()
+        .find(|r| r.steps == steps && r.expression_gain == gain)
         .with_context(|| {
             format!(
                 "{}: no row for {steps} steps at gain {gain}",
@@ -167,12 +186,10 @@ pub fn read_mapping_choice(dir: &Path) -> Result<MappingChoice> {
             )
         })?;
     Ok(MappingChoice {
-        steps: steps as usize,
+        steps,
         expression_gain: gain,
-        accuracy: row["accuracy"].as_f64().context("accuracy")?,
-        error: row["expression_mse_vs_human_reading"]
-            .as_f64()
-            .context("expression error")?,
+        accuracy: row.accuracy,
+        error: row.expression_mse_vs_human_reading,
     })
 }
 

@@ -394,15 +394,21 @@ fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline>
     Ok(best)
 }
 
+/// What [`read_choice`] takes from a `choice.json` of [`choose_etm`] or [`choose_edm`].
+#[derive(serde::Deserialize)]
+struct Chosen {
+    /// `null` when the chosen EDM's folder has no name.
+    chosen: Option<String>,
+}
+
 fn read_choice(dir: &Path) -> Result<String> {
     let path = dir.join("choice.json");
-    let v: serde_json::Value = serde_json::from_str(
+    let v: Chosen = serde_json::from_str(
         &std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?,
-    )?;
-    v["chosen"]
-        .as_str()
-        .map(str::to_string)
+    )
+    .with_context(|| format!("{}: not a choice", path.display()))?;
+    v.chosen
         .with_context(|| format!("{}: no `chosen`", path.display()))
 }
 

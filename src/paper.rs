@@ -59,6 +59,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use facetwin_mjcf::Description;
+use facetwin_models::artefacts::{EtmFolder, EtmInvFolder};
 use serde::Serialize;
 
 use crate::mapping_choice::{
@@ -300,7 +301,7 @@ impl Downstream<'_> {
             .iter()
             .flat_map(|(name, dir)| {
                 cfg.lambdas.iter().map(move |l| {
-                    let sub = crate::etm_cmd::lambda_dir(*l);
+                    let sub = facetwin_models::artefacts::etm_folder::lambda_dir(*l);
                     (format!("{name}/{sub}"), dir.join(sub))
                 })
             })
@@ -393,15 +394,21 @@ fn choose_edm<'a>(pipelines: &'a [Pipeline], dir: &Path) -> Result<&'a Pipeline>
     Ok(best)
 }
 
+/// What [`read_choice`] takes from a `choice.json` of [`choose_etm`] or [`choose_edm`].
+#[derive(serde::Deserialize)]
+struct Chosen {
+    /// `null` when the chosen EDM's folder has no name.
+    chosen: Option<String>,
+}
+
 fn read_choice(dir: &Path) -> Result<String> {
     let path = dir.join("choice.json");
-    let v: serde_json::Value = serde_json::from_str(
+    let v: Chosen = serde_json::from_str(
         &std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?,
-    )?;
-    v["chosen"]
-        .as_str()
-        .map(str::to_string)
+    )
+    .with_context(|| format!("{}: not a choice", path.display()))?;
+    v.chosen
         .with_context(|| format!("{}: no `chosen`", path.display()))
 }
 
@@ -548,21 +555,17 @@ fn write_default_models(
         std::fs::write(to, serde_json::to_string_pretty(&v)?)
             .with_context(|| format!("cannot write {}", to.display()))
     };
-    rewrite(
-        &inv.join("config.json"),
-        &d_inv.join("config.json"),
-        &[("edm", "../edm".into())],
-    )?;
+    let mut inv_config = EtmInvFolder::read(inv)?.config;
+    inv_config.edm = Some("../edm".into());
+    inv_config.write_config(&d_inv)?;
     rewrite(
         &inv.join("targets.json"),
         &d_inv.join("targets.json"),
         &[("dataset", "dataset".into())],
     )?;
-    rewrite(
-        &etm.join("config.json"),
-        &d_etm.join("config.json"),
-        &[("inv", "../etm_inv".into())],
-    )?;
+    let mut etm_config = EtmFolder::read(etm)?.config;
+    etm_config.inv = "../etm_inv".into();
+    etm_config.write_config(&d_etm)?;
     let hash = facetwin_mjcf::generate(desc)?.model_hash;
     std::fs::write(
         out.join("twin.json"),

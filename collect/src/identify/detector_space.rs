@@ -339,9 +339,13 @@ mod tests {
         let mut r = rec(robot_det);
         r.px.extend([[1.0, 1.0]; 2]);
         r.visible.extend([true; 2]);
-        let s = shift_targets(&[r], &[Some(twin_det.clone())], &[twin_exact.clone()]);
-        for l in 0..POINTS {
-            assert!((s[0].px[l][0] - robot_exact[l][0]).abs() < 1e-12);
+        let s = shift_targets(
+            &[r],
+            &[Some(twin_det.clone())],
+            std::slice::from_ref(&twin_exact),
+        );
+        for (got, want) in s[0].px.iter().zip(&robot_exact) {
+            assert!((got[0] - want[0]).abs() < 1e-12);
         }
         assert!(
             !s[0].visible[POINTS] && !s[0].visible[POINTS + 1],
@@ -355,7 +359,7 @@ mod tests {
     #[test]
     fn a_render_without_a_face_drops_the_sample_from_the_fit_and_counts_as_missed() {
         let r = rec((0..POINTS).map(|l| [l as f64, 1.0]).collect());
-        let s = shift_targets(&[r.clone()], &[None], &[vec![[0.0; 2]; POINTS]]);
+        let s = shift_targets(std::slice::from_ref(&r), &[None], &[vec![[0.0; 2]; POINTS]]);
         assert!(s[0].visible.iter().all(|v| !v));
         assert_eq!(label_gap(&[None], &[vec![]]).missed, 1);
         assert_eq!(detector_error_px(&[r], &[None]), None);

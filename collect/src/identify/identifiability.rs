@@ -297,7 +297,7 @@ mod tests {
         let c: Vec<f64> = (0..rows).map(|r| 1.0 + r as f64).collect();
         let mut with_prior = c.clone();
         with_prior.push(1e6);
-        let small = analyse(&[c.clone()], rows, &[0.01], &names(1));
+        let small = analyse(std::slice::from_ref(&c), rows, &[0.01], &names(1));
         let large = analyse(&[with_prior], rows, &[100.0], &names(1));
         let norm = c.iter().map(|x| x * x).sum::<f64>().sqrt();
         assert!((small.singular_px_per_sigma[0] - 0.01 * norm).abs() < 1e-9);

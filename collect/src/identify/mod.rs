@@ -322,6 +322,9 @@ fn fit_camera(space: &Space, theta: &mut [f64], world: &[Vec<[f64; 3]>], rec: &[
     }
 }
 
+/// Per sample, the detector's points (`None`: no face found).
+type Detected = Vec<Option<Vec<[f64; 2]>>>;
+
 /// The landmark error of a simulated outcome: in the detector's space (`det`), its pixels are the
 /// twin's rendered and detected points against the recorded ones; the mm (exact 3D landmarks,
 /// where recorded) are the same either way. Also returns the detected points.
@@ -330,7 +333,7 @@ fn scored(
     out: &Outcome,
     rec: &[Recorded],
     det: Option<&Detector>,
-) -> Result<(LandmarkError, Option<Vec<Option<Vec<[f64; 2]>>>>)> {
+) -> Result<(LandmarkError, Option<Detected>)> {
     let mut e = landmark_error(cam, &out.world, rec);
     let Some(det) = det else {
         return Ok((e, None));

@@ -175,19 +175,15 @@ impl GapReport {
     /// The report's section.
     pub fn markdown(&self) -> String {
         let mut md = String::from(
-            "## The label gap: the detector's landmarks against the twin's exact ones
-
-             What a real collection's labels add: the 68-point detector on the twin's own renders,              against the twin's exact landmark projections (px).
-
+            "## The label gap: the detector's landmarks against the twin's exact ones\n\n\
+             What a real collection's labels add: the 68-point detector on the twin's own renders, \
+             against the twin's exact landmark projections (px).\n\n\
              | twin | renders | no face | mean | p90 | max | mean vector (x, y) |",
         );
         for (name, _, _) in REGIONS {
             md.push_str(&format!(" {name} |"));
         }
-        md.push_str(
-            "
-|---|---|---|---|---|---|---|",
-        );
+        md.push_str("\n|---|---|---|---|---|---|---|");
         md.push_str(&"---|".repeat(REGIONS.len()));
         md.push('\n');
         let mut row = |what: &str, g: &LabelGap| {

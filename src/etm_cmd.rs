@@ -15,7 +15,7 @@ use anyhow::{Context, Result, bail};
 use facetwin_models::Split;
 use facetwin_models::artefacts::etm_folder::lambda_dir;
 use facetwin_models::artefacts::{
-    EtmFolderConfig, EtmInvConfig, EtmInvFolder, HumanFaces, SweepEntry, Target,
+    EtmFolderConfig, EtmInvConfig, EtmInvFolder, HumanFaces, ModelConfig, SweepEntry, Target,
 };
 use facetwin_models::etm::{self, Epoch, EtmConfig, FitOptions, Pairs};
 use facetwin_models::metrics::mse_mae_f32;

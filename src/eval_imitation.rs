@@ -356,21 +356,9 @@ pub struct OursScore {
     pub expression_mse_vs_human_reading: f64,
 }
 
-/// `facetwin eval imitation` (module docs): writes the reports into `out`.
+/// `facetwin eval imitation` (module docs): writes the reports into `out` and returns our row's
+/// figures as `imitation.json` records them.
 pub fn run(
-    faces_dir: &Path,
-    edm_dir: &Path,
-    etm_dir: &Path,
-    dataset: Option<&Path>,
-    mapping: crate::transfer::MappingOverride,
-    twin: &mut FaceSim,
-    out: &Path,
-) -> Result<()> {
-    run_scored(faces_dir, edm_dir, etm_dir, dataset, mapping, twin, out).map(|_| ())
-}
-
-/// [`run`], returning our row's figures as `imitation.json` records them.
-pub fn run_scored(
     faces_dir: &Path,
     edm_dir: &Path,
     etm_dir: &Path,

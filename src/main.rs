@@ -1411,7 +1411,7 @@ fn run() -> Result<()> {
                 },
                 &mut twin,
                 &out,
-            )?
+            )?;
         }
         Cmd::Eval {
             cmd:

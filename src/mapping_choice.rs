@@ -27,7 +27,7 @@ pub fn validation_score(
     twin: &mut facetwin_sim::FaceSim,
     dir: &Path,
 ) -> Result<(f64, f64)> {
-    let ours = crate::eval_imitation::run_scored(protos_val, edm, etm, None, mapping, twin, dir)?;
+    let ours = crate::eval_imitation::run(protos_val, edm, etm, None, mapping, twin, dir)?;
     Ok((ours.accuracy, ours.expression_mse_vs_human_reading))
 }
 

@@ -59,7 +59,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use facetwin_mjcf::Description;
-use facetwin_models::artefacts::{EtmFolder, EtmInvFolder};
+use facetwin_models::artefacts::{EtmFolder, EtmInvFolder, ModelConfig};
 use serde::Serialize;
 
 use crate::mapping_choice::{
@@ -879,6 +879,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         "eval_imitation",
         stage(&evi, "imitation of unseen human faces, measured", |dir| {
             crate::eval_imitation::run(&protos, &edm, &etm_e, Some(&ds), mapping, &mut twin()?, dir)
+                .map(|_| ())
         })?,
     );
     // The face judged from outside (facetwin-instruments): nothing above trained on or chose by these.

@@ -20,6 +20,28 @@ use facetwin_recordings::{Dataset, Manifest, StatusFilter};
 
 use crate::error::{CollectError, Result};
 
+/// Puts a detector's `points` into a sample's landmarks (grown to hold them): a point is visible
+/// where it lies inside the `width_px × height_px` image, every landmark after them is not.
+pub fn place_points(
+    px: &mut Vec<[f64; 2]>,
+    visible: &mut Vec<bool>,
+    points: &[[f64; 2]],
+    width_px: u32,
+    height_px: u32,
+) {
+    let n = px.len().max(points.len());
+    px.resize(n, [0.0; 2]);
+    visible.resize(n, false);
+    let (w, h) = (f64::from(width_px), f64::from(height_px));
+    for (l, q) in points.iter().enumerate() {
+        px[l] = *q;
+        visible[l] = q[0] >= 0.0 && q[1] >= 0.0 && q[0] < w && q[1] < h;
+    }
+    for v in visible.iter_mut().skip(points.len()) {
+        *v = false;
+    }
+}
+
 /// Fails with [`CollectError::NoLandmarks`] when no sample of the dataset has a visible landmark.
 pub fn ensure_landmarks(dir: &Path) -> Result<()> {
     let ds = Dataset::open(dir)?;
@@ -116,14 +138,13 @@ pub fn attach(dir: &Path, pts_dir: &Path) -> Result<AttachReport> {
             s.landmarks_px.resize(n, [0.0; 2]);
             s.landmarks_visible.resize(n, false);
             s.landmarks_world_m.resize(n, [0.0; 3]);
-            let (w, h) = (f64::from(s.camera.width_px), f64::from(s.camera.height_px));
-            for (l, q) in p.iter().enumerate() {
-                s.landmarks_px[l] = *q;
-                s.landmarks_visible[l] = q[0] >= 0.0 && q[1] >= 0.0 && q[0] < w && q[1] < h;
-            }
-            for v in s.landmarks_visible.iter_mut().skip(p.len()) {
-                *v = false;
-            }
+            place_points(
+                &mut s.landmarks_px,
+                &mut s.landmarks_visible,
+                p,
+                s.camera.width_px,
+                s.camera.height_px,
+            );
             report.attached += 1;
         } else {
             report.without_pts += 1;

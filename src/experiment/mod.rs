@@ -143,18 +143,6 @@ fn pairs(dir: &Path, desc: &Description, cache: &Path) -> Result<Pairs> {
     })
 }
 
-/// The names of the randomisations `cfg` turns on, in the config's order.
-fn randomised_kinds(cfg: &RandomiseConfig) -> Vec<String> {
-    match serde_json::to_value(cfg) {
-        Ok(serde_json::Value::Object(m)) => m
-            .into_iter()
-            .filter(|(_, v)| v.as_bool() == Some(true))
-            .map(|(k, _)| k)
-            .collect(),
-        _ => Vec::new(),
-    }
-}
-
 /// Mean and sample standard deviation.
 pub fn mean_sd(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
@@ -355,7 +343,12 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
                 p.display().to_string()
             }),
         landmarks: s.landmarks,
-        variant_look: randomised_kinds(&s.variant_randomise),
+        variant_look: s
+            .variant_randomise
+            .kinds()
+            .into_iter()
+            .map(String::from)
+            .collect(),
         nominal_train: nom_train.len(),
         nominal_test: nom_test.len(),
         variant_test: var_test.len(),

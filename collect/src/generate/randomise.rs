@@ -82,6 +82,27 @@ impl RandomiseConfig {
         Ok(c)
     }
 
+    /// The kinds turned on, in [`KINDS`]' order.
+    pub fn kinds(&self) -> Vec<&'static str> {
+        let on = [
+            self.lighting,
+            self.camera,
+            self.albedo,
+            self.background,
+            self.noise,
+            self.blur,
+            self.jpeg,
+            self.stiffness,
+            self.anchors,
+        ];
+        KINDS
+            .iter()
+            .zip(on)
+            .filter(|(_, o)| *o)
+            .map(|(k, _)| *k)
+            .collect()
+    }
+
     pub fn per_shard_model(&self) -> bool {
         self.stiffness || self.anchors
     }
@@ -255,6 +276,17 @@ pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>> {
 mod tests {
     use super::*;
     use crate::generate::sampler::{PURPOSE_LOOK, sample_rng};
+
+    #[test]
+    fn kinds_name_what_parse_turned_on_and_all_is_every_kind() {
+        let c = RandomiseConfig::parse(&["albedo".into(), "lighting".into()]).unwrap();
+        assert_eq!(c.kinds(), ["lighting", "albedo"]);
+        assert_eq!(
+            RandomiseConfig::parse(&["all".into()]).unwrap().kinds(),
+            KINDS
+        );
+        assert!(RandomiseConfig::default().kinds().is_empty());
+    }
 
     #[test]
     fn off_means_nominal_and_nothing_recorded() {

@@ -116,14 +116,13 @@ pub fn relabel(
             missed.push(r.index);
             continue;
         };
-        let (w, h) = (f64::from(r.width_px), f64::from(r.height_px));
-        let n = r.px.len().max(POINTS);
-        r.px.resize(n, [0.0; 2]);
-        r.visible = vec![false; n];
-        for (l, q) in points.iter().enumerate() {
-            r.px[l] = *q;
-            r.visible[l] = q[0] >= 0.0 && q[1] >= 0.0 && q[0] < w && q[1] < h;
-        }
+        crate::pts_landmarks::place_points(
+            &mut r.px,
+            &mut r.visible,
+            &points,
+            r.width_px,
+            r.height_px,
+        );
         out.push(r);
     }
     Ok((out, missed))

@@ -636,7 +636,9 @@ pub fn identify(
     let fit_after = match &detector {
         None => landmark_error(&space.camera(&ck.theta), &current.world, fit),
         Some(det) => {
-            let a = sim.run_split_rendered(&fitted, fit_recorded, None, render)?;
+            // The fitted twin's settled state of these commands is `current`'s: settled from it,
+            // each sample only needs its render.
+            let a = sim.run_split_rendered(&fitted, fit_recorded, Some(&current.qpos), render)?;
             simulations += fit.len();
             let (e, twin) = scored(&space.camera(&ck.theta), &a, fit_recorded, Some(det))?;
             if let (Some(g), Some(twin)) = (label_gap.as_mut(), twin) {

@@ -13,14 +13,13 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::etm_inv_folder::{EtmInvFolder, Target};
-use super::json_file;
+use super::json_file::{self, ModelConfig};
 use crate::error::Result;
 use crate::etm::{self, Epoch, EtmConfig, FitOptions, Mlp};
 
 /// `kind` of an ETM's `config.json`.
 pub const KIND: &str = "etm";
-/// The config's file name in the folder.
-pub const CONFIG_FILE: &str = "config.json";
+pub use super::json_file::CONFIG_FILE;
 
 /// The human faces whose EDM readings joined an ETM's training as unpaired `L_rec` rows.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -66,17 +65,8 @@ pub struct EtmFolderConfig {
     pub lambda_sweep: Option<Vec<SweepEntry>>,
 }
 
-impl EtmFolderConfig {
-    /// Saves `model` with this config into `dir` ([`etm::save`]: weights, then config, each
-    /// renamed into place).
-    pub fn save(&self, model: &Mlp, dir: &Path) -> Result<()> {
-        let path = dir.join(CONFIG_FILE);
-        etm::save(model, &json_file::value(self, Some(KIND), &path)?, dir)
-    }
-    /// Writes this config alone into `dir` (beside weights copied there).
-    pub fn write_config(&self, dir: &Path) -> Result<()> {
-        json_file::write(&dir.join(CONFIG_FILE), self, Some(KIND))
-    }
+impl ModelConfig for EtmFolderConfig {
+    const KIND: &'static str = KIND;
 }
 
 /// An ETM folder read back: its config, its ETM-INV's folder and its sweep's folders resolved.

@@ -10,14 +10,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::json_file;
+use super::json_file::{self, ModelConfig};
 use crate::error::Result;
 use crate::etm::{self, Epoch, EtmConfig, FitOptions, Mlp};
 
 /// `kind` of an ETM-INV's `config.json`.
 pub const KIND: &str = "etm-inv";
-/// The config's file name in the folder.
-pub const CONFIG_FILE: &str = "config.json";
+pub use super::json_file::CONFIG_FILE;
 
 /// Where the expressions a model learned from came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -61,17 +60,8 @@ pub struct EtmInvConfig {
     pub history: Vec<Epoch>,
 }
 
-impl EtmInvConfig {
-    /// Saves `model` with this config into `dir` ([`etm::save`]: weights, then config, each
-    /// renamed into place).
-    pub fn save(&self, model: &Mlp, dir: &Path) -> Result<()> {
-        let path = dir.join(CONFIG_FILE);
-        etm::save(model, &json_file::value(self, Some(KIND), &path)?, dir)
-    }
-    /// Writes this config alone into `dir` (beside weights copied there).
-    pub fn write_config(&self, dir: &Path) -> Result<()> {
-        json_file::write(&dir.join(CONFIG_FILE), self, Some(KIND))
-    }
+impl ModelConfig for EtmInvConfig {
+    const KIND: &'static str = KIND;
 }
 
 /// An ETM-INV folder read back: its config and its EDM's folder resolved.

@@ -12,6 +12,27 @@ use serde::de::DeserializeOwned;
 use serde_json::Value;
 
 use crate::error::{ModelsError, Result};
+use crate::etm::{self, Mlp};
+
+/// Every model folder's config file name.
+pub const CONFIG_FILE: &str = "config.json";
+
+/// A model folder's `config.json` type: its `kind` and the one way it is written (the reader,
+/// which resolves what the config records, is each folder type's own).
+pub trait ModelConfig: Serialize + Sized {
+    /// The `kind` key the reader demands.
+    const KIND: &'static str;
+    /// Saves `model` with this config into `dir` ([`etm::save`]: weights, then config, each
+    /// renamed into place).
+    fn save(&self, model: &Mlp, dir: &Path) -> Result<()> {
+        let path = dir.join(CONFIG_FILE);
+        etm::save(model, &value(self, Some(Self::KIND), &path)?, dir)
+    }
+    /// Writes this config alone into `dir` (beside weights copied there).
+    fn write_config(&self, dir: &Path) -> Result<()> {
+        write(&dir.join(CONFIG_FILE), self, Some(Self::KIND))
+    }
+}
 
 /// `path` parsed as `T`; `what` names the artefact in errors (`an ETM config`).
 pub fn read<T: DeserializeOwned>(path: &Path, what: &str) -> Result<T> {

@@ -23,6 +23,7 @@ pub mod json_file;
 
 pub use etm_folder::{EtmFolder, EtmFolderConfig, HumanFaces, SweepEntry};
 pub use etm_inv_folder::{EtmInvConfig, EtmInvFolder, Target};
+pub use json_file::ModelConfig;
 
 #[cfg(test)]
 mod tests {

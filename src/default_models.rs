@@ -82,12 +82,16 @@ pub struct ModelsArg {
 }
 
 impl ModelsArg {
-    /// The EDM and ETM folders.
-    pub fn resolve(&self) -> Result<(PathBuf, PathBuf)> {
+    /// The EDM and ETM folders; `default_dir` (the run's [`dir`]) is asked only when one is
+    /// not given.
+    pub fn resolve(
+        &self,
+        default_dir: impl FnOnce() -> Result<PathBuf>,
+    ) -> Result<(PathBuf, PathBuf)> {
         match (&self.edm, &self.etm) {
             (Some(e), Some(t)) => Ok((e.clone(), t.clone())),
             _ => {
-                let d = dir()?;
+                let d = default_dir()?;
                 Ok((
                     self.edm.clone().unwrap_or_else(|| d.join("edm")),
                     self.etm.clone().unwrap_or_else(|| d.join("etm")),

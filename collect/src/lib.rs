@@ -8,16 +8,18 @@
 //!   parameters to a recorded dataset's landmarks (checkpointed);
 //! - [`pts_landmarks`]: a detector's iBUG `.pts` landmarks into a dataset that has none;
 //! - [`observation`]: how a dataset's frames were rendered, so the twin renders the same way;
-//! - [`rasteriser`]: llvmpipe's thread count from the number of render workers.
+//! - [`rasteriser`]: llvmpipe's thread count from the number of render workers;
+//! - [`bench`]: the twin's settle and render times (`facetwin bench`).
 //!
 //! What it is not for: the command line (clap, progress of the CLI's own commands and its
 //! one-line error reports stay in the `facetwin` binary, which passes plain option structs in),
 //! learning (the EDM, ETM and their metrics are `facetwin-models`; [`identify`] takes the
 //! project's test split as a predicate rather than linking the learning crate), and drawing
-//! (figures and contact sheets are the binary's `plot.rs`).
+//! (figures and contact sheets are `facetwin-learn`'s `plot.rs`).
 //!
 //! Every fallible function returns [`CollectError`], the crate's one error type.
 
+pub mod bench;
 pub mod error;
 pub mod generate;
 pub mod identify;

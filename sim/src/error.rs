@@ -39,6 +39,8 @@ pub enum SimError {
     State { message: String },
     #[error("warm start: {message}")]
     WarmStart { message: String },
+    #[error("pose did not settle within {steps} steps (max speed {max_speed:.2e})")]
+    NotSettled { steps: usize, max_speed: f64 },
     #[error(transparent)]
     Mjcf(#[from] facetwin_mjcf::MjcfError),
 }

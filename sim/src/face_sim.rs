@@ -610,6 +610,22 @@ impl FaceSim {
         Ok(report)
     }
 
+    /// [`settle`](Self::settle) with the default options and a budget of `max_steps`, where not
+    /// settling is an error ([`SimError::NotSettled`]): for a pose a user asked to see.
+    pub fn settle_or_fail(&mut self, max_steps: usize) -> Result<SettleReport, SimError> {
+        let r = self.settle(&SettleOptions {
+            max_steps,
+            ..SettleOptions::default()
+        })?;
+        if !r.settled {
+            return Err(SimError::NotSettled {
+                steps: r.steps,
+                max_speed: r.max_speed,
+            });
+        }
+        Ok(r)
+    }
+
     /// Actuator positions reached, in SI (m or rad): MuJoCo's actuator lengths.
     pub fn actuator_positions_si(&self) -> [f64; ACTUATOR_COUNT] {
         debug_assert!(!self.forward_pending, "read while a forward is deferred");

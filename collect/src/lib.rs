@@ -5,7 +5,8 @@
 //!   crash-safe MCAP shards that resume to the same bytes) and the same job on a real robot over
 //!   the serial bus ([`generate::collect`]);
 //! - [`identify`]: real2sim, the Levenberg-Marquardt fit of a robot description's physical
-//!   parameters to a recorded dataset's landmarks (checkpointed);
+//!   parameters to a recorded dataset's landmarks (checkpointed; the iterations are
+//!   `facetwin-lsq`'s, the solver the head model's landmark fit runs too);
 //! - [`pts_landmarks`]: a detector's iBUG `.pts` landmarks into a dataset that has none;
 //! - [`observation`]: how a dataset's frames were rendered, so the twin renders the same way;
 //! - [`rasteriser`]: llvmpipe's thread count from the number of render workers.

@@ -17,6 +17,7 @@
 
 use facetwin_instruments::Detector;
 use facetwin_mjcf::actuators::{ACTUATORS, FACIAL_COUNT, Side, actuator_by_name, neutral_command};
+use facetwin_mjcf::vec3;
 use facetwin_sim::FaceSim;
 use serde::Serialize;
 
@@ -108,17 +109,16 @@ fn largest_motion(a: &[[f64; 2]], b: &[[f64; 2]], idx: &[usize]) -> f64 {
 fn skin_motion(rest: &Look, moved: &Look, faces: &[[usize; 3]]) -> (f64, f64, f64) {
     let r = rest.camera.world_from_camera_rot;
     let (ax, ay) = ([r[0], r[3], r[6]], [r[1], r[4], r[7]]);
-    let dot = |u: [f64; 3], v: [f64; 3]| u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
     let disp: Vec<[f64; 3]> = rest
         .skin_m
         .iter()
         .zip(&moved.skin_m)
-        .map(|(a, b)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]])
+        .map(|(a, b)| vec3::sub(*b, *a))
         .collect();
-    let norm: Vec<f64> = disp.iter().map(|d| dot(*d, *d).sqrt()).collect();
+    let norm: Vec<f64> = disp.iter().map(|d| vec3::norm(*d)).collect();
     let in_plane = disp
         .iter()
-        .map(|&d| (dot(d, ax).powi(2) + dot(d, ay).powi(2)).sqrt())
+        .map(|&d| (vec3::dot(d, ax).powi(2) + vec3::dot(d, ay).powi(2)).sqrt())
         .fold(0.0, f64::max);
     let peak = norm.iter().copied().fold(0.0, f64::max);
     let mut area_m2 = 0.0;
@@ -126,14 +126,7 @@ fn skin_motion(rest: &Look, moved: &Look, faces: &[[usize; 3]]) -> (f64, f64, f6
         for f in faces {
             if f.iter().all(|&i| norm[i] > 0.25 * peak) {
                 let [a, b, c] = f.map(|i| rest.skin_m[i]);
-                let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-                let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
-                let x = [
-                    u[1] * v[2] - u[2] * v[1],
-                    u[2] * v[0] - u[0] * v[2],
-                    u[0] * v[1] - u[1] * v[0],
-                ];
-                area_m2 += 0.5 * dot(x, x).sqrt();
+                area_m2 += vec3::triangle_area(a, b, c);
             }
         }
     }

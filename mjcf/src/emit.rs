@@ -19,9 +19,9 @@ use sha2::{Digest, Sha256};
 use crate::actuators::{ACTUATORS, Motion};
 use crate::description::{Description, Mount};
 use crate::error::MjcfError;
-use crate::geom::{normalise, sub, triangle_area};
 use crate::landmarks::{LandmarkSet, landmark_set};
 use crate::rig::Rig;
+use crate::vec3::{cross, normalise, sub, triangle_area};
 
 /// Base name of the generated files.
 pub const MODEL_NAME: &str = "pengrui";
@@ -43,13 +43,6 @@ pub const GRIP_SOLIMP: &str = "0.99 0.999 0.0001";
 
 /// Two unit vectors perpendicular to the unit vector `d` and to each other.
 fn perpendiculars(d: [f64; 3]) -> [[f64; 3]; 2] {
-    let cross = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
     let helper = if d[0].abs() < 0.9 {
         [1.0, 0.0, 0.0]
     } else {

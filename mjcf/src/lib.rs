@@ -17,11 +17,11 @@ pub mod emit;
 pub mod error;
 pub mod face;
 pub mod facs;
-mod geom;
 pub mod landmarks;
 pub mod presets;
 pub mod rig;
 pub mod smooth_binding;
+pub mod vec3;
 
 pub use actuators::{ACTUATOR_COUNT, ACTUATORS, ActuatorSpec, FACIAL_COUNT, actuator_by_name};
 pub use description::Description;

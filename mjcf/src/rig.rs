@@ -12,7 +12,7 @@ use crate::face::{FaceMeshes, SlitSide, build_meshes_with_pads};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use crate::geom::{dist, triangle_area};
+use crate::vec3::{dist, triangle_area};
 
 /// The skin's topology of holds, decided from a description.
 #[derive(Clone, Debug)]

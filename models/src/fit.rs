@@ -14,7 +14,13 @@
 //! Jacobian: analytic for shape and expression (landmarks are linear in them through the skinning
 //! of the current pose), numeric (central differences) for the 8 pose angles. Only the 70
 //! landmark points are evaluated, never the whole mesh.
+//!
+//! The iterations are the shared solver's (`facetwin_lsq::minimise`, the rules in
+//! `lsq_options`); this module gives it the residuals, the normal equations of the Jacobian
+//! (`facetwin_lsq::normal::Dense`, with the AUs held at a bound) and the projection onto the
+//! bounds. [`FitResult::log`] is its log, one entry per iteration.
 
+use facetwin_lsq::normal::Dense;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -76,6 +82,9 @@ pub struct FitResult {
     /// RMS 2D reprojection error over the visible landmarks (px).
     pub rms_px: f64,
     pub iterations: usize,
+    /// The solver's log, one entry per iteration (cost, damping, accepted, step norm).
+    #[serde(default)]
+    pub log: Vec<facetwin_lsq::Iteration>,
 }
 
 /// Per landmark: its three corners (vertex, barycentric weight) or a joint point.
@@ -296,77 +305,34 @@ impl<'a> Fitter<'a> {
         theta[np - 2] = (su - scale0 * sy) / c;
         theta[np - 1] = (sv - scale0 * sz) / c;
 
-        let cost_of = |theta: &[f64]| -> (DVector<f64>, f64) {
-            let r = self.residuals(theta, landmarks_px, &used, landmarks_3d_m, opts);
-            let c = r.dot(&r);
-            (r, c)
+        let (r, cost) = self.cost_of(&theta, landmarks_px, &used, landmarks_3d_m, opts);
+        let mut problem = FitProblem {
+            fitter: self,
+            landmarks_px,
+            used: &used,
+            landmarks_3d_m,
+            opts,
+            theta,
+            r,
+            normal: None,
+            candidate: None,
         };
-        let (mut r, mut cost) = cost_of(&theta);
-        let mut mu = 1e-3;
-        let mut iterations = 0;
-        for it in 0..opts.max_iterations {
-            iterations = it + 1;
-            let j = self.jacobian(&theta, landmarks_px, &used, landmarks_3d_m, opts);
-            let jt = j.transpose();
-            let jtj = &jt * &j;
-            let g = &jt * &r;
-            // Bounded AUs (projected Levenberg-Marquardt): an AU at a bound whose gradient
-            // points outwards is held this iteration; every step is projected onto the box.
-            let held: Vec<bool> = (0..np)
-                .map(|d| match opts.expression_bounds {
-                    Some([lo, hi]) if (s..s + e).contains(&d) => {
-                        (theta[d] <= lo && g[d] > 0.0) || (theta[d] >= hi && g[d] < 0.0)
-                    }
-                    _ => false,
-                })
-                .collect();
-            let mut improved = false;
-            for _ in 0..10 {
-                let mut a = jtj.clone();
-                let mut rhs = -&g;
-                for d in 0..np {
-                    if held[d] {
-                        for k in 0..np {
-                            a[(d, k)] = 0.0;
-                            a[(k, d)] = 0.0;
-                        }
-                        a[(d, d)] = 1.0;
-                        rhs[d] = 0.0;
-                    } else {
-                        a[(d, d)] += mu * (jtj[(d, d)].max(1e-9));
-                    }
-                }
-                let Some(step) = a.cholesky().map(|ch| ch.solve(&rhs)) else {
-                    mu *= 10.0;
-                    continue;
-                };
-                let mut cand: Vec<f64> =
-                    theta.iter().zip(step.iter()).map(|(t, d)| t + d).collect();
-                if let Some([lo, hi]) = opts.expression_bounds {
-                    for x in &mut cand[s..s + e] {
-                        *x = x.clamp(lo, hi);
-                    }
-                }
-                let (rc, cc) = cost_of(&cand);
-                if cc < cost {
-                    let rel = (cost - cc) / cost.max(1e-300);
-                    theta = cand;
-                    r = rc;
-                    cost = cc;
-                    mu = (mu * 0.3).max(1e-12);
-                    improved = true;
-                    if rel < opts.tolerance {
-                        return Ok(self.result(theta, landmarks_px, &used, iterations));
-                    }
-                    break;
-                }
-                mu *= 10.0;
-            }
-            if !improved {
-                break;
-            }
-        }
-        Ok(self.result(theta, landmarks_px, &used, iterations))
+        let log = facetwin_lsq::minimise(&mut problem, cost, &lsq_options(opts));
+        Ok(self.result(problem.theta, landmarks_px, &used, log))
+    }
+
+    /// The residuals at `theta` and their sum of squares.
+    fn cost_of(
+        &self,
+        theta: &[f64],
+        px: &[[f64; 2]],
+        used: &[bool],
+        l3: Option<&[[f64; 3]]>,
+        opts: &FitOptions,
+    ) -> (DVector<f64>, f64) {
+        let r = self.residuals(theta, px, used, l3, opts);
+        let c = r.dot(&r);
+        (r, c)
     }
 
     fn result(
@@ -374,7 +340,7 @@ impl<'a> Fitter<'a> {
         theta: Vec<f64>,
         landmarks_px: &[[f64; 2]],
         used: &[bool],
-        iterations: usize,
+        log: Vec<facetwin_lsq::Iteration>,
     ) -> FitResult {
         let (s, e) = self.dims();
         let np = theta.len();
@@ -396,7 +362,8 @@ impl<'a> Fitter<'a> {
             scale_px_per_m: theta[np - 3],
             translation_px: [theta[np - 2], theta[np - 1]],
             rms_px: (se / k.max(1) as f64).sqrt(),
-            iterations,
+            iterations: log.len(),
+            log,
         }
     }
 
@@ -532,6 +499,98 @@ impl<'a> Fitter<'a> {
             j[(row + s + e + q, s + e + 3 + q)] = lp;
         }
         j
+    }
+}
+
+/// The fit's rules for the shared solver: damping from `1e-3`, ×10 on a rejected or unsolvable
+/// step, ×0.3 (floor `1e-12`) on an accepted one, 10 trials an iteration, done when the relative
+/// decrease falls below [`FitOptions::tolerance`].
+fn lsq_options(opts: &FitOptions) -> facetwin_lsq::Options {
+    facetwin_lsq::Options {
+        initial_lambda: 1e-3,
+        accept: facetwin_lsq::Shrink::Times(0.3),
+        lambda_floor: 1e-12,
+        reject_factor: 10.0,
+        singular_factor: 10.0,
+        trials: 10,
+        stop: facetwin_lsq::Stop::RelativeDecrease {
+            tolerance: opts.tolerance,
+            floor: 1e-300,
+        },
+        max_iterations: opts.max_iterations,
+    }
+}
+
+/// One landmark fit as the shared solver sees it: the current parameters and residuals, the
+/// normal equations of the last linearisation, the last candidate.
+struct FitProblem<'f, 'm> {
+    fitter: &'f Fitter<'m>,
+    landmarks_px: &'f [[f64; 2]],
+    used: &'f [bool],
+    landmarks_3d_m: Option<&'f [[f64; 3]]>,
+    opts: &'f FitOptions,
+    theta: Vec<f64>,
+    r: DVector<f64>,
+    normal: Option<Dense>,
+    candidate: Option<(Vec<f64>, DVector<f64>)>,
+}
+
+impl facetwin_lsq::Problem for FitProblem<'_, '_> {
+    fn linearise(&mut self) {
+        let (s, e) = self.fitter.dims();
+        let j = self.fitter.jacobian(
+            &self.theta,
+            self.landmarks_px,
+            self.used,
+            self.landmarks_3d_m,
+            self.opts,
+        );
+        let mut normal = Dense::new(&j, &self.r);
+        let g = normal.gradient();
+        // Bounded AUs (projected Levenberg-Marquardt): an AU at a bound whose gradient
+        // points outwards is held this iteration; every step is projected onto the box.
+        let held: Vec<bool> = (0..self.theta.len())
+            .map(|d| match self.opts.expression_bounds {
+                Some([lo, hi]) if (s..s + e).contains(&d) => {
+                    (self.theta[d] <= lo && g[d] > 0.0) || (self.theta[d] >= hi && g[d] < 0.0)
+                }
+                _ => false,
+            })
+            .collect();
+        normal.hold(held);
+        self.normal = Some(normal);
+    }
+}
+
+impl facetwin_lsq::Trials for FitProblem<'_, '_> {
+    fn step(&mut self, lambda: f64) -> Option<Vec<f64>> {
+        self.normal.as_ref()?.step(lambda)
+    }
+
+    fn trial(&mut self, step: &[f64]) -> Option<f64> {
+        let (s, e) = self.fitter.dims();
+        let mut cand: Vec<f64> = self.theta.iter().zip(step).map(|(t, d)| t + d).collect();
+        if let Some([lo, hi]) = self.opts.expression_bounds {
+            for x in &mut cand[s..s + e] {
+                *x = x.clamp(lo, hi);
+            }
+        }
+        let (rc, cc) = self.fitter.cost_of(
+            &cand,
+            self.landmarks_px,
+            self.used,
+            self.landmarks_3d_m,
+            self.opts,
+        );
+        self.candidate = Some((cand, rc));
+        Some(cc)
+    }
+
+    fn accept(&mut self) {
+        if let Some((theta, r)) = self.candidate.take() {
+            self.theta = theta;
+            self.r = r;
+        }
     }
 }
 

@@ -6,7 +6,8 @@
 //! ([`fit`]); the metrics of the paper's tables ([`metrics`]: CV, MSE/MAE, t-SNE). The EDM ([`edm`], [`edm_train`]: ResNet + head-model landmark loss, burn on the `flex` CPU backend) learns `(e, p, m)` from images, one network or the mean of several ([`edm_ensemble`]); ETM-INV and ETM ([`etm`], with the fused CPU Adam step of [`adam`]) map commands to expressions and back; [`refine`] improves one ETM command by gradient steps through the frozen ETM-INV; [`artefacts`] types the ETM-INV's and the ETM's folders (one reader and one writer each).
 //!
 //! **Not for:** simulation, rendering or datasets (those are `sim` and `recordings`); nothing here
-//! talks to a bus. Depends on `mjcf` only (the face description and the landmark scheme).
+//! talks to a bus. Depends on `mjcf` (the face description and the landmark scheme) and `lsq` (the
+//! Levenberg-Marquardt iterations of the landmark fit, shared with `identify`) only.
 //!
 //! Units: metres and radians; the twin's head frame (x out of the face, y to its left, z up).
 

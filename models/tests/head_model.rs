@@ -2,15 +2,12 @@
 
 use facetwin_mjcf::Description;
 use facetwin_mjcf::face::build_meshes;
+use facetwin_mjcf::vec3::dist;
 use facetwin_models::fit::project;
 use facetwin_models::head::{JOINT_GLOBAL, JOINT_JAW};
 use facetwin_models::{FitOptions, Fitter, HeadParams, au_index, embedded};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-}
 
 #[test]
 fn the_robots_neutral_face_is_the_models_zero() {

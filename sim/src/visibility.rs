@@ -31,7 +31,7 @@
 //! - **Precision.** parry3d works in `f32`; at the camera's ~0.5 m the rounding is below a
 //!   micrometre, far under the self-hit margin [`SELF_HIT_MARGIN_M`].
 
-use nalgebra::Vector3;
+use facetwin_mjcf::vec3::{add, cross, dot, sub, unit};
 use parry3d::math::Vector;
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::Triangle;
@@ -99,23 +99,6 @@ impl Grid {
         let [[x, _], [y, _]] = self.span(p, p)?;
         Some(y * self.bins[0] + x)
     }
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    (Vector3::from(a) - Vector3::from(b)).into()
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    Vector3::from(a).dot(&Vector3::from(b))
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    Vector3::from(a).cross(&Vector3::from(b)).into()
-}
-
-fn unit(a: [f64; 3]) -> Option<[f64; 3]> {
-    let n = dot(a, a).sqrt();
-    (n > 0.0 && n.is_finite()).then(|| [a[0] / n, a[1] / n, a[2] / n])
 }
 
 /// The ray from `eye_m` toward `point_m` in parry's `f32`, and how far along it a hit hides the
@@ -192,7 +175,7 @@ impl SkinOccluder {
         let mut axis = [0.0; 3];
         for p in focus_m {
             if let Some(u) = unit(sub(*p, eye_m)) {
-                axis = [axis[0] + u[0], axis[1] + u[1], axis[2] + u[2]];
+                axis = add(axis, u);
             }
         }
         let Some(z) = unit(axis) else {

@@ -7,6 +7,7 @@ use facetwin_mjcf::actuators::{
     ACTUATORS, FACIAL_COUNT, Side, actuator_by_name, mirror_of, neutral_command,
 };
 use facetwin_mjcf::landmarks::mirror_index;
+use facetwin_mjcf::vec3::dist;
 use facetwin_sim::{FaceSim, SettleOptions, SimError};
 use rand::{Rng, SeedableRng};
 
@@ -28,10 +29,6 @@ fn pose(sim: &mut FaceSim, a: &[f64; 32]) -> Vec<[f64; 3]> {
     sim.set_command(a).unwrap();
     settled(sim);
     sim.landmarks(224, 224).world_m
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 /// Landmarks of the region an actuator acts on (iBUG indices), for the robot's left side.

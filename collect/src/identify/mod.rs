@@ -23,6 +23,9 @@
 //! Nelder-Mead) would need hundreds of such simulations per step on 96 parameters; LM needs one
 //! Jacobian and a few trial steps per iteration. Before the first iteration the camera alone is
 //! fitted to the base twin's landmarks (reprojection only), and after every accepted step again.
+//! Both fits are iterated by the project's one solver, `facetwin-lsq` (`lsq::minimise` for the
+//! camera, one `lsq::iterate` per checkpointed iteration for the rest; each with its own rules,
+//! `CAMERA_LSQ` and `physical_lsq`); [`Identified::log`] is its log.
 //!
 //! **Held out**: of a dataset, the samples of the project's test split (`facetwin_models::split`,
 //! passed in as [`RunOptions::held_out`] so that this crate does not link the learning crate) are
@@ -37,14 +40,14 @@
 
 pub mod detector_space;
 pub mod identifiability;
-pub mod lm;
 pub mod params;
 pub mod simulate;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use facetwin_mjcf::Description;
+use facetwin_lsq as lsq;
+use facetwin_mjcf::{Description, vec3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CollectError, Result};
@@ -119,6 +122,9 @@ pub struct Identified {
     pub landmarks: LandmarkSpace,
     /// In the detector's space: how far the detector's points sit from the twin's exact ones.
     pub label_gap: Option<GapReport>,
+    /// The solver's log of the iterations run in this process (a resumed run's start after the
+    /// checkpoint's; the checkpoint keeps the costs).
+    pub log: Vec<lsq::Iteration>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -256,8 +262,8 @@ pub fn landmark_error(
             px += (q[0] - s.px[l][0]).hypot(q[1] - s.px[l][1]);
             npx += 1;
             if let Some(rw) = s.world_m.as_ref().and_then(|v| v.get(l)) {
-                let d = [p[0] - rw[0], p[1] - rw[1], p[2] - rw[2]];
-                mm += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() * 1e3;
+                let d = vec3::sub(*p, *rw);
+                mm += vec3::norm(d) * 1e3;
                 across += d[1].hypot(d[2]) * 1e3;
                 along += d[0].abs() * 1e3;
                 nmm += 1;
@@ -273,52 +279,154 @@ pub fn landmark_error(
     }
 }
 
+/// The camera-only fit's rules: damping from `1e-3`, ×10 on an unsolvable step, ×4 on a
+/// rejected one, ÷3 (floor `1e-9`) on an accepted one, 8 trials an iteration, 60 iterations at
+/// most, done when an accepted step lowers the cost by `1e-10` of it or less.
+const CAMERA_LSQ: lsq::Options = lsq::Options {
+    initial_lambda: 1e-3,
+    accept: lsq::Shrink::DividedBy(3.0),
+    lambda_floor: 1e-9,
+    reject_factor: 4.0,
+    singular_factor: 10.0,
+    trials: 8,
+    stop: lsq::Stop::Decrease { fraction: 1e-10 },
+    max_iterations: 60,
+};
+
+/// The fit over twin simulations' rules: damping from `1e-2`, ×10 on an unsolvable step, ×4 on
+/// a rejected one or one whose simulation fails, ÷3 (floor `1e-7`) on an accepted one, 4 trials
+/// an iteration (each one simulation of every fit sample), done when the relative decrease falls
+/// below `1e-3`.
+fn physical_lsq(iterations: usize) -> lsq::Options {
+    lsq::Options {
+        initial_lambda: 1e-2,
+        accept: lsq::Shrink::DividedBy(3.0),
+        lambda_floor: 1e-7,
+        reject_factor: 4.0,
+        singular_factor: 10.0,
+        trials: 4,
+        stop: lsq::Stop::RelativeDecrease {
+            tolerance: 1e-3,
+            floor: 1e-12,
+        },
+        max_iterations: iterations,
+    }
+}
+
 /// Camera-only Levenberg-Marquardt on fixed simulated landmarks (reprojection only).
 fn fit_camera(space: &Space, theta: &mut [f64], world: &[Vec<[f64; 3]>], rec: &[Recorded]) {
     if !space.camera_active() {
         return;
     }
-    let mut lambda = 1e-3;
-    let mut r0 = residuals(space, theta, world, rec);
-    let mut c0 = cost(&r0);
-    for _ in 0..60 {
+    let r = residuals(space, theta, world, rec);
+    let c = cost(&r);
+    let mut problem = CameraFit {
+        space,
+        world,
+        rec,
+        theta: theta.to_vec(),
+        r,
+        normal: None,
+        candidate: None,
+    };
+    lsq::minimise(&mut problem, c, &CAMERA_LSQ);
+    theta.copy_from_slice(&problem.theta);
+}
+
+/// The camera-only fit as the solver sees it: the camera's columns by forward differences of
+/// the reprojection (the landmarks stay where they are).
+struct CameraFit<'a> {
+    space: &'a Space,
+    world: &'a [Vec<[f64; 3]>],
+    rec: &'a [Recorded],
+    theta: Vec<f64>,
+    r: Vec<f64>,
+    normal: Option<lsq::normal::Columns>,
+    candidate: Option<(Vec<f64>, Vec<f64>)>,
+}
+
+impl lsq::Problem for CameraFit<'_> {
+    fn linearise(&mut self) {
         let h = 1e-6;
         let cols: Vec<Vec<f64>> = (0..CAMERA_PARAMS)
             .map(|i| {
-                let mut t = theta.to_vec();
+                let mut t = self.theta.clone();
                 t[i] += h;
-                residuals(space, &t, world, rec)
+                residuals(self.space, &t, self.world, self.rec)
                     .iter()
-                    .zip(&r0)
+                    .zip(&self.r)
                     .map(|(a, b)| (a - b) / h)
                     .collect()
             })
             .collect();
-        let mut improved = false;
-        for _ in 0..8 {
-            let Some(d) = lm::step(&cols, &r0, lambda) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let mut t = theta.to_vec();
-            for (x, dx) in t.iter_mut().zip(&d) {
-                *x += dx;
-            }
-            let r = residuals(space, &t, world, rec);
-            let c = cost(&r);
-            if c < c0 {
-                theta.copy_from_slice(&t);
-                improved = c0 - c > 1e-10 * c0;
-                r0 = r;
-                c0 = c;
-                lambda = (lambda / 3.0).max(1e-9);
-                break;
-            }
-            lambda *= 4.0;
+        self.normal = Some(lsq::normal::Columns::new(&cols, &self.r));
+    }
+}
+
+impl lsq::Trials for CameraFit<'_> {
+    fn step(&mut self, lambda: f64) -> Option<Vec<f64>> {
+        self.normal.as_ref()?.step(lambda)
+    }
+
+    fn trial(&mut self, step: &[f64]) -> Option<f64> {
+        let mut t = self.theta.clone();
+        for (x, dx) in t.iter_mut().zip(step) {
+            *x += dx;
         }
-        if !improved {
-            break;
+        let r = residuals(self.space, &t, self.world, self.rec);
+        let c = cost(&r);
+        self.candidate = Some((t, r));
+        Some(c)
+    }
+
+    fn accept(&mut self) {
+        if let Some((t, r)) = self.candidate.take() {
+            self.theta = t;
+            self.r = r;
         }
+    }
+}
+
+/// The trial steps of one iteration over twin simulations, from the Jacobian of its columns:
+/// each candidate is one simulation of every fit sample (warm-started at the current
+/// equilibrium), with the camera refitted to it.
+struct PhysicalTrials<'a> {
+    space: &'a Space,
+    sim: &'a Simulator,
+    fit: &'a [Recorded],
+    theta: &'a [f64],
+    /// The parameter of each column.
+    columns: &'a [usize],
+    starts: &'a [Vec<f64>],
+    normal: lsq::normal::Columns,
+    simulations: usize,
+    candidate: Option<(Vec<f64>, Outcome)>,
+    accepted: Option<(Vec<f64>, Outcome)>,
+}
+
+impl lsq::Trials for PhysicalTrials<'_> {
+    fn step(&mut self, lambda: f64) -> Option<Vec<f64>> {
+        self.normal.step(lambda)
+    }
+
+    fn trial(&mut self, step: &[f64]) -> Option<f64> {
+        let mut t = self.theta.to_vec();
+        for (&i, di) in self.columns.iter().zip(step) {
+            t[i] += di;
+        }
+        let trial = self
+            .sim
+            .run_split(&self.space.apply(&t), self.fit, Some(self.starts));
+        self.simulations += self.fit.len();
+        let trial = trial.ok()?;
+        fit_camera(self.space, &mut t, &trial.world, self.fit);
+        let c = cost(&residuals(self.space, &t, &trial.world, self.fit));
+        self.candidate = Some((t, trial));
+        Some(c)
+    }
+
+    fn accept(&mut self) {
+        self.accepted = self.candidate.take();
     }
 }
 
@@ -417,6 +525,8 @@ pub fn identify(
         _ => fit,
     };
     let k = key(space, fit)?;
+    let lsq_opts = physical_lsq(opts.iterations);
+    let mut log = Vec::new();
     let resumed = opts
         .checkpoint
         .as_ref()
@@ -453,7 +563,7 @@ pub fn identify(
                 key: k,
                 theta,
                 theta_bits: Vec::new(),
-                lambda: 1e-2,
+                lambda: lsq_opts.initial_lambda,
                 iteration: 0,
                 costs: vec![c],
                 done: false,
@@ -484,7 +594,7 @@ pub fn identify(
         sim.run_split(&space.apply(&ck.theta), fit, None)?
     };
     let mut analysis = None;
-    while !ck.done && ck.iteration < opts.iterations {
+    while !ck.done && ck.iteration < lsq_opts.max_iterations {
         let t0 = Instant::now();
         let theta = ck.theta.clone();
         let r0 = residuals(space, &theta, &current.world, fit);
@@ -586,38 +696,29 @@ pub fn identify(
                 .collect::<Vec<_>>(),
         ));
         // Trial steps: accept the first that lowers the cost.
-        let mut accepted = false;
-        for _ in 0..4 {
-            let Some(d) = lm::step(&cols, &r0, ck.lambda) else {
-                ck.lambda *= 10.0;
-                continue;
-            };
-            let mut t = theta.clone();
-            for (&i, di) in columns.iter().zip(&d) {
-                t[i] += di;
-            }
-            let trial = sim.run_split(&space.apply(&t), fit, Some(&current.qpos));
-            simulations += fit.len();
-            let Ok(trial) = trial else {
-                ck.lambda *= 4.0;
-                continue;
-            };
-            fit_camera(space, &mut t, &trial.world, fit);
-            let c = cost(&residuals(space, &t, &trial.world, fit));
-            if c < c0 {
-                ck.theta = t;
-                ck.lambda = (ck.lambda / 3.0).max(1e-7);
-                current = trial;
-                accepted = true;
-                break;
-            }
-            ck.lambda *= 4.0;
+        let mut trials = PhysicalTrials {
+            space,
+            sim: &sim,
+            fit,
+            theta: &theta,
+            columns: &columns,
+            starts: &current.qpos,
+            normal: lsq::normal::Columns::new(&cols, &r0),
+            simulations: 0,
+            candidate: None,
+            accepted: None,
+        };
+        let it = lsq::iterate(&mut trials, c0, &mut ck.lambda, &lsq_opts);
+        simulations += trials.simulations;
+        if let Some((t, trial)) = trials.accepted {
+            ck.theta = t;
+            current = trial;
         }
         ck.iteration += 1;
-        let c = cost(&residuals(space, &ck.theta, &current.world, fit));
-        let rel = (c0 - c) / c0.max(1e-12);
+        let c = it.cost;
         ck.costs.push(c);
-        ck.done = !accepted || rel < 1e-3;
+        ck.done = it.done;
+        log.push(it);
         say(format!(
             "identify: iteration {} cost {:.1} -> {:.1} px² ({:.2} px mean), lambda {:.1e}, {:.1} s",
             ck.iteration,
@@ -674,6 +775,7 @@ pub fn identify(
         identifiability: analysis,
         landmarks: opts.landmarks,
         label_gap,
+        log,
     })
 }
 

@@ -13,6 +13,7 @@
 
 use facetwin_mjcf::Description;
 use facetwin_mjcf::description::CameraSpec;
+use facetwin_mjcf::vec3::{cross, dot, norm, normalise_floored, sub};
 
 use crate::error::{CollectError, Result};
 
@@ -262,23 +263,7 @@ pub fn angle_between(a: [f64; 3], b: [f64; 3]) -> f64 {
     dot(normalise(a), normalise(b)).clamp(-1.0, 1.0).acos()
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
-}
+/// `a / max(|a|, 1e-12)`: identify's directions stay finite for a zero vector.
 fn normalise(a: [f64; 3]) -> [f64; 3] {
-    let n = norm(a).max(1e-12);
-    [a[0] / n, a[1] / n, a[2] / n]
+    normalise_floored(a, 1e-12)
 }

@@ -305,7 +305,6 @@ impl<'a> Fitter<'a> {
         theta[np - 2] = (su - scale0 * sy) / c;
         theta[np - 1] = (sv - scale0 * sz) / c;
 
-        let (r, cost) = self.cost_of(&theta, landmarks_px, &used, landmarks_3d_m, opts);
         let mut problem = FitProblem {
             fitter: self,
             landmarks_px,
@@ -313,26 +312,14 @@ impl<'a> Fitter<'a> {
             landmarks_3d_m,
             opts,
             theta,
-            r,
+            r: DVector::zeros(0),
             normal: None,
             candidate: None,
         };
+        let (r, cost) = problem.cost_of(&problem.theta);
+        problem.r = r;
         let log = facetwin_lsq::minimise(&mut problem, cost, &lsq_options(opts));
         Ok(self.result(problem.theta, landmarks_px, &used, log))
-    }
-
-    /// The residuals at `theta` and their sum of squares.
-    fn cost_of(
-        &self,
-        theta: &[f64],
-        px: &[[f64; 2]],
-        used: &[bool],
-        l3: Option<&[[f64; 3]]>,
-        opts: &FitOptions,
-    ) -> (DVector<f64>, f64) {
-        let r = self.residuals(theta, px, used, l3, opts);
-        let c = r.dot(&r);
-        (r, c)
     }
 
     fn result(
@@ -535,6 +522,21 @@ struct FitProblem<'f, 'm> {
     candidate: Option<(Vec<f64>, DVector<f64>)>,
 }
 
+impl FitProblem<'_, '_> {
+    /// The residuals at `theta` and their sum of squares.
+    fn cost_of(&self, theta: &[f64]) -> (DVector<f64>, f64) {
+        let r = self.fitter.residuals(
+            theta,
+            self.landmarks_px,
+            self.used,
+            self.landmarks_3d_m,
+            self.opts,
+        );
+        let c = r.dot(&r);
+        (r, c)
+    }
+}
+
 impl facetwin_lsq::Problem for FitProblem<'_, '_> {
     fn linearise(&mut self) {
         let (s, e) = self.fitter.dims();
@@ -575,13 +577,7 @@ impl facetwin_lsq::Trials for FitProblem<'_, '_> {
                 *x = x.clamp(lo, hi);
             }
         }
-        let (rc, cc) = self.fitter.cost_of(
-            &cand,
-            self.landmarks_px,
-            self.used,
-            self.landmarks_3d_m,
-            self.opts,
-        );
+        let (rc, cc) = self.cost_of(&cand);
         self.candidate = Some((cand, rc));
         Some(cc)
     }

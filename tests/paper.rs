@@ -137,6 +137,13 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         assert!(t3.contains(row), "Table III lacks `{row}`:\n{t3}");
     }
     assert!(t3.contains("In closed loop our ETM **"), "{t3}");
+    // docs/results.md gathers the run's reports: Table III's rows are there, under its section.
+    let results = read(&docs.join("results.md"));
+    let section = results
+        .split("## Table III: the ETM, targets from the landmark fit")
+        .nth(1)
+        .unwrap_or_else(|| panic!("results.md lacks Table III:\n{results}"));
+    assert!(section.contains("zeros (every actuator at 0)"), "{results}");
     let reps = read(&docs.join("eval_representations.md"));
     for row in ["zeros (no AU", "prior mean", "The paper's CV", "| EDM |"] {
         assert!(reps.contains(row), "Tables I/II lack `{row}`:\n{reps}");

@@ -229,8 +229,6 @@ pub enum CollectError {
     SimulationWorkerPanicked,
     #[error("simulation job {job} never ran")]
     SimulationJobNeverRan { job: usize },
-    #[error("--landmarks {got}: expected exact or detector")]
-    UnknownLandmarkSpace { got: String },
     #[error(
         "the detector finds no face in the twin's renders of any fit sample (the label gap cannot be measured)"
     )]

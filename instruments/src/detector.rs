@@ -16,8 +16,8 @@ use dlib_face_recognition::{
 use serde::Serialize;
 
 use crate::error::{InstrumentsError, Result};
+use crate::face_box::FaceBox;
 use crate::image::RgbView;
-use crate::judge::FaceBox;
 
 /// Where Debian's `libdlib-data` puts the 68-point model.
 pub const DEBIAN_SHAPE_PREDICTOR: &str = "/usr/share/dlib/shape_predictor_68_face_landmarks.dat";

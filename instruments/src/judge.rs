@@ -14,6 +14,7 @@
 use serde::Serialize;
 
 use crate::error::{InstrumentsError, Result};
+pub use crate::face_box::FaceBox;
 use crate::image::{Gray, RgbView, resize_linear};
 use crate::mini_xception::{INPUT_PX, MiniXception};
 
@@ -34,44 +35,6 @@ const EMBEDDED_WEIGHTS: &[u8] = include_bytes!("../data/fer2013_mini_xception.sa
 const FER_PADDING_PX: i64 = 40;
 /// Growth of the square box each side, `fer.FER`'s default `offsets`, in px.
 const FER_OFFSET_PX: i64 = 10;
-
-/// A face box in pixels: left, top, width, height (OpenCV's `(x, y, w, h)`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-pub struct FaceBox {
-    pub x: i64,
-    pub y: i64,
-    pub width: i64,
-    pub height: i64,
-}
-
-/// Size of the box `fer`'s Haar cascade draws around a face, over dlib's box of the same face.
-pub const HAAR_OVER_DLIB_SIZE: f64 = 1.14;
-/// Height of the Haar box's centre above dlib's, in dlib box widths.
-pub const HAAR_ABOVE_DLIB_CENTRE: f64 = 0.08;
-
-impl FaceBox {
-    /// The box `fer`'s own face finder (OpenCV's Haar cascade) would draw around the face dlib's
-    /// detector boxed: larger, and centred higher (more forehead, less chin). The judge was used
-    /// with Haar boxes, and on dlib's tighter box a smile reads weaker (0.48 against 0.78 happy on
-    /// one test face). The two constants are medians over 15 faces of 6 photographs found by both
-    /// detectors (`docs/instruments.md`).
-    pub fn haar_equivalent_of_dlib(self) -> FaceBox {
-        let (cx, cy) = (
-            self.x as f64 + self.width as f64 / 2.0,
-            self.y as f64 + self.height as f64 / 2.0 - HAAR_ABOVE_DLIB_CENTRE * self.width as f64,
-        );
-        let (w, h) = (
-            (self.width as f64 * HAAR_OVER_DLIB_SIZE).round(),
-            (self.height as f64 * HAAR_OVER_DLIB_SIZE).round(),
-        );
-        FaceBox {
-            x: (cx - w / 2.0).round() as i64,
-            y: (cy - h / 2.0).round() as i64,
-            width: w as i64,
-            height: h as i64,
-        }
-    }
-}
 
 /// The judge's reading of one face.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

@@ -14,6 +14,7 @@
 
 pub mod detector;
 pub mod error;
+pub mod face_box;
 pub mod image;
 pub mod judge;
 pub mod mini_xception;

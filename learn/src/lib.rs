@@ -13,7 +13,7 @@
 //!   robot, by our EDM and by the outside judge), [`eval_perceived`] and [`eval_expressions`]
 //!   (the twin's face through the outside instruments), [`detect`] (the 68-point detector over
 //!   pictures and datasets), [`experiment`] (sim-to-real), [`paper`] (every table in one
-//!   resumable run);
+//!   resumable run), [`results_page`] (`docs/results.md`: every table of that run on one page);
 //! - [`plot`]: every figure (plotters: charts, contact sheets); [`sheet`] the contact sheet of
 //!   the twin's expressions and actuators.
 //!
@@ -43,6 +43,7 @@ pub mod mapping_choice;
 pub mod paper;
 pub mod plot;
 pub mod prototype_set;
+pub mod results_page;
 pub mod sheet;
 pub mod table3;
 pub mod transfer;

@@ -985,6 +985,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         )
         .context("cannot write imitate_example.png")?;
     }
+    crate::results_page::write(&docs)?;
     let total_secs = stages
         .iter()
         .map(|(_, s)| s)

@@ -25,7 +25,7 @@ use facetwin_instruments::{Detector, RgbView};
 use facetwin_recordings::{Dataset, SampleStatus, StatusFilter};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{CollectError, Result};
+use crate::error::Result;
 
 use super::params::CameraPose;
 use super::simulate::Recorded;
@@ -33,7 +33,7 @@ use super::simulate::Recorded;
 /// Points of the detector's scheme (iBUG 68), the first 68 of the twin's landmarks.
 pub const POINTS: usize = facetwin_instruments::detector::POINTS;
 
-/// Which landmarks identify compares.
+/// Which landmarks identify compares (the command line names them with its `--landmarks`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LandmarkSpace {
@@ -43,19 +43,6 @@ pub enum LandmarkSpace {
     /// The detector's points on the dataset's frames against the detector's points on the
     /// twin's renders (module docs).
     Detector,
-}
-
-impl std::str::FromStr for LandmarkSpace {
-    type Err = CollectError;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "exact" => Ok(Self::Exact),
-            "detector" => Ok(Self::Detector),
-            other => Err(CollectError::UnknownLandmarkSpace {
-                got: other.to_string(),
-            }),
-        }
-    }
 }
 
 /// The detector identify uses on frames `size_px` wide: below 256 px the image is doubled first
@@ -358,19 +345,5 @@ mod tests {
         assert!(s[0].visible.iter().all(|v| !v));
         assert_eq!(label_gap(&[None], &[vec![]]).missed, 1);
         assert_eq!(detector_error_px(&[r], &[None]), None);
-    }
-
-    #[test]
-    fn landmark_spaces_parse_and_a_typo_is_refused_by_name() {
-        assert_eq!(
-            "detector".parse::<LandmarkSpace>().ok(),
-            Some(LandmarkSpace::Detector)
-        );
-        let e = "detecter"
-            .parse::<LandmarkSpace>()
-            .err()
-            .map(|e| e.to_string())
-            .unwrap_or_default();
-        assert!(e.contains("detecter") && e.contains("exact"), "{e}");
     }
 }

@@ -20,7 +20,10 @@
 //! description with its report; the datasets stay in `OUT/` so a rerun resumes them.
 
 pub mod arms;
+pub mod cell;
 mod report;
+
+pub use cell::{Cell, mean_sd};
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -141,26 +144,6 @@ fn pairs(dir: &Path, desc: &Description, cache: &Path) -> Result<Pairs> {
         a: t.rows.iter().map(|r| f(&r.1)).collect(),
         e: t.rows.iter().map(|r| f(&r.2)).collect(),
     })
-}
-
-/// Mean and sample standard deviation.
-pub fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len().max(1) as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 {
-        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)
-    } else {
-        0.0
-    };
-    (m, var.sqrt())
-}
-
-/// One arm's per-seed results at one k.
-#[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct Cell {
-    pub test_mse: Vec<f64>,
-    pub chosen_lr: Vec<f64>,
-    pub val_mse: Vec<f64>,
 }
 
 pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {

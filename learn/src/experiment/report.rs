@@ -5,7 +5,7 @@
 use crate::error::Result;
 use facetwin_mjcf::Description;
 
-use super::{Cell, mean_sd};
+use super::cell::{Cell, mean_sd};
 use crate::plot::{LineChart, Point, Series, XAxis, line_chart};
 use facetwin_collect::identify::params::{CameraPose, Space, angle_between};
 use facetwin_collect::identify::{Identified, LandmarkError};

@@ -468,6 +468,7 @@ pub fn save(model: &Edm, saved: &SavedConfig, dir: &Path) -> Result<()> {
     model
         .save_into(&mut store)
         .map_err(|e| ModelsError::storage(&weights_tmp, format!("cannot save weights: {e}")))?;
+    crate::weights_file::canonicalise(&weights_tmp)?;
     let (cfg, cfg_tmp) = (dir.join("config.json"), dir.join("config.json.tmp"));
     let text = serde_json::to_string_pretty(saved)
         .map_err(|e| ModelsError::storage(&cfg, format!("cannot write an EDM config: {e}")))?;

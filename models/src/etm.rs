@@ -516,6 +516,7 @@ pub fn save(model: &Mlp, config: &serde_json::Value, dir: &Path) -> Result<()> {
     model
         .save_into(&mut SafetensorsStore::from_file(&w_tmp))
         .map_err(|e| ModelsError::storage(&w_tmp, format!("cannot save: {e}")))?;
+    crate::weights_file::canonicalise(&w_tmp)?;
     let (c, c_tmp) = (dir.join("config.json"), dir.join("config.json.tmp"));
     let text = serde_json::to_string_pretty(config)
         .map_err(|e| ModelsError::storage(&c, e.to_string()))?;
@@ -613,6 +614,19 @@ mod tests {
         let (t1, _) = train_etm(&cfg, &e, &a, &m1, &opts(2), |_| {}).unwrap();
         let (t2, _) = train_etm(&cfg, &e, &a, &m1, &opts(2), |_| {}).unwrap();
         assert_eq!(predict(&t1, &e, true), predict(&t2, &e, true));
+        // The same weights are the same bytes on disk: burn's header map once listed its
+        // metadata keys in a per-process order (crate::weights_file).
+        let dir = std::env::temp_dir().join(format!("facetwin-etm-det-{}", std::process::id()));
+        let config = serde_json::json!({"kind": "test"});
+        let files: Vec<Vec<u8>> = (0..4)
+            .map(|i| {
+                let d = dir.join(i.to_string());
+                save(&m1, &config, &d).unwrap();
+                std::fs::read(d.join("model.safetensors")).unwrap()
+            })
+            .collect();
+        assert!(files.iter().all(|f| f == &files[0]));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// The eager draws of [`Mlp::seeded`] and [`Edm::seeded`](crate::edm::Edm::seeded) give the

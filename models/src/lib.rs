@@ -28,6 +28,7 @@ pub mod population;
 pub mod refine;
 pub mod split;
 pub mod tensors;
+pub mod weights_file;
 
 pub use embedded::{ACTION_UNITS, au_index, embedded};
 pub use error::{ModelsError, Result};

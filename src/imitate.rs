@@ -17,6 +17,10 @@
 //! face are written side by side as `<frame>_imitated.png` by a writer thread, off the frame
 //! loop. On a serial bus the command is sent and the reached state printed.
 //!
+//! One frame loop drives either face: a [`Driven`] face is the safety layer over the twin or over
+//! a serial bus, and what only the twin can do (settle at once, its render) comes through the
+//! twin crate's `SimulatedFace` and `TwinCamera`, the same pair the dataset generation drives.
+//!
 //! A photograph is first framed as the EDM's training faces were (`--crop detect`, the default;
 //! [`crate::face_crop`]): dlib's detector finds the face, and the picture is warped so that its
 //! landmarks sit where they sit on the head model's mean face. The picture written beside the
@@ -39,7 +43,9 @@ use facetwin_models::artefacts::EtmFolder;
 use facetwin_recordings::rerun_log::{ImitationFrame, RerunLogger, RerunSink};
 use facetwin_sim::{RgbImage, SettleOptions};
 use facetwin_twin::bus::run_until_settled;
-use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, TwinBus};
+use facetwin_twin::{
+    Camera, Command, FaceBus, Safe, SafetyConfig, SimulatedFace, TwinBus, TwinCamera,
+};
 use serde::Serialize;
 
 /// The ETM must have been trained on `e` as this EDM reads it (`train etm-inv --target edm --edm
@@ -74,6 +80,48 @@ fn check_same_edm(etm_dir: &Path, edm_dir: &Path) -> Result<()> {
 pub enum Target {
     Twin(Box<TwinBus>),
     Bus(Box<dyn FaceBus>),
+}
+
+/// The face the frame loop drives, behind the safety layer: how it holds a command until it
+/// settles, whether it shows itself, and whose clock it runs on.
+trait Driven: FaceBus {
+    /// Holds the face on its command until it settles; whether it did.
+    fn settle(&mut self) -> Result<bool>;
+    /// A `width × height` picture of the face (the twin's render), or `None` (a serial bus: no
+    /// camera here).
+    fn picture(&mut self, width: u32, height: u32) -> Result<Option<RgbImage>>;
+    /// The face runs on the wall clock (a real robot), so each frame waits for its time.
+    fn on_wall_clock(&self) -> bool;
+}
+
+/// The twin settles at once, below the safety layer (which sees the result at its next step).
+impl Driven for Safe<TwinBus> {
+    fn settle(&mut self) -> Result<bool> {
+        Ok(self
+            .inner_mut()
+            .settle(&SettleOptions::default(), None)?
+            .settled)
+    }
+    fn picture(&mut self, width: u32, height: u32) -> Result<Option<RgbImage>> {
+        let shot = TwinCamera::rgb(width, height).capture(self.inner_mut())?;
+        Ok(Some(shot.rgb))
+    }
+    fn on_wall_clock(&self) -> bool {
+        false
+    }
+}
+
+/// A serial bus is stepped until no actuator moves (bounded).
+impl Driven for Safe<Box<dyn FaceBus>> {
+    fn settle(&mut self) -> Result<bool> {
+        Ok(run_until_settled(self, 0.01, 10.0)?)
+    }
+    fn picture(&mut self, _width: u32, _height: u32) -> Result<Option<RgbImage>> {
+        Ok(None)
+    }
+    fn on_wall_clock(&self) -> bool {
+        true
+    }
 }
 
 pub struct Options {
@@ -281,9 +329,9 @@ pub fn run(
         }
         None => None,
     };
-    let (mut twin, mut bus) = match target {
-        Target::Twin(t) => (Some(Safe::new(*t, SafetyConfig::default())?), None),
-        Target::Bus(b) => (None, Some(Safe::new(b, SafetyConfig::default())?)),
+    let mut face: Box<dyn Driven> = match target {
+        Target::Twin(t) => Box::new(Safe::new(*t, SafetyConfig::default())?),
+        Target::Bus(b) => Box::new(Safe::new(b, SafetyConfig::default())?),
     };
     let (writer, writer_thread) = spawn_writer();
     let mut frames: Vec<Stages> = Vec::with_capacity(images.len());
@@ -319,44 +367,34 @@ pub fn run(
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| format!("frame{k}"));
-        face_of(&mut twin, &mut bus)?.command(&Command::all(&cmd))?;
+        face.command(&Command::all(&cmd))?;
         let t4 = Instant::now();
-        let settled = match (opts.frame_secs, twin.as_mut()) {
-            (None, Some(tw)) => {
-                tw.inner_mut()
-                    .settle_at_goals(&SettleOptions::default())?
-                    .settled
-            }
-            (Some(s), _) => {
+        let settled = match opts.frame_secs {
+            None => face.settle()?,
+            Some(s) => {
                 // A real robot runs on the wall clock: hold each frame until its time comes, so
                 // the face moves at the video's pace however fast the frames are read.
-                if bus.is_some()
+                if face.on_wall_clock()
                     && let Some(wait) = (run_start + Duration::from_secs_f64(s * (k + 1) as f64))
                         .checked_duration_since(Instant::now())
                 {
                     std::thread::sleep(wait);
                 }
-                let f = face_of(&mut twin, &mut bus)?;
-                f.step(s)?;
-                !f.state().any_moving()
+                face.step(s)?;
+                !face.state().any_moving()
             }
-            (None, None) => run_until_settled(face_of(&mut twin, &mut bus)?, 0.01, 10.0)?,
         };
         let t5 = Instant::now();
-        let face = match twin.as_mut() {
-            Some(tw) => Some(tw.inner_mut().sim_mut().render_rgb(img.width, img.height)?),
-            None => None,
-        };
+        let shot = face.picture(img.width, img.height)?;
         let t6 = Instant::now();
         if let Some(l) = &logger {
-            let f = face_of(&mut twin, &mut bus)?;
-            let state = f.state();
+            let state = face.state();
             let positions_si: Vec<f64> = state.actuators.iter().map(|a| a.position_si).collect();
             l.log_imitation_frame(&ImitationFrame {
                 frame: k as u64,
                 time_secs: state.time_secs,
                 input_png: &bytes,
-                twin_rgb: face
+                twin_rgb: shot
                     .as_ref()
                     .map(|f| (f.data.as_slice(), f.width, f.height)),
                 expression: &e,
@@ -364,8 +402,8 @@ pub fn run(
                 positions_si: &positions_si,
             })?;
         }
-        match face {
-            Some(face) => {
+        match shot {
+            Some(shot) => {
                 let o = out.join(format!("{stem}_imitated.png"));
                 println!("{}: {} (settled: {settled})", path.display(), o.display());
                 if let Some(j) = judge {
@@ -373,7 +411,7 @@ pub fn run(
                         frame: stem.clone(),
                         labels: facetwin_instruments::EXPRESSIONS,
                         input: j.read(img.width, img.height, &img.data)?,
-                        twin: j.read(face.width, face.height, &face.data)?,
+                        twin: j.read(shot.width, shot.height, &shot.data)?,
                     };
                     println!(
                         "  the expression judge reads the input as {}, the twin as {}",
@@ -382,14 +420,14 @@ pub fn run(
                     );
                     judged.push(f);
                 }
-                if writer.send((o, img, face)).is_err() {
+                if writer.send((o, img, shot)).is_err() {
                     break; // the writer stopped on an error: `join` below reports it
                 }
             }
             None => println!(
                 "{}: sent to {} (settled: {settled})",
                 path.display(),
-                bus.as_ref().map_or("?".into(), |b| b.describe().backend)
+                face.describe().backend
             ),
         }
         let t7 = Instant::now();
@@ -417,18 +455,6 @@ pub fn run(
     }
     report_latency(&frames, out)?;
     Ok(())
-}
-
-/// The face being driven, twin or serial bus.
-fn face_of<'a>(
-    twin: &'a mut Option<Safe<TwinBus>>,
-    bus: &'a mut Option<Safe<Box<dyn FaceBus>>>,
-) -> Result<&'a mut dyn FaceBus> {
-    match (twin, bus) {
-        (Some(t), _) => Ok(t),
-        (None, Some(b)) => Ok(b),
-        (None, None) => bail!("no face to command"),
-    }
 }
 
 /// Prints the latency table (frames after the first; the first builds the render context and

@@ -126,6 +126,9 @@ pub enum CollectError {
         #[source]
         source: Box<CollectError>,
     },
+    /// A station was asked for a sample before it started a shard (a bug of the loop).
+    #[error("a sample was asked for before its shard was started")]
+    ShardNotStarted,
     #[error("rerun logging")]
     RerunLogging(#[source] Box<RecordingsError>),
     #[error("recording a finished shard")]
@@ -144,22 +147,6 @@ pub enum CollectError {
         "--randomise, --depth and --skin are for the twin; a real collection records what the camera sees"
     )]
     TwinOnlyOptions,
-    #[error("camera command `{cmd}` did not start")]
-    CameraDidNotStart {
-        cmd: String,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("camera command `{cmd}` failed ({status}): {stderr}")]
-    CameraFailed {
-        cmd: String,
-        status: String,
-        stderr: String,
-    },
-    #[error("camera command `{cmd}` wrote {got_bytes} bytes that are neither PNG nor JPEG")]
-    CameraNotAnImage { cmd: String, got_bytes: usize },
-    #[error("camera command `{cmd}` panicked")]
-    CameraPanicked { cmd: String },
     #[error("test picture before the collection")]
     TestPicture(#[source] Box<CollectError>),
     #[error("safety layer on {backend}")]

@@ -60,7 +60,7 @@ use std::path::{Path, PathBuf};
 use facetwin_mjcf::emit::MODEL_NAME;
 
 pub use appearance::Appearance;
-pub use camera::CameraModel;
+pub use camera::{CameraModel, CameraPose};
 pub use error::SimError;
 pub use face_sim::{FaceSim, Landmarks, SettleOptions, SettleReport, SimState};
 pub use human::{HUMAN_MESH, HumanPose, human_scene_xml};

@@ -173,6 +173,26 @@ pub enum TwinError {
         got_min: i32,
         got_max: i32,
     },
+    /// A camera's shell command could not be started.
+    #[error("camera command `{cmd}` did not start")]
+    CameraDidNotStart {
+        cmd: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A camera's shell command exited with an error.
+    #[error("camera command `{cmd}` failed ({status}): {stderr}")]
+    CameraFailed {
+        cmd: String,
+        status: String,
+        stderr: String,
+    },
+    /// A camera's shell command wrote something that is not a picture.
+    #[error("camera command `{cmd}` wrote {got_bytes} bytes that are neither PNG nor JPEG")]
+    CameraNotAnImage { cmd: String, got_bytes: usize },
+    /// The thread running a camera's shell command panicked.
+    #[error("camera command `{cmd}` panicked")]
+    CameraPanicked { cmd: String },
     /// The twin's simulation failed (diverged, bad command, render error).
     #[cfg(feature = "sim")]
     #[error("twin simulation: {0}")]

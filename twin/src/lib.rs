@@ -7,11 +7,15 @@
 //! limits, stall detection, watchdog, fault escalation, emergency stop), [`calibration`] (versioned
 //! file, validation, normalisation) and [`calibrate`] (the sweep), the trapezoidal stepper
 //! [`profile`] every backend follows, and the device side of the protocol ([`emulator`]) so the
-//! real-bus code path runs end to end against a virtual robot on a pseudo-terminal.
+//! real-bus code path runs end to end against a virtual robot on a pseudo-terminal. What the twin
+//! can do beyond the trait (settle at once, save, restore) is [`SimulatedFace`] (feature `sim`),
+//! and a picture of either face is a [`Camera`]'s ([`ShellCamera`]: a shell command, the bus kept
+//! alive while it runs; `TwinCamera`: the twin's render), so one loop drives both faces.
 //!
 //! **Not for:** physics, rendering or skin simulation (that is `sim`), the robot description
 //! (`mjcf`), learning (`models`) or the command line (the root crate). Nothing here reads the wall
-//! clock except bounded I/O timeouts and the emulator's optional real-time clock.
+//! clock except bounded I/O timeouts, the emulator's optional real-time clock and the shell camera's
+//! hold period (the bus cycles on wall time while the camera command runs).
 //!
 //! ## Layering
 //!
@@ -35,6 +39,7 @@
 pub mod bus;
 pub mod calibrate;
 pub mod calibration;
+pub mod camera;
 pub mod coupling;
 pub mod dxl;
 pub mod emulator;
@@ -44,6 +49,8 @@ pub mod port;
 pub mod profile;
 pub mod safety;
 pub mod serial_bus;
+#[cfg(feature = "sim")]
+pub mod simulated;
 pub mod steps;
 #[cfg(feature = "sim")]
 pub mod twin_bus;
@@ -54,6 +61,9 @@ pub use bus::{
 };
 pub use calibrate::{CalibrationConfig, calibrate};
 pub use calibration::Calibration;
+pub use camera::{Camera, EncodedPicture, ShellCamera};
+#[cfg(feature = "sim")]
+pub use camera::{Rendered, TwinCamera};
 pub use coupling::CouplingLimits;
 pub use emulator::{EmulatorClock, KinematicActuators, VirtualActuators, spawn_emulator};
 pub use error::{Result, TwinError};
@@ -62,5 +72,7 @@ pub use port::{MemPort, Port, mem_pipe};
 pub use profile::{ProfileLimits, StepperBank, StepperProfile};
 pub use safety::{Safe, SafetyConfig, SafetyEvent, StallConfig};
 pub use serial_bus::{SerialBus, SerialBusConfig, SerialClock};
+#[cfg(feature = "sim")]
+pub use simulated::SimulatedFace;
 #[cfg(feature = "sim")]
 pub use twin_bus::{TwinActuators, TwinBus, TwinState};

@@ -123,6 +123,25 @@ pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// The command sample `index` is given: its own draw, or (trajectories) the waypoint it heads
+/// for. The twin and the robot draw it the same way, so a seed means the same commands on both.
+pub fn command_of_sample(
+    cfg: &SamplerConfig,
+    vary: &[usize],
+    seed: u64,
+    index: u64,
+) -> [f64; ACTUATOR_COUNT] {
+    let mut rng = match cfg.strategy {
+        Strategy::Trajectory => sample_rng(
+            seed,
+            PURPOSE_WAYPOINT,
+            index / cfg.trajectory_waypoint_every,
+        ),
+        _ => sample_rng(seed, PURPOSE_COMMAND, index),
+    };
+    draw_command(cfg, vary, &mut rng)
+}
+
 /// The command of sample `index` for the non-trajectory strategies, or of waypoint `index` for
 /// trajectories (drawn uniformly).
 pub fn draw_command(

@@ -128,7 +128,7 @@ mod tests {
         let want = Rotation3::from_matrix_unchecked(Matrix3::new(
             0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0,
         ));
-        assert!(pose.rotation.to_rotation_matrix().angle_to(&want) < 1e-12);
+        assert!((pose.rotation.to_rotation_matrix().matrix() - want.matrix()).amax() < 1e-12);
         assert_eq!(pose.translation_m_array(), [0.1, -0.2, 0.3]);
         assert!((pose.rotation.quaternion().norm() - 1.0).abs() < 1e-15);
     }
@@ -145,10 +145,8 @@ mod tests {
             for angle in [0.3, 3.1, -2.9] {
                 let want = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle);
                 let q = unit_quaternion_of(&want);
-                assert!(
-                    q.to_rotation_matrix().angle_to(&want) < 1e-12,
-                    "{axis:?} {angle}"
-                );
+                let err = (q.to_rotation_matrix().matrix() - want.matrix()).amax();
+                assert!(err < 1e-12, "{axis:?} {angle}: {err}");
             }
         }
     }

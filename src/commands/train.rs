@@ -47,76 +47,69 @@ pub enum TrainCmd {
         etm: EtmArg,
     },
     /// The EDM (image → e, p, m), self-supervised by the landmark loss through the head model.
-    Edm {
-        /// Faces folder(s) (`faces generate`, `faces import`, `faces from-dataset`); several are
-        /// trained on together (e.g. synthetic humans and the robot's own frames with
-        /// `--fit-truth`, the paper run's domain adaptation). Truth must cover all or none.
-        #[arg(required = true, num_args = 1..)]
-        faces: Vec<PathBuf>,
-        #[arg(long, default_value = "edm")]
-        out: PathBuf,
-        /// ResNet depth: 18, 34 or 50 (the paper's).
-        #[arg(long, default_value_t = 18)]
-        depth: usize,
-        /// Channels of the first stage (64 in the paper; 16 trains in minutes on a CPU).
-        #[arg(long, default_value_t = 16)]
-        width: usize,
-        /// Input size (pixels).
-        #[arg(long, default_value_t = 64)]
-        size: usize,
-        #[arg(long, default_value_t = 10)]
-        epochs: usize,
-        #[arg(long, default_value_t = 32)]
-        batch: usize,
-        #[arg(long, default_value_t = 1e-3)]
-        lr: f64,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Weight of a supervised loss on the faces' true expression, morphology and jaw (faces
-        /// from `faces generate` have them); 0 = the paper's landmark-only training.
-        #[arg(long, default_value_t = 0.0)]
-        supervised: f64,
-        /// Continue an interrupted training in OUT (a checkpoint is saved after every epoch).
-        #[arg(long, conflicts_with = "force")]
-        resume: bool,
-        /// Overwrite a model already in OUT.
-        #[arg(long)]
-        force: bool,
-    },
+    Edm(TrainEdmArgs),
+}
+
+/// `train edm`'s arguments.
+#[derive(clap::Args)]
+pub struct TrainEdmArgs {
+    /// Faces folder(s) (`faces generate`, `faces import`, `faces from-dataset`); several are
+    /// trained on together (e.g. synthetic humans and the robot's own frames with
+    /// `--fit-truth`, the paper run's domain adaptation). Truth must cover all or none.
+    #[arg(required = true, num_args = 1..)]
+    faces: Vec<PathBuf>,
+    #[arg(long, default_value = "edm")]
+    out: PathBuf,
+    /// ResNet depth: 18, 34 or 50 (the paper's).
+    #[arg(long, default_value_t = 18)]
+    depth: usize,
+    /// Channels of the first stage (64 in the paper; 16 trains in minutes on a CPU).
+    #[arg(long, default_value_t = 16)]
+    width: usize,
+    /// Input size (pixels).
+    #[arg(long, default_value_t = 64)]
+    size: usize,
+    #[arg(long, default_value_t = 10)]
+    epochs: usize,
+    #[arg(long, default_value_t = 32)]
+    batch: usize,
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Weight of a supervised loss on the faces' true expression, morphology and jaw (faces
+    /// from `faces generate` have them); 0 = the paper's landmark-only training.
+    #[arg(long, default_value_t = 0.0)]
+    supervised: f64,
+    /// Continue an interrupted training in OUT (a checkpoint is saved after every epoch).
+    #[arg(long, conflicts_with = "force")]
+    resume: bool,
+    /// Overwrite a model already in OUT.
+    #[arg(long)]
+    force: bool,
+}
+
+impl TrainEdmArgs {
+    fn train_args(&self) -> edm::TrainArgs {
+        edm::TrainArgs {
+            depth: self.depth,
+            width: self.width,
+            size: self.size,
+            epochs: self.epochs,
+            batch: self.batch,
+            lr: self.lr,
+            seed: self.seed,
+            supervised: self.supervised,
+            resume: self.resume,
+            force: self.force,
+        }
+    }
 }
 
 impl TrainCmd {
     pub fn run(self, ctx: &RunContext) -> Result<()> {
         match self {
-            TrainCmd::Edm {
-                faces,
-                out,
-                depth,
-                width,
-                size,
-                epochs,
-                batch,
-                lr,
-                seed,
-                supervised,
-                resume,
-                force,
-            } => edm::train(
-                &faces,
-                &out,
-                &edm::TrainArgs {
-                    depth,
-                    width,
-                    size,
-                    epochs,
-                    batch,
-                    lr,
-                    seed,
-                    supervised,
-                    resume,
-                    force,
-                },
-            )?,
+            TrainCmd::Edm(a) => edm::train(&a.faces, &a.out, &a.train_args())?,
             TrainCmd::EtmInv {
                 model,
                 dataset,

@@ -1,5 +1,5 @@
-//! `facetwin train edm`, `facetwin edm infer`: the CLI side of the EDM (data loading from the
-//! faces format, progress, the saved run, overlays).
+//! The application side of the EDM, behind `facetwin train edm` and `facetwin edm infer`: data
+//! loading from the faces format, progress, the saved run, overlays (the network is `facetwin-models`').
 
 use std::path::Path;
 

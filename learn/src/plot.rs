@@ -1,4 +1,4 @@
-//! The CLI's figures, drawn with `plotters` (bitmap backend, no system fonts): line charts with optional
+//! Every figure of the project, drawn with `plotters` (bitmap backend, no system fonts): line charts with optional
 //! error bars, scatter panels with a legend per class, and contact sheets of images with their landmarks.
 //!
 //! Every figure gets axes, ticks, axis labels, a title and a legend, as a reader of a paper expects. Text is

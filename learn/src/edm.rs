@@ -1,5 +1,5 @@
 //! The application side of the EDM, behind `facetwin train edm` and `facetwin edm infer`: data
-//! loading from the faces format, progress, the saved run, overlays (the network is `facetwin-models`').
+//! loading from the faces format, progress, the saved run, overlays (the network itself is in `facetwin-models`).
 
 use std::path::Path;
 

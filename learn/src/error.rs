@@ -1,12 +1,12 @@
 //! The crate's one error type, [`LearnError`], and the few helpers that build it.
 //!
-//! The errors of the crates below pass through unchanged (`#[from]`). Files name their path; bad
-//! input says what was expected and what came ([`LearnError::Invalid`]). Where a step can fail in
+//! The errors of the crates below pass through unchanged (`#[from]`). Bad input says what was
+//! expected and what came ([`LearnError::Invalid`]); a failed file operation is named by its
+//! caller's context (`cannot read PATH`). Where a step can fail in
 //! several ways, the caller says what it was doing ([`Context::context`]): the message is the
 //! step, and the cause stays the error's `source()`, so a user reads the whole chain on one line.
 
 use std::fmt::Display;
-use std::path::PathBuf;
 
 use facetwin_collect::CollectError;
 use facetwin_instruments::InstrumentsError;
@@ -46,13 +46,6 @@ pub enum LearnError {
     /// A file operation without a path of its own (the caller's context names it).
     #[error(transparent)]
     Io(#[from] std::io::Error),
-    /// A file or folder that could not be read or written.
-    #[error("{}: {source}", path.display())]
-    File {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
     /// An input, option or file content out of range or malformed; the message says what was
     /// expected and what came.
     #[error("{0}")]

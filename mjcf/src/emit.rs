@@ -19,9 +19,10 @@ use sha2::{Digest, Sha256};
 use crate::actuators::{ACTUATORS, Motion};
 use crate::description::{Description, Mount};
 use crate::error::MjcfError;
+use crate::holds::{Holder, Holds, pad_axes};
 use crate::landmarks::{LandmarkSet, landmark_set};
 use crate::rig::Rig;
-use crate::vec3::{cross, normalise, sub, triangle_area};
+use crate::vec3::{normalise, sub, triangle_area};
 
 /// Base name of the generated files.
 pub const MODEL_NAME: &str = "pengrui";
@@ -40,17 +41,6 @@ pub const TISSUE_BODY: &str = "tissue";
 /// linkage is rigid, so the bond is nearly hard (MuJoCo's default, 0.9-0.95 over 1 mm, let a gripped
 /// vertex lag its linkage by up to 1.1 mm at full command; this keeps it under 0.2 mm).
 pub const GRIP_SOLIMP: &str = "0.99 0.999 0.0001";
-
-/// Two unit vectors perpendicular to the unit vector `d` and to each other.
-fn perpendiculars(d: [f64; 3]) -> [[f64; 3]; 2] {
-    let helper = if d[0].abs() < 0.9 {
-        [1.0, 0.0, 0.0]
-    } else {
-        [0.0, 0.0, 1.0]
-    };
-    let t = normalise(cross(d, helper));
-    [t, cross(d, t)]
-}
 
 /// One generated file.
 #[derive(Clone, Debug)]
@@ -345,10 +335,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let Rig {
         anchors,
         meshes,
-        pinned,
         anchor_vertex,
-        jaw_vertex,
-        pad_vertices,
         k_vertex,
         ..
     } = &rig;
@@ -356,6 +343,8 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let nphys = phys.uv.len();
     let s = &desc.face;
     let mech = &desc.mechanics;
+    let hinge = [mech.jaw_hinge_m[0], 0.0, mech.jaw_hinge_m[1]];
+    let holds = Holds::of(&rig, hinge);
 
     let mut x = String::new();
     let w = &mut x;
@@ -374,7 +363,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     );
     let _ = writeln!(
         w,
-        "  <option integrator=\"discrete\" solver=\"Newton\" tolerance=\"1e-3\" timestep=\"{}\" gravity=\"0 0 -9.81\">\n    <flag contact=\"disable\"/>\n  </option>",
+        "  <option integrator=\"discrete\" solver=\"CG\" tolerance=\"1e-3\" timestep=\"{}\" gravity=\"0 0 -9.81\">\n    <flag contact=\"disable\"/>\n  </option>",
         num(sim.timestep_secs)
     );
     let _ = writeln!(
@@ -710,7 +699,6 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     }
 
     // Linkages: a slide joint per facial actuator, on the skull or the jaw.
-    let hinge = [mech.jaw_hinge_m[0], 0.0, mech.jaw_hinge_m[1]];
     let linkage = |w: &mut String, indent: &str, ai: usize, origin: [f64; 3]| {
         let a = &anchors[ai];
         let p = sub(phys.pos[anchor_vertex[ai]], origin);
@@ -760,7 +748,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         // rod's guide and the silicone around the pad give a small lateral stiffness. Without
         // this the pad was held in all three directions, so a neighbouring linkage could not
         // move the skin its pad sits in (lip_stretch moved the mouth corner by 1.0 mm).
-        for (k, axis) in perpendiculars(dir).iter().enumerate() {
+        for (k, axis) in pad_axes(a.pull)[1..].iter().enumerate() {
             let _ = writeln!(
                 w,
                 "{pad_indent}  <joint name=\"{}_lateral{k}\" type=\"slide\" axis=\"{}\" stiffness=\"{}\" damping=\"{}\"/>",
@@ -792,7 +780,8 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     );
     let _ = writeln!(
         w,
-        "              <joint name=\"jaw\" type=\"hinge\" axis=\"0 1 0\" damping=\"{}\"/>",
+        "              <joint name=\"jaw\" type=\"hinge\" axis=\"0 1 0\" stiffness=\"{}\" damping=\"{}\"/>",
+        num(holds.jaw_stiffness_nm_per_rad),
         num(sim.jaw_kp * damp_time)
     );
     let _ = writeln!(
@@ -816,30 +805,72 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         .sum();
     // The skin's true mass: gravity pulls on what the silicone weighs.
     let mass = area * sil.thickness_m * sil.density_kg_m3;
-    let points: Vec<String> = phys.pos.iter().map(|&p| v3(p)).collect();
+    // The body that holds each physics vertex and that body's rest position in the world (every
+    // body is unrotated at the rest pose; the skull frame is the world frame there).
+    let holder_body = |i: usize| -> (String, [f64; 3]) {
+        match holds.holder[i] {
+            Holder::Free => (format!("{FLEX_NAME}_{i}"), phys.pos[i]),
+            Holder::Skull => (TISSUE_BODY.to_string(), [0.0; 3]),
+            Holder::Jaw => ("jaw".to_string(), hinge),
+            Holder::Pad(ai) => {
+                let body = if sim.coupler_n_per_m.is_some() {
+                    format!("pad_{}", anchors[ai].actuator)
+                } else {
+                    format!("link_{}", anchors[ai].actuator)
+                };
+                (body, phys.pos[anchor_vertex[ai]])
+            }
+        }
+    };
+    // The soft tissue under the skin: the `tissue` class gives every translational DOF of every
+    // free skin vertex a spring to its rest place (a Winkler foundation, see SoftTissue) and the
+    // conditioning armature. Joint stiffness is integrated implicitly by the discrete integrator.
+    // A free vertex is a body of its own with three slide joints; every vertex carries an equal
+    // share of the skin's mass, as MuJoCo's flexcomp gives it.
+    let _ = writeln!(
+        w,
+        "            <body name=\"{TISSUE_BODY}\" childclass=\"tissue\">"
+    );
+    let vertex_mass = mass / nphys.max(1) as f64;
+    // Rotational inertia only has to be positive (a vertex body does not rotate); in scientific
+    // notation, as the fixed-point numbers elsewhere would print it as 0.
+    let inertia = format!("{:.6e}", vertex_mass * 1e-4);
+    for i in (0..nphys).filter(|&i| holds.holder[i] == Holder::Free) {
+        let _ = writeln!(
+            w,
+            "              <body name=\"{FLEX_NAME}_{i}\" pos=\"{}\">\n                <inertial pos=\"0 0 0\" mass=\"{}\" diaginertia=\"{} {} {}\"/>\n                <joint type=\"slide\" axis=\"1 0 0\"/>\n                <joint type=\"slide\" axis=\"0 1 0\"/>\n                <joint type=\"slide\" axis=\"0 0 1\"/>\n              </body>",
+            v3(phys.pos[i]),
+            num(vertex_mass),
+            inertia,
+            inertia,
+            inertia
+        );
+    }
+    let _ = writeln!(w, "            </body>");
+    let _ = writeln!(w, "    </body>\n  </worldbody>");
+
+    // The skin flex: each vertex a point of its holder's body (see `holds`).
+    let bodies: Vec<String> = (0..nphys).map(|i| holder_body(i).0).collect();
+    let locals: Vec<String> = (0..nphys)
+        .map(|i| v3(sub(phys.pos[i], holder_body(i).1)))
+        .collect();
     let elems: Vec<String> = phys
         .tris
         .iter()
         .map(|t| format!("{} {} {}", t[0], t[1], t[2]))
         .collect();
-    // The soft tissue under the skin: the `tissue` class gives every translational DOF of every
-    // free skin vertex a spring to its rest place (a Winkler foundation, see SoftTissue) and the
-    // conditioning armature. Joint stiffness is integrated implicitly by the discrete integrator.
+    let _ = writeln!(w, "  <deformable>");
     let _ = writeln!(
         w,
-        "            <body name=\"{TISSUE_BODY}\" childclass=\"tissue\">"
-    );
-    let _ = writeln!(
-        w,
-        "            <flexcomp name=\"{FLEX_NAME}\" type=\"direct\" dim=\"2\" dof=\"full\" radius=\"0.0008\" mass=\"{}\" group=\"3\" rgba=\"0.9 0.7 0.6 1\"\n              point=\"{}\"\n              element=\"{}\">",
-        num(mass),
-        points.join(" "),
+        "    <flex name=\"{FLEX_NAME}\" dim=\"2\" radius=\"0.0008\" group=\"3\" rgba=\"0.9 0.7 0.6 1\"\n      body=\"{}\"\n      vertex=\"{}\"\n      element=\"{}\">",
+        bodies.join(" "),
+        locals.join(" "),
         elems.join(" ")
     );
-    let _ = writeln!(w, "              <edge damping=\"{}\"/>", num(sil.damping));
+    let _ = writeln!(w, "      <edge damping=\"{}\"/>", num(sil.damping));
     let _ = writeln!(
         w,
-        "              <elasticity young=\"{}\" poisson=\"{}\" thickness=\"{}\" elastic2d=\"{}\"/>",
+        "      <elasticity young=\"{}\" poisson=\"{}\" thickness=\"{}\" elastic2d=\"{}\"/>",
         num(sil.young_pa),
         num(sil.poisson),
         num(sil.thickness_m),
@@ -847,16 +878,9 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     );
     let _ = writeln!(
         w,
-        "              <contact contype=\"0\" conaffinity=\"0\" selfcollide=\"none\"/>"
+        "      <contact contype=\"0\" conaffinity=\"0\" selfcollide=\"none\"/>"
     );
-    let pins: Vec<String> = (0..nphys)
-        .filter(|&i| pinned[i])
-        .map(|i| i.to_string())
-        .collect();
-    let _ = writeln!(w, "              <pin id=\"{}\"/>", pins.join(" "));
-    let _ = writeln!(w, "            </flexcomp>");
-    let _ = writeln!(w, "            </body>");
-    let _ = writeln!(w, "    </body>\n  </worldbody>");
+    let _ = writeln!(w, "    </flex>");
 
     // The render skin, bound to the flex vertex bodies (pinned vertices ride the skull).
     let render = &meshes.render;
@@ -875,7 +899,6 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         .iter()
         .map(|t| format!("{} {} {}", t[0], t[1], t[2]))
         .collect();
-    let _ = writeln!(w, "  <deformable>");
     let _ = writeln!(
         w,
         "    <skin name=\"{SKIN_NAME}\" material=\"skin\" group=\"0\"\n      vertex=\"{}\"\n      texcoord=\"{}\"\n      face=\"{}\">",
@@ -883,16 +906,45 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         texcoord.join(" "),
         faces.join(" ")
     );
-    // Bones: one per free physics vertex, one for the skull.
-    let mut per_bone: Vec<Vec<(usize, f64)>> = vec![Vec::new(); nphys + 1];
+    // Bones: one per body that holds skin (each free vertex, each pad, the jaw), in the order of
+    // their first physics vertex, and the skull last. A held vertex's render neighbours move
+    // with its holder as a rigid body.
+    let mut bone_of: Vec<usize> = Vec::with_capacity(nphys);
+    let mut bones: Vec<(String, [f64; 3])> = Vec::new();
+    for i in 0..nphys {
+        let (body, bind) = if holds.holder[i] == Holder::Skull {
+            (SKULL_BODY.to_string(), [0.0; 3])
+        } else {
+            holder_body(i)
+        };
+        let k = match bones.iter().position(|b| b.0 == body) {
+            Some(k) => k,
+            None => {
+                bones.push((body, bind));
+                bones.len() - 1
+            }
+        };
+        bone_of.push(k);
+    }
+    if let Some(skull) = bones.iter().position(|b| b.0 == SKULL_BODY) {
+        let last = bones.remove(skull);
+        for k in bone_of.iter_mut() {
+            if *k == skull {
+                *k = bones.len();
+            } else if *k > skull {
+                *k -= 1;
+            }
+        }
+        bones.push(last);
+    }
+    let mut per_bone: Vec<Vec<(usize, f64)>> = vec![Vec::new(); bones.len()];
     for (rv, b) in meshes.binding.iter().enumerate() {
         for &(pv, wgt) in b {
-            let bone = if pinned[pv] { nphys } else { pv };
-            per_bone[bone].push((rv, wgt));
+            per_bone[bone_of[pv]].push((rv, wgt));
         }
     }
-    for (bone, list) in per_bone.iter_mut().enumerate() {
-        // Merge duplicate render vertices on the skull bone (several pinned corners).
+    for ((body, bind), list) in bones.iter().zip(per_bone.iter_mut()) {
+        // Merge duplicate render vertices on a bone that several physics vertices share.
         list.sort_by_key(|&(rv, _)| rv);
         let mut merged: Vec<(usize, f64)> = Vec::new();
         for &(rv, wgt) in list.iter() {
@@ -904,51 +956,20 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         if merged.is_empty() {
             continue;
         }
-        let (body, bind) = if bone == nphys {
-            ("skull".to_string(), [0.0; 3])
-        } else {
-            (format!("{FLEX_NAME}_{bone}"), phys.pos[bone])
-        };
         let ids: Vec<String> = merged.iter().map(|p| p.0.to_string()).collect();
         let ws: Vec<String> = merged.iter().map(|p| num(p.1)).collect();
         let _ = writeln!(
             w,
             "      <bone body=\"{body}\" bindpos=\"{}\" bindquat=\"1 0 0 0\" vertid=\"{}\" vertweight=\"{}\"/>",
-            v3(bind),
+            v3(*bind),
             ids.join(" "),
             ws.join(" ")
         );
     }
     let _ = writeln!(w, "    </skin>\n  </deformable>");
 
-    // Equalities: anchor pads, jaw keys, yoked joints.
+    // Equalities: the yoked joints (pads and jaw hold their skin as bodies, see `holds`).
     let _ = writeln!(w, "  <equality>");
-    for (ai, a) in anchors.iter().enumerate() {
-        let holder = if sim.coupler_n_per_m.is_some() {
-            format!("pad_{}", a.actuator)
-        } else {
-            format!("link_{}", a.actuator)
-        };
-        let _ = writeln!(
-            w,
-            "    <connect name=\"grip_{}\" body1=\"{FLEX_NAME}_{}\" body2=\"{holder}\" anchor=\"0 0 0\" solimp=\"{GRIP_SOLIMP}\"/>",
-            a.actuator, anchor_vertex[ai]
-        );
-        // The rest of the pad's patch: each vertex held where it sits relative to the pad.
-        for (k, v) in pad_vertices[ai].iter().enumerate() {
-            let _ = writeln!(
-                w,
-                "    <connect name=\"pad_{}_{k}\" body1=\"{FLEX_NAME}_{v}\" body2=\"{holder}\" anchor=\"0 0 0\" solimp=\"{GRIP_SOLIMP}\"/>",
-                a.actuator
-            );
-        }
-    }
-    for (k, &vi) in jaw_vertex.iter().enumerate() {
-        let _ = writeln!(
-            w,
-            "    <connect name=\"jaw_key_{k}\" body1=\"{FLEX_NAME}_{vi}\" body2=\"jaw\" anchor=\"0 0 0\" solimp=\"{GRIP_SOLIMP}\"/>"
-        );
-    }
     let _ = writeln!(
         w,
         "    <joint name=\"yoke_tilt\" joint1=\"eye_r_pitch\" joint2=\"eye_l_pitch\" polycoef=\"0 1 0 0 0\"/>"
@@ -971,6 +992,34 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
         w,
         "    <fixed name=\"eyes_vergence\">\n      <joint joint=\"eye_r_yaw\" coef=\"0.5\"/>\n      <joint joint=\"eye_l_yaw\" coef=\"-0.5\"/>\n    </fixed>"
     );
+    // The soft tissue under each pad's skin (see `holds`): a spring on the pad's displacement
+    // along each of its axes, with the jaw angle's arm for a pad on the jaw.
+    for t in &holds.tendons {
+        let a = &anchors[t.anchor];
+        let mut joints: Vec<(String, f64)> = Vec::new();
+        if t.axis == 0 {
+            joints.push((a.actuator.clone(), 1.0));
+            if sim.coupler_n_per_m.is_some() {
+                joints.push((format!("{}_coupler", a.actuator), 1.0));
+            }
+        } else {
+            joints.push((format!("{}_lateral{}", a.actuator, t.axis - 1), 1.0));
+        }
+        if a.mount == Mount::Jaw {
+            joints.push(("jaw".to_string(), t.jaw_arm_m));
+        }
+        let _ = writeln!(
+            w,
+            "    <fixed name=\"tissue_{}_{}\" stiffness=\"{}\" springlength=\"0\">",
+            a.actuator,
+            ["pull", "across0", "across1"][t.axis],
+            num(t.stiffness_n_per_m)
+        );
+        for (j, c) in joints {
+            let _ = writeln!(w, "      <joint joint=\"{j}\" coef=\"{}\"/>", num(c));
+        }
+        let _ = writeln!(w, "    </fixed>");
+    }
     let _ = writeln!(w, "  </tendon>");
 
     // Actuators, in the order of the actuator map.

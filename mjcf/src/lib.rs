@@ -17,6 +17,7 @@ pub mod emit;
 pub mod error;
 pub mod face;
 pub mod facs;
+pub mod holds;
 pub mod landmarks;
 pub mod presets;
 pub mod rig;

@@ -183,93 +183,52 @@ fn accelerated_settle_lands_where_plain_stepping_does() {
     );
 }
 
-/// `(actuator, vertex body, holder body)` of every `connect` that ties skin to a linkage's pad:
-/// `grip_<actuator>` (the pad's centre) and `pad_<actuator>_<k>` (the rest of its patch).
-fn pad_connects(xml: &str) -> Vec<(String, String, String, bool)> {
-    xml.lines()
-        .filter_map(|l| {
-            let l = l.trim();
-            let attr = |key: &str| {
-                let start = l.find(&format!("{key}=\""))? + key.len() + 2;
-                let end = start + l[start..].find('"')?;
-                Some(l[start..end].to_string())
-            };
-            let name = attr("name")?;
-            if !l.starts_with("<connect ") {
-                return None;
-            }
-            let (actuator, centre) = if let Some(a) = name.strip_prefix("grip_") {
-                (a.to_string(), true)
-            } else {
-                let rest = name.strip_prefix("pad_")?;
-                (rest.rsplit_once('_')?.0.to_string(), false)
-            };
-            Some((actuator, attr("body1")?, attr("body2")?, centre))
-        })
+/// The body that carries each physics vertex of the skin flex, read from the model's `<flex>`.
+fn flex_vertex_bodies(xml: &str) -> Vec<String> {
+    let flex = &xml[xml.find("<flex name=").expect("a <flex> in the model")..];
+    let start = flex.find("body=\"").unwrap() + 6;
+    let end = start + flex[start..].find('"').unwrap();
+    flex[start..end]
+        .split_whitespace()
+        .map(str::to_string)
         .collect()
 }
 
 #[test]
-fn every_pad_holds_a_patch_of_skin_that_follows_it_at_full_command() {
+fn every_pad_holds_a_patch_of_skin_as_one_body_that_its_linkage_moves() {
     let xml = std::fs::read_to_string(model_path()).unwrap();
-    let connects = pad_connects(&xml);
-    let centres = connects.iter().filter(|c| c.3).count();
-    assert_eq!(
-        centres,
-        FACIAL_COUNT - 1,
-        "one grip per linkage (jaw_open is a hinge)"
+    // The bond of pad and skin is the pad's body itself: no equality stands in for it.
+    assert!(
+        !xml.contains("<connect "),
+        "a connect equality ties skin to a pad"
     );
+    let bodies = flex_vertex_bodies(&xml);
     let mut sim = FaceSim::load(&model_path()).unwrap();
     settle(&mut sim);
     let neutral = sim.save_state();
-    // Where each held vertex sits relative to its pad at the neutral face.
-    let offset = |sim: &FaceSim, vertex_body: &str, holder: &str| {
-        let v = sim.body_position(vertex_body).unwrap();
-        let h = sim.body_position(holder).unwrap();
-        [v[0] - h[0], v[1] - h[1], v[2] - h[2]]
-    };
-    let rest: Vec<[f64; 3]> = connects.iter().map(|c| offset(&sim, &c.1, &c.2)).collect();
-    let mut worst_lag = 0.0f64;
-    let mut held = 0;
     for spec in ACTUATORS
         .iter()
         .take(FACIAL_COUNT)
         .filter(|a| a.name != "jaw_open")
     {
-        let mine: Vec<_> = connects
-            .iter()
-            .zip(&rest)
-            .filter(|(c, _)| c.0 == spec.name)
-            .collect();
-        // A pad moulded into the silicone is a patch, not a point: it holds its centre vertex and
-        // at least one more.
-        assert!(
-            mine.len() >= 2,
-            "{}: the pad holds {} skin vertex",
-            spec.name,
-            mine.len()
-        );
+        let pad = format!("pad_{}", spec.name);
+        // A pad moulded into the silicone is a patch, not a point.
+        let held = bodies.iter().filter(|b| **b == pad).count();
+        assert!(held >= 2, "{}: the pad holds {held} skin vertex", spec.name);
+        let rest = sim.body_position(&pad).unwrap();
         let mut a = neutral_command();
         a[spec.index] = 1.0;
         sim.restore_state(&neutral).unwrap();
         sim.set_command(&a).unwrap();
         settle(&mut sim);
-        for ((_, vertex_body, holder, _), rest) in &mine {
-            let lag = worst_vertex_distance_m(&[offset(&sim, vertex_body, holder)], &[**rest]);
-            worst_lag = worst_lag.max(lag);
-            held += 1;
-            assert!(
-                lag <= 0.0005,
-                "{}: skin vertex {vertex_body} lags its pad by {:.3} mm",
-                spec.name,
-                lag * 1e3
-            );
-        }
+        let moved = worst_vertex_distance_m(&[sim.body_position(&pad).unwrap()], &[rest]);
+        assert!(
+            moved >= 0.002,
+            "{}: its pad moved {:.2} mm at full command",
+            spec.name,
+            moved * 1e3
+        );
     }
-    eprintln!(
-        "pads: {held} held skin vertices over {centres} linkages; worst lag {:.3} mm",
-        worst_lag * 1e3
-    );
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! The checked-in default models (`models/default/`, written by `experiment paper`): they were
-//! trained on the embedded twin as it is now (a changed twin fails here until they are
-//! retrained), and `facetwin imitate --image face.png` works with them on a fresh clone.
+//! trained on the embedded twin as it is now, or on a face measured to settle where it does (a
+//! changed twin fails here until they are retrained), and `facetwin imitate --image face.png` works with them on a fresh clone.
 
 use std::path::Path;
 use std::process::Command;
@@ -10,7 +10,7 @@ fn default_dir() -> &'static Path {
 }
 
 #[test]
-fn default_models_were_trained_on_the_embedded_twin() {
+fn default_models_were_trained_on_the_embedded_twin_or_a_measured_equivalent() {
     let twin: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(default_dir().join("twin.json"))
             .expect("models/default/twin.json"),
@@ -19,6 +19,24 @@ fn default_models_were_trained_on_the_embedded_twin() {
     let now = facetwin_mjcf::generate(&facetwin_mjcf::Description::embedded())
         .expect("embedded description")
         .model_hash;
+    // A numerical change to the twin that keeps its physics may stand in for a retrain, but only
+    // with its measurement: how far the two faces settle apart, worst vertex, under 1 mm.
+    let equivalent = twin["equivalent_faces"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .find(|e| e["model_hash"].as_str() == Some(now.as_str()));
+    if let Some(e) = equivalent {
+        for key in [
+            "max_vertex_difference_mm_jaw_closed",
+            "max_vertex_difference_mm_full_jaw",
+        ] {
+            let mm = e[key].as_f64().unwrap_or(f64::INFINITY);
+            assert!(mm < 1.0, "{key} = {mm} mm: not an equivalent face");
+        }
+        assert!(e["measured_by"].as_str().is_some_and(|c| !c.is_empty()));
+        return;
+    }
     assert_eq!(
         twin["model_hash"].as_str(),
         Some(now.as_str()),

@@ -17,7 +17,8 @@ use rerun::blueprint::{
     TimeSeriesView, Vertical,
 };
 
-use super::{TIMELINE_FRAME, TIMELINE_SAMPLE, paths, rerun_err};
+use super::logger::rerun_err;
+use super::names::{TIMELINE_FRAME, TIMELINE_SAMPLE, paths};
 use crate::error::Result;
 
 /// The dataset layout; `varied` names the actuators whose series are plotted (e.g. the dataset's

@@ -14,15 +14,15 @@
 //! the same frames through the same models give the same recording; latencies, which do, go
 //! to the run's `latency.json` instead.
 
+use facetwin_mjcf::ACTUATORS;
 use rerun::{EncodedImage, Image, Scalars, SeriesLines, TextDocument, TimeCell};
 
-use super::{
-    ACTUATORS, RerunLogger, bad, log_actuator_series, log_actuators, path2, paths, rerun_err,
-};
+use super::actuator_series::{log_actuator_series, log_actuators};
+use super::blueprint;
+use super::logger::{RerunLogger, bad, rerun_err};
+pub use super::names::TIMELINE_FRAME;
+use super::names::{TIMELINE_SIM_TIME, path2, paths};
 use crate::error::Result;
-
-/// The sequence timeline of an imitation run.
-pub const TIMELINE_FRAME: &str = "frame";
 
 pub const INPUT_IMAGE: &str = "input/image";
 pub const TWIN_IMAGE: &str = "twin/image";
@@ -62,7 +62,7 @@ impl RerunLogger {
             .map_err(err)?;
         }
         log_actuator_series(rec).map_err(err)?;
-        super::blueprint::send(rec, &super::blueprint::imitation_blueprint())?;
+        blueprint::send(rec, &blueprint::imitation_blueprint())?;
         let _ = self.expression_names.set(expression_names.to_vec());
         Ok(())
     }
@@ -119,7 +119,7 @@ impl RerunLogger {
             i64::try_from(f.frame).map_err(|_| bad(f.frame, "frame", "< 2^63", f.frame))?;
         rec.set_time(TIMELINE_FRAME, TimeCell::from_sequence(sequence));
         rec.set_time(
-            super::TIMELINE_SIM_TIME,
+            TIMELINE_SIM_TIME,
             TimeCell::from_duration_nanos((f.time_secs * 1e9).round() as i64),
         );
         rec.log(

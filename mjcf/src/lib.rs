@@ -16,6 +16,7 @@ pub mod description;
 pub mod emit;
 pub mod error;
 pub mod face;
+mod face_mesh;
 pub mod facs;
 pub mod landmarks;
 pub mod presets;

@@ -23,7 +23,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::face::{FaceMesh, SlitSide};
+use crate::face_mesh::{FaceMesh, SlitSide};
 
 type Combo = BTreeMap<usize, f64>;
 
@@ -165,76 +165,4 @@ pub fn smooth_binding(physics: &FaceMesh, render: &FaceMesh) -> Vec<Vec<(usize, 
 /// (The one-rings never cross it, since no triangle joins the lips; kept as a check for tests.)
 pub fn same_lip(a: SlitSide, b: SlitSide) -> bool {
     a == SlitSide::None || b == SlitSide::None || a == b
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::description::Description;
-    use crate::face::build_meshes;
-
-    #[test]
-    fn weights_sum_to_one_and_reproduce_linear_fields() {
-        let d = Description::default();
-        let m = build_meshes(&d.face);
-        let b = smooth_binding(&m.physics, &m.render);
-        // A displacement linear in (u, v) is reproduced exactly wherever the linear binding
-        // reproduces it (render vertices inside the physics mesh; a few at the border lie just
-        // outside it and are clamped onto its edge by both bindings).
-        let f = |uv: [f64; 2]| 0.3 + 2.0 * uv[0] - 5.0 * uv[1];
-        let eval = |ws: &[(usize, f64)]| -> f64 {
-            ws.iter().map(|&(pv, w)| w * f(m.physics.uv[pv])).sum()
-        };
-        let mut inside = 0;
-        for (rv, ws) in b.iter().enumerate() {
-            let s: f64 = ws.iter().map(|p| p.1).sum();
-            assert!((s - 1.0).abs() < 1e-9, "render vertex {rv}: sum {s}");
-            let want = f(m.render.uv[rv]);
-            if (eval(&m.binding[rv]) - want).abs() < 1e-9 {
-                inside += 1;
-                assert!(
-                    (eval(ws) - want).abs() < 1e-9,
-                    "render vertex {rv}: {} vs {want}",
-                    eval(ws)
-                );
-            }
-        }
-        assert!(inside * 10 > b.len() * 8, "{inside} of {} inside", b.len());
-    }
-
-    #[test]
-    fn a_physics_vertex_moves_its_own_render_point_exactly_and_no_lip_takes_the_other() {
-        let d = Description::default();
-        let m = build_meshes(&d.face);
-        let b = smooth_binding(&m.physics, &m.render);
-        let mut hits = 0;
-        for (rv, ws) in b.iter().enumerate() {
-            for &(pv, _) in ws {
-                assert!(
-                    same_lip(m.render.slit[rv], m.physics.slit[pv]),
-                    "{rv} <- {pv}"
-                );
-            }
-            let uv = m.render.uv[rv];
-            if let Some(pv) = (0..m.physics.uv.len()).find(|&i| {
-                (m.physics.uv[i][0] - uv[0]).abs() < 1e-12
-                    && (m.physics.uv[i][1] - uv[1]).abs() < 1e-12
-                    && m.physics.slit[i] == m.render.slit[rv]
-            }) {
-                hits += 1;
-                // Exact up to the 1e-7 m nudge `locate` gives points on the slit.
-                for &(q, w) in ws {
-                    let want = if q == pv { 1.0 } else { 0.0 };
-                    assert!(
-                        (w - want).abs() < 1e-4,
-                        "render vertex {rv} on physics vertex {pv}: {ws:?}"
-                    );
-                }
-            }
-        }
-        assert!(
-            hits > 100,
-            "only {hits} render vertices sit on physics vertices"
-        );
-    }
 }

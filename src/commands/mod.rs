@@ -22,13 +22,3 @@ pub mod pose;
 pub mod sheet;
 pub mod train;
 pub mod view;
-
-use std::path::Path;
-
-use anyhow::{Context, Result};
-
-/// Writes a picture as PNG.
-fn write_png(path: &Path, img: &facetwin_sim::RgbImage) -> Result<()> {
-    let bytes = facetwin_sim::encode_png(img)?;
-    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
-}

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
+use facetwin_learn::plot::save_png;
 use facetwin_learn::sheet::POSE_MAX_STEPS;
 use facetwin_mjcf::actuators::actuator_by_name;
 use facetwin_mjcf::presets::{PRESET_NAMES, preset};
@@ -39,7 +40,7 @@ impl PoseCmd {
         sim.set_command(&a)?;
         sim.settle_or_fail(POSE_MAX_STEPS)?;
         let img = sim.render_rgb(self.size, self.size)?;
-        super::write_png(&self.out, &img)?;
+        save_png(&img, &self.out)?;
         println!("wrote {}", self.out.display());
         Ok(())
     }

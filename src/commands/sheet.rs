@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
+use facetwin_learn::plot::save_png;
 use facetwin_learn::sheet::{contact_sheet, sheet_items};
 
 use crate::args::ModelArg;
@@ -27,7 +28,7 @@ impl SheetCmd {
         let mut sim = ctx.load(&self.model)?;
         let items = sheet_items(self.actuators)?;
         let sheet = contact_sheet(&mut sim, &items, self.size)?;
-        super::write_png(&self.out, &sheet)?;
+        save_png(&sheet, &self.out)?;
         let names: Vec<&str> = items.iter().map(|i| i.0.as_str()).collect();
         println!("wrote {} ({})", self.out.display(), names.join(", "));
         Ok(())

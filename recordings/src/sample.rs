@@ -117,11 +117,11 @@ impl Sample {
     /// Checks the shapes the recording format relies on: 32 commands and positions (actuator
     /// table order), 70 landmarks in 2D, 3D and visibility, a known image format, a depth image
     /// of `width_px × height_px`, a non-empty model hash.
-    pub fn validate(&self) -> crate::Result<()> {
+    pub fn validate(&self) -> crate::error::Result<()> {
         use facetwin_mjcf::actuators::ACTUATOR_COUNT;
         use facetwin_mjcf::landmarks::LANDMARK_COUNT;
         let bad = |what: &'static str, expected: String, got: String| {
-            Err(crate::RecordingsError::BadSample {
+            Err(crate::error::RecordingsError::BadSample {
                 index: self.index,
                 what,
                 expected,

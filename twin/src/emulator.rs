@@ -38,7 +38,7 @@ use crate::calibration::Calibration;
 use crate::dxl::control_table::{self as ct, Field};
 use crate::dxl::framing::{BROADCAST_ID, Decoder, Packet};
 use crate::dxl::instructions::{self as ins, ERROR_ALERT, Instruction, ResultFault};
-use crate::error::Result;
+use crate::error::{Result, TwinError};
 use crate::port::Port;
 use crate::profile::{ProfileLimits, StepperBank, StepperSample};
 use crate::steps::{hold_goal_steps, steps_from_f64};
@@ -481,7 +481,7 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
         };
         let n = match port.read(&mut self.rx, timeout) {
             Ok(n) => n,
-            Err(crate::TwinError::PortGone { .. }) => {
+            Err(TwinError::PortGone { .. }) => {
                 self.port = None;
                 return Ok(false);
             }
@@ -515,7 +515,7 @@ impl<P: Port, A: VirtualActuators> Emulator<P, A> {
                             None => Ok(()),
                         };
                         self.tx = out;
-                        if let Err(crate::TwinError::PortGone { .. }) = res {
+                        if let Err(TwinError::PortGone { .. }) = res {
                             self.port = None;
                             return Ok(false);
                         }
@@ -883,7 +883,7 @@ impl EmulatorHandle {
         self.stop.store(true, Ordering::Relaxed);
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(r)) => r,
-            Some(Err(_)) => Err(crate::TwinError::Unsupported {
+            Some(Err(_)) => Err(TwinError::Unsupported {
                 what: "a panicking emulator thread",
                 by: "emulator".into(),
             }),

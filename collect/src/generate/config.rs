@@ -96,32 +96,23 @@ pub struct RunOptions {
 /// Parses `--shard K/N` or `--shard N` (index from the cluster's environment).
 pub fn parse_partition(s: Option<&str>) -> Result<(u64, u64)> {
     let Some(s) = s else { return Ok((0, 1)) };
+    // One number of the argument; `what` says which, should it not be one.
+    let number = |text: &str, what: &'static str| {
+        text.trim()
+            .parse::<u64>()
+            .map_err(|source| CollectError::ShardNotANumber {
+                arg: s.to_string(),
+                what,
+                source,
+            })
+    };
     let (k, n) = match s.split_once('/') {
         Some((k, n)) => (
-            k.trim()
-                .parse::<u64>()
-                .map_err(|source| CollectError::ShardNotANumber {
-                    arg: s.to_string(),
-                    what: "K in K/N is not a number",
-                    source,
-                })?,
-            n.trim()
-                .parse::<u64>()
-                .map_err(|source| CollectError::ShardNotANumber {
-                    arg: s.to_string(),
-                    what: "N in K/N is not a number",
-                    source,
-                })?,
+            number(k, "K in K/N is not a number")?,
+            number(n, "N in K/N is not a number")?,
         ),
         None => {
-            let n = s
-                .trim()
-                .parse::<u64>()
-                .map_err(|source| CollectError::ShardNotANumber {
-                    arg: s.to_string(),
-                    what: "expected K/N or N",
-                    source,
-                })?;
+            let n = number(s, "expected K/N or N")?;
             let from_env = ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"]
                 .iter()
                 .find_map(|v| std::env::var(v).ok().map(|x| (*v, x)));

@@ -7,6 +7,9 @@
 //! 10 % of the training part (inside `etm::train_inv`). The variant's test samples (its `Test`
 //! indices) are scored only once, with the chosen model: they never train or select anything.
 
+use std::collections::BTreeMap;
+
+use super::cell::Cell;
 use crate::error::Result;
 use facetwin_models::etm::{self, EtmConfig, FitOptions, Mlp};
 use facetwin_models::split::{Split, split_of};
@@ -44,6 +47,19 @@ impl Pairs {
         }
     }
 
+    /// The pairs of these sample indices that `self` has, in the order of `index` (an index it
+    /// lacks is left out).
+    pub fn at_indices(&self, index: &[u64]) -> Pairs {
+        let at: BTreeMap<u64, usize> = self
+            .index
+            .iter()
+            .enumerate()
+            .map(|(p, &i)| (i, p))
+            .collect();
+        let pos: Vec<usize> = index.iter().filter_map(|i| at.get(i).copied()).collect();
+        self.select(&pos)
+    }
+
     /// Positions of one split.
     pub fn positions(&self, split: Split) -> Vec<usize> {
         facetwin_models::split::positions(&self.index, split)
@@ -74,6 +90,67 @@ pub fn carve_validation(k: &Pairs) -> (Vec<usize>, Vec<usize>) {
 
 pub fn mse(model: &Mlp, p: &Pairs) -> f64 {
     facetwin_models::metrics::mse_mae_f32(&etm::predict(model, &p.a, false), &p.e).0
+}
+
+/// Each sample's squared error, the mean over `e`'s dimensions (for samples of one size, their
+/// mean is the MSE).
+pub fn per_sample_se(pred: &[Vec<f32>], truth: &[Vec<f32>]) -> Vec<f64> {
+    pred.iter()
+        .zip(truth)
+        .map(|(p, t)| {
+            let se: f64 = p
+                .iter()
+                .zip(t)
+                .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
+                .sum();
+            se / p.len().min(t.len()).max(1) as f64
+        })
+        .collect()
+}
+
+/// The part of the MSE between `pred` and `truth` that is one offset shared by every sample:
+/// the mean over `e`'s dimensions of the squared mean difference (the rest is what varies from
+/// sample to sample).
+pub fn shared_offset_se(pred: &[Vec<f32>], truth: &[Vec<f32>]) -> f64 {
+    let d = truth.first().map_or(0, Vec::len);
+    let mut sum = vec![0.0f64; d];
+    for (p, t) in pred.iter().zip(truth) {
+        for (s, (x, y)) in sum.iter_mut().zip(p.iter().zip(t)) {
+            *s += f64::from(*x) - f64::from(*y);
+        }
+    }
+    let n = pred.len().min(truth.len()).max(1) as f64;
+    sum.iter().map(|s| (s / n).powi(2)).sum::<f64>() / d.max(1) as f64
+}
+
+/// Scores one predictor (a model of one seed, or a baseline) into `cell`: its MSE and each
+/// sample's error on the test targets and, where given, on the exact-landmark targets of the
+/// same samples.
+pub fn score<F>(cell: &mut Cell, predict: F, test: &Pairs, exact: Option<&Pairs>) -> Result<()>
+where
+    F: Fn(&[Vec<f32>]) -> Result<Vec<Vec<f32>>>,
+{
+    let p = predict(&test.a)?;
+    cell.test_mse
+        .push(facetwin_models::metrics::mse_mae_f32(&p, &test.e).0);
+    cell.test_se.push(per_sample_se(&p, &test.e));
+    if let Some(x) = exact {
+        let p = predict(&x.a)?;
+        cell.test_mse_exact
+            .push(facetwin_models::metrics::mse_mae_f32(&p, &x.e).0);
+        cell.exact_se.push(per_sample_se(&p, &x.e));
+    }
+    Ok(())
+}
+
+/// [`score`] for a trained model.
+pub fn score_model(
+    cell: &mut Cell,
+    model: &Mlp,
+    test: &Pairs,
+    exact: Option<&Pairs>,
+) -> Result<()> {
+    score(cell, |a| Ok(etm::predict(model, a, false)), test, exact)
 }
 
 pub fn config(p: &Pairs) -> EtmConfig {
@@ -127,4 +204,60 @@ pub fn train_selected(k: &Pairs, init: Option<&Mlp>, grid: &[f64], seed: u64) ->
         }
     }
     best.ok_or_else(|| crate::error::invalid!("empty learning-rate grid"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn per_sample_errors_average_to_the_mse_and_score_keeps_both() {
+        let truth = vec![vec![0.0f32, 0.0], vec![1.0, 1.0], vec![2.0, 0.0]];
+        let pred = vec![vec![1.0f32, 1.0], vec![1.0, 3.0], vec![2.0, 0.0]];
+        let se = per_sample_se(&pred, &truth);
+        assert_eq!(se, vec![1.0, 2.0, 0.0]);
+        let mse = facetwin_models::metrics::mse_mae_f32(&pred, &truth).0;
+        assert!((se.iter().sum::<f64>() / 3.0 - mse).abs() < 1e-12);
+        let test = Pairs {
+            index: vec![4, 5, 6],
+            a: vec![vec![0.0]; 3],
+            e: truth.clone(),
+        };
+        let exact = Pairs {
+            e: vec![vec![1.0, 1.0], vec![1.0, 3.0], vec![2.0, 2.0]],
+            ..test.clone()
+        };
+        let mut c = Cell::default();
+        score(&mut c, |_| Ok(pred.clone()), &test, Some(&exact)).unwrap();
+        assert_eq!(c.test_mse, vec![mse]);
+        assert_eq!(c.test_se, vec![se]);
+        assert_eq!(c.exact_se, vec![vec![0.0, 0.0, 2.0]]);
+        assert!((c.test_mse_exact[0] - 2.0 / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_shared_offset_is_told_from_what_varies() {
+        let truth = vec![vec![0.0f32, 1.0], vec![1.0, 2.0], vec![2.0, 0.0]];
+        // The same shift on every sample: all of the MSE is the offset.
+        let shifted: Vec<Vec<f32>> = truth.iter().map(|t| vec![t[0] + 0.5, t[1]]).collect();
+        let mse = facetwin_models::metrics::mse_mae_f32(&shifted, &truth).0;
+        assert!((shared_offset_se(&shifted, &truth) - mse).abs() < 1e-12);
+        assert!((mse - 0.125).abs() < 1e-12);
+        // Errors of both signs that cancel: none of it is.
+        let noisy = vec![vec![0.5f32, 1.0], vec![0.5, 2.0], vec![2.0, 0.0]];
+        assert!(shared_offset_se(&noisy, &truth).abs() < 1e-12);
+    }
+
+    #[test]
+    fn at_indices_follows_the_order_asked_and_leaves_out_what_is_missing() {
+        let p = Pairs {
+            index: vec![10, 20, 30],
+            a: vec![vec![1.0], vec![2.0], vec![3.0]],
+            e: vec![vec![-1.0], vec![-2.0], vec![-3.0]],
+        };
+        let q = p.at_indices(&[30, 99, 10]);
+        assert_eq!(q.index, vec![30, 10]);
+        assert_eq!(q.a, vec![vec![3.0], vec![1.0]]);
+        assert_eq!(q.e, vec![vec![-3.0], vec![-1.0]]);
+    }
 }

@@ -11,7 +11,15 @@
 //! - **gap**: the same model on the variant's test split (k = 0 of the pretrained arm);
 //! - **pretrained + fine-tuned** on k variant samples, and **variant alone** on the same k;
 //! - **identified twin**: `identify` on the first 50 of the variant's training samples, then a
-//!   dataset generated on the identified description, pretraining on it, fine-tuning on the k.
+//!   dataset generated on the identified description, pretraining on it, fine-tuning on the k;
+//! - the trivial **baselines** ([`baselines`]: zeros, the mean `e`, the nearest neighbour in
+//!   command space) from the same k samples, and at k = 0 from the twin's pretraining samples.
+//!
+//! Every cell also has a 95 % bootstrap interval over the test samples ([`cell`]). With
+//! `--landmarks detector` the variant is still simulated, so its test samples also have targets
+//! from their exact landmarks (`OUT/variant`): every arm and baseline is scored against those as
+//! well, and the detector-label targets themselves are, so the report shows how much of an
+//! arm's error is the test labels' own noise.
 //!
 //! The k samples of every arm are the first k of the variant's train + validation indices
 //! (nested: the 50 identify sees are in every k ≥ 50); the seeds vary initialisation and batch
@@ -20,6 +28,7 @@
 //! description with its report; the datasets stay in `OUT/` so a rerun resumes them.
 
 pub mod arms;
+pub mod baselines;
 pub mod cell;
 mod report;
 
@@ -193,10 +202,33 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
     };
     let nom = pairs(&s.out.join("nominal"), &nominal, cache)?;
     let var = pairs(&labelled, &real, cache)?;
-    tick("landmark fits", &mut times);
     let nom_train = nom.select(&nom.pool());
     let nom_test = nom.select(&nom.positions(Split::Test));
     let var_test = var.select(&var.positions(Split::Test));
+    // The exact-landmark targets of the same test samples (the detector's labels only; with
+    // exact labels they are the test targets themselves). They score, never train or select.
+    let exact_test = match s.landmarks {
+        LandmarkSpace::Exact => None,
+        LandmarkSpace::Detector => {
+            eprintln!("exact-landmark fits of the variant (scoring only) ...");
+            let exact = pairs(&s.out.join("variant"), &real, cache)?;
+            Some(
+                exact
+                    .select(&exact.positions(Split::Test))
+                    .at_indices(&var_test.index),
+            )
+        }
+    };
+    // The detector-label targets of those samples, scored against their exact ones, and the
+    // part of that which is one offset shared by every sample.
+    let label_noise = exact_test.as_ref().map(|x| {
+        let det = var_test.at_indices(&x.index);
+        (
+            arms::per_sample_se(&det.e, &x.e),
+            arms::shared_offset_se(&det.e, &x.e),
+        )
+    });
+    tick("landmark fits", &mut times);
     let pool = var.pool();
     let ks: Vec<usize> = s.ks.iter().copied().filter(|&k| k <= pool.len()).collect();
     let k_set = |k: usize| var.select(&pool[..k]);
@@ -267,9 +299,28 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
     let idt_train = idt.select(&idt.pool());
     tick("generate + fit identified twin", &mut times);
 
+    // Baselines: no training, no seed.
+    let mut baselines_out: Vec<(&str, Vec<Cell>)> = Vec::new();
+    for b in baselines::Baseline::ALL {
+        let mut cells = Vec::with_capacity(ks.len());
+        for &k in &ks {
+            let train = if k == 0 { nom_train.clone() } else { k_set(k) };
+            let mut c = Cell::default();
+            arms::score(
+                &mut c,
+                |a| b.predict(&train, a),
+                &var_test,
+                exact_test.as_ref(),
+            )?;
+            cells.push(c);
+        }
+        baselines_out.push((b.name(), cells));
+    }
+
     // Arms.
-    let mut floor = Vec::new();
-    let mut id_floor = Vec::new();
+    let mut floor = Cell::default();
+    let mut id_floor = Cell::default();
+    let idt_test = idt.select(&idt.positions(Split::Test));
     let mut arms_out: Vec<(&str, Vec<Cell>)> = vec![
         ("pretrained + fine-tuned", vec![Cell::default(); ks.len()]),
         ("variant alone", vec![Cell::default(); ks.len()]),
@@ -286,17 +337,15 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
         bar.inc(1);
         let pre_id = arms::pretrain(&idt_train, seed)?;
         bar.inc(1);
-        floor.push(arms::mse(&pre, &nom_test));
-        id_floor.push(arms::mse(&pre_id, &idt.select(&idt.positions(Split::Test))));
+        arms::score_model(&mut floor, &pre, &nom_test, None)?;
+        arms::score_model(&mut id_floor, &pre_id, &idt_test, None)?;
         for (ki, &k) in ks.iter().enumerate() {
             if k == 0 {
-                for (arm, init) in [(0usize, Some(&pre)), (2, Some(&pre_id))] {
-                    if let Some(m) = init {
-                        let c = &mut arms_out[arm].1[ki];
-                        c.test_mse.push(arms::mse(m, &var_test));
-                        c.chosen_lr.push(0.0);
-                        c.val_mse.push(f64::NAN);
-                    }
+                for (arm, m) in [(0usize, &pre), (2, &pre_id)] {
+                    let c = &mut arms_out[arm].1[ki];
+                    arms::score_model(c, m, &var_test, exact_test.as_ref())?;
+                    c.chosen_lr.push(0.0);
+                    c.val_mse.push(f64::NAN);
                 }
                 continue;
             }
@@ -309,7 +358,7 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
                 let ch = arms::train_selected(&kp, init, grid, seed)?;
                 bar.inc(grid.len() as u64);
                 let c = &mut arms_out[arm].1[ki];
-                c.test_mse.push(arms::mse(&ch.model, &var_test));
+                arms::score_model(c, &ch.model, &var_test, exact_test.as_ref())?;
                 c.chosen_lr.push(ch.lr);
                 c.val_mse.push(ch.val_mse);
             }
@@ -340,6 +389,9 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
         floor,
         id_floor,
         arms: arms_out,
+        baselines: baselines_out,
+        exact_test: exact_test.as_ref().map(Pairs::len),
+        label_noise,
         id: &id,
         space: &space,
         truth: &real,
@@ -348,7 +400,7 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
     std::fs::write(s.out.join("sim2real.md"), &md).context("cannot write sim2real.md")?;
     std::fs::write(
         s.out.join("sim2real.json"),
-        serde_json::to_string_pretty(&r.json())?,
+        serde_json::to_string_pretty(&r.json()?)?,
     )
     .context("cannot write sim2real.json")?;
     crate::plot::save_png(&r.plot()?, &s.out.join("sim2real.png"))?;

@@ -1066,6 +1066,53 @@ fn sim2real_experiment_writes_its_table_and_plot() {
     let alone = &v["arms"][1]["cells"];
     assert!(alone[0]["test_mse"].as_array().unwrap().is_empty());
     assert!(alone[1]["test_mse"][0].as_f64().is_some_and(f64::is_finite));
+    // Every scored cell has a bootstrap interval around its mean; the baselines have a row each,
+    // scored at every k (k = 0 from the twin's pretraining samples).
+    for row in v["arms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .chain(v["baselines"].as_array().unwrap())
+    {
+        for c in row["cells"].as_array().unwrap() {
+            if c["test_mse"].as_array().unwrap().is_empty() {
+                assert!(c["test_mse_ci95"].is_null());
+                continue;
+            }
+            let m = c["test_mse_mean"].as_f64().unwrap();
+            let lo = c["test_mse_ci95"][0].as_f64().unwrap();
+            let hi = c["test_mse_ci95"][1].as_f64().unwrap();
+            assert!(lo <= m && m <= hi, "{} : {m} outside [{lo}, {hi}]", row);
+        }
+    }
+    let baselines: Vec<&str> = v["baselines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["baseline"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        baselines,
+        [
+            "baseline: zeros",
+            "baseline: mean e of the training samples",
+            "baseline: nearest neighbour in a"
+        ]
+    );
+    for b in v["baselines"].as_array().unwrap() {
+        assert_eq!(b["cells"].as_array().unwrap().len(), 2);
+        assert!(
+            b["cells"][0]["test_mse"][0]
+                .as_f64()
+                .is_some_and(f64::is_finite)
+        );
+    }
+    // Exact labels: no second evaluation; every scored arm is compared with every baseline.
+    assert!(v["exact_targets"].is_null());
+    assert_eq!(v["comparisons"].as_array().unwrap().len(), 3 * (2 + 3));
+    let md = std::fs::read_to_string(d.join("sim2real.md")).unwrap();
+    assert!(md.contains("| baseline: nearest neighbour in a |"), "{md}");
+    assert!(md.contains("**Baselines against the arms**"), "{md}");
     assert!(d.join("identified.toml").exists());
     assert!(d.join("sim2real.png").exists() && d.join("sim2real.md").exists());
     // The variant really is another robot: its model differs from the twin's.

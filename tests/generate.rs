@@ -1110,6 +1110,8 @@ fn sim2real_experiment_writes_its_table_and_plot() {
     // Exact labels: no second evaluation; every scored arm is compared with every baseline.
     assert!(v["exact_targets"].is_null());
     assert_eq!(v["comparisons"].as_array().unwrap().len(), 3 * (2 + 3));
+    // And the arms with each other: one pair at k = 0 (variant alone has no model), three at 50.
+    assert_eq!(v["arm_comparisons"].as_array().unwrap().len(), 1 + 3);
     let md = std::fs::read_to_string(d.join("sim2real.md")).unwrap();
     assert!(md.contains("| baseline: nearest neighbour in a |"), "{md}");
     assert!(md.contains("**Baselines against the arms**"), "{md}");

@@ -255,6 +255,50 @@ impl Report<'_> {
         out
     }
 
+    /// Every pair of arms scored at the same k: `(k, first, second, first − second)`.
+    fn arm_pairs(&self, t: Targets) -> Vec<(usize, &str, &str, Comparison)> {
+        let mut out = Vec::new();
+        for (ki, &k) in self.ks.iter().enumerate() {
+            for (i, (an, ac)) in self.arms.iter().enumerate() {
+                for (bn, bc) in &self.arms[i + 1..] {
+                    let (Some(a), Some(b)) = (ac.get(ki), bc.get(ki)) else {
+                        continue;
+                    };
+                    if let Some(c) = compare(t.se(a), t.se(b)) {
+                        out.push((k, *an, *bn, c));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The arms against each other, paired over the same test samples.
+    fn arms_table(&self, t: Targets) -> String {
+        let pairs = self.arm_pairs(t);
+        if pairs.is_empty() {
+            return String::new();
+        }
+        let mut md = String::from(
+            "**Arms against each other** (paired like the baselines: per test sample the first arm's error minus the second's, each averaged over its seeds):\n\n| k | first − second | difference [95 %] | lower |\n|---|---|---|---|\n",
+        );
+        for (k, a, b, c) in pairs {
+            md.push_str(&format!(
+                "| {k} | {a} − {b} | {:+.4} [{:+.4}, {:+.4}] | {} |\n",
+                c.diff,
+                c.diff_ci95[0],
+                c.diff_ci95[1],
+                match c.verdict {
+                    Verdict::ArmBetter => a,
+                    Verdict::Tie => "tie",
+                    Verdict::BaselineBetter => b,
+                }
+            ));
+        }
+        md.push('\n');
+        md
+    }
+
     /// Where a baseline ties or beats an arm, in words.
     fn versus(&self, t: Targets) -> String {
         let short = |n: &str| n.trim_start_matches("baseline: ").to_string();
@@ -418,6 +462,7 @@ impl Report<'_> {
         }
         md.push_str("\n\n");
         md.push_str(&self.versus(Targets::Exact));
+        md.push_str(&self.arms_table(Targets::Exact));
         md
     }
 
@@ -465,6 +510,7 @@ impl Report<'_> {
         md.push_str(&self.k_table(Targets::Labels));
         md.push('\n');
         md.push_str(&self.versus(Targets::Labels));
+        md.push_str(&self.arms_table(Targets::Labels));
         md.push_str(&self.spreads());
         md.push_str("\nChosen learning rates (per seed):");
         for (name, cells) in &self.arms {
@@ -564,11 +610,23 @@ impl Report<'_> {
                 .collect()
         };
         let mut comparisons = Vec::new();
+        let mut arm_comparisons = Vec::new();
         for t in [Targets::Labels, Targets::Exact] {
             for (k, arm, baseline, c) in self.comparisons(t) {
                 comparisons.push(serde_json::json!({
                     "targets": t.key(), "k": k, "arm": arm, "baseline": baseline,
                     "diff_mean": c.diff, "diff_ci95": c.diff_ci95, "verdict": c.verdict,
+                }));
+            }
+            for (k, first, second, c) in self.arm_pairs(t) {
+                arm_comparisons.push(serde_json::json!({
+                    "targets": t.key(), "k": k, "first": first, "second": second,
+                    "diff_mean": c.diff, "diff_ci95": c.diff_ci95,
+                    "lower": match c.verdict {
+                        Verdict::ArmBetter => "first",
+                        Verdict::Tie => "tie",
+                        Verdict::BaselineBetter => "second",
+                    },
                 }));
             }
         }
@@ -600,6 +658,7 @@ impl Report<'_> {
                 })
             }),
             "comparisons": comparisons,
+            "arm_comparisons": arm_comparisons,
             "identify": {
                 "fit_before": self.id.fit_before, "fit_after": self.id.fit_after,
                 "heldout_before": self.id.heldout_before, "heldout_after": self.id.heldout_after,

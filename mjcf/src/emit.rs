@@ -8,7 +8,8 @@
 //! (the head-centre frame, equal to the world frame at the neutral pose). The skull carries the
 //! skin flex, the eyes and lids, the linkage bodies of the upper face and the `jaw` (hinge), which
 //! carries the linkages of the lower lip and chin. Every facial linkage is a slide joint driven by a
-//! position actuator (a held stepper) whose pad is tied to one skin vertex by a `connect` equality.
+//! position actuator (a held stepper) whose pad body carries a patch of the skin's vertices (see
+//! [`crate::holds`]).
 //! Which vertices are pinned, keyed and gripped is decided by the [`Rig`]; this module only writes it.
 
 use std::fmt::Write as _;

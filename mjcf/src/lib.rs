@@ -5,7 +5,7 @@
 //! ([`description`]: skin shape, silicone, anchors and pull directions, linkage ratios and stepper
 //! limits, eyes, jaw, neck, camera), the skin meshes built from it ([`face`]), the 68+2 landmark
 //! scheme on that skin ([`landmarks`]), the rig that decides how the skin is held and driven
-//! ([`rig`]: pins, keys, grips) and the generator that writes MJCF XML plus assets
+//! ([`rig`]: pins, keys, grips; [`holds`]: which body carries each skin vertex) and the generator that writes MJCF XML plus assets
 //! ([`emit`]). The default model is generated into `mjcf/generated/` and checked in.
 //!
 //! What it is not for: it never links MuJoCo (loading, stepping and rendering live in

@@ -38,11 +38,6 @@ pub const SKULL_BODY: &str = "skull";
 /// The body (on the skull, at its frame) that holds the skin flex and gives its vertex joints the
 /// soft-tissue defaults.
 pub const TISSUE_BODY: &str = "tissue";
-/// Impedance of the pad grips and jaw keys (MuJoCo `solimp`): a pad is glued to the skin and its
-/// linkage is rigid, so the bond is nearly hard (MuJoCo's default, 0.9-0.95 over 1 mm, let a gripped
-/// vertex lag its linkage by up to 1.1 mm at full command; this keeps it under 0.2 mm).
-pub const GRIP_SOLIMP: &str = "0.99 0.999 0.0001";
-
 /// One generated file.
 #[derive(Clone, Debug)]
 pub struct GeneratedFile {
@@ -100,6 +95,15 @@ fn num(x: f64) -> String {
         s = "0".into();
     }
     s
+}
+
+/// Triangles as MJCF index text (`element=`, `face=`).
+fn tris_text(tris: &[[usize; 3]]) -> String {
+    let t: Vec<String> = tris
+        .iter()
+        .map(|t| format!("{} {} {}", t[0], t[1], t[2]))
+        .collect();
+    t.join(" ")
 }
 
 fn v3(p: [f64; 3]) -> String {
@@ -373,7 +377,7 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     );
     // Assets.
     let tex_name = format!("{MODEL_NAME}_skin.png");
-    // Defaults of the skin's vertex joints (the flexcomp makes them in the `tissue` body).
+    // Defaults of the free skin vertices' joints (their bodies sit in the `tissue` body).
     let _ = writeln!(
         w,
         "  <default>\n    <default class=\"tissue\">\n      <joint stiffness=\"{}\" armature=\"{}\"/>\n    </default>\n  </default>",
@@ -855,18 +859,13 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
     let locals: Vec<String> = (0..nphys)
         .map(|i| v3(sub(phys.pos[i], holder_body(i).1)))
         .collect();
-    let elems: Vec<String> = phys
-        .tris
-        .iter()
-        .map(|t| format!("{} {} {}", t[0], t[1], t[2]))
-        .collect();
     let _ = writeln!(w, "  <deformable>");
     let _ = writeln!(
         w,
         "    <flex name=\"{FLEX_NAME}\" dim=\"2\" radius=\"0.0008\" group=\"3\" rgba=\"0.9 0.7 0.6 1\"\n      body=\"{}\"\n      vertex=\"{}\"\n      element=\"{}\">",
         bodies.join(" "),
         locals.join(" "),
-        elems.join(" ")
+        tris_text(&phys.tris)
     );
     let _ = writeln!(w, "      <edge damping=\"{}\"/>", num(sil.damping));
     let _ = writeln!(
@@ -895,49 +894,32 @@ pub fn generate(desc: &Description) -> Result<GeneratedModel, MjcfError> {
             format!("{} {}", num(sx), num(ty))
         })
         .collect();
-    let faces: Vec<String> = render
-        .tris
-        .iter()
-        .map(|t| format!("{} {} {}", t[0], t[1], t[2]))
-        .collect();
     let _ = writeln!(
         w,
         "    <skin name=\"{SKIN_NAME}\" material=\"skin\" group=\"0\"\n      vertex=\"{}\"\n      texcoord=\"{}\"\n      face=\"{}\">",
         verts.join(" "),
         texcoord.join(" "),
-        faces.join(" ")
+        tris_text(&render.tris)
     );
     // Bones: one per body that holds skin (each free vertex, each pad, the jaw), in the order of
     // their first physics vertex, and the skull last. A held vertex's render neighbours move
     // with its holder as a rigid body.
-    let mut bone_of: Vec<usize> = Vec::with_capacity(nphys);
     let mut bones: Vec<(String, [f64; 3])> = Vec::new();
-    for i in 0..nphys {
-        let (body, bind) = if holds.holder[i] == Holder::Skull {
-            (SKULL_BODY.to_string(), [0.0; 3])
-        } else {
-            holder_body(i)
-        };
-        let k = match bones.iter().position(|b| b.0 == body) {
-            Some(k) => k,
-            None => {
+    let bone_of: Vec<Option<usize>> = (0..nphys)
+        .map(|i| {
+            if holds.holder[i] == Holder::Skull {
+                return None;
+            }
+            let (body, bind) = holder_body(i);
+            Some(bones.iter().position(|b| b.0 == body).unwrap_or_else(|| {
                 bones.push((body, bind));
                 bones.len() - 1
-            }
-        };
-        bone_of.push(k);
-    }
-    if let Some(skull) = bones.iter().position(|b| b.0 == SKULL_BODY) {
-        let last = bones.remove(skull);
-        for k in bone_of.iter_mut() {
-            if *k == skull {
-                *k = bones.len();
-            } else if *k > skull {
-                *k -= 1;
-            }
-        }
-        bones.push(last);
-    }
+            }))
+        })
+        .collect();
+    bones.push((SKULL_BODY.to_string(), [0.0; 3]));
+    let skull = bones.len() - 1;
+    let bone_of: Vec<usize> = bone_of.into_iter().map(|b| b.unwrap_or(skull)).collect();
     let mut per_bone: Vec<Vec<(usize, f64)>> = vec![Vec::new(); bones.len()];
     for (rv, b) in meshes.binding.iter().enumerate() {
         for &(pv, wgt) in b {

@@ -17,9 +17,11 @@
 //! face are written side by side as `<frame>_imitated.png` by a writer thread, off the frame
 //! loop. On a serial bus the command is sent and the reached state printed.
 //!
-//! One frame loop drives either face: a [`Driven`] face is the safety layer over the twin or over
-//! a serial bus, and what only the twin can do (settle at once, its render) comes through the
-//! twin crate's `SimulatedFace` and `TwinCamera`, the same pair the dataset generation drives.
+//! One frame loop drives either face: a `Driven` face (`driven`) is the safety layer over the
+//! twin or over a serial bus, and what only the twin can do (settle at once, its render) comes
+//! through the twin crate's `SimulatedFace` and `TwinCamera`, the same pair the dataset
+//! generation drives. On a serial bus the bus keeps cycling, the face held, while a frame is read
+//! and while it waits for its time, so a slow frame never trips the devices' bus watchdog.
 //!
 //! A photograph is first framed as the EDM's training faces were (`--crop detect`, the default;
 //! [`crate::face_crop`]): dlib's detector finds the face, and the picture is warped so that its
@@ -34,19 +36,19 @@
 //! depends only on the frames and the models.
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
+use std::sync::{Mutex, MutexGuard, mpsc};
 use std::time::{Duration, Instant};
 
 use crate::error::{Context, Result, bail};
 use facetwin_mjcf::FACIAL_COUNT;
 use facetwin_models::artefacts::EtmFolder;
 use facetwin_recordings::rerun_log::{ImitationFrame, RerunLogger, RerunSink};
-use facetwin_sim::{RgbImage, SettleOptions};
-use facetwin_twin::bus::run_until_settled;
-use facetwin_twin::{
-    Camera, Command, FaceBus, Safe, SafetyConfig, SimulatedFace, TwinBus, TwinCamera,
-};
+use facetwin_sim::RgbImage;
+use facetwin_twin::{Command, FaceBus, Safe, SafetyConfig, TwinBus};
 use serde::Serialize;
+
+mod driven;
+use driven::{Driven, held, hold_until};
 
 /// The ETM must have been trained on `e` as this EDM reads it (`train etm-inv --target edm --edm
 /// THIS_EDM`, then `train etm`): an ETM trained on landmark-fit targets, or on another EDM's
@@ -80,48 +82,6 @@ fn check_same_edm(etm_dir: &Path, edm_dir: &Path) -> Result<()> {
 pub enum Target {
     Twin(Box<TwinBus>),
     Bus(Box<dyn FaceBus>),
-}
-
-/// The face the frame loop drives, behind the safety layer: how it holds a command until it
-/// settles, whether it shows itself, and whose clock it runs on.
-trait Driven: FaceBus {
-    /// Holds the face on its command until it settles; whether it did.
-    fn settle(&mut self) -> Result<bool>;
-    /// A `width × height` picture of the face (the twin's render), or `None` (a serial bus: no
-    /// camera here).
-    fn picture(&mut self, width: u32, height: u32) -> Result<Option<RgbImage>>;
-    /// The face runs on the wall clock (a real robot), so each frame waits for its time.
-    fn on_wall_clock(&self) -> bool;
-}
-
-/// The twin settles at once, below the safety layer (which sees the result at its next step).
-impl Driven for Safe<TwinBus> {
-    fn settle(&mut self) -> Result<bool> {
-        Ok(self
-            .inner_mut()
-            .settle(&SettleOptions::default(), None)?
-            .settled)
-    }
-    fn picture(&mut self, width: u32, height: u32) -> Result<Option<RgbImage>> {
-        let shot = TwinCamera::rgb(width, height).capture(self.inner_mut())?;
-        Ok(Some(shot.rgb))
-    }
-    fn on_wall_clock(&self) -> bool {
-        false
-    }
-}
-
-/// A serial bus is stepped until no actuator moves (bounded).
-impl Driven for Safe<Box<dyn FaceBus>> {
-    fn settle(&mut self) -> Result<bool> {
-        Ok(run_until_settled(self, 0.01, 10.0)?)
-    }
-    fn picture(&mut self, _width: u32, _height: u32) -> Result<Option<RgbImage>> {
-        Ok(None)
-    }
-    fn on_wall_clock(&self) -> bool {
-        true
-    }
 }
 
 pub struct Options {
@@ -237,6 +197,25 @@ fn spawn_writer() -> (mpsc::Sender<Job>, std::thread::JoinHandle<Result<()>>) {
     (tx, handle)
 }
 
+/// The detector and judge, for this thread.
+fn locked(
+    judge: &Mutex<facetwin_judging::faces::FaceJudge>,
+) -> Result<MutexGuard<'_, facetwin_judging::faces::FaceJudge>> {
+    judge
+        .lock()
+        .map_err(|_| crate::error::invalid!("the face detector's lock was poisoned by a panic"))
+}
+
+/// One frame as read: the file's bytes, the picture the EDM saw, its reading, the command, and
+/// when each stage ended (start, decode + crop, EDM, ETM).
+struct Perceived {
+    bytes: Vec<u8>,
+    img: RgbImage,
+    e: Vec<f64>,
+    cmd: [f64; facetwin_mjcf::ACTUATOR_COUNT],
+    at: [Instant; 4],
+}
+
 pub fn run(
     images: &[PathBuf],
     edm_dir: &Path,
@@ -281,9 +260,12 @@ pub fn run(
             );
         }
     }
-    // One detector and judge for the crop and the judge's readings.
+    // One detector and judge for the crop and the judge's readings (dlib's detector may move to
+    // the thread that reads a frame, but not be shared: a lock).
     let face_judge = if opts.crop_for_twin.is_some() || opts.judge {
-        Some(facetwin_judging::faces::FaceJudge::open_default()?)
+        Some(Mutex::new(
+            facetwin_judging::faces::FaceJudge::open_default()?,
+        ))
     } else {
         None
     };
@@ -292,7 +274,7 @@ pub fn run(
             let framing = crate::face_crop::Framing::of_training_faces(
                 xml,
                 u32::try_from(edm.saved.edm.image_size).unwrap_or(u32::MAX),
-                det,
+                &*locked(det)?,
             )?;
             Some((framing, det))
         }
@@ -306,7 +288,7 @@ pub fn run(
             let img = crate::image::decode(&bytes).with_context(|| {
                 format!("{}: only PNG and JPEG frames are read", path.display())
             })?;
-            Some(framing.crop(&img, det, &path.display().to_string())?)
+            Some(framing.crop(&img, &*locked(det)?, &path.display().to_string())?)
         }
         _ => None,
     };
@@ -337,32 +319,54 @@ pub fn run(
     let mut frames: Vec<Stages> = Vec::with_capacity(images.len());
     let run_start = Instant::now();
     for (k, path) in images.iter().enumerate() {
-        let t0 = Instant::now();
-        let bytes =
-            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-        let img = crate::image::decode(&bytes)
-            .with_context(|| format!("{}: only PNG and JPEG frames are read", path.display()))?;
-        let img = match (&crop, first_crop.take()) {
-            (Some(_), Some(cropped)) => cropped,
-            (Some((framing, det)), None) => framing.crop(&img, det, &path.display().to_string())?,
-            (None, _) => img,
-        };
-        let t1 = Instant::now();
-        let e = edm
-            .read(std::slice::from_ref(&img))?
-            .into_iter()
-            .next()
-            .context("no EDM prediction")?;
-        let t2 = Instant::now();
-        let a = transfer.commands(std::slice::from_ref(&e));
-        let Some(a) = a.first() else {
-            bail!("no ETM prediction")
-        };
-        let mut cmd = facetwin_mjcf::actuators::neutral_command();
-        for (slot, v) in cmd.iter_mut().zip(a.iter()).take(FACIAL_COUNT) {
-            *slot = f64::from(*v);
-        }
-        let t3 = Instant::now();
+        let first = first_crop.take();
+        // Reading the frame (the detector's crop, the EDM, the ETM) takes longer than a bus
+        // cycle may stay silent: a real robot's bus keeps cycling meanwhile ([`held`]).
+        let perceived = held(face.as_mut(), || -> Result<Perceived> {
+            let t0 = Instant::now();
+            let bytes =
+                std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+            let img = crate::image::decode(&bytes).with_context(|| {
+                format!("{}: only PNG and JPEG frames are read", path.display())
+            })?;
+            let img = match (&crop, first) {
+                (Some(_), Some(cropped)) => cropped,
+                (Some((framing, det)), None) => {
+                    framing.crop(&img, &*locked(det)?, &path.display().to_string())?
+                }
+                (None, _) => img,
+            };
+            let t1 = Instant::now();
+            let e = edm
+                .read(std::slice::from_ref(&img))?
+                .into_iter()
+                .next()
+                .context("no EDM prediction")?;
+            let t2 = Instant::now();
+            let a = transfer.commands(std::slice::from_ref(&e));
+            let Some(a) = a.first() else {
+                bail!("no ETM prediction")
+            };
+            let mut cmd = facetwin_mjcf::actuators::neutral_command();
+            for (slot, v) in cmd.iter_mut().zip(a.iter()).take(FACIAL_COUNT) {
+                *slot = f64::from(*v);
+            }
+            let t3 = Instant::now();
+            Ok(Perceived {
+                bytes,
+                img,
+                e,
+                cmd,
+                at: [t0, t1, t2, t3],
+            })
+        })??;
+        let Perceived {
+            bytes,
+            img,
+            e,
+            cmd,
+            at: [t0, t1, t2, t3],
+        } = perceived;
         let stem = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -374,11 +378,11 @@ pub fn run(
             Some(s) => {
                 // A real robot runs on the wall clock: hold each frame until its time comes, so
                 // the face moves at the video's pace however fast the frames are read.
-                if face.on_wall_clock()
-                    && let Some(wait) = (run_start + Duration::from_secs_f64(s * (k + 1) as f64))
-                        .checked_duration_since(Instant::now())
-                {
-                    std::thread::sleep(wait);
+                if face.on_wall_clock() {
+                    hold_until(
+                        face.as_mut(),
+                        run_start + Duration::from_secs_f64(s * (k + 1) as f64),
+                    )?;
                 }
                 face.step(s)?;
                 !face.state().any_moving()
@@ -407,6 +411,7 @@ pub fn run(
                 let o = out.join(format!("{stem}_imitated.png"));
                 println!("{}: {} (settled: {settled})", path.display(), o.display());
                 if let Some(j) = judge {
+                    let j = locked(j)?;
                     let f = JudgedFrame {
                         frame: stem.clone(),
                         labels: facetwin_instruments::EXPRESSIONS,

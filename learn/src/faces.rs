@@ -21,6 +21,7 @@
 use std::path::Path;
 
 use crate::error::{Context, Result, bail};
+use facetwin_models::expression_detail::ExpressionDetail;
 use facetwin_models::head::{JOINT_EYE_LEFT, JOINT_EYE_RIGHT, JOINT_JAW};
 use facetwin_models::{HeadModel, HeadParams, au_index, embedded};
 use facetwin_recordings::{TensorData, write_safetensors};
@@ -118,6 +119,7 @@ fn random_face(model: &HeadModel, rng: &mut ChaCha8Rng) -> Face {
             rng.random_range(-0.15..0.15),
         ],
         mouth_offset_m: [0.0; 3],
+        eye_offsets_m: [[0.0; 3]; 2],
     };
     Face {
         params: p,
@@ -169,6 +171,9 @@ pub struct FacesOptions<'a> {
     pub seed: u64,
     pub size: u32,
     pub randomise: &'a RandomiseConfig,
+    /// Render the expressions' folds and bulges ([`ExpressionDetail`]); `false`: the head
+    /// model's smooth skin alone.
+    pub expression_detail: bool,
 }
 
 /// The head model's mean face, neutral and facing the camera, rendered as [`generate`] renders
@@ -228,6 +233,8 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
             .for_each(|x| out.extend_from_slice(&(*x as f32).to_le_bytes()))
     };
     let mouth = mouth_vertices(&model);
+    let eye_regions = eye_vertices(&model);
+    let detail = ExpressionDetail::embedded();
     let bar = indicatif::ProgressBar::new(n as u64);
     for (i, face) in faces.iter().enumerate() {
         let mut p = face.params.clone();
@@ -238,12 +245,20 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
         let (verts, l3, has) = model.vertices_and_landmarks(&p)?;
         let mut pose_h = face.pose;
         pose_h.mouth_offset_m = mouth_offset(&model, &face.params.shape, &mouth);
+        pose_h.eye_offsets_m =
+            [0, 1].map(|k| mouth_offset(&model, &face.params.shape, &eye_regions[k]));
         let look = randomise::draw_look(
             opts.randomise,
             &mut sample_rng(opts.seed, PURPOSE_LOOK, i as u64),
         );
         sim.set_appearance(&look.appearance)?;
-        sim.set_human_face(&verts, &pose_h)?;
+        // The picture carries the expression's folds (the detail layer); the landmarks and
+        // their visibility are the head model's.
+        if opts.expression_detail {
+            sim.set_human_face(&detail.apply(&verts, &face.params.expression), &pose_h)?;
+        } else {
+            sim.set_human_face(&verts, &pose_h)?;
+        }
         let mut img = sim.render_rgb(size, size)?;
         randomise::degrade(
             &mut img,
@@ -386,6 +401,10 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
         "randomise".into(),
         serde_json::to_string(opts.randomise)?.into(),
     );
+    meta.insert(
+        "expression_detail".into(),
+        opts.expression_detail.to_string().into(),
+    );
     let path = out.join("faces.safetensors");
     let bytes = write_safetensors(&path, &tensors, &meta)?;
     let sheet = crate::plot::landmark_sheet(&preview, 7)?;
@@ -421,7 +440,32 @@ fn mouth_vertices(model: &HeadModel) -> Vec<usize> {
         .collect()
 }
 
-/// Mean displacement of the mouth vertices by the morphology `shape` (its blend shapes only).
+/// The template vertices of each eye's fissure (the face's left eye, then its right): within
+/// 6 mm of the centre of its six iBUG landmarks (42-47 and 36-41).
+fn eye_vertices(model: &HeadModel) -> [Vec<usize>; 2] {
+    let lm = model
+        .landmarks_3d(&model.zero_params())
+        .map(|(l, _)| l)
+        .unwrap_or_default();
+    let around = |range: std::ops::Range<usize>| -> Vec<usize> {
+        let pts: Vec<[f64; 3]> = range.filter_map(|k| lm.get(k).copied()).collect();
+        if pts.is_empty() {
+            return Vec::new();
+        }
+        let c = [0, 1, 2].map(|d| pts.iter().map(|p| p[d]).sum::<f64>() / pts.len() as f64);
+        model
+            .template_m
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| (p[1] - c[1]).hypot(p[2] - c[2]) < 0.006)
+            .map(|(i, _)| i)
+            .collect()
+    };
+    [around(42..48), around(36..42)]
+}
+
+/// Mean displacement of the mouth (or any region's) vertices by the morphology `shape` (its
+/// blend shapes only).
 fn mouth_offset(model: &HeadModel, shape: &[f64], mouth: &[usize]) -> [f64; 3] {
     if mouth.is_empty() {
         return [0.0; 3];

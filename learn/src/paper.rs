@@ -683,6 +683,7 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                     seed,
                     size: cfg.faces_size_px,
                     randomise: none,
+                    expression_detail: true,
                 },
             )
         }

@@ -19,6 +19,7 @@ pub mod edm_train;
 pub mod embedded;
 pub mod error;
 pub mod etm;
+pub mod expression_detail;
 pub mod fit;
 pub mod flame;
 pub mod head;

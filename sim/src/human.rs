@@ -41,6 +41,10 @@ pub struct HumanPose {
     /// Where the morphology moved the mouth (m, head frame): the twin's rigid mouth cavity and
     /// teeth are moved by this much so they stay behind the lips of another face shape.
     pub mouth_offset_m: [f64; 3],
+    /// Where the morphology moved each eye's fissure (m, head frame; the face's left eye, then
+    /// its right): the twin's eyeballs are moved by this much so they stay in the sockets of
+    /// another face shape instead of being covered by its lids and cheeks.
+    pub eye_offsets_m: [[f64; 3]; 2],
 }
 
 /// The MJCF of a human-face scene: the twin's scene (room, camera, lights, eyes, teeth) with a
@@ -131,6 +135,8 @@ pub(crate) struct HumanMesh {
     pub(crate) dirty: bool,
     /// Mouth geoms (cavity, teeth) and their nominal positions in their bodies.
     mouth_geoms: Vec<(usize, [f64; 3])>,
+    /// The eye bodies (left, right) and their nominal positions in the skull.
+    eye_bodies: Vec<(usize, [f64; 3])>,
     /// Normal index of each face corner (fixed by the compiler).
     face_normals: Vec<[usize; 3]>,
     /// qpos addresses of the joints [`HumanPose`] sets, in the order of [`HUMAN_JOINTS`].
@@ -172,6 +178,11 @@ impl HumanMesh {
             .filter_map(|g| m.name_to_id(MjtObjBase::mjOBJ_GEOM, g))
             .map(|id| (id, m.geom_pos()[id]))
             .collect();
+        let eye_bodies = ["eye_l", "eye_r"]
+            .iter()
+            .filter_map(|b| m.name_to_id(MjtObjBase::mjOBJ_BODY, b))
+            .map(|id| (id, m.body_pos()[id]))
+            .collect();
         let face_normals = m.mesh_facenormal()[face_adr..face_adr + face_num]
             .iter()
             .map(|f| f.map(|i| i as usize))
@@ -188,6 +199,7 @@ impl HumanMesh {
         }
         Ok(HumanMesh {
             mouth_geoms,
+            eye_bodies,
             face_normals,
             joint_qpos,
             mesh_id,
@@ -218,8 +230,8 @@ impl HumanMesh {
     }
 
     /// Writes checked vertices ([`HumanMesh::check_vertices`], head = world frame) and their
-    /// area-weighted vertex normals into the mesh of `model`, and moves the mouth geoms by the
-    /// pose's offset. Marks the mesh for re-upload.
+    /// area-weighted vertex normals into the mesh of `model`, and moves the mouth geoms and the
+    /// eyeballs by the pose's offsets. Marks the mesh for re-upload.
     pub(crate) fn write_mesh(
         &mut self,
         model: &mut MjModel,
@@ -244,6 +256,9 @@ impl HumanMesh {
         }
         for (id, nominal) in &self.mouth_geoms {
             model.geom_pos_mut()[*id] = [0, 1, 2].map(|d| nominal[d] + pose.mouth_offset_m[d]);
+        }
+        for ((id, nominal), offset) in self.eye_bodies.iter().zip(&pose.eye_offsets_m) {
+            model.body_pos_mut()[*id] = [0, 1, 2].map(|d| nominal[d] + offset[d]);
         }
         let nrm = model.mesh_normal_mut();
         for (f, fnrm) in self.faces.iter().zip(&self.face_normals) {

@@ -55,6 +55,10 @@ pub enum FacesCmd {
         /// Domain randomisation as in `generate` (lighting, camera, albedo, background, noise, blur, jpeg).
         #[arg(long, value_delimiter = ',')]
         randomise: Vec<String>,
+        /// Render the skin without the expressions' folds, furrows and bulges (the detail layer:
+        /// nasolabial fold, forehead lines, glabellar furrows, crow's feet), as before it existed.
+        #[arg(long)]
+        plain_skin: bool,
     },
 }
 
@@ -85,6 +89,7 @@ impl FacesCmd {
                 seed,
                 size,
                 randomise,
+                plain_skin,
             } => {
                 let xml = ctx.model_xml(&model)?;
                 let randomise = generate::randomise::RandomiseConfig::parse(&randomise)?;
@@ -97,6 +102,7 @@ impl FacesCmd {
                         seed,
                         size,
                         randomise: &randomise,
+                        expression_detail: !plain_skin,
                     },
                 )?;
             }

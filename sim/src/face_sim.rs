@@ -544,6 +544,87 @@ impl FaceSim {
         Ok(())
     }
 
+    /// A name for every position (`qpos` entry) that stays the same across models generated from
+    /// nearby descriptions: the joint's name, or for an unnamed joint its body's name and the
+    /// joint's place among the body's joints (`flex_12/0`), with `:k` for the `k`-th coordinate of
+    /// a ball or free joint. Two models' positions match by it where their layouts differ, as when
+    /// a moved pad holds other skin vertices, so a free vertex's joints come and go
+    /// ([`FaceSim::set_positions_at_rest_matched`]).
+    pub fn position_names(&self) -> Vec<String> {
+        let m = self.model();
+        let mut names = vec![String::new(); self.data.qpos().len()];
+        let mut ordinal = vec![0usize; m.ffi().nbody as usize];
+        for j in 0..m.ffi().njnt as usize {
+            let body = m.jnt_bodyid()[j] as usize;
+            let place = ordinal.get(body).copied().unwrap_or(0);
+            if let Some(o) = ordinal.get_mut(body) {
+                *o += 1;
+            }
+            let base = match m.id_to_name(MjtObjBase::mjOBJ_JOINT, j) {
+                Some(n) if !n.is_empty() => n.to_string(),
+                _ => format!(
+                    "{}/{place}",
+                    m.id_to_name(MjtObjBase::mjOBJ_BODY, body)
+                        .map_or_else(|| format!("body{body}"), str::to_string)
+                ),
+            };
+            let width = match m.jnt_type()[j] {
+                MjtJoint::mjJNT_FREE => 7,
+                MjtJoint::mjJNT_BALL => 4,
+                _ => 1,
+            };
+            let adr = m.jnt_qposadr()[j] as usize;
+            for c in 0..width {
+                if let Some(slot) = names.get_mut(adr + c) {
+                    *slot = if width == 1 {
+                        base.clone()
+                    } else {
+                        format!("{base}:{c}")
+                    };
+                }
+            }
+        }
+        names
+    }
+
+    /// [`FaceSim::set_positions_at_rest`] from another model's positions, matched by
+    /// [`FaceSim::position_names`] (`names`, one per entry of `qpos`): each position of this model
+    /// takes the value of its namesake, one `names` lacks keeps its current value. Every DOF
+    /// stops. Returns how many positions matched. A warm start only: the settle after it decides
+    /// the pose.
+    pub fn set_positions_at_rest_matched(
+        &mut self,
+        names: &[String],
+        qpos: &[f64],
+    ) -> Result<usize, SimError> {
+        if names.len() != qpos.len() || qpos.iter().any(|q| !q.is_finite()) {
+            return Err(SimError::State {
+                message: format!(
+                    "{} names for {} positions (finite: {})",
+                    names.len(),
+                    qpos.len(),
+                    qpos.iter().all(|q| q.is_finite())
+                ),
+            });
+        }
+        let given: std::collections::HashMap<&str, f64> = names
+            .iter()
+            .map(String::as_str)
+            .zip(qpos.iter().copied())
+            .collect();
+        let own = self.position_names();
+        let mut matched = 0;
+        for (q, name) in self.data.qpos_mut().iter_mut().zip(own) {
+            if let Some(v) = given.get(name.as_str()) {
+                *q = *v;
+                matched += 1;
+            }
+        }
+        self.data.qvel_mut().fill(0.0);
+        self.forward();
+        Ok(matched)
+    }
+
     /// Largest DOF speed.
     pub fn max_speed(&self) -> f64 {
         self.data.qvel().iter().fold(0.0f64, |m, v| m.max(v.abs()))

@@ -143,3 +143,41 @@ fn fit_shared_among_threads_is_the_single_thread_fit() {
         EquilibriumPredictor::fit_parallel(&model_path(), 2, &brows, 17, 5, &opts).unwrap();
     assert!(one.to_bytes() != other_seed.to_bytes());
 }
+
+#[test]
+fn positions_matched_by_name_are_the_positions_copied() {
+    let mut sim = FaceSim::load(&model_path()).unwrap();
+    let names = sim.position_names();
+    assert_eq!(names.len(), sim.positions().len());
+    let mut unique = names.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(unique.len(), names.len(), "position names repeat");
+    let mut a = neutral_command();
+    for (k, x) in a.iter_mut().take(FACIAL_COUNT).enumerate() {
+        *x = 0.2 + 0.6 * (k as f64 * 0.37).sin().abs();
+    }
+    sim.set_command(&a).unwrap();
+    assert!(sim.settle(&SettleOptions::default()).unwrap().settled);
+    let settled = sim.positions().to_vec();
+    // Given in another order, with one position missing: the rest lands where it was.
+    let mut given: Vec<(String, f64)> = names.iter().cloned().zip(settled.clone()).collect();
+    given.reverse();
+    let (dropped, _) = given.remove(3);
+    let (n, q): (Vec<String>, Vec<f64>) = given.into_iter().unzip();
+    sim.reset();
+    let before = sim.positions().to_vec();
+    assert_eq!(
+        sim.set_positions_at_rest_matched(&n, &q).unwrap(),
+        names.len() - 1
+    );
+    for (i, name) in names.iter().enumerate() {
+        let want = if *name == dropped {
+            before[i]
+        } else {
+            settled[i]
+        };
+        assert_eq!(sim.positions()[i].to_bits(), want.to_bits(), "{name}");
+    }
+    assert_eq!(sim.max_speed(), 0.0);
+}

@@ -17,9 +17,12 @@
 //! (pixels) of the fit samples, plus a weak prior toward the base (one prior standard deviation
 //! costs as much as 1 px on one landmark coordinate; it only decides directions the data leave
 //! free). The camera's columns of the Jacobian are cheap: reproject the simulated 3D landmarks,
-//! no re-simulation. The 90 physical columns are forward differences, one twin simulation of
+//! no re-simulation. The 92 physical columns are forward differences, one twin simulation of
 //! every fit sample per column, run on the worker threads and warm-started at the current
-//! equilibrium of each sample (2-4 settle steps instead of 9). A gradient-free method (CMA-ES,
+//! equilibrium of each sample, its positions matched by name where the step changed the model's
+//! layout ([`simulate`]); each column still generates and compiles its own model, as a pad's
+//! offset moves a skin vertex and its pull turns the pad's joints (docs/sim-to-real.md has the
+//! time this takes). A gradient-free method (CMA-ES,
 //! Nelder-Mead) would need hundreds of such simulations per step on 96 parameters; LM needs one
 //! Jacobian and a few trial steps per iteration. Before the first iteration the camera alone is
 //! fitted to the base twin's landmarks (reprojection only), and after every accepted step again.
@@ -144,6 +147,10 @@ struct Checkpoint {
     state_qpos_bits: Vec<Vec<u64>>,
     #[serde(default)]
     state_world_bits: Vec<Vec<[u64; 3]>>,
+    /// The names of the state's positions ([`simulate::Outcome::names`]; empty in an older
+    /// checkpoint).
+    #[serde(default)]
+    state_names: Vec<String>,
 }
 
 impl Checkpoint {
@@ -159,6 +166,7 @@ impl Checkpoint {
             .iter()
             .map(|w| w.iter().map(|p| p.map(f64::to_bits)).collect())
             .collect();
+        self.state_names = s.names.clone();
     }
 
     /// The recorded state, if it is one of `samples` samples.
@@ -176,6 +184,7 @@ impl Checkpoint {
                     .iter()
                     .map(|w| w.iter().map(|p| p.map(f64::from_bits)).collect())
                     .collect(),
+                names: self.state_names.clone(),
             },
         )
     }
@@ -397,7 +406,7 @@ struct PhysicalTrials<'a> {
     theta: &'a [f64],
     /// The parameter of each column.
     columns: &'a [usize],
-    starts: &'a [Vec<f64>],
+    starts: simulate::Starts<'a>,
     normal: lsq::normal::Columns,
     simulations: usize,
     candidate: Option<(Vec<f64>, Outcome)>,
@@ -569,6 +578,7 @@ pub fn identify(
                 done: false,
                 state_qpos_bits: Vec::new(),
                 state_world_bits: Vec::new(),
+                state_names: Vec::new(),
             }
         }
     };
@@ -616,7 +626,7 @@ pub fn identify(
                 Job {
                     desc: space.apply(&t),
                     samples: fit,
-                    starts: Some(&current.qpos),
+                    starts: Some(current.starts()),
                     render_antialias: None,
                 }
             })
@@ -642,7 +652,7 @@ pub fn identify(
                 Job {
                     desc: space.apply(&t),
                     samples: fit,
-                    starts: Some(&current.qpos),
+                    starts: Some(current.starts()),
                     render_antialias: None,
                 }
             })
@@ -702,7 +712,7 @@ pub fn identify(
             fit,
             theta: &theta,
             columns: &columns,
-            starts: &current.qpos,
+            starts: current.starts(),
             normal: lsq::normal::Columns::new(&cols, &r0),
             simulations: 0,
             candidate: None,
@@ -739,7 +749,8 @@ pub fn identify(
         Some(det) => {
             // The fitted twin's settled state of these commands is `current`'s: settled from it,
             // each sample only needs its render.
-            let a = sim.run_split_rendered(&fitted, fit_recorded, Some(&current.qpos), render)?;
+            let a =
+                sim.run_split_rendered(&fitted, fit_recorded, Some(current.starts()), render)?;
             simulations += fit.len();
             let (e, twin) = scored(&space.camera(&ck.theta), &a, fit_recorded, Some(det))?;
             if let (Some(g), Some(twin)) = (label_gap.as_mut(), twin) {

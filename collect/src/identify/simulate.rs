@@ -3,6 +3,15 @@
 //! face and returns the landmarks' world positions. Jobs run on worker threads (one model per
 //! job, loaded from a scratch folder that is removed again), and the results come back in job
 //! order whatever the thread timing.
+//!
+//! A job may start each sample at a nearby candidate's equilibrium ([`Starts`]): the same
+//! equilibrium in fewer steps. The positions are matched to the job's model by name
+//! ([`FaceSim::position_names`]), not by place: moving a pad by a finite-difference step can
+//! change which skin vertices it holds, and so the model's layout of positions (a vertex the pad
+//! lets go gets three joints, one it takes loses them). Matched by place, such a start was refused
+//! (another length) or, with the same length, put positions on the wrong joints, and the settle
+//! took as many steps as from the neutral face. Where the layouts agree the start is copied as
+//! it is.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -95,12 +104,31 @@ pub fn settle_options() -> SettleOptions {
     }
 }
 
+/// Per sample, the pose a settle starts from: a nearby candidate's settled positions and their
+/// names in that candidate's model ([`FaceSim::position_names`]; empty: unknown, then a start is
+/// used only where its length is the model's).
+#[derive(Clone, Copy)]
+pub struct Starts<'a> {
+    pub qpos: &'a [Vec<f64>],
+    pub names: &'a [String],
+}
+
+impl<'a> Starts<'a> {
+    /// The starts of samples `a..b`.
+    fn part(self, a: usize, b: usize) -> Starts<'a> {
+        Starts {
+            qpos: &self.qpos[a..b],
+            names: self.names,
+        }
+    }
+}
+
 /// A job: one candidate description and the samples it simulates, each optionally starting at
 /// a given pose (a nearby candidate's equilibrium: the same equilibrium in fewer steps).
 pub struct Job<'a> {
     pub desc: Description,
     pub samples: &'a [Recorded],
-    pub starts: Option<&'a [Vec<f64>]>,
+    pub starts: Option<Starts<'a>>,
     /// Also render each settled sample at its recorded size, with this many anti-aliasing
     /// samples (`None`: no render).
     pub render_antialias: Option<u32>,
@@ -110,8 +138,20 @@ pub struct Job<'a> {
 pub struct Outcome {
     pub world: Vec<Vec<[f64; 3]>>,
     pub qpos: Vec<Vec<f64>>,
+    /// The names of `qpos`' entries (one model made every sample; empty: unknown).
+    pub names: Vec<String>,
     /// Per sample, the twin's render (only for a job with `render_antialias`).
     pub images: Vec<facetwin_sim::RgbImage>,
+}
+
+impl Outcome {
+    /// Its settled poses, as the starts of a nearby candidate's settles.
+    pub fn starts(&self) -> Starts<'_> {
+        Starts {
+            qpos: &self.qpos,
+            names: &self.names,
+        }
+    }
 }
 
 /// Runs jobs on worker threads.
@@ -140,19 +180,35 @@ impl Simulator {
             return Err(CollectError::CandidateNeutralNotSettled);
         }
         let rest = sim.save_state();
+        let names = sim.position_names();
+        // The starts' layout is this model's (copied as they are), another (matched by name), or
+        // unknown (used where the length agrees).
+        let same_layout = job.starts.map(|st| {
+            if st.names.is_empty() {
+                None
+            } else {
+                Some(st.names == names.as_slice())
+            }
+        });
         let mut out = Outcome {
             world: Vec::with_capacity(job.samples.len()),
             qpos: Vec::with_capacity(job.samples.len()),
+            names,
             images: Vec::new(),
         };
         for (k, s) in job.samples.iter().enumerate() {
             sim.defer_forward(); // the settle's first step recomputes what these would
             sim.restore_state(&rest)?;
             sim.set_targets_si(&s.targets_si)?;
-            if let Some(q) = job.starts.and_then(|st| st.get(k))
-                && q.len() == sim.positions().len()
-            {
-                sim.set_positions_at_rest(q)?;
+            if let Some((st, q)) = job.starts.and_then(|st| Some((st, st.qpos.get(k)?))) {
+                match same_layout.flatten() {
+                    Some(true) => sim.set_positions_at_rest(q)?,
+                    Some(false) => {
+                        sim.set_positions_at_rest_matched(st.names, q)?;
+                    }
+                    None if q.len() == sim.positions().len() => sim.set_positions_at_rest(q)?,
+                    None => {}
+                }
             }
             sim.settle(&opts)
                 .map_err(|source| CollectError::SimulateSample {
@@ -219,7 +275,7 @@ impl Simulator {
         &self,
         desc: &Description,
         samples: &[Recorded],
-        starts: Option<&[Vec<f64>]>,
+        starts: Option<Starts>,
     ) -> Result<Outcome> {
         self.run_split_rendered(desc, samples, starts, None)
     }
@@ -229,7 +285,7 @@ impl Simulator {
         &self,
         desc: &Description,
         samples: &[Recorded],
-        starts: Option<&[Vec<f64>]>,
+        starts: Option<Starts>,
         render_antialias: Option<u32>,
     ) -> Result<Outcome> {
         let n = samples.len();
@@ -241,7 +297,7 @@ impl Simulator {
                 Job {
                     desc: desc.clone(),
                     samples: &samples[a..b],
-                    starts: starts.map(|s| &s[a..b]),
+                    starts: starts.map(|s| s.part(a, b)),
                     render_antialias,
                 }
             })
@@ -249,11 +305,13 @@ impl Simulator {
         let mut out = Outcome {
             world: Vec::with_capacity(n),
             qpos: Vec::with_capacity(n),
+            names: Vec::new(),
             images: Vec::new(),
         };
         for o in self.run(&jobs, &|| {})? {
             out.world.extend(o.world);
             out.qpos.extend(o.qpos);
+            out.names = o.names;
             out.images.extend(o.images);
         }
         Ok(out)

@@ -411,6 +411,7 @@ struct PhysicalTrials<'a> {
     simulations: usize,
     candidate: Option<(Vec<f64>, Outcome)>,
     accepted: Option<(Vec<f64>, Outcome)>,
+    quiet: bool,
 }
 
 impl lsq::Trials for PhysicalTrials<'_> {
@@ -427,7 +428,16 @@ impl lsq::Trials for PhysicalTrials<'_> {
             .sim
             .run_split(&self.space.apply(&t), self.fit, Some(self.starts));
         self.simulations += self.fit.len();
-        let trial = trial.ok()?;
+        let trial = match trial {
+            Ok(t) => t,
+            Err(e) => {
+                // A rejected trial: the damping grows and the next one is shorter.
+                if !self.quiet {
+                    eprintln!("identify: trial step refused ({e})");
+                }
+                return None;
+            }
+        };
         fit_camera(self.space, &mut t, &trial.world, self.fit);
         let c = cost(&residuals(self.space, &t, &trial.world, self.fit));
         self.candidate = Some((t, trial));
@@ -717,6 +727,7 @@ pub fn identify(
             simulations: 0,
             candidate: None,
             accepted: None,
+            quiet: opts.quiet,
         };
         let it = lsq::iterate(&mut trials, c0, &mut ck.lambda, &lsq_opts);
         simulations += trials.simulations;

@@ -2,7 +2,8 @@
 //! higher and whose camera is 4 mm to the side. Identify, fitting the camera and that anchor,
 //! must find both from 40 samples (tolerances: the pad within 0.5 mm of its true height, the
 //! camera within 1.5 mm of its true position, a third of the error left or less), cut the
-//! held-out landmark error, and resume from its checkpoint.
+//! held-out landmark error, and resume from its checkpoint (a finished one: the same fit and
+//! the report's identifiability section; a killed one: mid-run, to the same fit).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -130,10 +131,23 @@ fn identify_recovers_a_known_anchor_offset_and_camera_shift() {
         after < 0.3 * before,
         "held-out error {before:.3} -> {after:.3} px"
     );
-    // Run again: the checkpoint says it is done, so it resumes with no iteration and the same bytes.
+    // Run again: the checkpoint says it is done, so it resumes with no iteration and the same bytes,
+    // and the report keeps its identifiability section (the analysis is in the checkpoint).
     let first = std::fs::read(&out).unwrap();
+    let report_md = dir.join("fitted.toml.report.md");
+    let section = |md: &str| {
+        md.find("## What the landmarks pin down")
+            .map(|at| md[at..].to_string())
+    };
+    let first_section = section(&std::fs::read_to_string(&report_md).unwrap())
+        .expect("the report has an identifiability section");
     let again = identify(&data, &out);
     assert_eq!(std::fs::read(&out).unwrap(), first, "{again}");
+    assert_eq!(
+        section(&std::fs::read_to_string(&report_md).unwrap()).as_deref(),
+        Some(first_section.as_str()),
+        "the resumed run's report lost or changed its identifiability section\n{again}"
+    );
 }
 
 #[test]

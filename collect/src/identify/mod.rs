@@ -119,8 +119,9 @@ pub struct Identified {
     pub fit_before: LandmarkError,
     pub fit_after: LandmarkError,
     pub simulations: usize,
-    /// What the landmarks pin down, from the last iteration's Jacobian (`None` when no
-    /// iteration ran in this process, e.g. a finished run resumed).
+    /// What the landmarks pin down, from the last iteration's Jacobian (a resumed run's from its
+    /// checkpoint; `None` only when no iteration ever ran, or from a checkpoint older than this
+    /// field).
     pub identifiability: Option<identifiability::Identifiability>,
     pub landmarks: LandmarkSpace,
     /// In the detector's space: how far the detector's points sit from the twin's exact ones.
@@ -151,6 +152,10 @@ struct Checkpoint {
     /// checkpoint).
     #[serde(default)]
     state_names: Vec<String>,
+    /// The identifiability analysis of the last iteration's Jacobian, so that a finished run
+    /// resumed reports it too (`None` in an older checkpoint).
+    #[serde(default)]
+    identifiability: Option<identifiability::Identifiability>,
 }
 
 impl Checkpoint {
@@ -589,6 +594,7 @@ pub fn identify(
                 state_qpos_bits: Vec::new(),
                 state_world_bits: Vec::new(),
                 state_names: Vec::new(),
+                identifiability: None,
             }
         }
     };
@@ -613,7 +619,7 @@ pub fn identify(
         simulations += fit.len();
         sim.run_split(&space.apply(&ck.theta), fit, None)?
     };
-    let mut analysis = None;
+    let mut analysis = ck.identifiability.clone();
     while !ck.done && ck.iteration < lsq_opts.max_iterations {
         let t0 = Instant::now();
         let theta = ck.theta.clone();
@@ -751,6 +757,7 @@ pub fn identify(
         ));
         if let Some(p) = &opts.checkpoint {
             ck.keep_state(&current);
+            ck.identifiability = analysis.clone();
             save(p, &mut ck)?;
         }
     }

@@ -53,14 +53,20 @@ fn rounded_polyline(nodes: &[(f64, f64)], x: f64, half: f64) -> f64 {
         }
         last.1
     };
-    // Exact integral of a piecewise-linear function: trapezoids between its breakpoints.
+    // Exact integral of a piecewise-linear function: trapezoids between its breakpoints (`a`, the
+    // nodes inside, `b`), taken pairwise as they come: no list of them, as this runs for every
+    // step of the outline's bisection at every grid node of the meshes.
     let (a, b) = (x - half, x + half);
-    let mut xs = vec![a];
-    xs.extend(nodes.iter().map(|n| n.0).filter(|&t| t > a && t < b));
-    xs.push(b);
-    let area: f64 = xs
-        .windows(2)
-        .map(|w| 0.5 * (w[1] - w[0]) * (value(w[0]) + value(w[1])))
+    let mut prev = a;
+    let area: f64 = nodes
+        .iter()
+        .map(|n| n.0)
+        .filter(|&t| t > a && t < b)
+        .chain(std::iter::once(b))
+        .map(|t| {
+            let p = std::mem::replace(&mut prev, t);
+            0.5 * (t - p) * (value(p) + value(t))
+        })
         .sum();
     area / (b - a)
 }

@@ -17,9 +17,12 @@
 //! (pixels) of the fit samples, plus a weak prior toward the base (one prior standard deviation
 //! costs as much as 1 px on one landmark coordinate; it only decides directions the data leave
 //! free). The camera's columns of the Jacobian are cheap: reproject the simulated 3D landmarks,
-//! no re-simulation. The 90 physical columns are forward differences, one twin simulation of
+//! no re-simulation. The 92 physical columns are forward differences, one twin simulation of
 //! every fit sample per column, run on the worker threads and warm-started at the current
-//! equilibrium of each sample (2-4 settle steps instead of 9). A gradient-free method (CMA-ES,
+//! equilibrium of each sample, its positions matched by name where the step changed the model's
+//! layout ([`simulate`]); each column still generates and compiles its own model, as a pad's
+//! offset moves a skin vertex and its pull turns the pad's joints (docs/sim-to-real.md has the
+//! time this takes). A gradient-free method (CMA-ES,
 //! Nelder-Mead) would need hundreds of such simulations per step on 96 parameters; LM needs one
 //! Jacobian and a few trial steps per iteration. Before the first iteration the camera alone is
 //! fitted to the base twin's landmarks (reprojection only), and after every accepted step again.
@@ -116,8 +119,9 @@ pub struct Identified {
     pub fit_before: LandmarkError,
     pub fit_after: LandmarkError,
     pub simulations: usize,
-    /// What the landmarks pin down, from the last iteration's Jacobian (`None` when no
-    /// iteration ran in this process, e.g. a finished run resumed).
+    /// What the landmarks pin down, from the last iteration's Jacobian (a resumed run's from its
+    /// checkpoint; `None` only when no iteration ever ran, or from a checkpoint older than this
+    /// field).
     pub identifiability: Option<identifiability::Identifiability>,
     pub landmarks: LandmarkSpace,
     /// In the detector's space: how far the detector's points sit from the twin's exact ones.
@@ -144,6 +148,14 @@ struct Checkpoint {
     state_qpos_bits: Vec<Vec<u64>>,
     #[serde(default)]
     state_world_bits: Vec<Vec<[u64; 3]>>,
+    /// The names of the state's positions ([`simulate::Outcome::names`]; empty in an older
+    /// checkpoint).
+    #[serde(default)]
+    state_names: Vec<String>,
+    /// The identifiability analysis of the last iteration's Jacobian, so that a finished run
+    /// resumed reports it too (`None` in an older checkpoint).
+    #[serde(default)]
+    identifiability: Option<identifiability::Identifiability>,
 }
 
 impl Checkpoint {
@@ -159,6 +171,7 @@ impl Checkpoint {
             .iter()
             .map(|w| w.iter().map(|p| p.map(f64::to_bits)).collect())
             .collect();
+        self.state_names = s.names.clone();
     }
 
     /// The recorded state, if it is one of `samples` samples.
@@ -176,6 +189,7 @@ impl Checkpoint {
                     .iter()
                     .map(|w| w.iter().map(|p| p.map(f64::from_bits)).collect())
                     .collect(),
+                names: self.state_names.clone(),
             },
         )
     }
@@ -397,11 +411,12 @@ struct PhysicalTrials<'a> {
     theta: &'a [f64],
     /// The parameter of each column.
     columns: &'a [usize],
-    starts: &'a [Vec<f64>],
+    starts: simulate::Starts<'a>,
     normal: lsq::normal::Columns,
     simulations: usize,
     candidate: Option<(Vec<f64>, Outcome)>,
     accepted: Option<(Vec<f64>, Outcome)>,
+    quiet: bool,
 }
 
 impl lsq::Trials for PhysicalTrials<'_> {
@@ -418,7 +433,16 @@ impl lsq::Trials for PhysicalTrials<'_> {
             .sim
             .run_split(&self.space.apply(&t), self.fit, Some(self.starts));
         self.simulations += self.fit.len();
-        let trial = trial.ok()?;
+        let trial = match trial {
+            Ok(t) => t,
+            Err(e) => {
+                // A rejected trial: the damping grows and the next one is shorter.
+                if !self.quiet {
+                    eprintln!("identify: trial step refused ({e})");
+                }
+                return None;
+            }
+        };
         fit_camera(self.space, &mut t, &trial.world, self.fit);
         let c = cost(&residuals(self.space, &t, &trial.world, self.fit));
         self.candidate = Some((t, trial));
@@ -569,6 +593,8 @@ pub fn identify(
                 done: false,
                 state_qpos_bits: Vec::new(),
                 state_world_bits: Vec::new(),
+                state_names: Vec::new(),
+                identifiability: None,
             }
         }
     };
@@ -593,7 +619,7 @@ pub fn identify(
         simulations += fit.len();
         sim.run_split(&space.apply(&ck.theta), fit, None)?
     };
-    let mut analysis = None;
+    let mut analysis = ck.identifiability.clone();
     while !ck.done && ck.iteration < lsq_opts.max_iterations {
         let t0 = Instant::now();
         let theta = ck.theta.clone();
@@ -616,7 +642,7 @@ pub fn identify(
                 Job {
                     desc: space.apply(&t),
                     samples: fit,
-                    starts: Some(&current.qpos),
+                    starts: Some(current.starts()),
                     render_antialias: None,
                 }
             })
@@ -642,7 +668,7 @@ pub fn identify(
                 Job {
                     desc: space.apply(&t),
                     samples: fit,
-                    starts: Some(&current.qpos),
+                    starts: Some(current.starts()),
                     render_antialias: None,
                 }
             })
@@ -702,11 +728,12 @@ pub fn identify(
             fit,
             theta: &theta,
             columns: &columns,
-            starts: &current.qpos,
+            starts: current.starts(),
             normal: lsq::normal::Columns::new(&cols, &r0),
             simulations: 0,
             candidate: None,
             accepted: None,
+            quiet: opts.quiet,
         };
         let it = lsq::iterate(&mut trials, c0, &mut ck.lambda, &lsq_opts);
         simulations += trials.simulations;
@@ -730,6 +757,7 @@ pub fn identify(
         ));
         if let Some(p) = &opts.checkpoint {
             ck.keep_state(&current);
+            ck.identifiability = analysis.clone();
             save(p, &mut ck)?;
         }
     }
@@ -739,7 +767,8 @@ pub fn identify(
         Some(det) => {
             // The fitted twin's settled state of these commands is `current`'s: settled from it,
             // each sample only needs its render.
-            let a = sim.run_split_rendered(&fitted, fit_recorded, Some(&current.qpos), render)?;
+            let a =
+                sim.run_split_rendered(&fitted, fit_recorded, Some(current.starts()), render)?;
             simulations += fit.len();
             let (e, twin) = scored(&space.camera(&ck.theta), &a, fit_recorded, Some(det))?;
             if let (Some(g), Some(twin)) = (label_gap.as_mut(), twin) {

@@ -26,6 +26,7 @@
 
 use facetwin_mjcf::Description;
 use facetwin_mjcf::face::build_meshes;
+use nalgebra::Vector3;
 
 use crate::embedded::ACTION_UNITS;
 use crate::head::LandmarkEmbedding;
@@ -266,38 +267,31 @@ impl ExpressionDetail {
 
 /// Area-weighted unit vertex normals of a triangle mesh (zero for a vertex on no triangle).
 fn vertex_normals(v: &[[f64; 3]], faces: &[[u32; 3]]) -> Vec<[f64; 3]> {
-    let mut n = vec![[0.0; 3]; v.len()];
+    let mut n = vec![Vector3::<f64>::zeros(); v.len()];
     for f in faces {
-        let [a, b, c] = f.map(|x| x as usize);
-        if a >= v.len() || b >= v.len() || c >= v.len() {
+        let idx = f.map(|x| x as usize);
+        let Some(p) = idx
+            .iter()
+            .map(|&i| v.get(i).copied().map(Vector3::from))
+            .collect::<Option<Vec<_>>>()
+        else {
             continue;
-        }
-        let e1 = [v[b][0] - v[a][0], v[b][1] - v[a][1], v[b][2] - v[a][2]];
-        let e2 = [v[c][0] - v[a][0], v[c][1] - v[a][1], v[c][2] - v[a][2]];
-        let cr = [
-            e1[1] * e2[2] - e1[2] * e2[1],
-            e1[2] * e2[0] - e1[0] * e2[2],
-            e1[0] * e2[1] - e1[1] * e2[0],
-        ];
-        for i in [a, b, c] {
-            for k in 0..3 {
-                n[i][k] += cr[k];
-            }
+        };
+        let area_normal = (p[1] - p[0]).cross(&(p[2] - p[0]));
+        for i in idx {
+            n[i] += area_normal;
         }
     }
-    for x in &mut n {
-        let len = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-        if len > 0.0 {
-            x.iter_mut().for_each(|c| *c /= len);
-        }
-    }
-    n
+    n.iter()
+        .map(|x| x.try_normalize(0.0).unwrap_or_else(Vector3::zeros).into())
+        .collect()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{LandmarkEmbedding, au_index, embedded};
+    use crate::embedded::{au_index, embedded};
+    use crate::head::LandmarkEmbedding;
 
     fn with(au: &str, v: f64) -> Vec<f64> {
         let mut e = vec![0.0; ACTION_UNITS.len()];

@@ -161,8 +161,14 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
     };
     assert_ne!(mse("RG+ETM"), mse("ETM (ours"));
     let imi = read(&docs.join("eval_imitation.md"));
+    // Our row names the expression gain chosen on the validation prototypes (`EDM → ×2 → ETM`)
+    // unless it is 1 (`EDM → ETM`).
+    assert!(
+        imi.lines()
+            .any(|l| l.starts_with("| EDM → ") && l.contains(" → ETM")),
+        "eval imitation lacks our EDM → ETM row:\n{imi}"
+    );
     for row in [
-        "EDM → ETM",
         "ours)",
         "NN in landmark space",
         "RG (random commands)",

@@ -183,7 +183,7 @@ pub fn render_mean_neutral(twin_xml: &Path, size_px: u32) -> Result<RgbImage> {
     let p = model.zero_params();
     let (verts, _, _) = model.vertices_and_landmarks(&p)?;
     let pose = HumanPose {
-        mouth_offset_m: mouth_offset(&model, &p.shape, &mouth_vertices(&model)),
+        mouth_offset_m: region_offset(&model, &p.shape, &mouth_vertices(&model)),
         ..HumanPose::default()
     };
     let mut sim = FaceSim::load_human_scene(twin_xml)?;
@@ -234,7 +234,9 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
     };
     let mouth = mouth_vertices(&model);
     let eye_regions = eye_vertices(&model);
-    let detail = ExpressionDetail::embedded();
+    let detail = opts
+        .expression_detail
+        .then(|| ExpressionDetail::embedded(&model));
     let bar = indicatif::ProgressBar::new(n as u64);
     for (i, face) in faces.iter().enumerate() {
         let mut p = face.params.clone();
@@ -244,9 +246,9 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
         p.pose.joints_aa_rad[JOINT_EYE_RIGHT] = eyes;
         let (verts, l3, has) = model.vertices_and_landmarks(&p)?;
         let mut pose_h = face.pose;
-        pose_h.mouth_offset_m = mouth_offset(&model, &face.params.shape, &mouth);
+        pose_h.mouth_offset_m = region_offset(&model, &face.params.shape, &mouth);
         pose_h.eye_offsets_m =
-            [0, 1].map(|k| mouth_offset(&model, &face.params.shape, &eye_regions[k]));
+            [0, 1].map(|k| region_offset(&model, &face.params.shape, &eye_regions[k]));
         let look = randomise::draw_look(
             opts.randomise,
             &mut sample_rng(opts.seed, PURPOSE_LOOK, i as u64),
@@ -254,10 +256,9 @@ pub fn generate(twin_xml: &Path, out: &Path, opts: &FacesOptions) -> Result<()> 
         sim.set_appearance(&look.appearance)?;
         // The picture carries the expression's folds (the detail layer); the landmarks and
         // their visibility are the head model's.
-        if opts.expression_detail {
-            sim.set_human_face(&detail.apply(&verts, &face.params.expression), &pose_h)?;
-        } else {
-            sim.set_human_face(&verts, &pose_h)?;
+        match &detail {
+            Some(d) => sim.set_human_face(&d.apply(&verts, &face.params.expression), &pose_h)?,
+            None => sim.set_human_face(&verts, &pose_h)?,
         }
         let mut img = sim.render_rgb(size, size)?;
         randomise::degrade(
@@ -464,14 +465,14 @@ fn eye_vertices(model: &HeadModel) -> [Vec<usize>; 2] {
     [around(42..48), around(36..42)]
 }
 
-/// Mean displacement of the mouth (or any region's) vertices by the morphology `shape` (its
+/// Mean displacement of a region's vertices (the mouth's, an eye's) by the morphology `shape` (its
 /// blend shapes only).
-fn mouth_offset(model: &HeadModel, shape: &[f64], mouth: &[usize]) -> [f64; 3] {
-    if mouth.is_empty() {
+fn region_offset(model: &HeadModel, shape: &[f64], region: &[usize]) -> [f64; 3] {
+    if region.is_empty() {
         return [0.0; 3];
     }
     let mut o = [0.0; 3];
-    for &i in mouth {
+    for &i in region {
         for (d, od) in o.iter_mut().enumerate() {
             *od += shape
                 .iter()
@@ -480,5 +481,5 @@ fn mouth_offset(model: &HeadModel, shape: &[f64], mouth: &[usize]) -> [f64; 3] {
                 .sum::<f64>();
         }
     }
-    o.map(|x| x / mouth.len() as f64)
+    o.map(|x| x / region.len() as f64)
 }

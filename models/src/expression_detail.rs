@@ -29,7 +29,7 @@ use facetwin_mjcf::face::build_meshes;
 use nalgebra::Vector3;
 
 use crate::embedded::ACTION_UNITS;
-use crate::head::LandmarkEmbedding;
+use crate::head::{HeadModel, LandmarkEmbedding};
 
 /// The detail is zero within this distance (m, on the face's parameter plane) of a vertex of a
 /// landmark's triangle, and full beyond [`HELD_FADE_M`] more.
@@ -74,13 +74,15 @@ fn groove(p: [f64; 2], a: [f64; 2], b: [f64; 2], s: f64) -> f64 {
 }
 
 impl ExpressionDetail {
-    /// The detail of the embedded face (the same render mesh as [`crate::embedded()`]).
-    pub fn embedded() -> Self {
-        Self::from_description(&Description::embedded())
+    /// The detail of the embedded face, for its head model `head` (`crate::embedded()`, built
+    /// once by the caller: the same render mesh, whose landmarks' skin the detail leaves alone).
+    pub fn embedded(head: &HeadModel) -> Self {
+        Self::from_description(&Description::embedded(), head)
     }
 
-    /// The detail on the render mesh of a description's face.
-    pub fn from_description(desc: &Description) -> Self {
+    /// The detail on the render mesh of a description's face, for the head model built from it
+    /// (`crate::embedded::from_description`).
+    pub fn from_description(desc: &Description, head: &HeadModel) -> Self {
         let shape = &desc.face;
         let mesh = build_meshes(shape).render;
         let (mw, mouth_v) = (shape.mouth_half_width_m, shape.mouth_v_m);
@@ -194,7 +196,6 @@ impl ExpressionDetail {
             }
         };
         // The skin under the landmarks is held: the vertices of every landmark's triangle.
-        let head = crate::embedded::from_description(desc);
         let held: Vec<[f64; 2]> = head
             .landmarks
             .iter()
@@ -227,12 +228,10 @@ impl ExpressionDetail {
                     .collect()
             })
             .collect();
-        let faces = mesh
-            .tris
-            .iter()
-            .map(|t| t.map(|x| u32::try_from(x).unwrap_or(u32::MAX)))
-            .collect();
-        Self { depth_m, faces }
+        Self {
+            depth_m,
+            faces: head.faces.clone(),
+        }
     }
 
     /// Number of vertices the detail is defined on.
@@ -315,7 +314,7 @@ mod tests {
     #[test]
     fn a_neutral_face_is_left_as_the_head_model_made_it() {
         let model = embedded();
-        let detail = ExpressionDetail::embedded();
+        let detail = ExpressionDetail::embedded(&model);
         let v = model.vertices(&model.zero_params()).unwrap();
         assert_eq!(detail.vertex_count(), v.len());
         assert_eq!(detail.apply(&v, &vec![0.0; ACTION_UNITS.len()]), v);
@@ -330,7 +329,7 @@ mod tests {
     #[test]
     fn a_smile_deepens_the_nasolabial_fold_and_pushes_the_cheek_forward() {
         let model = embedded();
-        let detail = ExpressionDetail::embedded();
+        let detail = ExpressionDetail::embedded(&model);
         let mut p = model.zero_params();
         p.expression = with("AU12", 1.0);
         let v = model.vertices(&p).unwrap();
@@ -356,7 +355,7 @@ mod tests {
         // The landmarks are the head model's: the detail leaves the skin they sit on where it
         // is, even with every AU at full intensity.
         let model = embedded();
-        let detail = ExpressionDetail::embedded();
+        let detail = ExpressionDetail::embedded(&model);
         let mut p = model.zero_params();
         p.expression = vec![1.0; ACTION_UNITS.len()];
         let v = model.vertices(&p).unwrap();

@@ -417,11 +417,24 @@ struct PhysicalTrials<'a> {
     candidate: Option<(Vec<f64>, Outcome)>,
     accepted: Option<(Vec<f64>, Outcome)>,
     quiet: bool,
+    /// Trial steps made so far this iteration (each one after the first follows a rejection).
+    tried: usize,
 }
 
 impl lsq::Trials for PhysicalTrials<'_> {
     fn step(&mut self, lambda: f64) -> Option<Vec<f64>> {
-        self.normal.step(lambda)
+        let step = self.normal.step(lambda)?;
+        // Every trial after the first of an iteration follows a rejected one: the trust region
+        // halves (the damping grows too, which turns the step toward the gradient).
+        let radius = 0.5f64.powi(self.tried as i32);
+        self.tried += 1;
+        let (step, scale) = self.space.bounded_step(self.columns, &step, radius);
+        if scale < 1.0 && !self.quiet {
+            eprintln!(
+                "identify: trial step at damping {lambda:.1e} scaled by {scale:.3} to the trust region ({radius} of it)"
+            );
+        }
+        Some(step)
     }
 
     fn trial(&mut self, step: &[f64]) -> Option<f64> {
@@ -734,6 +747,7 @@ pub fn identify(
             candidate: None,
             accepted: None,
             quiet: opts.quiet,
+            tried: 0,
         };
         let it = lsq::iterate(&mut trials, c0, &mut ck.lambda, &lsq_opts);
         simulations += trials.simulations;

@@ -213,6 +213,46 @@ impl Space {
         }
     }
 
+    /// The most one trial step may change parameter `i` (`None`: unbounded), in its own unit.
+    ///
+    /// A trust region in physical units. The Jacobian is measured by forward differences of
+    /// 0.5 mm, 0.05 rad and 0.1 (see [`Space::step_and_sigma`]); a Gauss-Newton step along a
+    /// direction the landmarks barely see can ask for a pad to travel centimetres, far outside
+    /// where that linearisation holds and across the mesh nodes that the rig puts the pads on (a
+    /// pad sits on a node within half a cell, about 4 mm), so two pads land on one vertex and
+    /// the model is refused. A trial is therefore scaled down as a whole (its direction kept)
+    /// until no pad moves more than 2 mm, no pull turns more than 0.1 rad (5.7°) and no stiffness
+    /// changes by more than a factor e^0.5 (1.65); each rejected trial of an iteration halves the
+    /// region (`identify`'s trials), so a step that fails at 2 mm is tried at 1 mm. The camera is
+    /// not bounded: it is refitted by reprojection after every trial.
+    pub fn step_bound(&self, i: usize) -> Option<f64> {
+        if i < CAMERA_PARAMS {
+            return None;
+        }
+        if i >= self.global_start() {
+            return Some(0.5);
+        }
+        match (i - CAMERA_PARAMS) % PER_ANCHOR {
+            0 | 1 => Some(2e-3),
+            _ => Some(0.1),
+        }
+    }
+
+    /// `step` (one entry per parameter in `columns`) scaled down as a whole so that no entry
+    /// exceeds `radius` (a fraction, 1 = the full region) times its [`Space::step_bound`], and
+    /// the factor it was scaled by (1 when within bounds).
+    pub fn bounded_step(&self, columns: &[usize], step: &[f64], radius: f64) -> (Vec<f64>, f64) {
+        let scale = columns
+            .iter()
+            .zip(step)
+            .filter_map(|(&i, d)| {
+                self.step_bound(i)
+                    .map(|b| radius * b / d.abs().max(f64::MIN_POSITIVE))
+            })
+            .fold(1.0f64, f64::min);
+        (step.iter().map(|d| d * scale).collect(), scale)
+    }
+
     /// The camera part of `theta`.
     pub fn camera(&self, theta: &[f64]) -> CameraPose {
         CameraPose::from_slice(&theta[..CAMERA_PARAMS])
@@ -266,4 +306,44 @@ pub fn angle_between(a: [f64; 3], b: [f64; 3]) -> f64 {
 /// `a / max(|a|, 1e-12)`: identify's directions stay finite for a zero vector.
 fn normalise(a: [f64; 3]) -> [f64; 3] {
     normalise_floored(a, 1e-12)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_long_step_is_scaled_as_a_whole_into_the_trust_region_and_a_short_one_is_kept() {
+        let space = Space::new(&Description::embedded());
+        let pad_dy = CAMERA_PARAMS; // the first anchor's offset along y
+        let tilt1 = CAMERA_PARAMS + 2;
+        let silicone = space.global_start();
+        let columns = [0, pad_dy, tilt1, silicone];
+        // A Gauss-Newton step along a weakly seen direction: the pad 40 mm, the rest small.
+        let long = [0.3, 0.040, 0.02, 0.1];
+        let (bounded, scale) = space.bounded_step(&columns, &long, 1.0);
+        assert!((bounded[1] - 0.002).abs() < 1e-15, "{bounded:?}");
+        assert!((scale - 0.05).abs() < 1e-12);
+        for (b, l) in bounded.iter().zip(&long) {
+            assert!((b / l - scale).abs() < 1e-12, "direction kept");
+        }
+        // Half the region after a rejection: the pad moves 1 mm.
+        let (half, _) = space.bounded_step(&columns, &long, 0.5);
+        assert!((half[1] - 0.001).abs() < 1e-15, "{half:?}");
+        // A step inside the region is not touched; the camera alone is never bounded.
+        let short = [0.3, 0.001, 0.02, 0.1];
+        assert_eq!(
+            space.bounded_step(&columns, &short, 1.0),
+            (short.to_vec(), 1.0)
+        );
+        assert_eq!(space.bounded_step(&[0], &[5.0], 0.25), (vec![5.0], 1.0));
+        // A pull turns at most 0.1 rad, a stiffness by e^0.5.
+        let (b, _) = space.bounded_step(&[tilt1, silicone], &[1.0, 0.2], 1.0);
+        assert!(
+            (b[0] - 0.1).abs() < 1e-15 && (b[1] - 0.02).abs() < 1e-15,
+            "{b:?}"
+        );
+        let (b, _) = space.bounded_step(&[silicone], &[-2.0], 1.0);
+        assert!((b[0] + 0.5).abs() < 1e-15, "{b:?}");
+    }
 }

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use dlib_face_recognition::{
     FaceDetector, FaceDetectorTrait, ImageMatrix, LandmarkPredictor, LandmarkPredictorTrait,
+    Rectangle,
 };
 use serde::Serialize;
 
@@ -83,6 +84,20 @@ impl Detector {
 
     /// Every face in the image, the largest first (ties: left to right, top to bottom).
     pub fn detect(&self, rgb: &RgbView) -> Vec<DetectedFace> {
+        self.detect_with_box_shifts(rgb, 0)
+    }
+
+    /// Every face, as [`Detector::detect`], each face's 68 points the mean of the shape
+    /// predictor's points from its box shifted over a 3×3 grid of `-shift_px, 0, shift_px`
+    /// (in the input's pixels; `0` is one box, the same as `detect`).
+    ///
+    /// dlib reports whole pixels, so one reading moves in steps of a pixel: a landmark that moves
+    /// 0.6 px reads as 0 or 1 px, and a floor made of such readings is a lattice distance (1,
+    /// √2, √5 px). The predictor's cascade starts from the box, so shifted boxes end at slightly
+    /// different continuous points before the rounding; their mean dithers the rounding away and
+    /// also averages the predictor's dependence on where the box fell. The boxes, the image and the
+    /// face are unchanged: this measures the same face more finely, it does not move it.
+    pub fn detect_with_box_shifts(&self, rgb: &RgbView, shift_px: u32) -> Vec<DetectedFace> {
         // SAFETY: RgbView::new checked that `pixels` holds width × height × 3 bytes.
         let mut m = unsafe {
             ImageMatrix::new(
@@ -104,10 +119,29 @@ impl Detector {
             .face_locations(&m)
             .iter()
             .map(|r| {
-                let shape = self.shapes.face_landmarks(&m, r);
-                let points_px = shape
+                let s = i64::from(shift_px) * k;
+                let offsets: Vec<i64> = if s == 0 { vec![0] } else { vec![-s, 0, s] };
+                let mut sum = vec![[0.0f64; 2]; POINTS];
+                let mut boxes = 0.0;
+                for &dy in &offsets {
+                    for &dx in &offsets {
+                        let shifted = Rectangle {
+                            left: r.left + dx,
+                            top: r.top + dy,
+                            right: r.right + dx,
+                            bottom: r.bottom + dy,
+                        };
+                        let shape = self.shapes.face_landmarks(&m, &shifted);
+                        for (acc, p) in sum.iter_mut().zip(shape.iter()) {
+                            acc[0] += p.x() as f64;
+                            acc[1] += p.y() as f64;
+                        }
+                        boxes += 1.0;
+                    }
+                }
+                let points_px = sum
                     .iter()
-                    .map(|p| [(p.x() as f64 + 0.5) / scale, (p.y() as f64 + 0.5) / scale])
+                    .map(|p| [(p[0] / boxes + 0.5) / scale, (p[1] / boxes + 0.5) / scale])
                     .collect();
                 // dlib's coordinates are `long`, 64-bit on the platforms we build for.
                 let (l, t) = (r.left, r.top);

@@ -128,3 +128,74 @@ fn pixels_that_do_not_make_the_image_are_refused() {
     let e = RgbView::new(4, 4, &[0; 47]).unwrap_err().to_string();
     assert!(e.contains("48") && e.contains("47"), "{e}");
 }
+
+/// The photograph moved right by `dx_px` (0..1), each pixel linearly interpolated from its two
+/// neighbours (the last column repeats).
+fn shifted_right(w: u32, h: u32, px: &[u8], dx_px: f64) -> Vec<u8> {
+    let (w, h) = (w as usize, h as usize);
+    let mut out = vec![0u8; px.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let src = if x == 0 { 0 } else { x - 1 };
+            for c in 0..3 {
+                let a = f64::from(px[(y * w + x) * 3 + c]);
+                let b = f64::from(px[(y * w + src) * 3 + c]);
+                out[(y * w + x) * 3 + c] = ((1.0 - dx_px) * a + dx_px * b).round() as u8;
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn shifted_boxes_read_the_same_face_finer_than_whole_pixels() {
+    let (w, h, px) = common::photo("people-1.jpg");
+    let det = Detector::open_default().expect("scripts/setup installs dlib's shape predictor");
+    let rgb = RgbView::new(w, h, &px).unwrap();
+    // No shift is the plain detector, to the bit.
+    assert_eq!(det.detect_with_box_shifts(&rgb, 0), det.detect(&rgb));
+    let one = det.detect(&rgb);
+    let fine = det.detect_with_box_shifts(&rgb, 3);
+    assert_eq!(one.len(), fine.len());
+    for (a, b) in one.iter().zip(&fine) {
+        assert_eq!(a.face_box, b.face_box, "the boxes are the detector's own");
+        let off = a
+            .points_px
+            .iter()
+            .zip(&b.points_px)
+            .map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
+            .fold(0.0, f64::max);
+        assert!(
+            off < 0.1 * a.face_box.width as f64,
+            "a point moved {off:.2} px between the readings"
+        );
+    }
+    let fractional = fine[0]
+        .points_px
+        .iter()
+        .filter(|p| (p[0] - 0.5).fract().abs() > 1e-9)
+        .count();
+    assert!(
+        fractional > 34,
+        "{fractional} of 68 points off the pixel grid"
+    );
+    // The face moved right by 0.4 px: a whole-pixel reading sees each point move 0 or 1 px; the
+    // shifted boxes' mean sees it nearer 0.4 px, point by point.
+    let moved = shifted_right(w, h, &px, 0.4);
+    let rgb_moved = RgbView::new(w, h, &moved).unwrap();
+    let err = |before: &[DetectedFace], after: &[DetectedFace]| -> f64 {
+        let (p, q) = (&before[0].points_px, &after[0].points_px);
+        let e: f64 = p
+            .iter()
+            .zip(q)
+            .map(|(a, b)| (b[0] - a[0] - 0.4).powi(2))
+            .sum();
+        (e / p.len() as f64).sqrt()
+    };
+    let e_one = err(&one, &det.detect(&rgb_moved));
+    let e_fine = err(&fine, &det.detect_with_box_shifts(&rgb_moved, 3));
+    assert!(
+        e_fine < 0.8 * e_one,
+        "rms error of the 0.4 px motion: shifted boxes {e_fine:.3} px, one box {e_one:.3} px"
+    );
+}

@@ -25,6 +25,19 @@ pub fn look(
     size_px: u32,
     what: &str,
 ) -> Result<Look> {
+    look_with_box_shifts(sim, detector, command, size_px, what, 0)
+}
+
+/// [`look`], the face's points the mean over the detector's box shifted by `box_shift_px`
+/// ([`Detector::detect_with_box_shifts`]).
+pub fn look_with_box_shifts(
+    sim: &mut FaceSim,
+    detector: &Detector,
+    command: &[f64; ACTUATOR_COUNT],
+    size_px: u32,
+    what: &str,
+    box_shift_px: u32,
+) -> Result<Look> {
     sim.reset();
     sim.set_command(command)?;
     let opts = SettleOptions::default();
@@ -37,7 +50,10 @@ pub fn look(
     }
     let image = sim.render_rgb(size_px, size_px)?;
     let rgb = RgbView::new(image.width, image.height, &image.data)?;
-    let face = detector.detect(&rgb).into_iter().next();
+    let face = detector
+        .detect_with_box_shifts(&rgb, box_shift_px)
+        .into_iter()
+        .next();
     Ok(Look {
         face,
         skin_m: sim.skin_vertices(),

@@ -22,7 +22,7 @@ use facetwin_sim::FaceSim;
 use serde::Serialize;
 
 use crate::error::{JudgingError, Result};
-use crate::observe::{Look, look};
+use crate::observe::{Look, look_with_box_shifts};
 use crate::regions::region_landmarks;
 
 /// What the evaluation renders and how it decides.
@@ -36,6 +36,10 @@ pub struct PerceivedOptions {
     pub lid_step: f64,
     /// Perceived when region motion ≥ threshold × floor.
     pub threshold: f64,
+    /// Each reading's points are the mean over the detector's box shifted by this much (px) on
+    /// a 3×3 grid, which dithers away dlib's whole-pixel output; 0 reads one box (the instrument
+    /// of record: every count in `docs/` is read so unless it says otherwise).
+    pub box_shift_px: u32,
 }
 
 impl Default for PerceivedOptions {
@@ -45,6 +49,7 @@ impl Default for PerceivedOptions {
             gaze_step: 0.05,
             lid_step: 0.1,
             threshold: 2.0,
+            box_shift_px: 0,
         }
     }
 }
@@ -157,7 +162,8 @@ pub fn evaluate(
         });
     }
     let size = opts.size_px;
-    let neutral = look(sim, detector, &neutral_command(), size, "neutral")?;
+    let shift = opts.box_shift_px;
+    let neutral = look_with_box_shifts(sim, detector, &neutral_command(), size, "neutral", shift)?;
     let n0 = neutral
         .face
         .as_ref()
@@ -183,7 +189,7 @@ pub fn evaluate(
     for (name, v) in changes {
         let what = format!("{name}={v:.3}");
         progress(&what);
-        let l = look(sim, detector, &with(name, v), size, &what)?;
+        let l = look_with_box_shifts(sim, detector, &with(name, v), size, &what, shift)?;
         let p = l.face.as_ref().ok_or(JudgingError::NoFace {
             what: what.clone(),
             size_px: size,
@@ -200,7 +206,7 @@ pub fn evaluate(
     let mut looks = Vec::new();
     for a in &ACTUATORS[..FACIAL_COUNT] {
         progress(a.name);
-        let l = look(sim, detector, &with(a.name, 1.0), size, a.name)?;
+        let l = look_with_box_shifts(sim, detector, &with(a.name, 1.0), size, a.name, shift)?;
         let (region, idx) = region_landmarks(a);
         let floor_px = floor_looks
             .iter()

@@ -38,9 +38,15 @@ pub fn summary(r: &PerceivedReport) -> String {
 /// The Markdown table of a report.
 pub fn table(r: &PerceivedReport) -> String {
     let mut s = format!(
-        "{}.\n\nRender {} px, inter-ocular distance (IOD) {:.1} px at neutral. Floor changes (largest landmark motion, IOD): {}.\n\n",
+        "{}.\n\nRender {} px{}, inter-ocular distance (IOD) {:.1} px at neutral. Floor changes (largest landmark motion, IOD): {}.\n\n",
         summary(r),
         r.options.size_px,
+        match r.options.box_shift_px {
+            0 => String::new(),
+            s => format!(
+                "; each reading the mean of the detector's points over its box shifted by -{s}, 0, {s} px (3×3)"
+            ),
+        },
         r.iod_px,
         r.floor_changes
             .iter()

@@ -17,6 +17,10 @@ pub struct EvalPerceivedCmd {
     /// Perceived when the region moves ≥ this × its noise floor.
     #[arg(long, default_value_t = 2.0)]
     pub threshold: f64,
+    /// Each reading is the mean of the detector's points over its box shifted by this many px
+    /// on a 3×3 grid (dithers dlib's whole-pixel output); 0 reads one box.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=32))]
+    pub box_shift: u32,
 }
 
 impl EvalPerceivedCmd {
@@ -24,6 +28,7 @@ impl EvalPerceivedCmd {
         let opts = PerceivedOptions {
             size_px: self.size,
             threshold: self.threshold,
+            box_shift_px: self.box_shift,
             ..PerceivedOptions::default()
         };
         Ok(run(&mut sim, &opts, &self.out)?)

@@ -46,6 +46,28 @@ impl<'a> NeutralFit<'a> {
         lambda_shape: f64,
         lambda_expression: f64,
     ) -> Result<Self> {
+        settle_neutral(twin)?;
+        let lm = twin.landmarks(size, size);
+        Self::from_landmarks(
+            model,
+            &lm.pixels,
+            &lm.visible,
+            use_3d.then_some(lm.world_m.as_slice()),
+            lambda_shape,
+            lambda_expression,
+        )
+    }
+
+    /// Fits the robot's neutral face from its landmarks as they were read (shape free); the
+    /// samples are then fitted in 3D too only when `world` is given.
+    pub fn from_landmarks(
+        model: &'a HeadModel,
+        px: &[[f64; 2]],
+        visible: &[bool],
+        world: Option<&[[f64; 3]]>,
+        lambda_shape: f64,
+        lambda_expression: f64,
+    ) -> Result<Self> {
         let fitter = Fitter::new(model);
         let mut opts = FitOptions {
             lambda_shape,
@@ -53,20 +75,8 @@ impl<'a> NeutralFit<'a> {
             lambda_pose: 1e-2,
             ..FitOptions::default()
         };
-        twin.reset();
-        let r = twin.settle(&facetwin_sim::SettleOptions {
-            max_steps: 400,
-            ..Default::default()
-        })?;
-        crate::error::ensure!(r.settled, "the twin's neutral face did not settle");
-        let lm = twin.landmarks(size, size);
         let neutral = fitter
-            .fit(
-                &lm.pixels,
-                &lm.visible,
-                use_3d.then_some(lm.world_m.as_slice()),
-                &opts,
-            )
+            .fit(px, visible, world, &opts)
             .context("fitting the robot's neutral face")?;
         opts.fixed_shape = Some(neutral.params.shape.clone());
         Ok(Self {
@@ -74,7 +84,7 @@ impl<'a> NeutralFit<'a> {
             fitter,
             opts,
             neutral,
-            use_3d,
+            use_3d: world.is_some(),
         })
     }
 
@@ -101,6 +111,17 @@ impl<'a> NeutralFit<'a> {
         e.push(r.params.pose.joints_aa_rad[JOINT_JAW][1]);
         e
     }
+}
+
+/// Settles the twin at its neutral command from rest.
+fn settle_neutral(twin: &mut facetwin_sim::FaceSim) -> Result<()> {
+    twin.reset();
+    let r = twin.settle(&facetwin_sim::SettleOptions {
+        max_steps: 400,
+        ..Default::default()
+    })?;
+    crate::error::ensure!(r.settled, "the twin's neutral face did not settle");
+    Ok(())
 }
 
 /// One fitted sample: its index, facial command and fit.
@@ -226,7 +247,59 @@ pub fn fit_targets(dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<FitTa
         LAMBDA_SHAPE,
         LAMBDA_EXPRESSION,
     )?;
-    let (rows, _) = fit_all(&ds, &nf)?;
+    targets(&ds, &nf)
+}
+
+/// Whether `experiment sim2real` fits the detector-labelled targets with the exact 3D landmarks
+/// too ([`fit_targets_as_collected`]'s `use_3d`): a real collection has only the 2D points, but
+/// fitted to those alone the labels are 3-4× further from the truth (docs/sim-to-real.md).
+pub const COLLECTED_3D: bool = true;
+
+/// [`fit_targets`] for a dataset labelled by a landmark detector, as a real collection is: the
+/// robot's neutral face is calibrated on its neutral frame through the same detector (`twin` is
+/// the robot: settled at neutral, rendered at the dataset's size, detected), so the detector's own
+/// gap at neutral is not read as expression in every sample, as it is when the neutral is
+/// calibrated on the exact projections. With `use_3d` the neutral and every sample are fitted
+/// with the exact 3D landmarks too (the twin's at neutral, the dataset's per sample), which only
+/// a simulated robot has; without, with the 2D points only, as a real collection must.
+pub fn fit_targets_as_collected(
+    dir: &Path,
+    twin: &mut facetwin_sim::FaceSim,
+    detector: &facetwin_instruments::Detector,
+    use_3d: bool,
+) -> Result<FitTargets> {
+    let ds = Dataset::open(dir)?;
+    let model = embedded();
+    let size = image_size(&ds)?;
+    settle_neutral(twin)?;
+    let frame = twin.render_rgb(size, size)?;
+    let view = facetwin_instruments::RgbView::new(frame.width, frame.height, &frame.data)?;
+    let Some(points) = detector
+        .detect(&view)
+        .into_iter()
+        .next()
+        .map(|f| f.points_px)
+    else {
+        crate::error::bail!("the detector found no face in the robot's neutral frame ({size} px)");
+    };
+    let lm = twin.landmarks(size, size);
+    let (mut px, mut visible) = (lm.pixels.clone(), lm.visible.clone());
+    facetwin_collect::pts_landmarks::place_points(&mut px, &mut visible, &points, size, size);
+    let world = use_3d.then_some(lm.world_m.as_slice());
+    let nf = NeutralFit::from_landmarks(
+        &model,
+        &px,
+        &visible,
+        world,
+        LAMBDA_SHAPE,
+        LAMBDA_EXPRESSION,
+    )?;
+    targets(&ds, &nf)
+}
+
+/// The targets of every ok sample of a dataset through a calibrated neutral fit.
+fn targets(ds: &Dataset, nf: &NeutralFit) -> Result<FitTargets> {
+    let (rows, _) = fit_all(ds, nf)?;
     Ok(FitTargets {
         m_robot: nf.neutral.params.shape.clone(),
         rows: rows

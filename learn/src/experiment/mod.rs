@@ -146,13 +146,31 @@ fn dataset(
 fn pairs(dir: &Path, desc: &Description, cache: &Path) -> Result<Pairs> {
     let xml = facetwin_sim::materialise(desc, cache)?;
     let mut twin = facetwin_sim::FaceSim::load(&xml)?;
-    let t = crate::fit::fit_targets(dir, &mut twin)?;
+    Ok(as_pairs(&crate::fit::fit_targets(dir, &mut twin)?))
+}
+
+fn as_pairs(t: &crate::fit::FitTargets) -> Pairs {
     let f = |v: &[f64]| v.iter().map(|x| *x as f32).collect::<Vec<f32>>();
-    Ok(Pairs {
+    Pairs {
         index: t.rows.iter().map(|r| r.0).collect(),
         a: t.rows.iter().map(|r| f(&r.1)).collect(),
         e: t.rows.iter().map(|r| f(&r.2)).collect(),
-    })
+    }
+}
+
+/// [`pairs`] of a detector-labelled dataset, as a real collection makes them: the robot's neutral
+/// calibrated on its neutral frame through the same detector, 2D points only
+/// ([`crate::fit::fit_targets_as_collected`]).
+fn pairs_as_collected(dir: &Path, desc: &Description, cache: &Path, size_px: u32) -> Result<Pairs> {
+    let xml = facetwin_sim::materialise(desc, cache)?;
+    let mut twin = facetwin_sim::FaceSim::load(&xml)?;
+    let det = identify::detector_space::open_for(size_px)?;
+    Ok(as_pairs(&crate::fit::fit_targets_as_collected(
+        dir,
+        &mut twin,
+        &det,
+        crate::fit::COLLECTED_3D,
+    )?))
 }
 
 pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
@@ -201,7 +219,10 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
         LandmarkSpace::Detector => detector_labelled(&s.out.join("variant"), s.image_size_px)?,
     };
     let nom = pairs(&s.out.join("nominal"), &nominal, cache)?;
-    let var = pairs(&labelled, &real, cache)?;
+    let var = match s.landmarks {
+        LandmarkSpace::Exact => pairs(&labelled, &real, cache)?,
+        LandmarkSpace::Detector => pairs_as_collected(&labelled, &real, cache, s.image_size_px)?,
+    };
     let nom_train = nom.select(&nom.pool());
     let nom_test = nom.select(&nom.positions(Split::Test));
     let var_test = var.select(&var.positions(Split::Test));

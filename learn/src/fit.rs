@@ -236,8 +236,22 @@ pub struct FitTargets {
     pub rows: Vec<(u64, Vec<f64>, Vec<f64>)>,
 }
 
+///
+/// A dataset without 3D landmarks (a real robot's: its samples carry zeros there, and its 2D
+/// points come from a detector) is fitted as [`fit_targets_as_collected`] does, 2D points only,
+/// with the twin's neutral render read by the same detector as the neutral: fitting zeros as 3D
+/// targets, or the detected points against the twin's exact neutral, would make every label wrong.
 pub fn fit_targets(dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<FitTargets> {
     let ds = Dataset::open(dir)?;
+    if !has_3d_landmarks(&ds)? {
+        let size = image_size(&ds)?;
+        eprintln!(
+            "{}: no 3D landmarks (a real robot's collection): fitting the 2D points alone, relative to the twin's neutral face as the detector reads it at {size} px",
+            dir.display()
+        );
+        let det = facetwin_collect::identify::detector_space::open_for(size)?;
+        return fit_targets_as_collected(dir, twin, &det, false);
+    }
     let model = embedded();
     let nf = NeutralFit::calibrate(
         &model,
@@ -248,6 +262,19 @@ pub fn fit_targets(dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<FitTa
         LAMBDA_EXPRESSION,
     )?;
     targets(&ds, &nf)
+}
+
+/// Whether the dataset's samples carry 3D landmarks: some visible landmark of its first ok sample
+/// away from the origin (a real robot's collection stores zeros).
+pub fn has_3d_landmarks(ds: &Dataset) -> Result<bool> {
+    let Some(meta) = ds.metadata(StatusFilter::Only(SampleStatus::Ok)).next() else {
+        return Ok(false);
+    };
+    let s = meta?.sample;
+    Ok(s.landmarks_world_m
+        .iter()
+        .zip(&s.landmarks_visible)
+        .any(|(p, &v)| v && p.iter().any(|x| *x != 0.0)))
 }
 
 /// Whether `experiment sim2real` fits the detector-labelled targets with the exact 3D landmarks

@@ -44,6 +44,20 @@ fn neutral_frames_labelled_by_the_detector(dir: &Path, cache: &Path) {
     facetwin_collect::pts_landmarks::attach(dir, &pts).unwrap();
 }
 
+/// A copy of a dataset whose samples carry no 3D landmarks (zeros), as a real robot's do.
+fn without_3d(dir: &Path, to: &Path) {
+    use facetwin_recordings::{Dataset, Manifest, StatusFilter};
+    let ds = Dataset::open(dir).unwrap();
+    let mut m = Manifest::create(to, ds.manifest().spec()).unwrap();
+    let mut w = m.shard_writer(to, 0).unwrap();
+    for s in ds.samples(StatusFilter::All) {
+        let mut s = s.unwrap();
+        s.landmarks_world_m.iter_mut().for_each(|p| *p = [0.0; 3]);
+        w.write(&s).unwrap();
+    }
+    m.record_shard(to, w.finish().unwrap()).unwrap();
+}
+
 /// The squared norm of the mean target over the samples: the part of the targets that is one
 /// offset shared by every sample.
 fn shared_offset(t: &facetwin_learn::fit::FitTargets) -> f64 {
@@ -81,5 +95,11 @@ fn the_detectors_gap_at_neutral_is_not_read_as_expression_when_the_neutral_is_ca
         "2D only {:.4} vs {x:.4}",
         shared_offset(&flat)
     );
+    // A real robot's collection has no 3D landmarks: `fit_targets` (what `train etm-inv --target
+    // fit` uses) then fits its 2D points as collected, instead of pulling them towards zeros.
+    let real = root.join("real");
+    without_3d(&dir, &real);
+    let on_real = facetwin_learn::fit::fit_targets(&real, &mut twin).unwrap();
+    assert_eq!(on_real.rows, flat.rows);
     let _ = std::fs::remove_dir_all(&root);
 }

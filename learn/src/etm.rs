@@ -258,7 +258,7 @@ pub fn train_inv(
         bail!("--target {target}: expected `fit` or `edm`");
     };
     let ft = match (target_kind, edm) {
-        (Target::Fit, _) => crate::fit::fit_targets(dataset, twin)?,
+        (Target::Fit, _) => crate::collected::fit_targets_for(dataset, twin)?,
         (Target::Edm, Some(dir)) => edm_targets(dataset, &obs, dir, twin)?,
         (Target::Edm, None) => {
             bail!("--target edm needs --edm MODEL (a folder from `facetwin train edm`)")

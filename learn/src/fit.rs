@@ -114,7 +114,7 @@ impl<'a> NeutralFit<'a> {
 }
 
 /// Settles the twin at its neutral command from rest.
-fn settle_neutral(twin: &mut facetwin_sim::FaceSim) -> Result<()> {
+pub fn settle_neutral(twin: &mut facetwin_sim::FaceSim) -> Result<()> {
     twin.reset();
     let r = twin.settle(&facetwin_sim::SettleOptions {
         max_steps: 400,
@@ -236,22 +236,8 @@ pub struct FitTargets {
     pub rows: Vec<(u64, Vec<f64>, Vec<f64>)>,
 }
 
-///
-/// A dataset without 3D landmarks (a real robot's: its samples carry zeros there, and its 2D
-/// points come from a detector) is fitted as [`fit_targets_as_collected`] does, 2D points only,
-/// with the twin's neutral render read by the same detector as the neutral: fitting zeros as 3D
-/// targets, or the detected points against the twin's exact neutral, would make every label wrong.
 pub fn fit_targets(dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<FitTargets> {
     let ds = Dataset::open(dir)?;
-    if !has_3d_landmarks(&ds)? {
-        let size = image_size(&ds)?;
-        eprintln!(
-            "{}: no 3D landmarks (a real robot's collection): fitting the 2D points alone, relative to the twin's neutral face as the detector reads it at {size} px",
-            dir.display()
-        );
-        let det = facetwin_collect::identify::detector_space::open_for(size)?;
-        return fit_targets_as_collected(dir, twin, &det, false);
-    }
     let model = embedded();
     let nf = NeutralFit::calibrate(
         &model,
@@ -277,55 +263,8 @@ pub fn has_3d_landmarks(ds: &Dataset) -> Result<bool> {
         .any(|(p, &v)| v && p.iter().any(|x| *x != 0.0)))
 }
 
-/// Whether `experiment sim2real` fits the detector-labelled targets with the exact 3D landmarks
-/// too ([`fit_targets_as_collected`]'s `use_3d`): a real collection has only the 2D points, but
-/// fitted to those alone the labels are 3-4× further from the truth (docs/sim-to-real.md).
-pub const COLLECTED_3D: bool = true;
-
-/// [`fit_targets`] for a dataset labelled by a landmark detector, as a real collection is: the
-/// robot's neutral face is calibrated on its neutral frame through the same detector (`twin` is
-/// the robot: settled at neutral, rendered at the dataset's size, detected), so the detector's own
-/// gap at neutral is not read as expression in every sample, as it is when the neutral is
-/// calibrated on the exact projections. With `use_3d` the neutral and every sample are fitted
-/// with the exact 3D landmarks too (the twin's at neutral, the dataset's per sample), which only
-/// a simulated robot has; without, with the 2D points only, as a real collection must.
-pub fn fit_targets_as_collected(
-    dir: &Path,
-    twin: &mut facetwin_sim::FaceSim,
-    detector: &facetwin_instruments::Detector,
-    use_3d: bool,
-) -> Result<FitTargets> {
-    let ds = Dataset::open(dir)?;
-    let model = embedded();
-    let size = image_size(&ds)?;
-    settle_neutral(twin)?;
-    let frame = twin.render_rgb(size, size)?;
-    let view = facetwin_instruments::RgbView::new(frame.width, frame.height, &frame.data)?;
-    let Some(points) = detector
-        .detect(&view)
-        .into_iter()
-        .next()
-        .map(|f| f.points_px)
-    else {
-        crate::error::bail!("the detector found no face in the robot's neutral frame ({size} px)");
-    };
-    let lm = twin.landmarks(size, size);
-    let (mut px, mut visible) = (lm.pixels.clone(), lm.visible.clone());
-    facetwin_collect::pts_landmarks::place_points(&mut px, &mut visible, &points, size, size);
-    let world = use_3d.then_some(lm.world_m.as_slice());
-    let nf = NeutralFit::from_landmarks(
-        &model,
-        &px,
-        &visible,
-        world,
-        LAMBDA_SHAPE,
-        LAMBDA_EXPRESSION,
-    )?;
-    targets(&ds, &nf)
-}
-
 /// The targets of every ok sample of a dataset through a calibrated neutral fit.
-fn targets(ds: &Dataset, nf: &NeutralFit) -> Result<FitTargets> {
+pub fn targets(ds: &Dataset, nf: &NeutralFit) -> Result<FitTargets> {
     let (rows, _) = fit_all(ds, nf)?;
     Ok(FitTargets {
         m_robot: nf.neutral.params.shape.clone(),

@@ -6,7 +6,9 @@
 //!   [`face_crop`] (a photograph framed as the EDM's training faces were);
 //! - training: [`edm`] (the EDM's data, training run, reading of pictures), [`edm_calibrate`] and
 //!   [`human_neutral`] (the EDM's reading of a neutral human face), [`fit`] (the head model's
-//!   landmark fit of a twin dataset), [`etm`] (ETM-INV and ETM on a twin dataset);
+//!   landmark fit of a twin dataset), [`collected`] (the targets of a detector-labelled
+//!   collection, a real robot's: its neutral read through the same detector), [`etm`] (ETM-INV and
+//!   ETM on a twin dataset);
 //! - human → robot: [`transfer`] (e → command: gain, ETM, refinement), [`mapping_choice`] (its
 //!   settings chosen on validation), [`imitate`] (picture → EDM → ETM → any `FaceBus`);
 //! - measuring: [`eval`] (Tables I and II), [`table3`] (Table III), [`eval_imitation`] (human →
@@ -22,6 +24,7 @@
 //! the networks themselves (`facetwin-models`), the instruments (`facetwin-instruments`,
 //! `facetwin-judging`). One error type, [`LearnError`]; no `anyhow`, no clap.
 
+pub mod collected;
 pub mod detect;
 pub mod edm;
 pub mod edm_calibrate;

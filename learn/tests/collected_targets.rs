@@ -78,7 +78,7 @@ fn the_detectors_gap_at_neutral_is_not_read_as_expression_when_the_neutral_is_ca
     let mut twin = facetwin_sim::FaceSim::load(&xml).unwrap();
     let det = facetwin_collect::identify::detector_space::open_for(256).unwrap();
     let through =
-        facetwin_learn::fit::fit_targets_as_collected(&dir, &mut twin, &det, true).unwrap();
+        facetwin_learn::collected::fit_targets_as_collected(&dir, &mut twin, &det, true).unwrap();
     assert_eq!(through.rows.len(), 4);
     // Calibrated on the exact projections, the same detected points read the detector's own gap
     // at neutral as one expression shared by every frame.
@@ -89,17 +89,18 @@ fn the_detectors_gap_at_neutral_is_not_read_as_expression_when_the_neutral_is_ca
         "shared offset through the detector {t:.4}, calibrated on the exact projections {x:.4}"
     );
     // The 2D-only fit (what a real collection has) is calibrated the same way.
-    let flat = facetwin_learn::fit::fit_targets_as_collected(&dir, &mut twin, &det, false).unwrap();
+    let flat =
+        facetwin_learn::collected::fit_targets_as_collected(&dir, &mut twin, &det, false).unwrap();
     assert!(
         shared_offset(&flat) < x,
         "2D only {:.4} vs {x:.4}",
         shared_offset(&flat)
     );
-    // A real robot's collection has no 3D landmarks: `fit_targets` (what `train etm-inv --target
-    // fit` uses) then fits its 2D points as collected, instead of pulling them towards zeros.
+    // A real robot's collection has no 3D landmarks: `fit_targets_for` (what `train etm-inv
+    // --target fit` uses) then fits its 2D points as collected, instead of pulling them towards zeros.
     let real = root.join("real");
     without_3d(&dir, &real);
-    let on_real = facetwin_learn::fit::fit_targets(&real, &mut twin).unwrap();
+    let on_real = facetwin_learn::collected::fit_targets_for(&real, &mut twin).unwrap();
     assert_eq!(on_real.rows, flat.rows);
     let _ = std::fs::remove_dir_all(&root);
 }

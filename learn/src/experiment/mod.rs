@@ -160,16 +160,16 @@ fn as_pairs(t: &crate::fit::FitTargets) -> Pairs {
 
 /// [`pairs`] of a detector-labelled dataset, as a real collection makes them: the robot's neutral
 /// calibrated on its neutral frame through the same detector, 2D points only
-/// ([`crate::fit::fit_targets_as_collected`]).
+/// ([`crate::collected::fit_targets_as_collected`]).
 fn pairs_as_collected(dir: &Path, desc: &Description, cache: &Path, size_px: u32) -> Result<Pairs> {
     let xml = facetwin_sim::materialise(desc, cache)?;
     let mut twin = facetwin_sim::FaceSim::load(&xml)?;
     let det = identify::detector_space::open_for(size_px)?;
-    Ok(as_pairs(&crate::fit::fit_targets_as_collected(
+    Ok(as_pairs(&crate::collected::fit_targets_as_collected(
         dir,
         &mut twin,
         &det,
-        crate::fit::COLLECTED_3D,
+        crate::collected::COLLECTED_3D,
     )?))
 }
 

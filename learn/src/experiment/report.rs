@@ -483,7 +483,7 @@ impl Report<'_> {
                 facetwin_collect::identify::detector_space::LandmarkSpace::Exact =>
                     ", labelled by its exact landmarks (vertex projections)",
                 facetwin_collect::identify::detector_space::LandmarkSpace::Detector =>
-                    if crate::fit::COLLECTED_3D {
+                    if crate::collected::COLLECTED_3D {
                         ", labelled as a real collection would be: the 68-point detector on its frames, for identify (the twin's renders detected alike) and for the fine-tuning and test targets, their expressions relative to the robot's neutral frame read through the same detector (the fit also uses the variant's exact 3D landmarks, which a real collection does not have); the twin's pretraining data keeps its exact landmarks"
                     } else {
                         ", labelled as a real collection would be: the 68-point detector on its frames, for identify (the twin's renders detected alike) and for the fine-tuning and test targets, their expressions fitted to the detected 2D points alone, relative to the robot's neutral frame read through the same detector; the twin's pretraining data keeps its exact landmarks"

@@ -35,11 +35,6 @@ pub fn fit_targets_for(dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<F
     fit_targets_as_collected(dir, twin, &det, false)
 }
 
-/// Whether `experiment sim2real` fits the detector-labelled targets with the exact 3D landmarks
-/// too ([`fit_targets_as_collected`]'s `use_3d`): a real collection has only the 2D points, but
-/// fitted to those alone the labels are 3-4× further from the truth (docs/sim-to-real.md).
-pub const COLLECTED_3D: bool = true;
-
 /// [`fit::fit_targets`] for a dataset labelled by a landmark detector, as a real collection is: the
 /// robot's neutral face is calibrated on its neutral frame through the same detector (`twin` is
 /// the robot: settled at neutral, rendered at the dataset's size, detected), so the detector's own

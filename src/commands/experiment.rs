@@ -60,6 +60,11 @@ pub enum ExperimentCmd {
         /// the kinds of `generate --randomise`); the nominal twin's stay plain.
         #[arg(long, value_delimiter = ',')]
         variant_randomise: Vec<String>,
+        /// With `--landmarks detector`: fit the variant's labels to the detected 2D points alone,
+        /// as a real collection must (default: with the variant's exact 3D landmarks too, which
+        /// only a simulated robot has; docs/sim-to-real.md measures both).
+        #[arg(long)]
+        labels_2d_only: bool,
     },
 }
 
@@ -87,6 +92,7 @@ impl ExperimentCmd {
                 size,
                 landmarks,
                 variant_randomise,
+                labels_2d_only,
             } => experiment::sim2real(
                 &experiment::Settings {
                     out,
@@ -103,6 +109,7 @@ impl ExperimentCmd {
                     variant_randomise: generate::randomise::RandomiseConfig::parse(
                         &variant_randomise,
                     )?,
+                    labels_2d_only,
                 },
                 &ctx.cache_dir,
             )?,

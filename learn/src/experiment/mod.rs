@@ -75,6 +75,9 @@ pub struct Settings {
     /// How the variant's frames vary in look (lighting, skin albedo, ...), as a real robot's
     /// camera frames differ from the twin's renders; the nominal twin's stay plain.
     pub variant_randomise: RandomiseConfig,
+    /// With detector labels: fit them to the detected 2D points alone, as a real collection
+    /// must, not with the variant's exact 3D landmarks too ([`crate::collected::fit_targets_as_collected`]).
+    pub labels_2d_only: bool,
 }
 
 /// A copy of the variant's dataset labelled by the detector, as a real collection's would be
@@ -144,9 +147,16 @@ fn dataset(
 
 /// Training pairs of a dataset by the landmark fit, the robot calibrated on its own neutral face.
 fn pairs(dir: &Path, desc: &Description, cache: &Path) -> Result<Pairs> {
+    Ok(as_pairs(&crate::fit::fit_targets(
+        dir,
+        &mut twin(desc, cache)?,
+    )?))
+}
+
+/// The twin of a description, loaded from the model cache.
+fn twin(desc: &Description, cache: &Path) -> Result<facetwin_sim::FaceSim> {
     let xml = facetwin_sim::materialise(desc, cache)?;
-    let mut twin = facetwin_sim::FaceSim::load(&xml)?;
-    Ok(as_pairs(&crate::fit::fit_targets(dir, &mut twin)?))
+    Ok(facetwin_sim::FaceSim::load(&xml)?)
 }
 
 fn as_pairs(t: &crate::fit::FitTargets) -> Pairs {
@@ -159,17 +169,21 @@ fn as_pairs(t: &crate::fit::FitTargets) -> Pairs {
 }
 
 /// [`pairs`] of a detector-labelled dataset, as a real collection makes them: the robot's neutral
-/// calibrated on its neutral frame through the same detector, 2D points only
-/// ([`crate::collected::fit_targets_as_collected`]).
-fn pairs_as_collected(dir: &Path, desc: &Description, cache: &Path, size_px: u32) -> Result<Pairs> {
-    let xml = facetwin_sim::materialise(desc, cache)?;
-    let mut twin = facetwin_sim::FaceSim::load(&xml)?;
+/// calibrated on its neutral frame through the same detector, with the exact 3D landmarks unless
+/// `two_d_only` ([`crate::collected::fit_targets_as_collected`]).
+fn pairs_as_collected(
+    dir: &Path,
+    desc: &Description,
+    cache: &Path,
+    size_px: u32,
+    two_d_only: bool,
+) -> Result<Pairs> {
     let det = identify::detector_space::open_for(size_px)?;
     Ok(as_pairs(&crate::collected::fit_targets_as_collected(
         dir,
-        &mut twin,
+        &mut twin(desc, cache)?,
         &det,
-        crate::collected::COLLECTED_3D,
+        !two_d_only,
     )?))
 }
 
@@ -221,7 +235,9 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
     let nom = pairs(&s.out.join("nominal"), &nominal, cache)?;
     let var = match s.landmarks {
         LandmarkSpace::Exact => pairs(&labelled, &real, cache)?,
-        LandmarkSpace::Detector => pairs_as_collected(&labelled, &real, cache, s.image_size_px)?,
+        LandmarkSpace::Detector => {
+            pairs_as_collected(&labelled, &real, cache, s.image_size_px, s.labels_2d_only)?
+        }
     };
     let nom_train = nom.select(&nom.pool());
     let nom_test = nom.select(&nom.positions(Split::Test));
@@ -396,6 +412,7 @@ pub fn sim2real(s: &Settings, cache: &Path) -> Result<()> {
                 p.display().to_string()
             }),
         landmarks: s.landmarks,
+        labels_2d_only: s.labels_2d_only,
         variant_look: s
             .variant_randomise
             .kinds()

@@ -19,6 +19,8 @@ pub struct Report<'a> {
     pub variant_name: String,
     /// How the variant's samples are labelled (its exact landmarks or the detector's).
     pub landmarks: facetwin_collect::identify::detector_space::LandmarkSpace,
+    /// Detector labels fitted to their 2D points alone (else with the variant's exact 3D too).
+    pub labels_2d_only: bool,
     /// What the variant's frames vary in (`generate --randomise` kinds; empty: plain renders).
     pub variant_look: Vec<String>,
     pub nominal_train: usize,
@@ -483,7 +485,7 @@ impl Report<'_> {
                 facetwin_collect::identify::detector_space::LandmarkSpace::Exact =>
                     ", labelled by its exact landmarks (vertex projections)",
                 facetwin_collect::identify::detector_space::LandmarkSpace::Detector =>
-                    if crate::collected::COLLECTED_3D {
+                    if !self.labels_2d_only {
                         ", labelled as a real collection would be: the 68-point detector on its frames, for identify (the twin's renders detected alike) and for the fine-tuning and test targets, their expressions relative to the robot's neutral frame read through the same detector (the fit also uses the variant's exact 3D landmarks, which a real collection does not have); the twin's pretraining data keeps its exact landmarks"
                     } else {
                         ", labelled as a real collection would be: the 68-point detector on its frames, for identify (the twin's renders detected alike) and for the fine-tuning and test targets, their expressions fitted to the detected 2D points alone, relative to the robot's neutral frame read through the same detector; the twin's pretraining data keeps its exact landmarks"

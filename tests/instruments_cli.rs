@@ -171,3 +171,48 @@ fn dataset_landmarks_detect_attaches_the_detectors_points_to_twin_frames() {
         assert!(b.landmarks_visible[..68].iter().all(|&v| v));
     }
 }
+
+/// Below 256 px `dataset landmarks --detect` must read a frame as `identify --landmarks detector`
+/// and the collected labels' neutral do (`detector_space::open_for`, which doubles the frame
+/// first): a real robot's labels and the neutral they are measured from then come from one
+/// detector. Reading the labels with another upsampling would put a resolution gap into every label.
+#[test]
+fn dataset_landmarks_detect_reads_small_frames_as_identify_does() {
+    use facetwin_collect::identify::detector_space;
+    let dir = tmp("dsdetect-small");
+    let data = dir.join("data");
+    let o = bin()
+        .args(["generate", "--samples", "2", "--size", "192", "--seed", "5"])
+        .arg("--out")
+        .arg(&data)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = bin()
+        .args(["dataset", "landmarks"])
+        .arg(&data)
+        .arg("--detect")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let det = detector_space::open_for(192).unwrap();
+    let samples: Vec<_> = Dataset::open(&data)
+        .unwrap()
+        .samples(StatusFilter::All)
+        .map(|s| s.unwrap())
+        .collect();
+    assert_eq!(samples.len(), 2);
+    for s in &samples {
+        let img = facetwin_recordings::image_decode::decode_rgb(&s.image).unwrap();
+        let expected = detector_space::detect(&det, img.width_px, img.height_px, &img.data)
+            .unwrap()
+            .expect("identify's detector finds the face");
+        for (i, (got, want)) in s.landmarks_px[..68].iter().zip(&expected).enumerate() {
+            assert!(
+                (got[0] - want[0]).abs() < 1e-3 && (got[1] - want[1]).abs() < 1e-3,
+                "sample {} point {i}: attached {got:?}, identify's detector {want:?}",
+                s.index
+            );
+        }
+    }
+}

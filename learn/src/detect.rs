@@ -25,6 +25,15 @@ pub fn open_detector(upsample: u32) -> Result<Detector> {
     Ok(Detector::open_default()?.with_upsample(upsample))
 }
 
+/// The detector that labels a dataset's frames as `identify --landmarks detector` and the
+/// collected labels' neutral read them ([`facetwin_collect::identify::detector_space::open_for`]):
+/// frames below 256 px are doubled first. A real robot's labels and its neutral frame are then read
+/// by the same detector at every frame size.
+pub fn open_for_dataset(dir: &Path) -> Result<Detector> {
+    let size = crate::fit::image_size(&Dataset::open(dir)?)?;
+    Ok(facetwin_collect::identify::detector_space::open_for(size)?)
+}
+
 /// Detects the largest face of each picture into a `.pts` file: in `out`, or beside the picture.
 /// Every picture is tried; the run fails at the end if one had no face.
 pub fn detect_pictures(detector: &Detector, images: &[PathBuf], out: Option<&Path>) -> Result<()> {

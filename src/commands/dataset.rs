@@ -38,7 +38,7 @@ pub fn run(cmd: DatasetCmd) -> Result<()> {
             let from = match from {
                 Some(f) if !detect => f,
                 _ => {
-                    let detector = facetwin_learn::detect::open_detector(0)?;
+                    let detector = facetwin_learn::detect::open_for_dataset(&dir)?;
                     let d = facetwin_learn::detect::detect_dataset(&detector, &dir, None)?;
                     println!(
                         "dlib's detector found a face in {} of {} frames ({} without: {:?})",

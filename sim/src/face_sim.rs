@@ -99,6 +99,22 @@ enum LandmarkSource {
     Body { body: usize, pos: [f64; 3] },
 }
 
+/// How many renderers of different sizes a [`FaceSim`] keeps. A run that alternates between
+/// sizes (an evaluation rendering the twin for its EDM and, larger, for the expression judge)
+/// would otherwise make a new EGL context per frame, and llvmpipe compiles its shaders anew for
+/// every context: over a second each.
+pub const RENDERERS_KEPT: usize = 4;
+
+/// One renderer of [`FaceSim`]'s cache: its frame size, whether it reads depth back, and which
+/// generation of the human mesh it last uploaded.
+struct CachedRenderer {
+    width: u32,
+    height: u32,
+    depth: bool,
+    mesh_generation: u64,
+    renderer: MjRenderer,
+}
+
 /// A loaded face twin.
 pub struct FaceSim {
     data: MjData<Box<MjModel>>,
@@ -108,7 +124,8 @@ pub struct FaceSim {
     bones: Vec<Bone>,
     landmarks: Vec<LandmarkSource>,
     camera_id: usize,
-    renderer: Option<(u32, u32, bool, MjRenderer)>,
+    /// The EGL renderers made so far, the most recently used last ([`RENDERERS_KEPT`] at most).
+    renderers: Vec<CachedRenderer>,
     /// Set when this simulation is a human-face scene ([`FaceSim::load_human_scene`]).
     human: Option<HumanMesh>,
     steps_total: usize,
@@ -269,7 +286,7 @@ impl FaceSim {
             bones,
             landmarks,
             camera_id,
-            renderer: None,
+            renderers: Vec::new(),
             human: None,
             steps_total: 0,
             warnings_seen: [0; 8],
@@ -832,7 +849,8 @@ impl FaceSim {
     }
 
     /// Renders the robot camera's view; returns RGB and depth in metres (rows top to bottom).
-    /// The EGL renderer is made on first use and remade only when the size or depth flag changes.
+    /// An EGL renderer is made on first use of a size and depth flag, and kept (up to
+    /// [`RENDERERS_KEPT`] of them): alternating between two sizes makes no new one.
     pub fn render(&mut self, width: u32, height: u32) -> Result<(RgbImage, Vec<f32>), SimError> {
         self.sync();
         self.render_with(width, height, true)
@@ -841,12 +859,12 @@ impl FaceSim {
     /// Multisample anti-aliasing of the offscreen buffer (MuJoCo's `offsamples`; 0 = off). On
     /// llvmpipe the multisample resolve dominates the cost of a small frame: at 224×224 a frame
     /// takes about 13-17 ms with the model's 4 samples and about 7 ms with none (`facetwin
-    /// generate --antialias`). The renderer is rebuilt on the next render.
+    /// generate --antialias`). The renderers are rebuilt on the next render.
     pub fn set_antialias_samples(&mut self, samples: u32) {
         let samples = samples.min(16) as i32;
         if self.data.model_vis().quality.offsamples != samples {
             self.data.model_vis_mut().quality.offsamples = samples;
-            self.renderer = None;
+            self.renderers.clear();
         }
     }
 
@@ -865,27 +883,39 @@ impl FaceSim {
         let render_err = |e: mujoco_rs::renderer::RendererError| SimError::Render {
             message: e.to_string(),
         };
-        let mut r = match self.renderer.take() {
-            Some((w, h, d, r)) if w == width && h == height && d == depth => r,
-            _ => MjRenderer::builder()
-                .width(width)
-                .height(height)
-                .rgb(true)
-                .depth(depth)
-                .camera(MjvCamera::new_fixed(self.camera_id))
-                .build(self.data.model())
-                .map_err(|e| SimError::Render {
-                    message: format!(
-                        "{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)"
-                    ),
-                })?,
+        let cached = self
+            .renderers
+            .iter()
+            .position(|c| c.width == width && c.height == height && c.depth == depth);
+        let mut c = match cached {
+            Some(i) => self.renderers.remove(i),
+            None => CachedRenderer {
+                width,
+                height,
+                depth,
+                mesh_generation: 0,
+                renderer: MjRenderer::builder()
+                    .width(width)
+                    .height(height)
+                    .rgb(true)
+                    .depth(depth)
+                    .camera(MjvCamera::new_fixed(self.camera_id))
+                    .build(self.data.model())
+                    .map_err(|e| SimError::Render {
+                        message: format!(
+                            "{e} (offscreen EGL; is libegl-mesa0 installed? run scripts/setup)"
+                        ),
+                    })?,
+            },
         };
+        let r = &mut c.renderer;
         if let Some(h) = self.human.as_mut() {
             // The head-model mesh replaces the robot's skin.
             r.opts_mut().flags[mujoco_rs::mujoco_c::mjtVisFlag::mjVIS_SKIN as usize] = 0;
-            if std::mem::take(&mut h.dirty) {
+            if c.mesh_generation != h.generation {
                 r.update_mesh_from(self.data.model(), h.mesh_id)
                     .map_err(render_err)?;
+                c.mesh_generation = h.generation;
             }
         }
         // The renderer needs `&mut data` while it lives in `self`: it is taken out and put back.
@@ -914,7 +944,10 @@ impl FaceSim {
                     depth,
                 ))
             });
-        self.renderer = Some((width, height, depth, r));
+        if self.renderers.len() >= RENDERERS_KEPT {
+            self.renderers.remove(0);
+        }
+        self.renderers.push(c);
         result
     }
 }

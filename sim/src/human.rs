@@ -131,8 +131,9 @@ pub(crate) struct HumanMesh {
     /// MuJoCo re-centres mesh assets: `stored = Rᵀ (v - p)`.
     pos: Vector3<f64>,
     rot: Rotation3<f64>,
-    /// Set when the mesh changed since the renderer last uploaded it.
-    pub(crate) dirty: bool,
+    /// Counts the mesh's changes: a renderer that uploaded an older generation uploads again
+    /// before its next frame.
+    pub(crate) generation: u64,
     /// Mouth geoms (cavity, teeth) and their nominal positions in their bodies.
     mouth_geoms: Vec<(usize, [f64; 3])>,
     /// The eye bodies (left, right) and their nominal positions in the skull.
@@ -210,7 +211,7 @@ impl HumanMesh {
             pos: Vector3::from(m.mesh_pos()[mesh_id]),
             // MuJoCo's mesh_quat is unit (it comes from the compiler's principal axes).
             rot: UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z)).to_rotation_matrix(),
-            dirty: true,
+            generation: 1,
         })
     }
 
@@ -271,7 +272,7 @@ impl HumanMesh {
                 }
             }
         }
-        self.dirty = true;
+        self.generation += 1;
     }
 
     /// The qpos address and value of each joint the pose sets.

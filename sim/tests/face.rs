@@ -415,6 +415,58 @@ fn human_scene_with_the_skins_rest_vertices_looks_like_the_twin_at_rest() {
     );
 }
 
+/// A run that alternates between two frame sizes (an evaluation rendering for its EDM and, larger,
+/// for the expression judge) keeps one renderer per size. Each must show the face as it is now:
+/// a reshape made while the other size's renderer was in use reaches this one too, and a frame
+/// is the same whichever sizes were rendered before it.
+#[test]
+fn frames_of_two_alternating_sizes_show_the_current_face_in_each() {
+    let mut twin = FaceSim::load(&model_path()).unwrap();
+    let rest = twin.skin_vertices();
+    let moved: Vec<[f64; 3]> = rest.iter().map(|p| [p[0] + 0.01, p[1], p[2]]).collect();
+    let pose = facetwin_sim::HumanPose::default();
+
+    let mut alternating = FaceSim::load_human_scene(&model_path()).unwrap();
+    alternating.set_antialias_samples(0);
+    alternating.set_human_face(&rest, &pose).unwrap();
+    let small_rest = alternating.render_rgb(64, 64).unwrap();
+    let large_rest = alternating.render_rgb(96, 96).unwrap();
+    // Reshaped while the 96 px renderer was the last used: the 64 px one must upload it too.
+    alternating.set_human_face(&moved, &pose).unwrap();
+    let small_moved = alternating.render_rgb(64, 64).unwrap();
+    let large_moved = alternating.render_rgb(96, 96).unwrap();
+    alternating.set_human_face(&rest, &pose).unwrap();
+    let large_rest_again = alternating.render_rgb(96, 96).unwrap();
+
+    let mut fresh = FaceSim::load_human_scene(&model_path()).unwrap();
+    fresh.set_antialias_samples(0);
+    fresh.set_human_face(&moved, &pose).unwrap();
+    let small_moved_fresh = fresh.render_rgb(64, 64).unwrap();
+    let large_moved_fresh = fresh.render_rgb(96, 96).unwrap();
+
+    assert!(
+        small_moved.data != small_rest.data,
+        "the reshape shows at 64 px"
+    );
+    assert_eq!(
+        small_moved.data, small_moved_fresh.data,
+        "64 px after 96 px"
+    );
+    assert_eq!(
+        large_moved.data, large_moved_fresh.data,
+        "96 px after 64 px"
+    );
+    assert_eq!(
+        large_rest_again.data, large_rest.data,
+        "back to rest at 96 px"
+    );
+    // Every size of the face twin keeps rendering the twin too.
+    twin.set_antialias_samples(0);
+    let a = twin.render_rgb(64, 64).unwrap();
+    let _ = twin.render_rgb(96, 96).unwrap();
+    assert_eq!(twin.render_rgb(64, 64).unwrap().data, a.data);
+}
+
 /// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
 /// test process. The compile-time `env!` value would name whichever checkout last built the
 /// test binary when several checkouts share one target dir (cargo then reuses the binary).

@@ -233,16 +233,59 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         vec![(0, 1.0), (0, 2.0), (5, 1.0), (5, 2.0)],
         "{refine}"
     );
+    // A gain above 1 may be chosen only where the outside judge recognises more imitations than
+    // at gain 1 with the same steps; the chosen one is the most accurate of those allowed.
+    let fer = |steps: u64, gain: f64| {
+        scored
+            .iter()
+            .find(|v| {
+                v["steps"].as_u64() == Some(steps) && v["expression_gain"].as_f64() == Some(gain)
+            })
+            .and_then(|v| v["fer_accuracy"].as_f64())
+            .unwrap()
+    };
+    for v in scored {
+        let (s, g) = (
+            v["steps"].as_u64().unwrap(),
+            v["expression_gain"].as_f64().unwrap(),
+        );
+        assert_eq!(
+            v["eligible"].as_bool(),
+            Some(g == 1.0 || fer(s, g) > fer(s, 1.0)),
+            "{refine}"
+        );
+    }
     let best = scored
         .iter()
+        .filter(|v| v["eligible"].as_bool() == Some(true))
         .map(|v| v["accuracy"].as_f64().unwrap())
         .fold(f64::MIN, f64::max);
-    let chosen_acc = scored
+    let chosen = scored
         .iter()
         .find(|v| v["steps"].as_u64() == Some(steps) && v["expression_gain"].as_f64() == Some(gain))
-        .and_then(|v| v["accuracy"].as_f64())
         .unwrap();
-    assert_eq!(chosen_acc, best, "{refine}");
+    assert_eq!(chosen["eligible"].as_bool(), Some(true), "{refine}");
+    assert_eq!(chosen["accuracy"].as_f64().unwrap(), best, "{refine}");
+    // Every seed's own pipeline on the test prototypes, retrained whole from its seed: its
+    // ETM-INV, too, was trained from that seed.
+    let retrained: serde_json::Value =
+        serde_json::from_str(&read(&docs.join("eval_imitation_retrainings.json"))).unwrap();
+    let seeds: Vec<u64> = retrained["seeds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["seed"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seeds, [0, 1], "{retrained}");
+    for seed in seeds {
+        let inv: serde_json::Value = serde_json::from_str(&read(
+            &a.join(format!("edm_seed-{seed}"))
+                .join("etm_inv_edm")
+                .join("config.json"),
+        ))
+        .unwrap();
+        assert_eq!(inv["train"]["seed"].as_u64(), Some(seed), "{inv}");
+    }
     let carried: serde_json::Value = serde_json::from_str(&read(
         &a.join("default_models").join("etm").join("refine.json"),
     ))
@@ -288,6 +331,7 @@ fn paper_reproduces_every_table_with_its_baselines_and_resumes() {
         "table3_etm_edm_target.md",
         "eval_representations.md",
         "eval_imitation.md",
+        "eval_imitation_retrainings.md",
     ] {
         assert_eq!(
             read(&a.join("docs").join(md)),

@@ -160,6 +160,7 @@ impl EpochBar {
     }
 }
 
+#[derive(Clone, Debug)]
 pub struct EtmArgs {
     pub hidden: Vec<usize>,
     /// The λ values `train etm` sweeps (the one best on validation is kept).

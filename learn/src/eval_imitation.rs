@@ -43,6 +43,9 @@ const PICTURE_MORPHOLOGIES: usize = 3;
 struct MethodReport {
     method: String,
     expression_mse_vs_human_reading: f64,
+    /// Mean cosine of the twin's reading against the human's, per face (0 where either is zero):
+    /// whether the imitation moves the face in the human's direction, whatever its size.
+    expression_cosine_vs_human_reading: f64,
     au_mse_vs_truth: f64,
     accuracy: f64,
     /// 95 % Wilson score interval of the accuracy over the faces.
@@ -172,6 +175,7 @@ fn score(
     Ok(MethodReport {
         method: name.into(),
         expression_mse_vs_human_reading: mean_sq(&e_twin, e_human),
+        expression_cosine_vs_human_reading: mean_cosine(&e_twin, e_human),
         // `sq` compares the common length: the AUs, since the truth has no jaw entry.
         au_mse_vs_truth: mean_sq(&e_twin, e_truth),
         accuracy,
@@ -246,7 +250,7 @@ fn fer_markdown(human: &facetwin_judging::faces::JudgedSet, reports: &[MethodRep
         )
     };
     let mut md = format!(
-        "\n## Judged from outside\n\nThe same faces read by the FER-2013 expression classifier of real photographs (`facetwin-judging`, mean over 9 shifted crops of dlib's box): nothing in the pipeline trained on it, and no choice above was made by it. Its accuracy on the human inputs is its ceiling on these faces. Intervals: 95 % percentile bootstrap over the {} identities (a face's seven expressions share its head). Chance {:.1} %.\n\n| faces | judge's accuracy [95 %] | mean p(own class) | no face found |\n|---|---|---|---|\n",
+        "\n## Judged from outside\n\nThe same faces read by the FER-2013 expression classifier of real photographs (`facetwin-judging`, mean over 9 shifted crops of dlib's box): nothing in the pipeline trained on it or refines against it; the one choice it takes part in is whether an expression gain above 1 is kept, on the validation prototypes (`eval choose-mapping`). Its accuracy on the human inputs is its ceiling on these faces. Intervals: 95 % percentile bootstrap over the {} identities (a face's seven expressions share its head). Chance {:.1} %.\n\n| faces | judge's accuracy [95 %] | mean p(own class) | no face found |\n|---|---|---|---|\n",
         human.identities,
         100.0 / human.labels.len() as f64
     );
@@ -293,6 +297,21 @@ fn wilson_95(p: f64, n: usize) -> [f64; 2] {
 }
 
 /// Mean squared distance between paired rows.
+/// Mean over rows of the cosine of `a` against `b` (0 for a row where either is zero).
+fn mean_cosine(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
+    let cos = |x: &[f64], y: &[f64]| {
+        let dot: f64 = x.iter().zip(y).map(|(p, q)| p * q).sum();
+        let nx = x.iter().map(|p| p * p).sum::<f64>().sqrt();
+        let ny = y.iter().map(|q| q * q).sum::<f64>().sqrt();
+        if nx > 0.0 && ny > 0.0 {
+            dot / (nx * ny)
+        } else {
+            0.0
+        }
+    };
+    a.iter().zip(b).map(|(x, y)| cos(x, y)).sum::<f64>() / a.len().max(1) as f64
+}
+
 fn mean_sq(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     a.iter().zip(b).map(|(x, y)| sq(x, y)).sum::<f64>() / a.len().max(1) as f64
 }
@@ -354,6 +373,12 @@ pub struct OursScore {
     pub accuracy: f64,
     /// MSE of the twin's reading against the human's.
     pub expression_mse_vs_human_reading: f64,
+    /// Mean cosine of the twin's reading against the human's.
+    pub expression_cosine_vs_human_reading: f64,
+    /// The FER-2013 judge's accuracy on the imitations (its own class on top).
+    pub fer_accuracy: f64,
+    /// The judge's accuracy on the human inputs: its ceiling on these faces.
+    pub fer_ceiling: f64,
 }
 
 /// `facetwin eval imitation` (module docs): writes the reports into `out` and returns our row's
@@ -496,7 +521,7 @@ pub fn run(
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let names: Vec<&str> = PROTOTYPES.iter().map(|p| p.0).collect();
     let mut md = format!(
-        "# Human → robot imitation on {} ({n} faces: {} expressions × {} morphologies no model trained on)\n\nEach human face → EDM → e → ETM (asked for e × the expression gain where the row shows one) → command (refined through ETM-INV where the row says so) → the twin, settled from rest and rendered as ETM-INV's dataset was → EDM (relative to the twin's neutral face) → e of the imitation. Accuracy: a nearest-centroid classifier over e, fitted on the human readings, labels each imitation (chance {:.0} %). Spreads: RMS of one expression's commands across morphologies (within) and of the expressions' mean commands (between).\n\n| method | e MSE vs the human's reading | AU MSE vs the human's true AUs | accuracy [95 % interval] | command spread within / between expressions |\n|---|---|---|---|---|\n",
+        "# Human → robot imitation on {} ({n} faces: {} expressions × {} morphologies no model trained on)\n\nEach human face → EDM → e → ETM (asked for e × the expression gain where the row shows one) → command (refined through ETM-INV where the row says so) → the twin, settled from rest and rendered as ETM-INV's dataset was → EDM (relative to the twin's neutral face) → e of the imitation. Accuracy: a nearest-centroid classifier over e, fitted on the human readings, labels each imitation (chance {:.0} %). Spreads: RMS of one expression's commands across morphologies (within) and of the expressions' mean commands (between).\n\n| method | e MSE vs the human's reading | e cosine vs the human's reading | AU MSE vs the human's true AUs | accuracy [95 % interval] | command spread within / between expressions |\n|---|---|---|---|---|---|\n",
         faces_dir.file_name().map_or_else(
             || faces_dir.display().to_string(),
             |d| d.to_string_lossy().into_owned()
@@ -507,9 +532,10 @@ pub fn run(
     );
     for r in &reports {
         md.push_str(&format!(
-            "| {} | {:.4} | {:.4} | {:.1} % [{:.1}, {:.1}] | {:.3} / {:.3} |\n",
+            "| {} | {:.4} | {:.3} | {:.4} | {:.1} % [{:.1}, {:.1}] | {:.3} / {:.3} |\n",
             r.method,
             r.expression_mse_vs_human_reading,
+            r.expression_cosine_vs_human_reading,
             r.au_mse_vs_truth,
             100.0 * r.accuracy,
             100.0 * r.accuracy_95[0],
@@ -635,6 +661,9 @@ pub fn run(
     Ok(OursScore {
         accuracy: ours.accuracy,
         expression_mse_vs_human_reading: ours.expression_mse_vs_human_reading,
+        expression_cosine_vs_human_reading: ours.expression_cosine_vs_human_reading,
+        fer_accuracy: ours.judged_by_fer.accuracy,
+        fer_ceiling: human_fer.accuracy,
     })
 }
 

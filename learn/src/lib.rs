@@ -47,6 +47,7 @@ pub mod paper;
 pub mod plot;
 pub mod prototype_set;
 pub mod results_page;
+pub mod retrainings;
 pub mod sheet;
 pub mod table3;
 pub mod transfer;

@@ -4,7 +4,16 @@
 //! Every candidate `(steps, gain)` runs `eval imitation` on the validation prototypes (faces of
 //! morphologies no model trained on, and not the test prototypes: test data chooses nothing);
 //! the one with the highest accuracy wins, ties going to the lower expression error against the
-//! human's reading, then to fewer steps, then to the smaller gain. `experiment paper` runs it
+//! human's reading, then to fewer steps, then to the smaller gain.
+//!
+//! **A gain must convince the outside judge.** The accuracy above is the pipeline's own EDM's
+//! reading, which the ETM was trained through, so asking the ETM for an exaggerated expression
+//! can raise it while the face shows the expression no better (on the checked-in models a gain of
+//! 2 raised it by 18 points on validation while the expression error against the human rose).
+//! So a gain above 1 is a candidate only where the FER-2013 judge of real photographs
+//! ([`facetwin_judging`]), which nothing trains on, recognises more of the validation imitations
+//! than at gain 1 with the same step count; gain 1 is always in the grid for that comparison.
+//! This is the one choice that judge takes part in, and it is made on validation prototypes only. `experiment paper` runs it
 //! for each candidate EDM's chosen ETM, and `facetwin eval choose-mapping` for any ETM folder
 //! (`--write` then records the choice in the folder's `refine.json`, which `imitate` and
 //! `eval imitation` follow).
@@ -18,7 +27,8 @@ use serde::{Deserialize, Serialize};
 use crate::transfer::{MappingOverride, check_gain};
 
 /// `eval imitation` of `etm` under `mapping` on the validation prototypes, into `dir`: our
-/// row's accuracy and its expression error against the human's reading.
+/// row's accuracy and its expression error against the human's reading, and the FER judge's
+/// accuracy on the same imitations.
 pub fn validation_score(
     protos_val: &Path,
     edm: &Path,
@@ -26,9 +36,24 @@ pub fn validation_score(
     mapping: MappingOverride,
     twin: &mut facetwin_sim::FaceSim,
     dir: &Path,
-) -> Result<(f64, f64)> {
-    let ours = crate::eval_imitation::run(protos_val, edm, etm, None, mapping, twin, dir)?;
-    Ok((ours.accuracy, ours.expression_mse_vs_human_reading))
+) -> Result<crate::eval_imitation::OursScore> {
+    crate::eval_imitation::run(protos_val, edm, etm, None, mapping, twin, dir)
+}
+
+/// The candidates a gain may be chosen from ([module docs](self)): every gain-1 candidate, and
+/// a candidate of another gain only where the judge's accuracy `fer` is above that of gain 1 at
+/// the same step count. `candidates` are `(steps, gain, fer)`.
+fn eligible(candidates: &[(usize, f64, f64)]) -> Vec<bool> {
+    candidates
+        .iter()
+        .map(|&(steps, gain, fer)| {
+            gain == 1.0
+                || candidates
+                    .iter()
+                    .find(|c| c.0 == steps && c.1 == 1.0)
+                    .is_some_and(|base| fer > base.2)
+        })
+        .collect()
 }
 
 /// The position of the best of `(accuracy, expression error)` validation scores: the highest
@@ -67,6 +92,13 @@ struct CandidateRow {
     expression_gain: f64,
     accuracy: f64,
     expression_mse_vs_human_reading: f64,
+    /// The FER judge's accuracy on the candidate's imitations (absent in a file written before
+    /// it took part in the choice).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fer_accuracy: Option<f64>,
+    /// Whether the gain rule let the candidate be chosen (absent in older files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    eligible: Option<bool>,
 }
 
 /// A mapping's `choice.json` ([`choose_mapping`] writes it, [`read_mapping_choice`] reads it);
@@ -91,7 +123,8 @@ fn unit_gain() -> f64 {
     1.0
 }
 
-/// The candidates in the order ties are broken in: fewer steps first, then smaller gains.
+/// The candidates in the order ties are broken in: fewer steps first, then smaller gains. Gain 1
+/// is always among them.
 fn grid(steps: &[usize], gains: &[f64]) -> Result<Vec<(usize, f64)>> {
     let mut steps = steps.to_vec();
     steps.sort_unstable();
@@ -100,6 +133,8 @@ fn grid(steps: &[usize], gains: &[f64]) -> Result<Vec<(usize, f64)>> {
     for g in &gains {
         check_gain(*g, "choose-mapping")?;
     }
+    // Gain 1 is what every other gain is judged against (module docs).
+    gains.push(1.0);
     gains.sort_by(f64::total_cmp);
     gains.dedup();
     crate::error::ensure!(
@@ -131,34 +166,53 @@ pub fn choose_mapping(
             expression_gain: Some(g),
         };
         let sub = dir.join(format!("steps-{n}_gain-{g}"));
-        let (acc, err) = validation_score(protos_val, edm, etm, mapping, twin, &sub)?;
+        let v = validation_score(protos_val, edm, etm, mapping, twin, &sub)?;
         eprintln!(
-            "[choose-mapping] {n} steps, gain {g}: {:.1} % (e MSE {err:.4})",
-            100.0 * acc
+            "[choose-mapping] {n} steps, gain {g}: {:.1} % (e MSE {:.4}; FER judge {:.1} %)",
+            100.0 * v.accuracy,
+            v.expression_mse_vs_human_reading,
+            100.0 * v.fer_accuracy
         );
-        scored.push(MappingChoice {
-            steps: n,
-            expression_gain: g,
-            accuracy: acc,
-            error: err,
-        });
+        scored.push((
+            MappingChoice {
+                steps: n,
+                expression_gain: g,
+                accuracy: v.accuracy,
+                error: v.expression_mse_vs_human_reading,
+            },
+            v.fer_accuracy,
+        ));
     }
-    let best = best_by_validation(scored.iter().map(|s| (s.accuracy, s.error)))
-        .map(|i| scored[i])
+    let ok = eligible(
+        &scored
+            .iter()
+            .map(|(c, fer)| (c.steps, c.expression_gain, *fer))
+            .collect::<Vec<_>>(),
+    );
+    let pool: Vec<&(MappingChoice, f64)> = scored
+        .iter()
+        .zip(&ok)
+        .filter_map(|(s, ok)| ok.then_some(s))
+        .collect();
+    let best = best_by_validation(pool.iter().map(|s| (s.0.accuracy, s.0.error)))
+        .map(|i| pool[i].0)
         .context("no candidate mapping")?;
     let file = MappingChoiceFile {
         chosen_steps: best.steps,
         chosen_gain: best.expression_gain,
         etm: etm.display().to_string(),
         validation_prototypes: protos_val.display().to_string(),
-        criterion: "imitation accuracy on the validation prototypes (ties: lower e error vs the human's reading, then fewer steps, then the smaller gain)".into(),
+        criterion: "imitation accuracy on the validation prototypes (ties: lower e error vs the human's reading, then fewer steps, then the smaller gain); a gain above 1 only where the FER-2013 judge recognises more imitations than at gain 1 with the same steps".into(),
         validation: scored
             .iter()
-            .map(|s| CandidateRow {
+            .zip(&ok)
+            .map(|((s, fer), ok)| CandidateRow {
                 steps: s.steps,
                 expression_gain: s.expression_gain,
                 accuracy: s.accuracy,
                 expression_mse_vs_human_reading: s.error,
+                fer_accuracy: Some(*fer),
+                eligible: Some(*ok),
             })
             .collect(),
     };
@@ -226,11 +280,28 @@ mod tests {
             grid(&[25, 0, 25], &[2.0, 1.0]).unwrap(),
             vec![(0, 1.0), (0, 2.0), (25, 1.0), (25, 2.0)]
         );
+        // Gain 1 joins a grid without it: it is what the other gains are judged against.
+        assert_eq!(grid(&[0], &[2.0]).unwrap(), vec![(0, 1.0), (0, 2.0)]);
         for bad in [0.0, -1.0, f64::NAN, 9.0] {
             let err = format!("{:#}", grid(&[0], &[bad]).unwrap_err());
             assert!(err.contains("expression gain"), "{bad}: {err}");
         }
         assert!(grid(&[], &[1.0]).is_err());
+    }
+
+    #[test]
+    fn a_gain_is_eligible_only_where_the_outside_judge_recognises_more_than_at_gain_one() {
+        // (steps, gain, FER accuracy)
+        let c = [
+            (0, 1.0, 0.20),
+            (0, 1.5, 0.20),
+            (0, 2.0, 0.25),
+            (25, 1.0, 0.30),
+            (25, 2.0, 0.28),
+        ];
+        assert_eq!(eligible(&c), vec![true, false, true, true, false]);
+        // Without a gain-1 candidate at its step count nothing vouches for a gain.
+        assert_eq!(eligible(&[(5, 2.0, 0.9)]), vec![false]);
     }
 
     #[test]

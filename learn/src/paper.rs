@@ -42,7 +42,10 @@
 //!    `table3_edm/` (Table III with the EDM's `e`), `imitate/` (the twin imitating the seven
 //!    prototype expressions of one unseen human face), `eval_imitation/` (the same on every
 //!    prototype face, measured: `eval imitation`) and `default_models/` (what `models/default/`
-//!    holds, with the chosen refinement and gain in `etm/refine.json`);
+//!    holds, with the chosen refinement and gain in `etm/refine.json`); `retrainings/`: every
+//!    seed's own pipeline (its EDM, ETM-INV and ETM, all trained from that seed, and its choices)
+//!    on the test prototypes, judged by its EDM and by the FER judge, with the spread across
+//!    seeds ([`crate::retrainings`]; reported only, chosen by nothing);
 //! 6. the face judged from outside, by instruments nothing above trained on or chose with
 //!    (`facetwin-instruments`): `eval_perceived/` (each facial actuator as dlib's landmark detector
 //!    sees it) and `eval_expressions/` (the presets and `expression_sweep` random commands as the
@@ -206,8 +209,12 @@ fn choose_etm(
             refine_steps: Some(0),
             expression_gain: Some(1.0),
         };
-        let (acc, err) = validation_score(protos_val, edm, etm, mapping, twin, &dir.join(name))?;
-        scored.push((name.to_string(), acc, err));
+        let v = validation_score(protos_val, edm, etm, mapping, twin, &dir.join(name))?;
+        scored.push((
+            name.to_string(),
+            v.accuracy,
+            v.expression_mse_vs_human_reading,
+        ));
     }
     let best = best_by_validation(scored.iter().map(|s| (s.1, s.2)))
         .map(|i| scored[i].0.clone())
@@ -262,7 +269,14 @@ impl Downstream<'_> {
         base: PathBuf,
         timed: &mut dyn FnMut(&str, Option<f64>),
     ) -> Result<Pipeline> {
-        let (cfg, ds, etm_args) = (self.cfg, self.ds, self.etm_args);
+        let (cfg, ds) = (self.cfg, self.ds);
+        // A seed's pipeline is retrained whole from that seed: its ETM-INV and ETM too, so the
+        // spread across seeds (`retrainings/`) is that of full retrainings. The ensemble's use
+        // the run's seed.
+        let etm_args = &crate::etm::EtmArgs {
+            seed: seed.unwrap_or(cfg.seed),
+            ..self.etm_args.clone()
+        };
         let twin = || facetwin_sim::FaceSim::load(self.xml).map_err(crate::error::LearnError::from);
         let tag = |name: &str| format!("{name}_{tag}");
         let edm = base.join("edm");
@@ -883,6 +897,33 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
                 .map(|_| ())
         })?,
     );
+    // Every seed's own pipeline on the test prototypes: the spread across full retrainings.
+    // Reported only; the EDM was chosen above on validation.
+    let retrained = out.join("retrainings");
+    timed(
+        "retrainings",
+        stage(
+            &retrained,
+            "every seed's pipeline on the test prototypes",
+            |dir| {
+                let each: Vec<crate::retrainings::Retrained> = pipelines
+                    .iter()
+                    .filter_map(|p| {
+                        p.seed.map(|seed| crate::retrainings::Retrained {
+                            seed,
+                            edm: &p.edm,
+                            etm: &p.etm_e,
+                            mapping: MappingOverride {
+                                refine_steps: Some(p.mapping.steps),
+                                expression_gain: Some(p.mapping.expression_gain),
+                            },
+                        })
+                    })
+                    .collect();
+                crate::retrainings::run(&each, &protos, &xml, dir).map(|_| ())
+            },
+        )?,
+    );
     // The face judged from outside (facetwin-instruments): nothing above trained on or chose by these.
     let perceived = out.join("eval_perceived");
     timed(
@@ -947,6 +988,14 @@ pub fn run(out: &Path, cfg: &PaperConfig, cache: &Path) -> Result<()> {
         (evi.join("imitation.md"), "eval_imitation.md"),
         (evi.join("imitation.json"), "eval_imitation.json"),
         (evi.join("imitation.png"), "eval_imitation.png"),
+        (
+            retrained.join("retrainings.md"),
+            "eval_imitation_retrainings.md",
+        ),
+        (
+            retrained.join("retrainings.json"),
+            "eval_imitation_retrainings.json",
+        ),
         (perceived.join("eval_perceived.md"), "eval_perceived.md"),
         (perceived.join("eval_perceived.json"), "eval_perceived.json"),
         (perceived.join("eval_perceived.png"), "eval_perceived.png"),

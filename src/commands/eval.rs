@@ -68,7 +68,7 @@ pub enum EvalCmd {
         #[arg(long, default_value = "eval_imitation")]
         out: PathBuf,
     },
-    /// Choose an ETM's refinement steps and expression gain on VALIDATION prototypes (never the test ones): `eval imitation` at every pair, the most accurate wins.
+    /// Choose an ETM's refinement steps and expression gain on VALIDATION prototypes (never the test ones): `eval imitation` at every pair, the most accurate wins; a gain above 1 only where the FER-2013 judge recognises more imitations than at gain 1.
     ChooseMapping {
         #[command(flatten)]
         model: ModelArg,

@@ -8,15 +8,16 @@
 //!
 //! **A gain must convince the outside judge.** The accuracy above is the pipeline's own EDM's
 //! reading, which the ETM was trained through, so asking the ETM for an exaggerated expression
-//! can raise it while the face shows the expression no better (on the checked-in models a gain of
-//! 2 raised it by 18 points on validation while the expression error against the human rose).
-//! So a gain above 1 is a candidate only where the FER-2013 judge of real photographs
-//! ([`facetwin_judging`]), which nothing trains on, recognises more of the validation imitations
-//! than at gain 1 with the same step count; gain 1 is always in the grid for that comparison.
-//! This is the one choice that judge takes part in, and it is made on validation prototypes only. `experiment paper` runs it
-//! for each candidate EDM's chosen ETM, and `facetwin eval choose-mapping` for any ETM folder
-//! (`--write` then records the choice in the folder's `refine.json`, which `imitate` and
-//! `eval imitation` follow).
+//! can raise it while the face shows the expression no better and moves away from the human's
+//! reading (docs/expression-transfer.md measures both). So a gain above 1 is a candidate only
+//! where the FER-2013 judge of real photographs ([`facetwin_judging`]), which nothing trains on,
+//! recognises more of the validation imitations than at gain 1 with the same step count; gain 1
+//! is always in the grid for that comparison. This is the one choice that judge takes part in,
+//! and it is made on validation prototypes only.
+//!
+//! `experiment paper` runs it for each candidate EDM's chosen ETM, and `facetwin eval
+//! choose-mapping` for any ETM folder (`--write` then records the choice in the folder's
+//! `refine.json`, which `imitate` and `eval imitation` follow).
 
 use std::path::Path;
 

@@ -367,7 +367,7 @@ fn robot_landmarks(dataset: &Path) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
 
 /// Our row's figures of an `eval imitation` run (the first of `imitation.json`'s `methods`), for
 /// the commands that choose by them without reading the files back.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct OursScore {
     /// Nearest-centroid accuracy of the imitations.
     pub accuracy: f64,
@@ -379,6 +379,18 @@ pub struct OursScore {
     pub fer_accuracy: f64,
     /// The judge's accuracy on the human inputs: its ceiling on these faces.
     pub fer_ceiling: f64,
+    /// Every other row of the table, in its order: the unrefined ETM where ours is refined, then
+    /// the baselines (NN in landmark space where a dataset was given, RG, the twin at neutral).
+    pub others: Vec<MethodScore>,
+}
+
+/// One other row's figures (see [`OursScore`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MethodScore {
+    pub method: String,
+    pub accuracy: f64,
+    pub expression_mse_vs_human_reading: f64,
+    pub fer_accuracy: f64,
 }
 
 /// `facetwin eval imitation` (module docs): writes the reports into `out` and returns our row's
@@ -664,6 +676,16 @@ pub fn run(
         expression_cosine_vs_human_reading: ours.expression_cosine_vs_human_reading,
         fer_accuracy: ours.judged_by_fer.accuracy,
         fer_ceiling: human_fer.accuracy,
+        others: reports
+            .iter()
+            .skip(1)
+            .map(|r| MethodScore {
+                method: r.method.clone(),
+                accuracy: r.accuracy,
+                expression_mse_vs_human_reading: r.expression_mse_vs_human_reading,
+                fer_accuracy: r.judged_by_fer.accuracy,
+            })
+            .collect(),
     })
 }
 

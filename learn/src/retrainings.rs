@@ -38,6 +38,8 @@ pub struct RetrainedScore {
     pub fer_ceiling: f64,
     pub expression_mse_vs_human_reading: f64,
     pub expression_cosine_vs_human_reading: f64,
+    /// The same run's other rows: the unrefined ETM and the trivial baselines.
+    pub others: Vec<crate::eval_imitation::MethodScore>,
 }
 
 /// Mean, sample standard deviation, and range of one figure across the retrainings.
@@ -100,6 +102,7 @@ pub fn run(
             fer_ceiling: s.fer_ceiling,
             expression_mse_vs_human_reading: s.expression_mse_vs_human_reading,
             expression_cosine_vs_human_reading: s.expression_cosine_vs_human_reading,
+            others: s.others,
         });
     }
     write(&scores, protos_test, out)?;
@@ -171,6 +174,7 @@ fn write(scores: &[RetrainedScore], protos_test: &Path, out: &Path) -> Result<()
             f(sp.max)
         ));
     }
+    md.push_str(&others_table(scores));
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("retrainings.md"), &md)
         .with_context(|| format!("cannot write {}", out.join("retrainings.md").display()))?;
@@ -188,9 +192,110 @@ fn write(scores: &[RetrainedScore], protos_test: &Path, out: &Path) -> Result<()
     Ok(())
 }
 
+/// The runs' other rows (the unrefined ETM, the trivial baselines) beside ours, each as its
+/// mean ± sd over the seeds whose run had a row of that name, in the order they first appear.
+fn others_table(scores: &[RetrainedScore]) -> String {
+    let mut names: Vec<&str> = Vec::new();
+    for s in scores {
+        for o in &s.others {
+            if !names.contains(&o.method.as_str()) {
+                names.push(&o.method);
+            }
+        }
+    }
+    let ours =
+        |f: fn(&RetrainedScore) -> f64| Spread::of(&scores.iter().map(f).collect::<Vec<_>>());
+    let cell = |sp: Spread, percent: bool| {
+        if percent {
+            format!("{:.1} ± {:.1} %", 100.0 * sp.mean, 100.0 * sp.sd)
+        } else {
+            format!("{:.4} ± {:.4}", sp.mean, sp.sd)
+        }
+    };
+    let mut t = String::from(
+        "\nOurs beside the same runs' other rows (mean ± sd over the seeds that have the row):\n\n| method | seeds | own EDM's accuracy | FER judge's accuracy | e MSE |\n|---|---|---|---|---|\n",
+    );
+    t.push_str(&format!(
+        "| ours | {} | {} | {} | {} |\n",
+        scores.len(),
+        cell(ours(|s| s.accuracy), true),
+        cell(ours(|s| s.fer_accuracy), true),
+        cell(ours(|s| s.expression_mse_vs_human_reading), false)
+    ));
+    for name in names {
+        let rows: Vec<&crate::eval_imitation::MethodScore> = scores
+            .iter()
+            .flat_map(|s| s.others.iter().filter(|o| o.method == name))
+            .collect();
+        let col = |f: fn(&crate::eval_imitation::MethodScore) -> f64| {
+            Spread::of(&rows.iter().map(|r| f(r)).collect::<Vec<_>>())
+        };
+        t.push_str(&format!(
+            "| {name} | {} | {} | {} | {} |\n",
+            rows.len(),
+            cell(col(|r| r.accuracy), true),
+            cell(col(|r| r.fer_accuracy), true),
+            cell(col(|r| r.expression_mse_vs_human_reading), false)
+        ));
+    }
+    t
+}
+
 #[cfg(test)]
 mod tests {
-    use super::Spread;
+    use super::{RetrainedScore, Spread, others_table};
+    use crate::eval_imitation::MethodScore;
+
+    fn row(method: &str, accuracy: f64) -> MethodScore {
+        MethodScore {
+            method: method.into(),
+            accuracy,
+            expression_mse_vs_human_reading: 0.01,
+            fer_accuracy: 0.14,
+        }
+    }
+
+    fn seed(seed: u64, accuracy: f64, others: Vec<MethodScore>) -> RetrainedScore {
+        RetrainedScore {
+            seed,
+            refine_steps: Some(25),
+            expression_gain: Some(2.0),
+            accuracy,
+            fer_accuracy: 0.3,
+            fer_ceiling: 0.4,
+            expression_mse_vs_human_reading: 0.01,
+            expression_cosine_vs_human_reading: 0.7,
+            others,
+        }
+    }
+
+    #[test]
+    fn the_baselines_sit_beside_ours_averaged_over_the_seeds_that_have_them() {
+        let t = others_table(&[
+            seed(
+                0,
+                0.6,
+                vec![
+                    row("RG (random commands)", 0.1),
+                    row("twin at neutral", 0.14),
+                ],
+            ),
+            seed(1, 0.8, vec![row("RG (random commands)", 0.2)]),
+        ]);
+        let lines: Vec<&str> = t.lines().filter(|l| l.starts_with("| ")).collect();
+        assert_eq!(
+            lines[1],
+            "| ours | 2 | 70.0 ± 14.1 % | 30.0 ± 0.0 % | 0.0100 ± 0.0000 |"
+        );
+        assert!(
+            lines[2].starts_with("| RG (random commands) | 2 | 15.0 ± 7.1 % |"),
+            "{t}"
+        );
+        assert!(
+            lines[3].starts_with("| twin at neutral | 1 | 14.0 ± 0.0 % |"),
+            "{t}"
+        );
+    }
 
     #[test]
     fn the_spread_is_the_sample_sd_and_the_range() {

@@ -5,8 +5,8 @@
 use std::path::Path;
 use std::process::Command;
 
-fn default_dir() -> &'static Path {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default"))
+fn default_dir() -> std::path::PathBuf {
+    manifest_dir().join("models/default")
 }
 
 #[test]
@@ -102,7 +102,7 @@ fn imitate_frames_a_photograph_and_the_judge_reads_the_person_and_the_twin() {
     // outside judge reads both the crop and the twin's imitation.
     let out = std::env::temp_dir().join(format!("facetwin-photo-imitate-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let photo = Path::new(env!("CARGO_MANIFEST_DIR")).join("instruments/tests/data/people-3.jpg");
+    let photo = manifest_dir().join("instruments/tests/data/people-3.jpg");
     let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
         .args(["imitate", "--judge", "--image"])
         .arg(&photo)
@@ -150,7 +150,7 @@ fn the_default_models_are_found_at_run_time_through_the_environment() {
     let out = std::env::temp_dir().join(format!("facetwin-models-env-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(out.join("empty")).unwrap();
-    let photo = Path::new(env!("CARGO_MANIFEST_DIR")).join("instruments/tests/data/people-1.jpg");
+    let photo = manifest_dir().join("instruments/tests/data/people-1.jpg");
     let o = Command::new(env!("CARGO_BIN_EXE_facetwin"))
         .env("FACETWIN_MODELS", out.join("empty"))
         .args(["imitate", "--image"])
@@ -193,4 +193,14 @@ fn copy_dir(from: &Path, to: &Path) {
             std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
         }
     }
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

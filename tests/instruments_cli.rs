@@ -12,9 +12,7 @@ fn bin() -> Command {
 }
 
 fn photo(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("instruments/tests/data")
-        .join(name)
+    manifest_dir().join("instruments/tests/data").join(name)
 }
 
 fn tmp(tag: &str) -> PathBuf {
@@ -22,6 +20,27 @@ fn tmp(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+/// `facetwin dataset landmarks DIR --detect`, which must succeed.
+fn detect_landmarks(data: &std::path::Path) -> std::process::Output {
+    let o = bin()
+        .args(["dataset", "landmarks"])
+        .arg(data)
+        .arg("--detect")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+/// Every sample of a dataset, in order.
+fn samples_of(data: &std::path::Path) -> Vec<facetwin_recordings::Sample> {
+    Dataset::open(data)
+        .unwrap()
+        .samples(StatusFilter::All)
+        .map(|s| s.unwrap())
+        .collect()
 }
 
 /// A PNG of a colour gradient: no face in it.
@@ -130,24 +149,10 @@ fn dataset_landmarks_detect_attaches_the_detectors_points_to_twin_frames() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let exact: Vec<_> = Dataset::open(&data)
-        .unwrap()
-        .samples(StatusFilter::All)
-        .map(|s| s.unwrap())
-        .collect();
-    let o = bin()
-        .args(["dataset", "landmarks"])
-        .arg(&data)
-        .arg("--detect")
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let exact = samples_of(&data);
+    let o = detect_landmarks(&data);
     assert!(String::from_utf8_lossy(&o.stdout).contains("found a face in 3 of 3 frames"));
-    let detected: Vec<_> = Dataset::open(&data)
-        .unwrap()
-        .samples(StatusFilter::All)
-        .map(|s| s.unwrap())
-        .collect();
+    let detected = samples_of(&data);
     for (a, b) in exact.iter().zip(&detected) {
         assert_ne!(
             a.landmarks_px[..68],
@@ -188,19 +193,9 @@ fn dataset_landmarks_detect_reads_small_frames_as_identify_does() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let o = bin()
-        .args(["dataset", "landmarks"])
-        .arg(&data)
-        .arg("--detect")
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    detect_landmarks(&data);
     let det = detector_space::open_for(192).unwrap();
-    let samples: Vec<_> = Dataset::open(&data)
-        .unwrap()
-        .samples(StatusFilter::All)
-        .map(|s| s.unwrap())
-        .collect();
+    let samples = samples_of(&data);
     assert_eq!(samples.len(), 2);
     for s in &samples {
         let img = facetwin_recordings::image_decode::decode_rgb(&s.image).unwrap();
@@ -215,4 +210,14 @@ fn dataset_landmarks_detect_reads_small_frames_as_identify_does() {
             );
         }
     }
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

@@ -180,7 +180,7 @@ fn a_100_sample_export_loads_in_lerobot_with_the_shards_values() {
         let _ = std::fs::remove_dir_all(&d);
         return;
     };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_lerobot.py");
+    let script = manifest_dir().join("tests/python/check_lerobot.py");
     let o = Command::new(python)
         .arg(script)
         .arg(&a)
@@ -232,4 +232,14 @@ fn trajectory_export_has_the_trajectory_rate() {
         "per channel"
     );
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

@@ -1,15 +1,13 @@
 //! The evaluations on the default face: the detector sees it, the floor is small, what must be
 //! perceived is, and the same twin gives the same report bytes.
 
-use std::path::PathBuf;
-
 use facetwin_instruments::{Detector, Judge};
 use facetwin_judging::expressions::{self, ExpressionOptions};
 use facetwin_judging::perceived::{self, PerceivedOptions};
 use facetwin_sim::FaceSim;
 
 fn sim() -> FaceSim {
-    let xml = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../mjcf/generated/pengrui.xml");
+    let xml = manifest_dir().join("../mjcf/generated/pengrui.xml");
     FaceSim::load(&xml).unwrap()
 }
 
@@ -141,4 +139,14 @@ fn the_judge_finds_and_reads_the_twin_in_a_96_px_picture() {
     let top = facetwin_judging::faces::top_class;
     assert_eq!(facetwin_instruments::EXPRESSIONS[top(&p_large)], "happy");
     assert!(p_small[3] > 0.3, "happy at 96 px: {p_small:?}");
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

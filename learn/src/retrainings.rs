@@ -195,47 +195,47 @@ fn write(scores: &[RetrainedScore], protos_test: &Path, out: &Path) -> Result<()
 /// The runs' other rows (the unrefined ETM, the trivial baselines) beside ours, each as its
 /// mean ± sd over the seeds whose run had a row of that name, in the order they first appear.
 fn others_table(scores: &[RetrainedScore]) -> String {
+    use crate::eval_imitation::MethodScore;
+    // Ours as a row like the others, so every row is summarised the same way.
+    let rows: Vec<MethodScore> = scores
+        .iter()
+        .flat_map(|s| {
+            let ours = MethodScore {
+                method: "ours".into(),
+                accuracy: s.accuracy,
+                expression_mse_vs_human_reading: s.expression_mse_vs_human_reading,
+                fer_accuracy: s.fer_accuracy,
+            };
+            std::iter::once(ours).chain(s.others.iter().cloned())
+        })
+        .collect();
     let mut names: Vec<&str> = Vec::new();
-    for s in scores {
-        for o in &s.others {
-            if !names.contains(&o.method.as_str()) {
-                names.push(&o.method);
-            }
+    for r in &rows {
+        if !names.contains(&r.method.as_str()) {
+            names.push(&r.method);
         }
     }
-    let ours =
-        |f: fn(&RetrainedScore) -> f64| Spread::of(&scores.iter().map(f).collect::<Vec<_>>());
-    let cell = |sp: Spread, percent: bool| {
-        if percent {
-            format!("{:.1} ± {:.1} %", 100.0 * sp.mean, 100.0 * sp.sd)
-        } else {
-            format!("{:.4} ± {:.4}", sp.mean, sp.sd)
-        }
-    };
     let mut t = String::from(
         "\nOurs beside the same runs' other rows (mean ± sd over the seeds that have the row):\n\n| method | seeds | own EDM's accuracy | FER judge's accuracy | e MSE |\n|---|---|---|---|---|\n",
     );
-    t.push_str(&format!(
-        "| ours | {} | {} | {} | {} |\n",
-        scores.len(),
-        cell(ours(|s| s.accuracy), true),
-        cell(ours(|s| s.fer_accuracy), true),
-        cell(ours(|s| s.expression_mse_vs_human_reading), false)
-    ));
     for name in names {
-        let rows: Vec<&crate::eval_imitation::MethodScore> = scores
-            .iter()
-            .flat_map(|s| s.others.iter().filter(|o| o.method == name))
-            .collect();
-        let col = |f: fn(&crate::eval_imitation::MethodScore) -> f64| {
-            Spread::of(&rows.iter().map(|r| f(r)).collect::<Vec<_>>())
-        };
+        let of: Vec<&MethodScore> = rows.iter().filter(|r| r.method == name).collect();
+        let col =
+            |f: fn(&MethodScore) -> f64| Spread::of(&of.iter().map(|r| f(r)).collect::<Vec<_>>());
+        let (acc, fer, mse) = (
+            col(|r| r.accuracy),
+            col(|r| r.fer_accuracy),
+            col(|r| r.expression_mse_vs_human_reading),
+        );
         t.push_str(&format!(
-            "| {name} | {} | {} | {} | {} |\n",
-            rows.len(),
-            cell(col(|r| r.accuracy), true),
-            cell(col(|r| r.fer_accuracy), true),
-            cell(col(|r| r.expression_mse_vs_human_reading), false)
+            "| {name} | {} | {:.1} ± {:.1} % | {:.1} ± {:.1} % | {:.4} ± {:.4} |\n",
+            of.len(),
+            100.0 * acc.mean,
+            100.0 * acc.sd,
+            100.0 * fer.mean,
+            100.0 * fer.sd,
+            mse.mean,
+            mse.sd
         ));
     }
     t

@@ -2,14 +2,10 @@
 //! the nominal twin only in what `identify` fits. The out-of-family one adds what it does not fit,
 //! and keeps the in-family differences, so a fit can recover the one part and not the other.
 
-use std::path::Path;
-
 use facetwin_mjcf::Description;
 
 fn variant(name: &str) -> Description {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("variants")
-        .join(name);
+    let p = manifest_dir().join("variants").join(name);
     Description::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
@@ -42,4 +38,14 @@ fn the_out_of_family_variant_changes_only_what_identify_does_not_fit() {
     assert_ne!(out.robot_id, inf.robot_id);
     // And it is a robot the generator can build.
     facetwin_mjcf::generate(&out).expect("the out-of-family variant generates");
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

@@ -12,7 +12,7 @@ const W: u32 = 224;
 const H: u32 = 224;
 
 fn model_path() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../mjcf/generated/pengrui.xml")
+    manifest_dir().join("../mjcf/generated/pengrui.xml")
 }
 
 fn landmark_set() -> LandmarkSet {
@@ -125,4 +125,14 @@ fn head_turned_one_radian_hides_the_far_eye_corner_and_pupil_the_facing_test_cal
             "yaw {yaw_rad}: {near_corner} visible"
         );
     }
+}
+
+/// This package's folder, read when the test runs: `cargo test` sets `CARGO_MANIFEST_DIR` for the
+/// test process. The compile-time `env!` value would name whichever checkout last built the
+/// test binary when several checkouts share one target dir (cargo then reuses the binary).
+fn manifest_dir() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(
+        || std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        std::path::PathBuf::from,
+    )
 }

@@ -102,7 +102,7 @@ enum LandmarkSource {
 /// How many renderers of different sizes a [`FaceSim`] keeps. A run that alternates between
 /// sizes (an evaluation rendering the twin for its EDM and, larger, for the expression judge)
 /// would otherwise make a new EGL context per frame, and llvmpipe compiles its shaders anew for
-/// every context: over a second each.
+/// every context, which costs far more than the frame itself.
 pub const RENDERERS_KEPT: usize = 4;
 
 /// One renderer of [`FaceSim`]'s cache: its frame size, whether it reads depth back, and which

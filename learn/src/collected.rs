@@ -22,16 +22,14 @@ use facetwin_recordings::Dataset;
 /// same detector, and it says so. Fitting zeros as 3D targets, or the detected points against
 /// the twin's exact neutral, would make every label wrong.
 pub fn fit_targets_for(dir: &Path, twin: &mut facetwin_sim::FaceSim) -> Result<FitTargets> {
-    let ds = Dataset::open(dir)?;
-    if fit::has_3d_landmarks(&ds)? {
+    if fit::has_3d_landmarks(&Dataset::open(dir)?)? {
         return fit::fit_targets(dir, twin);
     }
-    let size = image_size(&ds)?;
     eprintln!(
-        "{}: no 3D landmarks (a real robot's collection): fitting the 2D points alone, relative to the twin's neutral face as the detector reads it at {size} px",
+        "{}: no 3D landmarks (a real robot's collection): fitting the 2D points alone, relative to the twin's neutral face as the detector reads it",
         dir.display()
     );
-    let det = facetwin_collect::identify::detector_space::open_for(size)?;
+    let det = crate::detect::open_for_dataset(dir)?;
     fit_targets_as_collected(dir, twin, &det, false)
 }
 
@@ -53,12 +51,12 @@ pub fn fit_targets_as_collected(
     let size = image_size(&ds)?;
     settle_neutral(twin)?;
     let frame = twin.render_rgb(size, size)?;
-    let view = facetwin_instruments::RgbView::new(frame.width, frame.height, &frame.data)?;
-    let Some(points) = detector
-        .detect(&view)
-        .into_iter()
-        .next()
-        .map(|f| f.points_px)
+    let Some(points) = facetwin_collect::identify::detector_space::detect(
+        detector,
+        frame.width,
+        frame.height,
+        &frame.data,
+    )?
     else {
         crate::error::bail!("the detector found no face in the robot's neutral frame ({size} px)");
     };

@@ -296,7 +296,6 @@ fn wilson_95(p: f64, n: usize) -> [f64; 2] {
     [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
-/// Mean squared distance between paired rows.
 /// Mean over rows of the cosine of `a` against `b` (0 for a row where either is zero).
 fn mean_cosine(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     let cos = |x: &[f64], y: &[f64]| {
@@ -312,6 +311,7 @@ fn mean_cosine(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     a.iter().zip(b).map(|(x, y)| cos(x, y)).sum::<f64>() / a.len().max(1) as f64
 }
 
+/// Mean squared distance between paired rows.
 fn mean_sq(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     a.iter().zip(b).map(|(x, y)| sq(x, y)).sum::<f64>() / a.len().max(1) as f64
 }

@@ -54,14 +54,10 @@ pub struct Spread {
 impl Spread {
     /// Of `xs` (sd 0 for one value, NaN for none).
     pub fn of(xs: &[f64]) -> Self {
-        let n = xs.len() as f64;
-        let mean = xs.iter().sum::<f64>() / n;
-        let sd = if xs.len() > 1 {
-            (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-        } else if xs.is_empty() {
-            f64::NAN
+        let (mean, sd) = if xs.is_empty() {
+            (f64::NAN, f64::NAN)
         } else {
-            0.0
+            crate::experiment::cell::mean_sd(xs)
         };
         Spread {
             mean,
